@@ -1,0 +1,54 @@
+"""Build script for the poe_calibration ament_python package."""
+
+import os
+from glob import glob
+
+from setuptools import find_packages, setup
+
+PACKAGE_NAME = 'poe_calibration'
+
+
+def config_data_files():
+    """Install config/** into share/<pkg>/config/..., keeping the sub-folders."""
+    entries = {}
+    for path in sorted(glob('config/**/*', recursive=True)):
+        if not os.path.isfile(path):
+            continue
+        target = os.path.join('share', PACKAGE_NAME, os.path.dirname(path))
+        entries.setdefault(target, []).append(path)
+    return sorted(entries.items())
+
+
+setup(
+    name=PACKAGE_NAME,
+    version='0.1.0',
+    packages=find_packages(exclude=['test', 'test.*']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE_NAME]),
+        ('share/' + PACKAGE_NAME, ['package.xml']),
+        *config_data_files(),
+    ],
+    # rclpy and the message packages come from ROS (apt on a real install, the
+    # ros-jazzy-* wheels in .venv here), so they are not listed.
+    install_requires=[
+        'numpy',
+        'scipy',
+        'pyyaml',
+        'rosbags',
+        'mcap',
+        'matplotlib',
+    ],
+    zip_safe=True,
+    maintainer='poe_calibration maintainers',
+    maintainer_email='maintainer@example.com',
+    description='Product-of-exponentials kinematic calibration of serial robots (ROS 2).',
+    license='Apache-2.0',
+    python_requires='>=3.10',
+    entry_points={
+        'console_scripts': [
+            'poe-calibrate = poe_calibration.cli.main:main',
+            'calibration_node = poe_calibration.ros.calibration_node:main',
+            'sim_robot = poe_calibration.ros.sim_robot:main',
+        ],
+    },
+)
