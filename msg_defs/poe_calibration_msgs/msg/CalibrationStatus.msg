@@ -1,0 +1,28 @@
+# Progress of a calibration session, published by the calibration node.
+
+# stamp: time of this status; frame_id: the measurement frame.
+std_msgs/Header header
+
+# Accepted pose samples so far (count).
+uint32 samples
+
+# Current numerical rank of the identification Jacobian (count) ...
+uint32 rank
+# ... and the rank needed for a fully identifiable model (count).
+uint32 expected_rank
+
+# Estimated further samples needed before identification is possible (count; 0 = enough).
+uint32 samples_needed
+
+# Why samples were rejected: rejected_reasons[i] (text) happened rejected_counts[i] times (count).
+string[] rejected_reasons
+uint32[] rejected_counts
+
+# Names of the joints whose motion so far does not excite the model enough.
+string[] poorly_excited_joints
+
+# True while an identification is running.
+bool identifying
+
+# Last human-readable message of the node (text).
+string last_message
