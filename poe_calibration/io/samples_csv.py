@@ -1,0 +1,398 @@
+"""The sample CSV file: one calibration sample per row.
+
+Format::
+
+    # poe_calibration samples; length unit: mm; joint coordinates: rad (prismatic: mm)
+    stamp,joint_1,...,joint_n,x,y,z,qx,qy,qz,qw
+    12.5,0.1,...,0.3,412.0,-3.5,250.0,0.0,0.0,0.0,1.0
+
+* Lines whose first non-blank character is ``#`` are comments; blank lines are skipped.
+* The first other line is the header: one column per model joint (any order), the measured
+  tool pose ``x,y,z`` (model length unit) and ``qx,qy,qz,qw`` (unit quaternion, scalar
+  last), and optionally a ``stamp`` column (seconds; ``nan`` means unknown).
+* A comment stating ``length unit: <unit>`` is checked against the expected unit when the
+  reader is given one.
+
+:func:`read_samples_csv` and :func:`write_samples_csv` handle whole files;
+:class:`SampleLog` appends one durable row per captured sample (``fsync`` after each) and
+resumes or rotates an existing log without ever deleting one.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+from collections.abc import Sequence
+from pathlib import Path
+from typing import NoReturn, TextIO
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.spatial.transform import Rotation
+
+from poe_calibration.core.samples import Samples
+from poe_calibration.errors import SampleError
+
+POSE_COLUMNS: tuple[str, ...] = ("x", "y", "z", "qx", "qy", "qz", "qw")
+STAMP_COLUMN = "stamp"
+QUATERNION_TOLERANCE = 1e-3
+ROTATION_TOLERANCE = 1e-6
+_UNIT_PATTERN = re.compile(r"length unit:\s*([^;\s]+)")
+
+PathLike = str | os.PathLike[str]
+
+
+def header_columns(joint_names: Sequence[str], *, stamp: bool) -> list[str]:
+    """The column names a file for ``joint_names`` has, in the order this module writes."""
+    _check_joint_names(joint_names)
+    return ([STAMP_COLUMN] if stamp else []) + list(joint_names) + list(POSE_COLUMNS)
+
+
+def comment_line(length_unit: str) -> str:
+    """The leading comment stating the units (without the newline)."""
+    return (f"# poe_calibration samples; length unit: {length_unit}; "
+            f"joint coordinates: rad (prismatic: {length_unit})")
+
+
+def read_samples_csv(path: PathLike, joint_names: Sequence[str], *,
+                     length_unit: str | None = None, allow_empty: bool = False) -> Samples:
+    """Read a sample CSV file.
+
+    Args:
+        path: the file.
+        joint_names: the model's joint names, in model order; the file's joint columns are
+            matched by name and reordered to this order.
+        length_unit: if given and the file states a length unit in a comment, they must agree.
+        allow_empty: accept a file with a header and no rows (an empty log).
+
+    Raises:
+        SampleError: naming ``path:line`` or the column for any malformed content.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise SampleError(f"cannot read sample file: {exc.strerror}", source=str(path)) from exc
+    comments, header, data = _split_lines(text)
+    source = str(path)
+    if header is None:
+        raise SampleError("empty file: no header row, expected "
+                          f"{','.join(header_columns(joint_names, stamp=False))}", source=source)
+    _check_unit(comments, length_unit, source)
+    header_line, columns = header
+    order, stamp_index = _match_columns(columns, joint_names, f"{source}:{header_line}")
+    if not data:
+        if allow_empty:
+            return _empty_samples(joint_names)
+        raise SampleError("empty file: header but no sample rows", source=source)
+    values = _parse_rows(data, len(columns), columns, source)
+    _check_finite(values, data, columns, stamp_index, source)
+    n = len(joint_names)
+    theta = values[:, order[:n]]
+    position = values[:, order[n:n + 3]]
+    quat = _checked_quaternions(values[:, order[n + 3:]], data, source)
+    poses = np.zeros((len(data), 4, 4))
+    poses[:, :3, :3] = Rotation.from_quat(quat).as_matrix()
+    poses[:, :3, 3] = position
+    poses[:, 3, 3] = 1.0
+    stamps = values[:, stamp_index] if stamp_index is not None else None
+    return Samples(tuple(joint_names), theta, poses, stamps)
+
+
+def write_samples_csv(path: PathLike, samples: Samples, length_unit: str) -> None:
+    """Write ``samples`` to ``path`` (overwriting), with the units comment and a header.
+
+    The ``stamp`` column is written when any stamp is known. Values are written with 17
+    significant digits, so a read gives back the same numbers (poses to rounding of the
+    quaternion conversion, ~1e-16).
+    """
+    has_stamp = bool(np.isfinite(samples.stamps).any())
+    columns = header_columns(samples.joint_names, stamp=has_stamp)
+    rows = _rows(samples.theta, samples.poses, samples.stamps if has_stamp else None)
+    with open(path, "w", encoding="utf-8", newline="\n") as stream:
+        stream.write(comment_line(length_unit) + "\n")
+        stream.write(",".join(columns) + "\n")
+        if len(rows):
+            np.savetxt(stream, rows, fmt="%.17g", delimiter=",")
+
+
+class SampleLog:
+    """An append-only, crash-safe sample CSV log.
+
+    Each :meth:`append` writes one complete row with a single ``write`` and then
+    ``fsync``s it, so a crash, power cut after return, or SIGKILL loses no appended row.
+    Opening an existing log with the same header resumes it (rows are appended); a log
+    with another header or length unit raises :class:`SampleError`. :meth:`rotate`
+    moves the current file to a numbered name and starts a fresh one; no log is ever
+    deleted or truncated.
+    """
+
+    def __init__(self, path: PathLike, joint_names: Sequence[str], length_unit: str) -> None:
+        self.path = Path(path)
+        self.joint_names = tuple(joint_names)
+        self.length_unit = length_unit
+        self._columns = header_columns(self.joint_names, stamp=True)
+        self._file: TextIO | None = None
+        self._open()
+
+    # -- public API -------------------------------------------------------------------
+
+    def append(self, theta: ArrayLike, pose: ArrayLike, stamp: float = float("nan")) -> None:
+        """Durably append one sample: joint coordinates (n,), tool pose 4x4, stamp (s)."""
+        theta_arr, pose_arr = self._checked_row(theta, pose)
+        row = _rows(theta_arr[None, :], pose_arr[None, :, :], np.array([float(stamp)]))[0]
+        line = ",".join(f"{value:.17g}" for value in row) + "\n"
+        self._write(line)
+
+    def flush(self) -> None:
+        """Flush and fsync (every append already does; harmless to call)."""
+        if self._file is not None:
+            self._file.flush()
+            os.fsync(self._file.fileno())
+
+    def load(self) -> Samples:
+        """The samples in the current file (possibly none)."""
+        self.flush()
+        return read_samples_csv(self.path, self.joint_names, length_unit=self.length_unit,
+                                allow_empty=True)
+
+    def rotate(self) -> Path:
+        """Move the current log to ``<stem>.<N><suffix>`` and start a new, empty one.
+
+        N is the smallest positive number not in use. Returns the archived file's path.
+        """
+        self.close()
+        while True:
+            target = self._free_numbered_name()
+            try:
+                os.link(self.path, target)  # never overwrites: fails if target exists
+                os.unlink(self.path)
+                break
+            except FileExistsError:  # another process took the name: try the next one
+                continue
+            except OSError:  # no hard links on this filesystem: rename to the free name
+                os.rename(self.path, target)
+                break
+        _fsync_dir(self.path.parent)
+        self._open()
+        return target
+
+    def close(self) -> None:
+        """Close the file; appending again needs a new :class:`SampleLog`."""
+        if self._file is not None:
+            self.flush()
+            self._file.close()
+            self._file = None
+
+    def __enter__(self) -> SampleLog:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # -- helpers ------------------------------------------------------------------------
+
+    def _open(self) -> None:
+        """Create the file with comment and header, or check an existing one's header."""
+        exists = self.path.exists() and self.path.stat().st_size > 0
+        if exists:
+            self._check_existing()
+        self._file = open(self.path, "a", encoding="utf-8", newline="\n")
+        if not exists:
+            self._write(comment_line(self.length_unit) + "\n" + ",".join(self._columns) + "\n")
+            _fsync_dir(self.path.parent)
+
+    def _check_existing(self) -> None:
+        """Raise unless the existing file has this log's header, unit and whole lines."""
+        text = self.path.read_text(encoding="utf-8")
+        source = str(self.path)
+        comments, header, _ = _split_lines(text)
+        if header is None:
+            raise SampleError("existing log has no header row", source=source)
+        _check_unit(comments, self.length_unit, source)
+        line, columns = header
+        if columns != self._columns:
+            raise SampleError(f"existing log header {','.join(columns)} differs from "
+                              f"{','.join(self._columns)}; use another file or rotate it",
+                              source=f"{source}:{line}")
+        if not text.endswith("\n"):
+            raise SampleError("existing log ends in an incomplete line (interrupted write); "
+                              "repair or move the file before resuming",
+                              source=f"{source}:{text.count(chr(10)) + 1}")
+
+    def _write(self, text: str) -> None:
+        if self._file is None:
+            raise SampleError("sample log is closed", source=str(self.path))
+        self._file.write(text)
+        self._file.flush()
+        os.fsync(self._file.fileno())
+
+    def _checked_row(self, theta: ArrayLike,
+                     pose: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        source = str(self.path)
+        theta_arr = np.asarray(theta, dtype=float)
+        pose_arr = np.asarray(pose, dtype=float)
+        if theta_arr.shape != (len(self.joint_names),):
+            raise SampleError(f"theta must have shape ({len(self.joint_names)},), "
+                              f"got {theta_arr.shape}", source=source)
+        if pose_arr.shape != (4, 4):
+            raise SampleError(f"pose must be 4x4, got {pose_arr.shape}", source=source)
+        if not (np.isfinite(theta_arr).all() and np.isfinite(pose_arr).all()):
+            raise SampleError("sample contains NaN or inf", source=source)
+        rot = pose_arr[:3, :3]
+        if (np.abs(rot.T @ rot - np.eye(3)).max() > ROTATION_TOLERANCE
+                or np.linalg.det(rot) <= 0):
+            raise SampleError("pose rotation is not a rotation matrix", source=source)
+        return theta_arr, pose_arr
+
+    def _free_numbered_name(self) -> Path:
+        number = 1
+        while True:
+            candidate = self.path.with_name(f"{self.path.stem}.{number}{self.path.suffix}")
+            if not candidate.exists():
+                return candidate
+            number += 1
+
+
+# -- parsing helpers ---------------------------------------------------------------------
+
+def _check_joint_names(joint_names: Sequence[str]) -> None:
+    reserved = {STAMP_COLUMN, *POSE_COLUMNS}
+    clash = [name for name in joint_names if name in reserved]
+    if clash:
+        raise SampleError(f"joint names {clash} clash with the reserved columns "
+                          f"{STAMP_COLUMN},{','.join(POSE_COLUMNS)}")
+    if len(set(joint_names)) != len(joint_names):
+        raise SampleError(f"joint names are not unique: {list(joint_names)}")
+
+
+def _split_lines(text: str) -> tuple[list[str], tuple[int, list[str]] | None,
+                                     list[tuple[int, str]]]:
+    """Comments, the header (line number, column names) and the data lines with numbers."""
+    comments: list[str] = []
+    header: tuple[int, list[str]] | None = None
+    data: list[tuple[int, str]] = []
+    for number, line in enumerate(text.splitlines(), start=1):
+        stripped = line.strip()
+        if not stripped:
+            continue
+        if stripped.startswith("#"):
+            comments.append(stripped)
+        elif header is None:
+            header = (number, [name.strip() for name in stripped.split(",")])
+        else:
+            data.append((number, stripped))
+    return comments, header, data
+
+
+def _check_unit(comments: list[str], expected: str | None, source: str) -> None:
+    if expected is None:
+        return
+    for comment in comments:
+        match = _UNIT_PATTERN.search(comment)
+        if match and match.group(1) != expected:
+            raise SampleError(f"file states length unit {match.group(1)!r}, "
+                              f"expected {expected!r}", source=source)
+
+
+def _match_columns(columns: list[str], joint_names: Sequence[str],
+                   source: str) -> tuple[NDArray[np.intp], int | None]:
+    """Column index of each joint then x..qw, and of the stamp column if present."""
+    wanted = list(joint_names) + list(POSE_COLUMNS)
+    expected = ",".join(header_columns(joint_names, stamp=False))
+    duplicates = sorted({name for name in columns if columns.count(name) > 1})
+    if duplicates:
+        raise SampleError(f"duplicate columns {duplicates}", source=source)
+    missing = [name for name in wanted if name not in columns]
+    if missing:
+        raise SampleError(f"missing columns {missing}; expected the columns {expected} "
+                          "(any order, optional leading 'stamp')", source=source)
+    extra = [name for name in columns if name not in wanted and name != STAMP_COLUMN]
+    if extra:
+        raise SampleError(f"unknown columns {extra}; expected only {expected} "
+                          "and optionally 'stamp'", source=source)
+    index = {name: i for i, name in enumerate(columns)}
+    order = np.array([index[name] for name in wanted], dtype=np.intp)
+    return order, index.get(STAMP_COLUMN)
+
+
+def _parse_rows(data: list[tuple[int, str]], width: int, columns: list[str],
+                source: str) -> NDArray[np.float64]:
+    """All data rows as an (m, width) float array; on failure find the bad field."""
+    lines = [line for _, line in data]
+    try:
+        values = np.loadtxt(lines, delimiter=",", dtype=float, ndmin=2, comments=None)
+    except ValueError:
+        values = None
+    if values is None or values.shape != (len(data), width):
+        _raise_first_bad_field(data, width, columns, source)
+    return np.asarray(values, dtype=float)
+
+
+def _raise_first_bad_field(data: list[tuple[int, str]], width: int, columns: list[str],
+                           source: str) -> NoReturn:
+    for number, line in data:
+        fields = line.split(",")
+        if len(fields) != width:
+            raise SampleError(f"{len(fields)} fields, the header has {width}",
+                              source=f"{source}:{number}")
+        for column, field_text in zip(columns, fields, strict=True):
+            try:
+                float(field_text)
+            except ValueError:
+                raise SampleError(f"column {column!r}: {field_text.strip()!r} is not a number",
+                                  source=f"{source}:{number}") from None
+    raise SampleError("cannot parse the sample rows", source=source)
+
+
+def _check_finite(values: NDArray[np.float64], data: list[tuple[int, str]],
+                  columns: list[str], stamp_index: int | None, source: str) -> None:
+    """Raise at the first NaN/inf (a NaN stamp means 'unknown' and is allowed)."""
+    bad = ~np.isfinite(values)
+    if stamp_index is not None:
+        bad[:, stamp_index] = np.isinf(values[:, stamp_index])
+    if bad.any():
+        row, col = np.argwhere(bad)[0]
+        raise SampleError(f"column {columns[col]!r}: value {values[row, col]} is not finite",
+                          source=f"{source}:{data[row][0]}")
+
+
+def _checked_quaternions(quat: NDArray[np.float64], data: list[tuple[int, str]],
+                         source: str) -> NDArray[np.float64]:
+    norm = np.linalg.norm(quat, axis=1)
+    bad = np.abs(norm - 1.0) > QUATERNION_TOLERANCE
+    if bad.any():
+        row = int(np.argmax(bad))
+        raise SampleError(f"quaternion (qx,qy,qz,qw) has norm {norm[row]:.6g}, must be 1 "
+                          f"within {QUATERNION_TOLERANCE:g}", source=f"{source}:{data[row][0]}")
+    return quat / norm[:, None]
+
+
+def _rows(theta: NDArray[np.float64], poses: NDArray[np.float64],
+          stamps: NDArray[np.float64] | None) -> NDArray[np.float64]:
+    """The (m, columns) numeric table in this module's column order."""
+    quat = (Rotation.from_matrix(poses[:, :3, :3]).as_quat() if len(poses)
+            else np.zeros((0, 4)))
+    parts = [theta, poses[:, :3, 3], quat]
+    if stamps is not None:
+        parts.insert(0, np.asarray(stamps, dtype=float)[:, None])
+    return np.hstack(parts)
+
+
+def _empty_samples(joint_names: Sequence[str]) -> Samples:
+    return Samples(tuple(joint_names), np.zeros((0, len(joint_names))), np.zeros((0, 4, 4)),
+                   np.zeros(0))
+
+
+def _fsync_dir(directory: Path) -> None:
+    """Make a created/renamed directory entry durable (best effort on odd filesystems)."""
+    try:
+        fd = os.open(directory, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
