@@ -86,7 +86,7 @@ $(STAMP_SETUP): $(STAMP_MSGS) package.xml setup.py setup.cfg
 
 # pytest, then ruff; fails if either fails (pytest's exit 5, no tests, included).
 test: setup
-	log_dir=$$(mktemp -d "$${TMPDIR:-/tmp}/poe_calibration-ros-log.XXXXXX"); rc=0; \
+	@log_dir=$$(mktemp -d "$${TMPDIR:-/tmp}/poe_calibration-ros-log.XXXXXX"); rc=0; \
 	ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST ROS_DOMAIN_ID=$(ROS_DOMAIN_ID) \
 	ROS_LOG_DIR=$$log_dir AMENT_PREFIX_PATH=$(VENV) \
 	  $(PY) -m pytest -q test $(PYTEST_ARGS) || rc=$$?; \
