@@ -1,0 +1,84 @@
+"""Captured samples held in memory and, optionally, written to a durable log."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from poe_calibration.core.samples import Samples
+from poe_calibration.errors import SampleError
+from poe_calibration.session.collector import CapturedSample
+
+
+class SampleSink(Protocol):
+    """Where each captured sample is durably written (e.g. ``io.samples_csv.SampleLog``).
+
+    The session layer sits below ``io``, so it only knows this interface.
+    """
+
+    def append(self, theta: ArrayLike, pose: ArrayLike, stamp: float = ...) -> None:
+        """Write one sample durably."""
+
+
+class SampleBuffer:
+    """The captured samples of one calibration session, in capture order.
+
+    Args:
+        joint_names: the model's joint names in model order.
+        sink: if given, every added sample is written to it first (so what is in memory
+            is always also on disk).
+    """
+
+    def __init__(self, joint_names: Sequence[str], sink: SampleSink | None = None) -> None:
+        self.joint_names = tuple(joint_names)
+        self.sink = sink
+        self._theta: list[NDArray[np.float64]] = []
+        self._poses: list[NDArray[np.float64]] = []
+        self._stamps: list[float] = []
+
+    def __len__(self) -> int:
+        return len(self._theta)
+
+    def add(self, sample: CapturedSample) -> None:
+        """Append one captured sample (to the sink first, if any)."""
+        self.add_values(sample.theta, sample.pose, sample.stamp)
+
+    def add_values(self, theta: ArrayLike, pose: ArrayLike, stamp: float = float("nan"),
+                   *, write: bool = True) -> None:
+        """Append one sample given as arrays; ``write=False`` skips the sink."""
+        theta_arr = np.array(theta, dtype=float)
+        pose_arr = np.array(pose, dtype=float)
+        if theta_arr.shape != (len(self.joint_names),) or pose_arr.shape != (4, 4):
+            raise SampleError(f"sample must be theta ({len(self.joint_names)},) and a 4x4 "
+                              f"pose, got {theta_arr.shape} and {pose_arr.shape}",
+                              source="SampleBuffer")
+        if write and self.sink is not None:
+            self.sink.append(theta_arr, pose_arr, float(stamp))
+        self._theta.append(theta_arr)
+        self._poses.append(pose_arr)
+        self._stamps.append(float(stamp))
+
+    def extend(self, samples: Samples, *, write: bool = False) -> None:
+        """Append a whole sample set (resume: ``write=False``, it is already logged)."""
+        if samples.joint_names != self.joint_names:
+            raise SampleError(f"joint names {samples.joint_names} differ from "
+                              f"{self.joint_names}", source="SampleBuffer")
+        for theta, pose, stamp in zip(samples.theta, samples.poses, samples.stamps,
+                                      strict=True):
+            self.add_values(theta, pose, stamp, write=write)
+
+    def to_samples(self) -> Samples:
+        """All samples as a :class:`Samples` record (copies)."""
+        n = len(self.joint_names)
+        theta = np.array(self._theta).reshape(len(self), n)
+        poses = np.array(self._poses).reshape(len(self), 4, 4)
+        return Samples(self.joint_names, theta, poses, np.array(self._stamps, dtype=float))
+
+    def clear(self) -> None:
+        """Forget the samples held in memory (the sink is untouched)."""
+        self._theta.clear()
+        self._poses.clear()
+        self._stamps.clear()

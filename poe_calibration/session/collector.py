@@ -1,0 +1,405 @@
+"""Turning a joint-state stream and a tool-pose stream into calibration samples.
+
+The collector takes plain numbers (stamps in seconds, SI positions), so the ROS node and
+the offline bag replay feed the same object.
+
+Matching and capture rule
+-------------------------
+* Pose stamps are moved onto the joint clock by adding :attr:`SampleCollector.time_offset`.
+* The common window is ``W = [t_end - window, t_end]`` with ``t_end`` the older of the two
+  streams' newest stamps: the latest span both streams have reported. Late-arriving
+  messages (transport latency) therefore delay a capture but never mismatch it.
+* A stream *covers* W when its messages inside W start within ``max_time_offset / 2`` of
+  W's start, end within ``max_time_offset / 2`` of W's end and have no hole longer than
+  ``max_gap``; the joint and pose data then overlap by at least ``window -
+  max_time_offset``.
+* *Still*: both streams cover W, every joint's spread (max - min) over W is at most
+  ``joint_still_tol``, each tool position coordinate's spread at most
+  ``pose_still_tol_position`` and every orientation within ``pose_still_tol_orientation``
+  of the newest one. *Moving*: any of those spreads is above its tolerance (coverage not
+  needed).
+* Auto capture (evaluated at most once per ``eval_period`` of stream time): when still and
+  armed, take ONE sample: the mean joints and the mean pose (mean position, ``Rotation.mean``)
+  over W, stamped at the midpoint of the two streams' overlapping data; then disarm. The
+  collector re-arms when it sees motion, or, if a data gap hid the motion, when the still
+  data's newest values differ from the last sample by more than a tolerance. A long dwell
+  gives one sample.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Collection, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.spatial.transform import Rotation
+
+from poe_calibration.errors import InsufficientDataError, SampleError
+from poe_calibration.session.config import SessionConfig
+from poe_calibration.session.stream import StreamBuffer
+
+NAN = "nan"
+MISSING_JOINT = "missing_joint"
+NO_POSITIONS = "no_positions"
+LENGTH_MISMATCH = "length_mismatch"
+BAD_SHAPE = "bad_shape"
+UNNORMALISED_QUATERNION = "unnormalised_quaternion"
+OUT_OF_ORDER = "out_of_order"
+REJECTION_REASONS: tuple[str, ...] = (NAN, MISSING_JOINT, NO_POSITIONS, LENGTH_MISMATCH,
+                                      BAD_SHAPE, UNNORMALISED_QUATERNION, OUT_OF_ORDER)
+QUATERNION_TOLERANCE = 1e-3
+_JOINT_RATE_HINT = 1000.0  # Hz, initial buffer sizing only (buffers grow when needed)
+_POSE_RATE_HINT = 500.0
+
+
+@dataclass(frozen=True)
+class CapturedSample:
+    """One averaged calibration sample.
+
+    Attributes:
+        theta: (n,) mean joint coordinates in model order (rad; prismatic joints in the
+            model length unit).
+        pose: (4, 4) mean measured tool pose, translation in the model length unit.
+        stamp: capture time on the joint clock (s): midpoint of the averaged data.
+        joint_spread: largest joint spread over the window (SI: rad or m).
+        pose_spread: (position spread in m, orientation spread in rad) over the window.
+        n_joint_states: joint-state messages averaged.
+        n_poses: pose messages averaged.
+    """
+
+    theta: NDArray[np.float64]
+    pose: NDArray[np.float64]
+    stamp: float
+    joint_spread: float
+    pose_spread: tuple[float, float]
+    n_joint_states: int = 0
+    n_poses: int = 0
+
+
+@dataclass
+class _WindowStats:
+    """Stillness of one stream over the common window."""
+
+    stamps: NDArray[np.float64]
+    values: NDArray[np.float64]
+    covered: bool
+    why_not: str
+    spreads: tuple[float, ...]
+    moving: bool
+
+
+@dataclass
+class _LastCapture:
+    theta_si: NDArray[np.float64]
+    position_si: NDArray[np.float64]
+    quat: NDArray[np.float64]
+
+
+@dataclass
+class _Counters:
+    joint_states: int = 0
+    poses: int = 0
+    samples: int = 0
+    evaluations: int = 0
+    rejected: dict[str, int] = field(
+        default_factory=lambda: dict.fromkeys(REJECTION_REASONS, 0))
+
+
+class SampleCollector:
+    """Still-pose detection, time matching and averaging of two streams.
+
+    Args:
+        joint_names: the model's joint names in model order; messages may name them in
+            any order and carry extra joints (ignored).
+        config: tolerances and windows.
+        prismatic_joints: names of prismatic joints (their positions are divided by
+            ``config.length_scale``, like tool positions).
+        on_sample: called with every auto-captured sample; without it, samples queue up
+            for :meth:`pop_samples`.
+    """
+
+    def __init__(self, joint_names: Sequence[str], config: SessionConfig | None = None, *,
+                 prismatic_joints: Collection[str] = (),
+                 on_sample: Callable[[CapturedSample], None] | None = None) -> None:
+        self.joint_names = tuple(joint_names)
+        if not self.joint_names or len(set(self.joint_names)) != len(self.joint_names):
+            raise SampleError(f"joint names must be non-empty and unique: {self.joint_names}")
+        unknown = set(prismatic_joints) - set(self.joint_names)
+        if unknown:
+            raise SampleError(f"prismatic joints {sorted(unknown)} are not model joints")
+        self.config = config or SessionConfig()
+        self.on_sample = on_sample
+        self.time_offset = 0.0
+        self.armed = True
+        self._counters = _Counters()
+        self._joint_scale = np.array([self.config.length_scale if name in prismatic_joints
+                                      else 1.0 for name in self.joint_names])
+        self._name_index = {name: i for i, name in enumerate(self.joint_names)}
+        self._cached_names: tuple[str, ...] | None = None
+        self._cached_index: NDArray[np.intp] | None = None
+        horizon = 2 * self.config.window + self.config.max_time_offset + 0.1
+        self._joints = StreamBuffer(len(self.joint_names), horizon,
+                                    math.ceil(horizon * _JOINT_RATE_HINT))
+        self._poses = StreamBuffer(7, horizon, math.ceil(horizon * _POSE_RATE_HINT))
+        self._pending: list[CapturedSample] = []
+        self._next_eval = -math.inf
+        self._last_capture: _LastCapture | None = None
+
+    # -- counters -------------------------------------------------------------------------
+
+    @property
+    def rejected(self) -> dict[str, int]:
+        """Rejected messages by reason (every reason present, zero when none)."""
+        return self._counters.rejected
+
+    @property
+    def accepted(self) -> tuple[int, int]:
+        """(joint-state messages, pose messages) accepted."""
+        return self._counters.joint_states, self._counters.poses
+
+    @property
+    def captured(self) -> int:
+        """Samples captured so far (auto and on demand)."""
+        return self._counters.samples
+
+    # -- input ------------------------------------------------------------------------
+
+    def add_joint_state(self, stamp: float, names: Sequence[str],
+                        positions: Sequence[float] | NDArray[np.float64]) -> str | None:
+        """Feed one joint-state message; returns None if accepted, else the reason key."""
+        if len(positions) == 0:
+            return self._reject(NO_POSITIONS)
+        if len(names) != len(positions):
+            return self._reject(LENGTH_MISMATCH)
+        index = self._index_of(names)
+        if index is None:
+            return self._reject(MISSING_JOINT)
+        values = np.asarray(positions, dtype=float)[index]
+        if not (math.isfinite(stamp) and np.isfinite(values).all()):
+            return self._reject(NAN)
+        if stamp < self._joints.last_stamp:
+            return self._reject(OUT_OF_ORDER)
+        self._joints.append(stamp, values)
+        self._counters.joint_states += 1
+        self._maybe_evaluate()
+        return None
+
+    def add_pose(self, stamp: float, position: ArrayLike,
+                 quaternion_xyzw: ArrayLike) -> str | None:
+        """Feed one tool pose (position in m, unit quaternion x,y,z,w); None if accepted."""
+        pos = np.asarray(position, dtype=float)
+        quat = np.asarray(quaternion_xyzw, dtype=float)
+        if pos.shape != (3,) or quat.shape != (4,):
+            return self._reject(BAD_SHAPE)
+        row = np.concatenate((pos, quat))
+        if not (math.isfinite(stamp) and np.isfinite(row).all()):
+            return self._reject(NAN)
+        norm = math.sqrt(float(quat @ quat))
+        if abs(norm - 1.0) > QUATERNION_TOLERANCE:
+            return self._reject(UNNORMALISED_QUATERNION)
+        if stamp < self._poses.last_stamp:
+            return self._reject(OUT_OF_ORDER)
+        row[3:] /= norm
+        self._poses.append(stamp, row)
+        self._counters.poses += 1
+        self._maybe_evaluate()
+        return None
+
+    # -- output -----------------------------------------------------------------------
+
+    def pop_samples(self) -> list[CapturedSample]:
+        """The auto-captured samples not yet popped (when no ``on_sample`` is set)."""
+        samples, self._pending = self._pending, []
+        return samples
+
+    def capture_now(self, now: float | None = None) -> CapturedSample:
+        """One sample from the latest common window, on demand.
+
+        Args:
+            now: the current time on the joint clock; if given, the newest data of both
+                streams must be younger than one window.
+
+        Raises:
+            InsufficientDataError: a stream has no data, is stale, lags the other by more
+                than a window, or does not cover the window.
+            SampleError: the streams are not still (names the stream, spread and tolerance).
+        """
+        t_end = self._common_end()
+        self._check_recent(t_end, now)
+        joints, poses = self._joint_stats(t_end), self._pose_stats(t_end)
+        for name, stats in (("joint-state", joints), ("pose", poses)):
+            if not stats.covered:
+                raise InsufficientDataError(f"{name} stream does not cover the last "
+                                            f"{self.config.window} s: {stats.why_not}",
+                                            source="capture_now")
+        reason = self._not_still_reason(joints, poses)
+        if reason:
+            raise SampleError(f"not still: {reason}", source="capture_now")
+        return self._capture(joints, poses)
+
+    def rearm(self) -> None:
+        """Allow the next still window to be captured even without motion first."""
+        self.armed = True
+        self._last_capture = None
+
+    def clear_streams(self) -> None:
+        """Forget buffered messages (after a clock jump); counters and samples are kept."""
+        self._joints.clear()
+        self._poses.clear()
+        self._next_eval = -math.inf
+
+    # -- matching -----------------------------------------------------------------------
+
+    def _index_of(self, names: Sequence[str]) -> NDArray[np.intp] | None:
+        """Message positions of the model joints, cached for a repeated name list."""
+        key = names if isinstance(names, tuple) else tuple(names)
+        if key != self._cached_names:
+            positions = {name: i for i, name in enumerate(key)}
+            if any(name not in positions for name in self.joint_names):
+                return None
+            self._cached_names = key
+            self._cached_index = np.array([positions[name] for name in self.joint_names],
+                                          dtype=np.intp)
+        return self._cached_index
+
+    def _reject(self, reason: str) -> str:
+        self._counters.rejected[reason] += 1
+        return reason
+
+    def _common_end(self) -> float:
+        if not len(self._joints):
+            raise InsufficientDataError("no joint states received", source="capture_now")
+        if not len(self._poses):
+            raise InsufficientDataError("no tool poses received", source="capture_now")
+        return min(self._joints.last_stamp, self._poses.last_stamp + self.time_offset)
+
+    def _check_recent(self, t_end: float, now: float | None) -> None:
+        window = self.config.window
+        pose_last = self._poses.last_stamp + self.time_offset
+        lag = self._joints.last_stamp - pose_last
+        if abs(lag) > window:
+            behind = "pose" if lag > 0 else "joint-state"
+            raise InsufficientDataError(f"{behind} stream is {abs(lag):.3g} s behind the "
+                                        "other (no recent data)", source="capture_now")
+        if now is not None and now - t_end > window:
+            raise InsufficientDataError(f"newest common data is {now - t_end:.3g} s old "
+                                        f"(more than the {window} s window)",
+                                        source="capture_now")
+
+    def _maybe_evaluate(self) -> None:
+        if not (self.config.auto_capture and len(self._joints) and len(self._poses)):
+            return
+        t_end = min(self._joints.last_stamp, self._poses.last_stamp + self.time_offset)
+        if t_end < self._next_eval:
+            return
+        self._next_eval = t_end + self.config.eval_period
+        self._evaluate(t_end)
+
+    def _evaluate(self, t_end: float) -> None:
+        """One auto-capture step at common time ``t_end``."""
+        self._counters.evaluations += 1
+        joints, poses = self._joint_stats(t_end), self._pose_stats(t_end)
+        if joints.moving or poses.moving:
+            self.armed = True
+            return
+        if not (joints.covered and poses.covered):
+            return
+        if not (self.armed or self._differs_from_last(joints, poses)):
+            return
+        sample = self._capture(joints, poses)
+        if self.on_sample is not None:
+            self.on_sample(sample)
+        else:
+            self._pending.append(sample)
+
+    # -- window statistics --------------------------------------------------------------
+
+    def _coverage(self, stamps: NDArray[np.float64], t_end: float) -> str:
+        """Why ``stamps`` do not cover the window ending at ``t_end`` ('' if they do)."""
+        cfg = self.config
+        half = 0.5 * cfg.max_time_offset
+        if len(stamps) < 2:
+            return f"{len(stamps)} message(s) in the window"
+        if stamps[0] > t_end - cfg.window + half:
+            return f"data start {t_end - stamps[0]:.3g} s before the window end"
+        if stamps[-1] < t_end - half:
+            return f"data end {t_end - stamps[-1]:.3g} s before the window end"
+        gap = float(np.max(np.diff(stamps)))
+        if gap > cfg.max_gap:
+            return f"a {gap:.3g} s gap (max_gap {cfg.max_gap} s)"
+        return ""
+
+    def _joint_stats(self, t_end: float) -> _WindowStats:
+        stamps, values = self._joints.window(t_end - self.config.window, t_end)
+        why_not = self._coverage(stamps, t_end)
+        spread = float(np.max(values.max(axis=0) - values.min(axis=0))) if len(stamps) else 0.0
+        return _WindowStats(stamps, values, not why_not, why_not, (spread,),
+                            spread > self.config.joint_still_tol)
+
+    def _pose_stats(self, t_end: float) -> _WindowStats:
+        offset = self.time_offset
+        stamps, values = self._poses.window(t_end - self.config.window - offset,
+                                            t_end - offset)
+        stamps = stamps + offset
+        why_not = self._coverage(stamps, t_end)
+        position = orientation = 0.0
+        if len(stamps):
+            position = float(np.max(values[:, :3].max(axis=0) - values[:, :3].min(axis=0)))
+            min_dot = float(np.min(np.abs(values[:, 3:] @ values[-1, 3:])))
+            orientation = 2.0 * math.acos(min(1.0, min_dot))
+        moving = (position > self.config.pose_still_tol_position
+                  or orientation > self.config.pose_still_tol_orientation)
+        return _WindowStats(stamps, values, not why_not, why_not, (position, orientation),
+                            moving)
+
+    def _not_still_reason(self, joints: _WindowStats, poses: _WindowStats) -> str:
+        cfg = self.config
+        if joints.moving:
+            spread = joints.values.max(axis=0) - joints.values.min(axis=0)
+            worst = int(np.argmax(spread))
+            return (f"joint {self.joint_names[worst]!r} spread {spread[worst]:.3g} > "
+                    f"joint_still_tol {cfg.joint_still_tol:g}")
+        position, orientation = poses.spreads
+        if position > cfg.pose_still_tol_position:
+            return (f"tool position spread {position:.3g} m > pose_still_tol_position "
+                    f"{cfg.pose_still_tol_position:g} m")
+        if orientation > cfg.pose_still_tol_orientation:
+            return (f"tool orientation spread {orientation:.3g} rad > "
+                    f"pose_still_tol_orientation {cfg.pose_still_tol_orientation:g} rad")
+        return ""
+
+    def _differs_from_last(self, joints: _WindowStats, poses: _WindowStats) -> bool:
+        """Whether the still data is somewhere else than the last sample (motion unseen)."""
+        last = self._last_capture
+        if last is None:
+            return True
+        cfg = self.config
+        quat = poses.values[-1, 3:]
+        angle = 2.0 * math.acos(min(1.0, abs(float(quat @ last.quat))))
+        return bool(np.max(np.abs(joints.values[-1] - last.theta_si)) > cfg.joint_still_tol
+                    or np.max(np.abs(poses.values[-1, :3] - last.position_si))
+                    > cfg.pose_still_tol_position
+                    or angle > cfg.pose_still_tol_orientation)
+
+    # -- capture ------------------------------------------------------------------------
+
+    def _capture(self, joints: _WindowStats, poses: _WindowStats) -> CapturedSample:
+        """Average both windows into a sample, disarm and remember it."""
+        theta_si = joints.values.mean(axis=0)
+        position_si = poses.values[:, :3].mean(axis=0)
+        rotation = Rotation.from_quat(poses.values[:, 3:]).mean()
+        pose = np.eye(4)
+        pose[:3, :3] = rotation.as_matrix()
+        pose[:3, 3] = position_si / self.config.length_scale
+        start = max(joints.stamps[0], poses.stamps[0])
+        end = min(joints.stamps[-1], poses.stamps[-1])
+        sample = CapturedSample(theta=theta_si / self._joint_scale, pose=pose,
+                                stamp=0.5 * (start + end), joint_spread=joints.spreads[0],
+                                pose_spread=(poses.spreads[0], poses.spreads[1]),
+                                n_joint_states=len(joints.stamps), n_poses=len(poses.stamps))
+        self._last_capture = _LastCapture(theta_si, position_si, rotation.as_quat())
+        self.armed = False
+        self._counters.samples += 1
+        return sample

@@ -1,0 +1,392 @@
+"""Tests of the session layer against synthetic move/dwell streams with known truth."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pytest
+from numpy.typing import NDArray
+from scipy.spatial.transform import Rotation
+
+from poe_calibration.errors import InsufficientDataError, SampleError
+from poe_calibration.io.samples_csv import SampleLog, read_samples_csv
+from poe_calibration.session import (
+    CalibrationSession,
+    CapturedSample,
+    SampleBuffer,
+    SampleCollector,
+    SessionConfig,
+    estimate_time_offset,
+)
+from poe_calibration.session.stream import StreamBuffer
+
+NAMES = ("j1", "j2", "j3", "slide")  # "slide" is prismatic (m on the wire, mm in the model)
+MM = 1e-3
+JOINT_NOISE = 1e-5  # rad / m
+POS_NOISE = 5e-6  # m
+ROT_NOISE = 2e-5  # rad per axis
+DWELL = 1.2
+MOVE = 1.0
+
+
+def fake_fk(q: NDArray[np.float64]) -> tuple[NDArray[np.float64], Rotation]:
+    """A fixed smooth 'forward kinematics': tool position (m) and orientation of joints q."""
+    q = np.atleast_2d(q)
+    position = np.column_stack([0.4 * np.cos(q[:, 0]) + q[:, 3],
+                                0.4 * np.sin(q[:, 0]) + 0.1 * q[:, 1],
+                                0.3 + 0.2 * q[:, 2]])
+    rotation = Rotation.from_rotvec(np.column_stack([0.3 * q[:, 0], 0.5 * q[:, 1],
+                                                     0.7 * q[:, 2]]))
+    return position, rotation
+
+
+@dataclass
+class Trajectory:
+    """Dwell targets and the (start, end) true times of each dwell."""
+
+    targets: NDArray[np.float64]
+    dwells: list[tuple[float, float]]
+
+    @property
+    def duration(self) -> float:
+        return self.dwells[-1][1]
+
+    def joints(self, t: NDArray[np.float64]) -> NDArray[np.float64]:
+        """True joints at times t: dwells joined by minimum-jerk moves."""
+        q = np.empty((len(t), self.targets.shape[1]))
+        period = DWELL + MOVE
+        k = np.clip((t // period).astype(int), 0, len(self.targets) - 1)
+        phase = t - k * period
+        s = np.clip((phase - DWELL) / MOVE, 0.0, 1.0)
+        blend = 10 * s**3 - 15 * s**4 + 6 * s**5
+        nxt = np.minimum(k + 1, len(self.targets) - 1)
+        q[:] = (self.targets[k] + blend[:, None] * (self.targets[nxt] - self.targets[k]))
+        return q
+
+
+def make_trajectory(count: int, seed: int = 1, dwell: float = DWELL) -> Trajectory:
+    rng = np.random.default_rng(seed)
+    targets = np.column_stack([rng.uniform(-1, 1, (count, 3)), rng.uniform(0, 0.1, count)])
+    period = DWELL + MOVE
+    dwells = [(k * period, k * period + dwell) for k in range(count)]
+    return Trajectory(targets, dwells)
+
+
+@dataclass
+class Streams:
+    joint_t: NDArray[np.float64]
+    joint_q: NDArray[np.float64]
+    pose_t: NDArray[np.float64]  # stamps on the pose clock
+    pose_p: NDArray[np.float64]
+    pose_q: NDArray[np.float64]
+    events: list[tuple[str, int]]  # arrival order
+
+
+def make_streams(traj: Trajectory, seed: int = 2, pose_clock: float = 0.0,
+                 pose_latency: float = 0.02) -> Streams:
+    """1 kHz noisy joints, 250 Hz noisy poses (clock offset ``pose_clock``), merged by arrival."""
+    rng = np.random.default_rng(seed)
+    joint_t = np.arange(0.0, traj.duration, 0.001)
+    joint_q = traj.joints(joint_t) + rng.normal(0, JOINT_NOISE, (len(joint_t), 4))
+    true_pose_t = np.arange(0.0013, traj.duration, 0.004)
+    position, rotation = fake_fk(traj.joints(true_pose_t))
+    position += rng.normal(0, POS_NOISE, position.shape)
+    rotation = Rotation.from_rotvec(rng.normal(0, ROT_NOISE, (len(true_pose_t), 3))) * rotation
+    arrivals = np.concatenate([joint_t + 0.0005, true_pose_t + pose_latency])
+    kinds = ["j"] * len(joint_t) + ["p"] * len(true_pose_t)
+    index = list(range(len(joint_t))) + list(range(len(true_pose_t)))
+    order = np.argsort(arrivals, kind="stable")
+    events = [(kinds[i], index[i]) for i in order]
+    return Streams(joint_t, joint_q, true_pose_t + pose_clock, position, rotation.as_quat(),
+                   events)
+
+
+def feed(collector: SampleCollector | CalibrationSession, streams: Streams,
+         names: tuple[str, ...] = NAMES, extra: int = 0) -> None:
+    """Feed all events; joints given in the order ``names`` plus ``extra`` unknown joints."""
+    perm = [NAMES.index(name) for name in names]
+    message_names = list(names) + [f"gripper_{i}" for i in range(extra)]
+    for kind, i in streams.events:
+        if kind == "j":
+            positions = list(streams.joint_q[i, perm]) + [0.0] * extra
+            assert collector.add_joint_state(streams.joint_t[i], message_names,
+                                             positions) is None
+        else:
+            assert collector.add_pose(streams.pose_t[i], streams.pose_p[i],
+                                      streams.pose_q[i]) is None
+
+
+def config(**kwargs: float | bool) -> SessionConfig:
+    return SessionConfig(length_scale=MM, **kwargs)  # type: ignore[arg-type]
+
+
+def new_collector(**kwargs: float | bool) -> SampleCollector:
+    return SampleCollector(NAMES, config(**kwargs), prismatic_joints=("slide",))
+
+
+def check_samples(samples: list[CapturedSample], traj: Trajectory,
+                  window: float = 0.5) -> None:
+    """Exactly one sample per dwell, each equal to its dwell's truth within noise/sqrt(N)."""
+    assert len(samples) == len(traj.targets)
+    scale = np.array([1, 1, 1, MM])
+    for k, sample in enumerate(samples):
+        start, end = traj.dwells[k]
+        assert start + window / 2 - 0.03 <= sample.stamp <= end, (k, sample.stamp)
+        truth = traj.targets[k]
+        theta_si = sample.theta * scale
+        joint_tol = 6 * JOINT_NOISE / np.sqrt(sample.n_joint_states)
+        np.testing.assert_allclose(theta_si, truth, rtol=0, atol=joint_tol)
+        position, rotation = fake_fk(truth)
+        pos_tol = 6 * POS_NOISE / np.sqrt(sample.n_poses)
+        np.testing.assert_allclose(sample.pose[:3, 3] * MM, position[0], rtol=0, atol=pos_tol)
+        angle = (Rotation.from_matrix(sample.pose[:3, :3]) * rotation.inv()).magnitude()[0]
+        assert angle < 6 * np.sqrt(3) * ROT_NOISE / np.sqrt(sample.n_poses)
+        assert sample.n_joint_states >= 450 and sample.n_poses >= 110
+        assert sample.joint_spread <= 1e-4 and sample.pose_spread[0] <= 5e-5
+
+
+def test_one_sample_per_dwell_with_latency_and_clock_offset() -> None:
+    traj = make_trajectory(6)
+    # The pose clock is more than one move/dwell period behind: a matcher that ignored
+    # time_offset would pair each dwell's joints with the previous dwell's poses.
+    clock = DWELL + MOVE + 0.2
+    streams = make_streams(traj, pose_clock=-clock, pose_latency=0.03)
+    collector = new_collector()
+    collector.time_offset = clock
+    feed(collector, streams)
+    check_samples(collector.pop_samples(), traj)
+    assert collector.pop_samples() == []
+    assert all(count == 0 for count in collector.rejected.values())
+
+
+def test_joints_in_any_order_with_extra_joints() -> None:
+    traj = make_trajectory(3, seed=5)
+    streams = make_streams(traj, seed=6)
+    collector = new_collector()
+    feed(collector, streams, names=("slide", "j3", "j1", "j2"), extra=2)
+    check_samples(collector.pop_samples(), traj)
+
+
+def test_long_dwell_gives_one_sample() -> None:
+    traj = make_trajectory(2, seed=3)
+    traj.dwells = [(0.0, DWELL), (DWELL + MOVE, DWELL + MOVE + 8.0)]
+    streams = make_streams(traj)
+    collector = new_collector()
+    feed(collector, streams)
+    check_samples(collector.pop_samples(), traj)
+
+
+def test_callback_receives_samples() -> None:
+    traj = make_trajectory(2, seed=8)
+    got: list[CapturedSample] = []
+    collector = SampleCollector(NAMES, config(), prismatic_joints=("slide",),
+                                on_sample=got.append)
+    feed(collector, make_streams(traj))
+    check_samples(got, traj)
+    assert collector.pop_samples() == []
+
+
+def test_rejections_counted_and_collector_keeps_working() -> None:
+    traj = make_trajectory(3, seed=4)
+    streams = make_streams(traj)
+    collector = new_collector()
+    bad_joint = [
+        (1.0, list(NAMES), [0.0, np.nan, 0.0, 0.0], "nan"),
+        (1.0, ["j1", "j2", "j3"], [0.0, 0.0, 0.0], "missing_joint"),
+        (1.0, list(NAMES), [], "no_positions"),
+        (1.0, list(NAMES), [0.0, 0.0, 0.0], "length_mismatch"),
+        (np.inf, list(NAMES), [0.0, 0.0, 0.0, 0.0], "nan"),
+        (-5.0, list(NAMES), [0.0, 0.0, 0.0, 0.0], "out_of_order"),
+    ]
+    bad_pose = [
+        (1.0, [0.0, 0.0, np.inf], [0, 0, 0, 1.0], "nan"),
+        (1.0, [0.0, 0.0, 0.0], [0, 0, 0, 1.01], "unnormalised_quaternion"),
+        (1.0, [0.0, 0.0], [0, 0, 0, 1.0], "bad_shape"),
+        (-5.0, [0.0, 0.0, 0.0], [0, 0, 0, 1.0], "out_of_order"),
+    ]
+    expected: dict[str, int] = {}
+    for step, (kind, i) in enumerate(streams.events):
+        if kind == "j":
+            collector.add_joint_state(streams.joint_t[i], NAMES, streams.joint_q[i])
+        else:
+            collector.add_pose(streams.pose_t[i], streams.pose_p[i], streams.pose_q[i])
+        if step % 997 == 0 and step > 0:  # inject bad messages throughout, dwells included
+            stamp, names, positions, reason = bad_joint[step % len(bad_joint)]
+            assert collector.add_joint_state(stamp, names, positions) == reason
+            expected[reason] = expected.get(reason, 0) + 1
+            stamp, position, quat, reason = bad_pose[step % len(bad_pose)]
+            assert collector.add_pose(stamp, position, quat) == reason
+            expected[reason] = expected.get(reason, 0) + 1
+    assert {k: v for k, v in collector.rejected.items() if v} == expected
+    assert len(expected) == 7
+    check_samples(collector.pop_samples(), traj)
+
+
+def test_data_gap_hiding_a_move_still_captures_the_new_dwell() -> None:
+    traj = make_trajectory(3, seed=9)
+    streams = make_streams(traj)
+    lost = (DWELL - 0.1, 2 * DWELL + MOVE - 0.5)  # tracker lost across the first move
+    streams.events = [(kind, i) for kind, i in streams.events
+                      if kind == "j" or not lost[0] <= streams.pose_t[i] <= lost[1]]
+    collector = new_collector()
+    feed(collector, streams)
+    check_samples(collector.pop_samples(), traj)
+
+
+def test_data_gap_inside_a_dwell_gives_no_duplicate() -> None:
+    traj = make_trajectory(2, seed=10)
+    traj.dwells = [(0.0, DWELL), (DWELL + MOVE, DWELL + MOVE + 4.0)]
+    streams = make_streams(traj)
+    lost = (DWELL + MOVE + 1.5, DWELL + MOVE + 2.5)
+    streams.events = [(kind, i) for kind, i in streams.events
+                      if kind == "j" or not lost[0] <= streams.pose_t[i] <= lost[1]]
+    collector = new_collector()
+    feed(collector, streams)
+    check_samples(collector.pop_samples(), traj)
+
+
+def feed_until(collector: SampleCollector, streams: Streams, t_stop: float) -> None:
+    for kind, i in streams.events:
+        if kind == "j":
+            if streams.joint_t[i] > t_stop:
+                break
+            collector.add_joint_state(streams.joint_t[i], NAMES, streams.joint_q[i])
+        elif streams.pose_t[i] <= t_stop:
+            collector.add_pose(streams.pose_t[i], streams.pose_p[i], streams.pose_q[i])
+
+
+def test_capture_now() -> None:
+    traj = make_trajectory(2, seed=11)
+    streams = make_streams(traj)
+    collector = new_collector(auto_capture=False)
+    with pytest.raises(InsufficientDataError, match="no joint states"):
+        collector.capture_now()
+    feed_until(collector, streams, 0.3)
+    with pytest.raises(InsufficientDataError, match="does not cover"):
+        collector.capture_now()
+    feed_until(collector, streams, DWELL + 0.3)  # moving
+    with pytest.raises(SampleError, match="not still"):
+        collector.capture_now()
+    collector = new_collector(auto_capture=False)
+    feed_until(collector, streams, DWELL + MOVE + 0.9)
+    assert collector.pop_samples() == []
+    with pytest.raises(InsufficientDataError, match="old"):
+        collector.capture_now(now=DWELL + MOVE + 3.0)
+    sample = collector.capture_now(now=DWELL + MOVE + 0.9)
+    single = make_trajectory(1, seed=0)
+    single.targets = traj.targets[1:]
+    single.dwells = [(0.0, DWELL)]
+    shifted = CapturedSample(sample.theta, sample.pose, sample.stamp - DWELL - MOVE,
+                             sample.joint_spread, sample.pose_spread, sample.n_joint_states,
+                             sample.n_poses)
+    check_samples([shifted], single)
+
+
+def test_capture_now_refuses_a_lagging_stream() -> None:
+    traj = make_trajectory(2, seed=12)
+    streams = make_streams(traj, pose_clock=-3.0)  # offset not corrected
+    collector = new_collector(auto_capture=False)
+    feed(collector, streams)
+    with pytest.raises(InsufficientDataError, match="pose stream is 3 s behind"):
+        collector.capture_now()
+
+
+def test_memory_is_bounded() -> None:
+    collector = new_collector()
+    q = np.zeros(4)
+    for i in range(60_000):  # 60 s at 1 kHz
+        collector.add_joint_state(i * 1e-3, NAMES, q)
+    buffer = collector._joints
+    assert buffer.capacity <= 4096 and len(buffer) <= 2 * buffer.capacity
+
+
+def test_stream_buffer_grows_and_windows_are_exact() -> None:
+    buffer = StreamBuffer(width=2, horizon=1.0, capacity=10, max_capacity=50_000)
+    stamps = np.arange(0, 5, 1e-4)  # 10 kHz: must grow
+    for t in stamps:
+        buffer.append(t, np.array([t, -t]))
+    got_t, got_v = buffer.window(4.2, 4.5)
+    expected = stamps[(stamps >= 4.2) & (stamps <= 4.5)]
+    np.testing.assert_array_equal(got_t, expected)
+    np.testing.assert_array_equal(got_v[:, 1], -expected)
+    assert buffer.capacity >= 10_000
+    capped = StreamBuffer(width=1, horizon=1.0, capacity=10, max_capacity=100)
+    for t in stamps[:1000]:
+        capped.append(t, np.array([t]))
+    assert len(capped) <= 200 and capped.latest()[0] == stamps[999]
+
+
+def test_session_logs_resumes_and_resets(tmp_path: Path) -> None:
+    traj = make_trajectory(4, seed=13)
+    streams = make_streams(traj)
+    path = tmp_path / "samples.csv"
+    seen: list[CapturedSample] = []
+    log = SampleLog(path, NAMES, "mm")
+    session = CalibrationSession(NAMES, config(), log=log, prismatic_joints=("slide",),
+                                 on_sample=seen.append)
+    feed(session, streams)
+    check_samples(seen, traj)
+    status = session.status()
+    assert status.samples == 4 and status.joint_states == len(streams.joint_t)
+    log.close()
+    on_disk = read_samples_csv(path, NAMES, length_unit="mm")
+    np.testing.assert_allclose(on_disk.theta, session.samples().theta, rtol=0, atol=1e-12)
+
+    resumed = CalibrationSession(NAMES, config(), log=SampleLog(path, NAMES, "mm"),
+                                 prismatic_joints=("slide",))
+    assert len(resumed.samples()) == 4
+    archived = resumed.reset()
+    assert archived is not None and len(read_samples_csv(archived, NAMES)) == 4
+    assert len(resumed.samples()) == 0 and len(resumed.log.load()) == 0  # type: ignore[union-attr]
+
+
+def test_sample_buffer_to_samples() -> None:
+    buffer = SampleBuffer(NAMES)
+    assert len(buffer.to_samples()) == 0
+    pose = np.eye(4)
+    buffer.add(CapturedSample(np.arange(4.0), pose, 1.5, 0.0, (0.0, 0.0)))
+    samples = buffer.to_samples()
+    assert len(buffer) == 1 and samples.stamps[0] == 1.5
+    np.testing.assert_array_equal(samples.theta[0], np.arange(4.0))
+    with pytest.raises(SampleError):
+        buffer.add_values(np.zeros(3), pose)
+    buffer.clear()
+    assert len(buffer) == 0
+
+
+def test_estimate_time_offset() -> None:
+    traj = make_trajectory(8, seed=14)
+    streams = make_streams(traj, pose_clock=-0.037)  # pose clock 37 ms behind
+    offset = estimate_time_offset(streams.joint_t, streams.joint_q, streams.pose_t,
+                                  streams.pose_p)
+    assert offset == pytest.approx(0.037, abs=1e-3)
+    with pytest.raises(InsufficientDataError):
+        estimate_time_offset(streams.joint_t[:100], streams.joint_q[:100],
+                             streams.pose_t[:20], streams.pose_p[:20])
+
+
+def test_config_validation() -> None:
+    with pytest.raises(SampleError, match="window"):
+        SessionConfig(window=0.0)
+    with pytest.raises(SampleError, match="max_time_offset"):
+        SessionConfig(max_time_offset=1.0)
+
+
+def test_cost_per_joint_state_is_small() -> None:
+    collector = new_collector()
+    q = np.array([0.1, 0.2, 0.3, 0.04])
+    names = [*NAMES, "gripper"]
+    positions = [*q, 0.0]
+    pose_p, pose_q = np.array([0.5, 0.1, 0.3]), np.array([0.0, 0.0, 0.0, 1.0])
+    count = 20_000
+    start = time.perf_counter()
+    for i in range(count):
+        t = i * 1e-3
+        collector.add_joint_state(t, names, positions)
+        if i % 4 == 0:
+            collector.add_pose(t, pose_p, pose_q)
+    per_message = (time.perf_counter() - start) / (count * 1.25)
+    assert per_message < 100e-6, f"{per_message * 1e6:.1f} us per message"
