@@ -1,0 +1,232 @@
+"""Error bases: which combinations of the full error parameters are identified.
+
+- Free basis: per joint an orthonormal complement of ker(I − Ad_{exp(ξθ)}) (eqs. 10–15:
+  the cylindrical subalgebra c(ξ) of a revolute joint, 2-dimensional, or the
+  Schönflies subalgebra r(ξ) of a prismatic one, 4-dimensional), I₆ for the tool, and
+  one column per calibrated reduction ratio and pitch. 4r + 2t + 6 geometric columns.
+- Constrained basis (III.A–E): composed from the declared relations, never written
+  per robot. Joints linked by parallel/perpendicular relations form a joint group
+  that shares one rotation (B_r of eqs. 25, 27, 32, 47); the axes of an intersecting
+  group share one translation and rotate about their common point (eq. 31); a
+  perpendicular pair brings back the proximal joint's offset (eq. 29); every other
+  joint keeps its own translation (B_tᵢ). Redundant columns (no first-order change of
+  any twist) are pruned, and the composition is checked against the tangent space of
+  the relations, which it must span exactly.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from poe_calibration.core import se3
+from poe_calibration.core.constraints import (
+    Relations,
+    axis_points,
+    chain_scale,
+    intersection_points,
+    residual_and_jacobian,
+)
+from poe_calibration.core.jacobian import Layout
+from poe_calibration.core.model import Chain
+
+Array = NDArray[np.float64]
+_RANK_TOL = 1e-9
+
+
+@dataclass(frozen=True)
+class ErrorBasis:
+    """B (Layout.size, p): the identified parameters x map to p_full = B x."""
+
+    matrix: Array
+    method: str
+    composed: bool = True  # constrained: the composition spanned the tangent space
+
+    @property
+    def size(self) -> int:
+        return int(self.matrix.shape[1])
+
+
+def _perpendicular_pairs(d: Array) -> tuple[Array, Array]:
+    """For unit directions d (k, 3): a, b with (a, b, d) right-handed orthonormal.
+    A fixed choice: a = d × e with e the coordinate axis least aligned with d."""
+    e = np.eye(3)[np.argmin(np.abs(d), axis=1)]
+    a = se3.cross(d, e)
+    a /= np.linalg.norm(a, axis=1, keepdims=True)
+    return a, se3.cross(d, a)
+
+
+def _gram_schmidt(cols: Array) -> Array:
+    """Orthonormalise (k, 6, c) column by column (deterministic signs)."""
+    out = cols.copy()
+    for i in range(cols.shape[2]):
+        c = out[:, :, i]
+        for j in range(i):
+            c -= np.sum(out[:, :, j] * c, axis=1, keepdims=True) * out[:, :, j]
+        c /= np.linalg.norm(c, axis=1, keepdims=True)
+    return out
+
+
+def free_blocks(twists: Array, prismatic: NDArray[np.bool_]) -> list[Array]:
+    """Per joint an orthonormal complement of ker(I − Ad) = c(ξ) or r(ξ) (eqs. 10–13):
+    (6, 4) for a revolute or helical joint, (6, 2) for a prismatic one."""
+    v, w = twists[:, :3], twists[:, 3:]
+    dirs = np.where(prismatic[:, None], v, w)
+    a, b = _perpendicular_pairs(dirs)
+    zero = np.zeros_like(a)
+    # revolute: rotations about two axes through a point q of the axis, two translations
+    w = np.where(prismatic[:, None], dirs, w)  # placeholder axis: prismatic rows unused
+    q = se3.cross(w, v)
+    cand = np.stack([np.hstack([se3.cross(q, a), a]), np.hstack([se3.cross(q, b), b]),
+                     np.hstack([a, zero]), np.hstack([b, zero])], axis=2)
+    kernel = _gram_schmidt(np.stack([np.hstack([w, zero]), np.hstack([v, w])], axis=2))
+    cand -= kernel @ (np.swapaxes(kernel, 1, 2) @ cand)
+    rev = _gram_schmidt(cand)
+    pri = np.stack([np.hstack([zero, a]), np.hstack([zero, b])], axis=2)
+    return [pri[k] if prismatic[k] else rev[k] for k in range(twists.shape[0])]
+
+
+def change_map(chain: Chain, *, scaled: bool = True) -> Array:
+    """First-order change of the model (twists, tool, ratios, pitches) per full
+    parameter: δξₖ = −ad(ξₖ)(δηₖ + Σ_{i<k} ξᵢ δqᵢ), δΓ = δη_Γ + Σᵢ ξᵢ δqᵢ (eq. 7).
+    Twist and tool rows of length dimension are divided by L."""
+    n = chain.n
+    lay = Layout(n)
+    big_l = chain_scale(chain)
+    out = np.zeros((6 * n + 6 + 2 * n, lay.size))
+    for k in range(n):
+        rows = slice(6 * k, 6 * k + 6)
+        m = -se3.ad(chain.twists[k])
+        out[rows, lay.eta(k)] = m
+        for i in range(k):
+            out[rows, lay.offset(i)] = m @ chain.twists[i]
+    tool_rows = slice(6 * n, 6 * n + 6)
+    out[tool_rows, lay.tool] = np.eye(6)
+    for i in range(n):
+        out[tool_rows, lay.offset(i)] = chain.twists[i]
+    for j in range(n):
+        out[6 * n + 6 + j, lay.ratio(j)] = 1.0
+        out[7 * n + 6 + j, lay.pitch(j)] = 1.0
+    if scaled:
+        out[:6 * n + 6].reshape(n + 1, 6, -1)[:, :3] /= big_l
+    return out
+
+
+def _extras(lay: Layout, ratios: NDArray[np.bool_], pitches: NDArray[np.bool_]) -> Array:
+    cols = [lay.ratio(j) for j in np.flatnonzero(ratios)]
+    cols += [lay.pitch(j) for j in np.flatnonzero(pitches)]
+    out = np.zeros((lay.size, len(cols)))
+    out[cols, np.arange(len(cols))] = 1.0
+    return out
+
+
+def free_basis(chain: Chain, ratios: NDArray[np.bool_], pitches: NDArray[np.bool_]) -> ErrorBasis:
+    """Free method: block-diagonal complements, tool I₆, ratios and pitches."""
+    lay = Layout(chain.n)
+    blocks = []
+    for k, blk in enumerate(free_blocks(chain.twists, chain.prismatic)):
+        full = np.zeros((lay.size, blk.shape[1]))
+        full[lay.eta(k)] = blk
+        blocks.append(full)
+    tool = np.zeros((lay.size, 6))
+    tool[lay.tool] = np.eye(6)
+    return ErrorBasis(np.hstack([*blocks, tool, _extras(lay, ratios, pitches)]), "free")
+
+
+class _UnionFind:
+    def __init__(self, n: int) -> None:
+        self.parent = list(range(n))
+
+    def find(self, i: int) -> int:
+        while self.parent[i] != i:
+            i = self.parent[i]
+        return i
+
+    def union(self, i: int, j: int) -> None:
+        self.parent[self.find(j)] = self.find(i)
+
+
+def compose_constrained(chain: Chain, rel: Relations, ratios: NDArray[np.bool_],
+                        pitches: NDArray[np.bool_]) -> Array:
+    """The paper-style composed columns (before pruning), eqs. (25)–(32), (47)."""
+    n, lay = chain.n, Layout(chain.n)
+    big_l = chain_scale(chain)
+    rot_groups = _UnionFind(n)
+    for i, j in rel.perpendicular + rel.parallel:
+        rot_groups.union(i, j)
+    centre = axis_points(chain)
+    trans_group = list(range(n))
+    for gi, (members, p) in enumerate(zip(rel.intersecting, intersection_points(chain, rel),
+                                          strict=True)):
+        for k in members:
+            centre[k] = p
+            trans_group[k] = n + gi  # shared translation of the group
+    cols: list[Array] = []
+
+    def rigid_columns(members: list[int], rotation: bool) -> None:
+        for e in np.eye(3):
+            col = np.zeros(lay.size)
+            for k in members:
+                col[lay.eta(k)] = (np.r_[se3.cross(centre[k], e), e] if rotation
+                                   else np.r_[big_l * e, 0, 0, 0])
+            cols.append(col)
+
+    for root in sorted({rot_groups.find(k) for k in range(n)}):
+        rigid_columns([k for k in range(n) if rot_groups.find(k) == root], rotation=True)
+    for key in sorted(set(trans_group)):
+        rigid_columns([k for k in range(n) if trans_group[k] == key], rotation=False)
+    for i, _ in rel.perpendicular:  # eq. (29): the proximal joint's offset
+        col = np.zeros(lay.size)
+        col[lay.offset(i)] = 1.0
+        cols.append(col)
+    tool = np.zeros((lay.size, 6))
+    tool[lay.tool] = np.eye(6)
+    return np.hstack([np.array(cols).T, tool, _extras(lay, ratios, pitches)])
+
+
+def _range(m: Array) -> Array:
+    """Right singular vectors spanning the row space of m (deterministic order)."""
+    _, s, vt = np.linalg.svd(m, full_matrices=False)
+    keep = s > _RANK_TOL * max(s.max(initial=0.0), 1e-300)
+    return vt[keep].T
+
+
+def _null(m: Array, size: int, scale: float) -> Array:
+    """Orthonormal basis of the null space of m (size columns); singular values below
+    _RANK_TOL · scale count as zero (an absolute scale: m may be all round-off)."""
+    if m.shape[0] == 0:
+        return np.eye(size)
+    _, s, vt = np.linalg.svd(m, full_matrices=True)
+    rank = int(np.sum(s > _RANK_TOL * scale))
+    return vt[rank:].T
+
+
+def tangent_restriction(chain: Chain, rel: Relations, basis: Array) -> Array:
+    """The combinations of ``basis`` that keep every relation to first order."""
+    n = chain.n
+    big_l = chain_scale(chain)
+    _, cx, cp = residual_and_jacobian(chain, rel, intersection_points(chain, rel))
+    angle_rows = len(rel.perpendicular) + 3 * len(rel.parallel)
+    cx, cp = cx.copy(), cp.copy()
+    cx[angle_rows:] /= big_l
+    dmap = change_map(chain, scaled=False)[:6 * n]
+    moved = dmap @ basis
+    lhs = np.hstack([cx @ moved, cp])
+    scale = max(np.linalg.norm(cx, 2) * max(np.linalg.norm(moved, 2), 1.0), 1.0)
+    null = _null(lhs, lhs.shape[1], scale)[:basis.shape[1]]
+    return basis @ _range(null.T)
+
+
+def constrained_basis(chain: Chain, rel: Relations, ratios: NDArray[np.bool_],
+                      pitches: NDArray[np.bool_]) -> ErrorBasis:
+    """Constrained method: the composed basis, pruned, checked against the tangent
+    space of the relations (the free basis restricted to first-order feasibility)."""
+    composed = compose_constrained(chain, rel, ratios, pitches)
+    composed = composed @ _range(change_map(chain) @ composed)
+    composed = tangent_restriction(chain, rel, composed)
+    tangent = tangent_restriction(chain, rel, free_basis(chain, ratios, pitches).matrix)
+    if composed.shape[1] == tangent.shape[1]:
+        return ErrorBasis(composed, "constrained", composed=True)
+    return ErrorBasis(tangent, "constrained", composed=False)

@@ -1,0 +1,235 @@
+"""Joint relations (section III): residuals, their linearisation, and the projection
+of a model onto them.
+
+Each declared relation becomes residual rows c(ξ, p) = 0 over the factor twists and,
+for an intersecting group, an auxiliary common point p:
+
+- perpendicular (eq. 28):  dᵢ·dⱼ = 0                       (1 row a pair)
+- parallel (eqs. 24, 26):  dᵢ × dⱼ = 0                     (rank 2 a pair)
+- intersecting (eq. 30):   vⱼ − p × ωⱼ = 0 for each member  (the axes meet at p)
+
+with d the axis direction (ω, or v of a prismatic joint). The same linearisation
+gives the tangent space used by the constrained basis, and the Newton projection used
+by the projection method, by the constrained method to remove second-order drift,
+and to make the rounded strict tables satisfy their relations exactly.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from itertools import combinations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from poe_calibration.core import se3
+from poe_calibration.core.model import Chain, Constraint, Model
+from poe_calibration.errors import ModelError
+
+Array = NDArray[np.float64]
+
+ANGLE_TOLERANCE = np.deg2rad(2.0)  # a nominal relation may be off by this much
+DISTANCE_TOLERANCE_M = 0.01  # and intersecting axes may miss by this much (metres)
+
+
+@dataclass(frozen=True)
+class Relations:
+    """The declared relations resolved to factor indices."""
+
+    perpendicular: tuple[tuple[int, int], ...]
+    parallel: tuple[tuple[int, int], ...]
+    intersecting: tuple[tuple[int, ...], ...]
+
+    @property
+    def empty(self) -> bool:
+        return not (self.perpendicular or self.parallel or self.intersecting)
+
+    @staticmethod
+    def from_model(model: Model) -> Relations:
+        perp: list[tuple[int, int]] = []
+        par: list[tuple[int, int]] = []
+        inter: list[tuple[int, ...]] = []
+        for c_index, c in enumerate(model.constraints):
+            where = f"constraints[{c_index}]"
+            idx = tuple(model.index(name, where=where) for name in c.joints)
+            if len(set(idx)) != len(idx) or len(idx) < 2:
+                raise ModelError(f"a {c.kind} constraint needs two or more distinct joints, "
+                                 f"got {list(c.joints)}", source=where)
+            if c.kind == "intersecting":
+                for k in idx:
+                    if model.joints[k].type == "prismatic":
+                        raise ModelError(f"joint {model.joints[k].name!r} is prismatic: its "
+                                         "axis has no position to intersect", source=where)
+                inter.append(tuple(sorted(idx)))
+            else:
+                pairs = list(combinations(sorted(idx), 2))
+                (perp if c.kind == "perpendicular" else par).extend(pairs)
+        return Relations(tuple(perp), tuple(par), tuple(inter))
+
+
+def axis_points(chain: Chain) -> Array:
+    """A point on each axis (n, 3): ω × v for revolute factors, 0 for prismatic ones."""
+    pts = se3.cross(chain.twists[:, 3:], chain.twists[:, :3])
+    pts[chain.prismatic] = 0.0
+    return pts
+
+
+def common_point(chain: Chain, members: tuple[int, ...]) -> Array:
+    """Least-squares point closest to the axes of ``members``."""
+    pts = axis_points(chain)
+    lhs = np.zeros((3, 3))
+    rhs = np.zeros(3)
+    for k in members:
+        w = chain.twists[k, 3:]
+        proj = np.eye(3) - np.outer(w, w)
+        lhs += proj
+        rhs += proj @ pts[k]
+    if np.linalg.cond(lhs) > 1e8:
+        raise ModelError("intersecting joints have parallel axes: their common point is "
+                         "undefined")
+    return np.linalg.solve(lhs, rhs)
+
+
+def _directions(chain: Chain) -> Array:
+    return np.where(chain.prismatic[:, None], chain.twists[:, :3], chain.twists[:, 3:])
+
+
+def residual_and_jacobian(chain: Chain, rel: Relations,
+                          points: Array) -> tuple[Array, Array, Array]:
+    """Residual c, ∂c/∂ξ (rows, 6n) and ∂c/∂p (rows, 3g) at twists and points."""
+    n = chain.n
+    d = _directions(chain)
+    # column offset of each factor's direction inside its twist block
+    dcol = np.where(chain.prismatic, 0, 3)
+    res: list[Array] = []
+    jx: list[Array] = []
+    jp: list[Array] = []
+    g = len(rel.intersecting)
+
+    def block(rows: int) -> tuple[Array, Array]:
+        return np.zeros((rows, 6 * n)), np.zeros((rows, 3 * g))
+
+    for i, j in rel.perpendicular:
+        bx, bp = block(1)
+        bx[0, 6 * i + dcol[i]:6 * i + dcol[i] + 3] = d[j]
+        bx[0, 6 * j + dcol[j]:6 * j + dcol[j] + 3] = d[i]
+        res.append(np.array([d[i] @ d[j]]))
+        jx.append(bx)
+        jp.append(bp)
+    for i, j in rel.parallel:
+        bx, bp = block(3)
+        bx[:, 6 * i + dcol[i]:6 * i + dcol[i] + 3] = -se3.skew(d[j])
+        bx[:, 6 * j + dcol[j]:6 * j + dcol[j] + 3] = se3.skew(d[i])
+        res.append(se3.cross(d[i], d[j]))
+        jx.append(bx)
+        jp.append(bp)
+    for gi, members in enumerate(rel.intersecting):
+        p = points[gi]
+        for k in members:
+            v, w = chain.twists[k, :3], chain.twists[k, 3:]
+            bx, bp = block(3)
+            bx[:, 6 * k:6 * k + 3] = np.eye(3)
+            bx[:, 6 * k + 3:6 * k + 6] = -se3.skew(p)
+            bp[:, 3 * gi:3 * gi + 3] = se3.skew(w)
+            res.append(v - se3.cross(p, w))
+            jx.append(bx)
+            jp.append(bp)
+    if not res:
+        return np.zeros(0), np.zeros((0, 6 * n)), np.zeros((0, 3 * g))
+    return np.concatenate(res), np.vstack(jx), np.vstack(jp)
+
+
+def intersection_points(chain: Chain, rel: Relations) -> Array:
+    """The common point of every intersecting group (g, 3)."""
+    return np.array([common_point(chain, m) for m in rel.intersecting]).reshape(-1, 3)
+
+
+def check_nominal(model: Model, chain: Chain, rel: Relations) -> None:
+    """Refuse relations that the nominal geometry contradicts (e.g. "parallel" on
+    perpendicular axes): the constrained fit starts from the nominal model."""
+    d = _directions(chain)
+    names = model.joint_names
+    for i, j in rel.perpendicular:
+        off = abs(np.arcsin(np.clip(d[i] @ d[j], -1, 1)))
+        if off > ANGLE_TOLERANCE:
+            raise ModelError(f"{names[i]} and {names[j]} are declared perpendicular but their "
+                             f"axes are {np.degrees(np.arccos(np.clip(d[i] @ d[j], -1, 1))):.2f}"
+                             f"° apart (tolerance {np.degrees(ANGLE_TOLERANCE):.1f}°)",
+                             source="constraints")
+    for i, j in rel.parallel:
+        off = np.arcsin(np.clip(np.linalg.norm(se3.cross(d[i], d[j])), 0, 1))
+        if off > ANGLE_TOLERANCE:
+            raise ModelError(f"{names[i]} and {names[j]} are declared parallel but their axes "
+                             f"are {np.degrees(off):.2f}° from parallel (tolerance "
+                             f"{np.degrees(ANGLE_TOLERANCE):.1f}°)", source="constraints")
+    tol = DISTANCE_TOLERANCE_M / model.metres_per_unit
+    pts = axis_points(chain)
+    for members in rel.intersecting:
+        p = common_point(chain, members)
+        for k in members:
+            w = chain.twists[k, 3:]
+            miss = np.linalg.norm(se3.cross(p - pts[k], w))
+            if miss > tol:
+                raise ModelError(
+                    f"{', '.join(names[m] for m in members)} are declared intersecting but "
+                    f"the axis of {names[k]} misses their common point by {miss:.4g} "
+                    f"{model.length_unit} (tolerance {tol:.4g} {model.length_unit})",
+                    source="constraints")
+
+
+def chain_scale(chain: Chain) -> float:
+    """A characteristic length L: translations of L weigh like rotations of 1 rad."""
+    reach = np.linalg.norm(axis_points(chain), axis=1).max(initial=0.0)
+    return float(max(reach, np.linalg.norm(chain.tool[:3, 3]), 1e-9))
+
+
+def project(chain: Chain, rel: Relations, *, tol: float = 1e-13,
+            max_iter: int = 30) -> Chain:
+    """The nearest chain that satisfies the relations exactly (Newton projection).
+
+    Moves each factor by a rigid motion δηₖ = [L tₖ + qₖ × rₖ; rₖ] (rotation about a
+    point of its axis) with minimum norm of (t, r), so pitches and unit axes are kept
+    exactly. The tool, ratios and pitches are not touched.
+    """
+    if rel.empty:
+        return chain
+    n = chain.n
+    big_l = chain_scale(chain)
+    points = intersection_points(chain, rel)
+    zeros_n = np.zeros(n)
+    angle_rows = len(rel.perpendicular) + 3 * len(rel.parallel)
+    for _ in range(max_iter):
+        c, cx, cp = residual_and_jacobian(chain, rel, points)
+        scaled = c.copy()
+        scaled[angle_rows:] /= big_l  # intersection rows are lengths
+        if np.max(np.abs(scaled), initial=0.0) < tol:
+            break
+        q = axis_points(chain)
+        # dξₖ/d(tₖ, rₖ) = −ad(ξₖ) [[L I, q̂ₖ], [0, I]]
+        cols = np.zeros((6 * n, 6 * n))
+        for k in range(n):
+            move = np.zeros((6, 6))
+            move[:3, :3] = big_l * np.eye(3)
+            move[:3, 3:] = se3.skew(q[k])
+            move[3:, 3:] = np.eye(3)
+            cols[6 * k:6 * k + 6, 6 * k:6 * k + 6] = -se3.ad(chain.twists[k]) @ move
+        lhs = np.hstack([cx @ cols, cp])
+        step = np.linalg.lstsq(lhs, -c, rcond=1e-12)[0]
+        tr = step[:6 * n].reshape(n, 6)
+        eta = np.hstack([big_l * tr[:, :3] + se3.cross(q, tr[:, 3:]), tr[:, 3:]])
+        chain = chain.updated(eta, np.zeros(6), zeros_n, zeros_n, zeros_n)
+        points = points + step[6 * n:].reshape(-1, 3)
+    return chain
+
+
+def violation(chain: Chain, rel: Relations) -> float:
+    """Largest residual of the relations (dimensionless for angles; lengths for
+    intersections), at the best common points."""
+    if rel.empty:
+        return 0.0
+    c, _, _ = residual_and_jacobian(chain, rel, intersection_points(chain, rel))
+    return float(np.max(np.abs(c), initial=0.0))
+
+
+__all__ = ["Constraint", "Relations", "check_nominal", "project", "residual_and_jacobian",
+           "violation"]

@@ -1,0 +1,252 @@
+"""Identification: Levenberg–Marquardt on the spatial error of eq. (5).
+
+Each iteration linearises y = vee(log(g_meas g⁻¹)) ≈ A B x with the Jacobian A of
+eqs. (3)/(8)/(36) and an error basis B (free, constrained or free-then-projected),
+solves the whitened, column-scaled least-squares step, and updates the model exactly:
+ξₖ ← Ad_{exp(δηₖ)} ξₖ, Γ ← exp(δη_Γ) Γ, r ← r + δr, h ← h + δh.
+
+Convergence: the scaled step is below ``xtol`` or an accepted step lowers the cost by
+less than ``ftol`` of itself; else at ``max_iter`` the result says it did not converge.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.linalg import solve
+
+from poe_calibration.core import bases, jacobian
+from poe_calibration.core.constraints import Relations, check_nominal, project, violation
+from poe_calibration.core.model import Chain, Model, pitch_joints
+from poe_calibration.core.samples import Samples
+from poe_calibration.errors import InsufficientDataError, ModelError
+
+Array = NDArray[np.float64]
+Method = Literal["free", "constrained", "projection"]
+Weighting = Literal["whiten", "none"]
+METHODS: tuple[str, ...] = ("free", "constrained", "projection")
+WEIGHTINGS: tuple[str, ...] = ("whiten", "none")
+
+
+@dataclass(frozen=True)
+class Options:
+    """Identification settings; ``sigma_*`` default to the model's measurement."""
+
+    method: Method = "free"
+    weighting: Weighting = "whiten"
+    sigma_position: float | None = None
+    sigma_orientation: float | None = None
+    max_iter: int = 60
+    xtol: float = 1e-11
+    ftol: float = 1e-12
+
+
+@dataclass(frozen=True)
+class ResidualStats:
+    """Position and orientation residuals of a model against samples (model units)."""
+
+    rms_position: float
+    rms_orientation: float
+    max_position: float
+    max_orientation: float
+
+    @staticmethod
+    def of(measured: Array, model_poses: Array) -> ResidualStats:
+        dp = np.linalg.norm(measured[:, :3, 3] - model_poses[:, :3, 3], axis=1)
+        rel = np.einsum("mji,mjk->mik", model_poses[:, :3, :3], measured[:, :3, :3])
+        angle = np.arccos(np.clip((np.trace(rel, axis1=1, axis2=2) - 1) / 2, -1, 1))
+        return ResidualStats(float(np.sqrt(np.mean(dp**2))), float(np.sqrt(np.mean(angle**2))),
+                             float(dp.max()), float(angle.max()))
+
+
+@dataclass(frozen=True)
+class Result:
+    """What an identification gives back."""
+
+    model: Model
+    method: str
+    weighting: str
+    samples_used: int
+    parameters: int  # columns of the error basis
+    rank: int  # numerical rank of the whitened Jacobian in that basis
+    iterations: int
+    converged: bool
+    reason: str
+    before: ResidualStats
+    after: ResidualStats
+    singular_values: Array
+    constraint_violation: float
+    basis_composed: bool
+    cost_history: list[float] = field(default_factory=list)
+
+
+def ratio_pitch_masks(model: Model) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
+    """Which ratios and pitches are identified."""
+    names = model.joint_names
+    ratios = np.array([n in model.calibrate_ratios for n in names])
+    pitches = np.array([n in pitch_joints(model) for n in names])
+    return ratios, pitches
+
+
+def basis_for(chain: Chain, method: str, rel: Relations, ratios: NDArray[np.bool_],
+              pitches: NDArray[np.bool_]) -> bases.ErrorBasis:
+    """The error basis a method steps in (projection steps freely, eq. III)."""
+    if method == "constrained" and not rel.empty:
+        return bases.constrained_basis(chain, rel, ratios, pitches)
+    return bases.free_basis(chain, ratios, pitches)
+
+
+@dataclass(frozen=True)
+class _Linearisation:
+    """The whitened problem linearised at one chain."""
+
+    chain: Chain
+    basis: bases.ErrorBasis
+    residual: Array  # (6m,)
+    jacobian: Array  # (6m, p)
+
+    @property
+    def cost(self) -> float:
+        return float(self.residual @ self.residual)
+
+
+class _Problem:
+    """The whitened least-squares problem for one sample set and method."""
+
+    def __init__(self, samples: Samples, weighting: str, sigma_p: float, sigma_o: float,
+                 method: str, rel: Relations, masks: tuple[NDArray[np.bool_], ...]):
+        self.theta = samples.theta
+        self.poses = samples.poses
+        self.white = (jacobian.whitening(samples.poses[:, :3, 3], sigma_p, sigma_o)
+                      if weighting == "whiten" else None)
+        self.method, self.rel, self.masks = method, rel, masks
+
+    def _apply(self, rows: Array) -> Array:
+        if self.white is None:
+            return rows
+        return np.einsum("mij,mj...->mi...", self.white, rows)
+
+    def linearise(self, chain: Chain) -> _Linearisation:
+        """Residual and Jacobian in the method's basis at ``chain``."""
+        basis = basis_for(chain, self.method, self.rel, *self.masks)
+        a, g = jacobian.calibration_jacobian(chain, self.theta)
+        y = jacobian.spatial_error(self.poses, g)
+        j = self._apply(a @ basis.matrix)
+        return _Linearisation(chain, basis, self._apply(y).reshape(-1),
+                              j.reshape(-1, basis.size))
+
+
+def _step(chain: Chain, basis: Array, x: Array) -> Chain:
+    lay = jacobian.Layout(chain.n)
+    return chain.updated(*lay.split(basis @ x))
+
+
+def needed_samples(parameters: int) -> int:
+    """Fewest full-pose samples for ``parameters`` unknowns (6 equations each)."""
+    return -(-parameters // 6)
+
+
+def poorly_excited(samples: Samples, model: Model) -> list[str]:
+    """Joints whose coordinate barely varies over the samples (< 0.05 rad, or 1 % of
+    the reach for prismatic joints)."""
+    spread = np.ptp(samples.theta, axis=0) * np.array([j.ratio for j in model.joints])
+    reach = float(np.max(np.abs(model.tool[:3, 3]), initial=1.0))
+    tol = np.array([0.01 * reach if j.type == "prismatic" else 0.05 for j in model.joints])
+    return [j.name for j, s, t in zip(model.joints, spread, tol, strict=True) if s < t]
+
+
+def _check_rank(sv: Array, p: int, samples: Samples, model: Model) -> None:
+    """Refuse a rank-deficient problem, saying what is missing."""
+    rank = int(np.sum(sv > 1e-7 * sv[0]))
+    if rank < p:
+        need = max(needed_samples(p), 2 * model.n)
+        raise InsufficientDataError(
+            f"the samples determine only {rank} of {p} parameters (rank-deficient Jacobian); "
+            f"poorly excited joints: {', '.join(poorly_excited(samples, model)) or 'none'}; "
+            f"add samples spread over every joint's range (at least {need} in all)",
+            needed=max(need, len(samples) + 1), have=len(samples))
+
+
+def identify(model: Model, samples: Samples, options: Options | None = None) -> Result:
+    """Calibrate ``model`` from ``samples`` (joint names must be the model's)."""
+    opt = options or Options()
+    if opt.method not in METHODS:
+        raise ModelError(f"unknown method {opt.method!r}; expected one of {', '.join(METHODS)}")
+    if opt.weighting not in WEIGHTINGS:
+        raise ModelError(f"unknown weighting {opt.weighting!r}; expected whiten or none")
+    if samples.joint_names != model.joint_names:
+        raise ModelError(f"samples have joints {samples.joint_names}, the model "
+                         f"{model.joint_names}")
+    meas = model.default_measurement()
+    sigma_p = opt.sigma_position or meas.sigma_position
+    sigma_o = opt.sigma_orientation or meas.sigma_orientation
+    chain = Chain.from_model(model)
+    rel = Relations.from_model(model)
+    if opt.method != "free":
+        check_nominal(model, chain, rel)
+        chain = project(chain, rel)
+    problem = _Problem(samples, opt.weighting, sigma_p, sigma_o, opt.method, rel,
+                       ratio_pitch_masks(model))
+    retract = opt.method != "free"
+    state = problem.linearise(chain)
+    p = state.basis.size
+    if 6 * len(samples) < p:
+        need = needed_samples(p)
+        raise InsufficientDataError(
+            f"{len(samples)} samples give {6 * len(samples)} equations for {p} parameters: "
+            f"need at least {need} samples ({need - len(samples)} more)",
+            needed=need, have=len(samples))
+    before = ResidualStats.of(samples.poses, chain.forward(samples.theta))
+    history = [state.cost]
+    lam, nu = 1e-9, 2.0
+    reason, converged, it = "maximum iterations reached", False, 0
+    sv = np.zeros(0)
+    for it in range(1, opt.max_iter + 1):
+        scale = np.linalg.norm(state.jacobian, axis=0)
+        scale[scale == 0] = 1.0
+        js = state.jacobian / scale
+        h = js.T @ js
+        g = js.T @ state.residual
+        if it == 1:
+            sv = np.sqrt(np.clip(np.linalg.eigvalsh(h)[::-1], 0, None))
+            _check_rank(sv, p, samples, model)
+        accepted = False
+        for _ in range(30):  # Levenberg–Marquardt with Nielsen's damping update
+            dx = solve(h + lam * np.eye(p), g, assume_a="pos")
+            trial = _step(state.chain, state.basis.matrix, dx / scale)
+            if retract:
+                trial = project(trial, rel)
+            trial_state = problem.linearise(trial)
+            predicted = float(2 * dx @ g - dx @ h @ dx)
+            gain = (state.cost - trial_state.cost) / predicted if predicted > 0 else -1.0
+            if trial_state.cost <= state.cost and gain > 0:
+                lam *= max(1 / 3, 1 - (2 * gain - 1) ** 3)
+                nu = 2.0
+                accepted = True
+                break
+            lam, nu = lam * nu, nu * 2
+        if not accepted:
+            reason, converged = "no step lowers the cost (converged to precision)", True
+            break
+        small_step = float(np.linalg.norm(dx)) <= opt.xtol * (1 + np.sqrt(state.cost))
+        # relative, with a floor at round-off of the starting cost (noise-free data)
+        gain_abs = state.cost - trial_state.cost
+        small_gain = gain_abs <= opt.ftol * state.cost + 1e-24 * history[0]
+        state = trial_state
+        history.append(state.cost)
+        if small_step or small_gain or state.cost == 0.0:
+            reason = "step below xtol" if small_step else "cost change below ftol"
+            converged = True
+            break
+    chain, basis = state.chain, state.basis
+    out = model.with_chain(chain)
+    return Result(
+        model=out, method=opt.method, weighting=opt.weighting, samples_used=len(samples),
+        parameters=p, rank=int(np.sum(sv > 1e-7 * sv[0])), iterations=it,
+        converged=converged, reason=reason, before=before,
+        after=ResidualStats.of(samples.poses, chain.forward(samples.theta)),
+        singular_values=sv, constraint_violation=violation(chain, rel) if retract else 0.0,
+        basis_composed=basis.composed, cost_history=history)

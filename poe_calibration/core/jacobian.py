@@ -1,0 +1,111 @@
+"""The calibration Jacobian built from Adjoint maps, eqs. (2)–(5), (8), (35)–(36).
+
+For samples j = 1…m and cumulative products Cₖ = exp(ξ̂₁q₁)⋯exp(ξ̂ₖqₖ), the spatial
+error y = vee(log(g_meas g⁻¹)) (eq. 5) is linear in the error parameters:
+
+- Adjoint error δηₖ of factor k:  Qₖ = Ad_{Cₖ₋₁} − Ad_{Cₖ}      (eq. 2d)
+- tool error δη_Γ:                Q_Γ = Ad_{Cₙ}                 (eq. 2e)
+- coordinate offset δqₖ:          lₖ = Ad_{Cₖ₋₁} ξₖ              (eq. 2c)
+- reduction ratio δrⱼ:            uⱼ = θⱼ lⱼ (+ hθⱼ l_screw)     (eq. 35)
+- pitch δhⱼ of a screw joint:     rⱼθⱼ l_screw                   (eqs. 44–46)
+
+The full parameter vector is laid out by :class:`Layout`; an error basis (see
+``bases``) selects the identifiable combinations.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from poe_calibration.core import se3
+from poe_calibration.core.model import Chain, compose
+
+Array = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class Layout:
+    """Column layout of the full parameter vector p_full for an n-joint chain:
+    [δη₁ … δηₙ (6n) | δη_Γ (6) | δq₁ … δqₙ | δr₁ … δrₙ | δh₁ … δhₙ]."""
+
+    n: int
+
+    @property
+    def size(self) -> int:
+        return 9 * self.n + 6
+
+    def eta(self, k: int) -> slice:
+        return slice(6 * k, 6 * k + 6)
+
+    @property
+    def tool(self) -> slice:
+        return slice(6 * self.n, 6 * self.n + 6)
+
+    def offset(self, k: int) -> int:
+        return 6 * self.n + 6 + k
+
+    def ratio(self, j: int) -> int:
+        return 7 * self.n + 6 + j
+
+    def pitch(self, j: int) -> int:
+        return 8 * self.n + 6 + j
+
+    def split(self, p: Array) -> tuple[Array, Array, Array, Array, Array]:
+        """(δη (n, 6), δη_Γ (6,), δq (n,), δr (n,), δh (n,)) of a full vector."""
+        n = self.n
+        return (p[:6 * n].reshape(n, 6), p[6 * n:6 * n + 6], p[6 * n + 6:7 * n + 6],
+                p[7 * n + 6:8 * n + 6], p[8 * n + 6:])
+
+
+def adjoint_from(rot: Array, trans: Array) -> Array:
+    """Ad of (rot (…, 3, 3), trans (…, 3)) as (…, 6, 6)."""
+    out = np.zeros(rot.shape[:-2] + (6, 6))
+    out[..., :3, :3] = rot
+    out[..., 3:, 3:] = rot
+    out[..., :3, 3:] = se3.skew(trans) @ rot
+    return out
+
+
+def calibration_jacobian(chain: Chain, theta: Array) -> tuple[Array, Array]:
+    """Full Jacobian A (m, 6, Layout.size) and the model's tool poses g (m, 4, 4)."""
+    theta = np.atleast_2d(np.asarray(theta, dtype=float))
+    n, m = chain.n, theta.shape[0]
+    lay = Layout(n)
+    c_rot, c_tr = chain.cumulative(theta)
+    ads = adjoint_from(c_rot, c_tr)  # (n+1, m, 6, 6)
+    a = np.zeros((m, 6, lay.size))
+    for k in range(n):
+        a[:, :, lay.eta(k)] = ads[k] - ads[k + 1]
+    a[:, :, lay.tool] = ads[n]
+    lines = np.einsum("kmij,kj->mik", ads[:n], chain.twists)  # lₖ (m, 6, n)
+    a[:, :, lay.offset(0):lay.offset(0) + n] = lines
+    for j in range(n):
+        a[:, :, lay.ratio(j)] = theta[:, j, None] * lines[:, :, j]
+        s = chain.screw_of[j]
+        if s >= 0:
+            a[:, :, lay.ratio(j)] += (chain.pitch[j] * theta[:, j, None]) * lines[:, :, s]
+            a[:, :, lay.pitch(j)] = (chain.ratios[j] * theta[:, j, None]) * lines[:, :, s]
+    return a, compose(c_rot[-1], c_tr[-1], chain.tool)
+
+
+def spatial_error(measured: Array, model_poses: Array) -> Array:
+    """y = vee(log(g_meas g⁻¹)) per sample (m, 6), eq. (5)."""
+    return se3.log(measured @ se3.inverse(model_poses))
+
+
+def whitening(positions: Array, sigma_position: float, sigma_orientation: float) -> Array:
+    """Per-sample (m, 6, 6) maps that whiten the spatial error.
+
+    The spatial error's v rows hold δp − p × δω: orientation noise times the lever arm
+    p would swamp the position accuracy. [[I, −p̂], [0, I]] recovers [δp; δω], which
+    is then divided by the measurement noise.
+    """
+    m = positions.shape[0]
+    w = np.zeros((m, 6, 6))
+    w[:, :3, :3] = np.eye(3) / sigma_position
+    w[:, :3, 3:] = -se3.skew(positions) / sigma_position
+    w[:, 3:, 3:] = np.eye(3) / sigma_orientation
+    return w

@@ -1,0 +1,278 @@
+"""The POE model: joints, tool frame, reduction ratios, screw pitch; forward kinematics.
+
+Forward kinematics with reduction ratios (eq. 33):
+
+    g(θ) = exp(ξ̂₁ r₁θ₁) ⋯ exp(ξ̂ₙ rₙθₙ) exp(Γ̂)
+
+Every joint is one exponential factor. A helical joint whose pitch is calibrated is
+decomposed as in eqs. (44)–(46): its factor keeps the rotational part ξ' (pitch removed)
+and its translation h·rⱼθⱼ is carried by the prismatic joint named as its
+``screw_axis`` (the ball-screw spline of a SCARA), whose factor coordinate becomes
+rₐθₐ + h·rⱼθⱼ. All frames are the measurement frame; lengths are in the model's unit.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from typing import Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+from poe_calibration.core import se3
+from poe_calibration.errors import ModelError
+
+Array = NDArray[np.float64]
+JointType = Literal["revolute", "prismatic", "helical"]
+ConstraintKind = Literal["parallel", "perpendicular", "intersecting"]
+JOINT_TYPES: tuple[str, ...] = ("revolute", "prismatic", "helical")
+CONSTRAINT_KINDS: tuple[str, ...] = ("parallel", "perpendicular", "intersecting")
+LENGTH_UNITS: dict[str, float] = {"m": 1.0, "mm": 1e-3}  # metres per unit
+
+
+@dataclass(frozen=True)
+class Joint:
+    """One joint at the zero configuration.
+
+    ``twist`` is [v; ω] in the measurement frame: ω unit and v·ω = 0 for a revolute
+    joint, ω = 0 and |v| = 1 for a prismatic one, ω unit and pitch h = v·ω for a helical
+    one (eq. 44). ``ratio`` maps the reported coordinate θ to the joint's motion rθ
+    (eq. 33). ``screw_axis`` (helical only) names the prismatic joint that carries the
+    screw's translation (eq. 46), which makes the pitch identifiable.
+    """
+
+    name: str
+    type: JointType
+    twist: Array
+    ratio: float = 1.0
+    limits: tuple[float, float] | None = None
+    screw_axis: str | None = None
+
+    @property
+    def pitch(self) -> float:
+        """h = v·ω; zero for revolute and prismatic joints."""
+        return float(self.twist[:3] @ self.twist[3:]) if self.type == "helical" else 0.0
+
+
+@dataclass(frozen=True)
+class Constraint:
+    """A joint relation kept by the constrained and projection methods (III.A–D).
+
+    ``parallel``/``perpendicular`` with k joints means every pair; ``intersecting``
+    means all the axes pass through one common point.
+    """
+
+    kind: ConstraintKind
+    joints: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class Measurement:
+    """Measurement noise used to whiten the residual (standard deviations)."""
+
+    sigma_position: float  # model length unit
+    sigma_orientation: float  # rad
+
+
+@dataclass(frozen=True)
+class Model:
+    """A serial robot's POE model: joints, tool, relations, what to calibrate."""
+
+    name: str
+    joints: tuple[Joint, ...]
+    tool: Array  # (4, 4) tool frame at the zero configuration, exp(Γ̂)
+    length_unit: str = "m"
+    constraints: tuple[Constraint, ...] = ()
+    calibrate_ratios: frozenset[str] = frozenset()
+    measurement: Measurement | None = None
+    extra: dict[str, object] = field(default_factory=dict)  # kept verbatim in files
+
+    @property
+    def joint_names(self) -> tuple[str, ...]:
+        return tuple(j.name for j in self.joints)
+
+    @property
+    def n(self) -> int:
+        return len(self.joints)
+
+    @property
+    def metres_per_unit(self) -> float:
+        return LENGTH_UNITS[self.length_unit]
+
+    def index(self, name: str, *, where: str = "") -> int:
+        """Position of joint ``name``; a ModelError naming ``where`` if absent."""
+        try:
+            return self.joint_names.index(name)
+        except ValueError:
+            raise ModelError(f"unknown joint {name!r}; the model's joints are "
+                             f"{', '.join(self.joint_names)}", source=where or None) from None
+
+    def default_measurement(self) -> Measurement:
+        """The model's measurement noise, or the paper's (0.02 mm, 0.0002 rad)."""
+        if self.measurement is not None:
+            return self.measurement
+        return Measurement(2e-5 / self.metres_per_unit, 2e-4)
+
+    def with_chain(self, chain: Chain) -> Model:
+        """This model with the twists, tool, ratios and pitches of ``chain``."""
+        joints = []
+        for k, joint in enumerate(self.joints):
+            twist = chain.twists[k].copy()
+            if chain.screw_of[k] >= 0:  # back to the full screw twist form (eq. 44)
+                twist[:3] += chain.pitch[k] * twist[3:]
+            joints.append(replace(joint, twist=twist, ratio=float(chain.ratios[k])))
+        return replace(self, joints=tuple(joints), tool=chain.tool.copy())
+
+
+@dataclass(frozen=True)
+class Chain:
+    """The numbers identification works on: one exponential factor per joint.
+
+    ``twists`` (n, 6) are the factor twists (a decomposed helical joint's rotational
+    part ξ'); ``screw_of[j]`` is the factor index carrying joint j's screw translation
+    (−1 if none) and ``pitch[j]`` its pitch h.
+    """
+
+    twists: Array
+    tool: Array
+    ratios: Array
+    pitch: Array
+    screw_of: NDArray[np.int_]
+    prismatic: NDArray[np.bool_]
+
+    @staticmethod
+    def from_model(model: Model) -> Chain:
+        n = model.n
+        twists = np.array([j.twist for j in model.joints], dtype=float).reshape(n, 6)
+        pitch = np.zeros(n)
+        screw_of = np.full(n, -1, dtype=int)
+        for k, joint in enumerate(model.joints):
+            if joint.type == "helical" and joint.screw_axis is not None:
+                pitch[k] = joint.pitch
+                twists[k, :3] -= pitch[k] * twists[k, 3:]  # ξ' of eq. (44)
+                screw_of[k] = model.index(joint.screw_axis)
+        return Chain(twists=twists, tool=np.array(model.tool, dtype=float),
+                     ratios=np.array([j.ratio for j in model.joints], dtype=float),
+                     pitch=pitch, screw_of=screw_of,
+                     prismatic=np.array([j.type == "prismatic" for j in model.joints]))
+
+    @property
+    def n(self) -> int:
+        return int(self.twists.shape[0])
+
+    def coordinates(self, theta: Array) -> Array:
+        """Factor coordinates q (m, n): rⱼθⱼ, plus h·rⱼθⱼ on a screw axis (eq. 46)."""
+        q = np.asarray(theta, dtype=float) * self.ratios
+        for j in np.flatnonzero(self.screw_of >= 0):
+            q[:, self.screw_of[j]] += self.pitch[j] * q[:, j]
+        return q
+
+    def factors(self, q: Array) -> tuple[Array, Array]:
+        """Rotations (n, m, 3, 3) and translations (n, m, 3) of exp(ξ̂ₖ qₖ).
+
+        The closed form for a fixed unit axis (Rodrigues), exact for any angle:
+        R = I + sin q ω̂ + (1 − cos q) ω̂², p = (I − R)(ω × v) + ω ωᵀv q; a prismatic
+        factor (ω = 0) gives R = I, p = v q.
+        """
+        v, w = self.twists[:, :3], self.twists[:, 3:]
+        w_hat = se3.skew(w)  # (n, 3, 3), zero for prismatic factors
+        w_hat2 = w_hat @ w_hat
+        qt = q.T  # (n, m)
+        s = np.where(self.prismatic[:, None], 0.0, np.sin(qt))[..., None, None]
+        c1 = np.where(self.prismatic[:, None], 0.0, 1.0 - np.cos(qt))[..., None, None]
+        rots = np.eye(3) + s * w_hat[:, None] + c1 * w_hat2[:, None]
+        wxv = se3.cross(w, v)
+        a = np.einsum("kij,kj->ki", w_hat, wxv)[:, None]  # ω̂ (ω × v)
+        b = np.einsum("kij,kj->ki", w_hat2, wxv)[:, None]
+        axial = np.where(self.prismatic[:, None], v, w * np.sum(w * v, axis=1, keepdims=True))
+        trans = -(s[..., 0] * a + c1[..., 0] * b) + qt[..., None] * axial[:, None]
+        return rots, trans
+
+    def cumulative(self, theta: Array) -> tuple[Array, Array]:
+        """Cumulative products C₀ = I, Cₖ = Cₖ₋₁ exp(ξ̂ₖqₖ): rotations (n+1, m, 3, 3)
+        and translations (n+1, m, 3)."""
+        rots, trans = self.factors(self.coordinates(theta))
+        m = rots.shape[1]
+        c_rot = np.empty((self.n + 1, m, 3, 3))
+        c_tr = np.empty((self.n + 1, m, 3))
+        c_rot[0], c_tr[0] = np.eye(3), 0.0
+        for k in range(self.n):
+            c_tr[k + 1] = c_tr[k] + np.einsum("mij,mj->mi", c_rot[k], trans[k])
+            c_rot[k + 1] = c_rot[k] @ rots[k]
+        return c_rot, c_tr
+
+    def forward(self, theta: Array) -> Array:
+        """Tool poses g(θ) (m, 4, 4), eq. (1)/(33)/(46), batched over samples."""
+        c_rot, c_tr = self.cumulative(np.atleast_2d(theta))
+        return compose(c_rot[-1], c_tr[-1], self.tool)
+
+    def updated(self, eta: Array, eta_tool: Array, offsets: Array,
+                d_ratio: Array, d_pitch: Array) -> Chain:
+        """Apply an identification step exactly.
+
+        Adjoint errors: ξₖ ← Ad_{exp(δηₖ)} ξₖ and Γ ← exp(δη_Γ) Γ. A joint offset δqₖ is
+        replaced by its equivalent Adjoint errors exp(ξₖ δqₖ) on every later factor
+        and the tool (eq. 7), so the model stays free of offsets.
+        """
+        twists = self.twists.copy()
+        tool = self.tool.copy()
+        for k in np.flatnonzero(offsets):
+            x = se3.exp(self.twists[k] * offsets[k])
+            ad_x = se3.adjoint(x)
+            twists[k + 1:] = twists[k + 1:] @ ad_x.T
+            tool = x @ tool
+        ad_eta = se3.adjoint(se3.exp(eta))  # (n, 6, 6)
+        twists = np.einsum("kij,kj->ki", ad_eta, twists)
+        twists = normalise_twists(twists, self.prismatic)
+        tool = se3.exp(eta_tool) @ tool
+        return replace(self, twists=twists, tool=tool, ratios=self.ratios + d_ratio,
+                       pitch=self.pitch + d_pitch)
+
+
+def compose(rot: Array, trans: Array, tool: Array) -> Array:
+    """Homogeneous (m, 4, 4) of (rot, trans) followed by the fixed ``tool``."""
+    m = rot.shape[0]
+    g = np.zeros((m, 4, 4))
+    g[:, :3, :3] = rot @ tool[:3, :3]
+    g[:, :3, 3] = np.einsum("mij,j->mi", rot, tool[:3, 3]) + trans
+    g[:, 3, 3] = 1.0
+    return g
+
+
+def normalise_twists(twists: Array, prismatic: NDArray[np.bool_]) -> Array:
+    """Remove round-off drift: unit ω (unit v for prismatic joints)."""
+    out = twists.copy()
+    rev = ~prismatic
+    out[rev] /= np.linalg.norm(out[rev, 3:], axis=1, keepdims=True)
+    out[prismatic, :3] /= np.linalg.norm(out[prismatic, :3], axis=1, keepdims=True)
+    out[prismatic, 3:] = 0.0
+    return out
+
+
+def direction(twist: Array, prismatic: bool) -> Array:
+    """A joint's axis direction: ω, or v for a prismatic joint."""
+    return twist[:3] if prismatic else twist[3:]
+
+
+def counts(model: Model) -> tuple[int, int]:
+    """(r, t): revolute-like (revolute and helical) and prismatic joint counts."""
+    t = sum(j.type == "prismatic" for j in model.joints)
+    return model.n - t, t
+
+
+def identifiable_dimension(model: Model) -> int:
+    """4r + 2t + 6 geometric parameters, plus calibrated ratios and pitches."""
+    r, t = counts(model)
+    return 4 * r + 2 * t + 6 + len(model.calibrate_ratios) + len(pitch_joints(model))
+
+
+def pitch_joints(model: Model) -> tuple[str, ...]:
+    """Helical joints whose pitch is identified (decomposed with a screw axis)."""
+    return tuple(j.name for j in model.joints if j.type == "helical" and j.screw_axis)
+
+
+def random_theta(model: Model, m: int, rng: np.random.Generator) -> Array:
+    """m joint vectors uniform within the joint limits (±π where none is given)."""
+    lo = np.array([j.limits[0] if j.limits else -np.pi for j in model.joints])
+    hi = np.array([j.limits[1] if j.limits else np.pi for j in model.joints])
+    return lo + (hi - lo) * rng.random((m, model.n))
