@@ -17,6 +17,7 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 from scipy.linalg import solve
+from scipy.spatial.transform import Rotation
 
 from poe_calibration.core import bases, jacobian
 from poe_calibration.core.constraints import Relations, check_nominal, project, violation
@@ -57,7 +58,7 @@ class ResidualStats:
     def of(measured: Array, model_poses: Array) -> ResidualStats:
         dp = np.linalg.norm(measured[:, :3, 3] - model_poses[:, :3, 3], axis=1)
         rel = np.einsum("mji,mjk->mik", model_poses[:, :3, :3], measured[:, :3, :3])
-        angle = np.arccos(np.clip((np.trace(rel, axis1=1, axis2=2) - 1) / 2, -1, 1))
+        angle = Rotation.from_matrix(rel, assume_valid=True).magnitude()  # exact near 0
         return ResidualStats(float(np.sqrt(np.mean(dp**2))), float(np.sqrt(np.mean(angle**2))),
                              float(dp.max()), float(angle.max()))
 
@@ -137,6 +138,17 @@ class _Problem:
         j = self._apply(a @ basis.matrix)
         return _Linearisation(chain, basis, self._apply(y).reshape(-1),
                               j.reshape(-1, basis.size))
+
+
+def linearised(model: Model, samples: Samples, method: str = "free",
+               weighting: str = "whiten") -> tuple[Array, bases.ErrorBasis]:
+    """The whitened Jacobian (6m, p) of ``samples`` at the model, in a method's basis."""
+    meas = model.default_measurement()
+    chain, rel = Chain.from_model(model), Relations.from_model(model)
+    problem = _Problem(samples, weighting, meas.sigma_position, meas.sigma_orientation,
+                       method, rel, ratio_pitch_masks(model))
+    state = problem.linearise(chain)
+    return state.jacobian, state.basis
 
 
 def _step(chain: Chain, basis: Array, x: Array) -> Chain:

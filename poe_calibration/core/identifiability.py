@@ -1,0 +1,168 @@
+"""Identifiability (section II): ranks of A_all, A and A_r, the kernel, a report.
+
+- A_all = [l₁…lₙ, Q₁…Qₙ, Q_Γ] (eq. 3): every joint offset lᵢ is a combination of the
+  Adjoint-error columns, lᵢ = (Qᵢ + … + Qₙ + Q_Γ) ξᵢ (eq. 7), so offsets add no rank.
+- A = [Q₁…Qₙ, Q_Γ] (eq. 8): its kernel holds 𝒩ᵢ = ker(I − Adᵢ) per joint (eqs. 14–15),
+  2 for a revolute joint and 4 for a prismatic one, leaving 4r + 2t + 6.
+- A_r = [u₁…uₙ, Q…, Q_Γ] (eq. 36): each reduction ratio adds one (eq. 38), as does the
+  pitch of a decomposed screw joint (eqs. 44–46).
+- The 2n-sample strategy of eq. (16) attains the maximum rank.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from poe_calibration.core import jacobian
+from poe_calibration.core.identify import linearised
+from poe_calibration.core.model import (
+    Chain,
+    Model,
+    counts,
+    identifiable_dimension,
+    pitch_joints,
+    random_theta,
+)
+from poe_calibration.core.samples import Samples
+
+Array = NDArray[np.float64]
+RANK_TOLERANCE = 1e-9  # relative to the largest singular value, columns normalised
+
+
+def numerical_rank(a: Array, tol: float = RANK_TOLERANCE) -> tuple[int, Array]:
+    """Rank and singular values of ``a`` (rows × columns) with unit-norm columns."""
+    norms = np.linalg.norm(a, axis=0)
+    a = a[:, norms > 0] / norms[norms > 0]
+    sv = np.linalg.svd(a, compute_uv=False)
+    return int(np.sum(sv > tol * sv[0])) if sv.size else 0, sv
+
+
+def paper_strategy(model: Model, rng: np.random.Generator) -> Array:
+    """The 2n samples of eq. (16): joint i alone at two distinct non-zero values."""
+    n = model.n
+    theta = np.zeros((2 * n, n))
+    for i, joint in enumerate(model.joints):
+        lo, hi = joint.limits if joint.limits else (-np.pi, np.pi)
+        u = np.array([rng.uniform(0.1, 0.45), rng.uniform(0.55, 0.9)])
+        theta[2 * i:2 * i + 2, i] = lo + (hi - lo) * u
+    return theta
+
+
+def sample_joints(model: Model, samples: int, strategy: str, seed: int) -> Array:
+    """Joint vectors for an identifiability study: ``random`` or ``paper`` (eq. 16)."""
+    rng = np.random.default_rng(seed)
+    return paper_strategy(model, rng) if strategy == "paper" else random_theta(model, samples,
+                                                                              rng)
+
+
+@dataclass(frozen=True)
+class Report:
+    """What the identifiability study found (``to_dict`` for JSON)."""
+
+    model: str
+    samples: int
+    revolute: int
+    prismatic: int
+    ratios: int
+    pitches: int
+    parameters: int  # full error parameters: 6n + 6 Adjoint errors, ratios, pitches
+    expected_rank: int  # 4r + 2t + 6 + ratios + pitches
+    rank: int  # of A_r (A when no ratio or pitch is calibrated)
+    rank_all: int  # of A_all, with joint offsets
+    rank_adjoint: int  # of A
+    kernel_dimension: int  # of A: 2r + 4t when sampled properly
+    offset_dependence: float  # max relative |lᵢ − (Qᵢ+…+Q_Γ)ξᵢ| (eq. 7)
+    free_basis_rank: int
+    free_basis_size: int
+    constrained_rank: int | None
+    constrained_size: int | None
+    singular_values: list[float]
+
+    def to_dict(self) -> dict[str, Any]:
+        return dict(self.__dict__)
+
+    def text(self) -> str:
+        """A human-readable account, stating what is not identifiable and why."""
+        r, t = self.revolute, self.prismatic
+        geo = 4 * r + 2 * t + 6
+        lines = [
+            f"Identifiability of {self.model} from {self.samples} samples",
+            f"  joints: {r} revolute (incl. helical), {t} prismatic; "
+            f"{self.ratios} reduction ratios and {self.pitches} pitches calibrated",
+            f"  identifiable dimension 4r + 2t + 6 = {geo} geometric"
+            + (f" + {self.ratios + self.pitches} ratio/pitch = {self.expected_rank}"
+               if self.ratios + self.pitches else ""),
+            f"  rank of the Jacobian: {self.rank} of {self.parameters} error parameters "
+            f"({'full' if self.rank == self.expected_rank else 'DEFICIENT: add or spread samples'})",
+            f"  kernel of A (eq. 8): dimension {self.kernel_dimension}, expected 2r + 4t = "
+            f"{2 * r + 4 * t}: per joint ker(I − Ad), rotation about and translation along "
+            "a revolute axis (2), any translation and rotation about a prismatic axis (4)",
+            f"  joint offsets are not identifiable beside Adjoint errors: "
+            f"lᵢ = (Qᵢ + … + Qₙ + Q_Γ)ξᵢ (eq. 7) holds to {self.offset_dependence:.1e}; "
+            f"rank with offsets {self.rank_all} = rank without {self.rank_adjoint}",
+            f"  free basis: rank {self.free_basis_rank} of {self.free_basis_size}",
+        ]
+        if self.constrained_size is not None:
+            lines.append(f"  constrained basis: rank {self.constrained_rank} of "
+                         f"{self.constrained_size} (the declared relations remove "
+                         f"{self.free_basis_size - self.constrained_size})")
+        sv = np.array(self.singular_values)
+        lines.append(f"  singular values (unit columns, free basis): largest {sv[0]:.3g}, "
+                     f"smallest {sv[-1]:.3g}, condition {sv[0] / max(sv[-1], 1e-300):.3g}")
+        return "\n".join(lines)
+
+
+def study(model: Model, theta: Array) -> Report:
+    """Ranks and kernel of the calibration Jacobian at the model for joints ``theta``."""
+    chain = Chain.from_model(model)
+    lay = jacobian.Layout(model.n)
+    a_full, g = jacobian.calibration_jacobian(chain, theta)
+    a_full = a_full.reshape(-1, lay.size)
+    adj = list(range(6 * model.n + 6))
+    offsets = [lay.offset(k) for k in range(model.n)]
+    ratio_cols = [lay.ratio(model.joint_names.index(n)) for n in sorted(model.calibrate_ratios)]
+    pitch_cols = [lay.pitch(model.joint_names.index(n)) for n in pitch_joints(model)]
+    rank_adj, _ = numerical_rank(a_full[:, adj])
+    rank_all, _ = numerical_rank(a_full[:, offsets + adj])
+    rank_r, _ = numerical_rank(a_full[:, ratio_cols + pitch_cols + adj])
+    # eq. (7): lᵢ = (Qᵢ + … + Qₙ + Q_Γ) ξᵢ
+    dep = 0.0
+    for i in range(model.n):
+        tail = sum(a_full[:, lay.eta(k)] for k in range(i, model.n)) + a_full[:, lay.tool]
+        li = a_full[:, lay.offset(i)]
+        dep = max(dep, float(np.linalg.norm(li - tail @ chain.twists[i]) /
+                             max(np.linalg.norm(li), 1e-300)))
+    samples = Samples(model.joint_names, theta, g)
+    j_free, b_free = linearised(model, samples, "free", "none")
+    rank_free, sv = numerical_rank(j_free)
+    c_rank = c_size = None
+    if model.constraints:
+        j_c, b_c = linearised(model, samples, "constrained", "none")
+        c_rank, c_size = numerical_rank(j_c)[0], b_c.size
+    r, t = counts(model)
+    return Report(model=model.name, samples=len(theta), revolute=r, prismatic=t,
+                  ratios=len(model.calibrate_ratios), pitches=len(pitch_joints(model)),
+                  parameters=6 * model.n + 6 + len(ratio_cols) + len(pitch_cols),
+                  expected_rank=identifiable_dimension(model), rank=rank_r, rank_all=rank_all,
+                  rank_adjoint=rank_adj, kernel_dimension=6 * model.n + 6 - rank_adj,
+                  offset_dependence=dep, free_basis_rank=rank_free,
+                  free_basis_size=b_free.size, constrained_rank=c_rank,
+                  constrained_size=c_size, singular_values=[float(x) for x in sv])
+
+
+def rank_of(model: Model, samples: Samples, method: str = "free") -> tuple[int, int]:
+    """(rank, basis size) of a sample set for a method, at the model (node status)."""
+    if len(samples) == 0:
+        size = linearised(model, Samples(model.joint_names, np.zeros((1, model.n)),
+                                         np.eye(4)[None]), method, "none")[1].size
+        return 0, size
+    j, basis = linearised(model, samples, method, "whiten")
+    return numerical_rank(j, 1e-7)[0], basis.size
+
+
+__all__ = ["Report", "numerical_rank", "paper_strategy", "rank_of", "sample_joints",
+           "study"]

@@ -1,0 +1,67 @@
+"""Error metrics of section III.E: the paper's four tool points, and residual RMS.
+
+The error of a model at a pose is the largest distance, over the tool-frame points
+(0, 0, 0), (100, 0, 0), (0, 100, 0), (0, 0, 100) mm, between where two models (or a
+model and a measurement) put them. The 100 mm arm is expressed in the model's unit.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from poe_calibration.core.identify import ResidualStats
+from poe_calibration.core.model import Chain, Model
+from poe_calibration.core.samples import Samples
+
+Array = NDArray[np.float64]
+POINT_ARM_M = 0.1  # the paper's 100 mm
+
+
+def tool_points(arm: float) -> Array:
+    """The four points (4, 3) in the tool frame."""
+    return np.vstack([np.zeros(3), arm * np.eye(3)])
+
+
+def four_point_error(poses_a: Array, poses_b: Array, arm: float) -> Array:
+    """Per pose (m,) the largest distance of the four tool points between a and b."""
+    pts = tool_points(arm)
+    pa = np.einsum("mij,pj->mpi", poses_a[:, :3, :3], pts) + poses_a[:, None, :3, 3]
+    pb = np.einsum("mij,pj->mpi", poses_b[:, :3, :3], pts) + poses_b[:, None, :3, 3]
+    return np.linalg.norm(pa - pb, axis=2).max(axis=1)
+
+
+def arm_of(model: Model) -> float:
+    """100 mm in the model's length unit."""
+    return POINT_ARM_M / model.metres_per_unit
+
+
+def model_error(model: Model, truth: Model, theta: Array) -> Array:
+    """Four-point error (m,) of ``model`` against ``truth`` at joints ``theta``."""
+    return four_point_error(Chain.from_model(model).forward(theta),
+                            Chain.from_model(truth).forward(theta), arm_of(model))
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """A model on held-out measured samples (model units, rad)."""
+
+    samples: int
+    max_error: float
+    mean_error: float
+    rms_position: float
+    rms_orientation: float
+
+    def to_dict(self) -> dict[str, float | int]:
+        return dict(self.__dict__)
+
+
+def evaluate(model: Model, samples: Samples) -> Evaluation:
+    """Errors of ``model`` on measured ``samples``."""
+    g = Chain.from_model(model).forward(samples.theta)
+    err = four_point_error(g, samples.poses, arm_of(model))
+    stats = ResidualStats.of(samples.poses, g)
+    return Evaluation(len(samples), float(err.max()), float(err.mean()), stats.rms_position,
+                      stats.rms_orientation)

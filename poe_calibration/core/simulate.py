@@ -1,0 +1,140 @@
+"""The paper's simulations (III.E, IV.C): Monte Carlo calibration of a nominal model
+against a known true robot.
+
+Each trial draws calibration poses uniformly within the joint limits, measures the
+true robot's tool pose with Gaussian noise (position σ_p per coordinate, orientation a
+spatial rotation vector with σ_o per component), identifies the nominal model with
+every method, and scores each result on fresh noise-free verification poses with the
+four-point metric (``metrics``). Trials are seeded by (seed, trial index), so results do
+not depend on how trials are spread over processes.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.spatial.transform import Rotation
+
+from poe_calibration.core.identify import Options, identify
+from poe_calibration.core.metrics import model_error
+from poe_calibration.core.model import Chain, Model, random_theta
+from poe_calibration.core.samples import Samples
+from poe_calibration.errors import PoeCalibrationError
+
+Array = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class Setup:
+    """One Monte Carlo study (the paper's: 100 / 500 poses, 0.02 mm, 0.0002 rad)."""
+
+    nominal: Model
+    truth: Model
+    methods: tuple[str, ...] = ("free", "constrained", "projection")
+    weighting: str = "whiten"
+    calibration_poses: int = 100
+    verification_poses: int = 500
+    sigma_position: float | None = None  # model units; default: the nominal's measurement
+    sigma_orientation: float | None = None
+
+    def sigmas(self) -> tuple[float, float]:
+        meas = self.nominal.default_measurement()
+        return (self.sigma_position or meas.sigma_position,
+                self.sigma_orientation or meas.sigma_orientation)
+
+
+def measure(truth: Model, theta: Array, sigma_p: float, sigma_o: float,
+            rng: np.random.Generator) -> Array:
+    """Noisy measured tool poses of the true robot at ``theta``."""
+    g = Chain.from_model(truth).forward(theta)
+    m = theta.shape[0]
+    noise_rot = Rotation.from_rotvec(rng.normal(0.0, sigma_o, (m, 3))).as_matrix()
+    g[:, :3, :3] = noise_rot @ g[:, :3, :3]
+    g[:, :3, 3] += rng.normal(0.0, sigma_p, (m, 3))
+    return g
+
+
+def simulated_samples(setup: Setup, rng: np.random.Generator) -> Samples:
+    """One trial's calibration samples."""
+    theta = random_theta(setup.nominal, setup.calibration_poses, rng)
+    sigma_p, sigma_o = setup.sigmas()
+    return Samples(setup.nominal.joint_names, theta,
+                   measure(setup.truth, theta, sigma_p, sigma_o, rng))
+
+
+def run_trial(setup: Setup, seed: int, trial: int) -> Array:
+    """(1 + methods, 2): per-trial (max, mean) verification error, nominal first."""
+    rng = np.random.default_rng([seed, trial])
+    samples = simulated_samples(setup, rng)
+    theta_v = random_theta(setup.nominal, setup.verification_poses, rng)
+    sigma_p, sigma_o = setup.sigmas()
+    out = np.full((1 + len(setup.methods), 2), np.nan)
+    err = model_error(setup.nominal, setup.truth, theta_v)
+    out[0] = err.max(), err.mean()
+    for i, method in enumerate(setup.methods, start=1):
+        try:
+            res = identify(setup.nominal, samples, Options(
+                method=method, weighting=setup.weighting, sigma_position=sigma_p,
+                sigma_orientation=sigma_o))
+        except PoeCalibrationError:
+            continue
+        err = model_error(res.model, setup.truth, theta_v)
+        out[i] = err.max(), err.mean()
+    return out
+
+
+def _chunk(args: tuple[Setup, int, Sequence[int]]) -> Array:
+    setup, seed, trials = args
+    return np.array([run_trial(setup, seed, t) for t in trials])
+
+
+@dataclass(frozen=True)
+class Study:
+    """Per-trial errors: ``max_error[name]`` and ``mean_error[name]`` (trials,)."""
+
+    names: tuple[str, ...]
+    max_error: dict[str, Array]
+    mean_error: dict[str, Array]
+
+    def summary(self) -> dict[str, dict[str, object]]:
+        """p5 / p50 / p95 over trials of the per-trial max and mean errors, plus values."""
+        def pct(x: Array) -> dict[str, object]:
+            p5, p50, p95 = np.nanpercentile(x, [5, 50, 95])
+            return {"p5": float(p5), "p50": float(p50), "p95": float(p95),
+                    "trials": [float(v) for v in x]}
+        return {n: {"max_error": pct(self.max_error[n]), "mean_error": pct(self.mean_error[n])}
+                for n in self.names}
+
+
+def monte_carlo(setup: Setup, trials: int, seed: int = 0, workers: int | None = None,
+                progress: Callable[[int, int], None] | None = None) -> Study:
+    """Run ``trials`` seeded trials over ``workers`` processes (default: all cores)."""
+    workers = workers or os.cpu_count() or 1
+    size = max(1, min(25, trials // (4 * workers) or 1))
+    chunks = [range(i, min(i + size, trials)) for i in range(0, trials, size)]
+    results: list[Array] = [np.zeros((0, 1 + len(setup.methods), 2))] * len(chunks)
+    done = 0
+    if workers == 1:
+        for ci, chunk in enumerate(chunks):
+            results[ci] = _chunk((setup, seed, chunk))
+            done += len(chunk)
+            if progress:
+                progress(done, trials)
+    else:
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            futures = {pool.submit(_chunk, (setup, seed, c)): ci for ci, c in enumerate(chunks)}
+            for fut in as_completed(futures):
+                ci = futures[fut]
+                results[ci] = fut.result()
+                done += len(chunks[ci])
+                if progress:
+                    progress(done, trials)
+    data = np.concatenate(results)  # (trials, names, 2)
+    names = ("nominal", *setup.methods)
+    return Study(names, {n: data[:, i, 0] for i, n in enumerate(names)},
+                 {n: data[:, i, 1] for i, n in enumerate(names)})
