@@ -1,0 +1,40 @@
+"""poe_calibration itself, run the same way as the peers (our venv)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+import common  # noqa: E402
+
+from poe_calibration.core.identify import Options, identify  # noqa: E402
+from poe_calibration.core.model import Chain  # noqa: E402
+from poe_calibration.core.samples import Samples  # noqa: E402
+from poe_calibration.io.model_yaml import load_model  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[3]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("data")
+    ap.add_argument("--repeats", type=int, default=3)
+    a = ap.parse_args()
+    d = common.load(a.data)
+    model = load_model(ROOT / "config" / str(d["robot"]) / "nominal.yaml")
+    fk_err = common.check_nominal(Chain.from_model(model).forward(d["check_theta"]),
+                                  d["check_poses"], "ours")
+    samples = Samples(tuple(model.joint_names), d["theta"], d["poses"])
+    opts = Options(method="free", weighting="whiten")
+    res, med, times = common.timed(lambda: identify(model, samples, opts), a.repeats)
+    g_cal = Chain.from_model(res.model).forward(d["verify_theta"])
+    common.emit({"tool": "ours", "robot": str(d["robot"]), "seed": int(d["seed"]),
+                 "n": int(d["n"]), "nominal_fk_err": fk_err, "iterations": res.iterations,
+                 "converged": bool(res.converged), "identify_s": med, "identify_all_s": times,
+                 **common.accuracy(d["verify_poses"], g_cal)})
+
+
+if __name__ == "__main__":
+    main()
