@@ -1,0 +1,497 @@
+"""Denavit–Hartenberg tables ↔ POE models, and a DH table file format (DH.yaml).
+
+Conventions (rows are (d, θ, a, α); a is ``r`` in some texts; lengths in the table's
+unit, angles in rad):
+
+- ``dh`` (standard, distal): Tᵢ = Rz(θᵢ + qᵢ) Tz(dᵢ) Tx(aᵢ) Rx(αᵢ); joint i moves about
+  (revolute) or along (prismatic: dᵢ + qᵢ) the z axis of frame i−1.
+- ``mdh`` (modified, Craig): Tᵢ = Rx(αᵢ₋₁) Tx(aᵢ₋₁) Rz(θᵢ + qᵢ) Tz(dᵢ); row i holds
+  (dᵢ, θᵢ, aᵢ₋₁, αᵢ₋₁) and joint i moves about the z axis of frame i.
+
+FK(q) = base · T₁(q₁) ⋯ Tₙ(qₙ) · tool. As a POE model (eq. 1) each twist is the joint's
+unit z-axis twist carried to the base by the zero-configuration frame, ξᵢ = Ad_{Mᵢ} ẑ,
+and the tool is FK(0); the row's θ (or d) offset becomes part of the zero (eq. 7).
+
+Back from a (calibrated) model (:func:`model_to_dh`), frames are placed on the common
+normals of consecutive axes: x along ±(zᵢ × zᵢ₊₁), the sign taken so that x points as
+close as possible to the previous x (|θ| ≤ π/2; a may then be negative). Parallel
+consecutive axes (|zᵢ × zᵢ₊₁| < PARALLEL_TOLERANCE) take the standard convention that the
+common normal passes through the previous frame's origin (d = 0). A nearly-but-not
+parallel pair keeps its exact common normal, which can lie far away (large d): the DH
+singularity that Hayati's parametrisation avoids; FK is still reproduced. A prismatic
+joint's axis line is free; it is put through the previous frame's origin. The base
+frame lies on axis 1 nearest the measurement origin (x from the measurement x), the
+last frame on axis n nearest the tool origin (x from the tool's x); ``base`` and
+``tool`` carry the rest, so FK is reproduced exactly (to round-off).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+import yaml
+from numpy.typing import ArrayLike, NDArray
+from scipy.spatial.transform import Rotation
+
+from poe_calibration.core import se3
+from poe_calibration.core.model import LENGTH_UNITS, Joint, Model
+from poe_calibration.errors import ModelError
+
+Array = NDArray[np.float64]
+Convention = Literal["dh", "mdh"]
+CONVENTIONS: tuple[str, ...] = ("dh", "mdh")
+PARALLEL_TOLERANCE = 1e-10  # |sin| between axis directions below which they are parallel
+_Z_TWIST = np.array([0.0, 0, 0, 0, 0, 1])
+_Z_SLIDE = np.array([0.0, 0, 1, 0, 0, 0])
+
+
+@dataclass(frozen=True)
+class DHTable:
+    """A DH or modified-DH table with its base and tool transforms."""
+
+    convention: Convention
+    rows: Array  # (n, 4): d, theta, a, alpha
+    joint_types: tuple[str, ...]
+    base: Array  # (4, 4)
+    tool: Array  # (4, 4)
+    length_unit: str = "m"
+    joint_names: tuple[str, ...] = ()
+    limits: tuple[tuple[float, float] | None, ...] = ()
+    name: str = "dh_model"
+
+    def to_model(self) -> Model:
+        return model_from_dh(self.rows, self.convention, joint_types=self.joint_types,
+                             base=self.base, tool=self.tool, length_unit=self.length_unit,
+                             joint_names=self.joint_names or None,
+                             limits=self.limits or None, name=self.name)
+
+    def forward(self, theta: ArrayLike) -> Array:
+        """FK (m, 4, 4) straight from the table: base · ∏ Tᵢ(qᵢ) · tool."""
+        theta = np.atleast_2d(np.asarray(theta, dtype=float))
+        out = np.empty((theta.shape[0], 4, 4))
+        for s, q in enumerate(theta):
+            g = self.base.copy()
+            for i, (d, th, a, al) in enumerate(self.rows):
+                if self.joint_types[i] == "prismatic":
+                    d = d + q[i]
+                else:
+                    th = th + q[i]
+                g = g @ link_transform(self.convention, d, th, a, al)
+            out[s] = g @ self.tool
+        return out
+
+
+def _rot(axis: str, angle: float) -> Array:
+    g = np.eye(4)
+    g[:3, :3] = Rotation.from_euler(axis, angle).as_matrix()
+    return g
+
+
+def _trans(axis: int, dist: float) -> Array:
+    g = np.eye(4)
+    g[axis, 3] = dist
+    return g
+
+
+def link_transform(convention: str, d: float, theta: float, a: float, alpha: float) -> Array:
+    """One row's 4×4 transform, Rz Tz Tx Rx (dh) or Rx Tx Rz Tz (mdh)."""
+    if convention == "dh":
+        return _rot("z", theta) @ _trans(2, d) @ _trans(0, a) @ _rot("x", alpha)
+    return _rot("x", alpha) @ _trans(0, a) @ _rot("z", theta) @ _trans(2, d)
+
+
+def _rigid(g: Any, field: str, source: str) -> Array:
+    try:
+        g = np.array(g, dtype=float)
+    except (TypeError, ValueError):
+        raise ModelError(f"{field}: expected a 4x4 matrix of numbers", source=source) from None
+    if g.shape != (4, 4) or not np.all(np.isfinite(g)):
+        raise ModelError(f"{field}: expected a finite 4x4 matrix, got shape {g.shape}",
+                         source=source)
+    r = g[:3, :3]
+    if (np.abs(r.T @ r - np.eye(3)).max() > 1e-6 or np.linalg.det(r) < 0
+            or np.abs(g[3] - [0, 0, 0, 1]).max() > 1e-12):
+        raise ModelError(f"{field}: expected a rigid transform (rotation part orthonormal, "
+                         f"det +1, last row 0 0 0 1)", source=source)
+    return g
+
+
+def model_from_dh(rows: ArrayLike, convention: str = "dh", *,
+                  joint_types: tuple[str, ...] | list[str] | None = None,
+                  base: ArrayLike | None = None, tool: ArrayLike | None = None,
+                  length_unit: str = "m", joint_names: tuple[str, ...] | list[str] | None = None,
+                  limits: Any = None, name: str = "dh_model",
+                  source: str = "<dh table>") -> Model:
+    """The POE model (eq. 1) of a DH / MDH table (see the module docstring).
+
+    ``rows`` is (n, 4): (d, θ offset, a, α). ``joint_types`` defaults to all revolute;
+    ``base``/``tool`` to identity; lengths in ``length_unit`` (also the model's unit).
+    ModelError names the row and column of a bad entry.
+    """
+    if convention not in CONVENTIONS:
+        raise ModelError(f"convention: expected one of {', '.join(CONVENTIONS)}, got "
+                         f"{convention!r}", source=source)
+    if length_unit not in LENGTH_UNITS:
+        raise ModelError(f"length_unit: expected one of {', '.join(LENGTH_UNITS)}, got "
+                         f"{length_unit!r}", source=source)
+    raw = list(rows)
+    if not raw:
+        raise ModelError("rows: expected at least one row (d, theta, a, alpha)", source=source)
+    table = np.empty((len(raw), 4))
+    for i, row in enumerate(raw):
+        try:
+            vals = [float(x) for x in row]
+        except (TypeError, ValueError):
+            raise ModelError(f"row {i + 1}: expected 4 numbers (d, theta, a, alpha), got "
+                             f"{row!r}", source=source) from None
+        if len(vals) != 4:
+            raise ModelError(f"row {i + 1}: expected 4 columns (d, theta, a, alpha), got "
+                             f"{len(vals)}", source=source)
+        for col, v in zip(("d", "theta", "a", "alpha"), vals, strict=True):
+            if not math.isfinite(v):
+                raise ModelError(f"row {i + 1} column {col}: expected a finite number, got "
+                                 f"{v!r}", source=source)
+        table[i] = vals
+    n = table.shape[0]
+    types = tuple(joint_types) if joint_types is not None else ("revolute",) * n
+    if len(types) != n:
+        raise ModelError(f"rows: {n} rows but {len(types)} joint types; expected one row per "
+                         f"joint", source=source)
+    for i, t in enumerate(types):
+        if t not in ("revolute", "prismatic"):
+            raise ModelError(f"row {i + 1}: joint type {t!r}; expected revolute or prismatic",
+                             source=source)
+    names = tuple(joint_names) if joint_names is not None else tuple(
+        f"joint_{i + 1}" for i in range(n))
+    if len(names) != n:
+        raise ModelError(f"rows: {n} rows but {len(names)} joint names", source=source)
+    lims = tuple(limits) if limits is not None else (None,) * n
+    if len(lims) != n:
+        raise ModelError(f"rows: {n} rows but {len(lims)} joint limits", source=source)
+    g = _rigid(np.eye(4) if base is None else base, "base", source)
+    tool_g = _rigid(np.eye(4) if tool is None else tool, "tool", source)
+    joints = []
+    for i, (d, th, a, al) in enumerate(table):
+        if convention == "dh":
+            axis_frame = g  # joint i moves about z of frame i−1
+            g = g @ link_transform("dh", d, th, a, al)
+        else:
+            g = g @ link_transform("mdh", d, th, a, al)
+            axis_frame = g  # Rz Tz commute: frame i's z is joint i's axis
+        zt = _Z_SLIDE if types[i] == "prismatic" else _Z_TWIST
+        twist = se3.adjoint(axis_frame) @ zt
+        lim = None if lims[i] is None else (float(lims[i][0]), float(lims[i][1]))
+        joints.append(Joint(name=names[i], type=types[i], twist=twist, limits=lim))
+    return Model(name=name, joints=tuple(joints), tool=g @ tool_g, length_unit=length_unit,
+                 extra={"description": f"from a {convention.upper()} table ({source})"})
+
+
+# ---------------------------------------------------------------- model → DH table
+
+
+def _unit(x: Array) -> Array:
+    return x / np.linalg.norm(x)
+
+
+def _perp(x: Array, z: Array) -> Array | None:
+    """The unit part of x perpendicular to unit z, None if x is (nearly) along z."""
+    p = x - (x @ z) * z
+    n = np.linalg.norm(p)
+    return p / n if n > 1e-9 else None
+
+
+def _project(point: Array, line_p: Array, line_z: Array) -> Array:
+    return line_p + ((point - line_p) @ line_z) * line_z
+
+
+def _normal(p1: Array, z1: Array, p2: Array, z2: Array, ref: Array,
+            x_ref: Array) -> tuple[Array, Array, Array]:
+    """Common normal of lines (p1, z1) → (p2, z2): its feet on each and its unit x.
+
+    ``ref`` (a point of line 1) fixes the normal of parallel lines (through ref);
+    ``x_ref`` picks the sign of x, and is x for coincident lines.
+    """
+    c = np.cross(z1, z2)
+    s = np.linalg.norm(c)
+    if s < PARALLEL_TOLERANCE:
+        foot1 = ref
+        foot2 = _project(ref, p2, z2)
+        gap = foot2 - foot1
+        x = _perp(gap, z1) if np.linalg.norm(gap) > 1e-12 else None
+        if x is None:
+            x = _perp(x_ref, z1)
+            x = x if x is not None else _perp(np.array([1.0, 0, 0]), z1)
+            if x is None:
+                x = _perp(np.array([0.0, 1, 0]), z1)
+        foot2 = foot1 + (gap @ x) * x if np.linalg.norm(gap) > 1e-12 else foot1
+    else:
+        x = c / s
+        # feet: p1 + t1 z1 and p2 + t2 z2 with the join perpendicular to both
+        r = p2 - p1
+        b = z1 @ z2
+        den = 1.0 - b * b
+        t1 = ((r @ z1) - b * (r @ z2)) / den
+        t2 = (b * (r @ z1) - (r @ z2)) / den
+        foot1, foot2 = p1 + t1 * z1, p2 + t2 * z2
+    if x @ x_ref < 0:
+        x = -x
+    return foot1, foot2, x
+
+
+def _frame(origin: Array, z: Array, x: Array) -> Array:
+    g = np.eye(4)
+    g[:3, 0], g[:3, 2] = x, z
+    g[:3, 1] = np.cross(z, x)
+    g[:3, 3] = origin
+    return g
+
+
+def _row(convention: str, a_frame: Array, b_frame: Array) -> Array:
+    """(d, θ, a, α) of the link transform a_frame⁻¹ b_frame of the given convention."""
+    xa, za, oa = a_frame[:3, 0], a_frame[:3, 2], a_frame[:3, 3]
+    xb, zb, ob = b_frame[:3, 0], b_frame[:3, 2], b_frame[:3, 3]
+    delta = ob - oa
+    if convention == "dh":  # Rz(θ) Tz(d) Tx(a) Rx(α): θ about za, α about xb
+        theta = math.atan2(np.cross(xa, xb) @ za, xa @ xb)
+        alpha = math.atan2(np.cross(za, zb) @ xb, za @ zb)
+        return np.array([delta @ za, theta, delta @ xb, alpha])
+    # Rx(α) Tx(a) Rz(θ) Tz(d): α about xa, θ about zb
+    alpha = math.atan2(np.cross(za, zb) @ xa, za @ zb)
+    theta = math.atan2(np.cross(xa, xb) @ zb, xa @ xb)
+    return np.array([delta @ zb, theta, delta @ xa, alpha])
+
+
+def model_to_dh(model: Model, convention: str = "dh") -> DHTable:
+    """The DH / MDH table, base and tool of ``model`` (see the module docstring).
+
+    Joint zeros stay the model's: the table's θ (or d) column is the zero offset, so
+    ``table.forward(θ)`` equals the model's g(θ) (eq. 1). Ratios must be 1 and helical
+    joints are refused (a DH table has neither).
+    """
+    if convention not in CONVENTIONS:
+        raise ModelError(f"convention: expected one of {', '.join(CONVENTIONS)}, got "
+                         f"{convention!r}")
+    lines: list[tuple[Array, Array]] = []
+    for j in model.joints:
+        if j.type == "helical":
+            raise ModelError(f"joint {j.name!r}: a helical joint has no DH form")
+        if j.ratio != 1.0:
+            raise ModelError(f"joint {j.name!r}: a DH table cannot hold a reduction ratio "
+                             f"({j.ratio!r})")
+        if j.type == "prismatic":
+            lines.append((None, _unit(j.twist[:3])))  # type: ignore[arg-type]
+        else:
+            w = _unit(j.twist[3:])
+            lines.append((np.cross(w, j.twist[:3]), w))
+    n = model.n
+    tool = np.array(model.tool, dtype=float)
+
+    def fix(k: int, through: Array) -> tuple[Array, Array]:
+        p, z = lines[k]
+        return (through if p is None else p), z
+
+    # base frame: on axis 1 nearest the measurement origin, x from the measurement x
+    p1, z1 = fix(0, np.zeros(3))
+    o0 = _project(np.zeros(3), p1, z1)
+    x0 = _perp(np.array([1.0, 0, 0]), z1)
+    x0 = x0 if x0 is not None else _perp(np.array([0.0, 1, 0]), z1)
+    frames = [_frame(o0, z1, x0)]
+    lines[0] = (p1, z1)
+    if convention == "dh":
+        # frame i (1..n−1): z along axis i+1, origin on it at the normal from axis i
+        for i in range(1, n):
+            prev = frames[-1]
+            pa, za = lines[i - 1]
+            pb, zb = fix(i, prev[:3, 3])
+            lines[i] = (pb, zb)
+            _, foot_b, x = _normal(pa, za, pb, zb, prev[:3, 3], prev[:3, 0])
+            frames.append(_frame(foot_b, zb, x))
+        # frame n: z along axis n, on it nearest the tool origin
+        pa, za = lines[n - 1]
+        on = _project(tool[:3, 3], pa, za)
+    else:
+        # frame i (1..n−1): z along axis i, origin on it at the normal to axis i+1
+        foot = _project(o0, p1, z1)
+        for i in range(n - 1):
+            prev = frames[-1]
+            pa, za = lines[i]
+            pb, zb = fix(i + 1, foot)
+            lines[i + 1] = (pb, zb)
+            foot_a, foot_b, x = _normal(pa, za, pb, zb, foot, prev[:3, 0])
+            frames.append(_frame(foot_a, za, x))
+            foot = foot_b
+        pa, za = lines[n - 1]
+        on = _project(tool[:3, 3], pa, za)
+    prev_x = frames[-1][:3, 0]
+    xn = _perp(tool[:3, 0], za)
+    if xn is None:
+        xn = _perp(prev_x, za)
+        xn = xn if xn is not None else _perp(tool[:3, 1], za)
+    frames.append(_frame(on, za, xn))
+    rows = np.array([_row(convention, frames[i], frames[i + 1]) for i in range(n)])
+    base = frames[0]
+    return DHTable(convention=convention, rows=rows,  # type: ignore[arg-type]
+                   joint_types=tuple(j.type for j in model.joints),
+                   base=base, tool=se3.inverse(frames[-1]) @ tool,
+                   length_unit=model.length_unit, joint_names=model.joint_names,
+                   limits=tuple(j.limits for j in model.joints), name=model.name)
+
+
+# ---------------------------------------------------------------- DH.yaml files
+
+
+def _fail(source: str, field: str, message: str) -> ModelError:
+    return ModelError(f"field {field}: {message}", source=source)
+
+
+def _transform(raw: Any, field: str, source: str) -> Array:
+    """``{position: [x,y,z], rpy: [r,p,y]}`` or ``{position, quaternion: [qx,qy,qz,qw]}``."""
+    if raw is None:
+        return np.eye(4)
+    if not isinstance(raw, dict):
+        raise _fail(source, field, "expected a mapping {position, rpy | quaternion}")
+    unknown = set(raw) - {"position", "rpy", "quaternion"}
+    if unknown:
+        raise _fail(source, field, f"unknown keys {sorted(unknown)}")
+
+    def vec(key: str, size: int, default: list[float]) -> Array:
+        value = raw.get(key, default)
+        if not isinstance(value, list) or len(value) != size:
+            raise _fail(source, f"{field}.{key}", f"expected a list of {size} numbers, got "
+                        f"{value!r}")
+        try:
+            out = np.array([float(v) for v in value])
+        except (TypeError, ValueError):
+            raise _fail(source, f"{field}.{key}", f"expected numbers, got {value!r}") from None
+        if not np.all(np.isfinite(out)):
+            raise _fail(source, f"{field}.{key}", f"expected finite numbers, got {value!r}")
+        return out
+
+    g = np.eye(4)
+    g[:3, 3] = vec("position", 3, [0.0, 0.0, 0.0])
+    if "quaternion" in raw and "rpy" in raw:
+        raise _fail(source, field, "give rpy or quaternion, not both")
+    if "quaternion" in raw:
+        q = vec("quaternion", 4, [0.0, 0.0, 0.0, 1.0])
+        if abs(np.linalg.norm(q) - 1) > 1e-6:
+            raise _fail(source, f"{field}.quaternion", "expected a unit quaternion [qx, qy, "
+                        "qz, qw]")
+        g[:3, :3] = Rotation.from_quat(q).as_matrix()
+    else:
+        g[:3, :3] = Rotation.from_euler("xyz", vec("rpy", 3, [0.0, 0.0, 0.0])).as_matrix()
+    return g
+
+
+def dh_from_dict(raw: Any, source: str = "<dh>") -> DHTable:
+    """A DHTable from parsed DH.yaml::
+
+        name: franka_fr3
+        convention: mdh              # dh | mdh
+        units: {length: m}           # m | mm; angles in rad
+        joints:
+          - {name: joint_1, type: revolute, d: 0.333, theta: 0, a: 0, alpha: 0,
+             limits: [-2.74, 2.74]}
+        base: {position: [0, 0, 0], rpy: [0, 0, 0]}      # optional
+        tool: {position: [0, 0, 0.107], quaternion: [0, 0, 0, 1]}  # optional
+    """
+    if not isinstance(raw, dict):
+        raise _fail(source, "(top level)", "expected a mapping")
+    unknown = set(raw) - {"name", "convention", "units", "joints", "base", "tool",
+                          "description"}
+    if unknown:
+        raise _fail(source, "(top level)", f"unknown keys {sorted(unknown)}")
+    conv = raw.get("convention")
+    if conv not in CONVENTIONS:
+        raise _fail(source, "convention", f"expected one of {', '.join(CONVENTIONS)}, got "
+                    f"{conv!r}")
+    units = raw.get("units", {"length": "m"})
+    unit = units.get("length", "m") if isinstance(units, dict) else None
+    if unit not in LENGTH_UNITS:
+        raise _fail(source, "units.length", f"expected one of {', '.join(LENGTH_UNITS)}, "
+                    f"got {unit!r}")
+    joints = raw.get("joints")
+    if not isinstance(joints, list) or not joints:
+        raise _fail(source, "joints", "expected a non-empty list of rows")
+    rows, types, names, lims = [], [], [], []
+    for i, item in enumerate(joints):
+        field = f"joints[{i}]"
+        if not isinstance(item, dict):
+            raise _fail(source, field, "expected a mapping {name, type, d, theta, a, alpha}")
+        extra = set(item) - {"name", "type", "d", "theta", "a", "alpha", "limits"}
+        if extra:
+            raise _fail(source, field, f"unknown keys {sorted(extra)}")
+        row = []
+        for key in ("d", "theta", "a", "alpha"):
+            v = item.get(key)
+            if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+                raise _fail(source, f"{field}.{key}", f"expected a finite number, got {v!r}")
+            row.append(float(v))
+        rows.append(row)
+        jtype = item.get("type", "revolute")
+        if jtype not in ("revolute", "prismatic"):
+            raise _fail(source, f"{field}.type", f"expected revolute or prismatic, got "
+                        f"{jtype!r}")
+        types.append(jtype)
+        name = item.get("name", f"joint_{i + 1}")
+        if not isinstance(name, str) or not name:
+            raise _fail(source, f"{field}.name", "expected a non-empty string")
+        names.append(name)
+        lim = item.get("limits")
+        if lim is not None:
+            ok = (isinstance(lim, list) and len(lim) == 2
+                  and all(isinstance(v, int | float) and math.isfinite(v) for v in lim)
+                  and lim[0] < lim[1])
+            if not ok:
+                raise _fail(source, f"{field}.limits", f"expected [low, high] with low < high, "
+                            f"got {lim!r}")
+            lim = (float(lim[0]), float(lim[1]))
+        lims.append(lim)
+    if len(set(names)) != len(names):
+        raise _fail(source, "joints", f"joint names must be unique, got {names}")
+    return DHTable(convention=conv, rows=np.array(rows), joint_types=tuple(types),
+                   base=_transform(raw.get("base"), "base", source),
+                   tool=_transform(raw.get("tool"), "tool", source), length_unit=unit,
+                   joint_names=tuple(names), limits=tuple(lims),
+                   name=str(raw.get("name", Path(source).stem)))
+
+
+def load_dh(path: str | Path) -> DHTable:
+    """Read a DH.yaml (see :func:`dh_from_dict`); ModelError names the file and field."""
+    path = Path(path)
+    try:
+        raw = yaml.safe_load(path.read_text())
+    except OSError as exc:
+        raise ModelError(f"cannot read the DH file: {exc.strerror}", source=str(path)) from None
+    except yaml.YAMLError as exc:
+        raise ModelError(f"not valid YAML: {exc}", source=str(path)) from None
+    return dh_from_dict(raw, str(path))
+
+
+def dh_to_dict(table: DHTable) -> dict[str, Any]:
+    """The DH.yaml mapping of a table (full float precision)."""
+    def pose(g: Array) -> dict[str, list[float]]:
+        q = Rotation.from_matrix(g[:3, :3]).as_quat(canonical=True)
+        return {"position": [float(x) for x in g[:3, 3]], "quaternion": [float(x) for x in q]}
+
+    joints = []
+    for i, (d, th, a, al) in enumerate(table.rows):
+        item: dict[str, Any] = {
+            "name": table.joint_names[i] if table.joint_names else f"joint_{i + 1}",
+            "type": table.joint_types[i], "d": float(d), "theta": float(th), "a": float(a),
+            "alpha": float(al)}
+        if table.limits and table.limits[i] is not None:
+            item["limits"] = [float(v) for v in table.limits[i]]
+        joints.append(item)
+    return {"name": table.name, "convention": table.convention,
+            "units": {"length": table.length_unit}, "joints": joints,
+            "base": pose(table.base), "tool": pose(table.tool)}
+
+
+def save_dh(path: str | Path, table: DHTable) -> None:
+    """Write a DH.yaml that :func:`load_dh` reads back exactly."""
+    Path(path).write_text(yaml.safe_dump(dh_to_dict(table), sort_keys=False,
+                                         default_flow_style=None, width=100))

@@ -1,0 +1,334 @@
+"""URDF ↔ POE model: read a chain of a URDF as a Model, write a calibrated Model back.
+
+Reading (:func:`model_from_urdf`). The chain from ``base_link`` to ``tip_link`` is the
+product of each joint's fixed ``<origin>`` and its motion about/along ``<axis>`` (in the
+joint frame). With Nₖ the zero-configuration frame of moving joint k in the base_link
+frame (fixed joints folded in), its twist is ξₖ = Ad_{Nₖ} [0; a] (revolute) or
+Ad_{Nₖ} [a; 0] (prismatic), and the tool is the tip link frame at zero, exp(Γ̂) of
+eq. (1). So g(θ) = exp(ξ̂₁θ₁)⋯exp(ξ̂ₙθₙ) exp(Γ̂) equals the URDF's forward kinematics.
+
+Writing (:func:`model_to_urdf`). A POE model has no joint offsets (eq. 7 moves them into
+the Adjoint errors), so the URDF's zero is kept and only joint frames move: each moving
+joint's new frame Fₖ keeps the nominal orientation, its origin is the point of the
+calibrated axis closest to the nominal origin (a prismatic joint keeps its nominal
+origin), and its ``<axis>`` is the calibrated direction in that frame. Each
+``<origin>`` becomes (Fₖ₋₁ Pₖ)⁻¹ Fₖ, Pₖ being the fixed joints in between (kept as they
+are). The tool goes into the first fixed joint after the last moving joint; if there is
+none, the tip frame must lie on the last axis. Only ``<origin>`` and ``<axis>`` of the
+chain's joints change (never ``<calibration>``); comments and everything else stay.
+"""
+
+from __future__ import annotations
+
+import warnings
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.spatial.transform import Rotation
+
+from poe_calibration.core import se3
+from poe_calibration.core.model import LENGTH_UNITS, Joint, Model
+from poe_calibration.errors import ModelError
+
+Array = NDArray[np.float64]
+MOVING = {"revolute": "revolute", "continuous": "revolute", "prismatic": "prismatic"}
+UNSUPPORTED = ("floating", "planar")
+ON_AXIS_TOLERANCE = 1e-9  # m: a tip frame this close to the last axis may be its joint frame
+
+
+@dataclass(frozen=True)
+class _ChainJoint:
+    """One URDF joint of the base→tip chain."""
+
+    element: ET.Element
+    name: str
+    type: str  # URDF type
+    origin: Array  # (4, 4) parent link → joint frame, metres
+    axis: Array  # (3,) unit, in the joint frame
+
+
+def _parse(text_or_path: str | Path, source: str | None) -> tuple[ET.Element, str, str]:
+    """Root element, source name and the text before the root (XML declaration)."""
+    if isinstance(text_or_path, Path) or "<" not in str(text_or_path):
+        path = Path(text_or_path)
+        src = source or str(path)
+        try:
+            text = path.read_text()
+        except OSError as exc:
+            raise ModelError(f"cannot read the URDF: {exc.strerror}", source=src) from None
+    else:
+        text, src = str(text_or_path), source or "<urdf>"
+    parser = ET.XMLParser(target=ET.TreeBuilder(insert_comments=True))
+    try:
+        root = ET.fromstring(text, parser=parser)
+    except ET.ParseError as exc:
+        raise ModelError(f"not valid XML: {exc}", source=src) from None
+    if root.tag != "robot":
+        raise ModelError(f"expected a <robot> root element, got <{root.tag}>", source=src)
+    start = text.find("<robot")
+    prolog = text[:start] if text.lstrip().startswith("<?xml") else ""
+    return root, src, prolog
+
+
+def _floats(raw: str | None, size: int, default: tuple[float, ...], where: str,
+            src: str) -> Array:
+    if raw is None:
+        return np.array(default, dtype=float)
+    parts = raw.split()
+    try:
+        out = np.array([float(x) for x in parts])
+    except ValueError:
+        raise ModelError(f"{where}: expected {size} numbers, got {raw!r}", source=src) from None
+    if out.shape != (size,) or not np.all(np.isfinite(out)):
+        raise ModelError(f"{where}: expected {size} finite numbers, got {raw!r}", source=src)
+    return out
+
+
+def _pose(xyz: Array, rpy: Array) -> Array:
+    """URDF origin: translation xyz, fixed-axis roll-pitch-yaw R = Rz(y) Ry(p) Rx(r)."""
+    g = np.eye(4)
+    g[:3, :3] = Rotation.from_euler("xyz", rpy).as_matrix()
+    g[:3, 3] = xyz
+    return g
+
+
+def _origin(joint: ET.Element, name: str, src: str) -> Array:
+    el = joint.find("origin")
+    if el is None:
+        return np.eye(4)
+    xyz = _floats(el.get("xyz"), 3, (0, 0, 0), f"joint {name!r} <origin xyz>", src)
+    rpy = _floats(el.get("rpy"), 3, (0, 0, 0), f"joint {name!r} <origin rpy>", src)
+    return _pose(xyz, rpy)
+
+
+def _chain(root: ET.Element, base_link: str, tip_link: str, src: str) -> list[_ChainJoint]:
+    """The joints from base_link to tip_link, in order, validated."""
+    links = {el.get("name") for el in root.findall("link")}
+    for role, link in (("base_link", base_link), ("tip_link", tip_link)):
+        if link not in links:
+            raise ModelError(f"{role} {link!r} is not a <link> of the URDF (links: "
+                             f"{', '.join(sorted(str(x) for x in links))})", source=src)
+    parent_joint: dict[str, ET.Element] = {}
+    for el in root.findall("joint"):
+        child = el.find("child")
+        if child is not None and child.get("link") is not None:
+            parent_joint[child.get("link")] = el
+    path: list[ET.Element] = []
+    link = tip_link
+    while link != base_link:
+        el = parent_joint.get(link)
+        if el is None or len(path) > len(parent_joint):
+            raise ModelError(f"broken chain: no joint path from base_link {base_link!r} to "
+                             f"tip_link {tip_link!r} (link {link!r} has no parent joint on the "
+                             f"way up from the tip)", source=src)
+        path.append(el)
+        parent = el.find("parent")
+        link = parent.get("link") if parent is not None else None
+        if link is None:
+            raise ModelError(f"joint {el.get('name')!r} has no <parent link=...>", source=src)
+    out = []
+    for el in reversed(path):
+        name = el.get("name") or "<unnamed>"
+        jtype = el.get("type")
+        if jtype in UNSUPPORTED:
+            raise ModelError(f"joint {name!r}: type {jtype!r} is not supported; expected "
+                             f"revolute, continuous, prismatic or fixed", source=src)
+        if jtype not in (*MOVING, "fixed"):
+            raise ModelError(f"joint {name!r}: unknown type {jtype!r}; expected revolute, "
+                             f"continuous, prismatic or fixed", source=src)
+        if el.find("mimic") is not None:
+            raise ModelError(f"joint {name!r} is a <mimic> joint: a mimic joint is not an "
+                             f"independent coordinate of a serial chain; not supported",
+                             source=src)
+        axis = _floats(el.find("axis").get("xyz") if el.find("axis") is not None else None,
+                       3, (1, 0, 0), f"joint {name!r} <axis xyz>", src)
+        norm = float(np.linalg.norm(axis))
+        if jtype != "fixed" and norm < 1e-12:
+            raise ModelError(f"joint {name!r} <axis xyz>: expected a non-zero vector",
+                             source=src)
+        out.append(_ChainJoint(el, name, jtype, _origin(el, name, src),
+                               axis / norm if norm > 0 else axis))
+    if not any(j.type in MOVING for j in out):
+        raise ModelError(f"the chain from {base_link!r} to {tip_link!r} has no moving joint",
+                         source=src)
+    return out
+
+
+def _limits(el: ET.Element, jtype: str, scale: float, name: str,
+            src: str) -> tuple[float, float] | None:
+    if jtype == "continuous":
+        return None
+    lim = el.find("limit")
+    if lim is None:
+        return None
+    lo = _floats(lim.get("lower"), 1, (0.0,), f"joint {name!r} <limit lower>", src)[0]
+    hi = _floats(lim.get("upper"), 1, (0.0,), f"joint {name!r} <limit upper>", src)[0]
+    if lo == hi == 0.0 or not lo < hi:
+        return None
+    return (lo * scale, hi * scale) if jtype == "prismatic" else (lo, hi)
+
+
+def model_from_urdf(text_or_path: str | Path, base_link: str, tip_link: str, *,
+                    length_unit: str = "m", source: str | None = None,
+                    name: str | None = None) -> Model:
+    """The POE model of the URDF chain base_link → tip_link (eq. 1).
+
+    ``text_or_path`` is URDF text (anything containing ``<``) or a file path. Twists are
+    in the base_link frame, lengths in ``length_unit`` (URDF is in metres); joint limits
+    become ``Joint.limits``; the tool is the tip link frame at zero. Fixed joints are
+    folded into the next moving joint's frame (or the tool). ``source`` names the input
+    in errors. ModelError for missing links, a broken chain, floating/planar/mimic joints.
+    """
+    if length_unit not in LENGTH_UNITS:
+        raise ModelError(f"length_unit: expected one of {', '.join(LENGTH_UNITS)}, got "
+                         f"{length_unit!r}", source=source)
+    root, src, _ = _parse(text_or_path, source)
+    scale = 1.0 / LENGTH_UNITS[length_unit]
+    frame = np.eye(4)
+    joints = []
+    for cj in _chain(root, base_link, tip_link, src):
+        frame = frame @ cj.origin
+        if cj.type == "fixed":
+            continue
+        rot, pos = frame[:3, :3], frame[:3, 3] * scale
+        axis = rot @ cj.axis
+        if MOVING[cj.type] == "revolute":
+            twist = np.r_[np.cross(pos, axis), axis]  # v = −ω × q
+        else:
+            twist = np.r_[axis, 0.0, 0.0, 0.0]
+        joints.append(Joint(name=cj.name, type=MOVING[cj.type], twist=twist,
+                            limits=_limits(cj.element, cj.type, scale, cj.name, src)))
+    tool = frame.copy()
+    tool[:3, 3] *= scale
+    return Model(name=name or root.get("name") or "urdf", joints=tuple(joints), tool=tool,
+                 length_unit=length_unit, extra={"description": f"from URDF {src}: "
+                                                 f"{base_link} -> {tip_link}"})
+
+
+def _fmt(values: Array) -> str:
+    return " ".join(f"{float(x) + 0.0:.17g}" for x in values)
+
+
+def _set_origin(el: ET.Element, g: Array) -> None:
+    origin = el.find("origin")
+    if origin is None:
+        origin = ET.SubElement(el, "origin")
+    with warnings.catch_warnings():  # gimbal lock: scipy still returns an exact triple
+        warnings.simplefilter("ignore", UserWarning)
+        rpy = Rotation.from_matrix(g[:3, :3]).as_euler("xyz")
+    origin.set("xyz", _fmt(g[:3, 3]))
+    origin.set("rpy", _fmt(rpy))
+
+
+def _set_axis(el: ET.Element, axis: Array) -> None:
+    ax = el.find("axis")
+    if ax is None:
+        ax = ET.SubElement(el, "axis")
+    ax.set("xyz", _fmt(axis))
+
+
+def model_to_urdf(model: Model, template_text: str | Path, base_link: str,
+                  tip_link: str) -> str:
+    """The template URDF with the chain's joints moved so its FK equals ``model``'s.
+
+    The model's joints must be the chain's moving joints, in order and of the same kind,
+    with ratio 1 and no helical joints (a URDF has neither). The result's forward
+    kinematics equal g(θ) of the model (eq. 1) at every θ, the URDF zero being the
+    model's zero. See the module docstring for how joint frames are chosen.
+    """
+    root, src, prolog = _parse(template_text, None)
+    chain = _chain(root, base_link, tip_link, src)
+    moving = [cj for cj in chain if cj.type != "fixed"]
+    names = tuple(cj.name for cj in moving)
+    if names != model.joint_names:
+        raise ModelError(f"the model's joints {model.joint_names} are not the URDF chain's "
+                         f"moving joints {names}", source=src)
+    for cj, joint in zip(moving, model.joints, strict=True):
+        if joint.type != MOVING[cj.type]:
+            raise ModelError(f"joint {cj.name!r}: the model's type {joint.type!r} does not fit "
+                             f"the URDF type {cj.type!r}", source=src)
+        if joint.ratio != 1.0:
+            raise ModelError(f"joint {cj.name!r}: a URDF cannot hold a reduction ratio "
+                             f"({joint.ratio!r}); calibrate without ratios for URDF export",
+                             source=src)
+    m_per_unit = model.metres_per_unit
+    tool = np.array(model.tool, dtype=float)
+    tool[:3, 3] *= m_per_unit
+
+    # nominal zero-configuration frames and the new joint frames, in the base frame
+    nominal, frame = {}, np.eye(4)
+    for cj in chain:
+        frame = frame @ cj.origin
+        nominal[cj.name] = frame
+    last = max(i for i, cj in enumerate(chain) if cj.type != "fixed")
+    after = chain[last + 1:]
+    new: dict[str, Array] = {}
+    for k, (cj, joint) in enumerate(zip(moving, model.joints, strict=True)):
+        f = nominal[cj.name].copy()
+        if joint.type == "prismatic":
+            axis = joint.twist[:3] / np.linalg.norm(joint.twist[:3])
+            if k == len(moving) - 1 and not after:  # any frame fits a prismatic axis
+                f = tool.copy()
+        else:
+            w = joint.twist[3:] / np.linalg.norm(joint.twist[3:])
+            point = np.cross(w, joint.twist[:3] * m_per_unit)  # the axis point nearest 0
+            f[:3, 3] = point + ((f[:3, 3] - point) @ w) * w
+            if k == len(moving) - 1 and not after:  # the tip frame must be the joint frame
+                off = tool[:3, 3] - point - ((tool[:3, 3] - point) @ w) * w
+                if np.linalg.norm(off) > ON_AXIS_TOLERANCE * max(1.0, np.linalg.norm(point)):
+                    raise ModelError(
+                        f"tip_link {tip_link!r} is the child of moving joint {cj.name!r} and "
+                        f"the calibrated tool frame is {np.linalg.norm(off):.3g} m off that "
+                        f"joint's axis: add a fixed joint between {cj.name!r}'s child and the "
+                        f"tip (e.g. a flange or tool0 link) so the tool can be written",
+                        source=src)
+                f = tool.copy()
+            axis = w
+        new[cj.name] = f
+        _set_axis(cj.element, f[:3, :3].T @ axis)
+
+    # rewrite the origins: Oₖ = (Fₖ₋₁ Pₖ)⁻¹ Fₖ
+    frame = np.eye(4)
+    for i, cj in enumerate(chain):
+        if cj.type != "fixed":
+            origin = se3.inverse(frame) @ new[cj.name]
+            _set_origin(cj.element, origin)
+            frame = new[cj.name]
+        elif i == last + 1:
+            rest = np.eye(4)
+            for later in chain[i + 1:]:
+                rest = rest @ later.origin
+            origin = se3.inverse(frame) @ tool @ se3.inverse(rest)
+            _set_origin(cj.element, origin)
+            frame = frame @ origin
+        else:
+            frame = frame @ cj.origin
+    return prolog + ET.tostring(root, encoding="unicode") + "\n"
+
+
+def urdf_forward(text_or_path: str | Path, base_link: str, tip_link: str,
+                 theta: Array) -> Array:
+    """Forward kinematics (m, 4, 4) in metres straight from the URDF: the product of
+    origins and joint motions. An independent check of the POE model, used in tests."""
+    root, src, _ = _parse(text_or_path, None)
+    chain = _chain(root, base_link, tip_link, src)
+    theta = np.atleast_2d(np.asarray(theta, dtype=float))
+    out = np.empty((theta.shape[0], 4, 4))
+    for s, row in enumerate(theta):
+        g, k = np.eye(4), 0
+        for cj in chain:
+            g = g @ cj.origin
+            if cj.type == "fixed":
+                continue
+            motion = np.eye(4)
+            if MOVING[cj.type] == "revolute":
+                motion[:3, :3] = Rotation.from_rotvec(cj.axis * row[k]).as_matrix()
+            else:
+                motion[:3, 3] = cj.axis * row[k]
+            g = g @ motion
+            k += 1
+        out[s] = g
+    return out
