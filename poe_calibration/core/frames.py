@@ -1,0 +1,146 @@
+"""Closed-form measurement-frame and tool-frame estimation before identification.
+
+A nominal model is usually written in the robot's base frame, while the samples are in
+the instrument's frame (a camera, a tracker, a board). With X the instrument←base
+transform and Y a tool correction, the samples satisfy
+
+    g_meas,k ≈ X · g_nom(θₖ) · Y                                      (∗)
+
+so the model X · g_nom(θ) · Y is a good start for the Levenberg–Marquardt iterations of
+eq. (5): identification is linearised at the model and needs errors small enough for
+the spatial error log(g_meas g⁻¹) to be near-linear. (∗) is the AX = YB problem
+(robot-world/hand-eye): with Fₖ = g_nom(θₖ), Gₖ = g_meas,k and W = X⁻¹,
+
+    Fₖ Y = W Gₖ.
+
+Rotations: R_F R_Y − R_W R_G = 0 is linear in vec(R_Y), vec(R_W) (Kronecker form,
+(I ⊗ R_F) vec R_Y − (R_Gᵀ ⊗ I) vec R_W = 0); the null vector of the stacked system is
+scaled, signed to det > 0 and projected onto SO(3) by scipy's Rotation.from_matrix.
+Translations: R_F t_Y − t_W = R_W t_G − t_F, linear least squares. An optional
+Gauss–Newton refinement (scipy least_squares on the whitened residual) then polishes X
+and Y. After :func:`apply_frames` (ξₖ ← Ad_X ξₖ, Γ ← X Γ Y, eq. 1 with g_new(θ) =
+X g_nom(θ) Y) every twist and the tool are in the instrument frame.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.optimize import least_squares
+from scipy.spatial.transform import Rotation
+
+from poe_calibration.core import se3
+from poe_calibration.core.identify import ResidualStats
+from poe_calibration.core.model import Chain, Model
+from poe_calibration.core.samples import Samples
+from poe_calibration.errors import InsufficientDataError, ModelError
+
+Array = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class FramesEstimate:
+    """The estimated frames and how well X · g_nom(θ) · Y fits the samples."""
+
+    base: Array  # (4, 4) X: instrument ← model base
+    tool: Array  # (4, 4) Y: applied on the right of the nominal tool
+    before: ResidualStats  # nominal model as is
+    after: ResidualStats  # X · g_nom · Y
+    closed_form: ResidualStats  # the linear solution, before refinement
+    refined: bool
+
+
+def _rotation(m: Array) -> Array:
+    """The rotation nearest a 3×3 matrix (scaled to det > 0 first)."""
+    m = np.asarray(m, dtype=float)
+    det = np.linalg.det(m)
+    if abs(det) < 1e-300:
+        raise InsufficientDataError("the samples do not determine the frame rotations "
+                                    "(degenerate rotation system)")
+    m = m * np.sign(det) / abs(det) ** (1 / 3)
+    return Rotation.from_matrix(m).as_matrix()
+
+
+def closed_form(nominal: Array, measured: Array) -> tuple[Array, Array]:
+    """X, Y of (∗) from nominal poses Fₖ and measured poses Gₖ, (m, 4, 4) each."""
+    m = nominal.shape[0]
+    rf, rg = nominal[:, :3, :3], measured[:, :3, :3]
+    eye = np.eye(3)
+    # column-major vec: vec(A R B) = (Bᵀ ⊗ A) vec(R)
+    rows = np.concatenate([np.stack([np.kron(eye, rf[k]), -np.kron(rg[k].T, eye)], axis=1)
+                           .reshape(9, 18) for k in range(m)])
+    _, s, vt = np.linalg.svd(rows)
+    sol = vt[-1]
+    if len(s) >= 18 and s[-2] < 1e-9 * s[0]:
+        raise InsufficientDataError(
+            "the samples' orientations do not determine the frame rotations (their "
+            "rotations span too little): add samples moving more joints",
+            needed=3, have=m)
+    r_y = _rotation(sol[:9].reshape(3, 3, order="F"))
+    r_w = _rotation(sol[9:].reshape(3, 3, order="F"))
+    # translations: R_F t_Y − t_W = R_W t_G − t_F
+    a = np.concatenate([np.concatenate([rf[k], -eye], axis=1) for k in range(m)])
+    b = np.concatenate([r_w @ measured[k, :3, 3] - nominal[k, :3, 3] for k in range(m)])
+    t, *_ = np.linalg.lstsq(a, b, rcond=None)
+    y = np.eye(4)
+    y[:3, :3], y[:3, 3] = r_y, t[:3]
+    w = np.eye(4)
+    w[:3, :3], w[:3, 3] = r_w, t[3:]
+    return se3.inverse(w), y
+
+
+def _residual(params: Array, nominal: Array, measured: Array, sigma_p: float,
+              sigma_o: float) -> Array:
+    x, y = se3.exp(params[:6]), se3.exp(params[6:])
+    model = x @ nominal @ y
+    err = se3.log(measured @ se3.inverse(model))  # spatial error of eq. (5)
+    # body-frame-like split: position error at the tool, orientation error
+    dp = measured[:, :3, 3] - model[:, :3, 3]
+    return np.concatenate([dp / sigma_p, err[:, 3:] / sigma_o], axis=1).ravel()
+
+
+def estimate_frames(model: Model, samples: Samples, *, refine: bool = True,
+                    sigma_position: float | None = None,
+                    sigma_orientation: float | None = None) -> FramesEstimate:
+    """X and Y of (∗) for ``model`` and full-pose ``samples`` (model length unit).
+
+    The closed form needs at least 3 samples with rotations about two non-parallel
+    directions. ``refine`` polishes it by nonlinear least squares on positions and
+    orientations weighted by the sigmas (default: the model's measurement noise).
+    """
+    if samples.joint_names != model.joint_names:
+        raise ModelError(f"samples have joints {samples.joint_names}, the model "
+                         f"{model.joint_names}")
+    if len(samples) < 3:
+        raise InsufficientDataError(f"{len(samples)} samples: the frames need at least 3",
+                                    needed=3, have=len(samples))
+    nominal = Chain.from_model(model).forward(samples.theta)
+    measured = samples.poses
+    x, y = closed_form(nominal, measured)
+    before = ResidualStats.of(measured, nominal)
+    closed = ResidualStats.of(measured, x @ nominal @ y)
+    if refine:
+        meas = model.default_measurement()
+        sp = sigma_position or meas.sigma_position
+        so = sigma_orientation or meas.sigma_orientation
+        x0 = np.concatenate([se3.log(x), se3.log(y)])
+        fit = least_squares(_residual, x0, args=(nominal, measured, sp, so), method="lm",
+                            xtol=1e-14, ftol=1e-14)
+        x_r, y_r = se3.exp(fit.x[:6]), se3.exp(fit.x[6:])
+        refined_stats = ResidualStats.of(measured, x_r @ nominal @ y_r)
+        x, y = x_r, y_r
+        after = refined_stats
+    else:
+        after = closed
+    return FramesEstimate(base=x, tool=y, before=before, after=after, closed_form=closed,
+                          refined=refine)
+
+
+def apply_frames(model: Model, est: FramesEstimate | tuple[Array, Array]) -> Model:
+    """The model with g_new(θ) = X · g(θ) · Y: ξₖ ← Ad_X ξₖ, tool ← X · tool · Y."""
+    x, y = (est.base, est.tool) if isinstance(est, FramesEstimate) else est
+    ad_x = se3.adjoint(x)
+    joints = tuple(replace(j, twist=ad_x @ j.twist) for j in model.joints)
+    return replace(model, joints=joints, tool=x @ model.tool @ y)
