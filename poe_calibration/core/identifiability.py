@@ -96,10 +96,11 @@ class Report:
             f"  identifiable dimension 4r + 2t + 6 = {geo} geometric"
             + (f" + {self.ratios + self.pitches} ratio/pitch = {self.expected_rank}"
                if self.ratios + self.pitches else ""),
-            f"  rank of the Jacobian: {self.rank} of {self.parameters} error parameters "
-            f"({'full' if self.rank == self.expected_rank else 'DEFICIENT: add or spread samples'})",
+            f"  rank of the Jacobian: {self.rank} of {self.parameters} error parameters ("
+            + ("full" if self.rank == self.expected_rank
+               else "DEFICIENT: add samples or spread them over every joint") + ")",
             f"  kernel of A (eq. 8): dimension {self.kernel_dimension}, expected 2r + 4t = "
-            f"{2 * r + 4 * t}: per joint ker(I − Ad), rotation about and translation along "
+            f"{2 * r + 4 * t}: per joint ker(I - Ad), rotation about and translation along "
             "a revolute axis (2), any translation and rotation about a prismatic axis (4)",
             f"  joint offsets are not identifiable beside Adjoint errors: "
             f"lᵢ = (Qᵢ + … + Qₙ + Q_Γ)ξᵢ (eq. 7) holds to {self.offset_dependence:.1e}; "

@@ -22,6 +22,7 @@ from scipy.spatial.transform import Rotation
 from poe_calibration.core import bases, jacobian
 from poe_calibration.core.constraints import Relations, check_nominal, project, violation
 from poe_calibration.core.model import Chain, Model, pitch_joints
+from poe_calibration.core.retraction import retract
 from poe_calibration.core.samples import Samples
 from poe_calibration.errors import InsufficientDataError, ModelError
 
@@ -41,8 +42,9 @@ class Options:
     sigma_position: float | None = None
     sigma_orientation: float | None = None
     max_iter: int = 60
+    warm_start: bool = True  # constrained: start from the free solution on the relations
     xtol: float = 1e-11
-    ftol: float = 1e-12
+    ftol: float = 1e-10
 
 
 @dataclass(frozen=True)
@@ -108,6 +110,7 @@ class _Linearisation:
     basis: bases.ErrorBasis
     residual: Array  # (6m,)
     jacobian: Array  # (6m, p)
+    normal: Array | None  # AᵀA over the full layout (constrained method's retraction)
 
     @property
     def cost(self) -> float:
@@ -130,14 +133,24 @@ class _Problem:
             return rows
         return np.einsum("mij,mj...->mi...", self.white, rows)
 
+    def constrain(self, chain: Chain, state: _Linearisation) -> Chain:
+        """After a step: restore the relations (constrained), or project onto them
+        (the paper's projection method); the free method leaves the chain as it is."""
+        if self.method == "constrained":
+            return retract(chain, self.rel, state.normal, self.masks)
+        if self.method == "projection":
+            return project(chain, self.rel)
+        return chain
+
     def linearise(self, chain: Chain) -> _Linearisation:
         """Residual and Jacobian in the method's basis at ``chain``."""
         basis = basis_for(chain, self.method, self.rel, *self.masks)
         a, g = jacobian.calibration_jacobian(chain, self.theta)
         y = jacobian.spatial_error(self.poses, g)
-        j = self._apply(a @ basis.matrix)
-        return _Linearisation(chain, basis, self._apply(y).reshape(-1),
-                              j.reshape(-1, basis.size))
+        a = self._apply(a).reshape(-1, a.shape[2])
+        normal = a.T @ a if self.method == "constrained" else None
+        return _Linearisation(chain, basis, self._apply(y).reshape(-1), a @ basis.matrix,
+                              normal)
 
 
 def linearised(model: Model, samples: Samples, method: str = "free",
@@ -182,8 +195,76 @@ def _check_rank(sv: Array, p: int, samples: Samples, model: Model) -> None:
             needed=max(need, len(samples) + 1), have=len(samples))
 
 
+@dataclass
+class _Run:
+    """The outcome of one Levenberg–Marquardt run."""
+
+    state: _Linearisation
+    iterations: int
+    converged: bool
+    reason: str
+    history: list[float]
+    singular_values: Array
+
+
+def _levenberg_marquardt(problem: _Problem, chain: Chain, opt: Options, samples: Samples,
+                         model: Model) -> _Run:
+    """Minimise the whitened spatial error from ``chain`` in the problem's method."""
+    state = problem.linearise(chain)
+    p = state.basis.size
+    if 6 * len(samples) < p:
+        need = needed_samples(p)
+        raise InsufficientDataError(
+            f"{len(samples)} samples give {6 * len(samples)} equations for {p} parameters: "
+            f"need at least {need} samples ({need - len(samples)} more)",
+            needed=need, have=len(samples))
+    run = _Run(state, 0, False, "maximum iterations reached", [state.cost], np.zeros(0))
+    lam, nu = 1e-9, 2.0
+    for it in range(1, opt.max_iter + 1):
+        run.iterations = it
+        scale = np.linalg.norm(state.jacobian, axis=0)
+        scale[scale == 0] = 1.0
+        js = state.jacobian / scale
+        h = js.T @ js
+        g = js.T @ state.residual
+        if it == 1:
+            run.singular_values = np.sqrt(np.clip(np.linalg.eigvalsh(h)[::-1], 0, None))
+            _check_rank(run.singular_values, p, samples, model)
+        for _ in range(30):  # Levenberg–Marquardt with Nielsen's damping update
+            dx = solve(h + lam * np.eye(p), g, assume_a="pos")
+            trial = problem.constrain(_step(state.chain, state.basis.matrix, dx / scale),
+                                      state)
+            trial_state = problem.linearise(trial)
+            predicted = float(2 * dx @ g - dx @ h @ dx)
+            gain = (state.cost - trial_state.cost) / predicted if predicted > 0 else -1.0
+            if trial_state.cost <= state.cost and gain > 0:
+                lam *= max(1 / 3, 1 - (2 * gain - 1) ** 3)
+                nu = 2.0
+                break
+            lam, nu = lam * nu, nu * 2
+        else:
+            run.reason, run.converged = "no step lowers the cost (converged to precision)", True
+            break
+        small_step = float(np.linalg.norm(dx)) <= opt.xtol * (1 + np.sqrt(state.cost))
+        # relative, with a floor at round-off of the starting cost (noise-free data)
+        small_gain = (state.cost - trial_state.cost
+                      <= opt.ftol * state.cost + 1e-24 * run.history[0])
+        state = run.state = trial_state
+        run.history.append(state.cost)
+        if small_step or small_gain or state.cost == 0.0:
+            run.reason = "step below xtol" if small_step else "cost change below ftol"
+            run.converged = True
+            break
+    return run
+
+
 def identify(model: Model, samples: Samples, options: Options | None = None) -> Result:
-    """Calibrate ``model`` from ``samples`` (joint names must be the model's)."""
+    """Calibrate ``model`` from ``samples`` (joint names must be the model's).
+
+    The constrained method starts from the free solution moved onto the relations
+    (``warm_start``): the free problem is nearly linear, the constrained manifold is
+    curved, and from there the constrained iterations converge in a few steps.
+    """
     opt = options or Options()
     if opt.method not in METHODS:
         raise ModelError(f"unknown method {opt.method!r}; expected one of {', '.join(METHODS)}")
@@ -200,65 +281,25 @@ def identify(model: Model, samples: Samples, options: Options | None = None) -> 
     if opt.method != "free":
         check_nominal(model, chain, rel)
         chain = project(chain, rel)
-    problem = _Problem(samples, opt.weighting, sigma_p, sigma_o, opt.method, rel,
-                       ratio_pitch_masks(model))
-    retract = opt.method != "free"
-    state = problem.linearise(chain)
-    p = state.basis.size
-    if 6 * len(samples) < p:
-        need = needed_samples(p)
-        raise InsufficientDataError(
-            f"{len(samples)} samples give {6 * len(samples)} equations for {p} parameters: "
-            f"need at least {need} samples ({need - len(samples)} more)",
-            needed=need, have=len(samples))
+    masks = ratio_pitch_masks(model)
     before = ResidualStats.of(samples.poses, chain.forward(samples.theta))
-    history = [state.cost]
-    lam, nu = 1e-9, 2.0
-    reason, converged, it = "maximum iterations reached", False, 0
-    sv = np.zeros(0)
-    for it in range(1, opt.max_iter + 1):
-        scale = np.linalg.norm(state.jacobian, axis=0)
-        scale[scale == 0] = 1.0
-        js = state.jacobian / scale
-        h = js.T @ js
-        g = js.T @ state.residual
-        if it == 1:
-            sv = np.sqrt(np.clip(np.linalg.eigvalsh(h)[::-1], 0, None))
-            _check_rank(sv, p, samples, model)
-        accepted = False
-        for _ in range(30):  # Levenberg–Marquardt with Nielsen's damping update
-            dx = solve(h + lam * np.eye(p), g, assume_a="pos")
-            trial = _step(state.chain, state.basis.matrix, dx / scale)
-            if retract:
-                trial = project(trial, rel)
-            trial_state = problem.linearise(trial)
-            predicted = float(2 * dx @ g - dx @ h @ dx)
-            gain = (state.cost - trial_state.cost) / predicted if predicted > 0 else -1.0
-            if trial_state.cost <= state.cost and gain > 0:
-                lam *= max(1 / 3, 1 - (2 * gain - 1) ** 3)
-                nu = 2.0
-                accepted = True
-                break
-            lam, nu = lam * nu, nu * 2
-        if not accepted:
-            reason, converged = "no step lowers the cost (converged to precision)", True
-            break
-        small_step = float(np.linalg.norm(dx)) <= opt.xtol * (1 + np.sqrt(state.cost))
-        # relative, with a floor at round-off of the starting cost (noise-free data)
-        gain_abs = state.cost - trial_state.cost
-        small_gain = gain_abs <= opt.ftol * state.cost + 1e-24 * history[0]
-        state = trial_state
-        history.append(state.cost)
-        if small_step or small_gain or state.cost == 0.0:
-            reason = "step below xtol" if small_step else "cost change below ftol"
-            converged = True
-            break
-    chain, basis = state.chain, state.basis
-    out = model.with_chain(chain)
+    iterations = 0
+    if opt.method == "constrained" and opt.warm_start and not rel.empty:
+        free = _Problem(samples, opt.weighting, sigma_p, sigma_o, "free", rel, masks)
+        first = _levenberg_marquardt(free, Chain.from_model(model), opt, samples, model)
+        iterations = first.iterations
+        start = free.linearise(first.state.chain)
+        a_full = start.jacobian @ np.linalg.pinv(start.basis.matrix)  # back to full layout
+        chain = retract(first.state.chain, rel, a_full.T @ a_full, masks)
+    problem = _Problem(samples, opt.weighting, sigma_p, sigma_o, opt.method, rel, masks)
+    run = _levenberg_marquardt(problem, chain, opt, samples, model)
+    chain, basis, sv = run.state.chain, run.state.basis, run.singular_values
     return Result(
-        model=out, method=opt.method, weighting=opt.weighting, samples_used=len(samples),
-        parameters=p, rank=int(np.sum(sv > 1e-7 * sv[0])), iterations=it,
-        converged=converged, reason=reason, before=before,
+        model=model.with_chain(chain), method=opt.method, weighting=opt.weighting,
+        samples_used=len(samples), parameters=basis.size,
+        rank=int(np.sum(sv > 1e-7 * sv[0])), iterations=iterations + run.iterations,
+        converged=run.converged, reason=run.reason, before=before,
         after=ResidualStats.of(samples.poses, chain.forward(samples.theta)),
-        singular_values=sv, constraint_violation=violation(chain, rel) if retract else 0.0,
-        basis_composed=basis.composed, cost_history=history)
+        singular_values=sv,
+        constraint_violation=violation(chain, rel) if opt.method != "free" else 0.0,
+        basis_composed=basis.composed, cost_history=run.history)

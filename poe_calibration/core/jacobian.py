@@ -62,7 +62,7 @@ class Layout:
 
 def adjoint_from(rot: Array, trans: Array) -> Array:
     """Ad of (rot (…, 3, 3), trans (…, 3)) as (…, 6, 6)."""
-    out = np.zeros(rot.shape[:-2] + (6, 6))
+    out = np.zeros((*rot.shape[:-2], 6, 6))
     out[..., :3, :3] = rot
     out[..., 3:, 3:] = rot
     out[..., :3, 3:] = se3.skew(trans) @ rot

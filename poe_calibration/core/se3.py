@@ -29,7 +29,7 @@ def cross(a: ArrayLike, b: ArrayLike) -> Array:
 def skew(w: ArrayLike) -> Array:
     """(…, 3) → (…, 3, 3) skew-symmetric matrices, so that skew(a) @ b = a × b."""
     w = np.asarray(w, dtype=float)
-    out = np.zeros(w.shape[:-1] + (3, 3))
+    out = np.zeros((*w.shape[:-1], 3, 3))
     out[..., 0, 1], out[..., 0, 2] = -w[..., 2], w[..., 1]
     out[..., 1, 0], out[..., 1, 2] = w[..., 2], -w[..., 0]
     out[..., 2, 0], out[..., 2, 1] = -w[..., 1], w[..., 0]
@@ -46,7 +46,7 @@ def unskew(m: ArrayLike) -> Array:
 def hat(xi: ArrayLike) -> Array:
     """Twist (…, 6) [v; ω] → (…, 4, 4) element of se(3)."""
     xi = np.asarray(xi, dtype=float)
-    out = np.zeros(xi.shape[:-1] + (4, 4))
+    out = np.zeros((*xi.shape[:-1], 4, 4))
     out[..., :3, :3] = skew(xi[..., 3:])
     out[..., :3, 3] = xi[..., :3]
     return out
@@ -73,11 +73,11 @@ def exp(xi: ArrayLike) -> Array:
     xi = np.asarray(xi, dtype=float)
     v, w = xi[..., :3], xi[..., 3:]
     flat_w = w.reshape(-1, 3)
-    rot = Rotation.from_rotvec(flat_w).as_matrix().reshape(w.shape[:-1] + (3, 3))
+    rot = Rotation.from_rotvec(flat_w).as_matrix().reshape((*w.shape[:-1], 3, 3))
     a, b = _v_coefficients(np.linalg.norm(w, axis=-1))
     wv = cross(w, v)
     p = v + a[..., None] * wv + b[..., None] * cross(w, wv)
-    out = np.zeros(xi.shape[:-1] + (4, 4))
+    out = np.zeros((*xi.shape[:-1], 4, 4))
     out[..., :3, :3] = rot
     out[..., :3, 3] = p
     out[..., 3, 3] = 1.0
@@ -92,7 +92,7 @@ def log(g: ArrayLike) -> Array:
     """
     g = np.asarray(g, dtype=float)
     rot = g[..., :3, :3].reshape(-1, 3, 3)
-    w = Rotation.from_matrix(rot, assume_valid=True).as_rotvec().reshape(g.shape[:-2] + (3,))
+    w = Rotation.from_matrix(rot, assume_valid=True).as_rotvec().reshape((*g.shape[:-2], 3))
     theta = np.linalg.norm(w, axis=-1)
     small = theta < _SMALL
     t = np.where(small, 1.0, theta)
@@ -121,7 +121,7 @@ def adjoint(g: ArrayLike) -> Array:
     """Adjoint map Ad_g (…, 6, 6) for twists [v; ω]: [[R, p̂R], [0, R]]."""
     g = np.asarray(g, dtype=float)
     rot, p = g[..., :3, :3], g[..., :3, 3]
-    out = np.zeros(g.shape[:-2] + (6, 6))
+    out = np.zeros((*g.shape[:-2], 6, 6))
     out[..., :3, :3] = rot
     out[..., 3:, 3:] = rot
     out[..., :3, 3:] = skew(p) @ rot
@@ -131,7 +131,7 @@ def adjoint(g: ArrayLike) -> Array:
 def ad(xi: ArrayLike) -> Array:
     """Small adjoint ad_ξ (…, 6, 6): d/dε Ad_{exp(εξ)} at ε = 0, [[ω̂, v̂], [0, ω̂]]."""
     xi = np.asarray(xi, dtype=float)
-    out = np.zeros(xi.shape[:-1] + (6, 6))
+    out = np.zeros((*xi.shape[:-1], 6, 6))
     w_hat = skew(xi[..., 3:])
     out[..., :3, :3] = w_hat
     out[..., 3:, 3:] = w_hat
@@ -143,8 +143,8 @@ def from_pose(position: ArrayLike, quaternion_xyzw: ArrayLike) -> Array:
     """Positions (…, 3) and unit quaternions (…, 4, scalar last) → (…, 4, 4)."""
     position = np.asarray(position, dtype=float)
     q = np.asarray(quaternion_xyzw, dtype=float)
-    rot = Rotation.from_quat(q.reshape(-1, 4)).as_matrix().reshape(q.shape[:-1] + (3, 3))
-    out = np.zeros(position.shape[:-1] + (4, 4))
+    rot = Rotation.from_quat(q.reshape(-1, 4)).as_matrix().reshape((*q.shape[:-1], 3, 3))
+    out = np.zeros((*position.shape[:-1], 4, 4))
     out[..., :3, :3] = rot
     out[..., :3, 3] = position
     out[..., 3, 3] = 1.0
@@ -155,4 +155,4 @@ def to_pose(g: ArrayLike) -> tuple[Array, Array]:
     """(…, 4, 4) → positions (…, 3) and quaternions (…, 4, scalar last, qw ≥ 0)."""
     g = np.asarray(g, dtype=float)
     q = Rotation.from_matrix(g[..., :3, :3].reshape(-1, 3, 3)).as_quat(canonical=True)
-    return g[..., :3, 3].copy(), q.reshape(g.shape[:-2] + (4,))
+    return g[..., :3, 3].copy(), q.reshape((*g.shape[:-2], 4))
