@@ -1,0 +1,190 @@
+"""A live calibration over ROS 2 on this machine (``python -m poe_calibration.demo``).
+
+Starts ``calibration_node`` (nominal: the paper's 6-DoF model) and ``sim_robot``
+(truth: the strict 6-DoF model, tracker noise 0.02 mm / 0.0002 rad) as subprocesses,
+discovering on loopback only in a private ROS domain; waits for the samples, calls
+``~/identify``, and prints the paper's four-point error of the nominal and of the
+calibrated model (the RESULT.yaml the node wrote) against the truth on fresh
+verification poses, and the calibrated twists. Everything is stopped at the end
+(SIGINT, then SIGKILL of each process group).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from poe_calibration.core.metrics import model_error
+from poe_calibration.core.model import Model, random_theta
+from poe_calibration.io.model_yaml import load_model
+
+DEFAULT_DOMAIN_ID = 89
+CONFIG = Path(__file__).resolve().parent.parent / "config" / "paper_6dof"
+
+
+def _config_dir() -> Path:
+    if CONFIG.is_dir():
+        return CONFIG
+    from ament_index_python.packages import get_package_share_directory
+
+    return Path(get_package_share_directory("poe_calibration")) / "config" / "paper_6dof"
+
+
+def _script(name: str) -> str:
+    path = Path(sys.executable).parent / name
+    return str(path) if path.exists() else name
+
+
+def ros_environment(domain_id: int, log_dir: Path) -> dict[str, str]:
+    """The environment for every ROS process of the demo: loopback, private domain."""
+    env = dict(os.environ)
+    env.update(ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID=str(domain_id),
+               ROS_LOG_DIR=str(log_dir))
+    env.pop("ROS_STATIC_PEERS", None)
+    return env
+
+
+def start(cmd: list[str], env: dict[str, str], log: Path) -> subprocess.Popen[bytes]:
+    """A subprocess in its own process group, output to ``log``."""
+    out = open(log, "wb")  # closed with the process in stop()
+    proc = subprocess.Popen(cmd, env=env, stdout=out, stderr=subprocess.STDOUT,
+                            start_new_session=True)
+    proc.log_file = out  # type: ignore[attr-defined]
+    return proc
+
+
+def stop(proc: subprocess.Popen[bytes], grace: float = 3.0) -> None:
+    """SIGINT the process group, SIGKILL it if it has not ended within ``grace``."""
+    if proc.poll() is None:
+        try:
+            os.killpg(proc.pid, signal.SIGINT)
+            proc.wait(timeout=grace)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(timeout=grace)
+        except ProcessLookupError:
+            pass
+    proc.log_file.close()  # type: ignore[attr-defined]
+
+
+def run(samples: int, domain_id: int, workdir: Path) -> int:
+    """The demo; returns the exit code."""
+    import rclpy
+    from poe_calibration_msgs.msg import CalibrationStatus
+    from poe_calibration_msgs.srv import Identify
+    from rclpy.executors import SingleThreadedExecutor
+
+    config = _config_dir()
+    env = ros_environment(domain_id, workdir / "ros_log")
+    os.environ.update({k: env[k] for k in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID",
+                                            "ROS_LOG_DIR")})
+    session = workdir / "session"
+    node_cmd = [_script("calibration_node"), "--ros-args",
+                "-p", f"model:={config / 'nominal.yaml'}",
+                "-p", f"sample_log:={session / 'samples.csv'}", "-p", "resume:=false",
+                "-p", "window:=0.25", "-p", "pose_still_tol_position:=0.0002",
+                "-p", "pose_still_tol_orientation:=0.002",
+                "-p", "sigma_position:=2e-05", "-p", "sigma_orientation:=0.0002"]
+    sim_cmd = [_script("sim_robot"), "--ros-args", "-p", f"model:={config / 'strict.yaml'}",
+               "-p", "joint_rate:=200.0", "-p", "pose_rate:=100.0", "-p", "dwell:=0.4",
+               "-p", "move_time:=0.2", "-p", "seed:=7", "-p", "noise_position:=2e-05",
+               "-p", "noise_orientation:=0.0002"]
+    print(f"ROS_DOMAIN_ID={domain_id}, loopback only; work folder {workdir}")
+    procs = [start(node_cmd, env, workdir / "calibration_node.log")]
+    procs.append(start(sim_cmd, env, workdir / "sim_robot.log"))
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=domain_id)
+    node = rclpy.create_node("poe_calibration_demo", context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    latest: list[CalibrationStatus] = []
+    node.create_subscription(CalibrationStatus, "/poe_calibration/status", latest.append, 10)
+    client = node.create_client(Identify, "/poe_calibration/identify")
+    t0 = time.monotonic()
+    try:
+        shown = -1
+        while time.monotonic() - t0 < 120:
+            executor.spin_once(timeout_sec=0.1)
+            for proc, name in zip(procs, ("calibration_node", "sim_robot"), strict=True):
+                if proc.poll() is not None:
+                    print(f"error: {name} exited with {proc.returncode}", file=sys.stderr)
+                    return 1
+            if latest and latest[-1].samples != shown:
+                status = latest[-1]
+                shown = status.samples
+                print(f"  {time.monotonic() - t0:5.1f} s  samples {status.samples:3d}/{samples}"
+                      f"  rank {status.rank}/{status.expected_rank}  poorly excited: "
+                      f"{', '.join(status.poorly_excited_joints) or 'none'}", flush=True)
+                if shown >= samples:
+                    break
+        else:
+            print("error: not enough samples within 120 s", file=sys.stderr)
+            return 1
+        if not client.wait_for_service(timeout_sec=5.0):
+            print("error: ~/identify not available", file=sys.stderr)
+            return 1
+        future = client.call_async(Identify.Request())
+        executor.spin_until_future_complete(future, timeout_sec=30.0)
+        response = future.result()
+        if response is None or not response.success:
+            print(f"error: identification failed: {response and response.message}",
+                  file=sys.stderr)
+            return 1
+        print(f"identified: {response.message}")
+    finally:
+        for proc in reversed(procs):
+            stop(proc)
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.shutdown(context=context)
+    report(load_model(config / "nominal.yaml"), load_model(config / "strict.yaml"),
+           load_model(session / "RESULT.yaml"))
+    print(f"done in {time.monotonic() - t0:.1f} s")
+    return 0
+
+
+def report(nominal: Model, truth: Model, calibrated: Model) -> None:
+    """Four-point errors before/after on fresh poses, and the calibrated twists."""
+    theta = random_theta(truth, 500, np.random.default_rng(2024))
+    unit = truth.length_unit
+    print(f"\nfour-point error against the truth on 500 fresh verification poses ({unit}):")
+    print(f"  {'model':<12}{'max':>12}{'mean':>12}")
+    for label, model in (("nominal", nominal), ("calibrated", calibrated)):
+        err = model_error(model, truth, theta)
+        print(f"  {label:<12}{err.max():12.4f}{err.mean():12.4f}")
+    print(f"\ncalibrated twists [v ({unit}); ω] and difference to the truth:")
+    for joint, true_joint in zip(calibrated.joints, truth.joints, strict=True):
+        v, w = joint.twist[:3], joint.twist[3:]
+        dv = np.linalg.norm(joint.twist[:3] - true_joint.twist[:3])
+        dw = np.linalg.norm(joint.twist[3:] - true_joint.twist[3:])
+        print(f"  {joint.name}: v = [{v[0]:10.3f} {v[1]:10.3f} {v[2]:10.3f}]  "
+              f"ω = [{w[0]:8.5f} {w[1]:8.5f} {w[2]:8.5f}]  |Δv| {dv:.3f}  |Δω| {dw:.1e}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``python -m poe_calibration.demo``."""
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--samples", type=int, default=45, help="samples to collect")
+    parser.add_argument("--domain-id", type=int,
+                        default=int(os.environ.get("POE_DEMO_DOMAIN_ID", DEFAULT_DOMAIN_ID)),
+                        help="private ROS_DOMAIN_ID (0-101)")
+    args = parser.parse_args(argv)
+    with tempfile.TemporaryDirectory(prefix="poe_calibration_demo.") as tmp:
+        code = run(args.samples, args.domain_id, Path(tmp))
+        if code:
+            for log in sorted(Path(tmp).glob("*.log")):
+                lines = log.read_text(errors="replace").splitlines()[-15:]
+                print(f"--- last lines of {log.name}:", *lines, sep="\n", file=sys.stderr)
+        return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,534 @@
+"""The calibration node (``calibration_node``, node name ``poe_calibration``).
+
+The ROS layer only converts messages and wires callbacks: the capture rule lives in
+:mod:`poe_calibration.session`, identification in :mod:`poe_calibration.core`, files in
+:mod:`poe_calibration.io`. ROS input and output are SI (REP 103); lengths are converted
+to the model's unit at the edge (:mod:`.conversions` and the session's length scale).
+
+Threads: the subscriptions, ``~/capture``, ``~/reset`` and the status timer run on one
+:class:`SingleThreadedExecutor` (measured here: rclpy Jazzy's multi-threaded executor
+delivered subscription callbacks seconds late). ``~/identify`` is served by a second,
+internal node (``<name>_identify``, same namespace, the service named after the main
+node) spun by its own executor in a worker thread, so a long identification never
+delays the streams. A lock guards the session between the two threads.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import rclpy
+from geometry_msgs.msg import PoseStamped
+from poe_calibration_msgs.msg import CalibratedModel, CalibrationStatus
+from poe_calibration_msgs.srv import Identify
+from rcl_interfaces.msg import ParameterDescriptor, ParameterType
+from rclpy.exceptions import InvalidParameterTypeException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
+
+from poe_calibration.core.identifiability import rank_of
+from poe_calibration.core.identify import (
+    METHODS,
+    WEIGHTINGS,
+    Options,
+    Result,
+    identify,
+    needed_samples,
+    poorly_excited,
+)
+from poe_calibration.core.model import Model
+from poe_calibration.core.samples import Samples
+from poe_calibration.errors import InsufficientDataError, PoeCalibrationError
+from poe_calibration.io.model_yaml import load_model
+from poe_calibration.io.result import save_result
+from poe_calibration.io.samples_csv import SampleLog
+from poe_calibration.ros.conversions import joint_state_fields, model_to_msg, pose_fields
+from poe_calibration.session import REJECTION_REASONS, CalibrationSession, SessionConfig
+from poe_calibration.session.collector import OUT_OF_ORDER, CapturedSample
+
+NODE_NAME = "poe_calibration"
+RESULT_NAME = "RESULT.yaml"
+EXIT_BAD_CONFIG = 2
+WARN_THROTTLE_S = 2.0
+# This many consecutive out-of-order stamps on one stream mean its clock jumped back
+# (a restarted publisher or a replay loop): the buffered streams are then cleared.
+TIME_JUMP_MESSAGES = 50
+RANK_PROBE = 2000  # rank of the first samples; the whole set only if they fall short
+
+_DEFAULTS = SessionConfig()
+_STR, _BOOL = ParameterType.PARAMETER_STRING, ParameterType.PARAMETER_BOOL
+_DBL, _INT = ParameterType.PARAMETER_DOUBLE, ParameterType.PARAMETER_INTEGER
+
+# name: (default, type, description)
+PARAMETERS: dict[str, tuple[Any, int, str]] = {
+    "model": ("", _STR, "Path of the nominal MODEL.yaml (required)."),
+    "joint_state_topic": ("/joint_states", _STR, "sensor_msgs/JointState topic."),
+    "pose_topic": ("/tracker/pose", _STR,
+                   "geometry_msgs/PoseStamped topic of the tool pose in the tracker frame."),
+    "method": ("free", _STR, "Identification method: free | constrained | projection."),
+    "weighting": ("whiten", _STR, "Residual weighting: whiten | none."),
+    "auto_capture": (True, _BOOL, "Capture a sample automatically at every still dwell."),
+    "window": (_DEFAULTS.window, _DBL, "Stillness window (s); a sample averages it."),
+    "joint_still_tol": (_DEFAULTS.joint_still_tol, _DBL,
+                        "Largest joint spread over the window to be still (rad, or m)."),
+    "pose_still_tol_position": (_DEFAULTS.pose_still_tol_position, _DBL,
+                                "Largest tool position spread over the window (m)."),
+    "pose_still_tol_orientation": (_DEFAULTS.pose_still_tol_orientation, _DBL,
+                                   "Largest tool orientation spread over the window (rad)."),
+    "max_time_offset": (_DEFAULTS.max_time_offset, _DBL,
+                        "How far apart joint and pose data may be in a window (s)."),
+    "max_gap": (_DEFAULTS.max_gap, _DBL, "Longest hole in a stream inside the window (s)."),
+    "time_offset": (0.0, _DBL, "Seconds added to tracker stamps to put them on the joint "
+                               "clock."),
+    "sample_log": ("poe_calibration_session/samples.csv", _STR,
+                   "Sample CSV log (fsync'd per sample); RESULT.yaml is written beside it."),
+    "resume": (True, _BOOL, "Reload the samples already in sample_log; false archives the "
+                            "old log (never deleted) and starts empty."),
+    "sigma_position": (0.0, _DBL, "Position noise for the weighting (m); 0: the model's."),
+    "sigma_orientation": (0.0, _DBL, "Orientation noise for the weighting (rad); 0: the "
+                                     "model's."),
+    "min_samples": (0, _INT, "Fewest samples ~/identify accepts; 0: max(ceil(p/6), 2n)."),
+    "status_period": (1.0, _DBL, "Period of ~/status (s)."),
+}
+_TYPE_NAMES = {_STR: "a string", _BOOL: "a boolean", _DBL: "a double (e.g. 1.0)",
+               _INT: "an integer"}
+
+
+class ConfigError(Exception):
+    """A parameter or a file named by one is unusable; the message names it."""
+
+
+@dataclass(frozen=True)
+class Settings:
+    """The validated parameters."""
+
+    model_path: Path
+    joint_state_topic: str
+    pose_topic: str
+    method: str
+    weighting: str
+    session: SessionConfig
+    time_offset: float
+    sample_log: Path
+    resume: bool
+    sigma_position: float
+    sigma_orientation: float
+    min_samples: int
+    status_period: float
+
+
+def declare_parameters(node: Node) -> dict[str, Any]:
+    """Declare every parameter with its type and description; the values given.
+
+    Raises:
+        ConfigError: a value of the wrong type (names the parameter and the type).
+    """
+    values: dict[str, Any] = {}
+    for name, (default, kind, text) in PARAMETERS.items():
+        descriptor = ParameterDescriptor(name=name, type=kind, description=text)
+        try:
+            values[name] = node.declare_parameter(name, default, descriptor).value
+        except InvalidParameterTypeException as exc:
+            raise ConfigError(f"parameter '{name}' must be {_TYPE_NAMES[kind]}: {exc}") from None
+    return values
+
+
+def _positive(values: dict[str, Any], name: str) -> float:
+    value = float(values[name])
+    if not (value > 0 and math.isfinite(value)):
+        raise ConfigError(f"parameter '{name}' must be a positive finite number, got {value!r}")
+    return value
+
+
+def validate(values: dict[str, Any]) -> Settings:
+    """Check the declared values; ConfigError names the first bad parameter."""
+    if not values["model"]:
+        raise ConfigError("parameter 'model' is required: the path of the nominal MODEL.yaml "
+                          "(--ros-args -p model:=path/to/MODEL.yaml)")
+    for name, allowed in (("method", METHODS), ("weighting", WEIGHTINGS)):
+        if values[name] not in allowed:
+            raise ConfigError(f"parameter '{name}' must be one of {', '.join(allowed)}, got "
+                              f"{values[name]!r}")
+    for name in ("joint_state_topic", "pose_topic", "sample_log"):
+        if not values[name]:
+            raise ConfigError(f"parameter '{name}' must not be empty")
+    positive = {name: _positive(values, name) for name in (
+        "window", "joint_still_tol", "pose_still_tol_position", "pose_still_tol_orientation",
+        "max_gap", "status_period")}
+    for name in ("max_time_offset", "time_offset", "sigma_position", "sigma_orientation"):
+        if not math.isfinite(values[name]):
+            raise ConfigError(f"parameter '{name}' must be finite, got {values[name]!r}")
+    for name in ("sigma_position", "sigma_orientation", "min_samples"):
+        if values[name] < 0:
+            raise ConfigError(f"parameter '{name}' must be >= 0 (0: default), got "
+                              f"{values[name]!r}")
+    if not 0 <= values["max_time_offset"] < positive["window"]:
+        raise ConfigError(f"parameter 'max_time_offset' must be in [0, window="
+                          f"{positive['window']}), got {values['max_time_offset']!r}")
+    session = SessionConfig(window=positive["window"],
+                            joint_still_tol=positive["joint_still_tol"],
+                            pose_still_tol_position=positive["pose_still_tol_position"],
+                            pose_still_tol_orientation=positive["pose_still_tol_orientation"],
+                            max_time_offset=float(values["max_time_offset"]),
+                            max_gap=positive["max_gap"],
+                            auto_capture=bool(values["auto_capture"]))
+    return Settings(model_path=Path(values["model"]),
+                    joint_state_topic=values["joint_state_topic"],
+                    pose_topic=values["pose_topic"], method=values["method"],
+                    weighting=values["weighting"], session=session,
+                    time_offset=float(values["time_offset"]),
+                    sample_log=Path(values["sample_log"]), resume=bool(values["resume"]),
+                    sigma_position=float(values["sigma_position"]),
+                    sigma_orientation=float(values["sigma_orientation"]),
+                    min_samples=int(values["min_samples"]),
+                    status_period=positive["status_period"])
+
+
+def open_log(settings: Settings, model: Model) -> SampleLog:
+    """The session's sample log; without ``resume`` an old one is archived first."""
+    path = settings.sample_log
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        log = SampleLog(path, model.joint_names, model.length_unit)
+        if not settings.resume and len(log.load()):
+            log.rotate()
+    except (OSError, PoeCalibrationError) as exc:
+        raise ConfigError(f"parameter 'sample_log' ({path}): {exc}") from None
+    return log
+
+
+def write_result(path: Path, result: Result, source: str) -> None:
+    """RESULT.yaml, written to a temporary name and renamed (readers never see half)."""
+    tmp = path.with_name(f".{path.name}.tmp")
+    save_result(tmp, result, source=source)
+    os.replace(tmp, path)
+
+
+class CalibrationNode(Node):
+    """Streams → session → samples → identification → CalibratedModel."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(NODE_NAME, **kwargs)
+        self._lock = threading.Lock()
+        self._identifying = False
+        self._last_message = "starting"
+        self._frame_id = ""
+        self._out_of_order = {"joint state": 0, "pose": 0}
+        self._rank_cache: tuple[int, int, int] | None = None  # (generation, samples, rank)
+        self._generation = 0
+        self._parameters: dict[str, int] = {}
+        self.identify_node: Node | None = None
+        self.settings = validate(declare_parameters(self))
+        try:
+            self.model = load_model(self.settings.model_path)
+        except PoeCalibrationError as exc:
+            raise ConfigError(f"parameter 'model': {exc}") from None
+        self._scale = self.model.metres_per_unit
+        self.log = open_log(self.settings, self.model)
+        prismatic = [j.name for j in self.model.joints if j.type == "prismatic"]
+        config = SessionConfig(**{**self.settings.session.__dict__,
+                                  "length_scale": self._scale})
+        try:
+            self.session = CalibrationSession(self.model.joint_names, config, log=self.log,
+                                              prismatic_joints=prismatic,
+                                              on_sample=self._on_sample)
+        except PoeCalibrationError as exc:
+            raise ConfigError(f"parameter 'sample_log' ({self.log.path}): {exc}") from None
+        self.session.time_offset = self.settings.time_offset
+        self.result_path = self.log.path.parent / RESULT_NAME
+        self._wire()
+        resumed = len(self.session.buffer)
+        self._last_message = (f"resumed {resumed} samples from {self.log.path}" if resumed
+                              else f"logging samples to {self.log.path}")
+        self.get_logger().info(f"model {self.model.name} ({self.model.n} joints, "
+                               f"{self.model.length_unit}); {self._last_message}")
+
+    # -- wiring -------------------------------------------------------------------------
+
+    def _wire(self) -> None:
+        s = self.settings
+        stream_qos = QoSProfile(depth=100, reliability=QoSReliabilityPolicy.BEST_EFFORT,
+                                durability=QoSDurabilityPolicy.VOLATILE)
+        latched = QoSProfile(depth=1, reliability=QoSReliabilityPolicy.RELIABLE,
+                             durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
+        self.create_subscription(JointState, s.joint_state_topic, self._on_joint_state,
+                                 stream_qos)
+        self.create_subscription(PoseStamped, s.pose_topic, self._on_pose, stream_qos)
+        self.create_service(Trigger, "~/capture", self._on_capture)
+        self.create_service(Trigger, "~/reset", self._on_reset)
+        self.model_pub = self.create_publisher(CalibratedModel, "~/calibrated_model", latched)
+        self.status_pub = self.create_publisher(CalibrationStatus, "~/status", 10)
+        self.create_timer(s.status_period, self.publish_status)
+        # ~/identify lives on an internal node with its own executor (see module doc);
+        # it ignores the command-line arguments so that `-r __node:=x` renames only us.
+        self.identify_node = rclpy.create_node(
+            f"{self.get_name()}_identify", namespace=self.get_namespace(),
+            context=self.context, use_global_arguments=False,
+            start_parameter_services=False)
+        self.identify_node.create_service(Identify, self.resolve_service_name("~/identify"),
+                                          self._on_identify)
+
+    # -- streams ------------------------------------------------------------------------
+
+    def _on_joint_state(self, msg: JointState) -> None:
+        stamp, names, positions = joint_state_fields(msg)
+        self._feed("joint state", lambda: self.session.add_joint_state(stamp, names, positions))
+
+    def _on_pose(self, msg: PoseStamped) -> None:
+        stamp, position, quat = pose_fields(msg)
+        self._frame_id = msg.header.frame_id
+        self._feed("pose", lambda: self.session.add_pose(stamp, position, quat))
+
+    def _feed(self, stream: str, add: Callable[[], str | None]) -> None:
+        try:
+            with self._lock:
+                reason = add()
+        except (OSError, PoeCalibrationError) as exc:  # e.g. the log's disk is full
+            self.get_logger().error(f"sample not stored: {exc}",
+                                    throttle_duration_sec=WARN_THROTTLE_S)
+            self._last_message = f"sample not stored: {exc}"
+            return
+        if reason is None:
+            self._out_of_order[stream] = 0
+            return
+        self._reject(stream, reason)
+
+    def _reject(self, stream: str, reason: str) -> None:
+        if reason == OUT_OF_ORDER:
+            self._out_of_order[stream] += 1
+            if self._out_of_order[stream] >= TIME_JUMP_MESSAGES:
+                with self._lock:
+                    self.session.collector.clear_streams()
+                self._out_of_order = dict.fromkeys(self._out_of_order, 0)
+                self.get_logger().warning(f"{stream} stamps jumped back in time: buffered "
+                                          "stream data cleared")
+        counts = {k: v for k, v in self.session.status().rejected.items() if v}
+        self.get_logger().warning(
+            f"dropped a {stream} message ({reason}); dropped so far: "
+            + ", ".join(f"{k} {v}" for k, v in counts.items()),
+            throttle_duration_sec=WARN_THROTTLE_S)
+
+    def _on_sample(self, sample: CapturedSample) -> None:
+        count = len(self.session.buffer)
+        self._last_message = f"sample {count} captured"
+        self.get_logger().info(f"sample {count} captured ({sample.n_joint_states} joint "
+                               f"states, {sample.n_poses} poses averaged)")
+
+    # -- services -----------------------------------------------------------------------
+
+    def _now(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _on_capture(self, request: Trigger.Request,
+                    response: Trigger.Response) -> Trigger.Response:
+        try:
+            with self._lock:
+                sample = self.session.capture_now(now=self._now())
+                count = len(self.session.buffer)
+        except (OSError, PoeCalibrationError) as exc:
+            response.success, response.message = False, f"no sample captured: {exc}"
+            return response
+        theta = ", ".join(f"{x:.6g}" for x in sample.theta)
+        response.success = True
+        response.message = (f"sample {count} captured at stamp {sample.stamp:.6f}: "
+                            f"joints [{theta}]")
+        return response
+
+    def _on_reset(self, request: Trigger.Request,
+                  response: Trigger.Response) -> Trigger.Response:
+        try:
+            with self._lock:
+                archived = self.session.reset()
+                self._generation += 1
+        except (OSError, PoeCalibrationError) as exc:
+            response.success, response.message = False, f"reset failed: {exc}"
+            return response
+        response.success = True
+        response.message = f"buffer emptied; the previous log is kept as {archived}"
+        self._last_message = response.message
+        self.get_logger().info(response.message)
+        return response
+
+    def parameters(self, method: str) -> int:
+        """Columns of the error basis of ``method`` (the rank a full data set gives)."""
+        if method not in self._parameters:
+            empty = Samples(self.model.joint_names, [[0.0] * self.model.n], [np.eye(4)])
+            self._parameters[method] = rank_of(self.model, empty.subset(slice(0, 0)),
+                                               method)[1]
+        return self._parameters[method]
+
+    def min_samples(self, parameters: int) -> int:
+        """Fewest samples ~/identify accepts for ``parameters`` unknowns."""
+        if self.settings.min_samples > 0:
+            return self.settings.min_samples
+        return max(needed_samples(parameters), 2 * self.model.n)
+
+    def _options(self, method: str) -> Options:
+        s = self.settings
+        return Options(method=method, weighting=s.weighting,  # type: ignore[arg-type]
+                       sigma_position=s.sigma_position / self._scale or None,
+                       sigma_orientation=s.sigma_orientation or None)
+
+    def _on_identify(self, request: Identify.Request,
+                     response: Identify.Response) -> Identify.Response:
+        """Runs on the identify thread: the streams keep being processed meanwhile."""
+        method = request.method or self.settings.method
+        if method not in METHODS:
+            response.success = False
+            response.message = (f"unknown method {method!r}; expected one of "
+                                f"{', '.join(METHODS)} (or empty for the node's parameter)")
+            return response
+        with self._lock:
+            samples = self.session.samples()
+        parameters = self.parameters(method)
+        need = self.min_samples(parameters)
+        if len(samples) < need:
+            response.success = False
+            response.message = (f"too few samples: have {len(samples)}, need at least {need} "
+                                f"({need - len(samples)} more)")
+            return response
+        self._identifying = True
+        self._last_message = f"identifying from {len(samples)} samples ({method})"
+        started = time.monotonic()
+        try:
+            result = identify(self.model, samples, self._options(method))
+        except InsufficientDataError as exc:
+            more = max(exc.needed - exc.have, 1)
+            response.success = False
+            response.message = f"{exc} ({more} more samples needed)"
+            return response
+        except PoeCalibrationError as exc:
+            response.success, response.message = False, f"identification failed: {exc}"
+            return response
+        finally:
+            self._identifying = False
+        response.model = model_to_msg(result.model, result, frame_id=self._frame_id,
+                                      stamp=self.get_clock().now().to_msg())
+        summary = (f"{result.method}: {result.samples_used} samples, rank {result.rank}/"
+                   f"{result.parameters}, {result.iterations} iterations, RMS position "
+                   f"{result.before.rms_position * self._scale * 1e3:.4g} -> "
+                   f"{result.after.rms_position * self._scale * 1e3:.4g} mm, orientation "
+                   f"{result.before.rms_orientation:.3g} -> {result.after.rms_orientation:.3g}"
+                   f" rad, {time.monotonic() - started:.2f} s")
+        if not result.converged:
+            response.success = False
+            response.message = f"did not converge ({result.reason}): {summary}"
+            return response
+        try:
+            write_result(self.result_path, result, str(self.log.path))
+        except OSError as exc:
+            response.success = False
+            response.message = f"identified but {self.result_path} not written: {exc}"
+            return response
+        self.model_pub.publish(response.model)
+        response.success = True
+        response.message = f"{summary}; written to {self.result_path}"
+        self._last_message = response.message
+        self.get_logger().info(response.message)
+        return response
+
+    # -- status -------------------------------------------------------------------------
+
+    def _rank(self, samples: Samples, parameters: int) -> int:
+        """Rank of the buffered set, cheap: a full rank never drops while samples are
+        only added, and a full-rank prefix means a full-rank set."""
+        cache = self._rank_cache
+        n = len(samples)
+        if cache is not None and cache[0] == self._generation:
+            if cache[1] == n or cache[2] == parameters:
+                return cache[2]
+        rank = rank_of(self.model, samples.subset(slice(0, RANK_PROBE)),
+                       self.settings.method)[0]
+        if rank < parameters and n > RANK_PROBE:
+            rank = rank_of(self.model, samples, self.settings.method)[0]
+        self._rank_cache = (self._generation, n, rank)
+        return rank
+
+    def build_status(self) -> CalibrationStatus:
+        """The current CalibrationStatus."""
+        with self._lock:
+            status = self.session.status()
+            samples = self.session.samples()
+        parameters = self.parameters(self.settings.method)
+        rank = self._rank(samples, parameters) if len(samples) else 0
+        need = self.min_samples(parameters)
+        needed = max(need - len(samples), 0)
+        if rank < parameters:
+            needed = max(needed, 1)
+        msg = CalibrationStatus()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.header.frame_id = self._frame_id
+        msg.samples = status.samples
+        msg.rank = rank
+        msg.expected_rank = parameters
+        msg.samples_needed = needed
+        msg.rejected_reasons = list(REJECTION_REASONS)
+        msg.rejected_counts = [int(status.rejected.get(k, 0)) for k in REJECTION_REASONS]
+        msg.poorly_excited_joints = (poorly_excited(samples, self.model) if len(samples)
+                                     else list(self.model.joint_names))
+        msg.identifying = self._identifying
+        msg.last_message = self._last_message
+        return msg
+
+    def publish_status(self) -> None:
+        """Timer callback: publish ~/status."""
+        self.status_pub.publish(self.build_status())
+
+
+def main(args: list[str] | None = None) -> int:
+    """Console script ``calibration_node``; exit code 2 on a bad parameter or file."""
+    rclpy.init(args=args)
+    node: CalibrationNode | None = None
+    executor = SingleThreadedExecutor()
+    identify_executor = SingleThreadedExecutor()
+    worker: threading.Thread | None = None
+    code = 0
+    try:
+        node = CalibrationNode()
+        executor.add_node(node)
+        assert node.identify_node is not None
+        identify_executor.add_node(node.identify_node)
+        worker = threading.Thread(target=_spin_quietly, args=(identify_executor,),
+                                  name="identify", daemon=True)
+        worker.start()
+        executor.spin()
+    except ConfigError as exc:
+        rclpy.logging.get_logger(NODE_NAME).fatal(f"bad configuration: {exc}")
+        code = EXIT_BAD_CONFIG
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        identify_executor.shutdown(timeout_sec=0.5)
+        executor.shutdown(timeout_sec=0.5)
+        if worker is not None:
+            worker.join(timeout=1.0)
+        if node is not None:
+            if node.identify_node is not None:
+                node.identify_node.destroy_node()
+            node.log.close()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+def _spin_quietly(executor: SingleThreadedExecutor) -> None:
+    try:
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,182 @@
+"""Conversions between ROS messages and the package's numbers, at the SI edge (REP 103).
+
+ROS messages carry metres and radians whatever unit the model file uses; every length
+is converted here and nowhere else:
+
+- a revolute or helical joint's twist linear part v (= -ω × q + h ω) is a length per
+  radian: scaled by the model's ``metres_per_unit``;
+- a prismatic joint's v is a unit direction: not scaled;
+- tool position, pitches (length per radian) and the RMS position residual: scaled.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import Point, Pose, PoseStamped, Quaternion, Twist, Vector3
+from numpy.typing import NDArray
+from poe_calibration_msgs.msg import CalibratedModel
+from sensor_msgs.msg import JointState
+
+from poe_calibration.core import se3
+from poe_calibration.core.identify import Result
+from poe_calibration.core.model import Joint, Measurement, Model
+
+Array = NDArray[np.float64]
+
+
+# -- time ------------------------------------------------------------------------------
+
+def stamp_to_seconds(stamp: Time) -> float:
+    """A ``builtin_interfaces/Time`` as float seconds."""
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+def seconds_to_stamp(seconds: float) -> Time:
+    """Float seconds (>= 0) as a ``builtin_interfaces/Time``."""
+    sec = math.floor(seconds)
+    nanosec = round((seconds - sec) * 1e9)
+    if nanosec >= 1_000_000_000:
+        sec, nanosec = sec + 1, nanosec - 1_000_000_000
+    return Time(sec=int(sec), nanosec=int(nanosec))
+
+
+# -- incoming streams ------------------------------------------------------------------
+
+def joint_state_fields(msg: JointState) -> tuple[float, Sequence[str], Sequence[float]]:
+    """(stamp s, names, positions rad or m) of a JointState, for the session."""
+    return stamp_to_seconds(msg.header.stamp), msg.name, msg.position
+
+
+def pose_fields(msg: PoseStamped) -> tuple[float, tuple[float, float, float],
+                                          tuple[float, float, float, float]]:
+    """(stamp s, position m, quaternion x, y, z, w) of a PoseStamped, for the session."""
+    p, q = msg.pose.position, msg.pose.orientation
+    return stamp_to_seconds(msg.header.stamp), (p.x, p.y, p.z), (q.x, q.y, q.z, q.w)
+
+
+# -- outgoing streams (simulator, tests) -----------------------------------------------
+
+def joint_state_msg(stamp: float, names: Sequence[str], positions: Sequence[float]) -> JointState:
+    """A JointState with positions in SI (rad, m)."""
+    msg = JointState()
+    msg.header.stamp = seconds_to_stamp(stamp)
+    msg.name = list(names)
+    msg.position = [float(x) for x in positions]
+    return msg
+
+
+def matrix_to_pose(g_si: Array) -> Pose:
+    """A 4x4 pose with translation in m as a ``geometry_msgs/Pose``."""
+    position, quat = se3.to_pose(np.asarray(g_si, dtype=float))
+    return Pose(position=Point(x=float(position[0]), y=float(position[1]), z=float(position[2])),
+                orientation=Quaternion(x=float(quat[0]), y=float(quat[1]), z=float(quat[2]),
+                                       w=float(quat[3])))
+
+
+def pose_to_matrix(pose: Pose) -> Array:
+    """A ``geometry_msgs/Pose`` as a 4x4 pose (translation in m)."""
+    p, q = pose.position, pose.orientation
+    return se3.from_pose([p.x, p.y, p.z], [q.x, q.y, q.z, q.w])
+
+
+def pose_stamped_msg(stamp: float, frame_id: str, g_si: Array) -> PoseStamped:
+    """A PoseStamped of a 4x4 pose in m."""
+    msg = PoseStamped()
+    msg.header.stamp = seconds_to_stamp(stamp)
+    msg.header.frame_id = frame_id
+    msg.pose = matrix_to_pose(g_si)
+    return msg
+
+
+# -- models ----------------------------------------------------------------------------
+
+def _vector3(v: Array) -> Vector3:
+    return Vector3(x=float(v[0]), y=float(v[1]), z=float(v[2]))
+
+
+def twist_to_si(joint: Joint, metres_per_unit: float) -> Array:
+    """A joint's twist [v; ω] in SI: v scaled unless the joint is prismatic."""
+    twist = np.array(joint.twist, dtype=float)
+    if joint.type != "prismatic":
+        twist[:3] *= metres_per_unit
+    return twist
+
+
+def model_to_msg(model: Model, result: Result | None = None, *, frame_id: str = "",
+                 stamp: Time | None = None) -> CalibratedModel:
+    """A model (and, if given, the identification that produced it) as a CalibratedModel
+    in SI units."""
+    scale = model.metres_per_unit
+    msg = CalibratedModel()
+    msg.header.frame_id = frame_id
+    if stamp is not None:
+        msg.header.stamp = stamp
+    msg.joint_names = list(model.joint_names)
+    for joint in model.joints:
+        t = twist_to_si(joint, scale)
+        msg.twists.append(Twist(linear=_vector3(t[:3]), angular=_vector3(t[3:])))
+    tool = np.array(model.tool, dtype=float)
+    tool[:3, 3] *= scale
+    msg.tool = matrix_to_pose(tool)
+    msg.reduction_ratios = [float(j.ratio) for j in model.joints]
+    msg.pitches = [float(j.pitch * scale) for j in model.joints]
+    if result is not None:
+        msg.method = result.method
+        msg.weighting = result.weighting
+        msg.samples_used = int(result.samples_used)
+        msg.rank = int(result.rank)
+        msg.expected_rank = int(result.parameters)
+        msg.iterations = int(result.iterations)
+        msg.rms_position = float(result.after.rms_position * scale)
+        msg.rms_orientation = float(result.after.rms_orientation)
+    return msg
+
+
+def msg_to_model(msg: CalibratedModel, template: Model) -> Model:
+    """A CalibratedModel back as a Model in metres, with the joint types, limits and
+    relations of ``template`` (the message carries only the numbers). Prismatic joint
+    limits are converted to m; the tool and every length are taken from the message."""
+    if tuple(msg.joint_names) != template.joint_names:
+        raise ValueError(f"message joints {list(msg.joint_names)} differ from the model's "
+                         f"{list(template.joint_names)}")
+    scale = template.metres_per_unit
+    joints = []
+    for joint, twist, ratio in zip(template.joints, msg.twists, msg.reduction_ratios,
+                                   strict=True):
+        xi = np.array([twist.linear.x, twist.linear.y, twist.linear.z,
+                       twist.angular.x, twist.angular.y, twist.angular.z])
+        limits = joint.limits
+        if joint.type == "prismatic" and limits is not None:
+            limits = (limits[0] * scale, limits[1] * scale)
+        joints.append(Joint(name=joint.name, type=joint.type, twist=xi, ratio=float(ratio),
+                            limits=limits, screw_axis=joint.screw_axis))
+    measurement = template.default_measurement()
+    return Model(name=template.name, joints=tuple(joints), tool=pose_to_matrix(msg.tool),
+                 length_unit="m", constraints=template.constraints,
+                 calibrate_ratios=template.calibrate_ratios,
+                 measurement=Measurement(measurement.sigma_position * scale,
+                                         measurement.sigma_orientation))
+
+
+def model_in_metres(model: Model) -> Model:
+    """The same model with every length in m (for comparisons in SI)."""
+    scale = model.metres_per_unit
+    joints = []
+    for joint in model.joints:
+        limits = joint.limits
+        if joint.type == "prismatic" and limits is not None:
+            limits = (limits[0] * scale, limits[1] * scale)
+        joints.append(Joint(name=joint.name, type=joint.type,
+                            twist=twist_to_si(joint, scale), ratio=joint.ratio, limits=limits,
+                            screw_axis=joint.screw_axis))
+    tool = np.array(model.tool, dtype=float)
+    tool[:3, 3] *= scale
+    meas = model.default_measurement()
+    return Model(name=model.name, joints=tuple(joints), tool=tool, length_unit="m",
+                 constraints=model.constraints, calibrate_ratios=model.calibrate_ratios,
+                 measurement=Measurement(meas.sigma_position * scale, meas.sigma_orientation),
+                 extra=dict(model.extra))

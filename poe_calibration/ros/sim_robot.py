@@ -1,0 +1,241 @@
+"""A simulated robot and tracker (``sim_robot``) for demos, tests and benchmarks.
+
+The true robot (parameter ``model``, a MODEL.yaml) dwells at random joint poses (seeded,
+uniform within the joint limits) and moves between them with a smooth (cosine) profile.
+It publishes its JointState at ``joint_rate`` and the tracker's PoseStamped of the tool
+at ``pose_rate``, with Gaussian noise (``noise_position`` m per coordinate,
+``noise_orientation`` rad per rotation-vector component), all in SI. The trajectory is
+a pure function of the time since start and ``seed`` (:class:`Trajectory`); the noise
+is seeded too. Publishing runs in a plain thread on a monotonic schedule so 1 kHz works.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import threading
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import rclpy
+from geometry_msgs.msg import PoseStamped
+from numpy.typing import NDArray
+from rcl_interfaces.msg import ParameterDescriptor, ParameterType
+from rclpy.exceptions import InvalidParameterTypeException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from scipy.spatial.transform import Rotation
+from sensor_msgs.msg import JointState
+
+from poe_calibration.core.model import Chain, Model, random_theta
+from poe_calibration.errors import PoeCalibrationError
+from poe_calibration.io.model_yaml import load_model
+from poe_calibration.ros.conversions import joint_state_msg, pose_stamped_msg
+
+Array = NDArray[np.float64]
+NODE_NAME = "sim_robot"
+EXIT_BAD_CONFIG = 2
+_STR, _DBL, _INT = (ParameterType.PARAMETER_STRING, ParameterType.PARAMETER_DOUBLE,
+                    ParameterType.PARAMETER_INTEGER)
+
+PARAMETERS: dict[str, tuple[Any, int, str]] = {
+    "model": ("", _STR, "Path of the true robot's MODEL.yaml (required)."),
+    "joint_state_topic": ("/joint_states", _STR, "sensor_msgs/JointState topic."),
+    "pose_topic": ("/tracker/pose", _STR, "geometry_msgs/PoseStamped topic of the tool."),
+    "frame_id": ("tracker", _STR, "frame_id of the tracker poses (the measurement frame)."),
+    "joint_rate": (100.0, _DBL, "JointState rate (Hz)."),
+    "pose_rate": (50.0, _DBL, "PoseStamped rate (Hz)."),
+    "noise_position": (2e-5, _DBL, "Tracker position noise, std per coordinate (m)."),
+    "noise_orientation": (2e-4, _DBL, "Tracker orientation noise, std per axis (rad)."),
+    "dwell": (1.0, _DBL, "Time still at each pose (s)."),
+    "move_time": (1.0, _DBL, "Time of each move between poses (s)."),
+    "seed": (0, _INT, "Seed of the poses and the noise."),
+    "time_offset": (0.0, _DBL, "Seconds added to the tracker stamps (a clock offset)."),
+}
+
+
+class ConfigError(Exception):
+    """A bad parameter; the message names it."""
+
+
+@dataclass
+class Trajectory:
+    """Dwell at random poses, move between them: a pure function of time.
+
+    Pose k is held on [k·T, k·T + dwell) with T = dwell + move_time, then blended to
+    pose k+1 with s = (1 - cos(π u)) / 2, u the fraction of the move done.
+    """
+
+    model: Model
+    seed: int
+    dwell: float
+    move_time: float
+
+    def __post_init__(self) -> None:
+        self._rng = np.random.default_rng(self.seed)
+        self._targets: list[Array] = []
+
+    @property
+    def period(self) -> float:
+        """One dwell plus one move (s)."""
+        return self.dwell + self.move_time
+
+    def target(self, k: int) -> Array:
+        """The k-th dwell pose (joint coordinates in model units)."""
+        while len(self._targets) <= k:
+            self._targets.append(random_theta(self.model, 1, self._rng)[0])
+        return self._targets[k]
+
+    def theta_at(self, t: float) -> Array:
+        """Joint coordinates at time ``t`` (s) since the start."""
+        k = max(int(t // self.period), 0)
+        tau = t - k * self.period
+        if tau < self.dwell or self.move_time <= 0:
+            return self.target(k).copy()
+        s = 0.5 * (1.0 - math.cos(math.pi * (tau - self.dwell) / self.move_time))
+        return (1.0 - s) * self.target(k) + s * self.target(k + 1)
+
+    def still_at(self, t: float) -> bool:
+        """Whether the robot dwells at time ``t``."""
+        return (t - max(int(t // self.period), 0) * self.period) < self.dwell
+
+
+def _positive(values: dict[str, Any], name: str, *, zero: bool = False) -> float:
+    value = float(values[name])
+    if not math.isfinite(value) or value < 0 or (value == 0 and not zero):
+        kind = "non-negative" if zero else "positive"
+        raise ConfigError(f"parameter '{name}' must be a {kind} finite number, got {value!r}")
+    return value
+
+
+class SimRobot(Node):
+    """Publishes the true robot's joint states and the tracker's tool poses."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(NODE_NAME, **kwargs)
+        values: dict[str, Any] = {}
+        for name, (default, kind, text) in PARAMETERS.items():
+            try:
+                values[name] = self.declare_parameter(
+                    name, default, ParameterDescriptor(name=name, type=kind,
+                                                       description=text)).value
+            except InvalidParameterTypeException as exc:
+                raise ConfigError(f"parameter '{name}' has the wrong type: {exc}") from None
+        if not values["model"]:
+            raise ConfigError("parameter 'model' is required (the true robot's MODEL.yaml)")
+        try:
+            self.model = load_model(values["model"])
+        except PoeCalibrationError as exc:
+            raise ConfigError(f"parameter 'model': {exc}") from None
+        self.joint_rate = _positive(values, "joint_rate")
+        self.pose_rate = _positive(values, "pose_rate")
+        self.noise_position = _positive(values, "noise_position", zero=True)
+        self.noise_orientation = _positive(values, "noise_orientation", zero=True)
+        self.frame_id = values["frame_id"]
+        self.time_offset = float(values["time_offset"])
+        seed = int(values["seed"])
+        self.trajectory = Trajectory(self.model, seed, _positive(values, "dwell"),
+                                     _positive(values, "move_time", zero=True))
+        self._noise = np.random.default_rng([seed, 1])
+        self._chain = Chain.from_model(self.model)
+        self._scale = self.model.metres_per_unit
+        self._si = np.array([self._scale if j.type == "prismatic" else 1.0
+                             for j in self.model.joints])
+        self._names = list(self.model.joint_names)
+        self.joint_pub = self.create_publisher(JointState, values["joint_state_topic"], 10)
+        self.pose_pub = self.create_publisher(PoseStamped, values["pose_topic"], 10)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="publisher", daemon=True)
+        self.published = [0, 0]
+
+    def start(self) -> None:
+        """Start publishing."""
+        self._thread.start()
+
+    def stop(self) -> None:
+        """Stop publishing and wait for the thread."""
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout=1.0)
+
+    def measured_pose(self, theta: Array) -> Array:
+        """The tracker's noisy tool pose (4x4, m) of the true robot at ``theta``."""
+        g = self._chain.forward(theta[None])[0]
+        g[:3, 3] *= self._scale
+        if self.noise_orientation > 0:
+            rot = Rotation.from_rotvec(self._noise.normal(0.0, self.noise_orientation, 3))
+            g[:3, :3] = rot.as_matrix() @ g[:3, :3]
+        if self.noise_position > 0:
+            g[:3, 3] += self._noise.normal(0.0, self.noise_position, 3)
+        return g
+
+    def _run(self) -> None:
+        start = time.monotonic()
+        joint_period, pose_period = 1.0 / self.joint_rate, 1.0 / self.pose_rate
+        next_joint = next_pose = start
+        while not self._stop.is_set():
+            now_mono = time.monotonic()
+            due = min(next_joint, next_pose)
+            if due > now_mono:
+                time.sleep(min(due - now_mono, 0.05))
+                continue
+            t = now_mono - start
+            stamp = self.get_clock().now().nanoseconds * 1e-9
+            theta = self.trajectory.theta_at(t)
+            try:
+                if next_joint <= now_mono:
+                    self.joint_pub.publish(joint_state_msg(stamp, self._names, theta * self._si))
+                    self.published[0] += 1
+                    next_joint = _next(next_joint, joint_period, now_mono)
+                if next_pose <= now_mono:
+                    self.pose_pub.publish(pose_stamped_msg(stamp + self.time_offset,
+                                                           self.frame_id,
+                                                           self.measured_pose(theta)))
+                    self.published[1] += 1
+                    next_pose = _next(next_pose, pose_period, now_mono)
+            except Exception:  # context shut down under us: stop quietly
+                if not rclpy.ok(context=self.context):
+                    return
+                raise
+
+
+def _next(deadline: float, period: float, now: float) -> float:
+    """The next deadline; if more than a period behind, skip ahead instead of bursting."""
+    deadline += period
+    return now + period if deadline < now - period else deadline
+
+
+def main(args: list[str] | None = None) -> int:
+    """Console script ``sim_robot``; exit code 2 on a bad parameter."""
+    rclpy.init(args=args)
+    node: SimRobot | None = None
+    executor = SingleThreadedExecutor()
+    code = 0
+    try:
+        node = SimRobot()
+        executor.add_node(node)
+        node.get_logger().info(
+            f"true robot {node.model.name}: joints at {node.joint_rate:g} Hz, tracker at "
+            f"{node.pose_rate:g} Hz, noise {node.noise_position:g} m / "
+            f"{node.noise_orientation:g} rad")
+        node.start()
+        executor.spin()
+    except ConfigError as exc:
+        rclpy.logging.get_logger(NODE_NAME).fatal(f"bad configuration: {exc}")
+        code = EXIT_BAD_CONFIG
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.stop()
+        executor.shutdown(timeout_sec=0.5)
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())
