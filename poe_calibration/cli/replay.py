@@ -1,0 +1,173 @@
+"""``poe-calibrate replay BAG MODEL.yaml``: calibrate from a recorded rosbag2 bag.
+
+The bag's joint states and tool poses are streamed, in time order, through the same
+calibration session the live node uses (:mod:`poe_calibration.io.bags`); the captured
+samples are identified (:func:`poe_calibration.core.identify.identify`) and the result
+is written in the model file's units. Errors in the bag (missing topic, wrong type,
+missing joint, truncated or corrupt file) end the program with exit code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Any
+
+from poe_calibration.core.identify import METHODS, WEIGHTINGS, Options, identify, poorly_excited
+from poe_calibration.core.model import identifiable_dimension
+from poe_calibration.errors import InsufficientDataError
+from poe_calibration.io.bags import (
+    DEFAULT_JOINT_TOPIC,
+    DEFAULT_POSE_TOPIC,
+    ReplayOutcome,
+    replay_bag,
+    session_config_for,
+)
+from poe_calibration.io.model_yaml import load_model
+from poe_calibration.io.result import save_result
+from poe_calibration.io.samples_csv import write_samples_csv
+
+_STILLNESS = (
+    ("window", "S", "stillness window: a sample averages the last S seconds (0.5)"),
+    ("joint_still_tol", "RAD", "largest joint spread over the window (1e-4 rad or m)"),
+    ("pose_still_tol_position", "M",
+     "largest tool position spread over the window, m (default: the larger of 5e-5 and "
+     "8 x the model's sigma_position)"),
+    ("pose_still_tol_orientation", "RAD",
+     "largest tool orientation spread over the window (default: the larger of 5e-4 and "
+     "8 x the model's sigma_orientation)"),
+    ("max_time_offset", "S", "how far apart joint and pose data may be in a window (0.05)"),
+    ("max_gap", "S", "longest hole between messages of one stream in a window (0.1)"),
+    ("eval_period", "S", "stillness is evaluated at most once per S of stream time (0.01)"),
+)
+
+
+def add_parser(subparsers: Any) -> None:
+    """Register the ``replay`` command."""
+    parser = subparsers.add_parser(
+        "replay", help="calibrate from a recorded rosbag2 (MCAP) bag",
+        description=__doc__.splitlines()[0],
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    parser.add_argument("bag", type=Path, help="rosbag2 folder (with metadata.yaml) or .mcap")
+    parser.add_argument("model", type=Path, help="nominal MODEL.yaml")
+    parser.add_argument("--joint-topic", default=DEFAULT_JOINT_TOPIC,
+                        help="sensor_msgs/msg/JointState topic")
+    parser.add_argument("--pose-topic", default=DEFAULT_POSE_TOPIC,
+                        help="geometry_msgs/msg/PoseStamped topic (tracker)")
+    parser.add_argument("--method", choices=METHODS, default="free", help="identification")
+    parser.add_argument("--weighting", choices=WEIGHTINGS, default="whiten",
+                        help="residual weighting")
+    parser.add_argument("--output", type=Path, help="write RESULT.yaml here")
+    parser.add_argument("--samples-out", type=Path, help="write the captured samples CSV here")
+    parser.add_argument("--report", type=Path, metavar="DIR",
+                        help="write an HTML report (DIR/index.html)")
+    clock = parser.add_mutually_exclusive_group()
+    clock.add_argument("--estimate-time-offset", action="store_true",
+                       help="estimate a constant tracker-vs-robot clock offset and apply it")
+    clock.add_argument("--time-offset", type=float, metavar="S",
+                       help="seconds added to pose stamps (tracker clock to robot clock)")
+    parser.add_argument("--max-offset-search", type=float, default=0.5, metavar="S",
+                        help="largest |offset| searched by --estimate-time-offset")
+    still = parser.add_argument_group("stillness and matching (SI units)")
+    for name, metavar, text in _STILLNESS:
+        still.add_argument(f"--{name.replace('_', '-')}", dest=name, type=float,
+                           metavar=metavar, help=text)
+    parser.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Replay, identify, write; returns the exit code."""
+    model = load_model(args.model)
+    config = session_config_for(model, **{name: getattr(args, name)
+                                          for name, _, _ in _STILLNESS})
+    outcome = replay_bag(args.bag, model, joint_topic=args.joint_topic,
+                         pose_topic=args.pose_topic, config=config,
+                         time_offset=args.time_offset,
+                         estimate_offset=args.estimate_time_offset,
+                         max_offset=args.max_offset_search, progress=sys.stderr)
+    _print_replay(outcome)
+    samples = outcome.samples
+    if not len(samples):
+        raise InsufficientDataError(f"no sample captured from {outcome.info.path}: "
+                                    f"{_no_sample_reason(outcome)}", needed=1, have=0)
+    if args.samples_out:
+        write_samples_csv(args.samples_out, samples, model.length_unit)
+        print(f"wrote {args.samples_out} ({len(samples)} samples)")
+    weak = poorly_excited(samples, model)
+    if weak:
+        print(f"warning: poorly excited joints: {', '.join(weak)}", file=sys.stderr)
+    result = identify(model, samples, Options(method=args.method, weighting=args.weighting))
+    _print_result(result, model)
+    if args.output:
+        save_result(args.output, result, source=str(args.bag),
+                    extra={"replay": replay_section(outcome)})
+        print(f"wrote {args.output}")
+    if args.report:
+        from poe_calibration.io.report import write_report  # matplotlib only when asked
+
+        page = write_report(args.report, model, result, outcome,
+                            options=Options(method=args.method, weighting=args.weighting))
+        print(f"wrote {page}")
+    return 0
+
+
+def replay_section(outcome: ReplayOutcome) -> dict[str, Any]:
+    """The ``replay`` entry of RESULT.yaml's calibration section."""
+    stats, cfg = outcome.stats, outcome.config
+    return {
+        "bag": str(outcome.info.path),
+        "joint_topic": outcome.joint_topic,
+        "pose_topic": outcome.pose_topic,
+        "messages": stats.messages,
+        "samples_captured": stats.captured,
+        "dwells_without_sample": len(stats.missed_dwells),
+        "rejected_messages": {k: v for k, v in stats.rejected.items() if v},
+        "time_offset": stats.time_offset,
+        "time_offset_estimated": stats.time_offset_estimated,
+        "session": {name: getattr(cfg, name) for name in cfg.__dataclass_fields__},
+    }
+
+
+def _no_sample_reason(outcome: ReplayOutcome) -> str:
+    stats = outcome.stats
+    if not outcome.session.status().joint_states:
+        return f"no usable joint-state message on {outcome.joint_topic}"
+    if not outcome.session.status().poses:
+        return f"no usable pose message on {outcome.pose_topic}"
+    if stats.missed_dwells:
+        return (f"{len(stats.missed_dwells)} dwell(s) seen, none captured; first: "
+                f"{stats.missed_dwells[0].reason}; see the stillness options")
+    return "the robot never stood still for a window (see --window and the tolerances)"
+
+
+def _print_replay(outcome: ReplayOutcome) -> None:
+    stats, info = outcome.stats, outcome.info
+    rate = stats.messages / stats.elapsed if stats.elapsed > 0 else float("nan")
+    print(f"bag {info.path}: {stats.joint_messages} joint states ({outcome.joint_topic}), "
+          f"{stats.pose_messages} poses ({outcome.pose_topic}), {stats.bag_duration:.1f} s; "
+          f"replayed in {stats.elapsed:.2f} s ({rate / 1e3:.1f}k msg/s)")
+    rejected = ", ".join(f"{k} {v}" for k, v in stats.rejected.items() if v) or "none"
+    print(f"session: {stats.captured} samples from {stats.dwells} dwells; "
+          f"dwells without a sample: {len(stats.missed_dwells)}; rejected messages: "
+          f"{rejected}" + (f"; clock jumps: {stats.time_jumps}" if stats.time_jumps else ""))
+    for miss in stats.missed_dwells[:5]:
+        print(f"  no sample at t={miss.start - info.start_ns * 1e-9:.2f} s: {miss.reason}")
+    if stats.time_offset_estimated:
+        print(f"clock offset: {stats.time_offset * 1e3:+.2f} ms estimated "
+              "(added to pose stamps)")
+    elif stats.time_offset:
+        print(f"clock offset: {stats.time_offset * 1e3:+.2f} ms given")
+
+
+def _print_result(result: Any, model: Any) -> None:
+    unit = model.length_unit
+    print(f"identify ({result.method}, {result.weighting}): {result.samples_used} samples, "
+          f"{result.parameters} parameters, rank {result.rank} "
+          f"(4r+2t+6 and ratios/pitches: {identifiable_dimension(model)}), "
+          f"{'converged' if result.converged else 'NOT converged'} ({result.reason}) "
+          f"after {result.iterations} iterations")
+    print(f"  residuals        rms pos {unit:>3}  max pos {unit:>3}  rms rot rad  max rot rad")
+    for label, stats in (("nominal", result.before), ("calibrated", result.after)):
+        print(f"  {label:<14} {stats.rms_position:11.4f}  {stats.max_position:11.4f}  "
+              f"{stats.rms_orientation:11.2e}  {stats.max_orientation:11.2e}")
