@@ -306,6 +306,22 @@ def test_dh_with_prismatic_joints_and_parallel_axes(convention: str) -> None:
     np.testing.assert_allclose(fk(table.to_model(), theta), fk(model, theta), atol=1e-9)
 
 
+@pytest.mark.parametrize("convention", ["dh", "mdh"])
+@pytest.mark.parametrize("angle", [1e-3, 1e-4, 1e-6, 1e-12, 0.0])
+def test_nearly_parallel_axes_keep_fk(convention: str, angle: float) -> None:
+    """Joints 2 and 3 of the paper robot (parallel) tilted apart by ``angle``: the exact
+    common normal lies ~offset/angle away (the DH singularity), FK still holds in metres
+    to 1e-9 m."""
+    model = model_from_urdf(PAPER_URDF, "base_link", "tool0")
+    j = model.joints[2]
+    twist = se3.adjoint(se3.exp(np.r_[0.0, 0, 0, angle, 0, 0])) @ j.twist
+    model = replace(model, joints=(*model.joints[:2], replace(j, twist=twist),
+                                   *model.joints[3:]))
+    theta = random_theta(model, 100, np.random.default_rng(13))
+    table = model_to_dh(model, convention)
+    np.testing.assert_allclose(table.forward(theta), fk(model, theta), atol=1e-9)
+
+
 def test_dh_yaml_round_trip(tmp_path: Path) -> None:
     rng = np.random.default_rng(12)
     model = perturbed(model_from_dh(FRANKA_MDH, "mdh", tool=FLANGE), rng, 0.001, 0.003)

@@ -17,8 +17,12 @@ normals of consecutive axes: x along ±(zᵢ × zᵢ₊₁), the sign taken so t
 close as possible to the previous x (|θ| ≤ π/2; a may then be negative). Parallel
 consecutive axes (|zᵢ × zᵢ₊₁| < PARALLEL_TOLERANCE) take the standard convention that the
 common normal passes through the previous frame's origin (d = 0). A nearly-but-not
-parallel pair keeps its exact common normal, which can lie far away (large d): the DH
-singularity that Hayati's parametrisation avoids; FK is still reproduced. A prismatic
+parallel pair keeps its exact common normal, which lies far away (d ≈ offset/|sin|: the
+DH singularity that Hayati's parametrisation avoids). FK is reproduced to round-off
+times |d|: ~1e-12 of the reach for pairs 1e-4 rad off parallel, ~1e-10 at 1e-6 rad,
+worst ~1e-8 of the reach near PARALLEL_TOLERANCE (there, the parallel convention's
+error is as large). A free-calibrated robot's nominally parallel pair is typically
+1e-5…1e-3 rad off parallel. A prismatic
 joint's axis line is free; it is put through the previous frame's origin. The base
 frame lies on axis 1 nearest the measurement origin (x from the measurement x), the
 last frame on axis n nearest the tool origin (x from the tool's x); ``base`` and
@@ -44,7 +48,10 @@ from poe_calibration.errors import ModelError
 Array = NDArray[np.float64]
 Convention = Literal["dh", "mdh"]
 CONVENTIONS: tuple[str, ...] = ("dh", "mdh")
-PARALLEL_TOLERANCE = 1e-10  # |sin| between axis directions below which they are parallel
+# |sin| between consecutive axis directions below which they count as parallel: where
+# the FK error of the parallel convention (≈ |sin|·reach) meets the round-off of the
+# exact common normal (≈ ε·reach/|sin|, its distance d growing as 1/|sin|)
+PARALLEL_TOLERANCE = 1e-8
 _Z_TWIST = np.array([0.0, 0, 0, 0, 0, 1])
 _Z_SLIDE = np.array([0.0, 0, 1, 0, 0, 0])
 
@@ -230,12 +237,11 @@ def _normal(p1: Array, z1: Array, p2: Array, z2: Array, ref: Array,
         foot2 = foot1 + (gap @ x) * x if np.linalg.norm(gap) > 1e-12 else foot1
     else:
         x = c / s
-        # feet: p1 + t1 z1 and p2 + t2 z2 with the join perpendicular to both
+        # feet p1 + t1 z1, p2 + t2 z2 of the join ⟂ both; cross-product form (no 1 − b²
+        # cancellation for nearly parallel lines)
         r = p2 - p1
-        b = z1 @ z2
-        den = 1.0 - b * b
-        t1 = ((r @ z1) - b * (r @ z2)) / den
-        t2 = (b * (r @ z1) - (r @ z2)) / den
+        t1 = (np.cross(r, z2) @ c) / (s * s)
+        t2 = (np.cross(r, z1) @ c) / (s * s)
         foot1, foot2 = p1 + t1 * z1, p2 + t2 * z2
     if x @ x_ref < 0:
         x = -x
@@ -243,6 +249,7 @@ def _normal(p1: Array, z1: Array, p2: Array, z2: Array, ref: Array,
 
 
 def _frame(origin: Array, z: Array, x: Array) -> Array:
+    x = _unit(x - (x @ z) * z)  # exact ⟂ z (a nearly-parallel pair taken as parallel)
     g = np.eye(4)
     g[:3, 0], g[:3, 2] = x, z
     g[:3, 1] = np.cross(z, x)
