@@ -93,12 +93,12 @@ def closed_form(nominal: Array, measured: Array) -> tuple[Array, Array]:
 
 def _residual(params: Array, nominal: Array, measured: Array, sigma_p: float,
               sigma_o: float) -> Array:
+    """Whitened tool-position and orientation errors of X · g_nom · Y."""
     x, y = se3.exp(params[:6]), se3.exp(params[6:])
     model = x @ nominal @ y
-    err = se3.log(measured @ se3.inverse(model))  # spatial error of eq. (5)
-    # body-frame-like split: position error at the tool, orientation error
+    rot = Rotation.from_matrix(measured[:, :3, :3] @ np.swapaxes(model[:, :3, :3], 1, 2))
     dp = measured[:, :3, 3] - model[:, :3, 3]
-    return np.concatenate([dp / sigma_p, err[:, 3:] / sigma_o], axis=1).ravel()
+    return np.concatenate([dp / sigma_p, rot.as_rotvec() / sigma_o], axis=1).ravel()
 
 
 def estimate_frames(model: Model, samples: Samples, *, refine: bool = True,
