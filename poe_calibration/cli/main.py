@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 from collections.abc import Sequence
 
@@ -40,6 +41,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(args.run(args) or 0)
     except PoeCalibrationError as exc:
         print(f"poe-calibrate {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        if isinstance(exc, BrokenPipeError):  # e.g. piped into `head`
+            sys.stdout = open(os.devnull, "w")
+            return 0
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"poe-calibrate {args.command}: error: {where}{exc.strerror or exc}",
+              file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"poe-calibrate {args.command}: interrupted", file=sys.stderr)

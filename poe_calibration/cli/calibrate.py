@@ -1,0 +1,51 @@
+"""`poe-calibrate calibrate MODEL.yaml SAMPLES.csv`: identify and write RESULT.yaml."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from poe_calibration.cli.common import add_fit_arguments, fit_options
+from poe_calibration.core.identify import Result, identify
+from poe_calibration.io.model_yaml import load_model
+from poe_calibration.io.result import save_result
+from poe_calibration.io.samples_csv import read_samples_csv
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("calibrate", help="identify a model from a samples CSV",
+                       description="SAMPLES.csv: a header, one column per joint (the model's "
+                                   "names), then x,y,z,qx,qy,qz,qw of the measured tool pose, "
+                                   "in the model's units.")
+    p.add_argument("model", help="nominal MODEL.yaml")
+    p.add_argument("samples", help="SAMPLES.csv")
+    add_fit_arguments(p)
+    p.add_argument("--output", metavar="RESULT.yaml",
+                   help="where to write the result (default: SAMPLES.result.yaml)")
+    p.set_defaults(run=run)
+
+
+def summary(result: Result) -> str:
+    """A few lines a person reads after a calibration."""
+    u = result.model.length_unit
+    b, a = result.before, result.after
+    return "\n".join([
+        f"{result.method} / {result.weighting}: {result.samples_used} samples, rank "
+        f"{result.rank} of {result.parameters} parameters, {result.iterations} iterations "
+        f"({result.reason})",
+        f"  position residual RMS {b.rms_position:.6g} -> {a.rms_position:.6g} {u} "
+        f"(max {a.max_position:.6g})",
+        f"  orientation residual RMS {b.rms_orientation:.6g} -> {a.rms_orientation:.6g} rad",
+    ] + ([f"  relations kept to {result.constraint_violation:.2g}"]
+         if result.method != "free" else []))
+
+
+def run(args: argparse.Namespace) -> int:
+    model = load_model(args.model)
+    samples = read_samples_csv(args.samples, model.joint_names, length_unit=model.length_unit)
+    result = identify(model, samples, fit_options(args))
+    out = Path(args.output) if args.output else Path(args.samples).with_suffix(".result.yaml")
+    save_result(out, result, source=str(args.samples))
+    print(summary(result))
+    print(f"  wrote {out}")
+    return 0

@@ -1,0 +1,36 @@
+"""`poe-calibrate identifiability MODEL.yaml`: ranks, kernel and singular values."""
+
+from __future__ import annotations
+
+import argparse
+
+from poe_calibration.cli.common import write_json
+from poe_calibration.core.identifiability import sample_joints, study
+from poe_calibration.io.model_yaml import load_model
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("identifiability", help="rank of the calibration Jacobian vs 4r+2t+6",
+                       description="Ranks of A_all, A and A_r (eqs. 3, 8, 36), the kernel "
+                                   "(eqs. 14-15) and what is not identifiable, at the model.")
+    p.add_argument("model", help="MODEL.yaml")
+    p.add_argument("--samples", type=int, default=100,
+                   help="random samples within the joint limits (default 100)")
+    p.add_argument("--strategy", choices=("random", "paper"), default="random",
+                   help="random poses, or the 2n samples of eq. (16)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--json", action="store_true", help="print JSON instead of text")
+    p.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    model = load_model(args.model)
+    theta = sample_joints(model, args.samples, args.strategy, args.seed)
+    report = study(model, theta)
+    if args.json:
+        data = report.to_dict()
+        data["strategy"] = args.strategy
+        write_json(data, None)
+    else:
+        print(report.text())
+    return 0

@@ -1,0 +1,32 @@
+"""Error histograms like the paper's Figs. 4 and 6 (matplotlib, no display needed)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+from numpy.typing import NDArray
+
+
+def error_histograms(panels: dict[str, dict[str, NDArray[np.float64]]], path: str | Path,
+                     unit: str, title: str) -> None:
+    """One panel per study (e.g. nominal / strict / relax); in each, a histogram of the
+    per-trial max verification error per method, on shared bins."""
+    fig, axes = plt.subplots(1, len(panels), figsize=(5 * len(panels), 3.8), squeeze=False)
+    for ax, (name, series) in zip(axes[0], panels.items(), strict=True):
+        values = np.concatenate([v[np.isfinite(v)] for v in series.values()])
+        bins = np.linspace(values.min(), values.max(), 40) if values.size else 10
+        for label, v in series.items():
+            ax.hist(v[np.isfinite(v)], bins=bins, alpha=0.55, label=label)
+        ax.set_title(name)
+        ax.set_xlabel(f"max error over verification poses ({unit})")
+        ax.set_ylabel("trials")
+        ax.legend()
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

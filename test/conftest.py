@@ -1,0 +1,63 @@
+"""Shared fixtures: the paper's robots and random chains with every joint type."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from poe_calibration.core import se3
+from poe_calibration.core.model import Joint, Model
+from poe_calibration.io.model_yaml import load_model
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIG = ROOT / "config"
+DATASETS = ROOT.parent / "shared" / "datasets"
+
+
+def paper(robot: str, variant: str) -> Model:
+    """config/paper_<robot>/<variant>.yaml."""
+    return load_model(CONFIG / f"paper_{robot}" / f"{variant}.yaml")
+
+
+@pytest.fixture(scope="session")
+def six_dof() -> dict[str, Model]:
+    return {v: paper("6dof", v) for v in ("nominal", "strict", "relax")}
+
+
+@pytest.fixture(scope="session")
+def scara() -> dict[str, Model]:
+    return {v: paper("scara", v) for v in ("nominal", "strict", "relax")}
+
+
+def random_chain(types: str, seed: int, *, screw: bool = False,
+                 ratios: bool = False) -> Model:
+    """A random chain: ``types`` a string of r (revolute), p (prismatic), h (helical).
+    With ``screw``, each helical joint takes the preceding prismatic joint as its
+    screw axis, aligned with it (eq. 46)."""
+    rng = np.random.default_rng(seed)
+    joints: list[Joint] = []
+    for i, t in enumerate(types):
+        d = rng.normal(size=3)
+        d /= np.linalg.norm(d)
+        q = rng.uniform(-0.5, 0.5, 3)
+        name = f"j{i}"
+        if t == "p":
+            twist = np.r_[d, 0, 0, 0]
+            joints.append(Joint(name, "prismatic", twist, limits=(-0.3, 0.3)))
+            continue
+        axis_from = joints[-1] if screw and t == "h" and joints and \
+            joints[-1].type == "prismatic" else None
+        if axis_from is not None:
+            d = axis_from.twist[:3]
+        twist = np.r_[np.cross(q, d), d]
+        if t == "h":
+            twist[:3] += rng.uniform(0.01, 0.05) * d
+        joints.append(Joint(name, "helical" if t == "h" else "revolute", twist,
+                            ratio=float(rng.uniform(0.5, 2.0)) if ratios else 1.0,
+                            limits=(-2.5, 2.5),
+                            screw_axis=axis_from.name if axis_from is not None else None))
+    tool = se3.exp(np.r_[rng.uniform(-0.3, 0.3, 3), rng.normal(0, 0.5, 3)])
+    return Model(name=f"random_{types}", joints=tuple(joints), tool=tool, length_unit="m",
+                 calibrate_ratios=frozenset(j.name for j in joints) if ratios else frozenset())

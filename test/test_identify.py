@@ -1,0 +1,99 @@
+"""Identification against simulated true robots."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import paper, random_chain
+
+from poe_calibration.core.constraints import Relations, violation
+from poe_calibration.core.identify import Options, identify
+from poe_calibration.core.metrics import model_error
+from poe_calibration.core.model import Chain, random_theta
+from poe_calibration.core.samples import Samples
+from poe_calibration.core.simulate import Setup, simulated_samples
+from poe_calibration.errors import InsufficientDataError, ModelError
+
+
+def exact_samples(truth, m: int, seed: int) -> Samples:
+    theta = random_theta(truth, m, np.random.default_rng(seed))
+    return Samples(truth.joint_names, theta, Chain.from_model(truth).forward(theta))
+
+
+@pytest.mark.parametrize("robot", ["6dof", "scara"])
+@pytest.mark.parametrize("method", ["free", "constrained", "projection"])
+def test_noise_free_identification_recovers_the_truth(robot: str, method: str) -> None:
+    nominal, truth = paper(robot, "nominal"), paper(robot, "strict")
+    res = identify(nominal, exact_samples(truth, 60, 1), Options(method=method))
+    assert res.converged and res.rank == res.parameters
+    theta_v = random_theta(nominal, 200, np.random.default_rng(2))
+    # the nominal model is tens of mm off; the calibrated one agrees to ~1e-9 mm
+    assert model_error(nominal, truth, theta_v).max() > 10
+    assert model_error(res.model, truth, theta_v).max() < 1e-8
+    if robot == "scara":  # ratios and the screw pitch are recovered too (IV.A-C)
+        for got, want in zip(res.model.joints, truth.joints, strict=True):
+            assert got.ratio == pytest.approx(want.ratio, rel=1e-10)
+        assert res.model.joints[3].pitch == pytest.approx(truth.joints[3].pitch, rel=1e-9)
+
+
+@pytest.mark.parametrize("robot", ["6dof", "scara"])
+def test_constrained_fit_keeps_the_relations_exactly(robot: str) -> None:
+    nominal, relax = paper(robot, "nominal"), paper(robot, "relax")
+    rel = Relations.from_model(nominal)
+    assert violation(Chain.from_model(relax), rel) > 1e-5  # the relax robot breaks them
+    samples = simulated_samples(Setup(nominal, relax), np.random.default_rng(4))
+    for method in ("constrained", "projection"):
+        res = identify(nominal, samples, Options(method=method))
+        assert violation(Chain.from_model(res.model), rel) < 1e-10, method
+        assert res.constraint_violation < 1e-10
+    free = identify(nominal, samples, Options(method="free"))
+    assert violation(Chain.from_model(free.model), rel) > 1e-5
+
+
+def test_random_chains_with_prismatic_and_screw_joints() -> None:
+    nominal = random_chain("rrphr", seed=11, screw=True, ratios=True)
+    rng = np.random.default_rng(0)
+    # truth: every twist moved by a small rigid motion, ratios and pitch changed
+    chain = Chain.from_model(nominal)
+    eta = rng.normal(scale=[0.005] * 3 + [0.02] * 3, size=(chain.n, 6))
+    true_chain = chain.updated(eta, rng.normal(scale=0.01, size=6), np.zeros(chain.n),
+                               rng.normal(scale=0.01, size=chain.n),
+                               np.where(chain.screw_of >= 0, 0.003, 0.0))
+    truth = nominal.with_chain(true_chain)
+    res = identify(nominal, exact_samples(truth, 80, 5))
+    theta_v = random_theta(nominal, 100, rng)
+    assert model_error(res.model, truth, theta_v).max() < 1e-10
+
+
+def test_whitening_protects_position_accuracy_from_orientation_noise() -> None:
+    """Unweighted, orientation noise times the lever arm (p × δω) swamps the position."""
+    nominal, truth = paper("6dof", "nominal"), paper("6dof", "strict")
+    samples = simulated_samples(Setup(nominal, truth), np.random.default_rng(8))
+    theta_v = random_theta(nominal, 300, np.random.default_rng(9))
+    white = identify(nominal, samples, Options(weighting="whiten"))
+    plain = identify(nominal, samples, Options(weighting="none"))
+    e_white = model_error(white.model, truth, theta_v).max()
+    e_plain = model_error(plain.model, truth, theta_v).max()
+    assert e_white < 0.05  # mm: tens of micrometres
+    assert e_plain > 3 * e_white
+
+
+def test_too_few_samples_say_how_many_more() -> None:
+    nominal, truth = paper("6dof", "nominal"), paper("6dof", "strict")
+    with pytest.raises(InsufficientDataError, match=r"need at least 5 samples \(2 more\)") as e:
+        identify(nominal, exact_samples(truth, 3, 0))
+    assert e.value.needed == 5 and e.value.have == 3
+    samples = exact_samples(truth, 40, 0)
+    frozen = Samples(samples.joint_names, samples.theta.copy(), samples.poses)
+    frozen.theta[:, 2] = 0.3
+    frozen = Samples(frozen.joint_names, frozen.theta, Chain.from_model(truth).forward(
+        frozen.theta))
+    with pytest.raises(InsufficientDataError, match="poorly excited joints: joint_3"):
+        identify(nominal, frozen)
+
+
+def test_bad_options_are_refused() -> None:
+    nominal = paper("6dof", "nominal")
+    samples = exact_samples(nominal, 10, 0)
+    with pytest.raises(ModelError, match="unknown method"):
+        identify(nominal, samples, Options(method="magic"))  # type: ignore[arg-type]

@@ -1,0 +1,60 @@
+"""The analytic calibration Jacobian (eqs. 2-5, 35-36) against central differences of
+the exact update ξ ← Ad_exp(δη) ξ, Γ ← exp(δη_Γ)Γ, offsets, ratios and pitches."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import paper, random_chain
+
+from poe_calibration.core import se3
+from poe_calibration.core.jacobian import Layout, calibration_jacobian, spatial_error
+from poe_calibration.core.model import Chain, Model, random_theta
+
+
+def finite_difference(chain: Chain, theta: np.ndarray, column: int, eps: float) -> np.ndarray:
+    lay = Layout(chain.n)
+    g0 = chain.forward(theta)
+
+    def moved(sign: float) -> np.ndarray:
+        p = np.zeros(lay.size)
+        p[column] = sign * eps
+        return spatial_error(chain.updated(*lay.split(p)).forward(theta), g0)
+
+    return (moved(1.0) - moved(-1.0)) / (2 * eps)
+
+
+MODELS = {
+    "6dof": lambda: paper("6dof", "strict"),
+    "scara": lambda: paper("scara", "strict"),
+    "rprhr": lambda: random_chain("rprhr", 3),
+    "screw": lambda: random_chain("rrph", 4, screw=True, ratios=True),
+}
+
+
+@pytest.mark.parametrize("name", MODELS)
+def test_jacobian_matches_finite_differences(name: str) -> None:
+    model: Model = MODELS[name]()
+    chain = Chain.from_model(model)
+    theta = random_theta(model, 7, np.random.default_rng(1))
+    a, g = calibration_jacobian(chain, theta)
+    np.testing.assert_allclose(g, chain.forward(theta), atol=1e-12)
+    lay = Layout(chain.n)
+    scale = max(1.0, float(np.abs(chain.twists[:, :3]).max()))
+    checked = 0
+    for col in range(lay.size):
+        analytic = a[:, :, col]
+        numeric = finite_difference(chain, theta, col, 1e-6)
+        assert np.allclose(analytic, numeric, atol=1e-6 * scale, rtol=1e-6), (
+            f"{name}: column {col} differs by {np.abs(analytic - numeric).max():.3g}")
+        checked += int(np.abs(analytic).max() > 0)
+    # every Adjoint, tool and offset column is non-trivial
+    assert checked >= 7 * chain.n + 6
+
+
+def test_spatial_error_is_the_update_twist() -> None:
+    """y = vee(log(g_meas g⁻¹)) recovers a known spatial perturbation (eq. 5)."""
+    model = paper("6dof", "nominal")
+    g = Chain.from_model(model).forward(random_theta(model, 5, np.random.default_rng(2)))
+    delta = np.random.default_rng(3).normal(scale=[1, 1, 1, 0.01, 0.01, 0.01], size=(5, 6))
+    np.testing.assert_allclose(spatial_error(se3.exp(delta) @ g, g), delta, atol=1e-10)

@@ -1,0 +1,62 @@
+"""SE(3) maths against scipy's matrix exponential and group identities."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.linalg import expm
+
+from poe_calibration.core import se3
+
+RNG = np.random.default_rng(7)
+
+
+def random_twists(m: int, angle: float | None = None) -> np.ndarray:
+    xi = RNG.normal(size=(m, 6))
+    if angle is not None:
+        xi[:, 3:] *= angle / np.linalg.norm(xi[:, 3:], axis=1, keepdims=True)
+    return xi
+
+
+@pytest.mark.parametrize("angle", [None, 0.0, 1e-9, 1e-5, 1e-3, 0.5, np.pi - 1e-7, np.pi])
+def test_exp_matches_matrix_exponential(angle: float | None) -> None:
+    xi = random_twists(20, angle)
+    expected = np.array([expm(se3.hat(x)) for x in xi])
+    np.testing.assert_allclose(se3.exp(xi), expected, atol=1e-12)
+
+
+@pytest.mark.parametrize("angle", [0.0, 1e-10, 1e-6, 1e-3, 0.3, 2.0, np.pi - 1e-6])
+def test_log_inverts_exp(angle: float) -> None:
+    xi = random_twists(30, angle)
+    np.testing.assert_allclose(se3.log(se3.exp(xi)), xi, atol=1e-9 if angle > 3 else 1e-12)
+
+
+def test_log_at_pi_gives_a_valid_logarithm() -> None:
+    # at θ = π the axis sign is ambiguous: check exp(log(g)) = g instead
+    xi = random_twists(20, np.pi)
+    g = se3.exp(xi)
+    np.testing.assert_allclose(se3.exp(se3.log(g)), g, atol=1e-12)
+    assert np.allclose(np.linalg.norm(se3.log(g)[:, 3:], axis=1), np.pi)
+
+
+def test_hat_vee_and_adjoint_identities() -> None:
+    xi, eta = random_twists(10), random_twists(10)
+    np.testing.assert_array_equal(se3.vee(se3.hat(xi)), xi)
+    g = se3.exp(eta)
+    # Ad_g ξ = vee(g ξ̂ g⁻¹)
+    lhs = np.einsum("mij,mj->mi", se3.adjoint(g), xi)
+    rhs = se3.vee(g @ se3.hat(xi) @ se3.inverse(g))
+    np.testing.assert_allclose(lhs, rhs, atol=1e-12)
+    np.testing.assert_allclose(se3.inverse(g) @ g, np.broadcast_to(np.eye(4), g.shape),
+                               atol=1e-12)
+    # ad_ξ η = vee([ξ̂, η̂])
+    br = se3.hat(xi) @ se3.hat(eta) - se3.hat(eta) @ se3.hat(xi)
+    np.testing.assert_allclose(np.einsum("mij,mj->mi", se3.ad(xi), eta), se3.vee(br),
+                               atol=1e-12)
+
+
+def test_pose_round_trip() -> None:
+    g = se3.exp(random_twists(10))
+    p, q = se3.to_pose(g)
+    assert np.all(q[:, 3] >= 0)
+    np.testing.assert_allclose(se3.from_pose(p, q), g, atol=1e-14)
