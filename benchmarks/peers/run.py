@@ -26,12 +26,13 @@ ROOT = HERE.parents[1]
 PEERS = ("pybotics", "robotkinecal", "figaroh")
 # per tool: largest N run and a timeout per adapter process (seconds). pybotics
 # takes ~220 s for one N=100 fit here (finite differences over a per-pose
-# Python FK), so it is capped at N=100 and seed 0.
+# Python FK), so it is capped at N=100, seed 0, one repeat; FIGAROH (~2 s at
+# N=100, finite-difference LM over a per-sample Python loop) at N=1000, one repeat.
 CAPS = {
-    "ours": {"max_n": 10000, "timeout": 600, "seeds": None},
-    "robotkinecal": {"max_n": 10000, "timeout": 900, "seeds": None},
-    "figaroh": {"max_n": 1000, "timeout": 900, "seeds": None},
-    "pybotics": {"max_n": 100, "timeout": 400, "seeds": [0]},
+    "ours": {"max_n": 10000, "timeout": 600, "seeds": None, "repeats": 3},
+    "robotkinecal": {"max_n": 10000, "timeout": 900, "seeds": None, "repeats": 3},
+    "figaroh": {"max_n": 1000, "timeout": 900, "seeds": None, "repeats": 1},
+    "pybotics": {"max_n": 100, "timeout": 400, "seeds": [0], "repeats": 1},
 }
 
 
@@ -189,6 +190,8 @@ def main() -> None:
     ap.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
     ap.add_argument("--sizes", nargs="+", type=int, default=[100, 1000, 10000])
     ap.add_argument("--repeats", type=int, default=3, help="identification repeats (N<=1000)")
+    ap.add_argument("--merge", action="store_true",
+                    help="keep results.jsonl records of tools not run now")
     a = ap.parse_args()
     setup_errors = {}
     for peer in PEERS:
@@ -202,7 +205,12 @@ def main() -> None:
                    check=True, stdout=subprocess.DEVNULL)
     records = []
     out = HERE / "results.jsonl"
+    if a.merge and out.exists():
+        records = [json.loads(ln) for ln in out.read_text().splitlines() if ln.strip()]
+        records = [r for r in records if r["tool"] not in a.tools]
     with out.open("w") as f:
+        for rec in records:
+            f.write(json.dumps(rec) + "\n")
         for robot in a.robots:
             for n in a.sizes:
                 for tool in a.tools:
@@ -213,7 +221,7 @@ def main() -> None:
                         if cap["seeds"] is not None and seed not in cap["seeds"]:
                             continue
                         data = HERE / "data" / f"{robot}_s{seed}_n{n}.npz"
-                        reps = a.repeats if n <= 1000 else 1
+                        reps = min(a.repeats, cap["repeats"]) if n <= 1000 else 1
                         rec = run_one(tool, data, reps, cap["timeout"])
                         rec.setdefault("robot", robot)
                         rec.setdefault("n", n)
