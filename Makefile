@@ -29,7 +29,7 @@ STAMP_SETUP := $(VENV)/.stamp-setup
 # library set-up (LD_LIBRARY_PATH): never pass it on.
 unexport _ROS_WHEELS_BOOTSTRAP_COMPLETE
 
-.PHONY: setup test lint demo bench clean
+.PHONY: setup test lint demo bench bench-peers clean
 
 setup: $(STAMP_SETUP)
 
@@ -103,6 +103,11 @@ demo: setup
 
 bench: setup
 	AMENT_PREFIX_PATH=$(VENV) $(PY) benchmarks/run.py
+
+# Side-by-side against FIGAROH, pybotics, robotkinecal: one venv per peer under
+# benchmarks/peers/.venvs (not part of make test); see benchmarks/peers/README.md.
+bench-peers: setup
+	AMENT_PREFIX_PATH=$(VENV) PYTHON=$(PYTHON) $(PY) benchmarks/peers/run.py
 
 # Removes what make setup builds; never touches data, config or results.
 clean:
