@@ -1,0 +1,216 @@
+"""Helpers for driving the nodes over real DDS from tests, the demo and benchmarks.
+
+- :class:`NodeProcess`: a console script in its own process group (SIGINT, then SIGKILL
+  of the group), its output in a file;
+- :class:`RosClient`: an rclpy node in its own :class:`rclpy.Context` with a
+  single-threaded executor and ``spin_until``;
+- :func:`publish_dwell`: exact synthetic still data of a true robot at one pose.
+
+Every process gets ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and the caller's
+``ROS_DOMAIN_ID`` and ``ROS_LOG_DIR`` (:func:`ros_environment`): nothing leaves the host.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any, BinaryIO
+
+import numpy as np
+import rclpy
+from geometry_msgs.msg import PoseStamped
+from numpy.typing import NDArray
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.task import Future
+from scipy.spatial.transform import Rotation
+from sensor_msgs.msg import JointState
+
+from poe_calibration.core.model import Chain, Model
+from poe_calibration.ros.conversions import joint_state_msg, pose_stamped_msg
+
+Array = NDArray[np.float64]
+
+
+def script(name: str) -> str:
+    """The console script ``name`` of this interpreter's venv (else from PATH)."""
+    path = Path(sys.executable).parent / name
+    return str(path) if path.exists() else name
+
+
+def ros_environment(domain_id: int, log_dir: Path | str) -> dict[str, str]:
+    """This process's environment, set to loopback discovery in ``domain_id``."""
+    env = dict(os.environ)
+    env.update(ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID=str(domain_id),
+               ROS_LOG_DIR=str(log_dir))
+    env.pop("ROS_STATIC_PEERS", None)
+    return env
+
+
+def shm_clean() -> None:
+    """Remove Fast DDS shared-memory files no live process uses (``fastdds shm clean``)."""
+    tool = script("fastdds")
+    try:
+        subprocess.run([tool, "shm", "clean"], capture_output=True, timeout=10, check=False)
+    except (OSError, subprocess.TimeoutExpired):
+        pass
+
+
+class NodeProcess:
+    """A node's console script running in its own process group."""
+
+    def __init__(self, cmd: Sequence[str], env: dict[str, str], log: Path) -> None:
+        self.cmd = list(cmd)
+        self.log = log
+        self._out: BinaryIO = open(log, "ab")  # closed in stop()
+        self.proc = subprocess.Popen(self.cmd, env=env, stdout=self._out,
+                                     stderr=subprocess.STDOUT, start_new_session=True)
+
+    @property
+    def pid(self) -> int:
+        return self.proc.pid
+
+    def alive(self) -> bool:
+        """Whether the process is still running."""
+        return self.proc.poll() is None
+
+    def output(self) -> str:
+        """Everything the process printed so far."""
+        self._out.flush()
+        return self.log.read_text(errors="replace")
+
+    def wait(self, timeout: float) -> int:
+        """Wait for the exit code (raises subprocess.TimeoutExpired)."""
+        return self.proc.wait(timeout=timeout)
+
+    def kill(self) -> None:
+        """SIGKILL the process group now (a crash)."""
+        self._signal(signal.SIGKILL)
+        self.proc.wait(timeout=10)
+
+    def stop(self, grace: float = 3.0) -> int | None:
+        """SIGINT the group; SIGKILL it if it has not ended within ``grace`` s."""
+        if self.alive():
+            self._signal(signal.SIGINT)
+            try:
+                self.proc.wait(timeout=grace)
+            except subprocess.TimeoutExpired:
+                self._signal(signal.SIGKILL)
+                self.proc.wait(timeout=10)
+        else:  # the leader ended: make sure nothing of its group survives
+            self._signal(signal.SIGKILL)
+        if not self._out.closed:
+            self._out.close()
+        return self.proc.returncode
+
+    def _signal(self, sig: int) -> None:
+        try:
+            os.killpg(self.proc.pid, sig)
+        except (ProcessLookupError, PermissionError):
+            pass
+
+
+class RosClient:
+    """A test-side rclpy node in its own context (never the default one)."""
+
+    def __init__(self, name: str, domain_id: int) -> None:
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, domain_id=domain_id)
+        self.node: Node = rclpy.create_node(name, context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+
+    def spin_for(self, seconds: float) -> None:
+        """Process callbacks for ``seconds``."""
+        deadline = time.monotonic() + seconds
+        while time.monotonic() < deadline:
+            self.executor.spin_once(timeout_sec=min(0.05, max(deadline - time.monotonic(), 0)))
+
+    def spin_until(self, done: Callable[[], Any], timeout: float,
+                   each: Callable[[], None] | None = None) -> Any:
+        """Spin until ``done()`` is truthy or ``timeout`` s passed; returns ``done()``."""
+        deadline = time.monotonic() + timeout
+        while not done() and time.monotonic() < deadline:
+            if each is not None:
+                each()
+            self.executor.spin_once(timeout_sec=0.02)
+        return done()
+
+    def call(self, srv_type: Any, name: str, request: Any, timeout: float = 10.0) -> Any:
+        """Call a service and wait for the response (None on timeout)."""
+        future = self.call_async(srv_type, name, request, timeout)
+        self.spin_until(future.done, timeout)
+        return future.result() if future.done() else None
+
+    def call_async(self, srv_type: Any, name: str, request: Any,
+                   timeout: float = 10.0) -> Future:
+        """Start a service call once the service is available."""
+        client = self.node.create_client(srv_type, name)
+        deadline = time.monotonic() + timeout
+        while not client.service_is_ready() and time.monotonic() < deadline:
+            self.executor.spin_once(timeout_sec=0.05)
+        if not client.service_is_ready():
+            raise TimeoutError(f"service {name} not available within {timeout} s")
+        return client.call_async(request)
+
+    def close(self) -> None:
+        """Shut the context down."""
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+
+def tool_pose_si(chain: Chain, model: Model, theta: Array) -> Array:
+    """The true tool pose (4x4, m) at joint coordinates ``theta`` (model units)."""
+    g = chain.forward(np.asarray(theta, dtype=float)[None])[0]
+    g[:3, 3] *= model.metres_per_unit
+    return g
+
+
+def noisy(g: Array, sigma_p: float, sigma_o: float, rng: np.random.Generator) -> Array:
+    """``g`` with Gaussian position (m) and rotation-vector (rad) noise."""
+    out = g.copy()
+    if sigma_o > 0:
+        out[:3, :3] = Rotation.from_rotvec(rng.normal(0, sigma_o, 3)).as_matrix() @ g[:3, :3]
+    if sigma_p > 0:
+        out[:3, 3] += rng.normal(0, sigma_p, 3)
+    return out
+
+
+def publish_dwell(joint_pub: Any, pose_pub: Any, truth: Model, theta: Array, start: float, *,
+                  duration: float = 0.2, rate: float = 200.0, sigma_p: float = 0.0,
+                  sigma_o: float = 0.0, rng: np.random.Generator | None = None,
+                  frame_id: str = "tracker", pace: float = 0.0005,
+                  realtime: bool = False) -> float:
+    """Publish a still dwell at ``theta`` (model units): joint states and noisy poses at
+    ``rate`` with stamps from ``start`` over ``duration``. ``pace`` s between messages
+    (or real time with ``realtime``). Returns the last stamp."""
+    rng = rng or np.random.default_rng(0)
+    chain = Chain.from_model(truth)
+    g = tool_pose_si(chain, truth, theta)
+    si = np.array([truth.metres_per_unit if j.type == "prismatic" else 1.0
+                   for j in truth.joints])
+    names = truth.joint_names
+    count = max(round(duration * rate), 2)
+    t0 = time.monotonic()
+    stamp = start
+    for i in range(count):
+        stamp = start + i / rate
+        if realtime:
+            delay = t0 + i / rate - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+        joint_pub.publish(joint_state_msg(stamp, names, np.asarray(theta) * si))
+        pose_pub.publish(pose_stamped_msg(stamp, frame_id, noisy(g, sigma_p, sigma_o, rng)))
+        if pace and not realtime:
+            time.sleep(pace)
+    return stamp
+
+
+__all__ = ["JointState", "NodeProcess", "PoseStamped", "RosClient", "noisy", "publish_dwell",
+           "ros_environment", "script", "shm_clean", "tool_pose_si"]

@@ -1,0 +1,167 @@
+"""calibration_node over real Fast DDS: identification from exact synthetic dwells.
+
+The node runs from its console script in a subprocess; this test's own rclpy node (its
+own Context) publishes still data of the true robot (paper 6-DoF, strict) with small
+noise, calls ~/identify, and checks the identified model against the truth in SI.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from geometry_msgs.msg import PoseStamped
+from poe_calibration_msgs.msg import CalibratedModel, CalibrationStatus
+from poe_calibration_msgs.srv import Identify
+from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
+from sensor_msgs.msg import JointState
+
+from poe_calibration.core.model import Chain, random_theta
+from poe_calibration.io.model_yaml import load_model
+from poe_calibration.ros.conversions import model_in_metres, msg_to_model
+from poe_calibration.ros.testing import (
+    NodeProcess,
+    RosClient,
+    publish_dwell,
+    ros_environment,
+    script,
+    shm_clean,
+)
+
+DOMAIN_ID = 70
+CONFIG = Path(__file__).resolve().parent.parent / "config" / "paper_6dof"
+SIGMA_P, SIGMA_O = 1e-6, 1e-5  # per message: m, rad
+DWELLS = 36
+LATCHED = QoSProfile(depth=1, reliability=QoSReliabilityPolicy.RELIABLE,
+                     durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
+
+
+@pytest.fixture(scope="module")
+def rig(tmp_path_factory: pytest.TempPathFactory):
+    """The node under test and a client, in domain 70 on loopback."""
+    tmp = tmp_path_factory.mktemp("node")
+    env = ros_environment(DOMAIN_ID, tmp / "ros_log")
+    mp = pytest.MonkeyPatch()
+    for key in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID", "ROS_LOG_DIR"):
+        mp.setenv(key, env[key])
+    log = tmp / "session" / "samples.csv"
+    node = NodeProcess([script("calibration_node"), "--ros-args",
+                        "-p", f"model:={CONFIG / 'nominal.yaml'}", "-p", f"sample_log:={log}",
+                        "-p", "window:=0.1", "-p", "pose_still_tol_position:=2e-05",
+                        "-p", "pose_still_tol_orientation:=0.0002",
+                        "-p", f"sigma_position:={SIGMA_P}", "-p", f"sigma_orientation:={SIGMA_O}",
+                        "-p", "status_period:=0.2"], env, tmp / "node.log")
+    client = RosClient("test_node_client", DOMAIN_ID)
+    client.statuses = []
+    client.node.create_subscription(CalibrationStatus, "/poe_calibration/status",
+                                    client.statuses.append, 10)
+    client.joints = client.node.create_publisher(JointState, "/joint_states", 10)
+    client.poses = client.node.create_publisher(PoseStamped, "/tracker/pose", 10)
+    client.log = log
+    client.last_stamp = 0.0
+    client.process = node
+    try:
+        assert client.spin_until(lambda: client.joints.get_subscription_count() > 0
+                                 and client.poses.get_subscription_count() > 0, 15), \
+            f"node did not subscribe:\n{node.output()}"
+        yield client
+    finally:
+        client.close()
+        node.stop()
+        mp.undo()
+        shm_clean()
+
+
+def latest_samples(rig: RosClient) -> int:
+    return rig.statuses[-1].samples if rig.statuses else -1
+
+
+def feed(rig: RosClient, thetas: np.ndarray, seed: int) -> None:
+    """Publish one dwell per row of ``thetas`` and wait until each became a sample."""
+    truth = load_model(CONFIG / "strict.yaml")
+    rng = np.random.default_rng(seed)
+    rig.spin_until(lambda: rig.statuses, 5)
+    start_count = latest_samples(rig)
+    stamp = max(time.time(), rig.last_stamp)  # stamps run ahead of the wall clock
+    for theta in thetas:
+        stamp = publish_dwell(rig.joints, rig.poses, truth, theta, stamp + 0.05,
+                              sigma_p=SIGMA_P, sigma_o=SIGMA_O, rng=rng)
+        rig.spin_for(0.005)
+    rig.last_stamp = stamp
+    target = start_count + len(thetas)
+    assert rig.spin_until(lambda: latest_samples(rig) >= target, 15), \
+        f"{latest_samples(rig)} samples, expected {target}:\n{rig.process.output()[-3000:]}"
+
+
+def test_identify_with_too_few_samples_says_how_many_more(rig):
+    response = rig.call(Identify, "/poe_calibration/identify", Identify.Request())
+    assert response is not None
+    assert response.success is False
+    assert "have 0" in response.message and "(12 more)" in response.message, response.message
+    feed(rig, random_theta(load_model(CONFIG / "strict.yaml"), 3, np.random.default_rng(1)), 1)
+    response = rig.call(Identify, "/poe_calibration/identify", Identify.Request())
+    assert response.success is False
+    assert "have 3" in response.message and "(9 more)" in response.message, response.message
+    status = rig.statuses[-1]
+    assert status.samples == 3 and status.samples_needed == 9
+    assert status.expected_rank == 30
+
+
+def test_identified_model_matches_truth_and_late_subscriber_gets_it(rig):
+    truth = load_model(CONFIG / "strict.yaml")
+    nominal = load_model(CONFIG / "nominal.yaml")
+    have = latest_samples(rig)
+    feed(rig, random_theta(truth, DWELLS, np.random.default_rng(2)), 2)
+    status = rig.statuses[-1]
+    assert status.samples == have + DWELLS
+    assert (status.rank, status.expected_rank, status.samples_needed) == (30, 30, 0)
+    assert list(status.poorly_excited_joints) == []
+
+    response = rig.call(Identify, "/poe_calibration/identify", Identify.Request(method="free"),
+                        timeout=20)
+    assert response is not None and response.success, response and response.message
+    msg = response.model
+    assert msg.samples_used == have + DWELLS and msg.rank == 30 and msg.expected_rank == 30
+    assert msg.header.frame_id == "tracker"
+    assert msg.method == "free" and msg.weighting == "whiten"
+    assert msg.rms_position < 5e-6  # m: averaged noise, SI
+
+    # forward kinematics of the calibrated model (SI) against the truth (SI)
+    calibrated = msg_to_model(msg, nominal)
+    theta = random_theta(truth, 300, np.random.default_rng(3))
+    g_cal = Chain.from_model(calibrated).forward(theta)
+    g_true = Chain.from_model(model_in_metres(truth)).forward(theta)
+    position_error = np.linalg.norm(g_cal[:, :3, 3] - g_true[:, :3, 3], axis=1).max()
+    rel = np.einsum("mji,mjk->mik", g_cal[:, :3, :3], g_true[:, :3, :3])
+    angle_error = np.arccos(np.clip((np.trace(rel, axis1=1, axis2=2) - 1) / 2, -1, 1)).max()
+    assert position_error < 3e-6, f"{position_error * 1e6:.3f} um"
+    assert angle_error < 1e-5
+    # twists in SI: revolute v scaled to m, ω unit
+    for got, want in zip(msg.twists, truth.joints, strict=True):
+        assert np.allclose([got.linear.x, got.linear.y, got.linear.z],
+                           want.twist[:3] * 1e-3, atol=5e-5)
+        assert np.allclose([got.angular.x, got.angular.y, got.angular.z], want.twist[3:],
+                           atol=1e-4)
+
+    # RESULT.yaml next to the sample log, in the model's unit (mm)
+    result = load_model(rig.log.parent / "RESULT.yaml")
+    assert result.length_unit == "mm"
+    assert np.allclose(result.tool[:3, 3] * 1e-3,
+                       [msg.tool.position.x, msg.tool.position.y, msg.tool.position.z],
+                       atol=1e-12)
+
+    # a subscriber arriving after the publication still gets the model (transient local)
+    late: list[CalibratedModel] = []
+    rig.node.create_subscription(CalibratedModel, "/poe_calibration/calibrated_model",
+                                 late.append, LATCHED)
+    assert rig.spin_until(lambda: late, 5), "late subscriber got no model"
+    assert late[0].samples_used == msg.samples_used
+    assert late[0].twists == msg.twists
+
+
+def test_bad_method_in_request_is_refused(rig):
+    response = rig.call(Identify, "/poe_calibration/identify", Identify.Request(method="magic"))
+    assert response.success is False and "magic" in response.message
+    assert rig.process.alive()
