@@ -33,6 +33,7 @@ setup(
     install_requires=[
         'numpy',
         'scipy',
+        'threadpoolctl',
         'pyyaml',
         'rosbags',
         'mcap',

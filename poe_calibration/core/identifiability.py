@@ -28,6 +28,7 @@ from poe_calibration.core.model import (
     random_theta,
 )
 from poe_calibration.core.samples import Samples
+from poe_calibration.core.threads import single_blas_thread
 
 Array = NDArray[np.float64]
 RANK_TOLERANCE = 1e-9  # relative to the largest singular value, columns normalised
@@ -117,6 +118,7 @@ class Report:
         return "\n".join(lines)
 
 
+@single_blas_thread
 def study(model: Model, theta: Array) -> Report:
     """Ranks and kernel of the calibration Jacobian at the model for joints ``theta``."""
     chain = Chain.from_model(model)

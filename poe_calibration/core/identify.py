@@ -24,6 +24,7 @@ from poe_calibration.core.constraints import Relations, check_nominal, project, 
 from poe_calibration.core.model import Chain, Model, pitch_joints
 from poe_calibration.core.retraction import retract
 from poe_calibration.core.samples import Samples
+from poe_calibration.core.threads import single_blas_thread
 from poe_calibration.errors import InsufficientDataError, ModelError
 
 Array = NDArray[np.float64]
@@ -129,9 +130,8 @@ class _Problem:
         self.method, self.rel, self.masks = method, rel, masks
 
     def _apply(self, rows: Array) -> Array:
-        if self.white is None:
-            return rows
-        return np.einsum("mij,mj...->mi...", self.white, rows)
+        """Whiten (m, 6, k) rows sample by sample."""
+        return rows if self.white is None else self.white @ rows
 
     def constrain(self, chain: Chain, state: _Linearisation) -> Chain:
         """After a step: restore the relations (constrained), or project onto them
@@ -146,13 +146,16 @@ class _Problem:
         """Residual and Jacobian in the method's basis at ``chain``."""
         basis = basis_for(chain, self.method, self.rel, *self.masks)
         a, g = jacobian.calibration_jacobian(chain, self.theta)
-        y = jacobian.spatial_error(self.poses, g)
-        a = self._apply(a).reshape(-1, a.shape[2])
-        normal = a.T @ a if self.method == "constrained" else None
-        return _Linearisation(chain, basis, self._apply(y).reshape(-1), a @ basis.matrix,
-                              normal)
+        y = self._apply(jacobian.spatial_error(self.poses, g)[..., None]).reshape(-1)
+        m, p_full = a.shape[0], a.shape[2]
+        if self.method == "constrained":  # the retraction needs the whole AᵀA
+            a = self._apply(a).reshape(-1, p_full)
+            return _Linearisation(chain, basis, y, a @ basis.matrix, a.T @ a)
+        j = (a.reshape(-1, p_full) @ basis.matrix).reshape(m, 6, basis.size)
+        return _Linearisation(chain, basis, y, self._apply(j).reshape(-1, basis.size), None)
 
 
+@single_blas_thread
 def linearised(model: Model, samples: Samples, method: str = "free",
                weighting: str = "whiten") -> tuple[Array, bases.ErrorBasis]:
     """The whitened Jacobian (6m, p) of ``samples`` at the model, in a method's basis."""
@@ -258,6 +261,7 @@ def _levenberg_marquardt(problem: _Problem, chain: Chain, opt: Options, samples:
     return run
 
 
+@single_blas_thread
 def identify(model: Model, samples: Samples, options: Options | None = None) -> Result:
     """Calibrate ``model`` from ``samples`` (joint names must be the model's).
 

@@ -21,7 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from poe_calibration.core import se3
-from poe_calibration.core.model import Chain, compose
+from poe_calibration.core.model import Chain
 
 Array = NDArray[np.float64]
 
@@ -60,12 +60,13 @@ class Layout:
                 p[7 * n + 6:8 * n + 6], p[8 * n + 6:])
 
 
-def adjoint_from(rot: Array, trans: Array) -> Array:
-    """Ad of (rot (…, 3, 3), trans (…, 3)) as (…, 6, 6)."""
-    out = np.zeros((*rot.shape[:-2], 6, 6))
+def adjoint_from(g: Array) -> Array:
+    """Ad of homogeneous transforms (…, 4, 4) as (…, 6, 6): [[R, p̂R], [0, R]]."""
+    rot = g[..., :3, :3]
+    out = np.zeros((*g.shape[:-2], 6, 6))
     out[..., :3, :3] = rot
     out[..., 3:, 3:] = rot
-    out[..., :3, 3:] = se3.skew(trans) @ rot
+    out[..., :3, 3:] = se3.skew(g[..., :3, 3]) @ rot
     return out
 
 
@@ -74,21 +75,20 @@ def calibration_jacobian(chain: Chain, theta: Array) -> tuple[Array, Array]:
     theta = np.atleast_2d(np.asarray(theta, dtype=float))
     n, m = chain.n, theta.shape[0]
     lay = Layout(n)
-    c_rot, c_tr = chain.cumulative(theta)
-    ads = adjoint_from(c_rot, c_tr)  # (n+1, m, 6, 6)
+    c = chain.cumulative(theta)
+    ads = adjoint_from(c)  # (n+1, m, 6, 6)
     a = np.zeros((m, 6, lay.size))
-    for k in range(n):
-        a[:, :, lay.eta(k)] = ads[k] - ads[k + 1]
+    # Qₖ = Ad_{Cₖ₋₁} − Ad_{Cₖ} side by side, then Q_Γ = Ad_{Cₙ}
+    a[:, :, :6 * n] = (ads[:n] - ads[1:]).transpose(1, 2, 0, 3).reshape(m, 6, 6 * n)
     a[:, :, lay.tool] = ads[n]
-    lines = np.einsum("kmij,kj->mik", ads[:n], chain.twists)  # lₖ (m, 6, n)
+    lines = (ads[:n] @ chain.twists[:, None, :, None])[..., 0].transpose(1, 2, 0)  # (m, 6, n)
     a[:, :, lay.offset(0):lay.offset(0) + n] = lines
-    for j in range(n):
-        a[:, :, lay.ratio(j)] = theta[:, j, None] * lines[:, :, j]
+    a[:, :, lay.ratio(0):lay.ratio(0) + n] = theta[:, None, :] * lines
+    for j in np.flatnonzero(chain.screw_of >= 0):
         s = chain.screw_of[j]
-        if s >= 0:
-            a[:, :, lay.ratio(j)] += (chain.pitch[j] * theta[:, j, None]) * lines[:, :, s]
-            a[:, :, lay.pitch(j)] = (chain.ratios[j] * theta[:, j, None]) * lines[:, :, s]
-    return a, compose(c_rot[-1], c_tr[-1], chain.tool)
+        a[:, :, lay.ratio(j)] += (chain.pitch[j] * theta[:, j, None]) * lines[:, :, s]
+        a[:, :, lay.pitch(j)] = (chain.ratios[j] * theta[:, j, None]) * lines[:, :, s]
+    return a, c[-1] @ chain.tool
 
 
 def spatial_error(measured: Array, model_poses: Array) -> Array:

@@ -167,8 +167,8 @@ class Chain:
             q[:, self.screw_of[j]] += self.pitch[j] * q[:, j]
         return q
 
-    def factors(self, q: Array) -> tuple[Array, Array]:
-        """Rotations (n, m, 3, 3) and translations (n, m, 3) of exp(ξ̂ₖ qₖ).
+    def factors(self, q: Array) -> Array:
+        """Homogeneous exp(ξ̂ₖ qₖ) (n, m, 4, 4) for every factor and sample.
 
         The closed form for a fixed unit axis (Rodrigues), exact for any angle:
         R = I + sin q ω̂ + (1 − cos q) ω̂², p = (I − R)(ω × v) + ω ωᵀv q; a prismatic
@@ -178,33 +178,30 @@ class Chain:
         w_hat = se3.skew(w)  # (n, 3, 3), zero for prismatic factors
         w_hat2 = w_hat @ w_hat
         qt = q.T  # (n, m)
-        s = np.where(self.prismatic[:, None], 0.0, np.sin(qt))[..., None, None]
-        c1 = np.where(self.prismatic[:, None], 0.0, 1.0 - np.cos(qt))[..., None, None]
-        rots = np.eye(3) + s * w_hat[:, None] + c1 * w_hat2[:, None]
+        s = np.sin(qt)[..., None, None]
+        c1 = (1.0 - np.cos(qt))[..., None, None]
         wxv = se3.cross(w, v)
-        a = np.einsum("kij,kj->ki", w_hat, wxv)[:, None]  # ω̂ (ω × v)
-        b = np.einsum("kij,kj->ki", w_hat2, wxv)[:, None]
+        a = (w_hat @ wxv[..., None])[:, None, :, 0]  # ω̂ (ω × v), (n, 1, 3)
+        b = (w_hat2 @ wxv[..., None])[:, None, :, 0]
         axial = np.where(self.prismatic[:, None], v, w * np.sum(w * v, axis=1, keepdims=True))
-        trans = -(s[..., 0] * a + c1[..., 0] * b) + qt[..., None] * axial[:, None]
-        return rots, trans
+        out = np.zeros((self.n, q.shape[0], 4, 4))
+        out[..., :3, :3] = np.eye(3) + s * w_hat[:, None] + c1 * w_hat2[:, None]
+        out[..., :3, 3] = qt[..., None] * axial[:, None] - (s[..., 0] * a + c1[..., 0] * b)
+        out[..., 3, 3] = 1.0
+        return out
 
-    def cumulative(self, theta: Array) -> tuple[Array, Array]:
-        """Cumulative products C₀ = I, Cₖ = Cₖ₋₁ exp(ξ̂ₖqₖ): rotations (n+1, m, 3, 3)
-        and translations (n+1, m, 3)."""
-        rots, trans = self.factors(self.coordinates(theta))
-        m = rots.shape[1]
-        c_rot = np.empty((self.n + 1, m, 3, 3))
-        c_tr = np.empty((self.n + 1, m, 3))
-        c_rot[0], c_tr[0] = np.eye(3), 0.0
+    def cumulative(self, theta: Array) -> Array:
+        """Cumulative products C₀ = I, Cₖ = Cₖ₋₁ exp(ξ̂ₖqₖ), homogeneous (n+1, m, 4, 4)."""
+        e = self.factors(self.coordinates(theta))
+        c = np.empty((self.n + 1, *e.shape[1:]))
+        c[0] = np.eye(4)
         for k in range(self.n):
-            c_tr[k + 1] = c_tr[k] + np.einsum("mij,mj->mi", c_rot[k], trans[k])
-            c_rot[k + 1] = c_rot[k] @ rots[k]
-        return c_rot, c_tr
+            np.matmul(c[k], e[k], out=c[k + 1])
+        return c
 
     def forward(self, theta: Array) -> Array:
         """Tool poses g(θ) (m, 4, 4), eq. (1)/(33)/(46), batched over samples."""
-        c_rot, c_tr = self.cumulative(np.atleast_2d(theta))
-        return compose(c_rot[-1], c_tr[-1], self.tool)
+        return self.cumulative(np.atleast_2d(theta))[-1] @ self.tool
 
     def updated(self, eta: Array, eta_tool: Array, offsets: Array,
                 d_ratio: Array, d_pitch: Array) -> Chain:
@@ -227,16 +224,6 @@ class Chain:
         tool = se3.exp(eta_tool) @ tool
         return replace(self, twists=twists, tool=tool, ratios=self.ratios + d_ratio,
                        pitch=self.pitch + d_pitch)
-
-
-def compose(rot: Array, trans: Array, tool: Array) -> Array:
-    """Homogeneous (m, 4, 4) of (rot, trans) followed by the fixed ``tool``."""
-    m = rot.shape[0]
-    g = np.zeros((m, 4, 4))
-    g[:, :3, :3] = rot @ tool[:3, :3]
-    g[:, :3, 3] = np.einsum("mij,j->mi", rot, tool[:3, 3]) + trans
-    g[:, 3, 3] = 1.0
-    return g
 
 
 def normalise_twists(twists: Array, prismatic: NDArray[np.bool_]) -> Array:

@@ -24,6 +24,7 @@ from poe_calibration.core.identify import Options, identify
 from poe_calibration.core.metrics import model_error
 from poe_calibration.core.model import Chain, Model, random_theta
 from poe_calibration.core.samples import Samples
+from poe_calibration.core.threads import single_blas_thread
 from poe_calibration.errors import PoeCalibrationError
 
 Array = NDArray[np.float64]
@@ -67,6 +68,7 @@ def simulated_samples(setup: Setup, rng: np.random.Generator) -> Samples:
                    measure(setup.truth, theta, sigma_p, sigma_o, rng))
 
 
+@single_blas_thread
 def run_trial(setup: Setup, seed: int, trial: int) -> Array:
     """(1 + methods, 2): per-trial (max, mean) verification error, nominal first."""
     rng = np.random.default_rng([seed, trial])
