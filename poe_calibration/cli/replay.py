@@ -14,7 +14,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from poe_calibration.core.identify import METHODS, WEIGHTINGS, Options, identify, poorly_excited
+from poe_calibration.cli.common import add_fit_arguments, fit_options
+from poe_calibration.core.identify import identify, poorly_excited
 from poe_calibration.core.model import identifiable_dimension
 from poe_calibration.errors import InsufficientDataError
 from poe_calibration.io.bags import (
@@ -55,9 +56,7 @@ def add_parser(subparsers: Any) -> None:
                         help="sensor_msgs/msg/JointState topic")
     parser.add_argument("--pose-topic", default=DEFAULT_POSE_TOPIC,
                         help="geometry_msgs/msg/PoseStamped topic (tracker)")
-    parser.add_argument("--method", choices=METHODS, default="free", help="identification")
-    parser.add_argument("--weighting", choices=WEIGHTINGS, default="whiten",
-                        help="residual weighting")
+    add_fit_arguments(parser)
     parser.add_argument("--output", type=Path, help="write RESULT.yaml here")
     parser.add_argument("--samples-out", type=Path, help="write the captured samples CSV here")
     parser.add_argument("--report", type=Path, metavar="DIR",
@@ -97,7 +96,8 @@ def run(args: argparse.Namespace) -> int:
     weak = poorly_excited(samples, model)
     if weak:
         print(f"warning: poorly excited joints: {', '.join(weak)}", file=sys.stderr)
-    result = identify(model, samples, Options(method=args.method, weighting=args.weighting))
+    options = fit_options(args)
+    result = identify(model, samples, options)
     _print_result(result, model)
     if args.output:
         save_result(args.output, result, source=str(args.bag),
@@ -106,8 +106,7 @@ def run(args: argparse.Namespace) -> int:
     if args.report:
         from poe_calibration.io.report import write_report  # matplotlib only when asked
 
-        page = write_report(args.report, model, result, outcome,
-                            options=Options(method=args.method, weighting=args.weighting))
+        page = write_report(args.report, model, result, outcome, options=options)
         print(f"wrote {page}")
     return 0
 

@@ -488,7 +488,9 @@ def _collect_offset_signals(reader: AnyReader, info: BagInfo, model: Model, join
             else:
                 sec, nsec, values = decode_p(raw)
                 row = np.array(values[:3])
-        except (struct.error, ValueError, UnicodeDecodeError) as exc:
+        except PoeCalibrationError:
+            raise
+        except Exception as exc:  # struct/ValueError/UnicodeError, rosbags SerdeError
             raise _message_error(conn.topic, log_ns, exc, info) from None
         entry[0].append((_stamp(sec, nsec, log_ns)[0], row))
         if len(entry[0]) >= OFFSET_ROWS:
@@ -639,7 +641,9 @@ def _feed(reader: AnyReader, info: BagInfo, model: Model, sess: CalibrationSessi
                 reason = add_pose(stamp, values[:3], values[3:])
                 if reason is None:
                     monitor.pose(stamp, values)
-        except (struct.error, ValueError, UnicodeDecodeError) as exc:
+        except PoeCalibrationError:
+            raise
+        except Exception as exc:  # struct/ValueError/UnicodeError, rosbags SerdeError
             raise _message_error(conn.topic, log_ns, exc, info) from None
         if reason is None:
             out_of_order[stream] = 0
