@@ -6,7 +6,8 @@ import argparse
 from pathlib import Path
 
 from poe_calibration.cli.common import add_fit_arguments, fit_options
-from poe_calibration.core.identify import Result, identify
+from poe_calibration.core.identify import Result
+from poe_calibration.core.robust import LOSSES, Outlier, fit_without_outliers, robust_identify
 from poe_calibration.io.model_yaml import load_model
 from poe_calibration.io.result import save_result
 from poe_calibration.io.samples_csv import read_samples_csv
@@ -20,6 +21,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("model", help="nominal MODEL.yaml")
     p.add_argument("samples", help="SAMPLES.csv")
     add_fit_arguments(p)
+    p.add_argument("--loss", choices=LOSSES, default="linear",
+                   help="robust loss on each sample's whitened residual (default linear)")
+    p.add_argument("--reject-outliers", action="store_true",
+                   help="drop samples the fit does not explain (chi-square test, Bonferroni) "
+                        "and refit; they are listed in the result")
+    p.add_argument("--alpha", type=float, default=0.01,
+                   help="false-alarm rate of the outlier test over all samples (0.01)")
     p.add_argument("--output", metavar="RESULT.yaml",
                    help="where to write the result (default: SAMPLES.result.yaml)")
     p.set_defaults(run=run)
@@ -43,9 +51,18 @@ def summary(result: Result) -> str:
 def run(args: argparse.Namespace) -> int:
     model = load_model(args.model)
     samples = read_samples_csv(args.samples, model.joint_names, length_unit=model.length_unit)
-    result = identify(model, samples, fit_options(args))
+    opt = fit_options(args)
+    outliers: list[Outlier] = []
+    if args.reject_outliers:
+        result, outliers = fit_without_outliers(model, samples, opt, args.loss, args.alpha)
+    else:
+        result = robust_identify(model, samples, opt, args.loss)
     out = Path(args.output) if args.output else Path(args.samples).with_suffix(".result.yaml")
-    save_result(out, result, source=str(args.samples))
+    extra = {"loss": args.loss,
+             "outliers": [{"row": o.index + 1, "reason": o.reason} for o in outliers]}
+    save_result(out, result, source=str(args.samples), extra=extra)
     print(summary(result))
+    for o in outliers:
+        print(f"  dropped sample {o.index + 1}: {o.reason}")
     print(f"  wrote {out}")
     return 0

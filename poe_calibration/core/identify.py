@@ -122,11 +122,15 @@ class _Problem:
     """The whitened least-squares problem for one sample set and method."""
 
     def __init__(self, samples: Samples, weighting: str, sigma_p: float, sigma_o: float,
-                 method: str, rel: Relations, masks: tuple[NDArray[np.bool_], ...]):
+                 method: str, rel: Relations, masks: tuple[NDArray[np.bool_], ...],
+                 weights: Array | None = None):
         self.theta = samples.theta
         self.poses = samples.poses
         self.white = (jacobian.whitening(samples.poses[:, :3, 3], sigma_p, sigma_o)
                       if weighting == "whiten" else None)
+        if weights is not None:  # per-sample weights of a robust (IRLS) fit
+            root = np.sqrt(np.asarray(weights, dtype=float))[:, None, None]
+            self.white = root * (np.eye(6) if self.white is None else self.white)
         self.method, self.rel, self.masks = method, rel, masks
 
     def _apply(self, rows: Array) -> Array:
@@ -165,6 +169,19 @@ def linearised(model: Model, samples: Samples, method: str = "free",
                        method, rel, ratio_pitch_masks(model))
     state = problem.linearise(chain)
     return state.jacobian, state.basis
+
+
+def sample_residuals(model: Model, samples: Samples, weighting: str = "whiten",
+                     sigma_position: float | None = None,
+                     sigma_orientation: float | None = None) -> Array:
+    """Whitened residual norm of every sample (m,): about √6 for pure noise."""
+    meas = model.default_measurement()
+    problem = _Problem(samples, weighting, sigma_position or meas.sigma_position,
+                       sigma_orientation or meas.sigma_orientation, "free",
+                       Relations.from_model(model), ratio_pitch_masks(model))
+    g = Chain.from_model(model).forward(samples.theta)
+    y = problem._apply(jacobian.spatial_error(samples.poses, g)[..., None])[..., 0]
+    return np.linalg.norm(y, axis=1)
 
 
 def _step(chain: Chain, basis: Array, x: Array) -> Chain:
@@ -262,8 +279,11 @@ def _levenberg_marquardt(problem: _Problem, chain: Chain, opt: Options, samples:
 
 
 @single_blas_thread
-def identify(model: Model, samples: Samples, options: Options | None = None) -> Result:
+def identify(model: Model, samples: Samples, options: Options | None = None,
+             weights: Array | None = None) -> Result:
     """Calibrate ``model`` from ``samples`` (joint names must be the model's).
+
+    ``weights`` (m,) scale each sample's whitened residual squared (robust fits).
 
     The constrained method starts from the free solution moved onto the relations
     (``warm_start``): the free problem is nearly linear, the constrained manifold is
@@ -289,13 +309,14 @@ def identify(model: Model, samples: Samples, options: Options | None = None) -> 
     before = ResidualStats.of(samples.poses, chain.forward(samples.theta))
     iterations = 0
     if opt.method == "constrained" and opt.warm_start and not rel.empty:
-        free = _Problem(samples, opt.weighting, sigma_p, sigma_o, "free", rel, masks)
+        free = _Problem(samples, opt.weighting, sigma_p, sigma_o, "free", rel, masks, weights)
         first = _levenberg_marquardt(free, Chain.from_model(model), opt, samples, model)
         iterations = first.iterations
         start = free.linearise(first.state.chain)
         a_full = start.jacobian @ np.linalg.pinv(start.basis.matrix)  # back to full layout
         chain = retract(first.state.chain, rel, a_full.T @ a_full, masks)
-    problem = _Problem(samples, opt.weighting, sigma_p, sigma_o, opt.method, rel, masks)
+    problem = _Problem(samples, opt.weighting, sigma_p, sigma_o, opt.method, rel, masks,
+                       weights)
     run = _levenberg_marquardt(problem, chain, opt, samples, model)
     chain, basis, sv = run.state.chain, run.state.basis, run.singular_values
     return Result(
