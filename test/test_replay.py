@@ -1,0 +1,160 @@
+"""``poe-calibrate replay``: end to end through the console script, against the truth."""
+
+from __future__ import annotations
+
+import importlib.util
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+from types import ModuleType
+
+import numpy as np
+import pytest
+import yaml
+
+from poe_calibration.core.identify import Options, identify
+from poe_calibration.core.metrics import model_error
+from poe_calibration.core.model import random_theta
+from poe_calibration.io.model_yaml import load_model
+from poe_calibration.io.samples_csv import read_samples_csv
+
+ROOT = Path(__file__).resolve().parents[1]
+SCRIPT = Path(sys.executable).parent / "poe-calibrate"
+BAGS = ROOT / "bags"
+UM = 1e-3  # a micrometre in mm
+
+
+def load_make_bags() -> ModuleType:
+    spec = importlib.util.spec_from_file_location("make_bags", ROOT / "bags/make_bags.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules.setdefault("make_bags", module)
+    spec.loader.exec_module(module)
+    return sys.modules["make_bags"]
+
+
+@pytest.fixture(scope="module")
+def mb() -> ModuleType:
+    return load_make_bags()
+
+
+def cli(*args: str | Path) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([str(SCRIPT), "replay", *map(str, args)], capture_output=True,
+                          text=True, timeout=300, cwd=ROOT)
+
+
+def four_point_max(result_file: Path, truth_file: Path) -> float:
+    truth = load_model(truth_file)
+    theta = random_theta(truth, 500, np.random.default_rng(7))
+    return float(model_error(load_model(result_file), truth, theta).max())
+
+
+@pytest.mark.parametrize("method", ["constrained", "free"])
+def test_bundled_6dof_bag_recovers_the_truth(tmp_path: Path, method: str) -> None:
+    result, samples, report = tmp_path / "result.yaml", tmp_path / "s.csv", tmp_path / "rep"
+    run = cli(BAGS / "paper_6dof_session", ROOT / "config/paper_6dof/nominal.yaml",
+              "--method", method, "--output", result, "--samples-out", samples,
+              "--report", report)
+    assert run.returncode == 0, run.stderr
+    assert run.stderr == ""  # no progress bar when stderr is not a terminal
+    assert "60 samples from 60 dwells" in run.stdout
+    # micrometre level on the paper's four-point metric (noise 0.02 mm per reading)
+    assert four_point_max(result, ROOT / "config/paper_6dof/strict.yaml") < 10 * UM
+    section = yaml.safe_load(result.read_text())["calibration"]
+    assert section["method"] == method and section["samples_used"] == 60
+    assert section["replay"]["samples_captured"] == 60
+    # the same samples through a `calibrate`-equivalent give the same calibration
+    nominal = load_model(ROOT / "config/paper_6dof/nominal.yaml")
+    again = identify(nominal, read_samples_csv(samples, nominal.joint_names,
+                                               length_unit="mm"), Options(method=method))
+    replayed = load_model(result)
+    for a, b in zip(again.model.joints, replayed.joints, strict=True):
+        np.testing.assert_allclose(a.twist, b.twist, rtol=1e-10, atol=1e-9)
+    np.testing.assert_allclose(again.model.tool, replayed.tool, rtol=1e-10, atol=1e-9)
+    page = (report / "index.html").read_text()
+    assert page.count("data:image/png;base64,") >= 4
+    assert "src='http" not in page and "every 5th captured sample" in page
+
+
+def test_bundled_scara_bag_recovers_the_truth(tmp_path: Path) -> None:
+    result = tmp_path / "result.yaml"
+    run = cli(BAGS / "paper_scara_session", ROOT / "config/paper_scara/nominal.yaml",
+              "--method", "constrained", "--output", result)
+    assert run.returncode == 0, run.stderr
+    assert "40 samples from 40 dwells" in run.stdout
+    assert four_point_max(result, ROOT / "config/paper_scara/strict.yaml") < 10 * UM
+    truth, got = load_model(ROOT / "config/paper_scara/strict.yaml"), load_model(result)
+    np.testing.assert_allclose([j.ratio for j in got.joints], [j.ratio for j in truth.joints],
+                               rtol=2e-4)
+
+
+def test_clock_offset_is_estimated_and_applied(mb: ModuleType, tmp_path: Path) -> None:
+    truth = load_model(ROOT / "config/paper_6dof/strict.yaml")
+    bag = tmp_path / "offset"
+    mb.write_bag(bag, truth, mb.SimSpec(dwells=20, seed=11, clock_offset=0.15))
+    result = tmp_path / "r.yaml"
+    run = cli(bag, ROOT / "config/paper_6dof/nominal.yaml", "--estimate-time-offset",
+              "--output", result, "--report", tmp_path / "rep")
+    assert run.returncode == 0, run.stderr
+    assert "clock offset: -150." in run.stdout
+    replay = yaml.safe_load(result.read_text())["calibration"]["replay"]
+    assert replay["time_offset_estimated"] is True
+    assert replay["time_offset"] == pytest.approx(-0.15, abs=2e-3)
+    assert replay["samples_captured"] == 20
+    assert "estimated from the two" in (tmp_path / "rep/index.html").read_text()
+
+
+def _check_error(run: subprocess.CompletedProcess[str], *needles: str) -> None:
+    assert run.returncode == 2, (run.stdout, run.stderr)
+    assert "Traceback" not in run.stderr
+    assert run.stderr.startswith("poe-calibrate replay: error:")
+    for needle in needles:
+        assert needle in run.stderr, run.stderr
+
+
+def test_bag_without_the_tracker_topic(mb: ModuleType, tmp_path: Path) -> None:
+    truth = load_model(ROOT / "config/paper_6dof/strict.yaml")
+    bag = tmp_path / "remapped"
+    mb.write_bag(bag, truth, mb.SimSpec(dwells=3, joint_topic="/robot/joint_states",
+                                        pose_topic="/vicon/tool"))
+    model = ROOT / "config/paper_6dof/nominal.yaml"
+    _check_error(cli(bag, model, "--joint-topic", "/robot/joint_states"),
+                 "'/tracker/pose'", "/vicon/tool (geometry_msgs/msg/PoseStamped",
+                 "/robot/joint_states (sensor_msgs/msg/JointState", "--pose-topic")
+    ok = cli(bag, model, "--joint-topic", "/robot/joint_states", "--pose-topic", "/vicon/tool",
+             "--window", "0.4")
+    assert "3 samples from 3 dwells" in ok.stdout  # the remapped topics are read ...
+    _check_error(ok, "need at least")  # ... but 3 samples are too few for 30 parameters
+
+
+def test_wrong_message_type_on_a_topic() -> None:
+    _check_error(cli(BAGS / "paper_6dof_session", ROOT / "config/paper_6dof/nominal.yaml",
+                     "--pose-topic", "/joint_states"),
+                 "'/joint_states' has message type sensor_msgs/msg/JointState")
+
+
+def test_joint_missing_from_the_bag(mb: ModuleType, tmp_path: Path) -> None:
+    truth = load_model(ROOT / "config/paper_6dof/strict.yaml")
+    bag = tmp_path / "nojoint"
+    mb.write_bag(bag, truth, mb.SimSpec(dwells=3, drop_joints=("joint_5",)))
+    _check_error(cli(bag, ROOT / "config/paper_6dof/nominal.yaml"), "joint_5")
+
+
+@pytest.mark.parametrize("damage", ["truncated", "corrupt"])
+def test_truncated_or_corrupt_file(tmp_path: Path, damage: str) -> None:
+    bag = tmp_path / "bag"
+    shutil.copytree(BAGS / "paper_6dof_session", bag)
+    mcap = bag / "paper_6dof_session.mcap"
+    data = bytearray(mcap.read_bytes())
+    if damage == "truncated":
+        data = data[:len(data) * 2 // 3]
+    else:
+        data[100:140] = b"\xff" * 40  # inside the first chunk's compressed data
+    mcap.write_bytes(bytes(data))
+    _check_error(cli(bag, ROOT / "config/paper_6dof/nominal.yaml"), "cannot read bag")
+
+
+def test_missing_bag() -> None:
+    _check_error(cli(ROOT / "no_such_bag", ROOT / "config/paper_6dof/nominal.yaml"),
+                 "no such file")
