@@ -17,7 +17,8 @@ from collections.abc import Sequence
 from poe_calibration import __version__
 from poe_calibration.errors import PoeCalibrationError
 
-COMMANDS: tuple[str, ...] = ("identifiability", "simulate", "calibrate", "evaluate", "replay")
+COMMANDS: tuple[str, ...] = ("identifiability", "simulate", "calibrate", "evaluate", "replay",
+                             "plan")
 
 
 class _Parser(argparse.ArgumentParser):

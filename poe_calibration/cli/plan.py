@@ -1,0 +1,80 @@
+"""`poe-calibrate plan MODEL.yaml --count N`: choose calibration poses (D-optimal / O1).
+
+Draws candidate joint vectors within the model's joint limits, picks ``--count`` of
+them by the observability criterion (``core.planning``) and writes them as a CSV with
+the model's joint names as header (rad for revolute joints, the model's length unit for
+prismatic ones). It prints the criterion of the plan next to that of as many random
+candidates.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import sys
+from pathlib import Path
+from typing import TextIO
+
+import numpy as np
+
+from poe_calibration.core.planning import (
+    CRITERIA,
+    candidates_within_limits,
+    criterion_value,
+    plan_poses,
+    pose_jacobians,
+)
+from poe_calibration.io.model_yaml import load_model
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("plan", help="choose calibration poses by an observability criterion",
+                       description=__doc__.splitlines()[0] if __doc__ else None)
+    p.add_argument("model", help="nominal MODEL.yaml")
+    p.add_argument("--count", type=int, required=True, metavar="N", help="poses to choose")
+    p.add_argument("--candidates", type=int, default=2000, metavar="C",
+                   help="random candidates within the joint limits (default 2000)")
+    p.add_argument("--criterion", choices=CRITERIA, default="D",
+                   help="D: log det(JᵀJ) (default); O1: geometric mean of the singular values "
+                        "over sqrt(m) (the same choice for a fixed count)")
+    p.add_argument("--method", choices=("free", "constrained"), default="free",
+                   help="error basis the poses should determine (default free)")
+    p.add_argument("--seed", type=int, default=0, help="candidate sampling seed (default 0)")
+    p.add_argument("--output", metavar="POSES.csv",
+                   help="where to write the joint values (default: stdout, report on stderr)")
+    p.set_defaults(run=run)
+
+
+def _write(names: tuple[str, ...], theta: np.ndarray, stream: TextIO) -> None:
+    writer = csv.writer(stream, lineterminator="\n")
+    writer.writerow(names)
+    writer.writerows([[f"{v:.12g}" for v in row] for row in theta])
+
+
+def run(args: argparse.Namespace) -> int:
+    model = load_model(args.model)
+    rng = np.random.default_rng(args.seed)
+    cand = candidates_within_limits(model, args.candidates, rng)
+    plan = plan_poses(model, cand, args.count, args.criterion, args.method, seed=args.seed)
+    rnd = rng.choice(len(cand), min(args.count, len(cand)), replace=False)
+    jac_rnd = pose_jacobians(model, cand[rnd], args.method)
+    r_logdet, r_o1 = criterion_value(jac_rnd, "D"), criterion_value(jac_rnd, "O1")
+    if args.output:
+        with Path(args.output).open("w", newline="") as fh:
+            _write(model.joint_names, plan.theta, fh)
+        report = sys.stdout
+    else:
+        _write(model.joint_names, plan.theta, sys.stdout)
+        report = sys.stderr
+    p = jac_rnd.shape[2]
+    print(f"{plan.method} basis, {p} parameters: {args.count} of {len(cand)} candidates by "
+          f"{args.criterion} ({plan.exchanges} exchanges)", file=report)
+    print(f"  planned: log det(JᵀJ) {plan.log_det:.4g}, O1 {plan.o1:.4g}", file=report)
+    print(f"  random:  log det(JᵀJ) {r_logdet:.4g}, O1 {r_o1:.4g}", file=report)
+    if np.isfinite(r_logdet):
+        ratio = np.exp((plan.log_det - r_logdet) / (2 * p))
+        print(f"  planned/random: parameter std smaller by {ratio:.3g}x on average "
+              "(geometric mean over the confidence axes)", file=report)
+    if args.output:
+        print(f"  wrote {args.output}", file=report)
+    return 0
