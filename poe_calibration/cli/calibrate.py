@@ -50,7 +50,8 @@ def summary(result: Result) -> str:
 
 def run(args: argparse.Namespace) -> int:
     model = load_model(args.model)
-    samples = read_samples_csv(args.samples, model.joint_names, length_unit=model.length_unit)
+    samples = read_samples_csv(args.samples, model.joint_names, length_unit=model.length_unit,
+                               target_names=[t.name for t in model.targets])
     opt = fit_options(args)
     outliers: list[Outlier] = []
     if args.reject_outliers:

@@ -22,7 +22,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     model = load_model(args.model)
-    samples = read_samples_csv(args.samples, model.joint_names, length_unit=model.length_unit)
+    samples = read_samples_csv(args.samples, model.joint_names, length_unit=model.length_unit,
+                               target_names=[t.name for t in model.targets])
     ev = evaluate(model, samples)
     if args.json:
         write_json(ev.to_dict() | {"unit": model.length_unit}, None)

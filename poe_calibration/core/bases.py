@@ -91,11 +91,11 @@ def free_blocks(twists: Array, prismatic: NDArray[np.bool_]) -> list[Array]:
 def change_map(chain: Chain, *, scaled: bool = True) -> Array:
     """First-order change of the model (twists, tool, ratios, pitches) per full
     parameter: δξₖ = −ad(ξₖ)(δηₖ + Σ_{i<k} ξᵢ δqᵢ), δΓ = δη_Γ + Σᵢ ξᵢ δqᵢ (eq. 7).
-    Twist and tool rows of length dimension are divided by L."""
+    Twist and tool rows of length dimension are divided by L; targets move by δt."""
     n = chain.n
-    lay = Layout(n)
+    lay = Layout.of(chain)
     big_l = chain_scale(chain)
-    out = np.zeros((6 * n + 6 + 2 * n, lay.size))
+    out = np.zeros((6 * n + 6 + 2 * n + 3 * lay.k, lay.size))
     for k in range(n):
         rows = slice(6 * k, 6 * k + 6)
         m = -se3.ad(chain.twists[k])
@@ -109,6 +109,9 @@ def change_map(chain: Chain, *, scaled: bool = True) -> Array:
     for j in range(n):
         out[6 * n + 6 + j, lay.ratio(j)] = 1.0
         out[7 * n + 6 + j, lay.pitch(j)] = 1.0
+    for i in range(lay.k):
+        out[8 * n + 6 + 3 * i:8 * n + 9 + 3 * i, lay.target(i)] = np.eye(3) / (
+            big_l if scaled else 1.0)
     if scaled:
         out[:6 * n + 6].reshape(n + 1, 6, -1)[:, :3] /= big_l
     return out
@@ -122,17 +125,30 @@ def _extras(lay: Layout, ratios: NDArray[np.bool_], pitches: NDArray[np.bool_]) 
     return out
 
 
-def free_basis(chain: Chain, ratios: NDArray[np.bool_], pitches: NDArray[np.bool_]) -> ErrorBasis:
-    """Free method: block-diagonal complements, tool I₆, ratios and pitches."""
-    lay = Layout(chain.n)
+def _end_columns(lay: Layout, points: bool) -> Array:
+    """The tool's I₆ for full poses; for target positions, each target's I₃ instead
+    (a change of the tool frame is then a change of every target, so it is absorbed)."""
+    if points:
+        out = np.zeros((lay.size, 3 * lay.k))
+        out[9 * lay.n + 6:, :] = np.eye(3 * lay.k)
+        return out
+    out = np.zeros((lay.size, 6))
+    out[lay.tool] = np.eye(6)
+    return out
+
+
+def free_basis(chain: Chain, ratios: NDArray[np.bool_], pitches: NDArray[np.bool_], *,
+               points: bool = False) -> ErrorBasis:
+    """Free method: block-diagonal complements, the tool's I₆ (or the targets' for
+    position-only data), ratios and pitches."""
+    lay = Layout.of(chain)
     blocks = []
     for k, blk in enumerate(free_blocks(chain.twists, chain.prismatic)):
         full = np.zeros((lay.size, blk.shape[1]))
         full[lay.eta(k)] = blk
         blocks.append(full)
-    tool = np.zeros((lay.size, 6))
-    tool[lay.tool] = np.eye(6)
-    return ErrorBasis(np.hstack([*blocks, tool, _extras(lay, ratios, pitches)]), "free")
+    return ErrorBasis(np.hstack([*blocks, _end_columns(lay, points),
+                                 _extras(lay, ratios, pitches)]), "free")
 
 
 class _UnionFind:
@@ -149,9 +165,9 @@ class _UnionFind:
 
 
 def compose_constrained(chain: Chain, rel: Relations, ratios: NDArray[np.bool_],
-                        pitches: NDArray[np.bool_]) -> Array:
+                        pitches: NDArray[np.bool_], *, points: bool = False) -> Array:
     """The paper-style composed columns (before pruning), eqs. (25)–(32), (47)."""
-    n, lay = chain.n, Layout(chain.n)
+    n, lay = chain.n, Layout.of(chain)
     big_l = chain_scale(chain)
     rot_groups = _UnionFind(n)
     for i, j in rel.perpendicular + rel.parallel:
@@ -181,9 +197,8 @@ def compose_constrained(chain: Chain, rel: Relations, ratios: NDArray[np.bool_],
         col = np.zeros(lay.size)
         col[lay.offset(i)] = 1.0
         cols.append(col)
-    tool = np.zeros((lay.size, 6))
-    tool[lay.tool] = np.eye(6)
-    return np.hstack([np.array(cols).T, tool, _extras(lay, ratios, pitches)])
+    return np.hstack([np.array(cols).T, _end_columns(lay, points),
+                      _extras(lay, ratios, pitches)])
 
 
 def _range(m: Array) -> Array:
@@ -220,13 +235,14 @@ def tangent_restriction(chain: Chain, rel: Relations, basis: Array) -> Array:
 
 
 def constrained_basis(chain: Chain, rel: Relations, ratios: NDArray[np.bool_],
-                      pitches: NDArray[np.bool_]) -> ErrorBasis:
+                      pitches: NDArray[np.bool_], *, points: bool = False) -> ErrorBasis:
     """Constrained method: the composed basis, pruned, checked against the tangent
     space of the relations (the free basis restricted to first-order feasibility)."""
-    composed = compose_constrained(chain, rel, ratios, pitches)
+    composed = compose_constrained(chain, rel, ratios, pitches, points=points)
     composed = composed @ _range(change_map(chain) @ composed)
     composed = tangent_restriction(chain, rel, composed)
-    tangent = tangent_restriction(chain, rel, free_basis(chain, ratios, pitches).matrix)
+    tangent = tangent_restriction(chain, rel,
+                                  free_basis(chain, ratios, pitches, points=points).matrix)
     if composed.shape[1] == tangent.shape[1]:
         return ErrorBasis(composed, "constrained", composed=True)
     return ErrorBasis(tangent, "constrained", composed=False)

@@ -119,11 +119,16 @@ class Report:
 
 
 @single_blas_thread
-def study(model: Model, theta: Array) -> Report:
-    """Ranks and kernel of the calibration Jacobian at the model for joints ``theta``."""
+def study(model: Model, theta: Array, *, points: bool = False) -> Report:
+    """Ranks and kernel of the calibration Jacobian at the model for joints ``theta``;
+    with ``points``, for position-only samples of the model's targets (one target a
+    sample, in turn): the tool frame is absorbed and each target adds 3."""
     chain = Chain.from_model(model)
-    lay = jacobian.Layout(model.n)
+    lay = jacobian.Layout.of(chain)
     a_full, g = jacobian.calibration_jacobian(chain, theta)
+    if points:
+        markers = np.arange(theta.shape[0]) % max(len(model.targets), 1)
+        return _point_study(model, chain, theta, a_full, g, markers)
     a_full = a_full.reshape(-1, lay.size)
     adj = list(range(6 * model.n + 6))
     offsets = [lay.offset(k) for k in range(model.n)]
@@ -155,6 +160,35 @@ def study(model: Model, theta: Array) -> Report:
                   offset_dependence=dep, free_basis_rank=rank_free,
                   free_basis_size=b_free.size, constrained_rank=c_rank,
                   constrained_size=c_size, singular_values=[float(x) for x in sv])
+
+
+def _point_study(model: Model, chain: Chain, theta: Array, a_full: Array, g: Array,
+                 markers: NDArray[np.int_]) -> Report:
+    """The study for target positions: [I, −x̂] rows, tool replaced by the targets."""
+    if not model.targets:
+        from poe_calibration.errors import ModelError
+        raise ModelError("position-only identifiability needs the model's targets section")
+    lay = jacobian.Layout.of(chain)
+    rows, x = jacobian.point_jacobian(a_full, g, chain, markers)
+    samples = Samples.of_points(model.joint_names, theta, x, markers)
+    j_free, b_free = linearised(model, samples, "free", "none")
+    rank_free, sv = numerical_rank(j_free)
+    cols = list(range(6 * model.n)) + list(range(9 * model.n + 6, lay.size))
+    rank_adj, _ = numerical_rank(rows.reshape(-1, lay.size)[:, cols])
+    r, t = counts(model)
+    expected = identifiable_dimension(model, points=True)
+    c_rank = c_size = None
+    if model.constraints:
+        j_c, b_c = linearised(model, samples, "constrained", "none")
+        c_rank, c_size = numerical_rank(j_c)[0], b_c.size
+    return Report(model=model.name, samples=len(theta), revolute=r, prismatic=t,
+                  ratios=len(model.calibrate_ratios), pitches=len(pitch_joints(model)),
+                  parameters=len(cols) + len(model.calibrate_ratios) + len(pitch_joints(model)),
+                  expected_rank=expected, rank=rank_free, rank_all=rank_adj,
+                  rank_adjoint=rank_adj, kernel_dimension=len(cols) - rank_adj,
+                  offset_dependence=0.0, free_basis_rank=rank_free,
+                  free_basis_size=b_free.size, constrained_rank=c_rank,
+                  constrained_size=c_size, singular_values=[float(v) for v in sv])
 
 
 def rank_of(model: Model, samples: Samples, method: str = "free") -> tuple[int, int]:

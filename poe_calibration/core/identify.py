@@ -96,11 +96,11 @@ def ratio_pitch_masks(model: Model) -> tuple[NDArray[np.bool_], NDArray[np.bool_
 
 
 def basis_for(chain: Chain, method: str, rel: Relations, ratios: NDArray[np.bool_],
-              pitches: NDArray[np.bool_]) -> bases.ErrorBasis:
+              pitches: NDArray[np.bool_], *, points: bool = False) -> bases.ErrorBasis:
     """The error basis a method steps in (projection steps freely, eq. III)."""
     if method == "constrained" and not rel.empty:
-        return bases.constrained_basis(chain, rel, ratios, pitches)
-    return bases.free_basis(chain, ratios, pitches)
+        return bases.constrained_basis(chain, rel, ratios, pitches, points=points)
+    return bases.free_basis(chain, ratios, pitches, points=points)
 
 
 @dataclass(frozen=True)
@@ -109,8 +109,8 @@ class _Linearisation:
 
     chain: Chain
     basis: bases.ErrorBasis
-    residual: Array  # (6m,)
-    jacobian: Array  # (6m, p)
+    residual: Array  # (dm,), d = 6 rows a pose, 3 a target position
+    jacobian: Array  # (dm, p)
     normal: Array | None  # AᵀA over the full layout (constrained method's retraction)
 
     @property
@@ -119,79 +119,101 @@ class _Linearisation:
 
 
 class _Problem:
-    """The whitened least-squares problem for one sample set and method."""
+    """The whitened least-squares problem for one sample set and method: 6 rows a
+    sample for full poses (eq. 5), 3 for a target position."""
 
     def __init__(self, samples: Samples, weighting: str, sigma_p: float, sigma_o: float,
                  method: str, rel: Relations, masks: tuple[NDArray[np.bool_], ...],
                  weights: Array | None = None):
         self.theta = samples.theta
         self.poses = samples.poses
-        self.white = (jacobian.whitening(samples.poses[:, :3, 3], sigma_p, sigma_o)
-                      if weighting == "whiten" else None)
+        self.markers = samples.markers
+        self.rows = 3 if samples.position_only else 6
+        if weighting != "whiten":
+            self.white: Array | None = None
+        elif samples.position_only:
+            self.white = np.broadcast_to(np.eye(3) / sigma_p, (len(samples), 3, 3))
+        else:
+            self.white = jacobian.whitening(samples.poses[:, :3, 3], sigma_p, sigma_o)
         if weights is not None:  # per-sample weights of a robust (IRLS) fit
             root = np.sqrt(np.asarray(weights, dtype=float))[:, None, None]
-            self.white = root * (np.eye(6) if self.white is None else self.white)
+            self.white = root * (np.eye(self.rows) if self.white is None else self.white)
         self.method, self.rel, self.masks = method, rel, masks
 
     def _apply(self, rows: Array) -> Array:
-        """Whiten (m, 6, k) rows sample by sample."""
+        """Whiten (m, d, k) rows sample by sample."""
         return rows if self.white is None else self.white @ rows
 
     def constrain(self, chain: Chain, state: _Linearisation) -> Chain:
         """After a step: restore the relations (constrained), or project onto them
         (the paper's projection method); the free method leaves the chain as it is."""
         if self.method == "constrained":
-            return retract(chain, self.rel, state.normal, self.masks)
+            return retract(chain, self.rel, state.normal, self.masks,
+                           points=self.markers is not None)
         if self.method == "projection":
             return project(chain, self.rel)
         return chain
 
+    def errors(self, chain: Chain) -> tuple[Array, Array]:
+        """Unwhitened rows (m, d, P) and errors (m, d) at ``chain``."""
+        a, g = jacobian.calibration_jacobian(chain, self.theta)
+        if self.markers is None:
+            return a, jacobian.spatial_error(self.poses, g)
+        rows, x = jacobian.point_jacobian(a, g, chain, self.markers)
+        return rows, self.poses[:, :3, 3] - x
+
+    def norms(self, chain: Chain) -> Array:
+        """Whitened error norm of every sample (m,)."""
+        return np.linalg.norm(self._apply(self.errors(chain)[1][..., None])[..., 0], axis=1)
+
     def linearise(self, chain: Chain) -> _Linearisation:
         """Residual and Jacobian in the method's basis at ``chain``."""
-        basis = basis_for(chain, self.method, self.rel, *self.masks)
-        a, g = jacobian.calibration_jacobian(chain, self.theta)
-        y = self._apply(jacobian.spatial_error(self.poses, g)[..., None]).reshape(-1)
-        m, p_full = a.shape[0], a.shape[2]
+        basis = basis_for(chain, self.method, self.rel, *self.masks,
+                          points=self.markers is not None)
+        a, err = self.errors(chain)
+        y = self._apply(err[..., None]).reshape(-1)
+        m, d, p_full = a.shape
         if self.method == "constrained":  # the retraction needs the whole AᵀA
             a = self._apply(a).reshape(-1, p_full)
             return _Linearisation(chain, basis, y, a @ basis.matrix, a.T @ a)
-        j = (a.reshape(-1, p_full) @ basis.matrix).reshape(m, 6, basis.size)
+        j = (a.reshape(-1, p_full) @ basis.matrix).reshape(m, d, basis.size)
         return _Linearisation(chain, basis, y, self._apply(j).reshape(-1, basis.size), None)
+
+
+def _problem(model: Model, samples: Samples, method: str, weighting: str,
+             sigma_position: float | None = None,
+             sigma_orientation: float | None = None) -> _Problem:
+    meas = model.default_measurement()
+    return _Problem(samples, weighting, sigma_position or meas.sigma_position,
+                    sigma_orientation or meas.sigma_orientation, method,
+                    Relations.from_model(model), ratio_pitch_masks(model))
 
 
 @single_blas_thread
 def linearised(model: Model, samples: Samples, method: str = "free",
                weighting: str = "whiten") -> tuple[Array, bases.ErrorBasis]:
-    """The whitened Jacobian (6m, p) of ``samples`` at the model, in a method's basis."""
-    meas = model.default_measurement()
-    chain, rel = Chain.from_model(model), Relations.from_model(model)
-    problem = _Problem(samples, weighting, meas.sigma_position, meas.sigma_orientation,
-                       method, rel, ratio_pitch_masks(model))
-    state = problem.linearise(chain)
+    """The whitened Jacobian (dm, p) of ``samples`` at the model, in a method's basis."""
+    state = _problem(model, samples, method, weighting).linearise(Chain.from_model(model))
     return state.jacobian, state.basis
 
 
 def sample_residuals(model: Model, samples: Samples, weighting: str = "whiten",
                      sigma_position: float | None = None,
                      sigma_orientation: float | None = None) -> Array:
-    """Whitened residual norm of every sample (m,): about √6 for pure noise."""
-    meas = model.default_measurement()
-    problem = _Problem(samples, weighting, sigma_position or meas.sigma_position,
-                       sigma_orientation or meas.sigma_orientation, "free",
-                       Relations.from_model(model), ratio_pitch_masks(model))
-    g = Chain.from_model(model).forward(samples.theta)
-    y = problem._apply(jacobian.spatial_error(samples.poses, g)[..., None])[..., 0]
-    return np.linalg.norm(y, axis=1)
+    """Whitened residual norm of every sample (m,): about √6 (√3 for a target
+    position) for pure noise."""
+    problem = _problem(model, samples, "free", weighting, sigma_position, sigma_orientation)
+    return problem.norms(Chain.from_model(model))
 
 
 def _step(chain: Chain, basis: Array, x: Array) -> Chain:
-    lay = jacobian.Layout(chain.n)
+    lay = jacobian.Layout.of(chain)
     return chain.updated(*lay.split(basis @ x))
 
 
-def needed_samples(parameters: int) -> int:
-    """Fewest full-pose samples for ``parameters`` unknowns (6 equations each)."""
-    return -(-parameters // 6)
+def needed_samples(parameters: int, rows: int = 6) -> int:
+    """Fewest samples for ``parameters`` unknowns (6 equations a pose, 3 a position)."""
+    return -(-parameters // rows)
 
 
 def poorly_excited(samples: Samples, model: Model) -> list[str]:
@@ -203,11 +225,40 @@ def poorly_excited(samples: Samples, model: Model) -> list[str]:
     return [j.name for j, s, t in zip(model.joints, spread, tol, strict=True) if s < t]
 
 
+def residual_stats(chain: Chain, samples: Samples) -> ResidualStats:
+    """Residuals of a chain on samples; orientation is NaN for target positions."""
+    if not samples.position_only:
+        return ResidualStats.of(samples.poses, chain.forward(samples.theta))
+    x, _ = chain.points(samples.theta, samples.markers)  # type: ignore[arg-type]
+    dp = np.linalg.norm(samples.positions - x, axis=1)
+    return ResidualStats(float(np.sqrt(np.mean(dp**2))), float("nan"), float(dp.max()),
+                         float("nan"))
+
+
+def _check_targets(model: Model, samples: Samples) -> None:
+    """Position-only samples need targets in the model, each one seen."""
+    if samples.markers is None:
+        return
+    k = len(model.targets)
+    if k == 0:
+        raise ModelError("the samples are target positions but the model has no targets "
+                         "section (the tool-frame positions of the reflectors)")
+    bad = samples.markers[(samples.markers < 0) | (samples.markers >= k)]
+    if bad.size:
+        raise ModelError(f"marker {int(bad[0])} is not a target of the model (it has {k})")
+    unseen = sorted(set(range(k)) - set(samples.markers.tolist()))
+    if unseen:
+        names = ", ".join(model.targets[i].name for i in unseen)
+        raise InsufficientDataError(f"targets {names} appear in no sample: their positions "
+                                    "cannot be identified; remove them from the model or "
+                                    "measure them", needed=len(samples) + 1, have=len(samples))
+
+
 def _check_rank(sv: Array, p: int, samples: Samples, model: Model) -> None:
     """Refuse a rank-deficient problem, saying what is missing."""
     rank = int(np.sum(sv > 1e-7 * sv[0]))
     if rank < p:
-        need = max(needed_samples(p), 2 * model.n)
+        need = max(needed_samples(p, 3 if samples.position_only else 6), 2 * model.n)
         raise InsufficientDataError(
             f"the samples determine only {rank} of {p} parameters (rank-deficient Jacobian); "
             f"poorly excited joints: {', '.join(poorly_excited(samples, model)) or 'none'}; "
@@ -232,11 +283,11 @@ def _levenberg_marquardt(problem: _Problem, chain: Chain, opt: Options, samples:
     """Minimise the whitened spatial error from ``chain`` in the problem's method."""
     state = problem.linearise(chain)
     p = state.basis.size
-    if 6 * len(samples) < p:
-        need = needed_samples(p)
+    if problem.rows * len(samples) < p:
+        need = needed_samples(p, problem.rows)
         raise InsufficientDataError(
-            f"{len(samples)} samples give {6 * len(samples)} equations for {p} parameters: "
-            f"need at least {need} samples ({need - len(samples)} more)",
+            f"{len(samples)} samples give {problem.rows * len(samples)} equations for {p} "
+            f"parameters: need at least {need} samples ({need - len(samples)} more)",
             needed=need, have=len(samples))
     run = _Run(state, 0, False, "maximum iterations reached", [state.cost], np.zeros(0))
     lam, nu = 1e-9, 2.0
@@ -305,18 +356,18 @@ def identify(model: Model, samples: Samples, options: Options | None = None,
     if opt.method != "free":
         check_nominal(model, chain, rel)
         chain = project(chain, rel)
+    _check_targets(model, samples)
     masks = ratio_pitch_masks(model)
-    before = ResidualStats.of(samples.poses, chain.forward(samples.theta))
+    before = residual_stats(chain, samples)
     iterations = 0
+    problem = _Problem(samples, opt.weighting, sigma_p, sigma_o, opt.method, rel, masks,
+                       weights)
     if opt.method == "constrained" and opt.warm_start and not rel.empty:
         free = _Problem(samples, opt.weighting, sigma_p, sigma_o, "free", rel, masks, weights)
         first = _levenberg_marquardt(free, Chain.from_model(model), opt, samples, model)
         iterations = first.iterations
-        start = free.linearise(first.state.chain)
-        a_full = start.jacobian @ np.linalg.pinv(start.basis.matrix)  # back to full layout
-        chain = retract(first.state.chain, rel, a_full.T @ a_full, masks)
-    problem = _Problem(samples, opt.weighting, sigma_p, sigma_o, opt.method, rel, masks,
-                       weights)
+        normal = problem.linearise(first.state.chain).normal
+        chain = retract(first.state.chain, rel, normal, masks, points=samples.position_only)
     run = _levenberg_marquardt(problem, chain, opt, samples, model)
     chain, basis, sv = run.state.chain, run.state.basis, run.singular_values
     return Result(
@@ -324,7 +375,7 @@ def identify(model: Model, samples: Samples, options: Options | None = None,
         samples_used=len(samples), parameters=basis.size,
         rank=int(np.sum(sv > 1e-7 * sv[0])), iterations=iterations + run.iterations,
         converged=run.converged, reason=run.reason, before=before,
-        after=ResidualStats.of(samples.poses, chain.forward(samples.theta)),
+        after=residual_stats(chain, samples),
         singular_values=sv,
         constraint_violation=violation(chain, rel) if opt.method != "free" else 0.0,
         basis_composed=basis.composed, cost_history=run.history)

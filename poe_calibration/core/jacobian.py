@@ -11,6 +11,9 @@ error y = vee(log(g_meas g⁻¹)) (eq. 5) is linear in the error parameters:
 
 The full parameter vector is laid out by :class:`Layout`; an error basis (see
 ``bases``) selects the identifiable combinations.
+
+Position-only samples (a laser tracker's target k at x = g tₖ) map the spatial error
+through δx = [I, −x̂] y, and add the target's own error δtₖ with Jacobian R_g.
 """
 
 from __future__ import annotations
@@ -28,14 +31,19 @@ Array = NDArray[np.float64]
 
 @dataclass(frozen=True)
 class Layout:
-    """Column layout of the full parameter vector p_full for an n-joint chain:
-    [δη₁ … δηₙ (6n) | δη_Γ (6) | δq₁ … δqₙ | δr₁ … δrₙ | δh₁ … δhₙ]."""
+    """Column layout of the full parameter vector p_full for an n-joint chain with K
+    targets: [δη₁ … δηₙ (6n) | δη_Γ (6) | δq₁ … δqₙ | δr₁ … δrₙ | δh₁ … δhₙ | δt (3K)]."""
 
     n: int
+    k: int = 0
+
+    @staticmethod
+    def of(chain: Chain) -> Layout:
+        return Layout(chain.n, int(chain.targets.shape[0]))
 
     @property
     def size(self) -> int:
-        return 9 * self.n + 6
+        return 9 * self.n + 6 + 3 * self.k
 
     def eta(self, k: int) -> slice:
         return slice(6 * k, 6 * k + 6)
@@ -53,11 +61,15 @@ class Layout:
     def pitch(self, j: int) -> int:
         return 8 * self.n + 6 + j
 
-    def split(self, p: Array) -> tuple[Array, Array, Array, Array, Array]:
-        """(δη (n, 6), δη_Γ (6,), δq (n,), δr (n,), δh (n,)) of a full vector."""
+    def target(self, i: int) -> slice:
+        start = 9 * self.n + 6 + 3 * i
+        return slice(start, start + 3)
+
+    def split(self, p: Array) -> tuple[Array, Array, Array, Array, Array, Array]:
+        """(δη (n, 6), δη_Γ (6,), δq (n,), δr (n,), δh (n,), δt (K, 3)) of a full vector."""
         n = self.n
         return (p[:6 * n].reshape(n, 6), p[6 * n:6 * n + 6], p[6 * n + 6:7 * n + 6],
-                p[7 * n + 6:8 * n + 6], p[8 * n + 6:])
+                p[7 * n + 6:8 * n + 6], p[8 * n + 6:9 * n + 6], p[9 * n + 6:].reshape(-1, 3))
 
 
 def adjoint_from(g: Array) -> Array:
@@ -74,7 +86,7 @@ def calibration_jacobian(chain: Chain, theta: Array) -> tuple[Array, Array]:
     """Full Jacobian A (m, 6, Layout.size) and the model's tool poses g (m, 4, 4)."""
     theta = np.atleast_2d(np.asarray(theta, dtype=float))
     n, m = chain.n, theta.shape[0]
-    lay = Layout(n)
+    lay = Layout.of(chain)
     c = chain.cumulative(theta)
     ads = adjoint_from(c)  # (n+1, m, 6, 6)
     a = np.zeros((m, 6, lay.size))
@@ -89,6 +101,20 @@ def calibration_jacobian(chain: Chain, theta: Array) -> tuple[Array, Array]:
         a[:, :, lay.ratio(j)] += (chain.pitch[j] * theta[:, j, None]) * lines[:, :, s]
         a[:, :, lay.pitch(j)] = (chain.ratios[j] * theta[:, j, None]) * lines[:, :, s]
     return a, c[-1] @ chain.tool
+
+
+def point_jacobian(a: Array, g: Array, chain: Chain, markers: NDArray[np.int_]) -> tuple[
+        Array, Array]:
+    """Rows (m, 3, Layout.size) of a target position x = g tₖ, and x (m, 3).
+
+    δx = δv + δω × x = [I, −x̂] y for the spatial error y, plus R_g δtₖ."""
+    x = np.einsum("mij,mj->mi", g[:, :3, :3], chain.targets[markers]) + g[:, :3, 3]
+    rows = a[:, :3] - se3.skew(x) @ a[:, 3:]
+    lay = Layout.of(chain)
+    for i in range(lay.k):
+        seen = markers == i
+        rows[seen, :, lay.target(i)] = g[seen, :3, :3]
+    return rows, x
 
 
 def spatial_error(measured: Array, model_poses: Array) -> Array:

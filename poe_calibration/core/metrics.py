@@ -59,8 +59,15 @@ class Evaluation:
 
 
 def evaluate(model: Model, samples: Samples) -> Evaluation:
-    """Errors of ``model`` on measured ``samples``."""
-    g = Chain.from_model(model).forward(samples.theta)
+    """Errors of ``model`` on measured ``samples``. For target positions the error of
+    a sample is the distance between the measured and the predicted target."""
+    chain = Chain.from_model(model)
+    if samples.position_only:
+        x, _ = chain.points(samples.theta, samples.markers)  # type: ignore[arg-type]
+        err = np.linalg.norm(samples.positions - x, axis=1)
+        return Evaluation(len(samples), float(err.max()), float(err.mean()),
+                          float(np.sqrt(np.mean(err**2))), float("nan"))
+    g = chain.forward(samples.theta)
     err = four_point_error(g, samples.poses, arm_of(model))
     stats = ResidualStats.of(samples.poses, g)
     return Evaluation(len(samples), float(err.max()), float(err.mean()), stats.rms_position,

@@ -67,6 +67,15 @@ class Constraint:
 
 
 @dataclass(frozen=True)
+class Target:
+    """A retro-reflector (or marker) on the tool: its position in the tool frame, seen
+    by a laser tracker or motion capture as a point, not a pose."""
+
+    name: str
+    position: Array  # (3,), model length unit
+
+
+@dataclass(frozen=True)
 class Measurement:
     """Measurement noise used to whiten the residual (standard deviations)."""
 
@@ -85,6 +94,7 @@ class Model:
     constraints: tuple[Constraint, ...] = ()
     calibrate_ratios: frozenset[str] = frozenset()
     measurement: Measurement | None = None
+    targets: tuple[Target, ...] = ()  # tool-frame points for position-only measurement
     extra: dict[str, object] = field(default_factory=dict)  # kept verbatim in files
 
     @property
@@ -121,7 +131,22 @@ class Model:
             if chain.screw_of[k] >= 0:  # back to the full screw twist form (eq. 44)
                 twist[:3] += chain.pitch[k] * twist[3:]
             joints.append(replace(joint, twist=twist, ratio=float(chain.ratios[k])))
-        return replace(self, joints=tuple(joints), tool=chain.tool.copy())
+        targets = tuple(replace(t, position=chain.targets[i].copy())
+                        for i, t in enumerate(self.targets))
+        return replace(self, joints=tuple(joints), tool=chain.tool.copy(), targets=targets)
+
+    def target_index(self, key: str | int, *, where: str = "") -> int:
+        """Index of a target given by name or index; a ModelError if there is none."""
+        names = [t.name for t in self.targets]
+        if isinstance(key, int) or (isinstance(key, str) and key.isdigit()):
+            i = int(key)
+            if 0 <= i < len(names):
+                return i
+        elif key in names:
+            return names.index(key)
+        raise ModelError(f"unknown target {key!r}; the model's targets are "
+                         f"{', '.join(names) or 'none (add a targets section)'}",
+                         source=where or None)
 
 
 @dataclass(frozen=True)
@@ -139,6 +164,7 @@ class Chain:
     pitch: Array
     screw_of: NDArray[np.int_]
     prismatic: NDArray[np.bool_]
+    targets: Array = field(default_factory=lambda: np.zeros((0, 3)))  # (K, 3) tool frame
 
     @staticmethod
     def from_model(model: Model) -> Chain:
@@ -154,7 +180,9 @@ class Chain:
         return Chain(twists=twists, tool=np.array(model.tool, dtype=float),
                      ratios=np.array([j.ratio for j in model.joints], dtype=float),
                      pitch=pitch, screw_of=screw_of,
-                     prismatic=np.array([j.type == "prismatic" for j in model.joints]))
+                     prismatic=np.array([j.type == "prismatic" for j in model.joints]),
+                     targets=np.array([t.position for t in model.targets],
+                                      dtype=float).reshape(-1, 3))
 
     @property
     def n(self) -> int:
@@ -204,7 +232,7 @@ class Chain:
         return self.cumulative(np.atleast_2d(theta))[-1] @ self.tool
 
     def updated(self, eta: Array, eta_tool: Array, offsets: Array,
-                d_ratio: Array, d_pitch: Array) -> Chain:
+                d_ratio: Array, d_pitch: Array, d_targets: Array | None = None) -> Chain:
         """Apply an identification step exactly.
 
         Adjoint errors: ξₖ ← Ad_{exp(δηₖ)} ξₖ and Γ ← exp(δη_Γ) Γ. A joint offset δqₖ is
@@ -222,8 +250,16 @@ class Chain:
         twists = np.einsum("kij,kj->ki", ad_eta, twists)
         twists = normalise_twists(twists, self.prismatic)
         tool = se3.exp(eta_tool) @ tool
+        targets = self.targets if d_targets is None else self.targets + d_targets
         return replace(self, twists=twists, tool=tool, ratios=self.ratios + d_ratio,
-                       pitch=self.pitch + d_pitch)
+                       pitch=self.pitch + d_pitch, targets=targets)
+
+    def points(self, theta: Array, markers: NDArray[np.int_]) -> tuple[Array, Array]:
+        """Measurement-frame positions (m, 3) of the targets seen at each sample, and
+        the tool poses (m, 4, 4)."""
+        g = self.forward(theta)
+        t = self.targets[markers]
+        return np.einsum("mij,mj->mi", g[:, :3, :3], t) + g[:, :3, 3], g
 
 
 def normalise_twists(twists: Array, prismatic: NDArray[np.bool_]) -> Array:
@@ -247,10 +283,13 @@ def counts(model: Model) -> tuple[int, int]:
     return model.n - t, t
 
 
-def identifiable_dimension(model: Model) -> int:
-    """4r + 2t + 6 geometric parameters, plus calibrated ratios and pitches."""
+def identifiable_dimension(model: Model, *, points: bool = False) -> int:
+    """4r + 2t + 6 geometric parameters for full poses, 4r + 2t + 3K for K measured
+    targets (the tool frame is then absorbed by the targets), plus calibrated ratios
+    and pitches."""
     r, t = counts(model)
-    return 4 * r + 2 * t + 6 + len(model.calibrate_ratios) + len(pitch_joints(model))
+    tool = 3 * len(model.targets) if points else 6
+    return 4 * r + 2 * t + tool + len(model.calibrate_ratios) + len(pitch_joints(model))
 
 
 def pitch_joints(model: Model) -> tuple[str, ...]:

@@ -31,23 +31,23 @@ Array = NDArray[np.float64]
 
 
 def retract(chain: Chain, rel: Relations, normal: Array, masks: tuple[Array, Array], *,
-            tol: float = 1e-14, max_iter: int = 8) -> Chain:
+            points: bool = False, tol: float = 1e-14, max_iter: int = 8) -> Chain:
     """The chain nearest to ``chain`` in the metric ``normal`` (AᵀA over the full
     parameter layout, whitened) that satisfies the relations exactly."""
     if rel.empty:
         return chain
     n = chain.n
-    lay = Layout(n)
+    lay = Layout.of(chain)
     big_l = chain_scale(chain)
     angle_rows = len(rel.perpendicular) + 3 * len(rel.parallel)
-    points = intersection_points(chain, rel)
+    centres = intersection_points(chain, rel)
     for _ in range(max_iter):
-        c, cx, cp = residual_and_jacobian(chain, rel, points)
+        c, cx, cp = residual_and_jacobian(chain, rel, centres)
         scaled = c.copy()
         scaled[angle_rows:] /= big_l
         if np.max(np.abs(scaled), initial=0.0) < tol:
             break
-        b = free_basis(chain, *masks).matrix
+        b = free_basis(chain, *masks, points=points).matrix
         g = cx @ change_map(chain, scaled=False)[:6 * n] @ b
         metric = b.T @ normal @ b
         metric /= np.trace(metric) / metric.shape[0]  # the objective's scale is free
@@ -66,5 +66,5 @@ def retract(chain: Chain, rel: Relations, normal: Array, masks: tuple[Array, Arr
         rhs = np.concatenate([np.zeros(nb + npnt), -c])
         sol = np.linalg.lstsq(kkt, rhs, rcond=1e-14)[0]
         chain = chain.updated(*lay.split(b @ sol[:nb]))
-        points = points + sol[nb:nb + npnt].reshape(-1, 3)
+        centres = centres + sol[nb:nb + npnt].reshape(-1, 3)
     return chain

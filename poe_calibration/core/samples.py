@@ -25,12 +25,15 @@ class Samples:
         poses: (m, 4, 4) measured tool poses g_meas in the measurement frame,
             translations in the model's length unit.
         stamps: (m,) optional capture times in seconds (NaN when unknown).
+        markers: (m,) for position-only samples (a laser tracker's targets), the index
+            of the target seen; then only the translation of ``poses`` is measured.
     """
 
     joint_names: tuple[str, ...]
     theta: NDArray[np.float64]
     poses: NDArray[np.float64]
     stamps: NDArray[np.float64] = field(default=None)  # type: ignore[assignment]
+    markers: NDArray[np.int_] | None = None
 
     def __post_init__(self) -> None:
         theta = np.asarray(self.theta, dtype=float)
@@ -45,6 +48,30 @@ class Samples:
         object.__setattr__(self, "theta", theta)
         object.__setattr__(self, "poses", poses)
         object.__setattr__(self, "stamps", stamps)
+        if self.markers is not None:
+            markers = np.asarray(self.markers, dtype=int)
+            if markers.shape != (theta.shape[0],):
+                raise SampleError(f"markers must be ({theta.shape[0]},), got {markers.shape}")
+            object.__setattr__(self, "markers", markers)
+
+    @property
+    def position_only(self) -> bool:
+        """True when the samples are target positions, not tool poses."""
+        return self.markers is not None
+
+    @property
+    def positions(self) -> NDArray[np.float64]:
+        """(m, 3) measured positions (tool origin or target)."""
+        return self.poses[:, :3, 3]
+
+    @staticmethod
+    def of_points(joint_names: tuple[str, ...], theta: NDArray[np.float64],
+                  points: NDArray[np.float64], markers: NDArray[np.int_],
+                  stamps: NDArray[np.float64] | None = None) -> Samples:
+        """Position-only samples: target ``markers`` seen at ``points`` (m, 3)."""
+        poses = np.broadcast_to(np.eye(4), (len(points), 4, 4)).copy()
+        poses[:, :3, 3] = points
+        return Samples(joint_names, theta, poses, stamps, markers)
 
     def __len__(self) -> int:
         return int(self.theta.shape[0])
@@ -52,7 +79,8 @@ class Samples:
     def subset(self, index: NDArray[np.int_] | slice) -> Samples:
         """The samples at ``index`` (an index array, boolean mask or slice)."""
         return Samples(self.joint_names, self.theta[index], self.poses[index],
-                       self.stamps[index])
+                       self.stamps[index],
+                       None if self.markers is None else self.markers[index])
 
     @staticmethod
     def concatenate(parts: list[Samples]) -> Samples:
@@ -61,6 +89,11 @@ class Samples:
         for part in parts[1:]:
             if part.joint_names != names:
                 raise SampleError(f"joint names differ: {names} vs {part.joint_names}")
+        kinds = {p.position_only for p in parts}
+        if len(kinds) > 1:
+            raise SampleError("cannot mix position-only and full-pose samples")
+        markers = (np.concatenate([p.markers for p in parts])  # type: ignore[misc]
+                   if kinds == {True} else None)
         return Samples(names, np.concatenate([p.theta for p in parts]),
                        np.concatenate([p.poses for p in parts]),
-                       np.concatenate([p.stamps for p in parts]))
+                       np.concatenate([p.stamps for p in parts]), markers)

@@ -60,6 +60,15 @@ def measure(truth: Model, theta: Array, sigma_p: float, sigma_o: float,
     return g
 
 
+def measure_points(truth: Model, theta: Array, sigma_p: float,
+                   rng: np.random.Generator) -> tuple[Array, NDArray[np.int_]]:
+    """Noisy positions of the true robot's targets, each pose seeing one target in
+    turn (a laser tracker following one reflector at a time)."""
+    markers = np.arange(theta.shape[0]) % len(truth.targets)
+    x, _ = Chain.from_model(truth).points(theta, markers)
+    return x + rng.normal(0.0, sigma_p, x.shape), markers
+
+
 def simulated_samples(setup: Setup, rng: np.random.Generator) -> Samples:
     """One trial's calibration samples."""
     theta = random_theta(setup.nominal, setup.calibration_poses, rng)

@@ -18,6 +18,8 @@ A model file (lengths in ``units.length``: m or mm; angles in rad)::
     constraints:
       - {type: perpendicular, joints: [joint_1, joint_2]}
     measurement: {sigma_position: 0.02, sigma_orientation: 0.0002}
+    targets:                           # laser-tracker reflectors, tool frame (optional)
+      - {name: T1, position: [0, 0, 50]}
 
 A RESULT.yaml is the same plus a ``calibration`` section; it loads as a model.
 """
@@ -40,12 +42,13 @@ from poe_calibration.core.model import (
     Joint,
     Measurement,
     Model,
+    Target,
 )
 from poe_calibration.errors import ModelError
 
 AXIS_TOLERANCE = 1e-4  # |ω| (or |v| of a prismatic joint) may differ from 1 by this
 _KNOWN_KEYS = {"name", "units", "joints", "tool", "calibrate", "constraints", "measurement",
-               "calibration", "description"}
+               "targets", "calibration", "description"}
 
 
 class _Fields:
@@ -172,6 +175,24 @@ def _constraints(f: _Fields, raw: Any, names: tuple[str, ...]) -> tuple[Constrai
     return tuple(out)
 
 
+def _targets(f: _Fields, raw: Any) -> tuple[Target, ...]:
+    if raw is None:
+        return ()
+    if not isinstance(raw, list):
+        raise f.fail("targets", "expected a list of {name, position}")
+    out = []
+    for i, item in enumerate(raw):
+        item = f.mapping(item, f"targets[{i}]")
+        name = item.get("name", f"T{i}")
+        if not isinstance(name, str):
+            raise f.fail(f"targets[{i}].name", f"expected a string, got {name!r}")
+        out.append(Target(name, f.vector(item.get("position"), f"targets[{i}].position", 3)))
+    names = [t.name for t in out]
+    if len(set(names)) != len(names):
+        raise f.fail("targets", f"target names must be unique, got {names}")
+    return tuple(out)
+
+
 def model_from_dict(raw: Any, source: str = "<model>") -> Model:
     """Validate and build a Model from parsed YAML."""
     f = _Fields(source)
@@ -216,7 +237,8 @@ def model_from_dict(raw: Any, source: str = "<model>") -> Model:
     return Model(name=str(raw.get("name", Path(source).stem)), joints=joints,
                  tool=_tool(f, raw["tool"]), length_unit=unit,
                  constraints=_constraints(f, raw.get("constraints"), names),
-                 calibrate_ratios=frozenset(ratios), measurement=measurement, extra=extra)
+                 calibrate_ratios=frozenset(ratios), measurement=measurement,
+                 targets=_targets(f, raw.get("targets")), extra=extra)
 
 
 def load_model(path: str | Path) -> Model:
@@ -266,6 +288,9 @@ def model_to_dict(model: Model, calibration: dict[str, Any] | None = None) -> di
     if model.measurement is not None:
         out["measurement"] = {"sigma_position": model.measurement.sigma_position,
                               "sigma_orientation": model.measurement.sigma_orientation}
+    if model.targets:
+        out["targets"] = [{"name": t.name, "position": _floats(t.position)}
+                          for t in model.targets]
     if calibration is not None:
         out["calibration"] = calibration
     return out

@@ -12,6 +12,10 @@ Format::
   last), and optionally a ``stamp`` column (seconds; ``nan`` means unknown).
 * A comment stating ``length unit: <unit>`` is checked against the expected unit when the
   reader is given one.
+* Position-only samples (a laser tracker seeing reflectors on the tool) have a ``marker``
+  column (the target's name or index in the model's ``targets``) and ``x,y,z`` only::
+
+      joint_1,...,joint_n,marker,x,y,z
 
 :func:`read_samples_csv` and :func:`write_samples_csv` handle whole files;
 :class:`SampleLog` appends one durable row per captured sample (``fsync`` after each) and
@@ -34,6 +38,7 @@ from poe_calibration.core.samples import Samples
 from poe_calibration.errors import SampleError
 
 POSE_COLUMNS: tuple[str, ...] = ("x", "y", "z", "qx", "qy", "qz", "qw")
+POINT_COLUMNS: tuple[str, ...] = ("marker", "x", "y", "z")
 STAMP_COLUMN = "stamp"
 QUATERNION_TOLERANCE = 1e-3
 ROTATION_TOLERANCE = 1e-6
@@ -55,7 +60,8 @@ def comment_line(length_unit: str) -> str:
 
 
 def read_samples_csv(path: PathLike, joint_names: Sequence[str], *,
-                     length_unit: str | None = None, allow_empty: bool = False) -> Samples:
+                     length_unit: str | None = None, allow_empty: bool = False,
+                     target_names: Sequence[str] = ()) -> Samples:
     """Read a sample CSV file.
 
     Args:
@@ -64,6 +70,7 @@ def read_samples_csv(path: PathLike, joint_names: Sequence[str], *,
             matched by name and reordered to this order.
         length_unit: if given and the file states a length unit in a comment, they must agree.
         allow_empty: accept a file with a header and no rows (an empty log).
+        target_names: the model's targets, for position-only files (``marker`` column).
 
     Raises:
         SampleError: naming ``path:line`` or the column for any malformed content.
@@ -80,6 +87,9 @@ def read_samples_csv(path: PathLike, joint_names: Sequence[str], *,
                           f"{','.join(header_columns(joint_names, stamp=False))}", source=source)
     _check_unit(comments, length_unit, source)
     header_line, columns = header
+    if "marker" in columns:
+        return _read_points(columns, data, joint_names, target_names, source,
+                            f"{source}:{header_line}")
     order, stamp_index = _match_columns(columns, joint_names, f"{source}:{header_line}")
     if not data:
         if allow_empty:
@@ -295,11 +305,58 @@ def _check_unit(comments: list[str], expected: str | None, source: str) -> None:
                               f"expected {expected!r}", source=source)
 
 
-def _match_columns(columns: list[str], joint_names: Sequence[str],
-                   source: str) -> tuple[NDArray[np.intp], int | None]:
-    """Column index of each joint then x..qw, and of the stamp column if present."""
-    wanted = list(joint_names) + list(POSE_COLUMNS)
-    expected = ",".join(header_columns(joint_names, stamp=False))
+def _read_points(columns: list[str], data: list[tuple[int, str]], joint_names: Sequence[str],
+                 target_names: Sequence[str], source: str, header_source: str) -> Samples:
+    """Position-only rows: joints, marker (name or index), x, y, z."""
+    order, stamp_index = _match_columns(columns, joint_names, header_source, POINT_COLUMNS)
+    if not data:
+        raise SampleError("empty file: header but no sample rows", source=source)
+    col = columns.index("marker")
+    lookup = {name: str(i) for i, name in enumerate(target_names)}
+    lines = []
+    for number, line in data:
+        fields = line.split(",")
+        if len(fields) == len(columns):
+            key = fields[col].strip()
+            index = lookup.get(key, key)
+            if not index.isdigit() or int(index) >= len(target_names):
+                raise SampleError(f"column marker: unknown target {key!r}; the model's targets "
+                                  f"are {', '.join(target_names) or 'none'} (name or index)",
+                                  source=f"{source}:{number}")
+            fields[col] = index
+        lines.append((number, ",".join(fields)))
+    values = _parse_rows(lines, len(columns), columns, source)
+    _check_finite(values, lines, columns, stamp_index, source)
+    n = len(joint_names)
+    stamps = values[:, stamp_index] if stamp_index is not None else None
+    return Samples.of_points(tuple(joint_names), values[:, order[:n]],
+                             values[:, order[n + 1:n + 4]], values[:, order[n]].astype(int),
+                             stamps)
+
+
+def write_points_csv(path: PathLike, samples: Samples, length_unit: str,
+                     target_names: Sequence[str]) -> None:
+    """Write position-only ``samples`` (markers written by target name)."""
+    if samples.markers is None:
+        raise SampleError("write_points_csv needs position-only samples (with markers)")
+    has_stamp = bool(np.isfinite(samples.stamps).any())
+    with open(path, "w", encoding="utf-8", newline="\n") as stream:
+        stream.write(comment_line(length_unit) + "\n")
+        stream.write(",".join(([STAMP_COLUMN] if has_stamp else []) + list(samples.joint_names)
+                              + list(POINT_COLUMNS)) + "\n")
+        for i in range(len(samples)):
+            row = ([f"{samples.stamps[i]:.17g}"] if has_stamp else []) + [
+                f"{v:.17g}" for v in samples.theta[i]] + [target_names[samples.markers[i]]] + [
+                f"{v:.17g}" for v in samples.positions[i]]
+            stream.write(",".join(row) + "\n")
+
+
+def _match_columns(columns: list[str], joint_names: Sequence[str], source: str,
+                   measured: Sequence[str] = POSE_COLUMNS) -> tuple[NDArray[np.intp], int | None]:
+    """Column index of each joint then the measured columns (x..qw, or marker,x,y,z), and
+    of the stamp column if present."""
+    wanted = list(joint_names) + list(measured)
+    expected = ",".join([*joint_names, *measured])
     duplicates = sorted({name for name in columns if columns.count(name) > 1})
     if duplicates:
         raise SampleError(f"duplicate columns {duplicates}", source=source)

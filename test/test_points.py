@@ -1,0 +1,101 @@
+"""Position-only measurement: laser-tracker targets on the tool (issue 5, item 1)."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import paper
+
+from poe_calibration.core.identifiability import study
+from poe_calibration.core.identify import Options, identify
+from poe_calibration.core.jacobian import Layout, calibration_jacobian, point_jacobian
+from poe_calibration.core.model import Chain, Model, Target, counts, random_theta
+from poe_calibration.core.samples import Samples
+from poe_calibration.core.simulate import measure_points
+from poe_calibration.errors import ModelError, SampleError
+from poe_calibration.io.model_yaml import load_model, save_model
+from poe_calibration.io.samples_csv import read_samples_csv, write_points_csv
+
+
+def with_targets(model: Model, k: int, shift: float = 0.0) -> Model:
+    targets = tuple(Target(f"T{i}", np.array([30.0 * i, -20.0 + 10 * i, 40.0 + 5 * i]) + shift)
+                    for i in range(k))
+    return replace(model, targets=targets)
+
+
+def point_samples(truth: Model, m: int, seed: int, sigma: float = 0.0) -> Samples:
+    rng = np.random.default_rng(seed)
+    theta = random_theta(truth, m, rng)
+    x, markers = measure_points(truth, theta, sigma, rng)
+    return Samples.of_points(truth.joint_names, theta, x, markers)
+
+
+def test_point_jacobian_matches_finite_differences() -> None:
+    model = with_targets(paper("6dof", "strict"), 2)
+    chain = Chain.from_model(model)
+    theta = random_theta(model, 6, np.random.default_rng(0))
+    markers = np.array([0, 1, 0, 1, 1, 0])
+    a, g = calibration_jacobian(chain, theta)
+    rows, _ = point_jacobian(a, g, chain, markers)
+    lay = Layout.of(chain)
+    for col in range(lay.size):
+        p = np.zeros(lay.size)
+        p[col] = 1e-6
+        up = chain.updated(*lay.split(p)).points(theta, markers)[0]
+        down = chain.updated(*lay.split(-p)).points(theta, markers)[0]
+        np.testing.assert_allclose(rows[:, :, col], (up - down) / 2e-6, atol=2e-5)
+
+
+@pytest.mark.parametrize("k", [1, 2, 3])
+@pytest.mark.parametrize("robot", ["6dof", "scara"])
+def test_each_target_adds_three(robot: str, k: int) -> None:
+    model = with_targets(paper(robot, "nominal"), k)
+    r, t = counts(model)
+    extra = len(model.calibrate_ratios) + (1 if robot == "scara" else 0)
+    rep = study(model, random_theta(model, 80, np.random.default_rng(k)), points=True)
+    assert rep.rank == rep.expected_rank == 4 * r + 2 * t + 3 * k + extra
+
+
+@pytest.mark.parametrize("method", ["free", "constrained"])
+def test_targets_and_kinematics_are_recovered(method: str) -> None:
+    nominal = with_targets(paper("6dof", "nominal"), 3)
+    truth = with_targets(paper("6dof", "strict"), 3, shift=0.4)
+    res = identify(nominal, point_samples(truth, 90, 1), Options(method=method))
+    theta = random_theta(nominal, 100, np.random.default_rng(2))
+    markers = np.arange(100) % 3
+    got = Chain.from_model(res.model).points(theta, markers)[0]
+    want = Chain.from_model(truth).points(theta, markers)[0]
+    assert np.abs(got - want).max() < 1e-8  # mm
+    assert np.isnan(res.after.rms_orientation) and res.after.rms_position < 1e-9
+
+
+def test_noisy_tracker_reaches_micrometres() -> None:
+    nominal = with_targets(paper("6dof", "nominal"), 3)
+    truth = with_targets(paper("6dof", "strict"), 3, shift=0.4)
+    res = identify(nominal, point_samples(truth, 150, 3, sigma=0.02))
+    theta = random_theta(nominal, 300, np.random.default_rng(4))
+    markers = np.arange(300) % 3
+    err = np.linalg.norm(Chain.from_model(res.model).points(theta, markers)[0]
+                         - Chain.from_model(truth).points(theta, markers)[0], axis=1)
+    assert err.max() < 0.05  # mm
+
+
+def test_files_round_trip_and_bad_markers(tmp_path: Path) -> None:
+    nominal = with_targets(paper("6dof", "nominal"), 2)
+    save_model(tmp_path / "m.yaml", nominal)
+    back = load_model(tmp_path / "m.yaml")
+    assert [t.name for t in back.targets] == ["T0", "T1"]
+    samples = point_samples(with_targets(paper("6dof", "strict"), 2), 20, 5)
+    write_points_csv(tmp_path / "p.csv", samples, "mm", ["T0", "T1"])
+    read = read_samples_csv(tmp_path / "p.csv", nominal.joint_names, target_names=["T0", "T1"])
+    np.testing.assert_array_equal(read.markers, samples.markers)
+    np.testing.assert_allclose(read.positions, samples.positions, atol=1e-12)
+    text = (tmp_path / "p.csv").read_text().replace(",T1,", ",T9,", 1)
+    (tmp_path / "bad.csv").write_text(text)
+    with pytest.raises(SampleError, match=r"bad.csv:\d+: column marker: unknown target 'T9'"):
+        read_samples_csv(tmp_path / "bad.csv", nominal.joint_names, target_names=["T0", "T1"])
+    with pytest.raises(ModelError, match="no targets section"):
+        identify(paper("6dof", "nominal"), samples)
