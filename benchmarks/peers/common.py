@@ -90,7 +90,7 @@ def poe_fk(twists: np.ndarray, tool: np.ndarray, theta: np.ndarray) -> np.ndarra
     out = np.empty((len(theta), 4, 4))
     for m, th in enumerate(theta):
         g = np.eye(4)
-        for xi, q in zip(twists, th):
+        for xi, q in zip(twists, th, strict=True):
             g = g @ twist_exp(xi, q)
         out[m] = g @ tool
     return out
@@ -167,7 +167,7 @@ def poe_to_mdh(twists: np.ndarray, tool: np.ndarray):
     """
     frames = mdh_frames(twists, tool)
     rows = [(0.0, 0.0, 0.0, 0.0)]
-    for f0, f1 in zip(frames[:-1], frames[1:]):
+    for f0, f1 in zip(frames[:-1], frames[1:], strict=True):  # noqa: RUF007
         rel = inv(f0) @ f1
         x0 = np.array([1.0, 0, 0])
         # rel = Rx(α) Tx(a) Rz(θ) Tz(d): z1 in frame 0 is (0, −sin α, cos α)

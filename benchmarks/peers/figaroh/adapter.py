@@ -26,13 +26,12 @@ from importlib.metadata import version
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-import common  # noqa: E402
-
-import numpy as np  # noqa: E402
-import pinocchio as pin  # noqa: E402
-from figaroh.calibration.base_calibration import BaseCalibration  # noqa: E402
-from figaroh.calibration.calibration_tools import calc_updated_fkm  # noqa: E402
-from figaroh.tools.robot import load_robot  # noqa: E402
+import common
+import numpy as np
+import pinocchio as pin
+from figaroh.calibration.base_calibration import BaseCalibration
+from figaroh.calibration.calibration_tools import calc_updated_fkm
+from figaroh.tools.robot import load_robot
 
 MM = 1e-3
 
@@ -56,10 +55,12 @@ def write_urdf(d, path: Path) -> None:
         parts += [f'<link name="link_{i + 1}"/>',
                   f'<joint name="{name}" type="revolute">{origin(common.inv(prev) @ f)}'
                   f'<parent link="{parent}"/><child link="link_{i + 1}"/><axis xyz="0 0 1"/>'
-                  f'<limit lower="{lo[i] - 1}" upper="{hi[i] + 1}" effort="1" velocity="1"/></joint>']
+                  f'<limit lower="{lo[i] - 1}" upper="{hi[i] + 1}" effort="1" velocity="1"/>'
+                  "</joint>"]
         parent, prev = f"link_{i + 1}", f
     parts += ['<link name="tool"/>',
-              f'<joint name="tool_joint" type="fixed">{origin(common.inv(prev) @ d["nominal_tool"])}'
+              '<joint name="tool_joint" type="fixed">'
+              f'{origin(common.inv(prev) @ d["nominal_tool"])}'
               f'<parent link="{parent}"/><child link="tool"/></joint>', "</robot>"]
     path.write_text("\n".join(parts))
 
@@ -106,16 +107,16 @@ class PaperCalibration(BaseCalibration):
 def write_csv(d, path: Path) -> None:
     g = d["poses"]
     cols = ["x1", "y1", "z1", "phix1", "phiy1", "phiz1", *map(str, d["joint_names"])]
-    rows = [np.r_[gi[:3, 3] * MM, rpy(gi[:3, :3]), q] for gi, q in zip(g, d["theta"])]
+    rows = [np.r_[gi[:3, 3] * MM, rpy(gi[:3, :3]), q] for gi, q in zip(g, d["theta"], strict=True)]
     np.savetxt(path, np.array(rows), delimiter=",", header=",".join(cols), comments="",
                fmt="%.17g")
 
 
-def fk(model, data, frame_id, theta, world=np.eye(4)):
+def fk(model, data, frame_id, theta):
     out = []
     for q in theta:
         pin.framesForwardKinematics(model, data, np.asarray(q, float))
-        g = world @ data.oMf[frame_id].homogeneous
+        g = np.array(data.oMf[frame_id].homogeneous)
         g = g.copy()
         g[:3, 3] /= MM
         out.append(g)
@@ -180,7 +181,9 @@ def main() -> None:
     common.emit({"tool": "figaroh", "version": version("figaroh"), "robot": str(d["robot"]),
                  "seed": int(d["seed"]), "n": int(d["n"]), "nominal_fk_err": fk_err,
                  "iterations": int(res.nfev), "converged": bool(res.success),
-                 "parameters": len(res.x), "workaround": "known_baseframe/known_tipframe set by hand", "status": str(res.message),
+                 "parameters": len(res.x),
+                 "workaround": "known_baseframe/known_tipframe set by hand",
+                 "status": str(res.message),
                  "identify_s": med, "identify_all_s": times,
                  **common.accuracy(d["verify_poses"], g_cal)})
 

@@ -7,12 +7,12 @@ import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-import common  # noqa: E402
+import common
 
-from poe_calibration.core.identify import Options, identify  # noqa: E402
-from poe_calibration.core.model import Chain  # noqa: E402
-from poe_calibration.core.samples import Samples  # noqa: E402
-from poe_calibration.io.model_yaml import load_model  # noqa: E402
+from poe_calibration.core.identify import Options, identify
+from poe_calibration.core.model import Chain
+from poe_calibration.core.samples import Samples
+from poe_calibration.io.model_yaml import load_model
 
 ROOT = Path(__file__).resolve().parents[3]
 

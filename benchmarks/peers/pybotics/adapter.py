@@ -18,14 +18,13 @@ from importlib.metadata import version
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-import common  # noqa: E402
-
-import numpy as np  # noqa: E402
-import scipy.optimize  # noqa: E402
-from pybotics.kinematic_chain import MDHKinematicChain  # noqa: E402
-from pybotics.optimization import OptimizationHandler, optimize_accuracy  # noqa: E402
-from pybotics.robot import Robot  # noqa: E402
-from pybotics.tool import Tool  # noqa: E402
+import common
+import numpy as np
+import scipy.optimize
+from pybotics.kinematic_chain import MDHKinematicChain
+from pybotics.optimization import OptimizationHandler, optimize_accuracy
+from pybotics.robot import Robot
+from pybotics.tool import Tool
 
 
 def build(d):

@@ -17,13 +17,11 @@ import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-import common  # noqa: E402
-
-import numpy as np  # noqa: E402
-import roboticstoolbox as rtb  # noqa: E402
-from spatialmath import SE3  # noqa: E402
-
-from robotkinecal import SerialRobotKineCal, __version__  # noqa: E402
+import common
+import numpy as np
+import roboticstoolbox as rtb
+from robotkinecal import SerialRobotKineCal, __version__
+from spatialmath import SE3
 
 MM = 1e-3  # metres per mm
 
