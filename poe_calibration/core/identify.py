@@ -111,7 +111,8 @@ class _Linearisation:
     basis: bases.ErrorBasis
     residual: Array  # (dm,), d = 6 rows a pose, 3 a target position
     jacobian: Array  # (dm, p)
-    normal: Array | None  # AᵀA over the full layout (constrained method's retraction)
+    # constrained method: a free basis B_f and (A B_f)ᵀ(A B_f), the retraction's metric
+    normal: tuple[Array, Array] | None
 
     @property
     def cost(self) -> float:
@@ -148,36 +149,43 @@ class _Problem:
         """After a step: restore the relations (constrained), or project onto them
         (the paper's projection method); the free method leaves the chain as it is."""
         if self.method == "constrained":
-            return retract(chain, self.rel, state.normal, self.masks,
-                           points=self.markers is not None)
+            return retract(chain, self.rel, state.normal)  # type: ignore[arg-type]
         if self.method == "projection":
             return project(chain, self.rel)
         return chain
 
-    def errors(self, chain: Chain) -> tuple[Array, Array]:
-        """Unwhitened rows (m, d, P) and errors (m, d) at ``chain``."""
-        a, g = jacobian.calibration_jacobian(chain, self.theta)
+    def errors(self, chain: Chain) -> Array:
+        """Unwhitened errors (m, d) at ``chain``: spatial (eq. 5) or of target positions."""
         if self.markers is None:
-            return a, jacobian.spatial_error(self.poses, g)
-        rows, x = jacobian.point_jacobian(a, g, chain, self.markers)
-        return rows, self.poses[:, :3, 3] - x
+            return jacobian.spatial_error(self.poses, chain.forward(self.theta))
+        return self.poses[:, :3, 3] - chain.points(self.theta, self.markers)[0]
 
     def norms(self, chain: Chain) -> Array:
         """Whitened error norm of every sample (m,)."""
-        return np.linalg.norm(self._apply(self.errors(chain)[1][..., None])[..., 0], axis=1)
+        return np.linalg.norm(self._apply(self.errors(chain)[..., None])[..., 0], axis=1)
 
     def linearise(self, chain: Chain) -> _Linearisation:
-        """Residual and Jacobian in the method's basis at ``chain``."""
-        basis = basis_for(chain, self.method, self.rel, *self.masks,
-                          points=self.markers is not None)
-        a, err = self.errors(chain)
+        """Residual and Jacobian in the method's basis at ``chain``; for the constrained
+        method also the free-basis normal matrix that the retraction measures with."""
+        points = self.markers is not None
+        basis = basis_for(chain, self.method, self.rel, *self.masks, points=points)
+        cols = basis.matrix
+        free = None
+        if self.method == "constrained":
+            free = bases.free_basis(chain, *self.masks, points=points).matrix
+            cols = np.hstack([cols, free])
+        rows, g = jacobian.jacobian_times(chain, self.theta, cols)
+        if points:
+            rows, x = jacobian.point_jacobian(rows, g, chain, self.markers, cols)
+            err = self.poses[:, :3, 3] - x
+        else:
+            err = jacobian.spatial_error(self.poses, g)
         y = self._apply(err[..., None]).reshape(-1)
-        m, d, p_full = a.shape
-        if self.method == "constrained":  # the retraction needs the whole AᵀA
-            a = self._apply(a).reshape(-1, p_full)
-            return _Linearisation(chain, basis, y, a @ basis.matrix, a.T @ a)
-        j = (a.reshape(-1, p_full) @ basis.matrix).reshape(m, d, basis.size)
-        return _Linearisation(chain, basis, y, self._apply(j).reshape(-1, basis.size), None)
+        j = self._apply(rows).reshape(-1, cols.shape[1])
+        if free is None:
+            return _Linearisation(chain, basis, y, j, None)
+        jf = j[:, basis.size:]
+        return _Linearisation(chain, basis, y, j[:, :basis.size], (free, jf.T @ jf))
 
 
 def _problem(model: Model, samples: Samples, method: str, weighting: str,
@@ -367,7 +375,7 @@ def identify(model: Model, samples: Samples, options: Options | None = None,
         first = _levenberg_marquardt(free, Chain.from_model(model), opt, samples, model)
         iterations = first.iterations
         normal = problem.linearise(first.state.chain).normal
-        chain = retract(first.state.chain, rel, normal, masks, points=samples.position_only)
+        chain = retract(first.state.chain, rel, normal)  # type: ignore[arg-type]
     run = _levenberg_marquardt(problem, chain, opt, samples, model)
     chain, basis, sv = run.state.chain, run.state.basis, run.singular_values
     return Result(

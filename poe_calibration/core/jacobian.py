@@ -82,38 +82,73 @@ def adjoint_from(g: Array) -> Array:
     return out
 
 
-def calibration_jacobian(chain: Chain, theta: Array) -> tuple[Array, Array]:
-    """Full Jacobian A (m, 6, Layout.size) and the model's tool poses g (m, 4, 4)."""
+def _adjoint_times(c: Array, m6: Array) -> Array:
+    """Ad_C M for transforms c (m, 4, 4) and a constant (6, p): [R Mᵥ + p × R M_ω; R M_ω],
+    as one matrix product for all samples (no 6 × 6 Adjoint is formed)."""
+    m, p = c.shape[0], m6.shape[1]
+    rot = c[:, :3, :3].reshape(3 * m, 3)
+    rv = (rot @ m6[:3]).reshape(m, 3, p)
+    rw = (rot @ m6[3:]).reshape(m, 3, p)
+    t = c[:, :3, 3, None]
+    rv[:, 0] += t[:, 1] * rw[:, 2] - t[:, 2] * rw[:, 1]
+    rv[:, 1] += t[:, 2] * rw[:, 0] - t[:, 0] * rw[:, 2]
+    rv[:, 2] += t[:, 0] * rw[:, 1] - t[:, 1] * rw[:, 0]
+    return np.concatenate([rv, rw], axis=1)
+
+
+def jacobian_times(chain: Chain, theta: Array, basis: Array) -> tuple[Array, Array]:
+    """A B (m, 6, p) for a basis B (Layout.size, p), and the tool poses g (m, 4, 4).
+
+    A is a sum over the cumulative products: A B = Σⱼ Ad_{Cⱼ} Mⱼ with constant
+    Mⱼ = B_ηⱼ₊₁ − B_ηⱼ (+ B_Γ for j = n, + ξⱼ₊₁ B_qⱼ₊₁ for offsets), eqs. (2c)–(2e); the
+    ratio and pitch columns scale with θ (eq. 35) and are added per sample."""
     theta = np.atleast_2d(np.asarray(theta, dtype=float))
     n, m = chain.n, theta.shape[0]
     lay = Layout.of(chain)
     c = chain.cumulative(theta)
-    ads = adjoint_from(c)  # (n+1, m, 6, 6)
-    a = np.zeros((m, 6, lay.size))
-    # Qₖ = Ad_{Cₖ₋₁} − Ad_{Cₖ} side by side, then Q_Γ = Ad_{Cₙ}
-    a[:, :, :6 * n] = (ads[:n] - ads[1:]).transpose(1, 2, 0, 3).reshape(m, 6, 6 * n)
-    a[:, :, lay.tool] = ads[n]
-    lines = (ads[:n] @ chain.twists[:, None, :, None])[..., 0].transpose(1, 2, 0)  # (m, 6, n)
-    a[:, :, lay.offset(0):lay.offset(0) + n] = lines
-    a[:, :, lay.ratio(0):lay.ratio(0) + n] = theta[:, None, :] * lines
-    for j in np.flatnonzero(chain.screw_of >= 0):
-        s = chain.screw_of[j]
-        a[:, :, lay.ratio(j)] += (chain.pitch[j] * theta[:, j, None]) * lines[:, :, s]
-        a[:, :, lay.pitch(j)] = (chain.ratios[j] * theta[:, j, None]) * lines[:, :, s]
-    return a, c[-1] @ chain.tool
+    eta = basis[:6 * n].reshape(n, 6, -1)
+    consts = np.zeros((n + 1, 6, basis.shape[1]))
+    consts[:n] += eta
+    consts[1:] -= eta
+    consts[n] += basis[lay.tool]
+    consts[:n] += chain.twists[:, :, None] * basis[lay.offset(0):lay.offset(0) + n][:, None]
+    out = np.zeros((m, 6, basis.shape[1]))
+    for j in range(n + 1):
+        if np.any(consts[j]):
+            out += _adjoint_times(c[j], consts[j])
+    ratio_rows = basis[lay.ratio(0):lay.ratio(0) + n]
+    pitch_rows = basis[lay.pitch(0):lay.pitch(0) + n]
+    if np.any(ratio_rows) or np.any(pitch_rows):
+        # lines lₖ = Ad_{Cₖ₋₁} ξₖ (m, 6, n); ratio and pitch columns of eqs. (35), (44)-(46)
+        lines = np.stack([_adjoint_times(c[k], chain.twists[k][:, None])[:, :, 0]
+                          for k in range(n)], axis=2)
+        cols = theta[:, None, :] * lines
+        pitch_cols = np.zeros_like(cols)
+        for jj in np.flatnonzero(chain.screw_of >= 0):
+            s = chain.screw_of[jj]
+            cols[:, :, jj] += (chain.pitch[jj] * theta[:, jj, None]) * lines[:, :, s]
+            pitch_cols[:, :, jj] = (chain.ratios[jj] * theta[:, jj, None]) * lines[:, :, s]
+        out += cols @ ratio_rows + pitch_cols @ pitch_rows
+    return out, c[-1] @ chain.tool
 
 
-def point_jacobian(a: Array, g: Array, chain: Chain, markers: NDArray[np.int_]) -> tuple[
-        Array, Array]:
-    """Rows (m, 3, Layout.size) of a target position x = g tₖ, and x (m, 3).
+def calibration_jacobian(chain: Chain, theta: Array) -> tuple[Array, Array]:
+    """Full Jacobian A (m, 6, Layout.size) and the model's tool poses g (m, 4, 4)."""
+    return jacobian_times(chain, theta, np.eye(Layout.of(chain).size))
 
-    δx = δv + δω × x = [I, −x̂] y for the spatial error y, plus R_g δtₖ."""
+
+def point_jacobian(a: Array, g: Array, chain: Chain, markers: NDArray[np.int_],
+                   basis: Array | None = None) -> tuple[Array, Array]:
+    """Rows (m, 3, p) of a target position x = g tₖ for spatial rows ``a`` = A B
+    (m, 6, p), and x (m, 3): δx = δv + δω × x = [I, −x̂] y, plus R_g δtₖ (B = I when
+    ``basis`` is None)."""
     x = np.einsum("mij,mj->mi", g[:, :3, :3], chain.targets[markers]) + g[:, :3, 3]
     rows = a[:, :3] - se3.skew(x) @ a[:, 3:]
     lay = Layout.of(chain)
     for i in range(lay.k):
         seen = markers == i
-        rows[seen, :, lay.target(i)] = g[seen, :3, :3]
+        block = np.eye(lay.size)[lay.target(i)] if basis is None else basis[lay.target(i)]
+        rows[seen] += g[seen, :3, :3] @ block
     return rows, x
 
 

@@ -2,7 +2,8 @@
 
 A step in the constrained basis keeps the relations to first order only; the update
 ξ ← Ad_{exp(δη)} ξ leaves a second-order violation. It is removed by the correction δ
-(in free-basis coordinates) that changes the predicted whitened residual least:
+(in the coordinates of a free basis B) that changes the predicted whitened residual
+least:
 
     min δᵀ (Bᵀ AᵀA B) δ   subject to   c(ξ(δ), p) = 0,
 
@@ -17,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from poe_calibration.core.bases import change_map, free_basis
+from poe_calibration.core.bases import change_map
 from poe_calibration.core.constraints import (
     Relations,
     chain_scale,
@@ -30,10 +31,10 @@ from poe_calibration.core.model import Chain
 Array = NDArray[np.float64]
 
 
-def retract(chain: Chain, rel: Relations, normal: Array, masks: tuple[Array, Array], *,
-            points: bool = False, tol: float = 1e-14, max_iter: int = 8) -> Chain:
-    """The chain nearest to ``chain`` in the metric ``normal`` (AᵀA over the full
-    parameter layout, whitened) that satisfies the relations exactly."""
+def retract(chain: Chain, rel: Relations, normal: tuple[Array, Array], *,
+            tol: float = 1e-14, max_iter: int = 8) -> Chain:
+    """The chain nearest to ``chain`` in the metric ``normal`` = (B, (AB)ᵀ(AB)), a free
+    basis and the whitened normal matrix in it, that satisfies the relations exactly."""
     if rel.empty:
         return chain
     n = chain.n
@@ -41,19 +42,18 @@ def retract(chain: Chain, rel: Relations, normal: Array, masks: tuple[Array, Arr
     big_l = chain_scale(chain)
     angle_rows = len(rel.perpendicular) + 3 * len(rel.parallel)
     centres = intersection_points(chain, rel)
+    b, metric = normal
+    metric = metric / (np.trace(metric) / metric.shape[0])  # the objective's scale is free
+    metric = metric + 1e-12 * np.eye(metric.shape[0])
     for _ in range(max_iter):
         c, cx, cp = residual_and_jacobian(chain, rel, centres)
         scaled = c.copy()
         scaled[angle_rows:] /= big_l
         if np.max(np.abs(scaled), initial=0.0) < tol:
             break
-        b = free_basis(chain, *masks, points=points).matrix
         g = cx @ change_map(chain, scaled=False)[:6 * n] @ b
-        metric = b.T @ normal @ b
-        metric /= np.trace(metric) / metric.shape[0]  # the objective's scale is free
-        metric += 1e-12 * np.eye(metric.shape[0])
         g[angle_rows:] /= big_l
-        cp = cp[:] / big_l
+        cp = cp / big_l
         c = scaled
         nb, npnt = g.shape[1], cp.shape[1]
         kkt = np.zeros((nb + npnt + c.size,) * 2)

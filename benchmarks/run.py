@@ -1,0 +1,163 @@
+"""`make bench`: speed and accuracy of the calibration core, written to RESULTS.md.
+
+- one identification per method of the paper's 6-DoF robot from 100 noisy poses
+  (median wall time of repeats, in-process, after a warm-up);
+- scaling of the free method to 1,000 and 10,000 poses;
+- the paper's Monte Carlo (III.E, IV.C): 1,000 trials x 3 methods on the strict and
+  relax robots, 6-DoF and SCARA, on every core, with histograms like Figs. 4 and 6.
+
+Usage: benchmarks/run.py [--trials N] [--out benchmarks/RESULTS.md]
+The other benchmark files (node, replay, real data, planning, peers) write their own
+Markdown; RESULTS.md links to them and copies their tables in.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as dt
+import os
+import platform
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import scipy
+
+from poe_calibration.core.identify import Options, identify
+from poe_calibration.core.simulate import Setup, monte_carlo, simulated_samples
+from poe_calibration.io.model_yaml import load_model
+from poe_calibration.io.plots import error_histograms
+
+HERE = Path(__file__).resolve().parent
+CONFIG = HERE.parent / "config"
+INCLUDED = ("NODE.md", "REPLAY.md", "REAL_DATA.md", "PLANNING.md", "peers/RESULTS.md")
+
+
+def machine() -> str:
+    cpu = "unknown CPU"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return (f"{os.cpu_count()} cores ({cpu}), {platform.system()} {platform.release()}, "
+            f"Python {platform.python_version()}, numpy {np.__version__}, "
+            f"scipy {scipy.__version__}")
+
+
+def timed(func, repeats: int) -> tuple[float, object]:
+    """Median wall time (s) of ``repeats`` calls after one warm-up, and the last result."""
+    out = func()
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        out = func()
+        times.append(time.perf_counter() - t)
+    return statistics.median(times), out
+
+
+def speed_table() -> list[str]:
+    nominal = load_model(CONFIG / "paper_6dof" / "nominal.yaml")
+    strict = load_model(CONFIG / "paper_6dof" / "strict.yaml")
+    rows = ["| case | poses | median time | iterations | rank |", "|---|---:|---:|---:|---:|"]
+    for method in ("free", "constrained", "projection"):
+        samples = simulated_samples(Setup(nominal, strict), np.random.default_rng(0))
+        t, res = timed(lambda s=samples, m=method: identify(nominal, s, Options(method=m)), 15)
+        rows.append(f"| 6-DoF, {method} | 100 | {t * 1e3:.1f} ms | {res.iterations} | "
+                    f"{res.rank}/{res.parameters} |")
+    for m in (1000, 10000):
+        samples = simulated_samples(Setup(nominal, strict, calibration_poses=m),
+                                    np.random.default_rng(1))
+        t, res = timed(lambda s=samples: identify(nominal, s), 5 if m == 1000 else 3)
+        rows.append(f"| 6-DoF, free | {m} | {t * 1e3:.1f} ms | {res.iterations} | "
+                    f"{res.rank}/{res.parameters} |")
+    return rows
+
+
+def monte_carlo_section(trials: int, figures: Path) -> tuple[list[str], float]:
+    rows = ["| robot | truth | method | max error p5 / p50 / p95 (mm) | "
+            "mean error p50 (mm) |", "|---|---|---|---|---:|"]
+    total = 0.0
+    for robot in ("6dof", "scara"):
+        nominal = load_model(CONFIG / f"paper_{robot}" / "nominal.yaml")
+        panels: dict[str, dict[str, np.ndarray]] = {}
+        for variant in ("strict", "relax"):
+            truth = load_model(CONFIG / f"paper_{robot}" / f"{variant}.yaml")
+            t = time.perf_counter()
+            study = monte_carlo(Setup(nominal, truth), trials, seed=2024)
+            elapsed = time.perf_counter() - t
+            if robot == "6dof":
+                total += elapsed
+            summary = study.summary()
+            print(f"  {robot} {variant}: {trials} trials in {elapsed:.1f} s", file=sys.stderr)
+            for name, s in summary.items():
+                if name == "nominal" and variant == "relax":
+                    continue
+                mx, mn = s["max_error"], s["mean_error"]
+                rows.append(f"| {robot} | {'-' if name == 'nominal' else variant} | {name} | "
+                            f"{mx['p5']:.4f} / {mx['p50']:.4f} / {mx['p95']:.4f} | "
+                            f"{mn['p50']:.4f} |")
+            if variant == "strict":
+                panels["(a) nominal"] = {"nominal": study.max_error["nominal"]}
+            panels[f"({'b' if variant == 'strict' else 'c'}) {variant}"] = {
+                m: study.max_error[m] for m in ("free", "constrained", "projection")}
+        figure = "4" if robot == "6dof" else "6"
+        error_histograms(panels, figures / f"fig{figure}_{robot}.png", "mm",
+                         f"{robot}: {trials} trials (like the paper's Fig. {figure})")
+    return rows, total
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--trials", type=int, default=1000)
+    parser.add_argument("--out", type=Path, default=HERE / "RESULTS.md")
+    args = parser.parse_args()
+    figures = HERE / "figures"
+    figures.mkdir(exist_ok=True)
+    print("speed ...", file=sys.stderr)
+    speed = speed_table()
+    print("Monte Carlo ...", file=sys.stderr)
+    mc, mc_time = monte_carlo_section(args.trials, figures)
+    lines = [
+        "# Benchmark results",
+        "",
+        f"Made by `make bench` (benchmarks/run.py) on {dt.date.today().isoformat()}: "
+        f"{machine()}.",
+        "",
+        "## Identification speed (paper 6-DoF robot, noise 0.02 mm / 0.0002 rad, whitened)",
+        "",
+        "Median wall time of repeated calls in one process, after a warm-up. Targets: "
+        "free 100 poses <= 3 ms, 10,000 poses <= 0.3 s.",
+        "",
+        *speed,
+        "",
+        f"## Monte Carlo ({args.trials} trials, 100 calibration / 500 verification poses)",
+        "",
+        "Four-point error (tool points 0 and 100 mm along each axis) between the true and "
+        "the calibrated model: per trial the max over the verification poses, then "
+        f"percentiles over trials. The 6-DoF study (3 methods x strict/relax) took "
+        f"{mc_time:.1f} s on {os.cpu_count()} cores (target: < 60 s). Targets: whitened free "
+        "on strict p50 <= 0.03 mm, constrained lower still.",
+        "",
+        *mc,
+        "",
+        "![6-DoF](figures/fig4_6dof.png)",
+        "![SCARA](figures/fig6_scara.png)",
+        "",
+    ]
+    for name in INCLUDED:
+        path = HERE / name
+        if path.exists():
+            body = path.read_text().strip().splitlines()
+            lines += [f"## From benchmarks/{name}", "", *[
+                ("#" + line if line.startswith("#") else line) for line in body[1:]], ""]
+    args.out.write_text("\n".join(lines) + "\n")
+    print(f"wrote {args.out}", file=sys.stderr)
+
+
+if __name__ == "__main__":
+    main()
