@@ -1,0 +1,163 @@
+"""calibration_node over Fast DDS: on-demand capture and bad messages.
+
+With ``auto_capture`` off, ``~/capture`` called right after a dwell must hold that
+dwell's data (a late subscription callback would hand it the previous pose). Bad
+messages are counted by reason in ``~/status``, warned about (throttled) and dropped;
+the node keeps running.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from geometry_msgs.msg import PoseStamped
+from poe_calibration_msgs.msg import CalibrationStatus
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
+
+from poe_calibration.core.model import Chain, random_theta
+from poe_calibration.io.model_yaml import load_model
+from poe_calibration.io.samples_csv import read_samples_csv
+from poe_calibration.ros.conversions import joint_state_msg, pose_stamped_msg
+from poe_calibration.ros.testing import (
+    NodeProcess,
+    RosClient,
+    publish_dwell,
+    ros_environment,
+    script,
+    shm_clean,
+    tool_pose_si,
+)
+
+DOMAIN_ID = 71
+CONFIG = Path(__file__).resolve().parent.parent / "config" / "paper_6dof"
+TRUTH = load_model(CONFIG / "strict.yaml")
+
+
+@pytest.fixture(scope="module")
+def rig(tmp_path_factory: pytest.TempPathFactory):
+    """A node with auto_capture off and a client, in domain 71 on loopback."""
+    tmp = tmp_path_factory.mktemp("capture")
+    env = ros_environment(DOMAIN_ID, tmp / "ros_log")
+    mp = pytest.MonkeyPatch()
+    for key in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID", "ROS_LOG_DIR"):
+        mp.setenv(key, env[key])
+    log = tmp / "session" / "samples.csv"
+    node = NodeProcess([script("calibration_node"), "--ros-args",
+                        "-p", f"model:={CONFIG / 'nominal.yaml'}", "-p", f"sample_log:={log}",
+                        "-p", "auto_capture:=false", "-p", "window:=0.2",
+                        "-p", "pose_still_tol_position:=0.0002",
+                        "-p", "pose_still_tol_orientation:=0.002",
+                        "-p", "status_period:=0.2"], env, tmp / "node.log")
+    client = RosClient("test_capture_client", DOMAIN_ID)
+    client.statuses = []
+    client.node.create_subscription(CalibrationStatus, "/poe_calibration/status",
+                                    client.statuses.append, 10)
+    client.joints = client.node.create_publisher(JointState, "/joint_states", 10)
+    client.poses = client.node.create_publisher(PoseStamped, "/tracker/pose", 10)
+    client.log = log
+    client.process = node
+    try:
+        assert client.spin_until(lambda: client.joints.get_subscription_count() > 0
+                                 and client.poses.get_subscription_count() > 0, 15), \
+            f"node did not subscribe:\n{node.output()}"
+        yield client
+    finally:
+        client.close()
+        node.stop()
+        mp.undo()
+        shm_clean()
+
+
+def capture(rig: RosClient) -> Trigger.Response:
+    response = rig.call(Trigger, "/poe_calibration/capture", Trigger.Request())
+    assert response is not None, "no answer from ~/capture"
+    return response
+
+
+def rejected(rig: RosClient) -> dict[str, int]:
+    status = rig.statuses[-1]
+    return dict(zip(status.rejected_reasons, status.rejected_counts, strict=True))
+
+
+def test_capture_without_data_says_why(rig):
+    response = capture(rig)
+    assert response.success is False
+    assert "no joint states" in response.message or "no tool poses" in response.message
+
+
+def test_captures_hold_the_data_of_their_own_pose(rig):
+    thetas = random_theta(TRUTH, 3, np.random.default_rng(11))
+    rng = np.random.default_rng(12)
+    for k, theta in enumerate(thetas):
+        # real-time dwell, stamps on the wall clock; capture as soon as it is published
+        publish_dwell(rig.joints, rig.poses, TRUTH, theta, time.time(), duration=0.3,
+                      rate=100.0, sigma_p=2e-5, sigma_o=2e-4, rng=rng, realtime=True)
+        response = capture(rig)
+        assert response.success, response.message
+        assert response.message.startswith(f"sample {k + 1} captured")
+    samples = read_samples_csv(rig.log, TRUTH.joint_names, length_unit="mm")
+    assert len(samples) == 3
+    assert np.allclose(samples.theta, thetas, atol=1e-12)  # exact joints of each pose
+    g_true = Chain.from_model(TRUTH).forward(thetas)
+    dp = np.linalg.norm(samples.poses[:, :3, 3] - g_true[:, :3, 3], axis=1)
+    assert dp.max() < 0.05  # mm: the averaged pose of the same dwell
+
+
+def test_bad_messages_are_counted_dropped_and_the_node_keeps_running(rig):
+    names = list(TRUTH.joint_names)
+    theta = random_theta(TRUTH, 1, np.random.default_rng(21))[0]
+    g = tool_pose_si(Chain.from_model(TRUTH), TRUTH, theta)
+    rig.spin_until(lambda: rig.statuses, 5)
+    before = rejected(rig)
+    now = time.time()
+    good_joint = joint_state_msg(now, names, theta)
+    good_pose = pose_stamped_msg(now, "tracker", g)
+    bad_joints = [
+        joint_state_msg(now, names, [math.nan, *theta[1:]]),  # nan
+        joint_state_msg(now, names[:-1], theta[:-1]),  # missing_joint
+        joint_state_msg(now, names, []),  # no_positions
+        joint_state_msg(now, names, theta[:-1]),  # length_mismatch
+        joint_state_msg(now - 10.0, names, theta),  # out_of_order (after the good one)
+    ]
+    unnormalised = pose_stamped_msg(now, "tracker", g)
+    q = unnormalised.pose.orientation
+    q.x, q.y, q.z, q.w = 1.5 * q.x, 1.5 * q.y, 1.5 * q.z, 1.5 * q.w
+    nan_pose = pose_stamped_msg(now, "tracker", g)
+    nan_pose.pose.position.x = math.nan
+    old_pose = pose_stamped_msg(now - 10.0, "tracker", g)
+    rig.joints.publish(good_joint)
+    rig.poses.publish(good_pose)
+    for msg in bad_joints:
+        rig.joints.publish(msg)
+    for msg in (unnormalised, nan_pose, old_pose):
+        rig.poses.publish(msg)
+    expected = {"nan": 2, "missing_joint": 1, "no_positions": 1, "length_mismatch": 1,
+                "unnormalised_quaternion": 1, "out_of_order": 2, "bad_shape": 0}
+
+    def counted() -> bool:
+        got = rejected(rig)
+        return all(got[k] - before.get(k, 0) == v for k, v in expected.items())
+
+    assert rig.spin_until(counted, 5), f"rejected {rejected(rig)}, before {before}"
+    assert rig.process.alive()
+    # extra joints in any order are fine; the node still captures
+    order = [5, 2, 0, 4, 1, 3]
+    start = time.time()
+    for i in range(30):
+        stamp = start + i * 0.01
+        rig.joints.publish(joint_state_msg(stamp, ["gripper"] + [names[j] for j in order],
+                                           [0.5] + [theta[j] for j in order]))
+        rig.poses.publish(pose_stamped_msg(stamp, "tracker", g))
+        time.sleep(0.01)
+    response = capture(rig)
+    assert response.success, response.message
+    assert rig.spin_until(counted, 2), "well-formed messages were counted as rejected"
+    samples = read_samples_csv(rig.log, TRUTH.joint_names, length_unit="mm")
+    assert np.allclose(samples.theta[-1], theta, atol=1e-12)
+    warnings = rig.process.output().count("dropped a ")
+    assert 1 <= warnings < 8, f"{warnings} warnings: not throttled"
