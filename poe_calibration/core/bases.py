@@ -49,43 +49,31 @@ class ErrorBasis:
         return int(self.matrix.shape[1])
 
 
-def _perpendicular_pairs(d: Array) -> tuple[Array, Array]:
-    """For unit directions d (k, 3): a, b with (a, b, d) right-handed orthonormal.
-    A fixed choice: a = d × e with e the coordinate axis least aligned with d."""
-    e = np.eye(3)[np.argmin(np.abs(d), axis=1)]
-    a = se3.cross(d, e)
-    a /= np.linalg.norm(a, axis=1, keepdims=True)
-    return a, se3.cross(d, a)
-
-
-def _gram_schmidt(cols: Array) -> Array:
-    """Orthonormalise (k, 6, c) column by column (deterministic signs)."""
-    out = cols.copy()
-    for i in range(cols.shape[2]):
-        c = out[:, :, i]
-        for j in range(i):
-            c -= np.sum(out[:, :, j] * c, axis=1, keepdims=True) * out[:, :, j]
-        c /= np.linalg.norm(c, axis=1, keepdims=True)
-    return out
-
-
 def free_blocks(twists: Array, prismatic: NDArray[np.bool_]) -> list[Array]:
     """Per joint an orthonormal complement of ker(I − Ad) = c(ξ) or r(ξ) (eqs. 10–13):
-    (6, 4) for a revolute or helical joint, (6, 2) for a prismatic one."""
+    (6, 4) for a revolute or helical joint, (6, 2) for a prismatic one.
+
+    The kernel is span{[ω; 0], ξ} for a revolute or helical joint (rotation about and
+    translation along its axis) and span{[e; 0] for all e, [0; v]} for a prismatic one;
+    the trailing columns of a complete QR factorisation of it (LAPACK Householder:
+    deterministic) are the complement."""
     v, w = twists[:, :3], twists[:, 3:]
-    dirs = np.where(prismatic[:, None], v, w)
-    a, b = _perpendicular_pairs(dirs)
-    zero = np.zeros_like(a)
-    # revolute: rotations about two axes through a point q of the axis, two translations
-    w = np.where(prismatic[:, None], dirs, w)  # placeholder axis: prismatic rows unused
-    q = se3.cross(w, v)
-    cand = np.stack([np.hstack([se3.cross(q, a), a]), np.hstack([se3.cross(q, b), b]),
-                     np.hstack([a, zero]), np.hstack([b, zero])], axis=2)
-    kernel = _gram_schmidt(np.stack([np.hstack([w, zero]), np.hstack([v, w])], axis=2))
-    cand -= kernel @ (np.swapaxes(kernel, 1, 2) @ cand)
-    rev = _gram_schmidt(cand)
-    pri = np.stack([np.hstack([zero, a]), np.hstack([zero, b])], axis=2)
-    return [pri[k] if prismatic[k] else rev[k] for k in range(twists.shape[0])]
+    zero = np.zeros_like(v)
+    out: list[Array] = [np.empty(0)] * twists.shape[0]
+    rev = np.flatnonzero(~prismatic)
+    if rev.size:
+        kernel = np.stack([np.hstack([w[rev], zero[rev]]), twists[rev]], axis=2)
+        q = np.linalg.qr(kernel, mode="complete")[0][:, :, 2:]
+        for i, k in enumerate(rev):
+            out[k] = q[i]
+    pri = np.flatnonzero(prismatic)
+    if pri.size:
+        eye = np.broadcast_to(np.eye(6)[:, :3], (pri.size, 6, 3))
+        kernel = np.concatenate([eye, np.hstack([zero[pri], v[pri]])[:, :, None]], axis=2)
+        q = np.linalg.qr(kernel, mode="complete")[0][:, :, 4:]
+        for i, k in enumerate(pri):
+            out[k] = q[i]
+    return out
 
 
 def change_map(chain: Chain, *, scaled: bool = True) -> Array:

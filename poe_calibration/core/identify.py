@@ -309,13 +309,15 @@ def _levenberg_marquardt(problem: _Problem, chain: Chain, opt: Options, samples:
         if it == 1:
             run.singular_values = np.sqrt(np.clip(np.linalg.eigvalsh(h)[::-1], 0, None))
             _check_rank(run.singular_values, p, samples, model)
-        for _ in range(30):  # Levenberg–Marquardt with Nielsen's damping update
+        for _ in range(20):  # Levenberg–Marquardt with Nielsen's damping update
             dx = solve(h + lam * np.eye(p), g, assume_a="pos")
+            predicted = float(2 * dx @ g - dx @ h @ dx)
+            if predicted <= opt.ftol * state.cost + 1e-24 * run.history[0]:
+                break  # even the model predicts no gain: converged
             trial = problem.constrain(_step(state.chain, state.basis.matrix, dx / scale),
                                       state)
             trial_state = problem.linearise(trial)
-            predicted = float(2 * dx @ g - dx @ h @ dx)
-            gain = (state.cost - trial_state.cost) / predicted if predicted > 0 else -1.0
+            gain = (state.cost - trial_state.cost) / predicted
             if trial_state.cost <= state.cost and gain > 0:
                 lam *= max(1 / 3, 1 - (2 * gain - 1) ** 3)
                 nu = 2.0
@@ -323,6 +325,9 @@ def _levenberg_marquardt(problem: _Problem, chain: Chain, opt: Options, samples:
             lam, nu = lam * nu, nu * 2
         else:
             run.reason, run.converged = "no step lowers the cost (converged to precision)", True
+            break
+        if predicted <= opt.ftol * state.cost + 1e-24 * run.history[0]:
+            run.reason, run.converged = "predicted cost change below ftol", True
             break
         small_step = float(np.linalg.norm(dx)) <= opt.xtol * (1 + np.sqrt(state.cost))
         # relative, with a floor at round-off of the starting cost (noise-free data)

@@ -82,20 +82,6 @@ def adjoint_from(g: Array) -> Array:
     return out
 
 
-def _adjoint_times(c: Array, m6: Array) -> Array:
-    """Ad_C M for transforms c (m, 4, 4) and a constant (6, p): [R Mᵥ + p × R M_ω; R M_ω],
-    as one matrix product for all samples (no 6 × 6 Adjoint is formed)."""
-    m, p = c.shape[0], m6.shape[1]
-    rot = c[:, :3, :3].reshape(3 * m, 3)
-    rv = (rot @ m6[:3]).reshape(m, 3, p)
-    rw = (rot @ m6[3:]).reshape(m, 3, p)
-    t = c[:, :3, 3, None]
-    rv[:, 0] += t[:, 1] * rw[:, 2] - t[:, 2] * rw[:, 1]
-    rv[:, 1] += t[:, 2] * rw[:, 0] - t[:, 0] * rw[:, 2]
-    rv[:, 2] += t[:, 0] * rw[:, 1] - t[:, 1] * rw[:, 0]
-    return np.concatenate([rv, rw], axis=1)
-
-
 def jacobian_times(chain: Chain, theta: Array, basis: Array) -> tuple[Array, Array]:
     """A B (m, 6, p) for a basis B (Layout.size, p), and the tool poses g (m, 4, 4).
 
@@ -112,16 +98,15 @@ def jacobian_times(chain: Chain, theta: Array, basis: Array) -> tuple[Array, Arr
     consts[1:] -= eta
     consts[n] += basis[lay.tool]
     consts[:n] += chain.twists[:, :, None] * basis[lay.offset(0):lay.offset(0) + n][:, None]
-    out = np.zeros((m, 6, basis.shape[1]))
-    for j in range(n + 1):
-        if np.any(consts[j]):
-            out += _adjoint_times(c[j], consts[j])
+    # Ad_{C₀} … Ad_{Cₙ} side by side (6m, 6(n+1)) times the stacked Mⱼ: one product
+    ads = adjoint_from(c).transpose(1, 2, 0, 3).reshape(6 * m, 6 * (n + 1))
+    out = (ads @ consts.reshape(6 * (n + 1), -1)).reshape(m, 6, -1)
     ratio_rows = basis[lay.ratio(0):lay.ratio(0) + n]
     pitch_rows = basis[lay.pitch(0):lay.pitch(0) + n]
     if np.any(ratio_rows) or np.any(pitch_rows):
         # lines lₖ = Ad_{Cₖ₋₁} ξₖ (m, 6, n); ratio and pitch columns of eqs. (35), (44)-(46)
-        lines = np.stack([_adjoint_times(c[k], chain.twists[k][:, None])[:, :, 0]
-                          for k in range(n)], axis=2)
+        lines = np.einsum("mikj,kj->mik", ads.reshape(m, 6, n + 1, 6)[:, :, :n],
+                          chain.twists)
         cols = theta[:, None, :] * lines
         pitch_cols = np.zeros_like(cols)
         for jj in np.flatnonzero(chain.screw_of >= 0):
