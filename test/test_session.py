@@ -11,6 +11,7 @@ import pytest
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
+from poe_calibration.core.model import Joint, Measurement, Model
 from poe_calibration.errors import InsufficientDataError, SampleError
 from poe_calibration.io.samples_csv import SampleLog, read_samples_csv
 from poe_calibration.session import (
@@ -20,6 +21,11 @@ from poe_calibration.session import (
     SampleCollector,
     SessionConfig,
     estimate_time_offset,
+)
+from poe_calibration.session.stillness import (
+    orientation_spread_tail,
+    position_spread_tail,
+    still_sigmas,
 )
 from poe_calibration.session.stream import StreamBuffer
 
@@ -86,15 +92,16 @@ class Streams:
 
 
 def make_streams(traj: Trajectory, seed: int = 2, pose_clock: float = 0.0,
-                 pose_latency: float = 0.02) -> Streams:
+                 pose_latency: float = 0.02, pos_noise: float = POS_NOISE,
+                 rot_noise: float = ROT_NOISE, pose_period: float = 0.004) -> Streams:
     """1 kHz noisy joints, 250 Hz noisy poses (clock offset ``pose_clock``), merged by arrival."""
     rng = np.random.default_rng(seed)
     joint_t = np.arange(0.0, traj.duration, 0.001)
     joint_q = traj.joints(joint_t) + rng.normal(0, JOINT_NOISE, (len(joint_t), 4))
-    true_pose_t = np.arange(0.0013, traj.duration, 0.004)
+    true_pose_t = np.arange(0.0013, traj.duration, pose_period)
     position, rotation = fake_fk(traj.joints(true_pose_t))
-    position += rng.normal(0, POS_NOISE, position.shape)
-    rotation = Rotation.from_rotvec(rng.normal(0, ROT_NOISE, (len(true_pose_t), 3))) * rotation
+    position += rng.normal(0, pos_noise, position.shape)
+    rotation = Rotation.from_rotvec(rng.normal(0, rot_noise, (len(true_pose_t), 3))) * rotation
     arrivals = np.concatenate([joint_t + 0.0005, true_pose_t + pose_latency])
     kinds = ["j"] * len(joint_t) + ["p"] * len(true_pose_t)
     index = list(range(len(joint_t))) + list(range(len(true_pose_t)))
@@ -390,3 +397,202 @@ def test_cost_per_joint_state_is_small() -> None:
             collector.add_pose(t, pose_p, pose_q)
     per_message = (time.perf_counter() - start) / (count * 1.25)
     assert per_message < 100e-6, f"{per_message * 1e6:.1f} us per message"
+
+
+# -- stillness tolerances from the model's noise (SessionConfig.for_model) ---------------
+
+PAPER_POS, PAPER_ROT = 2e-5, 2e-4  # the paper's tracker noise: m, rad
+
+
+def toy_model(measurement: Measurement | None = None) -> Model:
+    """A model (mm) with the test joints; "slide" is prismatic."""
+    twists = [np.array([0, 0, 0, 0, 0, 1.0]), np.array([0, 0, 0, 0, 1.0, 0]),
+              np.array([0, 0, 0, 1.0, 0, 0]), np.array([1.0, 0, 0, 0, 0, 0])]
+    joints = tuple(Joint(name, "prismatic" if name == "slide" else "revolute", twist)
+                   for name, twist in zip(NAMES, twists, strict=True))
+    return Model("toy", joints, np.eye(4), length_unit="mm", measurement=measurement)
+
+
+def test_for_model_takes_units_prismatic_joints_and_noise_from_the_model() -> None:
+    cfg = SessionConfig.for_model(toy_model())
+    assert cfg.length_scale == MM and cfg.prismatic_joints == ("slide",)
+    k_pos, k_rot = still_sigmas(round(cfg.window * 1000.0))
+    assert 9.5 < k_pos < 11 and 9 < k_rot < 10.5
+    assert cfg.pose_still_tol_position == pytest.approx(k_pos * PAPER_POS)
+    assert cfg.pose_still_tol_orientation == pytest.approx(k_rot * PAPER_ROT)
+    # a precise tracker: never below the class defaults
+    precise = SessionConfig.for_model(toy_model(Measurement(1e-4, 1e-6)))
+    assert precise.pose_still_tol_position == SessionConfig.pose_still_tol_position
+    assert precise.pose_still_tol_orientation == SessionConfig.pose_still_tol_orientation
+    # overrides win, None is "not given", the window sets the readings per window
+    over = SessionConfig.for_model(toy_model(), window=2.0, max_gap=None,
+                                   pose_still_tol_orientation=1e-2)
+    assert over.window == 2.0 and over.max_gap == SessionConfig.max_gap
+    assert over.pose_still_tol_orientation == 1e-2
+    assert over.pose_still_tol_position > cfg.pose_still_tol_position
+    slow = SessionConfig.for_model(toy_model(), tracker_rate=50.0)
+    assert 0.85 * cfg.pose_still_tol_position < slow.pose_still_tol_position \
+        < cfg.pose_still_tol_position
+    with pytest.raises(SampleError, match="unknown"):
+        SessionConfig.for_model(toy_model(), windw=1.0)
+    # the collector takes the prismatic joints from the config
+    collector = SampleCollector(NAMES, cfg)
+    np.testing.assert_array_equal(collector._joint_scale, [1, 1, 1, MM])
+
+
+def test_spread_tails_match_monte_carlo() -> None:
+    rng = np.random.default_rng(20)
+    n, trials = 25, 40_000
+    x = rng.normal(size=(trials, n, 3))
+    position = np.ptp(x, axis=1).max(axis=1)
+    angle = np.linalg.norm(x - x[:, -1:, :], axis=2).max(axis=1)
+    for k in (5.0, 6.0, 7.0):
+        for got, tail in ((position, position_spread_tail), (angle, orientation_spread_tail)):
+            expected = tail(k, n)
+            assert abs(np.mean(got > k) - expected) < 4 * np.sqrt(expected / trials) + 1e-4
+    k_pos, k_rot = still_sigmas(n, 1e-7)
+    assert position_spread_tail(k_pos, n) == pytest.approx(1e-7, rel=1e-3)
+    assert orientation_spread_tail(k_rot, n) == pytest.approx(1e-7, rel=1e-3)
+
+
+@pytest.mark.parametrize("pose_period", [0.02, 0.004, 0.001])  # 50 Hz, 250 Hz, 1 kHz
+def test_noisy_still_tracker_at_the_paper_noise_is_captured(pose_period: float) -> None:
+    traj = make_trajectory(3, seed=21)
+    traj.dwells = [(0.0, DWELL), (DWELL + MOVE, DWELL + MOVE + 10.0)]  # long: no duplicate
+    traj.targets = traj.targets[:2]
+    streams = make_streams(traj, seed=22, pos_noise=PAPER_POS, rot_noise=PAPER_ROT,
+                           pose_period=pose_period)
+    collector = SampleCollector(NAMES, SessionConfig.for_model(toy_model()))
+    feed(collector, streams)
+    samples = collector.pop_samples()
+    assert len(samples) == 2
+    for sample, (start, end) in zip(samples, traj.dwells, strict=True):
+        assert start + 0.5 <= sample.stamp + 0.25 + 0.03 and sample.stamp <= end
+    # the fixed defaults never see this tracker still
+    strict = new_collector()
+    feed(strict, streams)
+    assert strict.pop_samples() == []
+
+
+def drifting(traj: Trajectory, streams: Streams, velocity: NDArray[np.float64],
+             spin: float) -> Streams:
+    """The tracker readings drift (m/s, rad/s about z) during the second dwell only."""
+    start = traj.dwells[1][0]
+    age = np.clip(streams.pose_t - start, 0.0, None)
+    position = streams.pose_p + age[:, None] * velocity
+    rotation = Rotation.from_rotvec(np.outer(age * spin, [0, 0, 1])) * \
+        Rotation.from_quat(streams.pose_q)
+    return Streams(streams.joint_t, streams.joint_q, streams.pose_t, position,
+                   rotation.as_quat(), streams.events)
+
+
+@pytest.mark.parametrize(("velocity", "spin"), [(1e-3, 0.0), (0.0, 8e-3)])
+def test_slow_tool_motion_is_not_captured(velocity: float, spin: float) -> None:
+    """Joints still, tracker moving 1 mm/s (or 8 mrad/s): twice the tolerance per window."""
+    traj = make_trajectory(2, seed=23)
+    traj.dwells = [(0.0, DWELL), (DWELL + MOVE, DWELL + MOVE + 4.0)]
+    streams = make_streams(traj, seed=24, pos_noise=PAPER_POS, rot_noise=PAPER_ROT)
+    streams = drifting(traj, streams, np.array([velocity, 0.0, 0.0]), spin)
+    collector = SampleCollector(NAMES, SessionConfig.for_model(toy_model()))
+    feed(collector, streams)
+    samples = collector.pop_samples()
+    assert len(samples) == 1 and samples[0].stamp <= DWELL  # the first dwell only
+
+
+def test_slow_joint_motion_is_not_captured() -> None:
+    """The robot creeps (2 x joint_still_tol per window): no sample while it moves."""
+    traj = make_trajectory(1, seed=25)
+    traj.dwells = [(0.0, 4.0)]
+    streams = make_streams(traj, seed=26, pos_noise=PAPER_POS, rot_noise=PAPER_ROT)
+    creep = 2 * 1e-4 / 0.5  # rad/s
+    streams.joint_q[:, 0] += creep * streams.joint_t
+    position, rotation = fake_fk(traj.joints(streams.pose_t) + np.outer(
+        creep * streams.pose_t, [1, 0, 0, 0]))
+    rng = np.random.default_rng(27)
+    streams.pose_p = position + rng.normal(0, PAPER_POS, position.shape)
+    streams.pose_q = (Rotation.from_rotvec(rng.normal(0, PAPER_ROT, (len(position), 3)))
+                      * rotation).as_quat()
+    collector = SampleCollector(NAMES, SessionConfig.for_model(toy_model()))
+    feed(collector, streams)
+    assert collector.pop_samples() == []
+
+
+# -- clock jumps --------------------------------------------------------------------------
+
+
+def test_clock_jump_back_clears_the_streams_in_the_session() -> None:
+    traj = make_trajectory(4, seed=28)
+    streams = make_streams(traj, seed=29)
+    jump_at, shift = 2 * (DWELL + MOVE) - 0.3, 50.0  # during the second move
+    streams.joint_t = np.where(streams.joint_t >= jump_at, streams.joint_t - shift,
+                               streams.joint_t)
+    streams.pose_t = np.where(streams.pose_t >= jump_at, streams.pose_t - shift,
+                              streams.pose_t)
+    jumped: list[str] = []
+    session = CalibrationSession(NAMES, config(), prismatic_joints=("slide",),
+                                 on_clock_jump=jumped.append)
+    seen: list[CapturedSample] = []
+    session.on_sample = seen.append
+    for kind, i in streams.events:
+        if kind == "j":
+            session.add_joint_state(streams.joint_t[i], NAMES, streams.joint_q[i])
+        else:
+            session.add_pose(streams.pose_t[i], streams.pose_p[i], streams.pose_q[i])
+    status = session.status()
+    assert status.clock_jumps == 1 and session.collector.clock_jumps == 1
+    assert jumped == ["joint_state"]  # 1 kHz joints reach 50 late stamps first
+    # 50 joint states (50 ms) and the poses among them dropped, then both streams restart
+    assert 50 + 5 <= status.rejected["out_of_order"] <= 50 + 15
+    assert len(seen) == 4  # the dwells after the jump are captured too
+
+
+def test_clock_jump_needs_consecutive_late_stamps_and_can_be_disabled() -> None:
+    q, pose_p, pose_q = np.zeros(4), np.zeros(3), np.array([0, 0, 0, 1.0])
+    for limit, late, expect in ((50, 49, 0), (50, 50, 1), (0, 500, 0), (3, 3, 1)):
+        collector = SampleCollector(NAMES, config(clock_jump_messages=limit))
+        collector.add_joint_state(10.0, NAMES, q)
+        collector.add_pose(10.0, pose_p, pose_q)
+        for _ in range(late):
+            assert collector.add_joint_state(1.0, NAMES, q) == "out_of_order"
+        assert collector.clock_jumps == expect, (limit, late)
+    collector = SampleCollector(NAMES, config(clock_jump_messages=5))
+    collector.add_joint_state(10.0, NAMES, q)
+    for _ in range(3):  # an accepted stamp in between restarts the count
+        for _ in range(4):
+            collector.add_joint_state(1.0, NAMES, q)
+        collector.add_joint_state(10.0, NAMES, q)
+    assert collector.clock_jumps == 0
+    for _ in range(4):  # the other stream's late stamps count separately
+        collector.add_pose(1.0, pose_p, pose_q)
+        collector.add_joint_state(1.0, NAMES, q)
+    collector.add_pose(10.0, pose_p, pose_q)
+    assert collector.clock_jumps == 0
+    with pytest.raises(SampleError, match="clock_jump_messages"):
+        SessionConfig(clock_jump_messages=-1)
+
+
+# -- evaluation schedule ------------------------------------------------------------------
+
+
+class _EveryMessage(SampleCollector):
+    """Reference: stillness evaluated at every message (no skipping, no period)."""
+
+    def _evaluate(self, t_end: float) -> None:
+        super()._evaluate(t_end)
+        self._next_eval = -np.inf
+
+
+def test_skipped_evaluations_capture_the_same_dwells() -> None:
+    traj = make_trajectory(6, seed=30)
+    streams = make_streams(traj, seed=31, pose_latency=0.03)
+    fast, reference = new_collector(), _EveryMessage(NAMES, config(),
+                                                     prismatic_joints=("slide",))
+    feed(fast, streams)
+    feed(reference, streams)
+    got, want = fast.pop_samples(), reference.pop_samples()
+    check_samples(got, traj)
+    check_samples(want, traj)
+    for a, b in zip(got, want, strict=True):  # at most one eval_period (+1 pose) later
+        assert 0 <= a.stamp - b.stamp <= fast.config.eval_period + 0.004 + 1e-9
+    messages = len(streams.events)
+    assert fast._counters.evaluations < 0.05 * messages < reference._counters.evaluations

@@ -18,12 +18,18 @@ Matching and capture rule
   ``pose_still_tol_position`` and every orientation within ``pose_still_tol_orientation``
   of the newest one. *Moving*: any of those spreads is above its tolerance (coverage not
   needed).
-* Auto capture (evaluated at most once per ``eval_period`` of stream time): when still and
+* Auto capture (evaluated at most once per ``eval_period`` of stream time while armed, per
+  ``motion_check_period`` while disarmed; windows known to be moving skipped): when still and
   armed, take ONE sample: the mean joints and the mean pose (mean position, ``Rotation.mean``)
   over W, stamped at the midpoint of the two streams' overlapping data; then disarm. The
   collector re-arms when it sees motion, or, if a data gap hid the motion, when the still
   data's newest values differ from the last sample by more than a tolerance. A long dwell
   gives one sample.
+* Clock jumps: a stamp older than its stream's newest is rejected (``out_of_order``);
+  after ``clock_jump_messages`` consecutive such rejections on one stream its clock has
+  jumped back (a restarted publisher, a looped recording): both streams' buffers are
+  cleared (:meth:`SampleCollector.clear_streams`), :attr:`SampleCollector.clock_jumps`
+  counts it and ``on_clock_jump`` is called. The node and the replay share this rule.
 """
 
 from __future__ import annotations
@@ -47,6 +53,8 @@ LENGTH_MISMATCH = "length_mismatch"
 BAD_SHAPE = "bad_shape"
 UNNORMALISED_QUATERNION = "unnormalised_quaternion"
 OUT_OF_ORDER = "out_of_order"
+JOINT_STREAM = "joint_state"
+POSE_STREAM = "pose"
 REJECTION_REASONS: tuple[str, ...] = (NAN, MISSING_JOINT, NO_POSITIONS, LENGTH_MISMATCH,
                                       BAD_SHAPE, UNNORMALISED_QUATERNION, OUT_OF_ORDER)
 QUATERNION_TOLERANCE = 1e-3
@@ -84,8 +92,6 @@ class _WindowStats:
 
     stamps: NDArray[np.float64]
     values: NDArray[np.float64]
-    covered: bool
-    why_not: str
     spreads: tuple[float, ...]
     moving: bool
 
@@ -103,6 +109,7 @@ class _Counters:
     poses: int = 0
     samples: int = 0
     evaluations: int = 0
+    clock_jumps: int = 0
     rejected: dict[str, int] = field(
         default_factory=lambda: dict.fromkeys(REJECTION_REASONS, 0))
 
@@ -115,23 +122,30 @@ class SampleCollector:
             any order and carry extra joints (ignored).
         config: tolerances and windows.
         prismatic_joints: names of prismatic joints (their positions are divided by
-            ``config.length_scale``, like tool positions).
+            ``config.length_scale``, like tool positions), in addition to
+            ``config.prismatic_joints``.
         on_sample: called with every auto-captured sample; without it, samples queue up
             for :meth:`pop_samples`.
+        on_clock_jump: called with the stream's name (``"joint_state"`` or ``"pose"``)
+            after a clock jump cleared the streams (see
+            ``SessionConfig.clock_jump_messages``).
     """
 
     def __init__(self, joint_names: Sequence[str], config: SessionConfig | None = None, *,
                  prismatic_joints: Collection[str] = (),
-                 on_sample: Callable[[CapturedSample], None] | None = None) -> None:
+                 on_sample: Callable[[CapturedSample], None] | None = None,
+                 on_clock_jump: Callable[[str], None] | None = None) -> None:
         self.joint_names = tuple(joint_names)
         if not self.joint_names or len(set(self.joint_names)) != len(self.joint_names):
             raise SampleError(f"joint names must be non-empty and unique: {self.joint_names}")
-        unknown = set(prismatic_joints) - set(self.joint_names)
+        self.config = config or SessionConfig()
+        prismatic_joints = set(prismatic_joints) | set(self.config.prismatic_joints)
+        unknown = prismatic_joints - set(self.joint_names)
         if unknown:
             raise SampleError(f"prismatic joints {sorted(unknown)} are not model joints")
-        self.config = config or SessionConfig()
         self.on_sample = on_sample
-        self.time_offset = 0.0
+        self.on_clock_jump = on_clock_jump
+        self._time_offset = 0.0
         self.armed = True
         self._counters = _Counters()
         self._joint_scale = np.array([self.config.length_scale if name in prismatic_joints
@@ -146,6 +160,17 @@ class SampleCollector:
         self._pending: list[CapturedSample] = []
         self._next_eval = -math.inf
         self._last_capture: _LastCapture | None = None
+        self._late = [0, 0]  # consecutive out-of-order stamps: joint states, poses
+
+    @property
+    def time_offset(self) -> float:
+        """Seconds added to pose stamps to put them on the joint clock."""
+        return self._time_offset
+
+    @time_offset.setter
+    def time_offset(self, value: float) -> None:
+        self._time_offset = float(value)
+        self._next_eval = -math.inf  # the common time may go back: evaluate afresh
 
     # -- counters -------------------------------------------------------------------------
 
@@ -158,6 +183,11 @@ class SampleCollector:
     def accepted(self) -> tuple[int, int]:
         """(joint-state messages, pose messages) accepted."""
         return self._counters.joint_states, self._counters.poses
+
+    @property
+    def clock_jumps(self) -> int:
+        """Clock jumps back detected so far (each cleared the streams)."""
+        return self._counters.clock_jumps
 
     @property
     def captured(self) -> int:
@@ -180,7 +210,8 @@ class SampleCollector:
         if not (math.isfinite(stamp) and np.isfinite(values).all()):
             return self._reject(NAN)
         if stamp < self._joints.last_stamp:
-            return self._reject(OUT_OF_ORDER)
+            return self._out_of_order(0)
+        self._late[0] = 0
         self._joints.append(stamp, values)
         self._counters.joint_states += 1
         self._maybe_evaluate()
@@ -200,7 +231,8 @@ class SampleCollector:
         if abs(norm - 1.0) > QUATERNION_TOLERANCE:
             return self._reject(UNNORMALISED_QUATERNION)
         if stamp < self._poses.last_stamp:
-            return self._reject(OUT_OF_ORDER)
+            return self._out_of_order(1)
+        self._late[1] = 0
         row[3:] /= norm
         self._poses.append(stamp, row)
         self._counters.poses += 1
@@ -230,9 +262,10 @@ class SampleCollector:
         self._check_recent(t_end, now)
         joints, poses = self._joint_stats(t_end), self._pose_stats(t_end)
         for name, stats in (("joint-state", joints), ("pose", poses)):
-            if not stats.covered:
+            why_not = self._coverage(stats.stamps, t_end)
+            if why_not:
                 raise InsufficientDataError(f"{name} stream does not cover the last "
-                                            f"{self.config.window} s: {stats.why_not}",
+                                            f"{self.config.window} s: {why_not}",
                                             source="capture_now")
         reason = self._not_still_reason(joints, poses)
         if reason:
@@ -243,12 +276,14 @@ class SampleCollector:
         """Allow the next still window to be captured even without motion first."""
         self.armed = True
         self._last_capture = None
+        self._next_eval = -math.inf
 
     def clear_streams(self) -> None:
         """Forget buffered messages (after a clock jump); counters and samples are kept."""
         self._joints.clear()
         self._poses.clear()
         self._next_eval = -math.inf
+        self._late = [0, 0]
 
     # -- matching -----------------------------------------------------------------------
 
@@ -268,16 +303,27 @@ class SampleCollector:
         self._counters.rejected[reason] += 1
         return reason
 
+    def _out_of_order(self, stream: int) -> str:
+        """Reject a stamp older than the stream's newest; detect a clock jump back."""
+        self._late[stream] += 1
+        limit = self.config.clock_jump_messages
+        if limit and self._late[stream] >= limit:
+            self.clear_streams()
+            self._counters.clock_jumps += 1
+            if self.on_clock_jump is not None:
+                self.on_clock_jump(POSE_STREAM if stream else JOINT_STREAM)
+        return self._reject(OUT_OF_ORDER)
+
     def _common_end(self) -> float:
         if not len(self._joints):
             raise InsufficientDataError("no joint states received", source="capture_now")
         if not len(self._poses):
             raise InsufficientDataError("no tool poses received", source="capture_now")
-        return min(self._joints.last_stamp, self._poses.last_stamp + self.time_offset)
+        return min(self._joints.last_stamp, self._poses.last_stamp + self._time_offset)
 
     def _check_recent(self, t_end: float, now: float | None) -> None:
         window = self.config.window
-        pose_last = self._poses.last_stamp + self.time_offset
+        pose_last = self._poses.last_stamp + self._time_offset
         lag = self._joints.last_stamp - pose_last
         if abs(lag) > window:
             behind = "pose" if lag > 0 else "joint-state"
@@ -291,21 +337,36 @@ class SampleCollector:
     def _maybe_evaluate(self) -> None:
         if not (self.config.auto_capture and len(self._joints) and len(self._poses)):
             return
-        t_end = min(self._joints.last_stamp, self._poses.last_stamp + self.time_offset)
+        t_end = min(self._joints.last_stamp, self._poses.last_stamp + self._time_offset)
         if t_end < self._next_eval:
             return
-        self._next_eval = t_end + self.config.eval_period
         self._evaluate(t_end)
 
     def _evaluate(self, t_end: float) -> None:
-        """One auto-capture step at common time ``t_end``."""
+        """One auto-capture step at common time ``t_end``; schedules the next one.
+
+        Cheap checks first: joints, then tool position, then orientation, coverage and
+        capture. When armed and a window is moving because two samples of one joint (or
+        tool position coordinate) differ by more than the tolerance, every later window
+        holding both is moving too, so the next evaluation is skipped to when the older
+        one leaves the window (exact: the same windows are captured). Disarmed (a sample
+        of this dwell taken) and still over a covered window, only motion matters and is
+        looked for every ``motion_check_period``.
+        """
+        cfg = self.config
         self._counters.evaluations += 1
-        joints, poses = self._joint_stats(t_end), self._pose_stats(t_end)
-        if joints.moving or poses.moving:
-            self.armed = True
+        joints = self._joint_stats(t_end)
+        if joints.moving:
+            self._moving(t_end, joints, cfg.joint_still_tol, None)
             return
-        if not (joints.covered and poses.covered):
+        poses = self._pose_stats(t_end, lazy=True)
+        if poses.moving:
+            self._moving(t_end, poses, cfg.pose_still_tol_position, 3)
             return
+        self._next_eval = t_end + cfg.eval_period
+        if self._coverage(joints.stamps, t_end) or self._coverage(poses.stamps, t_end):
+            return
+        self._next_eval = t_end + cfg.motion_check_period
         if not (self.armed or self._differs_from_last(joints, poses)):
             return
         sample = self._capture(joints, poses)
@@ -313,6 +374,18 @@ class SampleCollector:
             self.on_sample(sample)
         else:
             self._pending.append(sample)
+
+    def _moving(self, t_end: float, stats: _WindowStats, tol: float,
+                columns: int | None) -> None:
+        """Arm, and schedule the next evaluation after the windows known to be moving."""
+        self.armed = True
+        next_eval = t_end + self.config.eval_period
+        values = stats.values if columns is None else stats.values[:, :columns]
+        far = np.flatnonzero((np.abs(values - values[-1]) > tol).any(axis=1))
+        if len(far):
+            # windows ending in [t_end, stamps[far[-1]] + window] hold both rows
+            next_eval = max(next_eval, float(stats.stamps[far[-1]]) + self.config.window)
+        self._next_eval = next_eval
 
     # -- window statistics --------------------------------------------------------------
 
@@ -333,26 +406,27 @@ class SampleCollector:
 
     def _joint_stats(self, t_end: float) -> _WindowStats:
         stamps, values = self._joints.window(t_end - self.config.window, t_end)
-        why_not = self._coverage(stamps, t_end)
-        spread = float(np.max(values.max(axis=0) - values.min(axis=0))) if len(stamps) else 0.0
-        return _WindowStats(stamps, values, not why_not, why_not, (spread,),
-                            spread > self.config.joint_still_tol)
+        spread = float((values.max(axis=0) - values.min(axis=0)).max()) if len(stamps) else 0.0
+        return _WindowStats(stamps, values, (spread,), spread > self.config.joint_still_tol)
 
-    def _pose_stats(self, t_end: float) -> _WindowStats:
-        offset = self.time_offset
-        stamps, values = self._poses.window(t_end - self.config.window - offset,
-                                            t_end - offset)
-        stamps = stamps + offset
-        why_not = self._coverage(stamps, t_end)
+    def _pose_stats(self, t_end: float, lazy: bool = False) -> _WindowStats:
+        """Pose window stats; ``lazy``: orientation not computed (nan) if position moved."""
+        cfg = self.config
+        offset = self._time_offset
+        stamps, values = self._poses.window(t_end - cfg.window - offset, t_end - offset)
+        if offset:
+            stamps = stamps + offset
         position = orientation = 0.0
         if len(stamps):
-            position = float(np.max(values[:, :3].max(axis=0) - values[:, :3].min(axis=0)))
-            min_dot = float(np.min(np.abs(values[:, 3:] @ values[-1, 3:])))
+            xyz = values[:, :3]
+            position = float((xyz.max(axis=0) - xyz.min(axis=0)).max())
+            if lazy and position > cfg.pose_still_tol_position:
+                return _WindowStats(stamps, values, (position, math.nan), True)
+            min_dot = float(np.abs(values[:, 3:] @ values[-1, 3:]).min())
             orientation = 2.0 * math.acos(min(1.0, min_dot))
-        moving = (position > self.config.pose_still_tol_position
-                  or orientation > self.config.pose_still_tol_orientation)
-        return _WindowStats(stamps, values, not why_not, why_not, (position, orientation),
-                            moving)
+        moving = (position > cfg.pose_still_tol_position
+                  or orientation > cfg.pose_still_tol_orientation)
+        return _WindowStats(stamps, values, (position, orientation), moving)
 
     def _not_still_reason(self, joints: _WindowStats, poses: _WindowStats) -> str:
         cfg = self.config

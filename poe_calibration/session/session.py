@@ -39,6 +39,7 @@ class SessionStatus:
     poses: int
     armed: bool
     time_offset: float
+    clock_jumps: int = 0
 
 
 class CalibrationSession:
@@ -49,18 +50,22 @@ class CalibrationSession:
         config: stillness and matching settings.
         log: durable log; its existing samples are loaded (resume) and each new sample is
             appended to it.
-        prismatic_joints: names of prismatic joints (scaled like lengths).
+        prismatic_joints: names of prismatic joints (scaled like lengths), in addition to
+            ``config.prismatic_joints``.
         on_sample: called with every sample after it is stored (auto or on demand).
+        on_clock_jump: called with the stream's name when a clock jump back cleared the
+            buffered streams (``SessionConfig.clock_jump_messages``).
     """
 
     def __init__(self, joint_names: Sequence[str], config: SessionConfig | None = None, *,
                  log: SessionLog | None = None, prismatic_joints: Collection[str] = (),
-                 on_sample: Callable[[CapturedSample], None] | None = None) -> None:
+                 on_sample: Callable[[CapturedSample], None] | None = None,
+                 on_clock_jump: Callable[[str], None] | None = None) -> None:
         self.log = log
         self.on_sample = on_sample
         self.collector = SampleCollector(joint_names, config,
                                          prismatic_joints=prismatic_joints,
-                                         on_sample=self._store)
+                                         on_sample=self._store, on_clock_jump=on_clock_jump)
         self.buffer = SampleBuffer(joint_names, sink=log)
         if log is not None:
             self.buffer.extend(log.load(), write=False)
@@ -109,7 +114,8 @@ class CalibrationSession:
         joint_states, poses = self.collector.accepted
         return SessionStatus(samples=len(self.buffer), rejected=dict(self.collector.rejected),
                              joint_states=joint_states, poses=poses,
-                             armed=self.collector.armed, time_offset=self.time_offset)
+                             armed=self.collector.armed, time_offset=self.time_offset,
+                             clock_jumps=self.collector.clock_jumps)
 
     def _store(self, sample: CapturedSample) -> None:
         self.buffer.add(sample)

@@ -1,0 +1,84 @@
+"""Stillness tolerances from the tracker's measurement noise.
+
+The collector calls a window *moving* when a spread (max - min) of the readings in it
+exceeds a tolerance. Noise alone has a spread that grows with the number of readings N
+in the window: a Gaussian's expected max - min grows like ``2 sigma sqrt(2 ln N)``
+(about 3.9 sigma for N = 25, 6.5 sigma for N = 1000), and its upper tail is what matters,
+since every evaluation of a still window is a chance to call it moving (a false re-arm
+gives a duplicate sample in a long dwell) and a tolerance at the typical spread misses
+about half the windows.
+
+The rule: a tolerance is the spread that a *still* window of N readings with the given
+noise exceeds with probability ``false_motion`` (default 1e-7 per evaluation), computed
+from the exact distribution of the noise spread:
+
+* position: each of the 3 coordinates independently N(0, sigma^2); the range R of N
+  samples has ``P(R <= r) = N int phi(x) (Phi(x + r) - Phi(x))^(N-1) dx`` and the window
+  is still when all 3 ranges are within the tolerance;
+* orientation: each reading is the true orientation composed with a rotation vector
+  N(0, sigma^2 I3) (sigma per axis, the model's ``sigma_orientation``); the criterion is
+  the largest angle between a reading and the newest one, ``max_i |n_i - n_N|``
+  (small-angle), whose distribution given ``|n_N| = s`` is a noncentral chi with 3 degrees
+  of freedom, integrated over s ~ chi_3.
+
+In sigmas the tolerance is about 9.1 (N = 25) to 10.3 (N = 500) for position and 9.2 to
+9.8 for orientation at 1e-7: it depends only weakly (like ``sqrt(ln N)``) on the tracker
+rate, so assuming a fast tracker costs little. Motion is still rejected: a tool drift of
+v m/s over the window spreads the readings by ``v * window``, so with the paper's noise
+(0.02 mm, 0.2 mrad) and a 0.5 s window a drift of about 0.4 mm/s or 4 mrad/s (and any joint
+motion above ``joint_still_tol``) is seen as motion.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numpy as np
+from scipy.special import chndtr, ndtr
+
+_X = np.linspace(-9.0, 9.0, 3601)  # standard-normal grid for the range integral
+_PHI = np.exp(-0.5 * _X**2) / np.sqrt(2.0 * np.pi)
+_S = np.linspace(0.0, 10.0, 2001)  # chi_3 grid for the orientation integral
+_CHI3 = np.sqrt(2.0 / np.pi) * _S**2 * np.exp(-0.5 * _S**2)
+
+
+def position_spread_tail(k: float, n: int) -> float:
+    """P(any of 3 coordinates' max - min over n N(0, 1) samples > k)."""
+    if n < 2:
+        return 0.0
+    inside = n * np.trapezoid(_PHI * (ndtr(_X + k) - ndtr(_X)) ** (n - 1), _X)
+    return float(1.0 - min(1.0, inside) ** 3)
+
+
+def orientation_spread_tail(k: float, n: int) -> float:
+    """P(max_i |n_i - n_last| > k) for n rotation vectors N(0, I3) (small angles)."""
+    if n < 2:
+        return 0.0
+    inside = np.trapezoid(_CHI3 * chndtr(k * k, 3, _S**2) ** (n - 1), _S)
+    return float(1.0 - min(1.0, inside))
+
+
+@lru_cache(maxsize=64)
+def _solve(which: str, n: int, false_motion: float) -> float:
+    tail = position_spread_tail if which == "position" else orientation_spread_tail
+    lo, hi = 0.0, 40.0
+    for _ in range(50):  # bisection: the tails decrease in k
+        mid = 0.5 * (lo + hi)
+        if tail(mid, n) > false_motion:
+            lo = mid
+        else:
+            hi = mid
+    return hi
+
+
+def still_sigmas(n: int, false_motion: float = 1e-7) -> tuple[float, float]:
+    """(position, orientation) tolerances in noise sigmas for a window of n readings.
+
+    Args:
+        n: readings per window (``window * tracker rate``).
+        false_motion: probability that a still window is called moving at one evaluation.
+    """
+    if not 0.0 < false_motion < 1.0:
+        raise ValueError(f"false_motion must be in (0, 1), got {false_motion!r}")
+    n = max(int(n), 2)
+    return _solve("position", n, false_motion), _solve("orientation", n, false_motion)
