@@ -13,11 +13,14 @@ messages. Nothing is loaded whole: memory is flat in the bag's length.
 * Units: bags are SI (REP 103); the session divides lengths by
   ``SessionConfig.length_scale`` (``model.metres_per_unit``), so samples come out in the
   model's units.
+* Settings: :meth:`SessionConfig.for_model <poe_calibration.session.SessionConfig.for_model>`
+  (length unit, prismatic joints, pose stillness tolerances from the model's noise), the
+  same function the live node uses.
 * Clock jumps: the session rejects a stamp older than its stream's newest one
-  (``out_of_order``); after :data:`TIME_JUMP_MESSAGES` consecutive such rejections on one
-  stream the clock has jumped back (a restarted publisher, a looped recording) and the
-  session's stream buffers are cleared (``clear_streams()``), the same rule as the live
-  node's.
+  (``out_of_order``); after ``SessionConfig.clock_jump_messages`` consecutive such
+  rejections on one stream the session itself decides the clock jumped back and clears
+  its stream buffers (the live node's rule, in one place); the replay counts the jumps
+  (``ReplayStats.time_jumps``) and restarts its dwell monitor.
 * Decoding: little-endian CDR (what every ROS 2 middleware on x86/ARM writes) is read
   with a dedicated decoder for the two message types (about 3x faster than a generic
   deserialiser); other encodings fall back to rosbags' ``deserialize_cdr``.
@@ -56,8 +59,6 @@ JOINT_STATE = "sensor_msgs/msg/JointState"
 POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
 DEFAULT_JOINT_TOPIC = "/joint_states"
 DEFAULT_POSE_TOPIC = "/tracker/pose"
-TIME_JUMP_MESSAGES = 50  # consecutive out-of-order stamps on a stream: its clock jumped back
-STILL_SIGMAS = 8.0  # pose stillness tolerances default to at least this many noise sigmas
 MISSING_JOINT_LIMIT = 100  # joint states lacking a model joint, none accepted: error
 OFFSET_ROWS = 100_000  # rows kept per stream for the clock-offset estimate (decimated)
 MONITOR_STRIDE = 4  # the dwell monitor looks at every 4th joint state
@@ -263,27 +264,11 @@ def check_topics(info: BagInfo, joint_topic: str, pose_topic: str) -> None:
 
 
 def session_config_for(model: Model, **overrides: float | bool | None) -> SessionConfig:
-    """The session settings the replay uses for ``model``.
+    """The session settings the replay uses for ``model``: ``SessionConfig.for_model``.
 
-    ``SessionConfig``'s defaults, with ``length_scale = model.metres_per_unit`` and the
-    two pose stillness tolerances raised to at least :data:`STILL_SIGMAS` times the
-    model's measurement noise (the spread of 50 noisy readings is about 4.5 sigma, so a
-    tolerance below that would never see the tracker still). ``overrides`` that are not
-    None replace any field. The node should build its config with this function too,
-    so that both capture the same samples.
+    Kept for callers of the old name; ``overrides`` that are not None replace any field.
     """
-    base = SessionConfig()
-    meas = model.default_measurement()
-    values: dict[str, Any] = {
-        "length_scale": model.metres_per_unit,
-        "pose_still_tol_position": max(base.pose_still_tol_position,
-                                       STILL_SIGMAS * meas.sigma_position
-                                       * model.metres_per_unit),
-        "pose_still_tol_orientation": max(base.pose_still_tol_orientation,
-                                          STILL_SIGMAS * meas.sigma_orientation),
-    }
-    values |= {k: v for k, v in overrides.items() if v is not None}
-    return SessionConfig(**values)
+    return SessionConfig.for_model(model, **overrides)
 
 
 # -- dwell monitor (report: dwells that gave no sample, and why) --------------------------
@@ -532,7 +517,7 @@ def replay_bag(path: str | Path, model: Model, *, joint_topic: str = DEFAULT_JOI
         model: the model whose joints are read (its names select and order the joints;
             its length unit is the samples' unit).
         joint_topic, pose_topic: the two topics.
-        config: session settings (default :func:`session_config_for` ``(model)``).
+        config: session settings (default ``SessionConfig.for_model(model)``).
         time_offset: seconds added to pose stamps (tracker clock to robot clock).
         estimate_offset: estimate that offset from the two streams first (an extra pass
             over the bag, :func:`~poe_calibration.session.estimate_time_offset`) and use it.
@@ -544,7 +529,7 @@ def replay_bag(path: str | Path, model: Model, *, joint_topic: str = DEFAULT_JOI
         BagError: unreadable bag, missing topic, wrong type, missing joint, bad message.
         InsufficientDataError: the offset cannot be estimated (too little motion).
     """
-    cfg = config or session_config_for(model)
+    cfg = config or SessionConfig.for_model(model)
     prismatic = [j.name for j in model.joints if j.type == "prismatic"]
     stats = ReplayStats()
     monitor = _DwellMonitor(cfg)
@@ -601,7 +586,8 @@ def _feed(reader: AnyReader, info: BagInfo, model: Model, sess: CalibrationSessi
     add_joint, add_pose = sess.add_joint_state, sess.add_pose
     names_seen: tuple[str, ...] | None = None
     index: NDArray[np.intp] | None = None
-    out_of_order = [0, 0]  # consecutive out-of-order rejections: joint, pose
+    collector = sess.collector
+    jumps = collector.clock_jumps
     missing_run = 0
     n = n_joint = n_pose = 0
     for conn, log_ns, raw in _messages(reader, info, joint_topic, pose_topic):
@@ -611,7 +597,6 @@ def _feed(reader: AnyReader, info: BagInfo, model: Model, sess: CalibrationSessi
         try:
             if conn.topic == joint_topic:
                 n_joint += 1
-                stream = 0
                 sec, nsec, names, positions = decode_j(raw)
                 stamp, logged = _stamp(sec, nsec, log_ns)
                 stats.log_time_stamps += logged
@@ -634,7 +619,6 @@ def _feed(reader: AnyReader, info: BagInfo, model: Model, sess: CalibrationSessi
                             f"{', '.join(names) or 'no joints'})", source=str(info.path))
             else:
                 n_pose += 1
-                stream = 1
                 sec, nsec, values = decode_p(raw)
                 stamp, logged = _stamp(sec, nsec, log_ns)
                 stats.log_time_stamps += logged
@@ -645,21 +629,13 @@ def _feed(reader: AnyReader, info: BagInfo, model: Model, sess: CalibrationSessi
             raise
         except Exception as exc:  # struct/ValueError/UnicodeError, rosbags SerdeError
             raise _message_error(conn.topic, log_ns, exc, info) from None
-        if reason is None:
-            out_of_order[stream] = 0
-        elif reason == OUT_OF_ORDER:
-            out_of_order[stream] += 1
-            if out_of_order[stream] >= TIME_JUMP_MESSAGES:
-                _time_jump(sess, monitor, stats)
-                out_of_order = [0, 0]
+        if reason == OUT_OF_ORDER and collector.clock_jumps != jumps:
+            # the session saw its clock jump back and cleared its streams
+            stats.time_jumps += collector.clock_jumps - jumps
+            jumps = collector.clock_jumps
+            monitor.reset()
     bar.update(n)
     stats.messages, stats.joint_messages, stats.pose_messages = n, n_joint, n_pose
-
-
-def _time_jump(sess: CalibrationSession, monitor: _DwellMonitor, stats: ReplayStats) -> None:
-    sess.collector.clear_streams()
-    monitor.reset()
-    stats.time_jumps += 1
 
 
 # -- helpers for tests and tools ----------------------------------------------------------
