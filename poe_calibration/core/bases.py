@@ -223,12 +223,18 @@ def tangent_restriction(chain: Chain, rel: Relations, basis: Array) -> Array:
 
 
 def constrained_basis(chain: Chain, rel: Relations, ratios: NDArray[np.bool_],
-                      pitches: NDArray[np.bool_], *, points: bool = False) -> ErrorBasis:
+                      pitches: NDArray[np.bool_], *, points: bool = False,
+                      expected: int | None = None) -> ErrorBasis:
     """Constrained method: the composed basis, pruned, checked against the tangent
-    space of the relations (the free basis restricted to first-order feasibility)."""
+    space of the relations (the free basis restricted to first-order feasibility).
+
+    ``expected``: the tangent dimension found by an earlier check of the same model;
+    a composition of that size is then taken without computing the tangent again."""
     composed = compose_constrained(chain, rel, ratios, pitches, points=points)
     composed = composed @ _range(change_map(chain) @ composed)
     composed = tangent_restriction(chain, rel, composed)
+    if expected is not None and composed.shape[1] == expected:
+        return ErrorBasis(composed, "constrained", composed=True)
     tangent = tangent_restriction(chain, rel,
                                   free_basis(chain, ratios, pitches, points=points).matrix)
     if composed.shape[1] == tangent.shape[1]:

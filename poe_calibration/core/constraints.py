@@ -21,6 +21,7 @@ from itertools import combinations
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.linalg import block_diag
 
 from poe_calibration.core import se3
 from poe_calibration.core.model import Chain, Constraint, Model
@@ -205,14 +206,12 @@ def project(chain: Chain, rel: Relations, *, tol: float = 1e-13,
         if np.max(np.abs(scaled), initial=0.0) < tol:
             break
         q = axis_points(chain)
-        # dξₖ/d(tₖ, rₖ) = −ad(ξₖ) [[L I, q̂ₖ], [0, I]]
-        cols = np.zeros((6 * n, 6 * n))
-        for k in range(n):
-            move = np.zeros((6, 6))
-            move[:3, :3] = big_l * np.eye(3)
-            move[:3, 3:] = se3.skew(q[k])
-            move[3:, 3:] = np.eye(3)
-            cols[6 * k:6 * k + 6, 6 * k:6 * k + 6] = -se3.ad(chain.twists[k]) @ move
+        # dξₖ/d(tₖ, rₖ) = −ad(ξₖ) [[L I, q̂ₖ], [0, I]], block-diagonal over the factors
+        move = np.zeros((n, 6, 6))
+        move[:, :3, :3] = big_l * np.eye(3)
+        move[:, :3, 3:] = se3.skew(q)
+        move[:, 3:, 3:] = np.eye(3)
+        cols = block_diag(*(-se3.ad(chain.twists) @ move))
         lhs = np.hstack([cx @ cols, cp])
         step = np.linalg.lstsq(lhs, -c, rcond=1e-12)[0]
         tr = step[:6 * n].reshape(n, 6)

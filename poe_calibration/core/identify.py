@@ -31,6 +31,10 @@ Array = NDArray[np.float64]
 Method = Literal["free", "constrained", "projection"]
 Weighting = Literal["whiten", "none"]
 METHODS: tuple[str, ...] = ("free", "constrained", "projection")
+# Free and constrained converge quadratically; the paper's projection method (a free
+# step, then projection) is a fixed-point iteration that creeps linearly, so it stops
+# when an iteration improves χ² by less than 1e-5 of itself, far below the noise.
+METHOD_FTOL: dict[str, float] = {"free": 1e-10, "constrained": 1e-10, "projection": 1e-5}
 WEIGHTINGS: tuple[str, ...] = ("whiten", "none")
 
 
@@ -45,7 +49,7 @@ class Options:
     max_iter: int = 60
     warm_start: bool = True  # constrained: start from the free solution on the relations
     xtol: float = 1e-11
-    ftol: float = 1e-10
+    ftol: float | None = None  # default 1e-10; projection 1e-5 (see METHOD_FTOL)
 
 
 @dataclass(frozen=True)
@@ -96,10 +100,12 @@ def ratio_pitch_masks(model: Model) -> tuple[NDArray[np.bool_], NDArray[np.bool_
 
 
 def basis_for(chain: Chain, method: str, rel: Relations, ratios: NDArray[np.bool_],
-              pitches: NDArray[np.bool_], *, points: bool = False) -> bases.ErrorBasis:
+              pitches: NDArray[np.bool_], *, points: bool = False,
+              expected: int | None = None) -> bases.ErrorBasis:
     """The error basis a method steps in (projection steps freely, eq. III)."""
     if method == "constrained" and not rel.empty:
-        return bases.constrained_basis(chain, rel, ratios, pitches, points=points)
+        return bases.constrained_basis(chain, rel, ratios, pitches, points=points,
+                                       expected=expected)
     return bases.free_basis(chain, ratios, pitches, points=points)
 
 
@@ -140,6 +146,7 @@ class _Problem:
             root = np.sqrt(np.asarray(weights, dtype=float))[:, None, None]
             self.white = root * (np.eye(self.rows) if self.white is None else self.white)
         self.method, self.rel, self.masks = method, rel, masks
+        self.basis_size: int | None = None
 
     def _apply(self, rows: Array) -> Array:
         """Whiten (m, d, k) rows sample by sample."""
@@ -168,7 +175,10 @@ class _Problem:
         """Residual and Jacobian in the method's basis at ``chain``; for the constrained
         method also the free-basis normal matrix that the retraction measures with."""
         points = self.markers is not None
-        basis = basis_for(chain, self.method, self.rel, *self.masks, points=points)
+        basis = basis_for(chain, self.method, self.rel, *self.masks, points=points,
+                          expected=self.basis_size)
+        if basis.composed:
+            self.basis_size = basis.size  # checked once against the tangent space
         cols = basis.matrix
         free = None
         if self.method == "constrained":
@@ -298,6 +308,7 @@ def _levenberg_marquardt(problem: _Problem, chain: Chain, opt: Options, samples:
             f"parameters: need at least {need} samples ({need - len(samples)} more)",
             needed=need, have=len(samples))
     run = _Run(state, 0, False, "maximum iterations reached", [state.cost], np.zeros(0))
+    ftol = opt.ftol if opt.ftol is not None else METHOD_FTOL[problem.method]
     lam, nu = 1e-9, 2.0
     for it in range(1, opt.max_iter + 1):
         run.iterations = it
@@ -312,12 +323,14 @@ def _levenberg_marquardt(problem: _Problem, chain: Chain, opt: Options, samples:
         for _ in range(20):  # Levenberg–Marquardt with Nielsen's damping update
             dx = solve(h + lam * np.eye(p), g, assume_a="pos")
             predicted = float(2 * dx @ g - dx @ h @ dx)
-            if predicted <= opt.ftol * state.cost + 1e-24 * run.history[0]:
+            if predicted <= ftol * state.cost + 1e-24 * run.history[0]:
                 break  # even the model predicts no gain: converged
             trial = problem.constrain(_step(state.chain, state.basis.matrix, dx / scale),
                                       state)
             trial_state = problem.linearise(trial)
             gain = (state.cost - trial_state.cost) / predicted
+            if problem.method == "projection":
+                break  # the paper's projection: every projected Gauss–Newton step is taken
             if trial_state.cost <= state.cost and gain > 0:
                 lam *= max(1 / 3, 1 - (2 * gain - 1) ** 3)
                 nu = 2.0
@@ -326,13 +339,13 @@ def _levenberg_marquardt(problem: _Problem, chain: Chain, opt: Options, samples:
         else:
             run.reason, run.converged = "no step lowers the cost (converged to precision)", True
             break
-        if predicted <= opt.ftol * state.cost + 1e-24 * run.history[0]:
+        if predicted <= ftol * state.cost + 1e-24 * run.history[0]:
             run.reason, run.converged = "predicted cost change below ftol", True
             break
         small_step = float(np.linalg.norm(dx)) <= opt.xtol * (1 + np.sqrt(state.cost))
         # relative, with a floor at round-off of the starting cost (noise-free data)
-        small_gain = (state.cost - trial_state.cost
-                      <= opt.ftol * state.cost + 1e-24 * run.history[0])
+        small_gain = (abs(state.cost - trial_state.cost)
+                      <= ftol * state.cost + 1e-24 * run.history[0])
         state = run.state = trial_state
         run.history.append(state.cost)
         if small_step or small_gain or state.cost == 0.0:
@@ -344,10 +357,12 @@ def _levenberg_marquardt(problem: _Problem, chain: Chain, opt: Options, samples:
 
 @single_blas_thread
 def identify(model: Model, samples: Samples, options: Options | None = None,
-             weights: Array | None = None) -> Result:
+             weights: Array | None = None, start: Model | None = None) -> Result:
     """Calibrate ``model`` from ``samples`` (joint names must be the model's).
 
     ``weights`` (m,) scale each sample's whitened residual squared (robust fits).
+    ``start``: a free fit of the same samples to warm-start the constrained method
+    from (it is computed here when not given).
 
     The constrained method starts from the free solution moved onto the relations
     (``warm_start``): the free problem is nearly linear, the constrained manifold is
@@ -376,11 +391,15 @@ def identify(model: Model, samples: Samples, options: Options | None = None,
     problem = _Problem(samples, opt.weighting, sigma_p, sigma_o, opt.method, rel, masks,
                        weights)
     if opt.method == "constrained" and opt.warm_start and not rel.empty:
-        free = _Problem(samples, opt.weighting, sigma_p, sigma_o, "free", rel, masks, weights)
-        first = _levenberg_marquardt(free, Chain.from_model(model), opt, samples, model)
-        iterations = first.iterations
-        normal = problem.linearise(first.state.chain).normal
-        chain = retract(first.state.chain, rel, normal)  # type: ignore[arg-type]
+        if start is None:
+            free = _Problem(samples, opt.weighting, sigma_p, sigma_o, "free", rel, masks,
+                            weights)
+            first = _levenberg_marquardt(free, Chain.from_model(model), opt, samples, model)
+            iterations, free_chain = first.iterations, first.state.chain
+        else:
+            free_chain = Chain.from_model(start)
+        normal = problem.linearise(free_chain).normal
+        chain = retract(free_chain, rel, normal)  # type: ignore[arg-type]
     run = _levenberg_marquardt(problem, chain, opt, samples, model)
     chain, basis, sv = run.state.chain, run.state.basis, run.singular_values
     return Result(

@@ -241,15 +241,17 @@ class Chain:
         """
         twists = self.twists.copy()
         tool = self.tool.copy()
-        for k in np.flatnonzero(offsets):
-            x = se3.exp(self.twists[k] * offsets[k])
-            ad_x = se3.adjoint(x)
-            twists[k + 1:] = twists[k + 1:] @ ad_x.T
-            tool = x @ tool
-        ad_eta = se3.adjoint(se3.exp(eta))  # (n, 6, 6)
+        moved = np.flatnonzero(offsets)
+        # every exponential of the step in one batched call: offsets, δηₖ, δη_Γ
+        exps = se3.exp(np.vstack([self.twists[moved] * offsets[moved, None], eta,
+                                  eta_tool[None]]))
+        for i, k in enumerate(moved):
+            twists[k + 1:] = twists[k + 1:] @ se3.adjoint(exps[i]).T
+            tool = exps[i] @ tool
+        ad_eta = se3.adjoint(exps[moved.size:moved.size + self.n])  # (n, 6, 6)
         twists = np.einsum("kij,kj->ki", ad_eta, twists)
         twists = normalise_twists(twists, self.prismatic)
-        tool = se3.exp(eta_tool) @ tool
+        tool = exps[-1] @ tool
         targets = self.targets if d_targets is None else self.targets + d_targets
         return replace(self, twists=twists, tool=tool, ratios=self.ratios + d_ratio,
                        pitch=self.pitch + d_pitch, targets=targets)

@@ -21,7 +21,7 @@ from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
 from poe_calibration.core.identify import Options, identify
-from poe_calibration.core.metrics import model_error
+from poe_calibration.core.metrics import arm_of, four_point_error
 from poe_calibration.core.model import Chain, Model, random_theta
 from poe_calibration.core.samples import Samples
 from poe_calibration.core.threads import single_blas_thread
@@ -85,16 +85,25 @@ def run_trial(setup: Setup, seed: int, trial: int) -> Array:
     theta_v = random_theta(setup.nominal, setup.verification_poses, rng)
     sigma_p, sigma_o = setup.sigmas()
     out = np.full((1 + len(setup.methods), 2), np.nan)
-    err = model_error(setup.nominal, setup.truth, theta_v)
+    true_poses = Chain.from_model(setup.truth).forward(theta_v)
+    arm = arm_of(setup.nominal)
+
+    def error(model: Model) -> Array:
+        return four_point_error(Chain.from_model(model).forward(theta_v), true_poses, arm)
+
+    err = error(setup.nominal)
     out[0] = err.max(), err.mean()
+    free = None  # the free fit warm-starts the constrained one (identify would redo it)
     for i, method in enumerate(setup.methods, start=1):
         try:
             res = identify(setup.nominal, samples, Options(
                 method=method, weighting=setup.weighting, sigma_position=sigma_p,
-                sigma_orientation=sigma_o))
+                sigma_orientation=sigma_o), start=free)
         except PoeCalibrationError:
             continue
-        err = model_error(res.model, setup.truth, theta_v)
+        if method == "free":
+            free = res.model
+        err = error(res.model)
         out[i] = err.max(), err.mean()
     return out
 
