@@ -14,6 +14,11 @@ uint32 expected_rank
 # Estimated further samples needed before identification is possible (count; 0 = enough).
 uint32 samples_needed
 
+# Joint-state and tool-pose messages accepted so far (count): shows whether both streams
+# arrive and whether the node keeps up with them.
+uint64 joint_states
+uint64 poses
+
 # Why samples were rejected: rejected_reasons[i] (text) happened rejected_counts[i] times (count).
 string[] rejected_reasons
 uint32[] rejected_counts
