@@ -28,6 +28,7 @@ from poe_calibration.ros.testing import (
     ros_environment,
     script,
     shm_clean,
+    wait_until_received,
 )
 
 DOMAIN_ID = 70
@@ -60,12 +61,14 @@ def rig(tmp_path_factory: pytest.TempPathFactory):
     client.joints = client.node.create_publisher(JointState, "/joint_states", 10)
     client.poses = client.node.create_publisher(PoseStamped, "/tracker/pose", 10)
     client.log = log
-    client.last_stamp = 0.0
     client.process = node
     try:
         assert client.spin_until(lambda: client.joints.get_subscription_count() > 0
                                  and client.poses.get_subscription_count() > 0, 15), \
             f"node did not subscribe:\n{node.output()}"
+        client.last_stamp = wait_until_received(
+            client, lambda: client.statuses[-1] if client.statuses else None, client.joints,
+            client.poses, load_model(CONFIG / "strict.yaml"))
         yield client
     finally:
         client.close()

@@ -474,6 +474,8 @@ class CalibrationNode(Node):
         msg.rank = rank
         msg.expected_rank = parameters
         msg.samples_needed = needed
+        msg.joint_states = status.joint_states
+        msg.poses = status.poses
         msg.rejected_reasons = list(REJECTION_REASONS)
         msg.rejected_counts = [int(status.rejected.get(k, 0)) for k in REJECTION_REASONS]
         msg.poorly_excited_joints = (poorly_excited(samples, self.model) if len(samples)

@@ -183,6 +183,32 @@ def noisy(g: Array, sigma_p: float, sigma_o: float, rng: np.random.Generator) ->
     return out
 
 
+def wait_until_received(client: RosClient, status: Callable[[], Any], joint_pub: Any,
+                        pose_pub: Any, truth: Model, timeout: float = 10.0) -> float:
+    """Publish probe messages until the node's ``~/status`` (``status()``: the latest
+    CalibrationStatus or None) counts both streams; returns the last probe stamp.
+
+    ``get_subscription_count()`` alone is not enough: matching is not symmetric, and
+    after a SIGKILL the dead node's reader stays matched until its lease expires.
+    """
+    chain = Chain.from_model(truth)
+    probes = [np.zeros(truth.n), np.full(truth.n, 0.5)]  # alternating: never still
+    deadline = time.monotonic() + timeout
+    stamp = time.time()
+    k = 0
+    while time.monotonic() < deadline:
+        stamp = time.time()
+        theta = probes[k % 2]
+        k += 1
+        joint_pub.publish(joint_state_msg(stamp, truth.joint_names, theta))
+        pose_pub.publish(pose_stamped_msg(stamp, "tracker", tool_pose_si(chain, truth, theta)))
+        client.spin_for(0.1)
+        latest = status()
+        if latest is not None and latest.joint_states > 0 and latest.poses > 0:
+            return stamp
+    raise TimeoutError(f"the node did not receive both streams within {timeout} s")
+
+
 def publish_dwell(joint_pub: Any, pose_pub: Any, truth: Model, theta: Array, start: float, *,
                   duration: float = 0.2, rate: float = 200.0, sigma_p: float = 0.0,
                   sigma_o: float = 0.0, rng: np.random.Generator | None = None,
@@ -214,4 +240,4 @@ def publish_dwell(joint_pub: Any, pose_pub: Any, truth: Model, theta: Array, sta
 
 
 __all__ = ["JointState", "NodeProcess", "PoseStamped", "RosClient", "noisy", "publish_dwell",
-           "ros_environment", "script", "shm_clean", "tool_pose_si"]
+           "ros_environment", "script", "shm_clean", "tool_pose_si", "wait_until_received"]
