@@ -1,0 +1,99 @@
+"""calibration_node keeps capturing while ~/identify works on a large buffer.
+
+The node resumes a log of 40 000 samples, so an identification takes seconds; while it
+runs, ~/status keeps coming (identifying: true) and a new dwell becomes a sample before
+the identify answer arrives. The answer uses the snapshot taken when it was called.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from geometry_msgs.msg import PoseStamped
+from poe_calibration_msgs.msg import CalibrationStatus
+from poe_calibration_msgs.srv import Identify
+from sensor_msgs.msg import JointState
+
+from poe_calibration.core.model import random_theta
+from poe_calibration.core.samples import Samples
+from poe_calibration.core.simulate import measure
+from poe_calibration.io.model_yaml import load_model
+from poe_calibration.io.samples_csv import write_samples_csv
+from poe_calibration.ros.testing import (
+    NodeProcess,
+    RosClient,
+    publish_dwell,
+    ros_environment,
+    script,
+    shm_clean,
+    wait_until_received,
+)
+
+DOMAIN_ID = 74
+CONFIG = Path(__file__).resolve().parent.parent / "config" / "paper_6dof"
+TRUTH = load_model(CONFIG / "strict.yaml")
+BUFFERED = 40_000
+
+
+@pytest.fixture(scope="module")
+def rig(tmp_path_factory: pytest.TempPathFactory):
+    tmp = tmp_path_factory.mktemp("nonblocking")
+    env = ros_environment(DOMAIN_ID, tmp / "ros_log")
+    mp = pytest.MonkeyPatch()
+    for key in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID", "ROS_LOG_DIR"):
+        mp.setenv(key, env[key])
+    log = tmp / "session" / "samples.csv"
+    log.parent.mkdir()
+    rng = np.random.default_rng(41)
+    theta = random_theta(TRUTH, BUFFERED, rng)
+    write_samples_csv(log, Samples(TRUTH.joint_names, theta, measure(TRUTH, theta, 0.02, 2e-4, rng),
+                                   np.arange(BUFFERED, dtype=float)), "mm")
+    node = NodeProcess([script("calibration_node"), "--ros-args",
+                        "-p", f"model:={CONFIG / 'nominal.yaml'}", "-p", f"sample_log:={log}",
+                        "-p", "window:=0.1", "-p", "pose_still_tol_position:=0.0002",
+                        "-p", "pose_still_tol_orientation:=0.002",
+                        "-p", "status_period:=0.1"], env, tmp / "node.log")
+    client = RosClient("test_nonblocking_client", DOMAIN_ID)
+    client.statuses = []
+    client.node.create_subscription(CalibrationStatus, "/poe_calibration/status",
+                                    client.statuses.append, 10)
+    client.joints = client.node.create_publisher(JointState, "/joint_states", 10)
+    client.poses = client.node.create_publisher(PoseStamped, "/tracker/pose", 10)
+    client.process = node
+    try:
+        assert client.spin_until(lambda: client.statuses, 20), node.output()
+        client.last_stamp = wait_until_received(client, lambda: client.statuses[-1],
+                                                client.joints, client.poses, TRUTH)
+        yield client
+    finally:
+        client.close()
+        node.stop()
+        mp.undo()
+        shm_clean()
+
+
+def test_samples_are_captured_while_identify_runs(rig):
+    assert rig.statuses[-1].samples == BUFFERED
+    future = rig.call_async(Identify, "/poe_calibration/identify", Identify.Request())
+    started = time.monotonic()
+    assert rig.spin_until(lambda: rig.statuses[-1].identifying or future.done(), 10)
+    assert not future.done(), "identification ended too soon to show anything"
+
+    theta = random_theta(TRUTH, 1, np.random.default_rng(42))[0]
+    publish_dwell(rig.joints, rig.poses, TRUTH, theta, max(time.time(), rig.last_stamp + 0.1),
+                  sigma_p=2e-5, sigma_o=2e-4)
+    assert rig.spin_until(lambda: rig.statuses[-1].samples == BUFFERED + 1 or future.done(), 30)
+    captured_at = time.monotonic() - started
+    assert not future.done(), (f"the dwell was only captured after identify answered "
+                               f"({captured_at:.2f} s)")
+    assert rig.statuses[-1].identifying
+    assert rig.spin_until(future.done, 60)
+    answered_at = time.monotonic() - started
+    response = future.result()
+    assert response.success, response.message
+    assert response.model.samples_used == BUFFERED  # the snapshot taken at the call
+    assert captured_at < answered_at
+    assert rig.spin_until(lambda: not rig.statuses[-1].identifying, 2)
