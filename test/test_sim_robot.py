@@ -1,0 +1,114 @@
+"""sim_robot: a seeded dwell/move trajectory, and its JointState / PoseStamped streams.
+
+The live part runs the console script at 1 kHz / 250 Hz and checks rates, frame,
+topic names, the tracker stamp offset, and that each tool pose is the true model's
+forward kinematics of the joint state plus noise of the configured size (SI).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from geometry_msgs.msg import PoseStamped
+from sensor_msgs.msg import JointState
+
+from poe_calibration.core.model import Chain
+from poe_calibration.io.model_yaml import load_model
+from poe_calibration.ros.conversions import pose_to_matrix, stamp_to_seconds
+from poe_calibration.ros.sim_robot import Trajectory
+from poe_calibration.ros.testing import NodeProcess, RosClient, ros_environment, script, shm_clean
+
+DOMAIN_ID = 75
+CONFIG = Path(__file__).resolve().parent.parent / "config"
+TRUTH = load_model(CONFIG / "paper_6dof" / "strict.yaml")
+
+
+def test_trajectory_is_seeded_and_dwells_within_limits():
+    a = Trajectory(TRUTH, seed=5, dwell=0.5, move_time=0.3)
+    b = Trajectory(TRUTH, seed=5, dwell=0.5, move_time=0.3)
+    c = Trajectory(TRUTH, seed=6, dwell=0.5, move_time=0.3)
+    times = np.linspace(0, 8, 801)
+    path_a = np.array([a.theta_at(t) for t in times])
+    assert np.array_equal(path_a, np.array([b.theta_at(t) for t in times]))
+    assert not np.allclose(path_a, np.array([c.theta_at(t) for t in times]))
+    lo = np.array([j.limits[0] for j in TRUTH.joints])
+    hi = np.array([j.limits[1] for j in TRUTH.joints])
+    assert (path_a >= lo - 1e-12).all() and (path_a <= hi + 1e-12).all()
+    assert np.array_equal(a.theta_at(0.1), a.target(0)) and a.still_at(0.1)
+    assert np.array_equal(a.theta_at(0.8 + 0.2), a.target(1)) and not a.still_at(0.7)
+    # continuous at the end of a move
+    assert np.allclose(a.theta_at(1.6 - 1e-9), a.target(2), atol=1e-6)
+
+
+def test_prismatic_scara_trajectory_stays_in_limits():
+    scara = load_model(CONFIG / "paper_scara" / "strict.yaml")
+    traj = Trajectory(scara, seed=1, dwell=0.2, move_time=0.2)
+    path = np.array([traj.theta_at(t) for t in np.linspace(0, 4, 101)])
+    lo = np.array([j.limits[0] for j in scara.joints])
+    hi = np.array([j.limits[1] for j in scara.joints])
+    assert (path >= lo - 1e-9).all() and (path <= hi + 1e-9).all()
+
+
+@pytest.fixture
+def streams(tmp_path, monkeypatch):
+    env = ros_environment(DOMAIN_ID, tmp_path / "ros_log")
+    for key in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID", "ROS_LOG_DIR"):
+        monkeypatch.setenv(key, env[key])
+    client = RosClient("test_sim_client", DOMAIN_ID)
+    joints: list[JointState] = []
+    poses: list[PoseStamped] = []
+    client.node.create_subscription(JointState, "/robot/joint_states", joints.append, 1000)
+    client.node.create_subscription(PoseStamped, "/lab/tool", poses.append, 1000)
+    sim = NodeProcess([script("sim_robot"), "--ros-args",
+                       "-p", f"model:={CONFIG / 'paper_6dof' / 'strict.yaml'}",
+                       "-p", "joint_state_topic:=/robot/joint_states",
+                       "-p", "pose_topic:=/lab/tool", "-p", "frame_id:=lab",
+                       "-p", "joint_rate:=1000.0", "-p", "pose_rate:=250.0",
+                       "-p", "noise_position:=0.0001", "-p", "noise_orientation:=0.001",
+                       "-p", "dwell:=0.5", "-p", "move_time:=0.3", "-p", "seed:=3",
+                       "-p", "time_offset:=0.02"], env, tmp_path / "sim.log")
+    try:
+        assert client.spin_until(lambda: joints and poses, 15), sim.output()
+        yield client, joints, poses, sim
+    finally:
+        client.close()
+        sim.stop()
+        shm_clean()
+
+
+def test_streams_rates_frame_offset_and_noise(streams):
+    client, joints, poses, sim = streams
+    joints.clear()
+    poses.clear()
+    client.spin_for(2.0)
+    assert sim.alive()
+    assert len(joints) > 1700, f"{len(joints)} joint states in 2 s at 1 kHz"
+    assert len(poses) > 425, f"{len(poses)} poses in 2 s at 250 Hz"
+    assert {p.header.frame_id for p in poses} == {"lab"}
+    assert list(joints[0].name) == list(TRUTH.joint_names)
+
+    j_stamps = np.array([stamp_to_seconds(m.header.stamp) for m in joints])
+    j_theta = np.array([m.position for m in joints])
+    chain = Chain.from_model(TRUTH)
+    exact, dp, dw = 0, [], []
+    for msg in poses:
+        t = stamp_to_seconds(msg.header.stamp) - 0.02  # back on the joint clock
+        i = int(np.argmin(np.abs(j_stamps - t)))
+        if abs(j_stamps[i] - t) < 1e-6:
+            exact += 1
+        if 0 < i < len(joints) - 1 and np.array_equal(j_theta[i - 1], j_theta[i + 1]):
+            g = chain.forward(j_theta[i][None])[0]  # still: the pose is this joint state's
+            g[:3, 3] *= 1e-3
+            meas = pose_to_matrix(msg.pose)
+            dp.append(meas[:3, 3] - g[:3, 3])
+            rel = meas[:3, :3] @ g[:3, :3].T
+            dw.append(0.5 * np.array([rel[2, 1] - rel[1, 2], rel[0, 2] - rel[2, 0],
+                                      rel[1, 0] - rel[0, 1]]))
+    assert exact > len(poses) // 4, "tracker stamps are not the joint clock + time_offset"
+    assert len(dp) > 150
+    dp, dw = np.array(dp), np.array(dw)
+    assert np.abs(dp.mean(axis=0)).max() < 3e-5
+    assert 0.75e-4 < dp.std() < 1.25e-4
+    assert 0.75e-3 < dw.std() < 1.25e-3
