@@ -17,6 +17,7 @@ import datetime as _dt
 import importlib.util
 import os
 import platform
+import statistics
 import sys
 import tempfile
 import time
@@ -34,10 +35,9 @@ from poe_calibration.io.bags import (  # noqa: E402
     JointStateDecoder,
     PoseStampedDecoder,
     replay_bag,
-    session_config_for,
 )
 from poe_calibration.io.model_yaml import load_model  # noqa: E402
-from poe_calibration.session import CalibrationSession  # noqa: E402
+from poe_calibration.session import CalibrationSession, SessionConfig  # noqa: E402
 
 MESSAGES = 100_000
 MIXES = {  # name: (joint Hz, pose Hz, description)
@@ -55,13 +55,14 @@ def _make_bags() -> ModuleType:
     return sys.modules["make_bags"]
 
 
-def _best(fn: Callable[[], Any], repeats: int) -> float:
-    best = float("inf")
+def _median(fn: Callable[[], Any], repeats: int) -> float:
+    """Median wall time of ``repeats`` runs (the machine is shared: not the best)."""
+    times = []
     for _ in range(repeats):
         t0 = time.perf_counter()
         fn()
-        best = min(best, time.perf_counter() - t0)
-    return best
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)
 
 
 class _NullSession(CalibrationSession):
@@ -103,7 +104,7 @@ def measure(mix: str, workdir: Path, repeats: int) -> dict[str, Any]:
 
     def replay_null() -> None:
         replay_bag(bag, nominal, session=_NullSession(nominal.joint_names,
-                                                      session_config_for(nominal)))
+                                                      SessionConfig.for_model(nominal)))
 
     # pre-decoded plain numbers, to time the session alone
     decoded: list[tuple[bool, float, Any, Any]] = []
@@ -118,7 +119,7 @@ def measure(mix: str, workdir: Path, repeats: int) -> dict[str, Any]:
                 decoded.append((False, sec + ns * 1e-9, values[:3], values[3:]))
 
     def session_only() -> None:
-        sess = CalibrationSession(nominal.joint_names, session_config_for(nominal))
+        sess = CalibrationSession(nominal.joint_names, SessionConfig.for_model(nominal))
         add_joint, add_pose = sess.add_joint_state, sess.add_pose
         for is_joint, stamp, a, b in decoded:
             if is_joint:
@@ -127,11 +128,11 @@ def measure(mix: str, workdir: Path, repeats: int) -> dict[str, Any]:
                 add_pose(stamp, a, b)
 
     times = {
-        "rosbags raw iteration": _best(rosbags_raw, repeats),
-        "rosbags decode (AnyReader + deserialize_cdr)": _best(rosbags_decode, repeats),
-        "replay, reading + decoding only (null session)": _best(replay_null, repeats),
-        "session alone (pre-decoded messages)": _best(session_only, repeats),
-        "replay (replay_bag, full)": _best(replay, repeats),
+        "rosbags raw iteration": _median(rosbags_raw, repeats),
+        "rosbags decode (AnyReader + deserialize_cdr)": _median(rosbags_decode, repeats),
+        "replay, reading + decoding only (null session)": _median(replay_null, repeats),
+        "session alone (pre-decoded messages)": _median(session_only, repeats),
+        "replay (replay_bag, full)": _median(replay, repeats),
     }
     return {"mix": mix, "messages": count, "dwells": dwells, "samples": samples[-1],
             "size_mb": sum(f.stat().st_size for f in bag.iterdir()) / 1e6, "times": times}
@@ -165,7 +166,7 @@ def table(results: list[dict[str, Any]]) -> str:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--mix", choices=[*MIXES, "all"], default="all")
-    parser.add_argument("--repeats", type=int, default=2, help="best of N runs per stage")
+    parser.add_argument("--repeats", type=int, default=5, help="median of N runs per stage")
     parser.add_argument("--write", type=Path, help="also write the report (Markdown) here")
     args = parser.parse_args()
     mixes = list(MIXES) if args.mix == "all" else [args.mix]
@@ -174,8 +175,9 @@ def main() -> int:
     machine = (f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
                f"Python {platform.python_version()}, {platform.system()} {platform.release()}")
     head = (f"# Bag replay speed\n\n{_dt.date.today().isoformat()}, {machine}. "
-            "`benchmarks/replay_speed.py` (best of "
-            f"{args.repeats} runs per stage).\n")
+            "`benchmarks/replay_speed.py` (median of "
+            f"{args.repeats} runs per stage; the machine is shared with other test "
+            f"runs, load average {os.getloadavg()[0]:.1f} at the end).\n")
     text = head + "\n" + table(results)
     print(text)
     if args.write:
