@@ -69,9 +69,13 @@ def test_bundled_6dof_bag_recovers_the_truth(tmp_path: Path, method: str) -> Non
     again = identify(nominal, read_samples_csv(samples, nominal.joint_names,
                                                length_unit="mm"), Options(method=method))
     replayed = load_model(result)
-    for a, b in zip(again.model.joints, replayed.joints, strict=True):
-        np.testing.assert_allclose(a.twist, b.twist, rtol=1e-10, atol=1e-9)
-    np.testing.assert_allclose(again.model.tool, replayed.tool, rtol=1e-10, atol=1e-9)
+    # the CSV rounds the last bit; the constrained fit has flat directions where that
+    # moves twists by ~1e-8 mm, so the models are compared by what they predict
+    theta = random_theta(nominal, 500, np.random.default_rng(8))
+    assert model_error(again.model, replayed, theta).max() < 1e-6  # mm
+    if method == "free":
+        for a, b in zip(again.model.joints, replayed.joints, strict=True):
+            np.testing.assert_allclose(a.twist, b.twist, rtol=1e-10, atol=1e-9)
     page = (report / "index.html").read_text()
     assert page.count("data:image/png;base64,") >= 4
     assert "src='http" not in page and "every 5th captured sample" in page
