@@ -85,10 +85,12 @@ class Result:
     reason: str
     before: ResidualStats
     after: ResidualStats
-    singular_values: Array
+    singular_values: Array  # of the whitened Jacobian with unit-norm columns
     constraint_violation: float
     basis_composed: bool
     cost_history: list[float] = field(default_factory=list)
+    sigma_position: float = float("nan")  # the noise the residuals were whitened with
+    sigma_orientation: float = float("nan")
 
 
 def ratio_pitch_masks(model: Model) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
@@ -410,4 +412,5 @@ def identify(model: Model, samples: Samples, options: Options | None = None,
         after=residual_stats(chain, samples),
         singular_values=sv,
         constraint_violation=violation(chain, rel) if opt.method != "free" else 0.0,
-        basis_composed=basis.composed, cost_history=run.history)
+        basis_composed=basis.composed, cost_history=run.history, sigma_position=sigma_p,
+        sigma_orientation=sigma_o)

@@ -30,6 +30,9 @@ def calibration_section(result: Result, *, source: str = "",
         "converged": result.converged,
         "stop_reason": result.reason,
         "constraint_violation": result.constraint_violation,
+        "noise": {"sigma_position": result.sigma_position,
+                  "sigma_orientation": result.sigma_orientation,
+                  "unit": f"{unit}, rad"},
         "residuals": {
             "unit": f"position {unit}, orientation rad",
             "before": _stats(result.before),
@@ -44,9 +47,13 @@ def calibration_section(result: Result, *, source: str = "",
     return section
 
 
-def _stats(stats: Any) -> dict[str, float]:
-    return {"rms_position": stats.rms_position, "rms_orientation": stats.rms_orientation,
-            "max_position": stats.max_position, "max_orientation": stats.max_orientation}
+def _stats(stats: Any) -> dict[str, float | None]:
+    """Residual statistics; orientation is None (not measured) for target positions."""
+    def num(x: float) -> float | None:
+        return None if x != x else float(x)
+    return {"rms_position": num(stats.rms_position), "rms_orientation": num(stats.rms_orientation),
+            "max_position": num(stats.max_position),
+            "max_orientation": num(stats.max_orientation)}
 
 
 def save_result(path: str | Path, result: Result, *, source: str = "",
