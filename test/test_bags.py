@@ -23,9 +23,9 @@ from poe_calibration.io.bags import (
     JointStateDecoder,
     PoseStampedDecoder,
     replay_bag,
-    session_config_for,
 )
 from poe_calibration.io.model_yaml import load_model
+from poe_calibration.session import SessionConfig
 
 ROOT = Path(__file__).resolve().parents[1]
 TS = get_typestore(Stores.ROS2_JAZZY)
@@ -324,11 +324,12 @@ def test_recorder_refuses_misuse(tmp_path: Path) -> None:
 
 
 def test_session_config_for_raises_pose_tolerances_to_the_noise(model) -> None:
-    cfg = session_config_for(model)
+    cfg = SessionConfig.for_model(model)
     assert cfg.length_scale == 1e-3
-    assert cfg.pose_still_tol_position == pytest.approx(8 * 0.02e-3)
-    assert cfg.pose_still_tol_orientation == pytest.approx(8 * 0.0002)
-    assert session_config_for(model, window=0.7, max_gap=None).window == 0.7
+    # noise-derived: well above the paper's noise (0.02 mm, 0.0002 rad) times 8
+    assert 8 * 0.02e-3 < cfg.pose_still_tol_position < 15 * 0.02e-3
+    assert 8 * 0.0002 < cfg.pose_still_tol_orientation < 15 * 0.0002
+    assert SessionConfig.for_model(model, window=0.7, max_gap=None).window == 0.7
 
 
 def test_bundled_bags_are_small_and_regenerate_identically(mb: ModuleType,

@@ -23,21 +23,21 @@ from poe_calibration.io.bags import (
     DEFAULT_POSE_TOPIC,
     ReplayOutcome,
     replay_bag,
-    session_config_for,
 )
 from poe_calibration.io.model_yaml import load_model
 from poe_calibration.io.result import save_result
 from poe_calibration.io.samples_csv import write_samples_csv
+from poe_calibration.session import SessionConfig
 
 _STILLNESS = (
     ("window", "S", "stillness window: a sample averages the last S seconds (0.5)"),
     ("joint_still_tol", "RAD", "largest joint spread over the window (1e-4 rad or m)"),
     ("pose_still_tol_position", "M",
-     "largest tool position spread over the window, m (default: the larger of 5e-5 and "
-     "8 x the model's sigma_position)"),
+     "largest tool position spread over the window, m (default: from the model's "
+     "sigma_position, about 10 sigma; see SessionConfig.for_model)"),
     ("pose_still_tol_orientation", "RAD",
-     "largest tool orientation spread over the window (default: the larger of 5e-4 and "
-     "8 x the model's sigma_orientation)"),
+     "largest tool orientation spread over the window, rad (default: from the model's "
+     "sigma_orientation, about 10 sigma)"),
     ("max_time_offset", "S", "how far apart joint and pose data may be in a window (0.05)"),
     ("max_gap", "S", "longest hole between messages of one stream in a window (0.1)"),
     ("eval_period", "S", "stillness is evaluated at most once per S of stream time (0.01)"),
@@ -78,7 +78,7 @@ def add_parser(subparsers: Any) -> None:
 def run(args: argparse.Namespace) -> int:
     """Replay, identify, write; returns the exit code."""
     model = load_model(args.model)
-    config = session_config_for(model, **{name: getattr(args, name)
+    config = SessionConfig.for_model(model, **{name: getattr(args, name)
                                           for name, _, _ in _STILLNESS})
     outcome = replay_bag(args.bag, model, joint_topic=args.joint_topic,
                          pose_topic=args.pose_topic, config=config,

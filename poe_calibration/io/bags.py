@@ -260,17 +260,6 @@ def check_topics(info: BagInfo, joint_topic: str, pose_topic: str) -> None:
                            f"{expected}", source=str(info.path))
 
 
-# -- session settings ---------------------------------------------------------------------
-
-
-def session_config_for(model: Model, **overrides: float | bool | None) -> SessionConfig:
-    """The session settings the replay uses for ``model``: ``SessionConfig.for_model``.
-
-    Kept for callers of the old name; ``overrides`` that are not None replace any field.
-    """
-    return SessionConfig.for_model(model, **overrides)
-
-
 # -- dwell monitor (report: dwells that gave no sample, and why) --------------------------
 
 
