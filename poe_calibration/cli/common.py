@@ -4,12 +4,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
 from typing import Any
 
 from poe_calibration.core.identify import METHODS, WEIGHTINGS, Options
-from poe_calibration.core.model import Model
 
 
 def add_fit_arguments(parser: argparse.ArgumentParser) -> None:
@@ -37,11 +35,3 @@ def write_json(data: Any, target: str | None) -> None:
         print(text)
     else:
         Path(target).write_text(text + "\n")
-
-
-def unit_of(model: Model) -> str:
-    return model.length_unit
-
-
-def err(message: str) -> None:
-    print(message, file=sys.stderr)

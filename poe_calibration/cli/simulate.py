@@ -5,12 +5,12 @@ from __future__ import annotations
 import argparse
 
 from poe_calibration.cli.common import write_json
-from poe_calibration.cli.progress import Progress
 from poe_calibration.core.identify import METHODS, WEIGHTINGS
 from poe_calibration.core.simulate import Setup, monte_carlo
 from poe_calibration.errors import PoeCalibrationError
 from poe_calibration.io.model_yaml import load_model
 from poe_calibration.io.plots import error_histograms
+from poe_calibration.progress import Progress
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:

@@ -35,7 +35,6 @@ from __future__ import annotations
 
 import math
 import struct
-import sys
 import time
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
@@ -51,6 +50,7 @@ from scipy.spatial.transform import Rotation
 from poe_calibration.core.model import Model
 from poe_calibration.core.samples import Samples
 from poe_calibration.errors import BagError, PoeCalibrationError
+from poe_calibration.progress import Progress
 from poe_calibration.session import CalibrationSession, CapturedSample, SessionConfig
 from poe_calibration.session.clock import estimate_time_offset
 from poe_calibration.session.collector import MISSING_JOINT, OUT_OF_ORDER
@@ -376,35 +376,6 @@ class ReplayOutcome:
     pose_topic: str
 
 
-class Progress:
-    """A one-line progress bar on a terminal (nothing when ``stream`` is not a tty)."""
-
-    def __init__(self, total: int, label: str, stream: TextIO | None = None) -> None:
-        self.stream = stream if stream is not None else sys.stderr
-        self.enabled = bool(getattr(self.stream, "isatty", lambda: False)()) and total > 0
-        self.total, self.label = total, label
-        self._t0 = time.perf_counter()
-        self._next = 0.0
-
-    def update(self, done: int) -> None:
-        if not self.enabled:
-            return
-        now = time.perf_counter()
-        if now < self._next and done < self.total:
-            return
-        self._next = now + 0.1
-        frac = min(1.0, done / self.total)
-        bar = "#" * int(30 * frac)
-        self.stream.write(f"\r{self.label} [{bar:<30}] {100 * frac:5.1f}% "
-                          f"{done}/{self.total} msgs {now - self._t0:6.1f} s")
-        self.stream.flush()
-
-    def close(self) -> None:
-        if self.enabled:
-            self.stream.write("\n")
-            self.stream.flush()
-
-
 def _stamp(sec: int, nanosec: int, log_ns: int) -> tuple[float, bool]:
     if sec == 0 and nanosec == 0:
         return log_ns * 1e-9, True
@@ -544,7 +515,7 @@ def replay_bag(path: str | Path, model: Model, *, joint_topic: str = DEFAULT_JOI
             sess.time_offset = stats.time_offset
             monitor.time_offset = stats.time_offset
             total = sum(t.count for t in info.topics if t.name in (joint_topic, pose_topic))
-            bar = Progress(total, f"replay {info.path.name}", progress)
+            bar = Progress(f"replay {info.path.name}", total, progress, unit=" msgs")
             try:
                 _feed(reader, info, model, sess, monitor, stats, bar, joint_topic, pose_topic)
             finally:

@@ -1,0 +1,48 @@
+"""A one-line progress bar on stderr, drawn only when the stream is a terminal.
+
+Shared by the long-running commands (bag replay, Monte Carlo); redrawn at most ten
+times a second so it costs nothing in a hot loop.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from typing import TextIO
+
+
+class Progress:
+    """``bar.update(done)`` (or ``bar(done, total)``) redraws; ``close()`` ends the line."""
+
+    def __init__(self, label: str, total: int = 0, stream: TextIO | None = None,
+                 unit: str = "") -> None:
+        self.stream = stream if stream is not None else sys.stderr
+        self.enabled = bool(getattr(self.stream, "isatty", lambda: False)())
+        self.label, self.total, self.unit = label, total, unit
+        self._t0 = time.perf_counter()
+        self._next = 0.0
+        self._drawn = False
+
+    def __call__(self, done: int, total: int) -> None:
+        self.total = total
+        self.update(done)
+
+    def update(self, done: int) -> None:
+        if not self.enabled or self.total <= 0:
+            return
+        now = time.perf_counter()
+        if now < self._next and done < self.total:
+            return
+        self._next = now + 0.1
+        frac = min(1.0, done / self.total)
+        elapsed = now - self._t0
+        eta = elapsed / frac * (1 - frac) if frac > 0 else 0.0
+        self.stream.write(f"\r{self.label} [{'#' * int(30 * frac):<30}] {100 * frac:5.1f}% "
+                          f"{done}/{self.total}{self.unit} {elapsed:6.1f} s (eta {eta:4.0f} s)")
+        self.stream.flush()
+        self._drawn = True
+
+    def close(self) -> None:
+        if self._drawn:
+            self.stream.write("\n")
+            self.stream.flush()
