@@ -5,12 +5,19 @@ The ROS layer only converts messages and wires callbacks: the capture rule lives
 :mod:`poe_calibration.io`. ROS input and output are SI (REP 103); lengths are converted
 to the model's unit at the edge (:mod:`.conversions` and the session's length scale).
 
-Threads: the subscriptions, ``~/capture``, ``~/reset`` and the status timer run on one
-:class:`SingleThreadedExecutor` (measured here: rclpy Jazzy's multi-threaded executor
-delivered subscription callbacks seconds late). ``~/identify`` is served by a second,
-internal node (``<name>_identify``, same namespace, the service named after the main
-node) spun by its own executor in a worker thread, so a long identification never
-delays the streams. A lock guards the session between the two threads.
+Threads (a lock guards the session between them):
+
+- ``~/capture``, ``~/reset``, the parameter services and the status timer run on one
+  :class:`SingleThreadedExecutor` (measured here: rclpy Jazzy's multi-threaded executor
+  delivered subscription callbacks seconds late).
+- The two stream subscriptions are drained in batches by a pump thread every
+  ``STREAM_POLL_S`` (they sit in a callback group the executor never runs). rclpy's
+  executor costs about 0.3 ms of Python per message: at 1 kHz JointState + 250 Hz
+  PoseStamped that alone took 35-48 % of a core here; batch draining takes about 10 %.
+  ``~/capture`` drains the queues first, so a capture always holds the newest data.
+- ``~/identify`` is served by a second, internal node (``<name>_identify``, same
+  namespace, the service named after the main node) spun by its own executor in a
+  worker thread, so a long identification never delays the streams or ``~/capture``.
 """
 
 from __future__ import annotations
@@ -31,10 +38,12 @@ from geometry_msgs.msg import PoseStamped
 from poe_calibration_msgs.msg import CalibratedModel, CalibrationStatus
 from poe_calibration_msgs.srv import Identify
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
-from rclpy.exceptions import InvalidParameterTypeException
+from rclpy.callback_groups import CallbackGroup
+from rclpy.exceptions import InvalidHandle, InvalidParameterTypeException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
+from rclpy.subscription import Subscription
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
@@ -66,6 +75,8 @@ WARN_THROTTLE_S = 2.0
 # (a restarted publisher or a replay loop): the buffered streams are then cleared.
 TIME_JUMP_MESSAGES = 50
 RANK_PROBE = 2000  # rank of the first samples; the whole set only if they fall short
+STREAM_POLL_S = 0.005  # pump period: at 1 kHz about 5 messages a batch (queue depth 100)
+STREAM_DEPTH = 100
 
 _DEFAULTS = SessionConfig()
 _STR, _BOOL = ParameterType.PARAMETER_STRING, ParameterType.PARAMETER_BOOL
@@ -216,6 +227,67 @@ def write_result(path: Path, result: Result, source: str) -> None:
     os.replace(tmp, path)
 
 
+class PolledGroup(CallbackGroup):
+    """A callback group the executor never runs: :class:`StreamPump` takes its messages."""
+
+    def can_execute(self, entity: Any) -> bool:
+        return False
+
+    def beginning_execution(self, entity: Any) -> bool:
+        return False
+
+    def ending_execution(self, entity: Any) -> None:
+        pass
+
+
+class StreamPump:
+    """Drains subscriptions in batches from a plain thread (see the module docstring)."""
+
+    def __init__(self, period: float, logger: Any) -> None:
+        self.period = period
+        self.logger = logger
+        self._subs: list[tuple[Subscription, Callable[[Any], None]]] = []
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="streams", daemon=True)
+
+    def add(self, sub: Subscription, handler: Callable[[Any], None]) -> None:
+        """Hand every message of ``sub`` to ``handler`` (call before :meth:`start`)."""
+        self._subs.append((sub, handler))
+
+    def drain(self) -> int:
+        """Take and handle every queued message now; returns how many."""
+        count = 0
+        with self._lock:
+            for sub, handler in self._subs:
+                with sub.handle:
+                    while True:
+                        taken = sub.handle.take_message(sub.msg_type, sub.raw)
+                        if taken is None:
+                            break
+                        handler(taken[0])
+                        count += 1
+        return count
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout=1.0)
+
+    def _run(self) -> None:
+        while not self._stop.wait(self.period):
+            try:
+                self.drain()
+            except InvalidHandle:  # shutting down
+                return
+            except Exception as exc:  # a bug in a handler must not stop the streams
+                self.logger.error(f"stream handler failed: {exc!r}",
+                                  throttle_duration_sec=WARN_THROTTLE_S)
+
+
 class CalibrationNode(Node):
     """Streams → session → samples → identification → CalibratedModel."""
 
@@ -259,13 +331,18 @@ class CalibrationNode(Node):
 
     def _wire(self) -> None:
         s = self.settings
-        stream_qos = QoSProfile(depth=100, reliability=QoSReliabilityPolicy.BEST_EFFORT,
+        stream_qos = QoSProfile(depth=STREAM_DEPTH,
+                                reliability=QoSReliabilityPolicy.BEST_EFFORT,
                                 durability=QoSDurabilityPolicy.VOLATILE)
         latched = QoSProfile(depth=1, reliability=QoSReliabilityPolicy.RELIABLE,
                              durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
-        self.create_subscription(JointState, s.joint_state_topic, self._on_joint_state,
-                                 stream_qos)
-        self.create_subscription(PoseStamped, s.pose_topic, self._on_pose, stream_qos)
+        polled = PolledGroup()
+        self.pump = StreamPump(STREAM_POLL_S, self.get_logger())
+        for msg_type, topic, handler in ((JointState, s.joint_state_topic, self._on_joint_state),
+                                         (PoseStamped, s.pose_topic, self._on_pose)):
+            sub = self.create_subscription(msg_type, topic, handler, stream_qos,
+                                           callback_group=polled)
+            self.pump.add(sub, handler)
         self.create_service(Trigger, "~/capture", self._on_capture)
         self.create_service(Trigger, "~/reset", self._on_reset)
         self.model_pub = self.create_publisher(CalibratedModel, "~/calibrated_model", latched)
@@ -334,6 +411,7 @@ class CalibrationNode(Node):
     def _on_capture(self, request: Trigger.Request,
                     response: Trigger.Response) -> Trigger.Response:
         try:
+            self.pump.drain()  # the newest data first
             with self._lock:
                 sample = self.session.capture_now(now=self._now())
                 count = len(self.session.buffer)
@@ -505,6 +583,7 @@ def main(args: list[str] | None = None) -> int:
         worker = threading.Thread(target=_spin_quietly, args=(identify_executor,),
                                   name="identify", daemon=True)
         worker.start()
+        node.pump.start()
         executor.spin()
     except ConfigError as exc:
         rclpy.logging.get_logger(NODE_NAME).fatal(f"bad configuration: {exc}")
@@ -517,6 +596,7 @@ def main(args: list[str] | None = None) -> int:
         if worker is not None:
             worker.join(timeout=1.0)
         if node is not None:
+            node.pump.stop()
             if node.identify_node is not None:
                 node.identify_node.destroy_node()
             node.log.close()
