@@ -216,8 +216,11 @@ def main(argv: list[str] | None = None) -> int:
         f"{dt.date.today().isoformat()}, {machine()}; `benchmarks/node_throughput.py` "
         f"(window {args.window:g} s). Load: an in-process `sim_robot` publishing the strict "
         "6-DoF robot at 1 kHz JointState and 250 Hz PoseStamped over Fast DDS on loopback; "
-        "the node runs from its console script (single-threaded executor for the streams, "
-        "`~/identify` on its own thread). CPU from /proc/<pid>/stat (user + system).",
+        "the node runs from its console script (stream subscriptions drained in batches by a "
+        "pump thread every 5 ms, services and status on a single-threaded executor, "
+        "`~/identify` on its own thread). CPU from /proc/<pid>/stat (user + system). "
+        "Accepted counts come from `~/status` snapshots, published counts from the "
+        "generator, read a few ms apart: hence ratios a hair above 100 %.",
         "",
         *rows,
         "",

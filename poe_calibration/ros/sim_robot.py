@@ -201,10 +201,13 @@ class SimRobot(Node):
                 raise
 
 
+CATCH_UP_S = 0.1  # behind by less than this: catch up (exact rate); more: skip ahead
+
+
 def _next(deadline: float, period: float, now: float) -> float:
-    """The next deadline; if more than a period behind, skip ahead instead of bursting."""
+    """The next deadline: keeps the nominal rate through short hiccups, skips long ones."""
     deadline += period
-    return now + period if deadline < now - period else deadline
+    return now + period if deadline < now - CATCH_UP_S else deadline
 
 
 def main(args: list[str] | None = None) -> int:
