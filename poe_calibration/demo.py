@@ -13,8 +13,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import signal
-import subprocess
 import sys
 import tempfile
 import time
@@ -38,43 +36,6 @@ def _config_dir() -> Path:
     return Path(get_package_share_directory("poe_calibration")) / "config" / "paper_6dof"
 
 
-def _script(name: str) -> str:
-    path = Path(sys.executable).parent / name
-    return str(path) if path.exists() else name
-
-
-def ros_environment(domain_id: int, log_dir: Path) -> dict[str, str]:
-    """The environment for every ROS process of the demo: loopback, private domain."""
-    env = dict(os.environ)
-    env.update(ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID=str(domain_id),
-               ROS_LOG_DIR=str(log_dir))
-    env.pop("ROS_STATIC_PEERS", None)
-    return env
-
-
-def start(cmd: list[str], env: dict[str, str], log: Path) -> subprocess.Popen[bytes]:
-    """A subprocess in its own process group, output to ``log``."""
-    out = open(log, "wb")  # closed with the process in stop()
-    proc = subprocess.Popen(cmd, env=env, stdout=out, stderr=subprocess.STDOUT,
-                            start_new_session=True)
-    proc.log_file = out  # type: ignore[attr-defined]
-    return proc
-
-
-def stop(proc: subprocess.Popen[bytes], grace: float = 3.0) -> None:
-    """SIGINT the process group, SIGKILL it if it has not ended within ``grace``."""
-    if proc.poll() is None:
-        try:
-            os.killpg(proc.pid, signal.SIGINT)
-            proc.wait(timeout=grace)
-        except subprocess.TimeoutExpired:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait(timeout=grace)
-        except ProcessLookupError:
-            pass
-    proc.log_file.close()  # type: ignore[attr-defined]
-
-
 def run(samples: int, domain_id: int, workdir: Path) -> int:
     """The demo; returns the exit code."""
     import rclpy
@@ -82,24 +43,26 @@ def run(samples: int, domain_id: int, workdir: Path) -> int:
     from poe_calibration_msgs.srv import Identify
     from rclpy.executors import SingleThreadedExecutor
 
+    from poe_calibration.ros.testing import NodeProcess, ros_environment, script, shm_clean
+
     config = _config_dir()
     env = ros_environment(domain_id, workdir / "ros_log")
     os.environ.update({k: env[k] for k in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID",
                                             "ROS_LOG_DIR")})
     session = workdir / "session"
-    node_cmd = [_script("calibration_node"), "--ros-args",
+    node_cmd = [script("calibration_node"), "--ros-args",
                 "-p", f"model:={config / 'nominal.yaml'}",
                 "-p", f"sample_log:={session / 'samples.csv'}", "-p", "resume:=false",
                 "-p", "window:=0.25", "-p", "pose_still_tol_position:=0.0002",
                 "-p", "pose_still_tol_orientation:=0.002",
                 "-p", "sigma_position:=2e-05", "-p", "sigma_orientation:=0.0002"]
-    sim_cmd = [_script("sim_robot"), "--ros-args", "-p", f"model:={config / 'strict.yaml'}",
+    sim_cmd = [script("sim_robot"), "--ros-args", "-p", f"model:={config / 'strict.yaml'}",
                "-p", "joint_rate:=200.0", "-p", "pose_rate:=100.0", "-p", "dwell:=0.4",
                "-p", "move_time:=0.2", "-p", "seed:=7", "-p", "noise_position:=2e-05",
                "-p", "noise_orientation:=0.0002"]
     print(f"ROS_DOMAIN_ID={domain_id}, loopback only; work folder {workdir}")
-    procs = [start(node_cmd, env, workdir / "calibration_node.log")]
-    procs.append(start(sim_cmd, env, workdir / "sim_robot.log"))
+    procs = [NodeProcess(node_cmd, env, workdir / "calibration_node.log"),
+             NodeProcess(sim_cmd, env, workdir / "sim_robot.log")]
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=domain_id)
     node = rclpy.create_node("poe_calibration_demo", context=context)
@@ -114,8 +77,8 @@ def run(samples: int, domain_id: int, workdir: Path) -> int:
         while time.monotonic() - t0 < 120:
             executor.spin_once(timeout_sec=0.1)
             for proc, name in zip(procs, ("calibration_node", "sim_robot"), strict=True):
-                if proc.poll() is not None:
-                    print(f"error: {name} exited with {proc.returncode}", file=sys.stderr)
+                if not proc.alive():
+                    print(f"error: {name} exited with {proc.proc.returncode}", file=sys.stderr)
                     return 1
             if latest and latest[-1].samples != shown:
                 status = latest[-1]
@@ -141,10 +104,11 @@ def run(samples: int, domain_id: int, workdir: Path) -> int:
         print(f"identified: {response.message}")
     finally:
         for proc in reversed(procs):
-            stop(proc)
+            proc.stop()  # SIGINT, then SIGKILL of the process group
         executor.shutdown()
         node.destroy_node()
         rclpy.shutdown(context=context)
+        shm_clean()
     report(load_model(config / "nominal.yaml"), load_model(config / "strict.yaml"),
            load_model(session / "RESULT.yaml"))
     print(f"done in {time.monotonic() - t0:.1f} s")
