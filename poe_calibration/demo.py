@@ -53,8 +53,7 @@ def run(samples: int, domain_id: int, workdir: Path) -> int:
     node_cmd = [script("calibration_node"), "--ros-args",
                 "-p", f"model:={config / 'nominal.yaml'}",
                 "-p", f"sample_log:={session / 'samples.csv'}", "-p", "resume:=false",
-                "-p", "window:=0.25", "-p", "pose_still_tol_position:=0.0002",
-                "-p", "pose_still_tol_orientation:=0.002",
+                "-p", "window:=0.25",  # pose tolerances: from the model's noise
                 "-p", "sigma_position:=2e-05", "-p", "sigma_orientation:=0.0002"]
     sim_cmd = [script("sim_robot"), "--ros-args", "-p", f"model:={config / 'strict.yaml'}",
                "-p", "joint_rate:=200.0", "-p", "pose_rate:=100.0", "-p", "dwell:=0.4",

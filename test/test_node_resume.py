@@ -21,6 +21,7 @@ from std_srvs.srv import Trigger
 from poe_calibration.core.model import random_theta
 from poe_calibration.io.model_yaml import load_model
 from poe_calibration.io.samples_csv import read_samples_csv
+from poe_calibration.ros.conversions import stamp_to_seconds
 from poe_calibration.ros.testing import (
     NodeProcess,
     RosClient,
@@ -45,16 +46,22 @@ class Rig:
         self.log = tmp / "session" / "samples.csv"
         self.client = RosClient("test_resume_client", DOMAIN_ID)
         self.statuses: list[CalibrationStatus] = []
+        self.since = 0.0  # statuses stamped before the current node started are ignored
         self.client.node.create_subscription(CalibrationStatus, "/poe_calibration/status",
-                                             self.statuses.append, 10)
+                                             self._on_status, 10)
         self.joints = self.client.node.create_publisher(JointState, "/joint_states", 10)
         self.poses = self.client.node.create_publisher(PoseStamped, "/tracker/pose", 10)
         self.node: NodeProcess | None = None
         self.runs = 0
         self.stamp = 0.0
 
+    def _on_status(self, msg: CalibrationStatus) -> None:
+        if stamp_to_seconds(msg.header.stamp) >= self.since:  # not a killed node's last one
+            self.statuses.append(msg)
+
     def start(self, *params: str) -> NodeProcess:
         self.runs += 1
+        self.since = time.time()
         args = [script("calibration_node"), "--ros-args",
                 "-p", f"model:={CONFIG / 'nominal.yaml'}", "-p", f"sample_log:={self.log}",
                 "-p", "window:=0.1", "-p", "pose_still_tol_position:=0.0002",

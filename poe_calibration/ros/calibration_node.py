@@ -65,20 +65,17 @@ from poe_calibration.io.result import save_result
 from poe_calibration.io.samples_csv import SampleLog
 from poe_calibration.ros.conversions import joint_state_fields, model_to_msg, pose_fields
 from poe_calibration.session import REJECTION_REASONS, CalibrationSession, SessionConfig
-from poe_calibration.session.collector import OUT_OF_ORDER, CapturedSample
+from poe_calibration.session.collector import CapturedSample
 
 NODE_NAME = "poe_calibration"
 RESULT_NAME = "RESULT.yaml"
 EXIT_BAD_CONFIG = 2
 WARN_THROTTLE_S = 2.0
-# This many consecutive out-of-order stamps on one stream mean its clock jumped back
-# (a restarted publisher or a replay loop): the buffered streams are then cleared.
-TIME_JUMP_MESSAGES = 50
 RANK_PROBE = 2000  # rank of the first samples; the whole set only if they fall short
 STREAM_POLL_S = 0.005  # pump period: at 1 kHz about 5 messages a batch (queue depth 100)
 STREAM_DEPTH = 100
 
-_DEFAULTS = SessionConfig()
+_DEFAULTS = SessionConfig()  # class defaults; pose tolerances come from for_model
 _STR, _BOOL = ParameterType.PARAMETER_STRING, ParameterType.PARAMETER_BOOL
 _DBL, _INT = ParameterType.PARAMETER_DOUBLE, ParameterType.PARAMETER_INTEGER
 
@@ -94,10 +91,10 @@ PARAMETERS: dict[str, tuple[Any, int, str]] = {
     "window": (_DEFAULTS.window, _DBL, "Stillness window (s); a sample averages it."),
     "joint_still_tol": (_DEFAULTS.joint_still_tol, _DBL,
                         "Largest joint spread over the window to be still (rad, or m)."),
-    "pose_still_tol_position": (_DEFAULTS.pose_still_tol_position, _DBL,
-                                "Largest tool position spread over the window (m)."),
-    "pose_still_tol_orientation": (_DEFAULTS.pose_still_tol_orientation, _DBL,
-                                   "Largest tool orientation spread over the window (rad)."),
+    "pose_still_tol_position": (0.0, _DBL, "Largest tool position spread over the window "
+                                           "(m); 0: from the model's measurement noise."),
+    "pose_still_tol_orientation": (0.0, _DBL, "Largest tool orientation spread over the "
+                                              "window (rad); 0: from the model's noise."),
     "max_time_offset": (_DEFAULTS.max_time_offset, _DBL,
                         "How far apart joint and pose data may be in a window (s)."),
     "max_gap": (_DEFAULTS.max_gap, _DBL, "Longest hole in a stream inside the window (s)."),
@@ -130,7 +127,7 @@ class Settings:
     pose_topic: str
     method: str
     weighting: str
-    session: SessionConfig
+    session: dict[str, Any]  # SessionConfig.for_model overrides (None: the model's)
     time_offset: float
     sample_log: Path
     resume: bool
@@ -176,25 +173,23 @@ def validate(values: dict[str, Any]) -> Settings:
         if not values[name]:
             raise ConfigError(f"parameter '{name}' must not be empty")
     positive = {name: _positive(values, name) for name in (
-        "window", "joint_still_tol", "pose_still_tol_position", "pose_still_tol_orientation",
-        "max_gap", "status_period")}
+        "window", "joint_still_tol", "max_gap", "status_period")}
     for name in ("max_time_offset", "time_offset", "sigma_position", "sigma_orientation"):
         if not math.isfinite(values[name]):
             raise ConfigError(f"parameter '{name}' must be finite, got {values[name]!r}")
-    for name in ("sigma_position", "sigma_orientation", "min_samples"):
+    for name in ("sigma_position", "sigma_orientation", "min_samples",
+                 "pose_still_tol_position", "pose_still_tol_orientation"):
         if values[name] < 0:
             raise ConfigError(f"parameter '{name}' must be >= 0 (0: default), got "
                               f"{values[name]!r}")
     if not 0 <= values["max_time_offset"] < positive["window"]:
         raise ConfigError(f"parameter 'max_time_offset' must be in [0, window="
                           f"{positive['window']}), got {values['max_time_offset']!r}")
-    session = SessionConfig(window=positive["window"],
-                            joint_still_tol=positive["joint_still_tol"],
-                            pose_still_tol_position=positive["pose_still_tol_position"],
-                            pose_still_tol_orientation=positive["pose_still_tol_orientation"],
-                            max_time_offset=float(values["max_time_offset"]),
-                            max_gap=positive["max_gap"],
-                            auto_capture=bool(values["auto_capture"]))
+    session = {"window": positive["window"], "joint_still_tol": positive["joint_still_tol"],
+               "pose_still_tol_position": values["pose_still_tol_position"] or None,
+               "pose_still_tol_orientation": values["pose_still_tol_orientation"] or None,
+               "max_time_offset": float(values["max_time_offset"]),
+               "max_gap": positive["max_gap"], "auto_capture": bool(values["auto_capture"])}
     return Settings(model_path=Path(values["model"]),
                     joint_state_topic=values["joint_state_topic"],
                     pose_topic=values["pose_topic"], method=values["method"],
@@ -297,7 +292,6 @@ class CalibrationNode(Node):
         self._identifying = False
         self._last_message = "starting"
         self._frame_id = ""
-        self._out_of_order = {"joint state": 0, "pose": 0}
         self._rank_cache: tuple[int, int, int] | None = None  # (generation, samples, rank)
         self._generation = 0
         self._parameters: dict[str, int] = {}
@@ -309,13 +303,15 @@ class CalibrationNode(Node):
             raise ConfigError(f"parameter 'model': {exc}") from None
         self._scale = self.model.metres_per_unit
         self.log = open_log(self.settings, self.model)
-        prismatic = [j.name for j in self.model.joints if j.type == "prismatic"]
-        config = SessionConfig(**{**self.settings.session.__dict__,
-                                  "length_scale": self._scale})
+        try:
+            config = SessionConfig.for_model(self.model, **self.settings.session)
+        except PoeCalibrationError as exc:
+            raise ConfigError(f"stillness parameters: {exc}") from None
+        self.session_config = config
         try:
             self.session = CalibrationSession(self.model.joint_names, config, log=self.log,
-                                              prismatic_joints=prismatic,
-                                              on_sample=self._on_sample)
+                                              on_sample=self._on_sample,
+                                              on_clock_jump=self._on_clock_jump)
         except PoeCalibrationError as exc:
             raise ConfigError(f"parameter 'sample_log' ({self.log.path}): {exc}") from None
         self.session.time_offset = self.settings.time_offset
@@ -324,8 +320,11 @@ class CalibrationNode(Node):
         resumed = len(self.session.buffer)
         self._last_message = (f"resumed {resumed} samples from {self.log.path}" if resumed
                               else f"logging samples to {self.log.path}")
-        self.get_logger().info(f"model {self.model.name} ({self.model.n} joints, "
-                               f"{self.model.length_unit}); {self._last_message}")
+        self.get_logger().info(
+            f"model {self.model.name} ({self.model.n} joints, {self.model.length_unit}); "
+            f"still below {config.pose_still_tol_position:.3g} m / "
+            f"{config.pose_still_tol_orientation:.3g} rad over {config.window:g} s; "
+            f"{self._last_message}")
 
     # -- wiring -------------------------------------------------------------------------
 
@@ -377,20 +376,14 @@ class CalibrationNode(Node):
                                     throttle_duration_sec=WARN_THROTTLE_S)
             self._last_message = f"sample not stored: {exc}"
             return
-        if reason is None:
-            self._out_of_order[stream] = 0
-            return
-        self._reject(stream, reason)
+        if reason is not None:
+            self._reject(stream, reason)
+
+    def _on_clock_jump(self, stream: str) -> None:
+        self._last_message = f"{stream} stamps jumped back in time: buffered streams cleared"
+        self.get_logger().warning(self._last_message)
 
     def _reject(self, stream: str, reason: str) -> None:
-        if reason == OUT_OF_ORDER:
-            self._out_of_order[stream] += 1
-            if self._out_of_order[stream] >= TIME_JUMP_MESSAGES:
-                with self._lock:
-                    self.session.collector.clear_streams()
-                self._out_of_order = dict.fromkeys(self._out_of_order, 0)
-                self.get_logger().warning(f"{stream} stamps jumped back in time: buffered "
-                                          "stream data cleared")
         counts = {k: v for k, v in self.session.status().rejected.items() if v}
         self.get_logger().warning(
             f"dropped a {stream} message ({reason}); dropped so far: "
