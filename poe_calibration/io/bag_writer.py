@@ -26,6 +26,7 @@ summary and footer; ``mcap recover`` (the mcap CLI) rebuilds a readable file fro
 from __future__ import annotations
 
 import threading
+import time
 from pathlib import Path
 from typing import Any
 
@@ -99,7 +100,7 @@ class BagRecorder:
         self._sequence = 0
         self._first_ns: int | None = None
         self._last_ns = 0
-        self._lock = threading.Lock()
+        self._lock = threading.RLock()
         self._closed = False
         self.path = path
 
@@ -143,6 +144,19 @@ class BagRecorder:
             if self._first_ns is None or stamp < self._first_ns:
                 self._first_ns = stamp
             self._last_ns = max(self._last_ns, stamp)
+
+    def record(self, topic: str, data: bytes) -> int:
+        """Append one message received now; returns the log time used (ns).
+
+        The log time is the wall clock (``time.time_ns``) kept strictly increasing over
+        the calls, so the bag's log-time order is exactly the order of the calls: a
+        replay (which reads in log-time order) then feeds a session the messages in the
+        order the recorder's caller handled them.
+        """
+        with self._lock:  # re-entrant: write() takes it again
+            stamp = max(time.time_ns(), self._last_ns + 1)
+            self.write(topic, stamp, data)
+        return stamp
 
     @property
     def message_count(self) -> int:

@@ -43,6 +43,7 @@ from rclpy.exceptions import InvalidHandle, InvalidParameterTypeException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
+from rclpy.serialization import deserialize_message
 from rclpy.subscription import Subscription
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
@@ -59,7 +60,8 @@ from poe_calibration.core.identify import (
 )
 from poe_calibration.core.model import Model
 from poe_calibration.core.samples import Samples
-from poe_calibration.errors import InsufficientDataError, PoeCalibrationError
+from poe_calibration.errors import BagError, InsufficientDataError, PoeCalibrationError
+from poe_calibration.io.bag_writer import BagRecorder
 from poe_calibration.io.model_yaml import load_model
 from poe_calibration.io.result import save_result
 from poe_calibration.io.samples_csv import SampleLog
@@ -109,6 +111,9 @@ PARAMETERS: dict[str, tuple[Any, int, str]] = {
                                      "model's."),
     "min_samples": (0, _INT, "Fewest samples ~/identify accepts; 0: max(ceil(p/6), 2n)."),
     "status_period": (1.0, _DBL, "Period of ~/status (s)."),
+    "record_bag": ("", _STR, "If set, also record the raw streams received into this "
+                             "rosbag2 MCAP bag (a new folder, or a .mcap file); closed on "
+                             "shutdown, readable by `poe-calibrate replay`."),
 }
 _TYPE_NAMES = {_STR: "a string", _BOOL: "a boolean", _DBL: "a double (e.g. 1.0)",
                _INT: "an integer"}
@@ -135,6 +140,7 @@ class Settings:
     sigma_orientation: float
     min_samples: int
     status_period: float
+    record_bag: Path | None = None
 
 
 def declare_parameters(node: Node) -> dict[str, Any]:
@@ -199,7 +205,8 @@ def validate(values: dict[str, Any]) -> Settings:
                     sigma_position=float(values["sigma_position"]),
                     sigma_orientation=float(values["sigma_orientation"]),
                     min_samples=int(values["min_samples"]),
-                    status_period=positive["status_period"])
+                    status_period=positive["status_period"],
+                    record_bag=Path(values["record_bag"]) if values["record_bag"] else None)
 
 
 def open_log(settings: Settings, model: Model) -> SampleLog:
@@ -213,6 +220,26 @@ def open_log(settings: Settings, model: Model) -> SampleLog:
     except (OSError, PoeCalibrationError) as exc:
         raise ConfigError(f"parameter 'sample_log' ({path}): {exc}") from None
     return log
+
+
+def open_recorder(settings: Settings) -> BagRecorder | None:
+    """The bag recorder of ``record_bag`` (None when unset); never overwrites a bag."""
+    if settings.record_bag is None:
+        return None
+    try:
+        return BagRecorder(settings.record_bag)
+    except BagError as exc:
+        raise ConfigError(f"parameter 'record_bag': {exc}") from None
+
+
+def recording(recorder: BagRecorder, topic: str, msg_type: Any,
+              handler: Callable[[Any], None]) -> Callable[[bytes], None]:
+    """A raw-subscription handler: record the CDR bytes as received, then hand the
+    deserialised message to ``handler`` (the bytes are never re-serialised)."""
+    def handle(raw: bytes) -> None:
+        recorder.record(topic, raw)
+        handler(deserialize_message(raw, msg_type))
+    return handle
 
 
 def write_result(path: Path, result: Result, source: str) -> None:
@@ -296,6 +323,7 @@ class CalibrationNode(Node):
         self._generation = 0
         self._parameters: dict[str, int] = {}
         self.identify_node: Node | None = None
+        self.recorder: BagRecorder | None = None
         self.settings = validate(declare_parameters(self))
         try:
             self.model = load_model(self.settings.model_path)
@@ -316,6 +344,7 @@ class CalibrationNode(Node):
             raise ConfigError(f"parameter 'sample_log' ({self.log.path}): {exc}") from None
         self.session.time_offset = self.settings.time_offset
         self.result_path = self.log.path.parent / RESULT_NAME
+        self.recorder = open_recorder(self.settings)
         self._wire()
         resumed = len(self.session.buffer)
         self._last_message = (f"resumed {resumed} samples from {self.log.path}" if resumed
@@ -324,7 +353,8 @@ class CalibrationNode(Node):
             f"model {self.model.name} ({self.model.n} joints, {self.model.length_unit}); "
             f"still below {config.pose_still_tol_position:.3g} m / "
             f"{config.pose_still_tol_orientation:.3g} rad over {config.window:g} s; "
-            f"{self._last_message}")
+            f"{self._last_message}"
+            + (f"; recording to {self.recorder.path}" if self.recorder else ""))
 
     # -- wiring -------------------------------------------------------------------------
 
@@ -337,10 +367,14 @@ class CalibrationNode(Node):
                              durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
         polled = PolledGroup()
         self.pump = StreamPump(STREAM_POLL_S, self.get_logger())
+        raw = self.recorder is not None
         for msg_type, topic, handler in ((JointState, s.joint_state_topic, self._on_joint_state),
                                          (PoseStamped, s.pose_topic, self._on_pose)):
             sub = self.create_subscription(msg_type, topic, handler, stream_qos,
-                                           callback_group=polled)
+                                           callback_group=polled, raw=raw)
+            if self.recorder is not None:
+                self.recorder.add_topic(sub.topic_name, _type_name(msg_type))
+                handler = recording(self.recorder, sub.topic_name, msg_type, handler)
             self.pump.add(sub, handler)
         self.create_service(Trigger, "~/capture", self._on_capture)
         self.create_service(Trigger, "~/reset", self._on_reset)
@@ -593,9 +627,18 @@ def main(args: list[str] | None = None) -> int:
             if node.identify_node is not None:
                 node.identify_node.destroy_node()
             node.log.close()
+            if node.recorder is not None:
+                node.recorder.close()
+                node.get_logger().info(f"recorded {node.recorder.message_count} messages "
+                                       f"to {node.recorder.path}")
             node.destroy_node()
         rclpy.try_shutdown()
     return code
+
+
+def _type_name(msg_type: Any) -> str:
+    """``pkg/msg/Name`` of a generated message class."""
+    return f"{msg_type.__module__.split('.')[0]}/msg/{msg_type.__name__}"
 
 
 def _spin_quietly(executor: SingleThreadedExecutor) -> None:

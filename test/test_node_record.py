@@ -1,0 +1,117 @@
+"""calibration_node's ``record_bag``: a live session recorded, then replayed offline.
+
+The node runs from its console script over real Fast DDS and records the raw CDR bytes
+it receives into an MCAP bag; after SIGINT the bag is closed, and ``poe-calibrate
+replay`` of it (same model, stillness settings and method) must capture the same
+samples as the node's sample log and give the same calibration as the node's own
+RESULT.yaml (compared by what the two models predict, and both against the truth).
+"""
+
+from __future__ import annotations
+
+import subprocess
+import time
+from pathlib import Path
+
+import numpy as np
+from geometry_msgs.msg import PoseStamped
+from mcap.reader import make_reader
+from poe_calibration_msgs.msg import CalibrationStatus
+from poe_calibration_msgs.srv import Identify
+from sensor_msgs.msg import JointState
+
+from poe_calibration.core.metrics import model_error
+from poe_calibration.core.model import random_theta
+from poe_calibration.io.model_yaml import load_model
+from poe_calibration.io.samples_csv import read_samples_csv
+from poe_calibration.ros.testing import (
+    NodeProcess,
+    RosClient,
+    publish_dwell,
+    ros_environment,
+    script,
+    shm_clean,
+    wait_until_received,
+)
+
+DOMAIN_ID = 76
+CONFIG = Path(__file__).resolve().parent.parent / "config" / "paper_6dof"
+NOMINAL, STRICT = CONFIG / "nominal.yaml", CONFIG / "strict.yaml"
+SIGMA_P, SIGMA_O = 2e-6, 2e-5  # per message: m, rad
+DWELLS = 30
+STILLNESS = {"window": "0.1", "pose_still_tol_position": "4e-05",
+             "pose_still_tol_orientation": "0.0004"}
+
+
+def test_recorded_bag_replays_to_the_same_samples_and_calibration(tmp_path: Path) -> None:
+    env = ros_environment(DOMAIN_ID, tmp_path / "ros_log")
+    log, bag = tmp_path / "session" / "samples.csv", tmp_path / "session_bag"
+    params = {"model": str(NOMINAL), "sample_log": str(log), "record_bag": str(bag),
+              "sigma_position": str(SIGMA_P), "sigma_orientation": str(SIGMA_O),
+              "status_period": "0.2", **STILLNESS}
+    args = [script("calibration_node"), "--ros-args"]
+    for name, value in params.items():
+        args += ["-p", f"{name}:={value}"]
+    node = NodeProcess(args, env, tmp_path / "node.log")
+    client = RosClient("test_record_client", DOMAIN_ID)
+    statuses: list[CalibrationStatus] = []
+    client.node.create_subscription(CalibrationStatus, "/poe_calibration/status",
+                                    statuses.append, 10)
+    joints = client.node.create_publisher(JointState, "/joint_states", 10)
+    poses = client.node.create_publisher(PoseStamped, "/tracker/pose", 10)
+    truth = load_model(STRICT)
+    try:
+        stamp = wait_until_received(client, lambda: statuses[-1] if statuses else None,
+                                    joints, poses, truth, timeout=20)
+        rng = np.random.default_rng(5)
+        stamp = max(time.time(), stamp)
+        for theta in random_theta(truth, DWELLS, np.random.default_rng(6)):
+            stamp = publish_dwell(joints, poses, truth, theta, stamp + 0.05, sigma_p=SIGMA_P,
+                                  sigma_o=SIGMA_O, rng=rng)
+            client.spin_for(0.005)
+        assert client.spin_until(lambda: statuses[-1].samples >= DWELLS, 20), \
+            f"{statuses[-1].samples} samples:\n{node.output()[-3000:]}"
+        client.spin_for(0.5)  # nothing more arrives: the bag holds all the node saw
+        assert statuses[-1].samples == DWELLS
+        response = client.call(Identify, "/poe_calibration/identify",
+                               Identify.Request(method="free"), timeout=30)
+        assert response is not None and response.success, response and response.message
+    finally:
+        client.close()
+        code = node.stop(grace=10)
+        shm_clean()
+    out = node.output()
+    assert code == 0, out
+    assert "recorded" in out and str(bag) in out, out
+
+    # a rosbag2 folder: metadata.yaml plus a finished MCAP (summary and footer written)
+    assert (bag / "metadata.yaml").is_file()
+    with open(bag / f"{bag.name}.mcap", "rb") as stream:
+        summary = make_reader(stream).get_summary()
+    assert summary is not None and summary.statistics is not None
+    topics = {c.topic for c in summary.channels.values()}
+    assert topics == {"/joint_states", "/tracker/pose"}
+    assert summary.statistics.message_count >= 2 * DWELLS * 40
+
+    replay_result, replay_samples = tmp_path / "replay.yaml", tmp_path / "replay.csv"
+    cmd = [script("poe-calibrate"), "replay", str(bag), str(NOMINAL), "--method", "free",
+           "--output", str(replay_result), "--samples-out", str(replay_samples),
+           "--sigma-position", str(SIGMA_P * 1e3), "--sigma-orientation", str(SIGMA_O)]
+    for name, value in STILLNESS.items():
+        cmd += [f"--{name.replace('_', '-')}", value]
+    run = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0, run.stdout + run.stderr
+
+    nominal = load_model(NOMINAL)
+    live = read_samples_csv(log, nominal.joint_names, length_unit="mm")
+    replayed = read_samples_csv(replay_samples, nominal.joint_names, length_unit="mm")
+    assert len(live) == len(replayed) == DWELLS
+    np.testing.assert_array_equal(replayed.theta, live.theta)
+    np.testing.assert_array_equal(replayed.stamps, live.stamps)
+    np.testing.assert_array_equal(replayed.poses, live.poses)  # same messages, same order
+
+    theta = random_theta(nominal, 500, np.random.default_rng(8))
+    live_model = load_model(log.parent / "RESULT.yaml")
+    replay_model = load_model(replay_result)
+    assert model_error(live_model, replay_model, theta).max() < 1e-6  # mm, four points
+    assert model_error(live_model, truth, theta).max() < 5e-3  # mm: both near the truth
