@@ -187,6 +187,70 @@ def select_poses(model: Model, candidates: Array, count: int, criterion: Criteri
     return plan_poses(model, candidates, count, criterion, method, seed).indices
 
 
+class NextBestPose:
+    """The next best pose, kept up to date as samples arrive (what the node's status uses).
+
+    The candidates' whitened Jacobian blocks are computed once; the samples' information
+    M = JᵀJ is a sum over samples, so :meth:`add` only linearises the new ones and
+    :meth:`best` costs one vectorised gain evaluation over the candidates (about a
+    millisecond for 500 candidates of a 6-joint robot). :func:`next_best_pose` is this
+    class used once.
+
+    Args:
+        model: the model the Jacobians are taken at (the samples' model).
+        candidates: (c, n) joint vectors (model units).
+        method: error basis (free, constrained, projection).
+    """
+
+    def __init__(self, model: Model, candidates: Array, method: str = "free") -> None:
+        self.model = model
+        self.method = method
+        self.candidates = _check_theta(model, candidates, "candidates")
+        cand = pose_jacobians(model, self.candidates, method)
+        scale = np.sqrt(np.mean(np.sum(cand**2, axis=1), axis=0))
+        scale[scale == 0] = 1.0
+        self._scale = scale
+        self._cand = cand / scale
+        self.parameters = int(cand.shape[2])
+        self._info = np.zeros((self.parameters, self.parameters))
+        self.samples = 0
+
+    def add(self, samples: Samples) -> None:
+        """Add the information of full-pose ``samples`` (the model's joints)."""
+        if samples.joint_names != self.model.joint_names:
+            raise ModelError(f"samples have joints {samples.joint_names}, the model "
+                             f"{self.model.joint_names}")
+        if samples.position_only:
+            raise SampleError("next best pose: position-only samples are not supported "
+                              "(the candidates are full poses)")
+        if not len(samples):
+            return
+        jac, _ = linearised(self.model, samples, self.method, "whiten")
+        self._info += jac.T @ jac
+        self.samples += len(samples)
+
+    def reset(self) -> None:
+        """Forget the samples added (a new sample set)."""
+        self._info[:] = 0.0
+        self.samples = 0
+
+    def gains(self) -> Array:
+        """log det(M + JₖᵀJₖ) − log det M of every candidate (c,); see
+        :func:`next_best_pose` for the regularisation while M is singular."""
+        p = self.parameters
+        info_s = self._info / np.outer(self._scale, self._scale)
+        tol = 1e-9 * max(1.0, float(np.abs(info_s).max()))
+        ridge = _RIDGE if np.linalg.matrix_rank(info_s, tol=tol) < p else 0.0
+        minv = np.linalg.inv(info_s + ridge * np.eye(p))
+        return _gains(self._cand, 0.5 * (minv + minv.T))
+
+    def best(self) -> tuple[int, float]:
+        """(index into the candidates, gain) of the most informative candidate."""
+        gains = self.gains()
+        best = int(np.argmax(gains))
+        return best, float(gains[best])
+
+
 def next_best_pose(model: Model, samples: Samples, candidates: Array,
                    method: str = "free") -> tuple[int, float]:
     """The candidate that adds the most information to ``samples``: (index, gain).
@@ -200,19 +264,6 @@ def next_best_pose(model: Model, samples: Samples, candidates: Array,
     if samples.joint_names != model.joint_names:
         raise ModelError(f"samples have joints {samples.joint_names}, the model "
                          f"{model.joint_names}")
-    cand = pose_jacobians(model, candidates, method)
-    p = cand.shape[2]
-    if len(samples):
-        jac, _ = linearised(model, samples, method, "whiten")
-        info = jac.T @ jac
-    else:
-        info = np.zeros((p, p))
-    scale = np.sqrt(np.mean(np.sum(cand**2, axis=1), axis=0))
-    scale[scale == 0] = 1.0
-    info_s = info / np.outer(scale, scale)
-    ridge = _RIDGE if np.linalg.matrix_rank(info_s, tol=1e-9 * max(1.0, np.abs(info_s).max())) \
-        < p else 0.0
-    minv = np.linalg.inv(info_s + ridge * np.eye(p))
-    gains = _gains(cand / scale, 0.5 * (minv + minv.T))
-    best = int(np.argmax(gains))
-    return best, float(gains[best])
+    planner = NextBestPose(model, candidates, method)
+    planner.add(samples)
+    return planner.best()

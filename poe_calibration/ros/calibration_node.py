@@ -59,6 +59,7 @@ from poe_calibration.core.identify import (
     poorly_excited,
 )
 from poe_calibration.core.model import Model
+from poe_calibration.core.planning import NextBestPose, candidates_within_limits
 from poe_calibration.core.samples import Samples
 from poe_calibration.errors import BagError, InsufficientDataError, PoeCalibrationError
 from poe_calibration.io.bag_writer import BagRecorder
@@ -76,6 +77,7 @@ WARN_THROTTLE_S = 2.0
 RANK_PROBE = 2000  # rank of the first samples; the whole set only if they fall short
 STREAM_POLL_S = 0.005  # pump period: at 1 kHz about 5 messages a batch (queue depth 100)
 STREAM_DEPTH = 100
+PLAN_CHUNK = 1000  # samples linearised per status tick for the next pose (about 20 ms)
 
 _DEFAULTS = SessionConfig()  # class defaults; pose tolerances come from for_model
 _STR, _BOOL = ParameterType.PARAMETER_STRING, ParameterType.PARAMETER_BOOL
@@ -111,6 +113,11 @@ PARAMETERS: dict[str, tuple[Any, int, str]] = {
                                      "model's."),
     "min_samples": (0, _INT, "Fewest samples ~/identify accepts; 0: max(ceil(p/6), 2n)."),
     "status_period": (1.0, _DBL, "Period of ~/status (s)."),
+    "next_pose_candidates": (500, _INT, "Candidates (random within the joint limits, "
+                                        "made once) for the next best pose in ~/status; "
+                                        "0: off."),
+    "next_pose_seed": (0, _INT, "Seed of the next-pose candidates."),
+    "next_pose_period": (2.0, _DBL, "Least time between next-pose updates (s)."),
     "record_bag": ("", _STR, "If set, also record the raw streams received into this "
                              "rosbag2 MCAP bag (a new folder, or a .mcap file); closed on "
                              "shutdown, readable by `poe-calibrate replay`."),
@@ -141,6 +148,9 @@ class Settings:
     min_samples: int
     status_period: float
     record_bag: Path | None = None
+    next_pose_candidates: int = 0
+    next_pose_seed: int = 0
+    next_pose_period: float = 2.0
 
 
 def declare_parameters(node: Node) -> dict[str, Any]:
@@ -179,11 +189,11 @@ def validate(values: dict[str, Any]) -> Settings:
         if not values[name]:
             raise ConfigError(f"parameter '{name}' must not be empty")
     positive = {name: _positive(values, name) for name in (
-        "window", "joint_still_tol", "max_gap", "status_period")}
+        "window", "joint_still_tol", "max_gap", "status_period", "next_pose_period")}
     for name in ("max_time_offset", "time_offset", "sigma_position", "sigma_orientation"):
         if not math.isfinite(values[name]):
             raise ConfigError(f"parameter '{name}' must be finite, got {values[name]!r}")
-    for name in ("sigma_position", "sigma_orientation", "min_samples",
+    for name in ("sigma_position", "sigma_orientation", "min_samples", "next_pose_candidates",
                  "pose_still_tol_position", "pose_still_tol_orientation"):
         if values[name] < 0:
             raise ConfigError(f"parameter '{name}' must be >= 0 (0: default), got "
@@ -206,7 +216,10 @@ def validate(values: dict[str, Any]) -> Settings:
                     sigma_orientation=float(values["sigma_orientation"]),
                     min_samples=int(values["min_samples"]),
                     status_period=positive["status_period"],
-                    record_bag=Path(values["record_bag"]) if values["record_bag"] else None)
+                    record_bag=Path(values["record_bag"]) if values["record_bag"] else None,
+                    next_pose_candidates=int(values["next_pose_candidates"]),
+                    next_pose_seed=int(values["next_pose_seed"]),
+                    next_pose_period=positive["next_pose_period"])
 
 
 def open_log(settings: Settings, model: Model) -> SampleLog:
@@ -345,6 +358,10 @@ class CalibrationNode(Node):
         self.session.time_offset = self.settings.time_offset
         self.result_path = self.log.path.parent / RESULT_NAME
         self.recorder = open_recorder(self.settings)
+        self.planner = self._make_planner()
+        self._plan_generation = 0
+        self._plan_due = 0.0
+        self._next_pose: tuple[list[float], float, int] = ([], 0.0, 0)
         self._wire()
         resumed = len(self.session.buffer)
         self._last_message = (f"resumed {resumed} samples from {self.log.path}" if resumed
@@ -355,6 +372,13 @@ class CalibrationNode(Node):
             f"{config.pose_still_tol_orientation:.3g} rad over {config.window:g} s; "
             f"{self._last_message}"
             + (f"; recording to {self.recorder.path}" if self.recorder else ""))
+
+    def _make_planner(self) -> NextBestPose | None:
+        count = self.settings.next_pose_candidates
+        if not count:
+            return None
+        candidates = candidates_within_limits(self.model, count, self.settings.next_pose_seed)
+        return NextBestPose(self.model, candidates, self.settings.method)
 
     # -- wiring -------------------------------------------------------------------------
 
@@ -585,12 +609,45 @@ class CalibrationNode(Node):
         msg.rejected_counts = [int(status.rejected.get(k, 0)) for k in REJECTION_REASONS]
         msg.poorly_excited_joints = (poorly_excited(samples, self.model) if len(samples)
                                      else list(self.model.joint_names))
+        msg.next_pose, msg.next_pose_gain, msg.next_pose_samples = self._next_pose
         msg.identifying = self._identifying
         msg.last_message = self._last_message
         return msg
 
+    def update_next_pose(self) -> None:
+        """Bring the next best pose up to date (status timer; bounded cost per call).
+
+        At most every ``next_pose_period`` s: the samples added since the last update
+        (at most ``PLAN_CHUNK`` per call, so a resumed log of many samples is taken over
+        several ticks) are linearised at the nominal model and the candidates' gains
+        evaluated. The session lock is held only to copy the new samples.
+        """
+        planner = self.planner
+        now = time.monotonic()
+        if planner is None or now < self._plan_due:
+            return
+        with self._lock:
+            if self._plan_generation != self._generation:  # ~/reset: a new sample set
+                planner.reset()
+                self._plan_generation = self._generation
+            have = len(self.session.buffer)
+            new = self.session.samples(planner.samples, planner.samples + PLAN_CHUNK)
+        planner.add(new)
+        if planner.samples < have:
+            return  # still catching up; the rest on the next ticks
+        index, gain = planner.best()
+        theta = planner.candidates[index] * np.array(
+            [self._scale if j.type == "prismatic" else 1.0 for j in self.model.joints])
+        self._next_pose = ([float(x) for x in theta], gain, planner.samples)
+        self._plan_due = now + self.settings.next_pose_period
+
     def publish_status(self) -> None:
-        """Timer callback: publish ~/status."""
+        """Timer callback: update the next pose if due, publish ~/status."""
+        try:
+            self.update_next_pose()
+        except PoeCalibrationError as exc:
+            self.get_logger().error(f"next pose not computed: {exc}",
+                                    throttle_duration_sec=WARN_THROTTLE_S)
         self.status_pub.publish(self.build_status())
 
 

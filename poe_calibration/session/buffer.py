@@ -70,12 +70,13 @@ class SampleBuffer:
                                       strict=True):
             self.add_values(theta, pose, stamp, write=write)
 
-    def to_samples(self) -> Samples:
-        """All samples as a :class:`Samples` record (copies)."""
+    def to_samples(self, start: int = 0, stop: int | None = None) -> Samples:
+        """The samples ``start:stop`` (default: all) as a :class:`Samples` record (copies)."""
         n = len(self.joint_names)
-        theta = np.array(self._theta).reshape(len(self), n)
-        poses = np.array(self._poses).reshape(len(self), 4, 4)
-        return Samples(self.joint_names, theta, poses, np.array(self._stamps, dtype=float))
+        part = slice(start, stop)
+        theta = np.array(self._theta[part]).reshape(-1, n)
+        poses = np.array(self._poses[part]).reshape(-1, 4, 4)
+        return Samples(self.joint_names, theta, poses, np.array(self._stamps[part], dtype=float))
 
     def clear(self) -> None:
         """Forget the samples held in memory (the sink is untouched)."""

@@ -95,9 +95,9 @@ class CalibrationSession:
         self._store(sample)
         return sample
 
-    def samples(self) -> Samples:
-        """Every stored sample (resumed and new)."""
-        return self.buffer.to_samples()
+    def samples(self, start: int = 0, stop: int | None = None) -> Samples:
+        """Every stored sample (resumed and new), or those in ``start:stop``."""
+        return self.buffer.to_samples(start, stop)
 
     def reset(self) -> Path | None:
         """Start a new sample set: archive the log (never deleted), clear the buffer, re-arm.

@@ -26,6 +26,16 @@ uint32[] rejected_counts
 # Names of the joints whose motion so far does not excite the model enough.
 string[] poorly_excited_joints
 
+# The next best pose to measure (D-optimal): joint values in SI (rad, m for prismatic joints),
+# in the model's joint order, chosen from a fixed seeded set of candidates within the joint
+# limits; empty when not computed (point mode, or next_pose_candidates = 0).
+float64[] next_pose
+# Its gain: log det(M + J'J) - log det M of the whitened information M (nats; 0 when empty).
+float64 next_pose_gain
+# Samples the suggestion was computed for (count; it lags behind samples by at most one
+# next_pose_period).
+uint32 next_pose_samples
+
 # True while an identification is running.
 bool identifying
 
