@@ -322,8 +322,9 @@ def _levenberg_marquardt(problem: _Problem, chain: Chain, opt: Options, samples:
         if it == 1:
             run.singular_values = np.sqrt(np.clip(np.linalg.eigvalsh(h)[::-1], 0, None))
             _check_rank(run.singular_values, p, samples, model)
+        step = 1.0  # projection method: halved while the projected step fits worse
         for _ in range(20):  # Levenberg–Marquardt with Nielsen's damping update
-            dx = solve(h + lam * np.eye(p), g, assume_a="pos")
+            dx = step * solve(h + lam * np.eye(p), g, assume_a="pos")
             predicted = float(2 * dx @ g - dx @ h @ dx)
             if predicted <= ftol * state.cost + 1e-24 * run.history[0]:
                 break  # even the model predicts no gain: converged
@@ -332,7 +333,15 @@ def _levenberg_marquardt(problem: _Problem, chain: Chain, opt: Options, samples:
             trial_state = problem.linearise(trial)
             gain = (state.cost - trial_state.cost) / predicted
             if problem.method == "projection":
-                break  # the paper's projection: every projected Gauss–Newton step is taken
+                # the paper's projection: a Gauss–Newton step, projected; halved until the
+                # projected model fits better (else it can run away from a poor start)
+                if trial_state.cost <= state.cost:
+                    break
+                step /= 2
+                if step < 0.1:  # a fixed point of step-and-project: it can do no better
+                    run.reason, run.converged = "projection reached a fixed point", True
+                    return run
+                continue
             if trial_state.cost <= state.cost and gain > 0:
                 lam *= max(1 / 3, 1 - (2 * gain - 1) ** 3)
                 nu = 2.0

@@ -19,9 +19,15 @@ def error_histograms(panels: dict[str, dict[str, NDArray[np.float64]]], path: st
     fig, axes = plt.subplots(1, len(panels), figsize=(5 * len(panels), 3.8), squeeze=False)
     for ax, (name, series) in zip(axes[0], panels.items(), strict=True):
         values = np.concatenate([v[np.isfinite(v)] for v in series.values()])
-        bins = np.linspace(values.min(), values.max(), 40) if values.size else 10
+        # shared bins up to the 98th percentile: a few runaway trials must not squash
+        # the histograms; they are counted in the legend instead
+        top = float(np.percentile(values, 98)) if values.size else 1.0
+        bins = np.linspace(values.min(), top, 40) if values.size else 10
         for label, v in series.items():
-            ax.hist(v[np.isfinite(v)], bins=bins, alpha=0.55, label=label)
+            v = v[np.isfinite(v)]
+            beyond = int(np.sum(v > top))
+            text = f"{label} ({beyond} beyond {top:.3g})" if beyond else label
+            ax.hist(v[v <= top], bins=bins, alpha=0.55, label=text)
         ax.set_title(name)
         ax.set_xlabel(f"max error over verification poses ({unit})")
         ax.set_ylabel("trials")
