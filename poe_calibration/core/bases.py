@@ -84,16 +84,16 @@ def change_map(chain: Chain, *, scaled: bool = True) -> Array:
     lay = Layout.of(chain)
     big_l = chain_scale(chain)
     out = np.zeros((6 * n + 6 + 2 * n + 3 * lay.k, lay.size))
+    m = -se3.ad(chain.twists)  # (n, 6, 6)
+    # −ad(ξₖ) ξᵢ for every pair; only i < k enter (offsets move the later factors)
+    moved = np.einsum("kab,ib->kai", m, chain.twists) * np.tril(np.ones((n, n)), -1)[
+        :, None, :]
     for k in range(n):
-        rows = slice(6 * k, 6 * k + 6)
-        m = -se3.ad(chain.twists[k])
-        out[rows, lay.eta(k)] = m
-        for i in range(k):
-            out[rows, lay.offset(i)] = m @ chain.twists[i]
+        out[6 * k:6 * k + 6, lay.eta(k)] = m[k]
+    out[:6 * n, lay.offset(0):lay.offset(0) + n] = moved.reshape(6 * n, n)
     tool_rows = slice(6 * n, 6 * n + 6)
     out[tool_rows, lay.tool] = np.eye(6)
-    for i in range(n):
-        out[tool_rows, lay.offset(i)] = chain.twists[i]
+    out[tool_rows, lay.offset(0):lay.offset(0) + n] = chain.twists.T
     for j in range(n):
         out[6 * n + 6 + j, lay.ratio(j)] = 1.0
         out[7 * n + 6 + j, lay.pitch(j)] = 1.0
@@ -167,26 +167,28 @@ def compose_constrained(chain: Chain, rel: Relations, ratios: NDArray[np.bool_],
         for k in members:
             centre[k] = p
             trans_group[k] = n + gi  # shared translation of the group
-    cols: list[Array] = []
+    # a rotation e of a group about each member's centre c: δη = [c × e; e]
+    rotation = np.zeros((n, 6, 3))
+    rotation[:, :3] = se3.skew(centre)  # c × e = ĉ e
+    rotation[:, 3:] = np.eye(3)
+    translation = np.zeros((n, 6, 3))
+    translation[:, :3] = big_l * np.eye(3)
 
-    def rigid_columns(members: list[int], rotation: bool) -> None:
-        for e in np.eye(3):
-            col = np.zeros(lay.size)
-            for k in members:
-                col[lay.eta(k)] = (np.r_[se3.cross(centre[k], e), e] if rotation
-                                   else np.r_[big_l * e, 0, 0, 0])
-            cols.append(col)
+    def group_columns(groups: list[int], motion: Array) -> Array:
+        """Three columns per group: every member moves by the same rigid motion."""
+        keys = sorted(set(groups))
+        out = np.zeros((lay.size, 3 * len(keys)))
+        for k, key in enumerate(groups):
+            g = keys.index(key)
+            out[lay.eta(k), 3 * g:3 * g + 3] = motion[k]
+        return out
 
-    for root in sorted({rot_groups.find(k) for k in range(n)}):
-        rigid_columns([k for k in range(n) if rot_groups.find(k) == root], rotation=True)
-    for key in sorted(set(trans_group)):
-        rigid_columns([k for k in range(n) if trans_group[k] == key], rotation=False)
-    for i, _ in rel.perpendicular:  # eq. (29): the proximal joint's offset
-        col = np.zeros(lay.size)
-        col[lay.offset(i)] = 1.0
-        cols.append(col)
-    return np.hstack([np.array(cols).T, _end_columns(lay, points),
-                      _extras(lay, ratios, pitches)])
+    offsets = np.zeros((lay.size, len(rel.perpendicular)))
+    for c, (i, _) in enumerate(rel.perpendicular):  # eq. (29): the proximal joint's offset
+        offsets[lay.offset(i), c] = 1.0
+    return np.hstack([group_columns([rot_groups.find(k) for k in range(n)], rotation),
+                      group_columns(trans_group, translation), offsets,
+                      _end_columns(lay, points), _extras(lay, ratios, pitches)])
 
 
 def _range(m: Array) -> Array:

@@ -85,7 +85,8 @@ def common_point(chain: Chain, members: tuple[int, ...]) -> Array:
         proj = np.eye(3) - np.outer(w, w)
         lhs += proj
         rhs += proj @ pts[k]
-    if np.linalg.cond(lhs) > 1e8:
+    eig = np.linalg.eigvalsh(lhs)  # symmetric: cheaper than a condition number by SVD
+    if eig[0] < 1e-8 * eig[-1]:
         raise ModelError("intersecting joints have parallel axes: their common point is "
                          "undefined")
     return np.linalg.solve(lhs, rhs)

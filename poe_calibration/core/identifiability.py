@@ -194,9 +194,10 @@ def _point_study(model: Model, chain: Chain, theta: Array, a_full: Array, g: Arr
 def rank_of(model: Model, samples: Samples, method: str = "free") -> tuple[int, int]:
     """(rank, basis size) of a sample set for a method, at the model (node status)."""
     if len(samples) == 0:
-        size = linearised(model, Samples(model.joint_names, np.zeros((1, model.n)),
-                                         np.eye(4)[None]), method, "none")[1].size
-        return 0, size
+        one = (Samples.of_points(model.joint_names, np.zeros((1, model.n)), np.zeros((1, 3)),
+                                 np.zeros(1, dtype=int)) if samples.position_only
+               else Samples(model.joint_names, np.zeros((1, model.n)), np.eye(4)[None]))
+        return 0, linearised(model, one, method, "none")[1].size
     j, basis = linearised(model, samples, method, "whiten")
     return numerical_rank(j, 1e-7)[0], basis.size
 
