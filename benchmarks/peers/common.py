@@ -52,9 +52,20 @@ def check_nominal(g_peer: np.ndarray, g_ours: np.ndarray, what: str) -> float:
     return err
 
 
+WARM_UP_BELOW_S = 5.0  # a first call shorter than this is repeated untimed, for every tool
+
+
 def timed(fn, repeats: int):
-    """Run fn() `repeats` times; (last result, median seconds, all seconds)."""
-    times, out = [], None
+    """Run fn() `repeats` times; (last result, median seconds, all seconds).
+
+    A fast first call is a warm-up (lazy imports, caches, thread pools) and is not
+    counted; a slow one (pybotics, FIGAROH at large N) counts, to keep run times sane."""
+    t = time.perf_counter()
+    out = fn()
+    first = time.perf_counter() - t
+    if first >= WARM_UP_BELOW_S or repeats <= 1:
+        return out, first, [first]
+    times = []
     for _ in range(repeats):
         t = time.perf_counter()
         out = fn()
