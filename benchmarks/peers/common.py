@@ -63,10 +63,10 @@ def timed(fn, repeats: int):
     t = time.perf_counter()
     out = fn()
     first = time.perf_counter() - t
-    if first >= WARM_UP_BELOW_S or repeats <= 1:
+    if first >= WARM_UP_BELOW_S:
         return out, first, [first]
     times = []
-    for _ in range(repeats):
+    for _ in range(max(repeats, 1)):
         t = time.perf_counter()
         out = fn()
         times.append(time.perf_counter() - t)
