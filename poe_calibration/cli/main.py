@@ -18,7 +18,7 @@ from poe_calibration import __version__
 from poe_calibration.errors import PoeCalibrationError
 
 COMMANDS: tuple[str, ...] = ("identifiability", "simulate", "calibrate", "evaluate", "replay",
-                             "plan")
+                             "plan", "convert")
 
 
 class _Parser(argparse.ArgumentParser):

@@ -1,0 +1,94 @@
+"""`poe-calibrate convert IN OUT`: models between MODEL.yaml, URDF and DH/MDH tables.
+
+The input and output kinds come from the file names (`.urdf`, `.yaml` of a model or a
+DH table); a URDF needs `--base-link` and `--tip-link`, and writing a URDF needs the
+original URDF as `--template` (its joint origins and axes are rewritten). Writing DH is
+exact when the model keeps the joint relations a DH chain assumes (e.g. after a
+constrained calibration); the FK of the written file is checked against the model.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from poe_calibration.core.model import Chain, Model, random_theta
+from poe_calibration.errors import ModelError
+from poe_calibration.io.dh import dh_from_dict, model_to_dh, save_dh
+from poe_calibration.io.model_yaml import model_from_dict, save_model
+from poe_calibration.io.urdf import model_from_urdf, model_to_urdf, urdf_forward
+
+FK_TOLERANCE_M = 1e-9
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("convert", help="MODEL.yaml <-> URDF <-> DH / modified-DH",
+                       description=__doc__.splitlines()[0])
+    p.add_argument("input", help="MODEL.yaml / RESULT.yaml, a URDF, or a DH.yaml")
+    p.add_argument("output", help="MODEL.yaml, .urdf, or a DH.yaml (with --to dh|mdh)")
+    p.add_argument("--to", choices=("model", "urdf", "dh", "mdh"),
+                   help="output kind (default: from the output's suffix; .yaml = model)")
+    p.add_argument("--base-link", help="URDF: the chain's base link")
+    p.add_argument("--tip-link", help="URDF: the chain's tip (tool) link")
+    p.add_argument("--template", help="writing a URDF: the URDF to rewrite")
+    p.add_argument("--length-unit", choices=("m", "mm"), default=None,
+                   help="reading a URDF: the model's length unit (default m)")
+    p.set_defaults(run=run)
+
+
+def _read(path: Path, args: argparse.Namespace) -> Model:
+    if path.suffix == ".urdf":
+        if not (args.base_link and args.tip_link):
+            raise ModelError("reading a URDF needs --base-link and --tip-link", source=str(path))
+        return model_from_urdf(path, args.base_link, args.tip_link,
+                               length_unit=args.length_unit or "m", source=str(path))
+    try:
+        raw = yaml.safe_load(path.read_text())
+    except OSError as exc:
+        raise ModelError(f"cannot read: {exc.strerror}", source=str(path)) from None
+    if isinstance(raw, dict) and "convention" in raw:  # a DH.yaml (io.dh)
+        return dh_from_dict(raw, str(path)).to_model()
+    return model_from_dict(raw, str(path))
+
+
+def _check(model: Model, fk, what: str) -> None:
+    theta = random_theta(model, 200, np.random.default_rng(0))
+    diff = np.abs(fk(theta) - Chain.from_model(model).forward(theta))
+    err = float(diff[:, :3, 3].max()) * model.metres_per_unit
+    if err > FK_TOLERANCE_M or float(diff[:, :3, :3].max()) > 1e-9:
+        raise ModelError(f"the written {what} reproduces the model only to {err:.3g} m; "
+                         "the model breaks a relation the format assumes")
+
+
+def run(args: argparse.Namespace) -> int:
+    src, out = Path(args.input), Path(args.output)
+    model = _read(src, args)
+    kind = args.to or ("urdf" if out.suffix == ".urdf" else "model")
+    if kind == "model":
+        save_model(out, model, header=f"Converted from {src}.")
+    elif kind == "urdf":
+        if not (args.template and args.base_link and args.tip_link):
+            raise ModelError("writing a URDF needs --template, --base-link and --tip-link")
+        text = model_to_urdf(model, Path(args.template), args.base_link, args.tip_link)
+        out.write_text(text)
+        scale = model.metres_per_unit
+        prismatic = np.array([j.type == "prismatic" for j in model.joints])
+        _check(model, lambda th: _in_model_units(urdf_forward(
+            text, args.base_link, args.tip_link, np.where(prismatic, th * scale, th)), scale),
+            "URDF")
+    else:
+        table = model_to_dh(model, kind)
+        _check(model, table.forward, f"{kind.upper()} table")
+        save_dh(out, table)
+    print(f"wrote {out} ({kind}, {model.n} joints, lengths in "
+          f"{'m' if kind == 'urdf' else model.length_unit})")
+    return 0
+
+
+def _in_model_units(g: np.ndarray, metres_per_unit: float) -> np.ndarray:
+    g = g.copy()
+    g[:, :3, 3] /= metres_per_unit
+    return g
