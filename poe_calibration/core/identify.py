@@ -121,6 +121,7 @@ class _Linearisation:
     jacobian: Array  # (dm, p)
     # constrained method: a free basis B_f and (A B_f)ᵀ(A B_f), the retraction's metric
     normal: tuple[Array, Array] | None
+    predicted: Array  # model tool poses (m, 4, 4), or target positions (m, 3)
 
     @property
     def cost(self) -> float:
@@ -187,17 +188,19 @@ class _Problem:
             free = bases.free_basis(chain, *self.masks, points=points).matrix
             cols = np.hstack([cols, free])
         rows, g = jacobian.jacobian_times(chain, self.theta, cols)
+        predicted = g
         if points:
-            rows, x = jacobian.point_jacobian(rows, g, chain, self.markers, cols)
-            err = self.poses[:, :3, 3] - x
+            rows, predicted = jacobian.point_jacobian(rows, g, chain, self.markers, cols)
+            err = self.poses[:, :3, 3] - predicted
         else:
             err = jacobian.spatial_error(self.poses, g)
         y = self._apply(err[..., None]).reshape(-1)
         j = self._apply(rows).reshape(-1, cols.shape[1])
         if free is None:
-            return _Linearisation(chain, basis, y, j, None)
+            return _Linearisation(chain, basis, y, j, None, predicted)
         jf = j[:, basis.size:]
-        return _Linearisation(chain, basis, y, j[:, :basis.size], (free, jf.T @ jf))
+        return _Linearisation(chain, basis, y, j[:, :basis.size], (free, jf.T @ jf),
+                              predicted)
 
 
 def _problem(model: Model, samples: Samples, method: str, weighting: str,
@@ -245,11 +248,15 @@ def poorly_excited(samples: Samples, model: Model) -> list[str]:
     return [j.name for j, s, t in zip(model.joints, spread, tol, strict=True) if s < t]
 
 
-def residual_stats(chain: Chain, samples: Samples) -> ResidualStats:
-    """Residuals of a chain on samples; orientation is NaN for target positions."""
+def residual_stats(chain: Chain, samples: Samples,
+                   predicted: Array | None = None) -> ResidualStats:
+    """Residuals of a chain on samples; orientation is NaN for target positions.
+    ``predicted``: the chain's tool poses (or target positions), if already known."""
     if not samples.position_only:
-        return ResidualStats.of(samples.poses, chain.forward(samples.theta))
-    x, _ = chain.points(samples.theta, samples.markers)  # type: ignore[arg-type]
+        g = chain.forward(samples.theta) if predicted is None else predicted
+        return ResidualStats.of(samples.poses, g)
+    x = (chain.points(samples.theta, samples.markers)[0]  # type: ignore[arg-type]
+         if predicted is None else predicted)
     dp = np.linalg.norm(samples.positions - x, axis=1)
     return ResidualStats(float(np.sqrt(np.mean(dp**2))), float("nan"), float(dp.max()),
                          float("nan"))
@@ -418,7 +425,7 @@ def identify(model: Model, samples: Samples, options: Options | None = None,
         samples_used=len(samples), parameters=basis.size,
         rank=int(np.sum(sv > 1e-7 * sv[0])), iterations=iterations + run.iterations,
         converged=run.converged, reason=run.reason, before=before,
-        after=residual_stats(chain, samples),
+        after=residual_stats(chain, samples, run.state.predicted),
         singular_values=sv,
         constraint_violation=violation(chain, rel) if opt.method != "free" else 0.0,
         basis_composed=basis.composed, cost_history=run.history, sigma_position=sigma_p,
