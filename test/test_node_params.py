@@ -48,6 +48,11 @@ def _clean_shm():
     ((f"model:={NOMINAL}", "max_time_offset:=0.9"), "'max_time_offset'", "window"),
     ((f"model:={NOMINAL}", "min_samples:=-3"), "'min_samples'", ">= 0"),
     ((f"model:={NOMINAL}", "auto_capture:=maybe"), "'auto_capture'", "boolean"),
+    ((f"model:={NOMINAL}", "point_topic:=/tracker/point", "pose_topic:=/other/pose"),
+     "'point_topic'", "both set"),
+    ((f"model:={NOMINAL}", "point_topic:=/tracker/point"), "'point_topic'", "no targets"),
+    ((f"model:={NOMINAL}", "point_target:=T0"), "'point_target'", "'point_topic'"),
+    ((f"model:={NOMINAL}", "next_pose_candidates:=-1"), "'next_pose_candidates'", ">= 0"),
 ])
 def test_bad_parameter_exits_2_naming_it(tmp_path, params, named, says):
     code, out = run(tmp_path, "calibration_node", f"sample_log:={tmp_path / 's.csv'}", *params)
@@ -68,3 +73,5 @@ def test_sim_robot_bad_rate_exits_2(tmp_path):
     assert code == 2 and "'joint_rate'" in out, out
     code, out = run(tmp_path, "sim_robot")
     assert code == 2 and "'model'" in out, out
+    code, out = run(tmp_path, "sim_robot", f"model:={NOMINAL}", "mode:=targets")
+    assert code == 2 and "'mode'" in out and "targets" in out, out

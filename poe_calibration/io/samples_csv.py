@@ -47,10 +47,13 @@ _UNIT_PATTERN = re.compile(r"length unit:\s*([^;\s]+)")
 PathLike = str | os.PathLike[str]
 
 
-def header_columns(joint_names: Sequence[str], *, stamp: bool) -> list[str]:
-    """The column names a file for ``joint_names`` has, in the order this module writes."""
+def header_columns(joint_names: Sequence[str], *, stamp: bool,
+                   points: bool = False) -> list[str]:
+    """The column names a file for ``joint_names`` has, in the order this module writes
+    (``points``: a position-only file, ``marker,x,y,z``)."""
     _check_joint_names(joint_names)
-    return ([STAMP_COLUMN] if stamp else []) + list(joint_names) + list(POSE_COLUMNS)
+    return (([STAMP_COLUMN] if stamp else []) + list(joint_names)
+            + list(POINT_COLUMNS if points else POSE_COLUMNS))
 
 
 def comment_line(length_unit: str) -> str:
@@ -89,7 +92,7 @@ def read_samples_csv(path: PathLike, joint_names: Sequence[str], *,
     header_line, columns = header
     if "marker" in columns:
         return _read_points(columns, data, joint_names, target_names, source,
-                            f"{source}:{header_line}")
+                            f"{source}:{header_line}", allow_empty)
     order, stamp_index = _match_columns(columns, joint_names, f"{source}:{header_line}")
     if not data:
         if allow_empty:
@@ -135,21 +138,41 @@ class SampleLog:
     with another header or length unit raises :class:`SampleError`. :meth:`rotate`
     moves the current file to a numbered name and starts a fresh one; no log is ever
     deleted or truncated.
+
+    With ``target_names`` the log holds target points (``stamp,joints...,marker,x,y,z``,
+    the marker written by name): :meth:`append` then takes ``marker=`` (the target's
+    index) and :meth:`load` gives position-only samples.
     """
 
-    def __init__(self, path: PathLike, joint_names: Sequence[str], length_unit: str) -> None:
+    def __init__(self, path: PathLike, joint_names: Sequence[str], length_unit: str, *,
+                 target_names: Sequence[str] | None = None) -> None:
         self.path = Path(path)
         self.joint_names = tuple(joint_names)
         self.length_unit = length_unit
-        self._columns = header_columns(self.joint_names, stamp=True)
+        self.target_names = None if target_names is None else tuple(target_names)
+        self._columns = header_columns(self.joint_names, stamp=True,
+                                       points=self.target_names is not None)
         self._file: TextIO | None = None
         self._open()
 
     # -- public API -------------------------------------------------------------------
 
-    def append(self, theta: ArrayLike, pose: ArrayLike, stamp: float = float("nan")) -> None:
-        """Durably append one sample: joint coordinates (n,), tool pose 4x4, stamp (s)."""
+    def append(self, theta: ArrayLike, pose: ArrayLike, stamp: float = float("nan"), *,
+               marker: int | None = None) -> None:
+        """Durably append one sample: joint coordinates (n,), tool pose 4x4 (a target
+        point: its translation), stamp (s), and for a points log the target ``marker``."""
         theta_arr, pose_arr = self._checked_row(theta, pose)
+        if self.target_names is not None:
+            if marker is None or not 0 <= int(marker) < len(self.target_names):
+                raise SampleError(f"marker {marker!r} is not a target index (0 to "
+                                  f"{len(self.target_names) - 1})", source=str(self.path))
+            fields = ([f"{float(stamp):.17g}"] + [f"{v:.17g}" for v in theta_arr]
+                      + [self.target_names[int(marker)]]
+                      + [f"{v:.17g}" for v in pose_arr[:3, 3]])
+            self._write(",".join(fields) + "\n")
+            return
+        if marker is not None:
+            raise SampleError("a pose log takes no marker", source=str(self.path))
         row = _rows(theta_arr[None, :], pose_arr[None, :, :], np.array([float(stamp)]))[0]
         line = ",".join(f"{value:.17g}" for value in row) + "\n"
         self._write(line)
@@ -164,7 +187,7 @@ class SampleLog:
         """The samples in the current file (possibly none)."""
         self.flush()
         return read_samples_csv(self.path, self.joint_names, length_unit=self.length_unit,
-                                allow_empty=True)
+                                allow_empty=True, target_names=self.target_names or ())
 
     def rotate(self) -> Path:
         """Move the current log to ``<stem>.<N><suffix>`` and start a new, empty one.
@@ -306,9 +329,14 @@ def _check_unit(comments: list[str], expected: str | None, source: str) -> None:
 
 
 def _read_points(columns: list[str], data: list[tuple[int, str]], joint_names: Sequence[str],
-                 target_names: Sequence[str], source: str, header_source: str) -> Samples:
+                 target_names: Sequence[str], source: str, header_source: str,
+                 allow_empty: bool = False) -> Samples:
     """Position-only rows: joints, marker (name or index), x, y, z."""
     order, stamp_index = _match_columns(columns, joint_names, header_source, POINT_COLUMNS)
+    if not data and allow_empty:
+        n = len(joint_names)
+        return Samples.of_points(tuple(joint_names), np.zeros((0, n)), np.zeros((0, 3)),
+                                 np.zeros(0, dtype=int), np.zeros(0))
     if not data:
         raise SampleError("empty file: header but no sample rows", source=source)
     col = columns.index("marker")

@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 import rclpy
-from geometry_msgs.msg import PoseStamped
+from geometry_msgs.msg import PointStamped, PoseStamped
 from poe_calibration_msgs.msg import CalibratedModel, CalibrationStatus
 from poe_calibration_msgs.srv import Identify
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
@@ -66,7 +66,12 @@ from poe_calibration.io.bag_writer import BagRecorder
 from poe_calibration.io.model_yaml import load_model
 from poe_calibration.io.result import save_result
 from poe_calibration.io.samples_csv import SampleLog
-from poe_calibration.ros.conversions import joint_state_fields, model_to_msg, pose_fields
+from poe_calibration.ros.conversions import (
+    joint_state_fields,
+    model_to_msg,
+    point_fields,
+    pose_fields,
+)
 from poe_calibration.session import REJECTION_REASONS, CalibrationSession, SessionConfig
 from poe_calibration.session.collector import CapturedSample
 
@@ -89,6 +94,12 @@ PARAMETERS: dict[str, tuple[Any, int, str]] = {
     "joint_state_topic": ("/joint_states", _STR, "sensor_msgs/JointState topic."),
     "pose_topic": ("/tracker/pose", _STR,
                    "geometry_msgs/PoseStamped topic of the tool pose in the tracker frame."),
+    "point_topic": ("", _STR, "geometry_msgs/PointStamped topic of target points (m; the "
+                              "target named in header.frame_id): point mode instead of "
+                              "poses. Empty: off. pose_topic must then be left at its "
+                              "default or empty."),
+    "point_target": ("", _STR, "Target assumed for a point whose frame_id is not a model "
+                               "target name (empty: such points are rejected)."),
     "method": ("free", _STR, "Identification method: free | constrained | projection."),
     "weighting": ("whiten", _STR, "Residual weighting: whiten | none."),
     "auto_capture": (True, _BOOL, "Capture a sample automatically at every still dwell."),
@@ -137,6 +148,8 @@ class Settings:
     model_path: Path
     joint_state_topic: str
     pose_topic: str
+    point_topic: str
+    point_target: str
     method: str
     weighting: str
     session: dict[str, Any]  # SessionConfig.for_model overrides (None: the model's)
@@ -185,9 +198,20 @@ def validate(values: dict[str, Any]) -> Settings:
         if values[name] not in allowed:
             raise ConfigError(f"parameter '{name}' must be one of {', '.join(allowed)}, got "
                               f"{values[name]!r}")
-    for name in ("joint_state_topic", "pose_topic", "sample_log"):
+    for name in ("joint_state_topic", "sample_log"):
         if not values[name]:
             raise ConfigError(f"parameter '{name}' must not be empty")
+    default_pose_topic = PARAMETERS["pose_topic"][0]
+    if values["point_topic"] and values["pose_topic"] not in ("", default_pose_topic):
+        raise ConfigError(f"parameters 'pose_topic' ({values['pose_topic']}) and "
+                          f"'point_topic' ({values['point_topic']}) are both set: the node "
+                          "takes either tool poses or target points; leave pose_topic at "
+                          "its default (or empty) for point mode")
+    if not values["point_topic"] and not values["pose_topic"]:
+        raise ConfigError("parameter 'pose_topic' must not be empty (or set 'point_topic' "
+                          "for target points)")
+    if values["point_target"] and not values["point_topic"]:
+        raise ConfigError("parameter 'point_target' needs 'point_topic' (point mode)")
     positive = {name: _positive(values, name) for name in (
         "window", "joint_still_tol", "max_gap", "status_period", "next_pose_period")}
     for name in ("max_time_offset", "time_offset", "sigma_position", "sigma_orientation"):
@@ -208,7 +232,9 @@ def validate(values: dict[str, Any]) -> Settings:
                "max_gap": positive["max_gap"], "auto_capture": bool(values["auto_capture"])}
     return Settings(model_path=Path(values["model"]),
                     joint_state_topic=values["joint_state_topic"],
-                    pose_topic=values["pose_topic"], method=values["method"],
+                    pose_topic="" if values["point_topic"] else values["pose_topic"],
+                    point_topic=values["point_topic"], point_target=values["point_target"],
+                    method=values["method"],
                     weighting=values["weighting"], session=session,
                     time_offset=float(values["time_offset"]),
                     sample_log=Path(values["sample_log"]), resume=bool(values["resume"]),
@@ -222,12 +248,27 @@ def validate(values: dict[str, Any]) -> Settings:
                     next_pose_period=positive["next_pose_period"])
 
 
+def target_names(settings: Settings, model: Model) -> tuple[str, ...] | None:
+    """The model's target names in point mode (None in pose mode), checked."""
+    if not settings.point_topic:
+        return None
+    names = tuple(t.name for t in model.targets)
+    if not names:
+        raise ConfigError(f"parameter 'point_topic': the model {model.name} has no targets "
+                          "(add a targets section to the MODEL.yaml)")
+    if settings.point_target and settings.point_target not in names:
+        raise ConfigError(f"parameter 'point_target': {settings.point_target!r} is not a "
+                          f"target of the model ({', '.join(names)})")
+    return names
+
+
 def open_log(settings: Settings, model: Model) -> SampleLog:
     """The session's sample log; without ``resume`` an old one is archived first."""
     path = settings.sample_log
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        log = SampleLog(path, model.joint_names, model.length_unit)
+        log = SampleLog(path, model.joint_names, model.length_unit,
+                        target_names=target_names(settings, model))
         if not settings.resume and len(log.load()):
             log.rotate()
     except (OSError, PoeCalibrationError) as exc:
@@ -343,6 +384,8 @@ class CalibrationNode(Node):
         except PoeCalibrationError as exc:
             raise ConfigError(f"parameter 'model': {exc}") from None
         self._scale = self.model.metres_per_unit
+        self.targets = target_names(self.settings, self.model)
+        self._target_set = frozenset(self.targets or ())
         self.log = open_log(self.settings, self.model)
         try:
             config = SessionConfig.for_model(self.model, **self.settings.session)
@@ -352,7 +395,8 @@ class CalibrationNode(Node):
         try:
             self.session = CalibrationSession(self.model.joint_names, config, log=self.log,
                                               on_sample=self._on_sample,
-                                              on_clock_jump=self._on_clock_jump)
+                                              on_clock_jump=self._on_clock_jump,
+                                              targets=self.targets)
         except PoeCalibrationError as exc:
             raise ConfigError(f"parameter 'sample_log' ({self.log.path}): {exc}") from None
         self.session.time_offset = self.settings.time_offset
@@ -375,7 +419,7 @@ class CalibrationNode(Node):
 
     def _make_planner(self) -> NextBestPose | None:
         count = self.settings.next_pose_candidates
-        if not count:
+        if not count or self.targets is not None:  # candidates are full poses
             return None
         candidates = candidates_within_limits(self.model, count, self.settings.next_pose_seed)
         return NextBestPose(self.model, candidates, self.settings.method)
@@ -392,8 +436,10 @@ class CalibrationNode(Node):
         polled = PolledGroup()
         self.pump = StreamPump(STREAM_POLL_S, self.get_logger())
         raw = self.recorder is not None
+        measured = ((PointStamped, s.point_topic, self._on_point) if self.targets is not None
+                    else (PoseStamped, s.pose_topic, self._on_pose))
         for msg_type, topic, handler in ((JointState, s.joint_state_topic, self._on_joint_state),
-                                         (PoseStamped, s.pose_topic, self._on_pose)):
+                                         measured):
             sub = self.create_subscription(msg_type, topic, handler, stream_qos,
                                            callback_group=polled, raw=raw)
             if self.recorder is not None:
@@ -425,6 +471,12 @@ class CalibrationNode(Node):
         self._frame_id = msg.header.frame_id
         self._feed("pose", lambda: self.session.add_pose(stamp, position, quat))
 
+    def _on_point(self, msg: PointStamped) -> None:
+        stamp, position, frame = point_fields(msg)
+        marker = frame if frame in self._target_set or not self.settings.point_target \
+            else self.settings.point_target
+        self._feed(f"point ({frame!r})", lambda: self.session.add_point(stamp, position, marker))
+
     def _feed(self, stream: str, add: Callable[[], str | None]) -> None:
         try:
             with self._lock:
@@ -443,6 +495,8 @@ class CalibrationNode(Node):
 
     def _reject(self, stream: str, reason: str) -> None:
         counts = {k: v for k, v in self.session.status().rejected.items() if v}
+        if reason == "unknown_target":
+            reason += f": the model's targets are {', '.join(self.targets or ())}"
         self.get_logger().warning(
             f"dropped a {stream} message ({reason}); dropped so far: "
             + ", ".join(f"{k} {v}" for k, v in counts.items()),
@@ -493,16 +547,16 @@ class CalibrationNode(Node):
     def parameters(self, method: str) -> int:
         """Columns of the error basis of ``method`` (the rank a full data set gives)."""
         if method not in self._parameters:
-            empty = Samples(self.model.joint_names, [[0.0] * self.model.n], [np.eye(4)])
-            self._parameters[method] = rank_of(self.model, empty.subset(slice(0, 0)),
-                                               method)[1]
+            empty = self.session.samples(0, 0)  # position-only in point mode
+            self._parameters[method] = rank_of(self.model, empty, method)[1]
         return self._parameters[method]
 
     def min_samples(self, parameters: int) -> int:
         """Fewest samples ~/identify accepts for ``parameters`` unknowns."""
         if self.settings.min_samples > 0:
             return self.settings.min_samples
-        return max(needed_samples(parameters), 2 * self.model.n)
+        rows = 6 if self.targets is None else 3
+        return max(needed_samples(parameters, rows), 2 * self.model.n)
 
     def _options(self, method: str) -> Options:
         s = self.settings

@@ -13,17 +13,18 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import replace
 
 import numpy as np
 from builtin_interfaces.msg import Time
-from geometry_msgs.msg import Point, Pose, PoseStamped, Quaternion, Twist, Vector3
+from geometry_msgs.msg import Point, PointStamped, Pose, PoseStamped, Quaternion, Twist, Vector3
 from numpy.typing import NDArray
 from poe_calibration_msgs.msg import CalibratedModel
 from sensor_msgs.msg import JointState
 
 from poe_calibration.core import se3
 from poe_calibration.core.identify import Result
-from poe_calibration.core.model import Joint, Measurement, Model
+from poe_calibration.core.model import Joint, Measurement, Model, Target
 
 Array = NDArray[np.float64]
 
@@ -58,6 +59,12 @@ def pose_fields(msg: PoseStamped) -> tuple[float, tuple[float, float, float],
     return stamp_to_seconds(msg.header.stamp), (p.x, p.y, p.z), (q.x, q.y, q.z, q.w)
 
 
+def point_fields(msg: PointStamped) -> tuple[float, tuple[float, float, float], str]:
+    """(stamp s, position m, frame_id) of a PointStamped, for the session."""
+    p = msg.point
+    return stamp_to_seconds(msg.header.stamp), (p.x, p.y, p.z), msg.header.frame_id
+
+
 # -- outgoing streams (simulator, tests) -----------------------------------------------
 
 def joint_state_msg(stamp: float, names: Sequence[str], positions: Sequence[float]) -> JointState:
@@ -66,6 +73,16 @@ def joint_state_msg(stamp: float, names: Sequence[str], positions: Sequence[floa
     msg.header.stamp = seconds_to_stamp(stamp)
     msg.name = list(names)
     msg.position = [float(x) for x in positions]
+    return msg
+
+
+def point_stamped_msg(stamp: float, frame_id: str, position_si: Array) -> PointStamped:
+    """A PointStamped of a position in m (``frame_id``: the target's name)."""
+    msg = PointStamped()
+    msg.header.stamp = seconds_to_stamp(stamp)
+    msg.header.frame_id = frame_id
+    msg.point = Point(x=float(position_si[0]), y=float(position_si[1]),
+                      z=float(position_si[2]))
     return msg
 
 
@@ -122,6 +139,9 @@ def model_to_msg(model: Model, result: Result | None = None, *, frame_id: str = 
     tool = np.array(model.tool, dtype=float)
     tool[:3, 3] *= scale
     msg.tool = matrix_to_pose(tool)
+    msg.target_names = [t.name for t in model.targets]
+    msg.targets = [Point(x=float(t.position[0] * scale), y=float(t.position[1] * scale),
+                         z=float(t.position[2] * scale)) for t in model.targets]
     msg.reduction_ratios = [float(j.ratio) for j in model.joints]
     msg.pitches = [float(j.pitch * scale) for j in model.joints]
     if result is not None:
@@ -155,11 +175,13 @@ def msg_to_model(msg: CalibratedModel, template: Model) -> Model:
         joints.append(Joint(name=joint.name, type=joint.type, twist=xi, ratio=float(ratio),
                             limits=limits, screw_axis=joint.screw_axis))
     measurement = template.default_measurement()
+    targets = tuple(Target(name, np.array([p.x, p.y, p.z]))
+                    for name, p in zip(msg.target_names, msg.targets, strict=True))
     return Model(name=template.name, joints=tuple(joints), tool=pose_to_matrix(msg.tool),
                  length_unit="m", constraints=template.constraints,
                  calibrate_ratios=template.calibrate_ratios,
                  measurement=Measurement(measurement.sigma_position * scale,
-                                         measurement.sigma_orientation))
+                                         measurement.sigma_orientation), targets=targets)
 
 
 def model_in_metres(model: Model) -> Model:
@@ -179,4 +201,6 @@ def model_in_metres(model: Model) -> Model:
     return Model(name=model.name, joints=tuple(joints), tool=tool, length_unit="m",
                  constraints=model.constraints, calibrate_ratios=model.calibrate_ratios,
                  measurement=Measurement(meas.sigma_position * scale, meas.sigma_orientation),
-                 extra=dict(model.extra))
+                 extra=dict(model.extra),
+                 targets=tuple(replace(t, position=np.asarray(t.position) * scale)
+                               for t in model.targets))

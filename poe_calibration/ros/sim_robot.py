@@ -7,6 +7,11 @@ at ``pose_rate``, with Gaussian noise (``noise_position`` m per coordinate,
 ``noise_orientation`` rad per rotation-vector component), all in SI. The trajectory is
 a pure function of the time since start and ``seed`` (:class:`Trajectory`); the noise
 is seeded too. Publishing runs in a plain thread on a monotonic schedule so 1 kHz works.
+
+With ``mode: targets`` the tracker is a laser tracker following one retro-reflector at
+a time: instead of poses it publishes ``geometry_msgs/PointStamped`` on ``point_topic``
+(at ``pose_rate``) of the true model's targets in turn, target k mod K from the start of
+dwell k through the move after it, ``header.frame_id`` = the target's name.
 """
 
 from __future__ import annotations
@@ -20,7 +25,7 @@ from typing import Any
 
 import numpy as np
 import rclpy
-from geometry_msgs.msg import PoseStamped
+from geometry_msgs.msg import PointStamped, PoseStamped
 from numpy.typing import NDArray
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.exceptions import InvalidParameterTypeException
@@ -32,7 +37,11 @@ from sensor_msgs.msg import JointState
 from poe_calibration.core.model import Chain, Model, random_theta
 from poe_calibration.errors import PoeCalibrationError
 from poe_calibration.io.model_yaml import load_model
-from poe_calibration.ros.conversions import joint_state_msg, pose_stamped_msg
+from poe_calibration.ros.conversions import (
+    joint_state_msg,
+    point_stamped_msg,
+    pose_stamped_msg,
+)
 
 Array = NDArray[np.float64]
 NODE_NAME = "sim_robot"
@@ -53,7 +62,12 @@ PARAMETERS: dict[str, tuple[Any, int, str]] = {
     "move_time": (1.0, _DBL, "Time of each move between poses (s)."),
     "seed": (0, _INT, "Seed of the poses and the noise."),
     "time_offset": (0.0, _DBL, "Seconds added to the tracker stamps (a clock offset)."),
+    "mode": ("poses", _STR, "poses: PoseStamped of the tool; targets: PointStamped of the "
+                            "model's targets, one per dwell in turn."),
+    "point_topic": ("/tracker/point", _STR, "geometry_msgs/PointStamped topic (mode "
+                                            "targets)."),
 }
+MODES = ("poses", "targets")
 
 
 class ConfigError(Exception):
@@ -134,6 +148,13 @@ class SimRobot(Node):
         self.noise_position = _positive(values, "noise_position", zero=True)
         self.noise_orientation = _positive(values, "noise_orientation", zero=True)
         self.frame_id = values["frame_id"]
+        self.mode = values["mode"]
+        if self.mode not in MODES:
+            raise ConfigError(f"parameter 'mode' must be one of {', '.join(MODES)}, got "
+                              f"{self.mode!r}")
+        if self.mode == "targets" and not self.model.targets:
+            raise ConfigError(f"parameter 'mode': targets needs a model with targets "
+                              f"({values['model']} has none)")
         self.time_offset = float(values["time_offset"])
         seed = int(values["seed"])
         self.trajectory = Trajectory(self.model, seed, _positive(values, "dwell"),
@@ -145,7 +166,10 @@ class SimRobot(Node):
                              for j in self.model.joints])
         self._names = list(self.model.joint_names)
         self.joint_pub = self.create_publisher(JointState, values["joint_state_topic"], 10)
-        self.pose_pub = self.create_publisher(PoseStamped, values["pose_topic"], 10)
+        if self.mode == "targets":
+            self.pose_pub = self.create_publisher(PointStamped, values["point_topic"], 10)
+        else:
+            self.pose_pub = self.create_publisher(PoseStamped, values["pose_topic"], 10)
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="publisher", daemon=True)
         self.published = [0, 0]
@@ -171,6 +195,25 @@ class SimRobot(Node):
             g[:3, 3] += self._noise.normal(0.0, self.noise_position, 3)
         return g
 
+    def target_at(self, t: float) -> int:
+        """Index of the target the tracker follows at time ``t`` (mode targets)."""
+        return max(int(t // self.trajectory.period), 0) % len(self.model.targets)
+
+    def measured_point(self, theta: Array, marker: int) -> Array:
+        """The tracker's noisy position (m) of target ``marker`` at ``theta``."""
+        x, _ = self._chain.points(theta[None], np.array([marker]))
+        x = x[0] * self._scale
+        if self.noise_position > 0:
+            x = x + self._noise.normal(0.0, self.noise_position, 3)
+        return x
+
+    def _measurement(self, stamp: float, t: float, theta: Array) -> Any:
+        if self.mode == "targets":
+            marker = self.target_at(t)
+            return point_stamped_msg(stamp, self.model.targets[marker].name,
+                                     self.measured_point(theta, marker))
+        return pose_stamped_msg(stamp, self.frame_id, self.measured_pose(theta))
+
     def _run(self) -> None:
         start = time.monotonic()
         joint_period, pose_period = 1.0 / self.joint_rate, 1.0 / self.pose_rate
@@ -190,9 +233,8 @@ class SimRobot(Node):
                     self.published[0] += 1
                     next_joint = _next(next_joint, joint_period, now_mono)
                 if next_pose <= now_mono:
-                    self.pose_pub.publish(pose_stamped_msg(stamp + self.time_offset,
-                                                           self.frame_id,
-                                                           self.measured_pose(theta)))
+                    self.pose_pub.publish(self._measurement(stamp + self.time_offset, t,
+                                                            theta))
                     self.published[1] += 1
                     next_pose = _next(next_pose, pose_period, now_mono)
             except Exception:  # context shut down under us: stop quietly

@@ -23,7 +23,7 @@ from typing import Any, BinaryIO
 
 import numpy as np
 import rclpy
-from geometry_msgs.msg import PoseStamped
+from geometry_msgs.msg import PointStamped, PoseStamped
 from numpy.typing import NDArray
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -32,7 +32,11 @@ from scipy.spatial.transform import Rotation
 from sensor_msgs.msg import JointState
 
 from poe_calibration.core.model import Chain, Model
-from poe_calibration.ros.conversions import joint_state_msg, pose_stamped_msg
+from poe_calibration.ros.conversions import (
+    joint_state_msg,
+    point_stamped_msg,
+    pose_stamped_msg,
+)
 
 Array = NDArray[np.float64]
 
@@ -173,6 +177,12 @@ def tool_pose_si(chain: Chain, model: Model, theta: Array) -> Array:
     return g
 
 
+def target_point_si(chain: Chain, model: Model, theta: Array, marker: int) -> Array:
+    """The true position (m) of target ``marker`` at joint coordinates ``theta``."""
+    x, _ = chain.points(np.asarray(theta, dtype=float)[None], np.array([marker]))
+    return x[0] * model.metres_per_unit
+
+
 def noisy(g: Array, sigma_p: float, sigma_o: float, rng: np.random.Generator) -> Array:
     """``g`` with Gaussian position (m) and rotation-vector (rad) noise."""
     out = g.copy()
@@ -201,7 +211,12 @@ def wait_until_received(client: RosClient, status: Callable[[], Any], joint_pub:
         theta = probes[k % 2]
         k += 1
         joint_pub.publish(joint_state_msg(stamp, truth.joint_names, theta))
-        pose_pub.publish(pose_stamped_msg(stamp, "tracker", tool_pose_si(chain, truth, theta)))
+        if pose_pub.msg_type is PointStamped:  # point mode: target 0
+            pose_pub.publish(point_stamped_msg(stamp, truth.targets[0].name,
+                                               target_point_si(chain, truth, theta, 0)))
+        else:
+            pose_pub.publish(pose_stamped_msg(stamp, "tracker",
+                                              tool_pose_si(chain, truth, theta)))
         client.spin_for(0.1)
         latest = status()
         if latest is not None and latest.joint_states > 0 and latest.poses > 0:
@@ -239,5 +254,43 @@ def publish_dwell(joint_pub: Any, pose_pub: Any, truth: Model, theta: Array, sta
     return stamp
 
 
-__all__ = ["JointState", "NodeProcess", "PoseStamped", "RosClient", "noisy", "publish_dwell",
-           "ros_environment", "script", "shm_clean", "tool_pose_si", "wait_until_received"]
+def publish_point_dwell(joint_pub: Any, point_pub: Any, truth: Model, theta: Array,
+                        marker: int, start: float, *, duration: float = 0.2,
+                        rate: float = 200.0, sigma_p: float = 0.0,
+                        rng: np.random.Generator | None = None, pace: float = 0.0005,
+                        frame_id: str | None = None) -> float:
+    """Publish a still dwell at ``theta`` (model units) seen as target ``marker``: joint
+    states and noisy PointStamped (m; ``frame_id`` default: the target's name) at
+    ``rate`` with stamps from ``start`` over ``duration``. Returns the last stamp."""
+    rng = rng or np.random.default_rng(0)
+    chain = Chain.from_model(truth)
+    x = target_point_si(chain, truth, theta, marker)
+    si = np.array([truth.metres_per_unit if j.type == "prismatic" else 1.0
+                   for j in truth.joints])
+    frame = truth.targets[marker].name if frame_id is None else frame_id
+    stamp = start
+    for i in range(max(round(duration * rate), 2)):
+        stamp = start + i / rate
+        joint_pub.publish(joint_state_msg(stamp, truth.joint_names, np.asarray(theta) * si))
+        point_pub.publish(point_stamped_msg(stamp, frame, x + rng.normal(0.0, sigma_p, 3)))
+        if pace:
+            time.sleep(pace)
+    return stamp
+
+
+__all__ = [
+    "JointState",
+    "NodeProcess",
+    "PointStamped",
+    "PoseStamped",
+    "RosClient",
+    "noisy",
+    "publish_dwell",
+    "publish_point_dwell",
+    "ros_environment",
+    "script",
+    "shm_clean",
+    "target_point_si",
+    "tool_pose_si",
+    "wait_until_received",
+]

@@ -30,6 +30,12 @@ Matching and capture rule
   jumped back (a restarted publisher, a looped recording): both streams' buffers are
   cleared (:meth:`SampleCollector.clear_streams`), :attr:`SampleCollector.clock_jumps`
   counts it and ``on_clock_jump`` is called. The node and the replay share this rule.
+* Target points (a laser tracker following one reflector at a time; the collector made
+  with ``targets``): :meth:`SampleCollector.add_point` takes a position and the target
+  seen instead of a pose. Stillness is judged on the position alone, and a window is
+  still only if every point in it is of the same target (a change of target counts as
+  motion, so a new target at the same pose gives a new sample); the sample is the mean
+  position and carries that target's index (:attr:`CapturedSample.marker`).
 """
 
 from __future__ import annotations
@@ -53,10 +59,12 @@ LENGTH_MISMATCH = "length_mismatch"
 BAD_SHAPE = "bad_shape"
 UNNORMALISED_QUATERNION = "unnormalised_quaternion"
 OUT_OF_ORDER = "out_of_order"
+UNKNOWN_TARGET = "unknown_target"
 JOINT_STREAM = "joint_state"
 POSE_STREAM = "pose"
 REJECTION_REASONS: tuple[str, ...] = (NAN, MISSING_JOINT, NO_POSITIONS, LENGTH_MISMATCH,
-                                      BAD_SHAPE, UNNORMALISED_QUATERNION, OUT_OF_ORDER)
+                                      BAD_SHAPE, UNNORMALISED_QUATERNION, OUT_OF_ORDER,
+                                      UNKNOWN_TARGET)
 QUATERNION_TOLERANCE = 1e-3
 _JOINT_RATE_HINT = 1000.0  # Hz, initial buffer sizing only (buffers grow when needed)
 _POSE_RATE_HINT = 500.0
@@ -69,12 +77,14 @@ class CapturedSample:
     Attributes:
         theta: (n,) mean joint coordinates in model order (rad; prismatic joints in the
             model length unit).
-        pose: (4, 4) mean measured tool pose, translation in the model length unit.
+        pose: (4, 4) mean measured tool pose, translation in the model length unit (for a
+            target point: identity rotation, the mean point as translation).
         stamp: capture time on the joint clock (s): midpoint of the averaged data.
         joint_spread: largest joint spread over the window (SI: rad or m).
         pose_spread: (position spread in m, orientation spread in rad) over the window.
         n_joint_states: joint-state messages averaged.
-        n_poses: pose messages averaged.
+        n_poses: pose (or point) messages averaged.
+        marker: index of the target seen (target points only; None for poses).
     """
 
     theta: NDArray[np.float64]
@@ -84,6 +94,7 @@ class CapturedSample:
     pose_spread: tuple[float, float]
     n_joint_states: int = 0
     n_poses: int = 0
+    marker: int | None = None
 
 
 @dataclass
@@ -100,7 +111,8 @@ class _WindowStats:
 class _LastCapture:
     theta_si: NDArray[np.float64]
     position_si: NDArray[np.float64]
-    quat: NDArray[np.float64]
+    quat: NDArray[np.float64] | None
+    marker: int | None = None
 
 
 @dataclass
@@ -129,13 +141,21 @@ class SampleCollector:
         on_clock_jump: called with the stream's name (``"joint_state"`` or ``"pose"``)
             after a clock jump cleared the streams (see
             ``SessionConfig.clock_jump_messages``).
+        targets: the model's target names: the collector then takes target points
+            (:meth:`add_point`) instead of tool poses.
     """
 
     def __init__(self, joint_names: Sequence[str], config: SessionConfig | None = None, *,
                  prismatic_joints: Collection[str] = (),
                  on_sample: Callable[[CapturedSample], None] | None = None,
-                 on_clock_jump: Callable[[str], None] | None = None) -> None:
+                 on_clock_jump: Callable[[str], None] | None = None,
+                 targets: Sequence[str] | None = None) -> None:
         self.joint_names = tuple(joint_names)
+        self.targets = None if targets is None else tuple(targets)
+        if self.targets is not None and (not self.targets
+                                         or len(set(self.targets)) != len(self.targets)):
+            raise SampleError(f"target names must be non-empty and unique: {self.targets}")
+        self._target_index = {name: i for i, name in enumerate(self.targets or ())}
         if not self.joint_names or len(set(self.joint_names)) != len(self.joint_names):
             raise SampleError(f"joint names must be non-empty and unique: {self.joint_names}")
         self.config = config or SessionConfig()
@@ -156,7 +176,8 @@ class SampleCollector:
         horizon = 2 * self.config.window + self.config.max_time_offset + 0.1
         self._joints = StreamBuffer(len(self.joint_names), horizon,
                                     math.ceil(horizon * _JOINT_RATE_HINT))
-        self._poses = StreamBuffer(7, horizon, math.ceil(horizon * _POSE_RATE_HINT))
+        self._poses = StreamBuffer(7 if self.targets is None else 4, horizon,
+                                   math.ceil(horizon * _POSE_RATE_HINT))
         self._pending: list[CapturedSample] = []
         self._next_eval = -math.inf
         self._last_capture: _LastCapture | None = None
@@ -217,9 +238,16 @@ class SampleCollector:
         self._maybe_evaluate()
         return None
 
+    @property
+    def points(self) -> bool:
+        """Whether this collector takes target points (else tool poses)."""
+        return self.targets is not None
+
     def add_pose(self, stamp: float, position: ArrayLike,
                  quaternion_xyzw: ArrayLike) -> str | None:
         """Feed one tool pose (position in m, unit quaternion x,y,z,w); None if accepted."""
+        if self.targets is not None:
+            raise SampleError("this session takes target points (add_point), not poses")
         pos = np.asarray(position, dtype=float)
         quat = np.asarray(quaternion_xyzw, dtype=float)
         if pos.shape != (3,) or quat.shape != (4,):
@@ -235,6 +263,30 @@ class SampleCollector:
         self._late[1] = 0
         row[3:] /= norm
         self._poses.append(stamp, row)
+        self._counters.poses += 1
+        self._maybe_evaluate()
+        return None
+
+    def add_point(self, stamp: float, position: ArrayLike, marker: str | int) -> str | None:
+        """Feed one target point (position in m) of target ``marker`` (a target name or
+        index); None if accepted, else the reason key (``unknown_target`` for a name or
+        index not among the targets)."""
+        if self.targets is None:
+            raise SampleError("this session takes tool poses (add_pose); give the "
+                              "targets to take points")
+        index = self._target_index.get(marker) if isinstance(marker, str) else marker
+        if (index is None or isinstance(index, bool) or not isinstance(index, int | np.integer)
+                or not 0 <= index < len(self.targets)):
+            return self._reject(UNKNOWN_TARGET)
+        pos = np.asarray(position, dtype=float)
+        if pos.shape != (3,):
+            return self._reject(BAD_SHAPE)
+        if not (math.isfinite(stamp) and np.isfinite(pos).all()):
+            return self._reject(NAN)
+        if stamp < self._poses.last_stamp:
+            return self._out_of_order(1)
+        self._late[1] = 0
+        self._poses.append(stamp, np.array([pos[0], pos[1], pos[2], float(index)]))
         self._counters.poses += 1
         self._maybe_evaluate()
         return None
@@ -318,7 +370,8 @@ class SampleCollector:
         if not len(self._joints):
             raise InsufficientDataError("no joint states received", source="capture_now")
         if not len(self._poses):
-            raise InsufficientDataError("no tool poses received", source="capture_now")
+            raise InsufficientDataError("no target points received" if self.points
+                                        else "no tool poses received", source="capture_now")
         return min(self._joints.last_stamp, self._poses.last_stamp + self._time_offset)
 
     def _check_recent(self, t_end: float, now: float | None) -> None:
@@ -381,7 +434,10 @@ class SampleCollector:
         self.armed = True
         next_eval = t_end + self.config.eval_period
         values = stats.values if columns is None else stats.values[:, :columns]
-        far = np.flatnonzero((np.abs(values - values[-1]) > tol).any(axis=1))
+        away = (np.abs(values - values[-1]) > tol).any(axis=1)
+        if columns is not None and self.points:  # another target: as good as motion
+            away |= stats.values[:, 3] != stats.values[-1, 3]
+        far = np.flatnonzero(away)
         if len(far):
             # windows ending in [t_end, stamps[far[-1]] + window] hold both rows
             next_eval = max(next_eval, float(stats.stamps[far[-1]]) + self.config.window)
@@ -422,6 +478,10 @@ class SampleCollector:
             position = float((xyz.max(axis=0) - xyz.min(axis=0)).max())
             if lazy and position > cfg.pose_still_tol_position:
                 return _WindowStats(stamps, values, (position, math.nan), True)
+            if self.points:  # (position spread, 1 if the window holds another target)
+                other = float(np.any(values[:, 3] != values[-1, 3]))
+                return _WindowStats(stamps, values, (position, other),
+                                    position > cfg.pose_still_tol_position or bool(other))
             min_dot = float(np.abs(values[:, 3:] @ values[-1, 3:]).min())
             orientation = 2.0 * math.acos(min(1.0, min_dot))
         moving = (position > cfg.pose_still_tol_position
@@ -436,6 +496,8 @@ class SampleCollector:
             return (f"joint {self.joint_names[worst]!r} spread {spread[worst]:.3g} > "
                     f"joint_still_tol {cfg.joint_still_tol:g}")
         position, orientation = poses.spreads
+        if self.points and position <= cfg.pose_still_tol_position and orientation:
+            return "the window holds points of more than one target"
         if position > cfg.pose_still_tol_position:
             return (f"tool position spread {position:.3g} m > pose_still_tol_position "
                     f"{cfg.pose_still_tol_position:g} m")
@@ -450,12 +512,14 @@ class SampleCollector:
         if last is None:
             return True
         cfg = self.config
+        moved = bool(np.max(np.abs(joints.values[-1] - last.theta_si)) > cfg.joint_still_tol
+                     or np.max(np.abs(poses.values[-1, :3] - last.position_si))
+                     > cfg.pose_still_tol_position)
+        if self.points or last.quat is None:
+            return moved or int(poses.values[-1, 3]) != last.marker
         quat = poses.values[-1, 3:]
         angle = 2.0 * math.acos(min(1.0, abs(float(quat @ last.quat))))
-        return bool(np.max(np.abs(joints.values[-1] - last.theta_si)) > cfg.joint_still_tol
-                    or np.max(np.abs(poses.values[-1, :3] - last.position_si))
-                    > cfg.pose_still_tol_position
-                    or angle > cfg.pose_still_tol_orientation)
+        return moved or angle > cfg.pose_still_tol_orientation
 
     # -- capture ------------------------------------------------------------------------
 
@@ -463,17 +527,24 @@ class SampleCollector:
         """Average both windows into a sample, disarm and remember it."""
         theta_si = joints.values.mean(axis=0)
         position_si = poses.values[:, :3].mean(axis=0)
-        rotation = Rotation.from_quat(poses.values[:, 3:]).mean()
         pose = np.eye(4)
-        pose[:3, :3] = rotation.as_matrix()
+        marker: int | None = None
+        quat: NDArray[np.float64] | None = None
+        if self.points:
+            marker = int(poses.values[-1, 3])  # a still window holds one target
+        else:
+            rotation = Rotation.from_quat(poses.values[:, 3:]).mean()
+            pose[:3, :3] = rotation.as_matrix()
+            quat = rotation.as_quat()
         pose[:3, 3] = position_si / self.config.length_scale
         start = max(joints.stamps[0], poses.stamps[0])
         end = min(joints.stamps[-1], poses.stamps[-1])
         sample = CapturedSample(theta=theta_si / self._joint_scale, pose=pose,
                                 stamp=0.5 * (start + end), joint_spread=joints.spreads[0],
                                 pose_spread=(poses.spreads[0], poses.spreads[1]),
-                                n_joint_states=len(joints.stamps), n_poses=len(poses.stamps))
-        self._last_capture = _LastCapture(theta_si, position_si, rotation.as_quat())
+                                n_joint_states=len(joints.stamps), n_poses=len(poses.stamps),
+                                marker=marker)
+        self._last_capture = _LastCapture(theta_si, position_si, quat, marker)
         self.armed = False
         self._counters.samples += 1
         return sample

@@ -55,18 +55,22 @@ class CalibrationSession:
         on_sample: called with every sample after it is stored (auto or on demand).
         on_clock_jump: called with the stream's name when a clock jump back cleared the
             buffered streams (``SessionConfig.clock_jump_messages``).
+        targets: the model's target names: a *points session* (:meth:`add_point`; the
+            log takes ``marker=`` and :meth:`samples` are position-only).
     """
 
     def __init__(self, joint_names: Sequence[str], config: SessionConfig | None = None, *,
                  log: SessionLog | None = None, prismatic_joints: Collection[str] = (),
                  on_sample: Callable[[CapturedSample], None] | None = None,
-                 on_clock_jump: Callable[[str], None] | None = None) -> None:
+                 on_clock_jump: Callable[[str], None] | None = None,
+                 targets: Sequence[str] | None = None) -> None:
         self.log = log
         self.on_sample = on_sample
         self.collector = SampleCollector(joint_names, config,
                                          prismatic_joints=prismatic_joints,
-                                         on_sample=self._store, on_clock_jump=on_clock_jump)
-        self.buffer = SampleBuffer(joint_names, sink=log)
+                                         on_sample=self._store, on_clock_jump=on_clock_jump,
+                                         targets=targets)
+        self.buffer = SampleBuffer(joint_names, sink=log, points=targets is not None)
         if log is not None:
             self.buffer.extend(log.load(), write=False)
 
@@ -89,6 +93,10 @@ class CalibrationSession:
         """See :meth:`SampleCollector.add_pose`."""
         return self.collector.add_pose(stamp, position, quaternion_xyzw)
 
+    def add_point(self, stamp: float, position: ArrayLike, marker: str | int) -> str | None:
+        """See :meth:`SampleCollector.add_point`."""
+        return self.collector.add_point(stamp, position, marker)
+
     def capture_now(self, now: float | None = None) -> CapturedSample:
         """Capture, store and return one sample now (see :meth:`SampleCollector.capture_now`)."""
         sample = self.collector.capture_now(now)
@@ -96,7 +104,8 @@ class CalibrationSession:
         return sample
 
     def samples(self, start: int = 0, stop: int | None = None) -> Samples:
-        """Every stored sample (resumed and new), or those in ``start:stop``."""
+        """Every stored sample (resumed and new), or those in ``start:stop``; position-only
+        (``Samples.of_points``, with markers) for a points session."""
         return self.buffer.to_samples(start, stop)
 
     def reset(self) -> Path | None:

@@ -20,6 +20,11 @@ geometry_msgs/Twist[] twists
 # (position in m, orientation as a unit quaternion).
 geometry_msgs/Pose tool
 
+# Laser-tracker targets (position-only measurement; empty without): their names and
+# positions in the tool frame (m).
+string[] target_names
+geometry_msgs/Point[] targets
+
 # Identified reduction ratio of each joint (dimensionless): the joint moves by
 # reduction_ratios[i] * q_i (rad or m) for a reading q_i. 1.0 when not identified.
 float64[] reduction_ratios
@@ -47,5 +52,5 @@ uint32 iterations
 # RMS position residual over the samples used (m).
 float64 rms_position
 
-# RMS orientation residual over the samples used (rad).
+# RMS orientation residual over the samples used (rad; NaN for target points).
 float64 rms_orientation
