@@ -12,22 +12,17 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from geometry_msgs.msg import PoseStamped
-from poe_calibration_msgs.msg import CalibratedModel, CalibrationStatus
+from poe_calibration_msgs.msg import CalibratedModel
 from poe_calibration_msgs.srv import Identify
 from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
-from sensor_msgs.msg import JointState
 
 from poe_calibration.core.model import Chain, random_theta
 from poe_calibration.io.model_yaml import load_model
 from poe_calibration.ros.conversions import model_in_metres, msg_to_model
 from poe_calibration.ros.testing import (
-    NodeProcess,
     RosClient,
+    node_rig,
     publish_dwell,
-    ros_environment,
-    script,
-    shm_clean,
     wait_until_received,
 )
 
@@ -42,39 +37,16 @@ LATCHED = QoSProfile(depth=1, reliability=QoSReliabilityPolicy.RELIABLE,
 @pytest.fixture(scope="module")
 def rig(tmp_path_factory: pytest.TempPathFactory):
     """The node under test and a client, in domain 70 on loopback."""
-    tmp = tmp_path_factory.mktemp("node")
-    env = ros_environment(DOMAIN_ID, tmp / "ros_log")
-    mp = pytest.MonkeyPatch()
-    for key in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID", "ROS_LOG_DIR"):
-        mp.setenv(key, env[key])
-    log = tmp / "session" / "samples.csv"
-    node = NodeProcess([script("calibration_node"), "--ros-args",
-                        "-p", f"model:={CONFIG / 'nominal.yaml'}", "-p", f"sample_log:={log}",
-                        "-p", "window:=0.1", "-p", "pose_still_tol_position:=2e-05",
-                        "-p", "pose_still_tol_orientation:=0.0002",
-                        "-p", f"sigma_position:={SIGMA_P}", "-p", f"sigma_orientation:={SIGMA_O}",
-                        "-p", "status_period:=0.2"], env, tmp / "node.log")
-    client = RosClient("test_node_client", DOMAIN_ID)
-    client.statuses = []
-    client.node.create_subscription(CalibrationStatus, "/poe_calibration/status",
-                                    client.statuses.append, 10)
-    client.joints = client.node.create_publisher(JointState, "/joint_states", 10)
-    client.poses = client.node.create_publisher(PoseStamped, "/tracker/pose", 10)
-    client.log = log
-    client.process = node
-    try:
-        assert client.spin_until(lambda: client.joints.get_subscription_count() > 0
-                                 and client.poses.get_subscription_count() > 0, 15), \
-            f"node did not subscribe:\n{node.output()}"
+    params = [f"model:={CONFIG / 'nominal.yaml'}", "window:=0.1",
+              "pose_still_tol_position:=2e-05", "pose_still_tol_orientation:=0.0002",
+              f"sigma_position:={SIGMA_P}", f"sigma_orientation:={SIGMA_O}",
+              "status_period:=0.2"]
+    with node_rig(tmp_path_factory.mktemp("node"), DOMAIN_ID, params,
+                  "test_node_client") as client:
         client.last_stamp = wait_until_received(
             client, lambda: client.statuses[-1] if client.statuses else None, client.joints,
             client.poses, load_model(CONFIG / "strict.yaml"))
         yield client
-    finally:
-        client.close()
-        node.stop()
-        mp.undo()
-        shm_clean()
 
 
 def latest_samples(rig: RosClient) -> int:

@@ -14,9 +14,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from geometry_msgs.msg import PoseStamped
-from poe_calibration_msgs.msg import CalibrationStatus
-from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from poe_calibration.core.model import Chain, random_theta
@@ -24,12 +21,9 @@ from poe_calibration.io.model_yaml import load_model
 from poe_calibration.io.samples_csv import read_samples_csv
 from poe_calibration.ros.conversions import joint_state_msg, pose_stamped_msg
 from poe_calibration.ros.testing import (
-    NodeProcess,
     RosClient,
+    node_rig,
     publish_dwell,
-    ros_environment,
-    script,
-    shm_clean,
     tool_pose_si,
 )
 
@@ -41,36 +35,12 @@ TRUTH = load_model(CONFIG / "strict.yaml")
 @pytest.fixture(scope="module")
 def rig(tmp_path_factory: pytest.TempPathFactory):
     """A node with auto_capture off and a client, in domain 71 on loopback."""
-    tmp = tmp_path_factory.mktemp("capture")
-    env = ros_environment(DOMAIN_ID, tmp / "ros_log")
-    mp = pytest.MonkeyPatch()
-    for key in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID", "ROS_LOG_DIR"):
-        mp.setenv(key, env[key])
-    log = tmp / "session" / "samples.csv"
-    node = NodeProcess([script("calibration_node"), "--ros-args",
-                        "-p", f"model:={CONFIG / 'nominal.yaml'}", "-p", f"sample_log:={log}",
-                        "-p", "auto_capture:=false", "-p", "window:=0.2",
-                        "-p", "pose_still_tol_position:=0.0002",
-                        "-p", "pose_still_tol_orientation:=0.002",
-                        "-p", "status_period:=0.2"], env, tmp / "node.log")
-    client = RosClient("test_capture_client", DOMAIN_ID)
-    client.statuses = []
-    client.node.create_subscription(CalibrationStatus, "/poe_calibration/status",
-                                    client.statuses.append, 10)
-    client.joints = client.node.create_publisher(JointState, "/joint_states", 10)
-    client.poses = client.node.create_publisher(PoseStamped, "/tracker/pose", 10)
-    client.log = log
-    client.process = node
-    try:
-        assert client.spin_until(lambda: client.joints.get_subscription_count() > 0
-                                 and client.poses.get_subscription_count() > 0, 15), \
-            f"node did not subscribe:\n{node.output()}"
+    params = [f"model:={CONFIG / 'nominal.yaml'}", "auto_capture:=false", "window:=0.2",
+              "pose_still_tol_position:=0.0002", "pose_still_tol_orientation:=0.002",
+              "status_period:=0.2"]
+    with node_rig(tmp_path_factory.mktemp("capture"), DOMAIN_ID, params,
+                  "test_capture_client") as client:
         yield client
-    finally:
-        client.close()
-        node.stop()
-        mp.undo()
-        shm_clean()
 
 
 def capture(rig: RosClient) -> Trigger.Response:

@@ -12,10 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from geometry_msgs.msg import PoseStamped
-from poe_calibration_msgs.msg import CalibrationStatus
 from poe_calibration_msgs.srv import Identify
-from sensor_msgs.msg import JointState
 
 from poe_calibration.core.model import random_theta
 from poe_calibration.core.samples import Samples
@@ -23,12 +20,8 @@ from poe_calibration.core.simulate import measure
 from poe_calibration.io.model_yaml import load_model
 from poe_calibration.io.samples_csv import write_samples_csv
 from poe_calibration.ros.testing import (
-    NodeProcess,
-    RosClient,
+    node_rig,
     publish_dwell,
-    ros_environment,
-    script,
-    shm_clean,
     wait_until_received,
 )
 
@@ -41,38 +34,20 @@ BUFFERED = 40_000
 @pytest.fixture(scope="module")
 def rig(tmp_path_factory: pytest.TempPathFactory):
     tmp = tmp_path_factory.mktemp("nonblocking")
-    env = ros_environment(DOMAIN_ID, tmp / "ros_log")
-    mp = pytest.MonkeyPatch()
-    for key in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID", "ROS_LOG_DIR"):
-        mp.setenv(key, env[key])
     log = tmp / "session" / "samples.csv"
     log.parent.mkdir()
     rng = np.random.default_rng(41)
     theta = random_theta(TRUTH, BUFFERED, rng)
     write_samples_csv(log, Samples(TRUTH.joint_names, theta, measure(TRUTH, theta, 0.02, 2e-4, rng),
                                    np.arange(BUFFERED, dtype=float)), "mm")
-    node = NodeProcess([script("calibration_node"), "--ros-args",
-                        "-p", f"model:={CONFIG / 'nominal.yaml'}", "-p", f"sample_log:={log}",
-                        "-p", "window:=0.1", "-p", "pose_still_tol_position:=0.0002",
-                        "-p", "pose_still_tol_orientation:=0.002",
-                        "-p", "status_period:=0.1"], env, tmp / "node.log")
-    client = RosClient("test_nonblocking_client", DOMAIN_ID)
-    client.statuses = []
-    client.node.create_subscription(CalibrationStatus, "/poe_calibration/status",
-                                    client.statuses.append, 10)
-    client.joints = client.node.create_publisher(JointState, "/joint_states", 10)
-    client.poses = client.node.create_publisher(PoseStamped, "/tracker/pose", 10)
-    client.process = node
-    try:
-        assert client.spin_until(lambda: client.statuses, 20), node.output()
+    params = [f"model:={CONFIG / 'nominal.yaml'}", "window:=0.1",
+              "pose_still_tol_position:=0.0002", "pose_still_tol_orientation:=0.002",
+              "status_period:=0.1"]
+    with node_rig(tmp, DOMAIN_ID, params, "test_nonblocking_client") as client:
+        assert client.spin_until(lambda: client.statuses, 20), client.process.output()
         client.last_stamp = wait_until_received(client, lambda: client.statuses[-1],
                                                 client.joints, client.poses, TRUTH)
         yield client
-    finally:
-        client.close()
-        node.stop()
-        mp.undo()
-        shm_clean()
 
 
 def test_samples_are_captured_while_identify_runs(rig):

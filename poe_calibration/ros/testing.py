@@ -4,7 +4,9 @@
   of the group), its output in a file;
 - :class:`RosClient`: an rclpy node in its own :class:`rclpy.Context` with a
   single-threaded executor and ``spin_until``;
-- :func:`publish_dwell`: exact synthetic still data of a true robot at one pose.
+- :func:`publish_dwell`: exact synthetic still data of a true robot at one pose;
+- :func:`node_rig`: a calibration node under test plus a client that publishes the
+  streams and records ``~/status``, torn down cleanly.
 
 Every process gets ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and the caller's
 ``ROS_DOMAIN_ID`` and ``ROS_LOG_DIR`` (:func:`ros_environment`): nothing leaves the host.
@@ -17,7 +19,8 @@ import signal
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, BinaryIO
 
@@ -129,6 +132,12 @@ class RosClient:
         self.node: Node = rclpy.create_node(name, context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
+        # filled in by node_rig (tests add more of their own)
+        self.statuses: list[Any] = []
+        self.joints: Any = None
+        self.poses: Any = None
+        self.log: Path | None = None
+        self.process: NodeProcess | None = None
 
     def spin_for(self, seconds: float) -> None:
         """Process callbacks for ``seconds``."""
@@ -168,6 +177,46 @@ class RosClient:
         self.executor.shutdown()
         self.node.destroy_node()
         rclpy.try_shutdown(context=self.context)
+
+
+ROS_KEYS = ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID", "ROS_LOG_DIR")
+
+
+@contextmanager
+def node_rig(tmp: Path, domain_id: int, params: Sequence[str],
+             client_name: str) -> Iterator[RosClient]:
+    """A ``calibration_node`` with ``-p`` ``params`` (its sample log in ``tmp/session``)
+    and a client in ``domain_id`` with ``statuses`` (every ~/status received) and the
+    ``joints``/``poses`` publishers; yields the client once the node has subscribed."""
+    env = ros_environment(domain_id, tmp / "ros_log")
+    saved = {key: os.environ.get(key) for key in ROS_KEYS}
+    os.environ.update({key: env[key] for key in ROS_KEYS})  # this process's client too
+    log = tmp / "session" / "samples.csv"
+    args = [x for p in (f"sample_log:={log}", *params) for x in ("-p", p)]
+    node = NodeProcess([script("calibration_node"), "--ros-args", *args], env,
+                       tmp / "node.log")
+    from poe_calibration_msgs.msg import CalibrationStatus  # generated type: import late
+    client = RosClient(client_name, domain_id)
+    client.node.create_subscription(CalibrationStatus, "/poe_calibration/status",
+                                    client.statuses.append, 10)
+    client.joints = client.node.create_publisher(JointState, "/joint_states", 10)
+    client.poses = client.node.create_publisher(PoseStamped, "/tracker/pose", 10)
+    client.log = log
+    client.process = node
+    try:
+        if not client.spin_until(lambda: client.joints.get_subscription_count() > 0
+                                 and client.poses.get_subscription_count() > 0, 20):
+            raise RuntimeError(f"node did not subscribe:\n{node.output()}")
+        yield client
+    finally:
+        client.close()
+        node.stop()
+        for key, value in saved.items():
+            if value is None:
+                os.environ.pop(key, None)
+            else:
+                os.environ[key] = value
+        shm_clean()
 
 
 def tool_pose_si(chain: Chain, model: Model, theta: Array) -> Array:
