@@ -33,11 +33,23 @@ def tool_point_errors(g_true: np.ndarray, g_cal: np.ndarray) -> np.ndarray:
     return np.linalg.norm(pt - pc, axis=2).max(axis=1)
 
 
+def rotation_angles_deg(g_a: np.ndarray, g_b: np.ndarray) -> np.ndarray:
+    """Per pose the angle of R_aᵀ R_b (deg), as 2 asin(‖R_a − R_b‖_F / 2√2) (exact
+    for small angles, unlike acos of the trace)."""
+    f = np.linalg.norm(g_a[:, :3, :3] - g_b[:, :3, :3], axis=(1, 2))
+    return np.degrees(2 * np.arcsin(np.clip(f / (2 * np.sqrt(2)), 0, 1)))
+
+
 def accuracy(g_true: np.ndarray, g_cal: np.ndarray) -> dict:
+    """Paper metric + tool-origin position and orientation errors against g_true
+    (the noise-free verification poses, or a real set's held-out measured poses)."""
     e = tool_point_errors(g_true, g_cal)
     dp = np.linalg.norm(g_true[:, :3, 3] - g_cal[:, :3, 3], axis=1)
+    ang = rotation_angles_deg(g_true, g_cal)
     return {"tool_err_mean_mm": float(e.mean()), "tool_err_max_mm": float(e.max()),
-            "pos_rms_mm": float(np.sqrt(np.mean(dp**2)))}
+            "pos_rms_mm": float(np.sqrt(np.mean(dp**2))),
+            "pos_mean_mm": float(dp.mean()), "pos_max_mm": float(dp.max()),
+            "rot_mean_deg": float(ang.mean()), "rot_max_deg": float(ang.max())}
 
 
 def check_nominal(g_peer: np.ndarray, g_ours: np.ndarray, what: str) -> float:
@@ -70,6 +82,20 @@ def timed(fn, repeats: int):
         t = time.perf_counter()
         out = fn()
         times.append(time.perf_counter() - t)
+    return out, statistics.median(times), times
+
+
+def timed_inner(fn, repeats: int):
+    """As timed(), for an fn that times its own identification section and returns
+    (result, seconds) (FIGAROH: construction and CSV loading excluded). The same
+    warm-up rule: a first section shorter than WARM_UP_BELOW_S is not counted."""
+    out, first = fn()
+    if first >= WARM_UP_BELOW_S:
+        return out, first, [first]
+    times = []
+    for _ in range(max(repeats, 1)):
+        out, s = fn()
+        times.append(s)
     return out, statistics.median(times), times
 
 

@@ -17,7 +17,6 @@ import argparse
 import contextlib
 import io
 import logging
-import statistics
 import sys
 import tempfile
 import time
@@ -95,7 +94,7 @@ tasks:
 
 
 class PaperCalibration(BaseCalibration):
-    SIGMA_P, SIGMA_O = 2e-5, 2e-4  # m, rad
+    SIGMA_P, SIGMA_O = 2e-5, 2e-4  # m, rad; set from the data file (sigma_p mm, sigma_o)
 
     def cost_function(self, var):
         est = calc_updated_fkm(self.model, self.data, var, self.q_measured, self.calib_config)
@@ -143,6 +142,8 @@ def main() -> None:
     names = [str(j) for j in d["joint_names"]]
     cfg.write_text(CONFIG.format(joints=", ".join(names), last=names[-1], csv=csv,
                                  n=int(d["n"])))
+    PaperCalibration.SIGMA_P = float(d["sigma_p"]) * MM
+    PaperCalibration.SIGMA_O = float(d["sigma_o"])
     robot = load_robot(str(urdf), load_by_urdf=True)
     fid = robot.model.getFrameId("tool")
     fk_err = common.check_nominal(fk(robot.model, robot.data, fid, d["check_theta"]),
@@ -164,10 +165,12 @@ def main() -> None:
             res = cal.solve(method="lm", enable_logging=False)
         return cal, res, time.perf_counter() - t
 
-    runs = [run() for _ in range(a.repeats)]
-    cal, res, _ = runs[-1]
-    times = [r[2] for r in runs]
-    med = statistics.median(times)
+    def section():
+        cal, res, s = run()
+        return (cal, res), s
+
+    # same warm-up rule as common.timed: a first section < 5 s is not counted
+    (cal, res), med, times = common.timed_inner(section, a.repeats)
     cfgd = cal.calib_config
     est = calc_updated_fkm(cal.model, cal.data, res.x, d["verify_theta"],
                            {**cfgd, "NbSample": len(d["verify_theta"])})

@@ -10,7 +10,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import common
 
 from poe_calibration.core.identify import Options, identify
-from poe_calibration.core.model import Chain
+from poe_calibration.core.model import Chain, Joint, Model
 from poe_calibration.core.samples import Samples
 from poe_calibration.io.model_yaml import load_model
 
@@ -23,11 +23,19 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3)
     a = ap.parse_args()
     d = common.load(a.data)
-    model = load_model(ROOT / "config" / str(d["robot"]) / "nominal.yaml")
+    if str(d.get("kind", "synthetic")) == "real":  # gen_real.py: nominal DH + our frames, mm
+        lo, hi = d["limits"]
+        model = Model(str(d["robot"]), tuple(
+            Joint(str(name), "revolute", tw.copy(), limits=(float(a), float(b)))
+            for name, tw, a, b in zip(d["joint_names"], d["nominal_twists"], lo, hi,
+                                      strict=True)), d["nominal_tool"].copy(), length_unit="mm")
+    else:
+        model = load_model(ROOT / "config" / str(d["robot"]) / "nominal.yaml")
     fk_err = common.check_nominal(Chain.from_model(model).forward(d["check_theta"]),
                                   d["check_poses"], "ours")
     samples = Samples(tuple(model.joint_names), d["theta"], d["poses"])
-    opts = Options(method="free", weighting="whiten")
+    opts = Options(method="free", weighting="whiten", sigma_position=float(d["sigma_p"]),
+                   sigma_orientation=float(d["sigma_o"]))
     res, med, times = common.timed(lambda: identify(model, samples, opts), a.repeats)
     g_cal = Chain.from_model(res.model).forward(d["verify_theta"])
     common.emit({"tool": "ours", "robot": str(d["robot"]), "seed": int(d["seed"]),
