@@ -66,6 +66,7 @@ from poe_calibration.io.bag_writer import BagRecorder
 from poe_calibration.io.model_yaml import load_model
 from poe_calibration.io.result import save_result
 from poe_calibration.io.samples_csv import SampleLog
+from poe_calibration.io.urdf import model_from_urdf
 from poe_calibration.ros.conversions import (
     joint_state_fields,
     model_to_msg,
@@ -90,7 +91,12 @@ _DBL, _INT = ParameterType.PARAMETER_DOUBLE, ParameterType.PARAMETER_INTEGER
 
 # name: (default, type, description)
 PARAMETERS: dict[str, tuple[Any, int, str]] = {
-    "model": ("", _STR, "Path of the nominal MODEL.yaml (required)."),
+    "model": ("", _STR, "Path of the nominal MODEL.yaml (or a .urdf); required unless "
+                        "robot_description is given."),
+    "robot_description": ("", _STR, "The robot's URDF as XML text (the usual ROS parameter), "
+                                    "used when model is empty; needs base_link, tip_link."),
+    "base_link": ("", _STR, "URDF: the chain's base link (model from a URDF)."),
+    "tip_link": ("", _STR, "URDF: the chain's tip (tool) link (model from a URDF)."),
     "joint_state_topic": ("/joint_states", _STR, "sensor_msgs/JointState topic."),
     "pose_topic": ("/tracker/pose", _STR,
                    "geometry_msgs/PoseStamped topic of the tool pose in the tracker frame."),
@@ -145,7 +151,10 @@ class ConfigError(Exception):
 class Settings:
     """The validated parameters."""
 
-    model_path: Path
+    model_path: Path | None
+    robot_description: str
+    base_link: str
+    tip_link: str
     joint_state_topic: str
     pose_topic: str
     point_topic: str
@@ -189,11 +198,31 @@ def _positive(values: dict[str, Any], name: str) -> float:
     return value
 
 
+def load_nominal(settings: Settings) -> Model:
+    """The nominal model: a MODEL.yaml, a URDF file, or the robot_description text."""
+    try:
+        path = settings.model_path
+        if path is not None and path.suffix != ".urdf":
+            return load_model(path)
+        source = path if path is not None else settings.robot_description
+        return model_from_urdf(source, settings.base_link, settings.tip_link,
+                               source=str(path) if path else "robot_description")
+    except PoeCalibrationError as exc:
+        name = "model" if settings.model_path is not None else "robot_description"
+        raise ConfigError(f"parameter '{name}': {exc}") from None
+
+
 def validate(values: dict[str, Any]) -> Settings:
     """Check the declared values; ConfigError names the first bad parameter."""
-    if not values["model"]:
+    if not values["model"] and not values["robot_description"]:
         raise ConfigError("parameter 'model' is required: the path of the nominal MODEL.yaml "
-                          "(--ros-args -p model:=path/to/MODEL.yaml)")
+                          "(--ros-args -p model:=path/to/MODEL.yaml), or give the URDF as "
+                          "robot_description with base_link and tip_link")
+    urdf = (bool(values["robot_description"]) and not values["model"]) or str(
+        values["model"]).endswith(".urdf")
+    if urdf and not (values["base_link"] and values["tip_link"]):
+        raise ConfigError("parameters 'base_link' and 'tip_link' are required to take the "
+                          "model from a URDF")
     for name, allowed in (("method", METHODS), ("weighting", WEIGHTINGS)):
         if values[name] not in allowed:
             raise ConfigError(f"parameter '{name}' must be one of {', '.join(allowed)}, got "
@@ -230,7 +259,9 @@ def validate(values: dict[str, Any]) -> Settings:
                "pose_still_tol_orientation": values["pose_still_tol_orientation"] or None,
                "max_time_offset": float(values["max_time_offset"]),
                "max_gap": positive["max_gap"], "auto_capture": bool(values["auto_capture"])}
-    return Settings(model_path=Path(values["model"]),
+    return Settings(model_path=Path(values["model"]) if values["model"] else None,
+                    robot_description=values["robot_description"],
+                    base_link=values["base_link"], tip_link=values["tip_link"],
                     joint_state_topic=values["joint_state_topic"],
                     pose_topic="" if values["point_topic"] else values["pose_topic"],
                     point_topic=values["point_topic"], point_target=values["point_target"],
@@ -379,10 +410,7 @@ class CalibrationNode(Node):
         self.identify_node: Node | None = None
         self.recorder: BagRecorder | None = None
         self.settings = validate(declare_parameters(self))
-        try:
-            self.model = load_model(self.settings.model_path)
-        except PoeCalibrationError as exc:
-            raise ConfigError(f"parameter 'model': {exc}") from None
+        self.model = load_nominal(self.settings)
         self._scale = self.model.metres_per_unit
         self.targets = target_names(self.settings, self.model)
         self._target_set = frozenset(self.targets or ())
