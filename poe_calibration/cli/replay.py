@@ -26,7 +26,7 @@ from poe_calibration.io.bags import (
 )
 from poe_calibration.io.model_yaml import load_model
 from poe_calibration.io.result import save_result
-from poe_calibration.io.samples_csv import write_samples_csv
+from poe_calibration.io.samples_csv import write_points_csv, write_samples_csv
 from poe_calibration.session import SessionConfig
 
 _STILLNESS = (
@@ -55,7 +55,10 @@ def add_parser(subparsers: Any) -> None:
     parser.add_argument("--joint-topic", default=DEFAULT_JOINT_TOPIC,
                         help="sensor_msgs/msg/JointState topic")
     parser.add_argument("--pose-topic", default=DEFAULT_POSE_TOPIC,
-                        help="geometry_msgs/msg/PoseStamped topic (tracker)")
+                        help="tracker topic: geometry_msgs/msg/PoseStamped, or PointStamped "
+                             "of the model's targets (named by frame_id)")
+    parser.add_argument("--point-target", metavar="NAME",
+                        help="points: the target of points whose frame_id names none")
     add_fit_arguments(parser)
     parser.add_argument("--output", type=Path, help="write RESULT.yaml here")
     parser.add_argument("--samples-out", type=Path, help="write the captured samples CSV here")
@@ -84,13 +87,18 @@ def run(args: argparse.Namespace) -> int:
                          pose_topic=args.pose_topic, config=config,
                          time_offset=args.time_offset,
                          estimate_offset=args.estimate_time_offset,
-                         max_offset=args.max_offset_search, progress=sys.stderr)
+                         max_offset=args.max_offset_search, progress=sys.stderr,
+                         point_target=args.point_target)
     _print_replay(outcome)
     samples = outcome.samples
     if not len(samples):
         raise InsufficientDataError(f"no sample captured from {outcome.info.path}: "
                                     f"{_no_sample_reason(outcome)}", needed=1, have=0)
-    if args.samples_out:
+    if args.samples_out and samples.position_only:
+        write_points_csv(args.samples_out, samples, model.length_unit,
+                         [t.name for t in model.targets])
+        print(f"wrote {args.samples_out} ({len(samples)} samples)")
+    elif args.samples_out:
         write_samples_csv(args.samples_out, samples, model.length_unit)
         print(f"wrote {args.samples_out} ({len(samples)} samples)")
     weak = poorly_excited(samples, model)

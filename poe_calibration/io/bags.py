@@ -57,6 +57,7 @@ from poe_calibration.session.collector import MISSING_JOINT, OUT_OF_ORDER
 
 JOINT_STATE = "sensor_msgs/msg/JointState"
 POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
+POINT_STAMPED = "geometry_msgs/msg/PointStamped"  # a laser tracker's target (points mode)
 DEFAULT_JOINT_TOPIC = "/joint_states"
 DEFAULT_POSE_TOPIC = "/tracker/pose"
 MISSING_JOINT_LIMIT = 100  # joint states lacking a model joint, none accepted: error
@@ -68,6 +69,7 @@ _LE = b"\x00\x01"  # CDR little-endian encapsulation
 _STAMP = struct.Struct("<iII")  # sec, nanosec, frame_id length
 _U32 = struct.Struct("<I")
 _POSE = struct.Struct("<7d")
+_POINT = struct.Struct("<3d")
 
 
 # -- decoding -----------------------------------------------------------------------------
@@ -158,6 +160,28 @@ class PoseStampedDecoder:
                 (p.x, p.y, p.z, q.x, q.y, q.z, q.w))
 
 
+class PointStampedDecoder:
+    """Decode ``geometry_msgs/msg/PointStamped`` CDR bytes to (sec, nanosec, frame_id,
+    the 7 floats ``x, y, z, 0, 0, 0, 1``): the target named by ``frame_id`` at a position
+    in m, with an identity orientation so that it flows where poses do."""
+
+    def __init__(self, fallback: Callable[[bytes], Any] | None = None) -> None:
+        self._fallback = fallback
+
+    def __call__(self, raw: bytes) -> tuple[int, int, str, tuple[float, ...]]:
+        if raw[:2] != _LE:
+            if self._fallback is None:
+                raise ValueError("not little-endian CDR")
+            msg = self._fallback(raw)
+            p = msg.point
+            return (int(msg.header.stamp.sec), int(msg.header.stamp.nanosec),
+                    str(msg.header.frame_id), (p.x, p.y, p.z, 0.0, 0.0, 0.0, 1.0))
+        sec, nanosec, flen = _STAMP.unpack_from(raw, 4)
+        frame = raw[16:16 + max(flen - 1, 0)].decode("utf-8")
+        return sec, nanosec, frame, (*_POINT.unpack_from(raw, _align8(16 + flen)), 0.0, 0.0,
+                                     0.0, 1.0)
+
+
 # -- opening a bag ------------------------------------------------------------------------
 
 
@@ -244,20 +268,23 @@ def open_bag(path: str | Path) -> Iterator[tuple[AnyReader, BagInfo]]:
         reader.close()
 
 
-def check_topics(info: BagInfo, joint_topic: str, pose_topic: str) -> None:
-    """Both topics present with the expected types, else a :class:`BagError`."""
-    for topic, expected, option, what in ((joint_topic, JOINT_STATE, "--joint-topic",
+def check_topics(info: BagInfo, joint_topic: str, pose_topic: str) -> bool:
+    """Both topics present with the expected types, else a :class:`BagError`; True when
+    the tracker topic holds target points (PointStamped) rather than poses."""
+    for topic, expected, option, what in ((joint_topic, (JOINT_STATE,), "--joint-topic",
                                            "joint-state"),
-                                          (pose_topic, POSE_STAMPED, "--pose-topic",
-                                           "tracker")):
+                                          (pose_topic, (POSE_STAMPED, POINT_STAMPED),
+                                           "--pose-topic", "tracker")):
         found = info.topic(topic)
         if found is None:
-            raise BagError(f"bag has no {what} topic {topic!r} ({expected}); it has: "
-                           f"{info.describe_topics()}; choose one with {option}",
+            raise BagError(f"bag has no {what} topic {topic!r} ({' or '.join(expected)}); "
+                           f"it has: {info.describe_topics()}; choose one with {option}",
                            source=str(info.path))
-        if found.msgtype != expected:
+        if found.msgtype not in expected:
             raise BagError(f"topic {topic!r} has message type {found.msgtype}, expected "
-                           f"{expected}", source=str(info.path))
+                           f"{' or '.join(expected)}", source=str(info.path))
+    tracker = info.topic(pose_topic)
+    return tracker is not None and tracker.msgtype == POINT_STAMPED
 
 
 # -- dwell monitor (report: dwells that gave no sample, and why) --------------------------
@@ -386,10 +413,34 @@ def _connections(reader: AnyReader, joint_topic: str, pose_topic: str) -> list[A
     return [c for c in reader.connections if c.topic in (joint_topic, pose_topic)]
 
 
-def _fallbacks(reader: AnyReader) -> tuple[Callable[[bytes], Any], Callable[[bytes], Any]]:
+def _fallbacks(reader: AnyReader, points: bool = False) -> tuple[Callable[[bytes], Any],
+                                                                Callable[[bytes], Any]]:
     store = reader.typestore
+    tracker = POINT_STAMPED if points else POSE_STAMPED
     return (lambda raw: store.deserialize_cdr(raw, JOINT_STATE),
-            lambda raw: store.deserialize_cdr(raw, POSE_STAMPED))
+            lambda raw: store.deserialize_cdr(raw, tracker))
+
+
+def _tracker_decoder(reader: AnyReader, targets: Sequence[str] | None,
+                     point_target: str | None) -> Callable[[bytes], tuple[Any, ...]]:
+    """(sec, nanosec, marker or None, 7 floats) for a pose, or for a target point: the
+    target is the message's frame_id when it names one, else ``point_target`` (as the
+    node decides)."""
+    fallback = _fallbacks(reader, targets is not None)[1]
+    if targets is None:
+        decode_pose = PoseStampedDecoder(fallback)
+
+        def pose(raw: bytes) -> tuple[Any, ...]:
+            sec, nsec, values = decode_pose(raw)
+            return sec, nsec, None, values
+        return pose
+    decode_point = PointStampedDecoder(fallback)
+    names = frozenset(targets)
+
+    def point(raw: bytes) -> tuple[Any, ...]:
+        sec, nsec, frame, values = decode_point(raw)
+        return sec, nsec, frame if frame in names or not point_target else point_target, values
+    return point
 
 
 def _missing_joints(model: Model, names: Sequence[str]) -> list[str]:
@@ -403,14 +454,15 @@ def _message_error(topic: str, log_ns: int, exc: BaseException, info: BagInfo) -
 
 
 def _collect_offset_signals(reader: AnyReader, info: BagInfo, model: Model, joint_topic: str,
-                            pose_topic: str) -> tuple[NDArray[np.float64], ...]:
+                            pose_topic: str, targets: Sequence[str] | None = None,
+                            point_target: str | None = None) -> tuple[NDArray[np.float64], ...]:
     """First pass: decimated (stamp, joint vector) and (stamp, tool position) signals.
 
     At most :data:`OFFSET_ROWS` rows are held per stream: when a buffer fills, every
     other row is dropped and the stride doubles (memory stays bounded).
     """
-    joint_fb, pose_fb = _fallbacks(reader)
-    decode_j, decode_p = JointStateDecoder(joint_fb), PoseStampedDecoder(pose_fb)
+    decode_j = JointStateDecoder(_fallbacks(reader)[0])
+    decode_p = _tracker_decoder(reader, targets, point_target)
     streams: dict[str, list[Any]] = {joint_topic: [[], 1, 0], pose_topic: [[], 1, 0]}
     index: NDArray[np.intp] | None = None
     cached: tuple[str, ...] = ()
@@ -431,7 +483,7 @@ def _collect_offset_signals(reader: AnyReader, info: BagInfo, model: Model, join
                     continue
                 row = pos[index]
             else:
-                sec, nsec, values = decode_p(raw)
+                sec, nsec, _, values = decode_p(raw)
                 row = np.array(values[:3])
         except PoeCalibrationError:
             raise
@@ -469,7 +521,8 @@ def replay_bag(path: str | Path, model: Model, *, joint_topic: str = DEFAULT_JOI
                pose_topic: str = DEFAULT_POSE_TOPIC, config: SessionConfig | None = None,
                time_offset: float | None = None, estimate_offset: bool = False,
                max_offset: float = 0.5, progress: TextIO | None = None,
-               session: CalibrationSession | None = None) -> ReplayOutcome:
+               session: CalibrationSession | None = None,
+               point_target: str | None = None) -> ReplayOutcome:
     """Stream a bag's joint states and tool poses through a calibration session.
 
     Args:
@@ -484,6 +537,8 @@ def replay_bag(path: str | Path, model: Model, *, joint_topic: str = DEFAULT_JOI
         max_offset: the largest offset searched when estimating (s).
         progress: where a progress bar goes if it is a terminal (default: stderr).
         session: a session to feed (default: a new one for ``model`` and ``config``).
+        point_target: for a PointStamped tracker topic (the model's targets), the target
+            of points whose frame_id names none.
 
     Raises:
         BagError: unreadable bag, missing topic, wrong type, missing joint, bad message.
@@ -493,7 +548,14 @@ def replay_bag(path: str | Path, model: Model, *, joint_topic: str = DEFAULT_JOI
     prismatic = [j.name for j in model.joints if j.type == "prismatic"]
     stats = ReplayStats()
     monitor = _DwellMonitor(cfg)
-    sess = session or CalibrationSession(model.joint_names, cfg, prismatic_joints=prismatic)
+    with open_bag(path) as (_, info):
+        points = check_topics(info, joint_topic, pose_topic)
+    targets = [t.name for t in model.targets] if points else None
+    if points and not targets:
+        raise BagError(f"{pose_topic!r} holds target points (PointStamped) but the model "
+                       "has no targets section", source=str(info.path))
+    sess = session or CalibrationSession(model.joint_names, cfg, prismatic_joints=prismatic,
+                                         targets=targets)
     previous_hook = sess.on_sample
 
     def on_sample(sample: CapturedSample) -> None:
@@ -505,9 +567,9 @@ def replay_bag(path: str | Path, model: Model, *, joint_topic: str = DEFAULT_JOI
     t0 = time.perf_counter()
     try:
         with open_bag(path) as (reader, info):
-            check_topics(info, joint_topic, pose_topic)
             if estimate_offset:
-                signals = _collect_offset_signals(reader, info, model, joint_topic, pose_topic)
+                signals = _collect_offset_signals(reader, info, model, joint_topic, pose_topic,
+                                                  targets, point_target)
                 stats.time_offset = estimate_time_offset(*signals, max_offset=max_offset)
                 stats.time_offset_estimated = True
             elif time_offset is not None:
@@ -517,7 +579,8 @@ def replay_bag(path: str | Path, model: Model, *, joint_topic: str = DEFAULT_JOI
             total = sum(t.count for t in info.topics if t.name in (joint_topic, pose_topic))
             bar = Progress(f"replay {info.path.name}", total, progress, unit=" msgs")
             try:
-                _feed(reader, info, model, sess, monitor, stats, bar, joint_topic, pose_topic)
+                _feed(reader, info, model, sess, monitor, stats, bar, joint_topic, pose_topic,
+                      _tracker_decoder(reader, targets, point_target))
             finally:
                 bar.close()
     finally:
@@ -539,11 +602,10 @@ def replay_bag(path: str | Path, model: Model, *, joint_topic: str = DEFAULT_JOI
 
 def _feed(reader: AnyReader, info: BagInfo, model: Model, sess: CalibrationSession,
           monitor: _DwellMonitor, stats: ReplayStats, bar: Progress, joint_topic: str,
-          pose_topic: str) -> None:
+          pose_topic: str, decode_p: Callable[[bytes], tuple[Any, ...]]) -> None:
     """The second (main) pass: decode and feed every message, in log-time order."""
-    joint_fb, pose_fb = _fallbacks(reader)
-    decode_j, decode_p = JointStateDecoder(joint_fb), PoseStampedDecoder(pose_fb)
-    add_joint, add_pose = sess.add_joint_state, sess.add_pose
+    decode_j = JointStateDecoder(_fallbacks(reader)[0])
+    add_joint, add_pose, add_point = sess.add_joint_state, sess.add_pose, sess.add_point
     names_seen: tuple[str, ...] | None = None
     index: NDArray[np.intp] | None = None
     collector = sess.collector
@@ -579,10 +641,11 @@ def _feed(reader: AnyReader, info: BagInfo, model: Model, sess: CalibrationSessi
                             f"{', '.join(names) or 'no joints'})", source=str(info.path))
             else:
                 n_pose += 1
-                sec, nsec, values = decode_p(raw)
+                sec, nsec, marker, values = decode_p(raw)
                 stamp, logged = _stamp(sec, nsec, log_ns)
                 stats.log_time_stamps += logged
-                reason = add_pose(stamp, values[:3], values[3:])
+                reason = (add_pose(stamp, values[:3], values[3:]) if marker is None
+                          else add_point(stamp, values[:3], marker))
                 if reason is None:
                     monitor.pose(stamp, values)
         except PoeCalibrationError:
