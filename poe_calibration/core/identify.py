@@ -321,7 +321,7 @@ def _levenberg_marquardt(problem: _Problem, chain: Chain, opt: Options, samples:
     lam, nu = 1e-9, 2.0
     for it in range(1, opt.max_iter + 1):
         run.iterations = it
-        scale = np.linalg.norm(state.jacobian, axis=0)
+        scale = np.sqrt(np.einsum("ij,ij->j", state.jacobian, state.jacobian))
         scale[scale == 0] = 1.0
         js = state.jacobian / scale
         h = js.T @ js
@@ -331,7 +331,7 @@ def _levenberg_marquardt(problem: _Problem, chain: Chain, opt: Options, samples:
             _check_rank(run.singular_values, p, samples, model)
         step = 1.0  # projection method: halved while the projected step fits worse
         for _ in range(20):  # Levenberg–Marquardt with Nielsen's damping update
-            dx = step * solve(h + lam * np.eye(p), g, assume_a="pos")
+            dx = step * solve(h + lam * np.eye(p), g, assume_a="pos", check_finite=False)
             predicted = float(2 * dx @ g - dx @ h @ dx)
             if predicted <= ftol * state.cost + 1e-24 * run.history[0]:
                 break  # even the model predicts no gain: converged
