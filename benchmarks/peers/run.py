@@ -29,13 +29,14 @@ PEERS = ("pybotics", "robotkinecal", "figaroh")
 # per tool: largest N run and a timeout per adapter process (seconds). pybotics
 # takes ~220 s for one N=100 fit here (finite differences over a per-pose
 # Python FK), so it is capped at N=100, seed 0, one repeat; FIGAROH (~2 s at
-# N=100, finite-difference LM over a per-sample Python loop) at N=10000, one repeat.
+# N=100, finite-difference LM over a per-sample Python loop) at N=10000 (3 repeats
+# where the first call is a warm-up, i.e. < 5 s: N=100 and the real set).
 # The real data set (REAL) is run once (its fixed split) by every tool, caps on N
 # and seeds aside.
 CAPS = {
     "ours": {"max_n": 10000, "timeout": 600, "seeds": None, "repeats": 3},
     "robotkinecal": {"max_n": 10000, "timeout": 900, "seeds": None, "repeats": 3},
-    "figaroh": {"max_n": 10000, "timeout": 900, "seeds": None, "repeats": 1},
+    "figaroh": {"max_n": 10000, "timeout": 900, "seeds": None, "repeats": 3},
     "pybotics": {"max_n": 100, "timeout": 400, "seeds": [0], "repeats": 1},
 }
 TOOLS = ("ours", "robotkinecal", "figaroh", "pybotics")
@@ -154,7 +155,8 @@ def _load_text(rs: list[dict]) -> str:
     loads = [r["load1"] for r in rs if "load1" in r]
     if not loads:
         return "not recorded"
-    return f"{min(loads):.2f}-{max(loads):.2f}"
+    lo, hi = f"{min(loads):.2f}", f"{max(loads):.2f}"
+    return lo if lo == hi else f"{lo}-{hi}"
 
 
 def synthetic_table(records: list[dict]) -> list[str]:
@@ -245,7 +247,7 @@ def targets(records: list[dict]) -> list[str]:
              f"\"Equal\" accuracy = within {EQUAL_REL:.0%} (relative) of the best peer; "
              "all comparisons use medians over the same seeds.", "",
              "**1. Accuracy equal or better than the best peer on every data set.**", ""]
-    acc_ok = True
+    acc_ok, strict, loose, worst = True, 0, 0, 0.0
     for robot, n in sorted({(k[0], k[1]) for k in groups}):
         ours = groups.get((robot, n, "ours"))
         peers = sorted(peers_of.get((robot, n), []))
@@ -263,15 +265,20 @@ def targets(records: list[dict]) -> list[str]:
             b = _med(groups[(robot, n, best_tool)], k)
             rel = o / b - 1
             if o <= b:
-                verdict = "met (ours better or equal)"
+                verdict, strict = "met (ours better or equal)", strict + 1
             elif rel <= EQUAL_REL:
+                loose, worst = loose + 1, max(worst, rel)
                 verdict = (f"met only as 'equal within {EQUAL_REL:.0%}': {best_tool} is "
                            f"{100 * rel:.2g} % lower")
             else:
                 verdict, acc_ok = f"NOT met: {best_tool} is {100 * rel:.1f} % lower", False
             lines.append(f"- {robot} N={n}, {label}: ours {o:.5g} {unit}, best peer "
                          f"{best_tool} {b:.5g} {unit} → {verdict}.")
-    lines += ["", f"Overall: {'met' if acc_ok else 'NOT met'} (see the 'equal' cases above).",
+    verdict = "NOT met" if not acc_ok else (
+        "met" if not loose else f"met only in the 'equal within {EQUAL_REL:.0%}' sense: ours is "
+        f"lower or equal on {strict} comparison(s) and above the best peer on {loose}, by at "
+        f"most {100 * worst:.2g} %")
+    lines += ["", f"Overall: {verdict}.",
               "", "**2. Identification ≥ 100x faster than FIGAROH and pybotics, ≥ 20x faster "
               "than robotkinecal, at N = 100 (paper_6dof).**", ""]
     need = {"figaroh": 100, "pybotics": 100, "robotkinecal": 20}
@@ -375,7 +382,15 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3, help="identification repeats (N<=1000)")
     ap.add_argument("--merge", action="store_true",
                     help="keep results.jsonl records of the cells not run now")
+    ap.add_argument("--report-only", action="store_true",
+                    help="run nothing: rewrite RESULTS.md from results.jsonl")
     a = ap.parse_args()
+    if a.report_only:
+        recs = [json.loads(ln) for ln in (HERE / "results.jsonl").read_text().splitlines()
+                if ln.strip()]
+        (HERE / "RESULTS.md").write_text(report(recs, {}, a))
+        print(f"wrote {HERE / 'RESULTS.md'}")
+        return
     setup_errors = {}
     for peer in PEERS:
         if peer in a.tools:
