@@ -21,7 +21,6 @@ from itertools import combinations
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.linalg import block_diag
 
 from poe_calibration.core import se3
 from poe_calibration.core.model import Chain, Constraint, Model
@@ -96,49 +95,43 @@ def _directions(chain: Chain) -> Array:
     return np.where(chain.prismatic[:, None], chain.twists[:, :3], chain.twists[:, 3:])
 
 
+def _skew3(x: Array) -> Array:
+    """ŷ of one 3-vector, without the batched machinery of ``se3.skew``."""
+    return np.array([[0.0, -x[2], x[1]], [x[2], 0.0, -x[0]], [-x[1], x[0], 0.0]])
+
+
 def residual_and_jacobian(chain: Chain, rel: Relations,
                           points: Array) -> tuple[Array, Array, Array]:
     """Residual c, ∂c/∂ξ (rows, 6n) and ∂c/∂p (rows, 3g) at twists and points."""
-    n = chain.n
+    n, g = chain.n, len(rel.intersecting)
     d = _directions(chain)
-    # column offset of each factor's direction inside its twist block
-    dcol = np.where(chain.prismatic, 0, 3)
-    res: list[Array] = []
-    jx: list[Array] = []
-    jp: list[Array] = []
-    g = len(rel.intersecting)
-
-    def block(rows: int) -> tuple[Array, Array]:
-        return np.zeros((rows, 6 * n)), np.zeros((rows, 3 * g))
-
+    # column of each factor's direction inside the twist vector
+    col = 6 * np.arange(n) + np.where(chain.prismatic, 0, 3)
+    rows = (len(rel.perpendicular) + 3 * len(rel.parallel)
+            + 3 * sum(len(m) for m in rel.intersecting))
+    res, jx, jp = np.zeros(rows), np.zeros((rows, 6 * n)), np.zeros((rows, 3 * g))
+    r = 0
     for i, j in rel.perpendicular:
-        bx, bp = block(1)
-        bx[0, 6 * i + dcol[i]:6 * i + dcol[i] + 3] = d[j]
-        bx[0, 6 * j + dcol[j]:6 * j + dcol[j] + 3] = d[i]
-        res.append(np.array([d[i] @ d[j]]))
-        jx.append(bx)
-        jp.append(bp)
+        jx[r, col[i]:col[i] + 3] = d[j]
+        jx[r, col[j]:col[j] + 3] = d[i]
+        res[r] = d[i] @ d[j]
+        r += 1
     for i, j in rel.parallel:
-        bx, bp = block(3)
-        bx[:, 6 * i + dcol[i]:6 * i + dcol[i] + 3] = -se3.skew(d[j])
-        bx[:, 6 * j + dcol[j]:6 * j + dcol[j] + 3] = se3.skew(d[i])
-        res.append(se3.cross(d[i], d[j]))
-        jx.append(bx)
-        jp.append(bp)
+        jx[r:r + 3, col[i]:col[i] + 3] = -_skew3(d[j])
+        jx[r:r + 3, col[j]:col[j] + 3] = _skew3(d[i])
+        res[r:r + 3] = _skew3(d[i]) @ d[j]
+        r += 3
     for gi, members in enumerate(rel.intersecting):
         p = points[gi]
+        p_hat = _skew3(p)
         for k in members:
             v, w = chain.twists[k, :3], chain.twists[k, 3:]
-            bx, bp = block(3)
-            bx[:, 6 * k:6 * k + 3] = np.eye(3)
-            bx[:, 6 * k + 3:6 * k + 6] = -se3.skew(p)
-            bp[:, 3 * gi:3 * gi + 3] = se3.skew(w)
-            res.append(v - se3.cross(p, w))
-            jx.append(bx)
-            jp.append(bp)
-    if not res:
-        return np.zeros(0), np.zeros((0, 6 * n)), np.zeros((0, 3 * g))
-    return np.concatenate(res), np.vstack(jx), np.vstack(jp)
+            jx[r:r + 3, 6 * k:6 * k + 3] = np.eye(3)
+            jx[r:r + 3, 6 * k + 3:6 * k + 6] = -p_hat
+            jp[r:r + 3, 3 * gi:3 * gi + 3] = _skew3(w)
+            res[r:r + 3] = v - p_hat @ w
+            r += 3
+    return res, jx, jp
 
 
 def intersection_points(chain: Chain, rel: Relations) -> Array:
@@ -212,7 +205,10 @@ def project(chain: Chain, rel: Relations, *, tol: float = 1e-13,
         move[:, :3, :3] = big_l * np.eye(3)
         move[:, :3, 3:] = se3.skew(q)
         move[:, 3:, 3:] = np.eye(3)
-        cols = block_diag(*(-se3.ad(chain.twists) @ move))
+        blocks = -se3.ad(chain.twists) @ move
+        cols = np.zeros((6 * n, 6 * n))
+        for k in range(n):
+            cols[6 * k:6 * k + 6, 6 * k:6 * k + 6] = blocks[k]
         lhs = np.hstack([cx @ cols, cp])
         step = np.linalg.lstsq(lhs, -c, rcond=1e-12)[0]
         tr = step[:6 * n].reshape(n, 6)
