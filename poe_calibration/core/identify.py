@@ -160,8 +160,8 @@ class _Problem:
         (the paper's projection method); the free method leaves the chain as it is."""
         if self.method == "constrained":
             return retract(chain, self.rel, state.normal)  # type: ignore[arg-type]
-        if self.method == "projection":
-            return project(chain, self.rel)
+        if self.method == "projection":  # loosely while iterating; exactly at the end
+            return project(chain, self.rel, tol=1e-10)
         return chain
 
     def errors(self, chain: Chain) -> Array:
@@ -420,12 +420,15 @@ def identify(model: Model, samples: Samples, options: Options | None = None,
         chain = retract(free_chain, rel, normal)  # type: ignore[arg-type]
     run = _levenberg_marquardt(problem, chain, opt, samples, model)
     chain, basis, sv = run.state.chain, run.state.basis, run.singular_values
+    predicted: Array | None = run.state.predicted
+    if opt.method == "projection":
+        chain, predicted = project(chain, rel), None
     return Result(
         model=model.with_chain(chain), method=opt.method, weighting=opt.weighting,
         samples_used=len(samples), parameters=basis.size,
         rank=int(np.sum(sv > 1e-7 * sv[0])), iterations=iterations + run.iterations,
         converged=run.converged, reason=run.reason, before=before,
-        after=residual_stats(chain, samples, run.state.predicted),
+        after=residual_stats(chain, samples, predicted),
         singular_values=sv,
         constraint_violation=violation(chain, rel) if opt.method != "free" else 0.0,
         basis_composed=basis.composed, cost_history=run.history, sigma_position=sigma_p,
