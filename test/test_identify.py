@@ -97,3 +97,16 @@ def test_bad_options_are_refused() -> None:
     samples = exact_samples(nominal, 10, 0)
     with pytest.raises(ModelError, match="unknown method"):
         identify(nominal, samples, Options(method="magic"))  # type: ignore[arg-type]
+
+
+def test_fast_whitening_equals_the_whitening_matrices() -> None:
+    """_Problem applies [[I, -p̂], [0, I]] / σ without forming it: same numbers."""
+    from poe_calibration.core.identify import _problem
+    from poe_calibration.core.jacobian import whitening
+
+    nominal, truth = paper("6dof", "nominal"), paper("6dof", "strict")
+    samples = simulated_samples(Setup(nominal, truth), np.random.default_rng(12))
+    rows = np.random.default_rng(13).normal(size=(len(samples), 6, 7))
+    problem = _problem(nominal, samples, "free", "whiten")
+    expected = whitening(samples.poses[:, :3, 3], 0.02, 0.0002) @ rows
+    np.testing.assert_allclose(problem._apply(rows), expected, rtol=1e-12, atol=1e-9)
