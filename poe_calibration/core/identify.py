@@ -321,11 +321,12 @@ def _levenberg_marquardt(problem: _Problem, chain: Chain, opt: Options, samples:
     lam, nu = 1e-9, 2.0
     for it in range(1, opt.max_iter + 1):
         run.iterations = it
-        scale = np.sqrt(np.einsum("ij,ij->j", state.jacobian, state.jacobian))
+        # normal equations with unit-norm columns (Jacobi scaling), without copying J
+        jtj = state.jacobian.T @ state.jacobian
+        scale = np.sqrt(np.diag(jtj))
         scale[scale == 0] = 1.0
-        js = state.jacobian / scale
-        h = js.T @ js
-        g = js.T @ state.residual
+        h = jtj / np.outer(scale, scale)
+        g = (state.jacobian.T @ state.residual) / scale
         if it == 1:
             run.singular_values = np.sqrt(np.clip(np.linalg.eigvalsh(h)[::-1], 0, None))
             _check_rank(run.singular_values, p, samples, model)
