@@ -303,6 +303,7 @@ class _Run:
     reason: str
     history: list[float]
     singular_values: Array
+    start: _Linearisation | None = None  # the linearisation it started from
 
 
 def _levenberg_marquardt(problem: _Problem, chain: Chain, opt: Options, samples: Samples,
@@ -316,7 +317,8 @@ def _levenberg_marquardt(problem: _Problem, chain: Chain, opt: Options, samples:
             f"{len(samples)} samples give {problem.rows * len(samples)} equations for {p} "
             f"parameters: need at least {need} samples ({need - len(samples)} more)",
             needed=need, have=len(samples))
-    run = _Run(state, 0, False, "maximum iterations reached", [state.cost], np.zeros(0))
+    run = _Run(state, 0, False, "maximum iterations reached", [state.cost], np.zeros(0),
+               start=state)
     ftol = opt.ftol if opt.ftol is not None else METHOD_FTOL[problem.method]
     lam, nu = 1e-9, 2.0
     for it in range(1, opt.max_iter + 1):
@@ -404,8 +406,8 @@ def identify(model: Model, samples: Samples, options: Options | None = None,
         check_nominal(model, chain, rel)
         chain = project(chain, rel)
     _check_targets(model, samples)
+    nominal = chain  # the residuals "before" are the nominal model's (on the relations)
     masks = ratio_pitch_masks(model)
-    before = residual_stats(chain, samples)
     iterations = 0
     problem = _Problem(samples, opt.weighting, sigma_p, sigma_o, opt.method, rel, masks,
                        weights)
@@ -420,6 +422,10 @@ def identify(model: Model, samples: Samples, options: Options | None = None,
         normal = problem.linearise(free_chain).normal
         chain = retract(free_chain, rel, normal)  # type: ignore[arg-type]
     run = _levenberg_marquardt(problem, chain, opt, samples, model)
+    # reuse the LM's first forward kinematics when it started from the nominal model
+    before = (residual_stats(nominal, samples, run.start.predicted)
+              if run.start is not None and run.start.chain is nominal
+              else residual_stats(nominal, samples))
     chain, basis, sv = run.state.chain, run.state.basis, run.singular_values
     predicted: Array | None = run.state.predicted
     if opt.method == "projection":
