@@ -135,18 +135,6 @@ class Model:
                         for i, t in enumerate(self.targets))
         return replace(self, joints=tuple(joints), tool=chain.tool.copy(), targets=targets)
 
-    def target_index(self, key: str | int, *, where: str = "") -> int:
-        """Index of a target given by name or index; a ModelError if there is none."""
-        names = [t.name for t in self.targets]
-        if isinstance(key, int) or (isinstance(key, str) and key.isdigit()):
-            i = int(key)
-            if 0 <= i < len(names):
-                return i
-        elif key in names:
-            return names.index(key)
-        raise ModelError(f"unknown target {key!r}; the model's targets are "
-                         f"{', '.join(names) or 'none (add a targets section)'}",
-                         source=where or None)
 
 
 @dataclass(frozen=True)

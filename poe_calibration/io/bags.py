@@ -45,7 +45,6 @@ from typing import Any, TextIO
 import numpy as np
 from numpy.typing import NDArray
 from rosbags.highlevel import AnyReader
-from scipy.spatial.transform import Rotation
 
 from poe_calibration.core.model import Model
 from poe_calibration.core.samples import Samples
@@ -659,14 +658,3 @@ def _feed(reader: AnyReader, info: BagInfo, model: Model, sess: CalibrationSessi
             monitor.reset()
     bar.update(n)
     stats.messages, stats.joint_messages, stats.pose_messages = n, n_joint, n_pose
-
-
-# -- helpers for tests and tools ----------------------------------------------------------
-
-
-def pose_matrix(values: Sequence[float], length_scale: float = 1.0) -> NDArray[np.float64]:
-    """4x4 pose from ``x, y, z, qx, qy, qz, qw`` (position divided by ``length_scale``)."""
-    pose = np.eye(4)
-    pose[:3, :3] = Rotation.from_quat(np.asarray(values[3:7], dtype=float)).as_matrix()
-    pose[:3, 3] = np.asarray(values[:3], dtype=float) / length_scale
-    return pose

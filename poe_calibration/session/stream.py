@@ -55,10 +55,6 @@ class StreamBuffer:
         hi = int(np.searchsorted(stamps, t_to, side="right"))
         return stamps[lo:hi], self._values[self._start + lo:self._start + hi]
 
-    def first_stamp(self) -> float:
-        """The oldest stamp held (inf when empty)."""
-        return float(self._stamps[self._start]) if len(self) else np.inf
-
     def latest(self) -> NDArray[np.float64]:
         """The newest row (a view)."""
         return self._values[self._end - 1]
