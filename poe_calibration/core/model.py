@@ -136,7 +136,6 @@ class Model:
         return replace(self, joints=tuple(joints), tool=chain.tool.copy(), targets=targets)
 
 
-
 @dataclass(frozen=True)
 class Chain:
     """The numbers identification works on: one exponential factor per joint.
