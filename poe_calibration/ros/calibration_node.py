@@ -48,6 +48,7 @@ from rclpy.subscription import Subscription
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
+from poe_calibration.core.frames import apply_frames, estimate_frames
 from poe_calibration.core.identifiability import rank_of
 from poe_calibration.core.identify import (
     METHODS,
@@ -129,6 +130,9 @@ PARAMETERS: dict[str, tuple[Any, int, str]] = {
     "sigma_orientation": (0.0, _DBL, "Orientation noise for the weighting (rad); 0: the "
                                      "model's."),
     "min_samples": (0, _INT, "Fewest samples ~/identify accepts; 0: max(ceil(p/6), 2n)."),
+    "estimate_frames": (False, _BOOL, "Before identifying, estimate the tracker<-base and "
+                                      "tool transforms in closed form (AX = YB; full poses "
+                                      "only): for a nominal model in the robot's base frame."),
     "status_period": (1.0, _DBL, "Period of ~/status (s)."),
     "next_pose_candidates": (500, _INT, "Candidates (random within the joint limits, "
                                         "made once) for the next best pose in ~/status; "
@@ -168,6 +172,7 @@ class Settings:
     sigma_position: float
     sigma_orientation: float
     min_samples: int
+    estimate_frames: bool
     status_period: float
     record_bag: Path | None = None
     next_pose_candidates: int = 0
@@ -272,6 +277,7 @@ def validate(values: dict[str, Any]) -> Settings:
                     sigma_position=float(values["sigma_position"]),
                     sigma_orientation=float(values["sigma_orientation"]),
                     min_samples=int(values["min_samples"]),
+                    estimate_frames=bool(values["estimate_frames"]),
                     status_period=positive["status_period"],
                     record_bag=Path(values["record_bag"]) if values["record_bag"] else None,
                     next_pose_candidates=int(values["next_pose_candidates"]),
@@ -592,6 +598,20 @@ class CalibrationNode(Node):
                        sigma_position=s.sigma_position / self._scale or None,
                        sigma_orientation=s.sigma_orientation or None)
 
+    def _start_model(self, samples: Samples) -> Model:
+        """The nominal model, moved onto the estimated frames when asked (core.frames)."""
+        if not self.settings.estimate_frames or samples.position_only:
+            return self.model
+        opt = self._options(self.settings.method)
+        est = estimate_frames(self.model, samples, sigma_position=opt.sigma_position,
+                              sigma_orientation=opt.sigma_orientation)
+        self.get_logger().info(
+            f"frames estimated: tracker<-base moved "
+            f"{np.linalg.norm(est.base[:3, 3]) * self._scale:.4g} m; residual RMS "
+            f"{est.before.rms_position * self._scale * 1e3:.4g} -> "
+            f"{est.after.rms_position * self._scale * 1e3:.4g} mm")
+        return apply_frames(self.model, est)
+
     def _on_identify(self, request: Identify.Request,
                      response: Identify.Response) -> Identify.Response:
         """Runs on the identify thread: the streams keep being processed meanwhile."""
@@ -614,7 +634,7 @@ class CalibrationNode(Node):
         self._last_message = f"identifying from {len(samples)} samples ({method})"
         started = time.monotonic()
         try:
-            result = identify(self.model, samples, self._options(method))
+            result = identify(self._start_model(samples), samples, self._options(method))
         except InsufficientDataError as exc:
             more = max(exc.needed - exc.have, 1)
             response.success = False
