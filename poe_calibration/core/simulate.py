@@ -49,15 +49,26 @@ class Setup:
                 self.sigma_orientation or meas.sigma_orientation)
 
 
+def tracker_noise(g: Array, sigma_p: float, sigma_o: float,
+                  rng: np.random.Generator) -> Array:
+    """``g`` (…, 4, 4) as a tracker measures it: a spatial rotation-vector error with
+    ``sigma_o`` per component, then ``sigma_p`` per position coordinate (a zero sigma
+    draws nothing). The one noise model of the simulations, the simulator node and the
+    node tests."""
+    out = np.array(g, dtype=float)
+    shape = (*out.shape[:-2], 3)
+    if sigma_o > 0:
+        rot = Rotation.from_rotvec(rng.normal(0.0, sigma_o, shape).reshape(-1, 3))
+        out[..., :3, :3] = rot.as_matrix().reshape(*shape, 3) @ out[..., :3, :3]
+    if sigma_p > 0:
+        out[..., :3, 3] += rng.normal(0.0, sigma_p, shape)
+    return out
+
+
 def measure(truth: Model, theta: Array, sigma_p: float, sigma_o: float,
             rng: np.random.Generator) -> Array:
     """Noisy measured tool poses of the true robot at ``theta``."""
-    g = Chain.from_model(truth).forward(theta)
-    m = theta.shape[0]
-    noise_rot = Rotation.from_rotvec(rng.normal(0.0, sigma_o, (m, 3))).as_matrix()
-    g[:, :3, :3] = noise_rot @ g[:, :3, :3]
-    g[:, :3, 3] += rng.normal(0.0, sigma_p, (m, 3))
-    return g
+    return tracker_noise(Chain.from_model(truth).forward(theta), sigma_p, sigma_o, rng)
 
 
 def measure_points(truth: Model, theta: Array, sigma_p: float,

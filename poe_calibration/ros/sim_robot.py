@@ -31,10 +31,10 @@ from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.exceptions import InvalidParameterTypeException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
-from scipy.spatial.transform import Rotation
 from sensor_msgs.msg import JointState
 
 from poe_calibration.core.model import Chain, Model, random_theta
+from poe_calibration.core.simulate import tracker_noise
 from poe_calibration.errors import PoeCalibrationError
 from poe_calibration.io.model_yaml import load_model
 from poe_calibration.ros.conversions import (
@@ -188,12 +188,7 @@ class SimRobot(Node):
         """The tracker's noisy tool pose (4x4, m) of the true robot at ``theta``."""
         g = self._chain.forward(theta[None])[0]
         g[:3, 3] *= self._scale
-        if self.noise_orientation > 0:
-            rot = Rotation.from_rotvec(self._noise.normal(0.0, self.noise_orientation, 3))
-            g[:3, :3] = rot.as_matrix() @ g[:3, :3]
-        if self.noise_position > 0:
-            g[:3, 3] += self._noise.normal(0.0, self.noise_position, 3)
-        return g
+        return tracker_noise(g, self.noise_position, self.noise_orientation, self._noise)
 
     def target_at(self, t: float) -> int:
         """Index of the target the tracker follows at time ``t`` (mode targets)."""

@@ -31,10 +31,10 @@ from numpy.typing import NDArray
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.task import Future
-from scipy.spatial.transform import Rotation
 from sensor_msgs.msg import JointState
 
 from poe_calibration.core.model import Chain, Model
+from poe_calibration.core.simulate import tracker_noise
 from poe_calibration.ros.conversions import (
     joint_state_msg,
     point_stamped_msg,
@@ -232,16 +232,6 @@ def target_point_si(chain: Chain, model: Model, theta: Array, marker: int) -> Ar
     return x[0] * model.metres_per_unit
 
 
-def noisy(g: Array, sigma_p: float, sigma_o: float, rng: np.random.Generator) -> Array:
-    """``g`` with Gaussian position (m) and rotation-vector (rad) noise."""
-    out = g.copy()
-    if sigma_o > 0:
-        out[:3, :3] = Rotation.from_rotvec(rng.normal(0, sigma_o, 3)).as_matrix() @ g[:3, :3]
-    if sigma_p > 0:
-        out[:3, 3] += rng.normal(0, sigma_p, 3)
-    return out
-
-
 def wait_until_received(client: RosClient, status: Callable[[], Any], joint_pub: Any,
                         pose_pub: Any, truth: Model, timeout: float = 10.0) -> float:
     """Publish probe messages until the node's ``~/status`` (``status()``: the latest
@@ -297,7 +287,7 @@ def publish_dwell(joint_pub: Any, pose_pub: Any, truth: Model, theta: Array, sta
             if delay > 0:
                 time.sleep(delay)
         joint_pub.publish(joint_state_msg(stamp, names, np.asarray(theta) * si))
-        pose_pub.publish(pose_stamped_msg(stamp, frame_id, noisy(g, sigma_p, sigma_o, rng)))
+        pose_pub.publish(pose_stamped_msg(stamp, frame_id, tracker_noise(g, sigma_p, sigma_o, rng)))
         if pace and not realtime:
             time.sleep(pace)
     return stamp
@@ -333,7 +323,6 @@ __all__ = [
     "PointStamped",
     "PoseStamped",
     "RosClient",
-    "noisy",
     "publish_dwell",
     "publish_point_dwell",
     "ros_environment",
@@ -341,5 +330,6 @@ __all__ = [
     "shm_clean",
     "target_point_si",
     "tool_pose_si",
+    "tracker_noise",
     "wait_until_received",
 ]
