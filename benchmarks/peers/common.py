@@ -99,6 +99,16 @@ def timed_inner(fn, repeats: int):
     return out, statistics.median(times), times
 
 
+def skipped_unless_revolute(d, tool: str, why: str) -> bool:
+    """For a chain with other than revolute joints, emit the record saying why the tool
+    cannot run it and return True (the adapter then stops)."""
+    if all(t == "revolute" for t in d["nominal_types"]):
+        return False
+    emit({"tool": tool, "robot": str(d["robot"]), "n": int(d["n"]), "seed": int(d["seed"]),
+          "error": why})
+    return True
+
+
 def emit(record: dict) -> None:
     record.setdefault("process_s", time.perf_counter() - T0)
     record.setdefault("maxrss_mb", resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)

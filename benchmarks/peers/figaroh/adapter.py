@@ -128,10 +128,8 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3)
     a = ap.parse_args()
     d = common.load(a.data)
-    if any(t != "revolute" for t in d["nominal_types"]):
-        common.emit({"tool": "figaroh", "robot": str(d["robot"]), "n": int(d["n"]),
-                     "seed": int(d["seed"]), "error": "not run: the SCARA's reduction ratios "
-                     "and ball-screw coupling have no URDF/FIGAROH parameter"})
+    if common.skipped_unless_revolute(d, "figaroh", "not run: the SCARA's reduction ratios "
+                                      "and ball-screw coupling have no URDF/FIGAROH parameter"):
         return
     logging.disable(logging.INFO)
     warnings.simplefilter("ignore")

@@ -45,10 +45,8 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3)
     a = ap.parse_args()
     d = common.load(a.data)
-    if any(t != "revolute" for t in d["nominal_types"]):
-        common.emit({"tool": "pybotics", "robot": str(d["robot"]), "n": int(d["n"]),
-                     "seed": int(d["seed"]), "error": "not run: the SCARA's reduction ratios "
-                     "and ball-screw coupling have no MDH/pybotics parameter"})
+    if common.skipped_unless_revolute(d, "pybotics", "not run: the SCARA's reduction ratios "
+                                      "and ball-screw coupling have no MDH/pybotics parameter"):
         return
     robot = build(d)
     fk_err = common.check_nominal(fk(robot, d["check_theta"]), d["check_poses"], "pybotics")

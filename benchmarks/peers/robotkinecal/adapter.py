@@ -70,10 +70,8 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3)
     a = ap.parse_args()
     d = common.load(a.data)
-    if any(t != "revolute" for t in d["nominal_types"]):
-        common.emit({"tool": "robotkinecal", "robot": str(d["robot"]), "n": int(d["n"]),
-                     "seed": int(d["seed"]), "error": "only revolute joints are supported "
-                     "(SerialRobotKineCal raises ValueError on prismatic joints)"})
+    if common.skipped_unless_revolute(d, "robotkinecal", "only revolute joints are supported "
+                                      "(SerialRobotKineCal raises ValueError on prismatic joints)"):
         return
     robot = build(d)
     nominal = kinecal(robot)
