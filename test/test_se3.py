@@ -25,7 +25,8 @@ def test_exp_matches_matrix_exponential(angle: float | None) -> None:
     np.testing.assert_allclose(se3.exp(xi), expected, atol=1e-12)
 
 
-@pytest.mark.parametrize("angle", [0.0, 1e-10, 1e-6, 1e-3, 0.3, 2.0, np.pi - 1e-6])
+@pytest.mark.parametrize("angle", [0.0, 1e-10, 1e-6, 1e-3, 0.3, 2.0, 2.68, 2.7, 3.0,
+                                   np.pi - 1e-6])
 def test_log_inverts_exp(angle: float) -> None:
     xi = random_twists(30, angle)
     np.testing.assert_allclose(se3.log(se3.exp(xi)), xi, atol=1e-9 if angle > 3 else 1e-12)
@@ -60,3 +61,16 @@ def test_pose_round_trip() -> None:
     p, q = se3.to_pose(g)
     assert np.all(q[:, 3] >= 0)
     np.testing.assert_allclose(se3.from_pose(p, q), g, atol=1e-14)
+
+
+@pytest.mark.parametrize("angle", [0.0, 1e-12, 1e-7, 1e-3, 1.0, 2.69, 3.1, np.pi - 1e-9, np.pi])
+def test_rotation_angle_and_vector_against_scipy(angle: float) -> None:
+    from scipy.spatial.transform import Rotation
+
+    rot = se3.exp(random_twists(25, angle))[:, :3, :3]
+    reference = Rotation.from_matrix(rot)
+    np.testing.assert_allclose(se3.rotation_angle(rot), reference.magnitude(), atol=1e-12,
+                               rtol=1e-9)
+    if angle < 3.0:  # at π the axis sign is ambiguous (checked through exp above)
+        np.testing.assert_allclose(se3.rotation_vector(rot), reference.as_rotvec(),
+                                   atol=1e-12, rtol=1e-9)

@@ -26,84 +26,127 @@ def cross(a: ArrayLike, b: ArrayLike) -> Array:
     return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
 
 
+def _generators() -> tuple[Array, Array, Array]:
+    """Constant maps of the linear operators: ω → ω̂ (3, 9), ξ → ξ̂ (6, 16) and
+    ξ → ad_ξ (6, 36), so that each is one matrix product over a batch."""
+    skew = np.zeros((3, 3, 3))
+    for i, (j, k) in enumerate(((1, 2), (2, 0), (0, 1))):
+        skew[i, k, j], skew[i, j, k] = 1.0, -1.0
+    hat = np.zeros((6, 4, 4))
+    hat[:3, :3, 3] = np.eye(3)
+    hat[3:, :3, :3] = skew
+    ad = np.zeros((6, 6, 6))
+    ad[3:, :3, :3] = ad[3:, 3:, 3:] = ad[:3, :3, 3:] = skew
+    return skew.reshape(3, 9), hat.reshape(6, 16), ad.reshape(6, 36)
+
+
+_SKEW, _HAT, _AD = _generators()
+_VEE = np.array([3, 7, 11, 9, 2, 4])  # [v; ω] entries of a flattened 4×4 ξ̂
+
+
 def skew(w: ArrayLike) -> Array:
     """(…, 3) → (…, 3, 3) skew-symmetric matrices, so that skew(a) @ b = a × b."""
     w = np.asarray(w, dtype=float)
-    out = np.zeros((*w.shape[:-1], 3, 3))
-    out[..., 0, 1], out[..., 0, 2] = -w[..., 2], w[..., 1]
-    out[..., 1, 0], out[..., 1, 2] = w[..., 2], -w[..., 0]
-    out[..., 2, 0], out[..., 2, 1] = -w[..., 1], w[..., 0]
-    return out
+    return (w @ _SKEW).reshape(*w.shape[:-1], 3, 3)
 
 
 def unskew(m: ArrayLike) -> Array:
     """(…, 3, 3) → (…, 3): the vector of the skew-symmetric part."""
     m = np.asarray(m, dtype=float)
-    return 0.5 * np.stack([m[..., 2, 1] - m[..., 1, 2], m[..., 0, 2] - m[..., 2, 0],
-                           m[..., 1, 0] - m[..., 0, 1]], axis=-1)
+    flat = m.reshape(*m.shape[:-2], 9)
+    return 0.5 * (flat[..., [7, 2, 3]] - flat[..., [5, 6, 1]])
 
 
 def hat(xi: ArrayLike) -> Array:
     """Twist (…, 6) [v; ω] → (…, 4, 4) element of se(3)."""
     xi = np.asarray(xi, dtype=float)
-    out = np.zeros((*xi.shape[:-1], 4, 4))
-    out[..., :3, :3] = skew(xi[..., 3:])
-    out[..., :3, 3] = xi[..., :3]
-    return out
+    return (xi @ _HAT).reshape(*xi.shape[:-1], 4, 4)
 
 
 def vee(m: ArrayLike) -> Array:
     """(…, 4, 4) element of se(3) → twist (…, 6) [v; ω] (the ∨ of eq. 5)."""
     m = np.asarray(m, dtype=float)
-    return np.concatenate([m[..., :3, 3], unskew(m[..., :3, :3])], axis=-1)
+    return m.reshape(*m.shape[:-2], 16)[..., _VEE]
 
 
-def _v_coefficients(theta: Array) -> tuple[Array, Array]:
-    """a = (1 − cos θ)/θ², b = (θ − sin θ)/θ³ of V = I + a ω̂ + b ω̂² (exact near 0)."""
+def _series_coefficients(theta: Array) -> tuple[Array, Array]:
+    """b = (1 − cos θ)/θ², c = (θ − sin θ)/θ³ (exact near 0 by their series)."""
     small = theta < _SMALL
     t = np.where(small, 1.0, theta)
     t2 = theta * theta
-    a = np.where(small, 0.5 - t2 / 24 + t2 * t2 / 720, (1 - np.cos(t)) / (t * t))
-    b = np.where(small, 1 / 6 - t2 / 120 + t2 * t2 / 5040, (t - np.sin(t)) / (t * t * t))
-    return a, b
+    b = np.where(small, 0.5 - t2 / 24 + t2 * t2 / 720, (1 - np.cos(t)) / (t * t))
+    c = np.where(small, 1 / 6 - t2 / 120 + t2 * t2 / 5040, (t - np.sin(t)) / (t * t * t))
+    return b, c
 
 
 def exp(xi: ArrayLike) -> Array:
-    """Exponential map, twist (…, 6) [v; ω] (rotation angle |ω|) → (…, 4, 4)."""
+    """Exponential map, twist (…, 6) [v; ω] (rotation angle θ = |ω|) → (…, 4, 4):
+    exp(ξ̂) = I + ξ̂ + b ξ̂² + c ξ̂³, since ξ̂⁴ = −θ² ξ̂² (exact for any angle)."""
     xi = np.asarray(xi, dtype=float)
-    v, w = xi[..., :3], xi[..., 3:]
-    flat_w = w.reshape(-1, 3)
-    rot = Rotation.from_rotvec(flat_w).as_matrix().reshape((*w.shape[:-1], 3, 3))
-    a, b = _v_coefficients(np.linalg.norm(w, axis=-1))
-    wv = cross(w, v)
-    p = v + a[..., None] * wv + b[..., None] * cross(w, wv)
-    out = np.zeros((*xi.shape[:-1], 4, 4))
-    out[..., :3, :3] = rot
-    out[..., :3, 3] = p
-    out[..., 3, 3] = 1.0
+    x = hat(xi)
+    x2 = x @ x
+    b, c = _series_coefficients(np.linalg.norm(xi[..., 3:], axis=-1))
+    out = x + b[..., None, None] * x2 + c[..., None, None] * (x2 @ x)
+    out += np.eye(4)
     return out
 
 
-def log(g: ArrayLike) -> Array:
-    """Logarithm, (…, 4, 4) → twist (…, 6) [v; ω] with |ω| ≤ π.
+def _angle_parts(rot: Array) -> tuple[Array, Array, Array]:
+    """u = vee of the skew part (sin θ · axis), |u| = sin θ and cos θ of rotations."""
+    u = unskew(rot)
+    return u, np.linalg.norm(u, axis=-1), 0.5 * (np.trace(rot, axis1=-2, axis2=-1) - 1.0)
 
-    The rotation vector comes from scipy (robust at θ = π); the translation uses
-    V⁻¹ = I − ½ ω̂ + c ω̂² with c = (1 − (θ/2) cot(θ/2)) / θ², which stays finite at π.
+
+def rotation_angle(rot: ArrayLike) -> Array:
+    """Rotation angles θ ∈ [0, π] of matrices (…, 3, 3), atan2(sin θ, cos θ): exact
+    near 0 and near π."""
+    _, s, c = _angle_parts(np.asarray(rot, dtype=float))
+    return np.arctan2(s, c)
+
+
+def _rotation_log(rot: Array) -> tuple[Array, Array]:
+    """Rotation vectors (…, 3) and angles (…,) of rotation matrices (…, 3, 3)."""
+    u, s, c = _angle_parts(rot)
+    theta = np.arctan2(s, c)
+    w = u * np.divide(theta, s, out=np.ones_like(s), where=s > 0)[..., None]
+    near_pi = c < -0.9
+    if np.any(near_pi):
+        w[near_pi] = Rotation.from_matrix(rot[near_pi], assume_valid=True).as_rotvec()
+    return w, theta
+
+
+def rotation_vector(rot: ArrayLike) -> Array:
+    """Rotation matrices (…, 3, 3) → rotation vectors (…, 3), angle in [0, π].
+
+    θ = atan2(|u|, (tr R − 1)/2) with u = vee of the skew part (= sin θ · axis) is exact
+    near 0; within about 0.45 rad of π the axis is taken from scipy (quaternion-based)
+    instead, where u loses it."""
+    return _rotation_log(np.asarray(rot, dtype=float))[0]
+
+
+def log_rt(rot: ArrayLike, p: ArrayLike) -> Array:
+    """Logarithm of the transforms with rotations ``rot`` (…, 3, 3) and translations
+    ``p`` (…, 3) → twists (…, 6) [v; ω] with |ω| ≤ π.
+
+    The translation uses V⁻¹ = I − ½ ω̂ + c ω̂² with c = (1 − (θ/2) cot(θ/2)) / θ²,
+    which stays finite at π (and its series near 0).
     """
-    g = np.asarray(g, dtype=float)
-    rot = g[..., :3, :3].reshape(-1, 3, 3)
-    w = Rotation.from_matrix(rot, assume_valid=True).as_rotvec().reshape((*g.shape[:-2], 3))
-    theta = np.linalg.norm(w, axis=-1)
+    w, theta = _rotation_log(np.asarray(rot, dtype=float))
     small = theta < _SMALL
-    t = np.where(small, 1.0, theta)
-    half = 0.5 * t
+    half = 0.5 * np.where(small, 1.0, theta)
     t2 = theta * theta
     c = np.where(small, 1 / 12 + t2 / 720 + t2 * t2 / 30240,
-                 (1 - half * np.cos(half) / np.sin(half)) / (t * t))
-    p = g[..., :3, 3]
-    wp = cross(w, p)
-    v = p - 0.5 * wp + c[..., None] * cross(w, wp)
+                 (1 - half / np.tan(half)) / (4 * half * half))
+    w_hat = skew(w)
+    wp = w_hat @ np.asarray(p, dtype=float)[..., None]
+    v = p - 0.5 * wp[..., 0] + c[..., None] * (w_hat @ wp)[..., 0]
     return np.concatenate([v, w], axis=-1)
+
+
+def log(g: ArrayLike) -> Array:
+    """Logarithm, (…, 4, 4) → twist (…, 6) [v; ω] with |ω| ≤ π (see ``log_rt``)."""
+    g = np.asarray(g, dtype=float)
+    return log_rt(g[..., :3, :3], g[..., :3, 3])
 
 
 def inverse(g: ArrayLike) -> Array:
@@ -131,12 +174,7 @@ def adjoint(g: ArrayLike) -> Array:
 def ad(xi: ArrayLike) -> Array:
     """Small adjoint ad_ξ (…, 6, 6): d/dε Ad_{exp(εξ)} at ε = 0, [[ω̂, v̂], [0, ω̂]]."""
     xi = np.asarray(xi, dtype=float)
-    out = np.zeros((*xi.shape[:-1], 6, 6))
-    w_hat = skew(xi[..., 3:])
-    out[..., :3, :3] = w_hat
-    out[..., 3:, 3:] = w_hat
-    out[..., :3, 3:] = skew(xi[..., :3])
-    return out
+    return (xi @ _AD).reshape(*xi.shape[:-1], 6, 6)
 
 
 def from_pose(position: ArrayLike, quaternion_xyzw: ArrayLike) -> Array:
