@@ -16,6 +16,7 @@
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -43,37 +44,56 @@ class ErrorBasis:
     matrix: Array
     method: str
     composed: bool = True  # constrained: the composition spanned the tangent space
+    blocks: Array | None = None  # free: the per-joint complements (n, 6, 4)
 
     @property
     def size(self) -> int:
         return int(self.matrix.shape[1])
 
 
-def free_blocks(twists: Array, prismatic: NDArray[np.bool_]) -> list[Array]:
-    """Per joint an orthonormal complement of ker(I − Ad) = c(ξ) or r(ξ) (eqs. 10–13):
-    (6, 4) for a revolute or helical joint, (6, 2) for a prismatic one.
+def perpendicular(u: Array) -> Array:
+    """A unit vector perpendicular to each unit vector u (m, 3), chosen by a fixed rule
+    (from e_x, or e_y where u is close to e_x) so that results are deterministic."""
+    a = np.zeros_like(u)
+    near_x = np.abs(u[:, 0]) > 0.9
+    a[~near_x, 0] = a[near_x, 1] = 1.0
+    e = a - np.sum(a * u, axis=1, keepdims=True) * u
+    return e / np.linalg.norm(e, axis=1, keepdims=True)
+
+
+def free_blocks(twists: Array, prismatic: NDArray[np.bool_]) -> Array:
+    """Per joint an orthonormal complement of ker(I − Ad) = c(ξ) or r(ξ) (eqs. 10–13),
+    (n, 6, 4): four columns for a revolute or helical joint, two for a prismatic one
+    (its last two columns are zero).
 
     The kernel is span{[ω; 0], ξ} for a revolute or helical joint (rotation about and
-    translation along its axis) and span{[e; 0] for all e, [0; v]} for a prismatic one;
-    the trailing columns of a complete QR factorisation of it (LAPACK Householder:
-    deterministic) are the complement."""
-    v, w = twists[:, :3], twists[:, 3:]
-    zero = np.zeros_like(v)
-    out: list[Array] = [np.empty(0)] * twists.shape[0]
-    rev = np.flatnonzero(~prismatic)
-    if rev.size:
-        kernel = np.stack([np.hstack([w[rev], zero[rev]]), twists[rev]], axis=2)
-        q = np.linalg.qr(kernel, mode="complete")[0][:, :, 2:]
-        for i, k in enumerate(rev):
-            out[k] = q[i]
-    pri = np.flatnonzero(prismatic)
-    if pri.size:
-        eye = np.broadcast_to(np.eye(6)[:, :3], (pri.size, 6, 3))
-        kernel = np.concatenate([eye, np.hstack([zero[pri], v[pri]])[:, :, None]], axis=2)
-        q = np.linalg.qr(kernel, mode="complete")[0][:, :, 4:]
-        for i, k in enumerate(pri):
-            out[k] = q[i]
+    translation along its axis) and span{[e; 0] for all e, [0; v]} for a prismatic one.
+    In closed form, with e₁ ⊥ ω along v₀ = v − (ω·v)ω (the common normal from the
+    origin; a fixed perpendicular where the axis passes through it) and e₂ = ω × e₁,
+    the complement of a revolute joint is [eᵢ; −(eᵢ·v₀)ω]/√(1 + (eᵢ·v₀)²), [0; eᵢ];
+    of a prismatic one [0; eᵢ] with eᵢ ⊥ v."""
+    n = twists.shape[0]
+    axis = np.where(prismatic[:, None], twists[:, :3], twists[:, 3:])
+    v0 = np.where(prismatic[:, None], 0.0,
+                  twists[:, :3] - np.sum(axis * twists[:, :3], axis=1, keepdims=True) * axis)
+    d = np.linalg.norm(v0, axis=1, keepdims=True)
+    along = d > 1e-9
+    e1 = np.where(along, v0 / np.where(along, d, 1.0), perpendicular(axis))
+    e = np.stack([e1, se3.cross(axis, e1)], axis=2)  # (n, 3, 2)
+    lever = np.einsum("kia,ki->ka", e, v0)  # eᵢ·v₀ (n, 2)
+    out = np.zeros((n, 6, 4))
+    out[:, :3, :2] = e
+    out[:, 3:, :2] = -lever[:, None, :] * axis[:, :, None]
+    out[:, :, :2] /= np.sqrt(1.0 + lever**2)[:, None, :]
+    out[:, 3:, 2:] = e
+    out[prismatic, :, :2] = out[prismatic, :, 2:]  # only [0; eᵢ] for a prismatic joint
+    out[prismatic, :, 2:] = 0.0
     return out
+
+
+def free_widths(prismatic: NDArray[np.bool_]) -> NDArray[np.int_]:
+    """Columns of each joint's free block: 4 (revolute, helical) or 2 (prismatic)."""
+    return np.where(prismatic, 2, 4)
 
 
 def change_map(chain: Chain, *, scaled: bool = True) -> Array:
@@ -129,14 +149,52 @@ def free_basis(chain: Chain, ratios: NDArray[np.bool_], pitches: NDArray[np.bool
                points: bool = False) -> ErrorBasis:
     """Free method: block-diagonal complements, the tool's I₆ (or the targets' for
     position-only data), ratios and pitches."""
-    lay = Layout.of(chain)
-    blocks = []
-    for k, blk in enumerate(free_blocks(chain.twists, chain.prismatic)):
-        full = np.zeros((lay.size, blk.shape[1]))
-        full[lay.eta(k)] = blk
-        blocks.append(full)
-    return ErrorBasis(np.hstack([*blocks, _end_columns(lay, points),
-                                 _extras(lay, ratios, pitches)]), "free")
+    lay, n = Layout.of(chain), chain.n
+    geo = np.zeros((n, 6, n, 4))
+    blocks = free_blocks(chain.twists, chain.prismatic)
+    geo[np.arange(n), :, np.arange(n), :] = blocks
+    kept = np.arange(4) < free_widths(chain.prismatic)[:, None]  # (n, 4)
+    geo = geo.reshape(6 * n, 4 * n)[:, kept.ravel()]
+    rest = _fixed_columns(lay, ratios.tobytes(), pitches.tobytes(), points)
+    out = np.zeros((lay.size, geo.shape[1] + rest.shape[1]))
+    out[:6 * n, :geo.shape[1]] = geo
+    out[:, geo.shape[1]:] = rest
+    return ErrorBasis(out, "free", blocks=blocks)
+
+
+def still_complementary(basis: ErrorBasis, chain: Chain, tol: float = 0.5) -> bool:
+    """Whether a free basis computed at another chain still complements ker(I − Ad)
+    at ``chain``: every joint's kernel directions ([ω; 0] and the unit [v₀; ω], or
+    [0; v] for a prismatic joint; orthogonal to each other) keep less than ``tol`` of
+    their length inside the joint's block, so the block and the new kernel still span
+    R⁶ (the principal angles stay above acos(√2 tol)).
+
+    Any complement parametrises the same model changes, since the Jacobian vanishes on
+    the kernel (eq. 7); a kept basis saves recomputing it at every iteration."""
+    if basis.blocks is None or basis.blocks.shape[0] != chain.n:
+        return False
+    twists, prismatic = chain.twists, chain.prismatic
+    w, v = twists[:, 3:], twists[:, :3]
+    kernel = np.zeros((chain.n, 6, 2))
+    kernel[:, :3, 0] = w
+    kernel[:, :3, 1] = v - np.sum(w * v, axis=1, keepdims=True) * w
+    kernel[:, 3:, 1] = w
+    kernel[prismatic] = 0.0
+    kernel[prismatic, 3:, :] = v[prismatic, :, None]
+    kernel /= np.linalg.norm(kernel, axis=1, keepdims=True)
+    inside = np.linalg.norm(np.einsum("kia,kib->kab", basis.blocks, kernel), axis=1)
+    return bool(np.all(inside < tol))
+
+
+@functools.lru_cache(maxsize=64)
+def _fixed_columns(lay: Layout, ratios: bytes, pitches: bytes, points: bool) -> Array:
+    """The columns that do not depend on the geometry: tool (or targets), calibrated
+    ratios and pitches. Cached per layout and masks (read-only)."""
+    out = np.hstack([_end_columns(lay, points),
+                     _extras(lay, np.frombuffer(ratios, dtype=bool),
+                             np.frombuffer(pitches, dtype=bool))])
+    out.flags.writeable = False
+    return out
 
 
 class _UnionFind:
