@@ -110,3 +110,22 @@ def test_fast_whitening_equals_the_whitening_matrices() -> None:
     problem = _problem(nominal, samples, "free", "whiten")
     expected = whitening(samples.poses[:, :3, 3], 0.02, 0.0002) @ rows
     np.testing.assert_allclose(problem._apply(rows), expected, rtol=1e-12, atol=1e-9)
+
+
+@pytest.mark.parametrize("robot", ["6dof", "scara"])
+@pytest.mark.parametrize("method", ["free", "constrained"])
+def test_stopping_on_the_extrapolated_gain_loses_nothing(robot: str, method: str) -> None:
+    """The fit stops without relinearising once the remaining gain, extrapolated from
+    the last two decreases, is negligible, and keeps its free basis while it still
+    complements the kernel. Iterating on from its result with ftol = 0 (down to
+    round-off) must neither lower the cost nor move the model measurably."""
+    nominal, truth = paper(robot, "nominal"), paper(robot, "strict")
+    samples = simulated_samples(Setup(nominal, truth), np.random.default_rng(21))
+    res = identify(nominal, samples, Options(method=method))
+    assert res.converged
+    again = identify(res.model, samples, Options(method=method, ftol=0.0, warm_start=False))
+    cost, polished = res.cost_history[-1], again.cost_history[-1]
+    assert polished == pytest.approx(cost, rel=1e-9)
+    theta_v = random_theta(nominal, 200, np.random.default_rng(22))
+    # the polish moves the model by far less than its noise-level accuracy (~0.02 mm)
+    assert model_error(res.model, again.model, theta_v).max() < 1e-5

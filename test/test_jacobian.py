@@ -58,3 +58,32 @@ def test_spatial_error_is_the_update_twist() -> None:
     g = Chain.from_model(model).forward(random_theta(model, 5, np.random.default_rng(2)))
     delta = np.random.default_rng(3).normal(scale=[1, 1, 1, 0.01, 0.01, 0.01], size=(5, 6))
     np.testing.assert_allclose(spatial_error(se3.exp(delta) @ g, g), delta, atol=1e-10)
+
+
+@pytest.mark.parametrize("types,screw", [("rprhr", False), ("rrph", True), ("pph", False)])
+def test_factor_series_match_the_matrix_exponential(types: str, screw: bool) -> None:
+    """exp(ξ̂q) and Ad_{exp(ξ̂q)} from the series matrices (Chain.factors) against
+    scipy's expm of ξ̂q and of ad_ξ q, for revolute, prismatic and helical factors with
+    and without their pitch (an undecomposed helical factor keeps it)."""
+    from scipy.linalg import expm
+
+    chain = Chain.from_model(random_chain(types, 6, screw=screw))
+    theta = np.random.default_rng(8).uniform(-3, 3, (4, chain.n))
+    q = chain.coordinates(theta)
+    coefficients = chain.coefficients(theta)
+    e, e_ad = chain.factors(coefficients), chain.factor_adjoints(coefficients)
+    for k in range(chain.n):
+        for j in range(q.shape[0]):
+            xi = chain.twists[k] * q[j, k]
+            np.testing.assert_allclose(e[k, j], expm(se3.hat(xi)), atol=1e-12)
+            np.testing.assert_allclose(e_ad[k, j], expm(se3.ad(xi)), atol=1e-12)
+    if not screw:  # the undecomposed helical factor does carry its pitch
+        assert np.abs(np.sum(chain.twists[:, :3] * chain.twists[:, 3:], axis=1)).max() > 1e-3
+
+
+def test_cumulative_adjoints_are_the_adjoints_of_the_cumulative_products() -> None:
+    chain = Chain.from_model(paper("scara", "strict"))
+    theta = random_theta(paper("scara", "strict"), 9, np.random.default_rng(5))
+    c, ads = chain.cumulative(theta), chain.cumulative_adjoints(theta)
+    for k in range(chain.n + 1):
+        np.testing.assert_allclose(ads[:, :, k], se3.adjoint(c[k]), atol=1e-9)

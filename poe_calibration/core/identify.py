@@ -12,14 +12,13 @@ less than ``ftol`` of itself; else at ``max_iter`` the result says it did not co
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.linalg import solve
-from scipy.spatial.transform import Rotation
 
-from poe_calibration.core import bases, jacobian
+from poe_calibration.core import bases, jacobian, se3
 from poe_calibration.core.constraints import Relations, check_nominal, project, violation
 from poe_calibration.core.model import Chain, Model, pitch_joints
 from poe_calibration.core.retraction import retract
@@ -64,8 +63,8 @@ class ResidualStats:
     @staticmethod
     def of(measured: Array, model_poses: Array) -> ResidualStats:
         dp = np.linalg.norm(measured[:, :3, 3] - model_poses[:, :3, 3], axis=1)
-        rel = np.einsum("mji,mjk->mik", model_poses[:, :3, :3], measured[:, :3, :3])
-        angle = Rotation.from_matrix(rel, assume_valid=True).magnitude()  # exact near 0
+        angle = se3.rotation_angle(np.swapaxes(model_poses[:, :3, :3], 1, 2)
+                                   @ measured[:, :3, :3])
         return ResidualStats(float(np.sqrt(np.mean(dp**2))), float(np.sqrt(np.mean(angle**2))),
                              float(dp.max()), float(angle.max()))
 
@@ -101,31 +100,46 @@ def ratio_pitch_masks(model: Model) -> tuple[NDArray[np.bool_], NDArray[np.bool_
     return ratios, pitches
 
 
-def basis_for(chain: Chain, method: str, rel: Relations, ratios: NDArray[np.bool_],
-              pitches: NDArray[np.bool_], *, points: bool = False,
-              expected: int | None = None) -> bases.ErrorBasis:
-    """The error basis a method steps in (projection steps freely, eq. III)."""
-    if method == "constrained" and not rel.empty:
-        return bases.constrained_basis(chain, rel, ratios, pitches, points=points,
-                                       expected=expected)
-    return bases.free_basis(chain, ratios, pitches, points=points)
+@dataclass(frozen=True)
+class _Point:
+    """The whitened residual of the problem at one chain."""
+
+    chain: Chain
+    residual: Array  # (dm,), d = 6 rows a pose, 3 a target position
+    poses: Array  # the model's tool poses (m, 4, 4)
+    positions: Array | None  # the model's target positions (m, 3), position-only data
+
+    @cached_property
+    def cost(self) -> float:
+        return float(self.residual @ self.residual)
+
+    @property
+    def predicted(self) -> Array:
+        """What the model predicts of each sample: the tool pose or target position."""
+        return self.poses if self.positions is None else self.positions
 
 
 @dataclass(frozen=True)
 class _Linearisation:
-    """The whitened problem linearised at one chain."""
+    """The whitened problem linearised at one point."""
 
-    chain: Chain
+    point: _Point
     basis: bases.ErrorBasis
-    residual: Array  # (dm,), d = 6 rows a pose, 3 a target position
     jacobian: Array  # (dm, p)
     # constrained method: a free basis B_f and (A B_f)ᵀ(A B_f), the retraction's metric
     normal: tuple[Array, Array] | None
-    predicted: Array  # model tool poses (m, 4, 4), or target positions (m, 3)
+
+    @property
+    def chain(self) -> Chain:
+        return self.point.chain
+
+    @property
+    def residual(self) -> Array:
+        return self.point.residual
 
     @property
     def cost(self) -> float:
-        return float(self.residual @ self.residual)
+        return self.point.cost
 
 
 class _Problem:
@@ -150,10 +164,41 @@ class _Problem:
             self.white = root * (np.eye(self.rows) if self.white is None else self.white)
         self.method, self.rel, self.masks = method, rel, masks
         self.basis_size: int | None = None
+        self._free: bases.ErrorBasis | None = None
+        # the factors' functions of θ stay fixed while no ratio or pitch is identified
+        self._fixed_coordinates = not any(mask.any() for mask in masks)
+        self._coefficients: Array | None = None
 
     def _apply(self, rows: Array) -> Array:
         """Whiten (m, d, k) rows sample by sample."""
         return rows if self.white is None else self.white @ rows
+
+    def coefficients(self, chain: Chain) -> Array:
+        """``Chain.coefficients`` of the samples, computed once while they stay fixed."""
+        if not self._fixed_coordinates:
+            return chain.coefficients(self.theta)
+        if self._coefficients is None:
+            self._coefficients = chain.coefficients(self.theta)
+        return self._coefficients
+
+    def free_basis(self, chain: Chain) -> bases.ErrorBasis:
+        """The free basis, kept from an earlier chain while it still complements the
+        kernel (``bases.still_complementary``)."""
+        if self._free is None or not bases.still_complementary(self._free, chain):
+            self._free = bases.free_basis(chain, *self.masks,
+                                          points=self.markers is not None)
+        return self._free
+
+    def basis(self, chain: Chain) -> bases.ErrorBasis:
+        """The error basis the method steps in (projection steps freely, eq. III)."""
+        if self.method != "constrained" or self.rel.empty:
+            return self.free_basis(chain)
+        basis = bases.constrained_basis(chain, self.rel, *self.masks,
+                                        points=self.markers is not None,
+                                        expected=self.basis_size)
+        if basis.composed:
+            self.basis_size = basis.size  # checked once against the tangent space
+        return basis
 
     def constrain(self, chain: Chain, state: _Linearisation) -> Chain:
         """After a step: restore the relations (constrained), or project onto them
@@ -164,43 +209,39 @@ class _Problem:
             return project(chain, self.rel, tol=1e-10)
         return chain
 
-    def errors(self, chain: Chain) -> Array:
-        """Unwhitened errors (m, d) at ``chain``: spatial (eq. 5) or of target positions."""
+    def evaluate(self, chain: Chain) -> _Point:
+        """The whitened residual at ``chain``: spatial errors (eq. 5) or errors of the
+        target positions."""
+        g = chain.forward(self.theta, self.coefficients(chain))
         if self.markers is None:
-            return jacobian.spatial_error(self.poses, chain.forward(self.theta))
-        return self.poses[:, :3, 3] - chain.points(self.theta, self.markers)[0]
+            x, err = None, jacobian.spatial_error(self.poses, g)
+        else:
+            x = np.einsum("mij,mj->mi", g[:, :3, :3], chain.targets[self.markers]) + g[:, :3, 3]
+            err = self.poses[:, :3, 3] - x
+        return _Point(chain, self._apply(err[..., None]).reshape(-1), g, x)
 
     def norms(self, chain: Chain) -> Array:
         """Whitened error norm of every sample (m,)."""
-        return np.linalg.norm(self._apply(self.errors(chain)[..., None])[..., 0], axis=1)
+        return np.linalg.norm(self.evaluate(chain).residual.reshape(-1, self.rows), axis=1)
 
-    def linearise(self, chain: Chain) -> _Linearisation:
-        """Residual and Jacobian in the method's basis at ``chain``; for the constrained
-        method also the free-basis normal matrix that the retraction measures with."""
-        points = self.markers is not None
-        basis = basis_for(chain, self.method, self.rel, *self.masks, points=points,
-                          expected=self.basis_size)
-        if basis.composed:
-            self.basis_size = basis.size  # checked once against the tangent space
+    def linearise(self, point: _Point) -> _Linearisation:
+        """The Jacobian in the method's basis at ``point``; for the constrained method
+        also the free-basis normal matrix that the retraction measures with."""
+        chain = point.chain
+        basis = self.basis(chain)
         cols = basis.matrix
         free = None
         if self.method == "constrained":
-            free = bases.free_basis(chain, *self.masks, points=points).matrix
+            free = self.free_basis(chain).matrix
             cols = np.hstack([cols, free])
-        rows, g = jacobian.jacobian_times(chain, self.theta, cols)
-        predicted = g
-        if points:
-            rows, predicted = jacobian.point_jacobian(rows, g, chain, self.markers, cols)
-            err = self.poses[:, :3, 3] - predicted
-        else:
-            err = jacobian.spatial_error(self.poses, g)
-        y = self._apply(err[..., None]).reshape(-1)
+        rows = jacobian.jacobian_times(chain, self.theta, cols, self.coefficients(chain))
+        if self.markers is not None:
+            rows = jacobian.point_jacobian(rows, point.poses, chain, self.markers, cols)[0]
         j = self._apply(rows).reshape(-1, cols.shape[1])
         if free is None:
-            return _Linearisation(chain, basis, y, j, None, predicted)
+            return _Linearisation(point, basis, j, None)
         jf = j[:, basis.size:]
-        return _Linearisation(chain, basis, y, j[:, :basis.size], (free, jf.T @ jf),
-                              predicted)
+        return _Linearisation(point, basis, j[:, :basis.size], (free, jf.T @ jf))
 
 
 def _problem(model: Model, samples: Samples, method: str, weighting: str,
@@ -216,7 +257,8 @@ def _problem(model: Model, samples: Samples, method: str, weighting: str,
 def linearised(model: Model, samples: Samples, method: str = "free",
                weighting: str = "whiten") -> tuple[Array, bases.ErrorBasis]:
     """The whitened Jacobian (dm, p) of ``samples`` at the model, in a method's basis."""
-    state = _problem(model, samples, method, weighting).linearise(Chain.from_model(model))
+    problem = _problem(model, samples, method, weighting)
+    state = problem.linearise(problem.evaluate(Chain.from_model(model)))
     return state.jacobian, state.basis
 
 
@@ -297,19 +339,43 @@ def _check_rank(sv: Array, p: int, samples: Samples, model: Model) -> None:
 class _Run:
     """The outcome of one Levenberg–Marquardt run."""
 
-    state: _Linearisation
+    point: _Point  # where it stopped
+    basis: bases.ErrorBasis  # the basis of its last linearisation
     iterations: int
     converged: bool
     reason: str
     history: list[float]
     singular_values: Array
-    start: _Linearisation | None = None  # the linearisation it started from
+    start: _Point | None = None  # the point it started from
+
+
+def _scaled_normal_equations(state: _Linearisation) -> tuple[Array, Array, Array]:
+    """JᵀJ and Jᵀr with unit-norm columns (Jacobi scaling), and the column norms."""
+    jtj = state.jacobian.T @ state.jacobian
+    scale = np.sqrt(np.diag(jtj))
+    scale[scale == 0] = 1.0
+    return jtj / np.outer(scale, scale), (state.jacobian.T @ state.residual) / scale, scale
+
+
+def _remaining_gain(history: list[float]) -> float:
+    """The cost decrease still to come, extrapolated as a geometric series from the
+    last two decreases (inf while there are fewer or they do not contract). For a
+    quadratically converging fit this overestimates what is left, so stopping on it
+    is safe, and it saves linearising once more only to see a negligible step."""
+    if len(history) < 3:
+        return np.inf
+    last, before = history[-2] - history[-1], history[-3] - history[-2]
+    if not 0 < last < before:
+        return np.inf
+    rate = last / before
+    return last * rate / (1 - rate)
 
 
 def _levenberg_marquardt(problem: _Problem, chain: Chain, opt: Options, samples: Samples,
                          model: Model) -> _Run:
     """Minimise the whitened spatial error from ``chain`` in the problem's method."""
-    state = problem.linearise(chain)
+    start = problem.evaluate(chain)
+    state = problem.linearise(start)
     p = state.basis.size
     if problem.rows * len(samples) < p:
         need = needed_samples(p, problem.rows)
@@ -317,42 +383,42 @@ def _levenberg_marquardt(problem: _Problem, chain: Chain, opt: Options, samples:
             f"{len(samples)} samples give {problem.rows * len(samples)} equations for {p} "
             f"parameters: need at least {need} samples ({need - len(samples)} more)",
             needed=need, have=len(samples))
-    run = _Run(state, 0, False, "maximum iterations reached", [state.cost], np.zeros(0),
-               start=state)
+    run = _Run(start, state.basis, 0, False, "maximum iterations reached", [start.cost],
+               np.zeros(0), start=start)
     ftol = opt.ftol if opt.ftol is not None else METHOD_FTOL[problem.method]
+
+    def negligible(change: float, cost: float) -> bool:
+        # relative, with a floor at round-off of the starting cost (noise-free data)
+        return change <= ftol * cost + 1e-24 * run.history[0]
+
     lam, nu = 1e-9, 2.0
+    eye = np.eye(p)
     for it in range(1, opt.max_iter + 1):
         run.iterations = it
-        # normal equations with unit-norm columns (Jacobi scaling), without copying J
-        jtj = state.jacobian.T @ state.jacobian
-        scale = np.sqrt(np.diag(jtj))
-        scale[scale == 0] = 1.0
-        h = jtj / np.outer(scale, scale)
-        g = (state.jacobian.T @ state.residual) / scale
+        h, g, scale = _scaled_normal_equations(state)
         if it == 1:
             run.singular_values = np.sqrt(np.clip(np.linalg.eigvalsh(h)[::-1], 0, None))
             _check_rank(run.singular_values, p, samples, model)
         step = 1.0  # projection method: halved while the projected step fits worse
         for _ in range(20):  # Levenberg–Marquardt with Nielsen's damping update
-            dx = step * solve(h + lam * np.eye(p), g, assume_a="pos", check_finite=False)
+            dx = step * np.linalg.solve(h + lam * eye, g)
             predicted = float(2 * dx @ g - dx @ h @ dx)
-            if predicted <= ftol * state.cost + 1e-24 * run.history[0]:
+            if negligible(predicted, state.cost):
                 break  # even the model predicts no gain: converged
-            trial = problem.constrain(_step(state.chain, state.basis.matrix, dx / scale),
-                                      state)
-            trial_state = problem.linearise(trial)
-            gain = (state.cost - trial_state.cost) / predicted
+            trial = problem.evaluate(problem.constrain(
+                _step(state.chain, state.basis.matrix, dx / scale), state))
+            gain = (state.cost - trial.cost) / predicted
             if problem.method == "projection":
                 # the paper's projection: a Gauss–Newton step, projected; halved until the
                 # projected model fits better (else it can run away from a poor start)
-                if trial_state.cost <= state.cost:
+                if trial.cost <= state.cost:
                     break
                 step /= 2
                 if step < 0.1:  # a fixed point of step-and-project: it can do no better
                     run.reason, run.converged = "projection reached a fixed point", True
                     return run
                 continue
-            if trial_state.cost <= state.cost and gain > 0:
+            if trial.cost <= state.cost and gain > 0:
                 lam *= max(1 / 3, 1 - (2 * gain - 1) ** 3)
                 nu = 2.0
                 break
@@ -360,19 +426,22 @@ def _levenberg_marquardt(problem: _Problem, chain: Chain, opt: Options, samples:
         else:
             run.reason, run.converged = "no step lowers the cost (converged to precision)", True
             break
-        if predicted <= ftol * state.cost + 1e-24 * run.history[0]:
+        if negligible(predicted, state.cost):
             run.reason, run.converged = "predicted cost change below ftol", True
             break
         small_step = float(np.linalg.norm(dx)) <= opt.xtol * (1 + np.sqrt(state.cost))
-        # relative, with a floor at round-off of the starting cost (noise-free data)
-        small_gain = (abs(state.cost - trial_state.cost)
-                      <= ftol * state.cost + 1e-24 * run.history[0])
-        state = run.state = trial_state
-        run.history.append(state.cost)
-        if small_step or small_gain or state.cost == 0.0:
+        small_gain = negligible(abs(state.cost - trial.cost), state.cost)
+        run.point = trial
+        run.history.append(trial.cost)
+        if small_step or small_gain or trial.cost == 0.0:
             run.reason = "step below xtol" if small_step else "cost change below ftol"
             run.converged = True
             break
+        if negligible(_remaining_gain(run.history), trial.cost):
+            run.reason, run.converged = "extrapolated remaining cost change below ftol", True
+            break
+        state = problem.linearise(trial)
+        run.basis = state.basis
     return run
 
 
@@ -416,18 +485,18 @@ def identify(model: Model, samples: Samples, options: Options | None = None,
             free = _Problem(samples, opt.weighting, sigma_p, sigma_o, "free", rel, masks,
                             weights)
             first = _levenberg_marquardt(free, Chain.from_model(model), opt, samples, model)
-            iterations, free_chain = first.iterations, first.state.chain
+            iterations, free_chain = first.iterations, first.point.chain
         else:
             free_chain = Chain.from_model(start)
-        normal = problem.linearise(free_chain).normal
+        normal = problem.linearise(problem.evaluate(free_chain)).normal
         chain = retract(free_chain, rel, normal)  # type: ignore[arg-type]
     run = _levenberg_marquardt(problem, chain, opt, samples, model)
     # reuse the LM's first forward kinematics when it started from the nominal model
     before = (residual_stats(nominal, samples, run.start.predicted)
               if run.start is not None and run.start.chain is nominal
               else residual_stats(nominal, samples))
-    chain, basis, sv = run.state.chain, run.state.basis, run.singular_values
-    predicted: Array | None = run.state.predicted
+    chain, basis, sv = run.point.chain, run.basis, run.singular_values
+    predicted: Array | None = run.point.predicted
     if opt.method == "projection":
         chain, predicted = project(chain, rel), None
     return Result(

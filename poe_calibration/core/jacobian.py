@@ -72,40 +72,34 @@ class Layout:
                 p[7 * n + 6:8 * n + 6], p[8 * n + 6:9 * n + 6], p[9 * n + 6:].reshape(-1, 3))
 
 
-def adjoint_from(g: Array) -> Array:
-    """Ad of homogeneous transforms (…, 4, 4) as (…, 6, 6): [[R, p̂R], [0, R]]."""
-    rot = g[..., :3, :3]
-    out = np.zeros((*g.shape[:-2], 6, 6))
-    out[..., :3, :3] = rot
-    out[..., 3:, 3:] = rot
-    out[..., :3, 3:] = se3.skew(g[..., :3, 3]) @ rot
-    return out
-
-
 CHUNK = 1024  # samples per block: the stacked Adjoints of a block stay in cache
 
 
-def jacobian_times(chain: Chain, theta: Array, basis: Array) -> tuple[Array, Array]:
-    """A B (m, 6, p) for a basis B (Layout.size, p), and the tool poses g (m, 4, 4).
+def jacobian_times(chain: Chain, theta: Array, basis: Array,
+                   coefficients: Array | None = None) -> Array:
+    """A B (m, 6, p) for a basis B (Layout.size, p).
 
     A is a sum over the cumulative products: A B = Σⱼ Ad_{Cⱼ} Mⱼ with constant
     Mⱼ = B_ηⱼ₊₁ − B_ηⱼ (+ B_Γ for j = n, + ξⱼ₊₁ B_qⱼ₊₁ for offsets), eqs. (2c)–(2e); the
     ratio and pitch columns scale with θ (eq. 35) and are added per sample. Large
-    sample sets go in blocks of CHUNK (measured 1.8× faster at 10,000 samples)."""
+    sample sets go in blocks of CHUNK (measured 1.8× faster at 10,000 samples).
+    ``coefficients``: the chain's ``Chain.coefficients(theta)``, if already known."""
     theta = np.atleast_2d(np.asarray(theta, dtype=float))
+    if coefficients is None:
+        coefficients = chain.coefficients(theta)
     if theta.shape[0] <= CHUNK:
-        return _jacobian_block(chain, theta, basis)
+        return _jacobian_block(chain, theta, basis, coefficients)
     out = np.empty((theta.shape[0], 6, basis.shape[1]))
-    g = np.empty((theta.shape[0], 4, 4))
     for i in range(0, theta.shape[0], CHUNK):
-        out[i:i + CHUNK], g[i:i + CHUNK] = _jacobian_block(chain, theta[i:i + CHUNK], basis)
-    return out, g
+        out[i:i + CHUNK] = _jacobian_block(chain, theta[i:i + CHUNK], basis,
+                                           coefficients[:, i:i + CHUNK])
+    return out
 
 
-def _jacobian_block(chain: Chain, theta: Array, basis: Array) -> tuple[Array, Array]:
+def _jacobian_block(chain: Chain, theta: Array, basis: Array, coefficients: Array) -> Array:
     n, m = chain.n, theta.shape[0]
     lay = Layout.of(chain)
-    c = chain.cumulative(theta)
+    ads = chain.cumulative_adjoints(theta, coefficients)
     eta = basis[:6 * n].reshape(n, 6, -1)
     consts = np.zeros((n + 1, 6, basis.shape[1]))
     consts[:n] += eta
@@ -113,14 +107,12 @@ def _jacobian_block(chain: Chain, theta: Array, basis: Array) -> tuple[Array, Ar
     consts[n] += basis[lay.tool]
     consts[:n] += chain.twists[:, :, None] * basis[lay.offset(0):lay.offset(0) + n][:, None]
     # Ad_{C₀} … Ad_{Cₙ} side by side (6m, 6(n+1)) times the stacked Mⱼ: one product
-    ads = adjoint_from(c).transpose(1, 2, 0, 3).reshape(6 * m, 6 * (n + 1))
-    out = (ads @ consts.reshape(6 * (n + 1), -1)).reshape(m, 6, -1)
+    out = (ads.reshape(6 * m, 6 * (n + 1)) @ consts.reshape(6 * (n + 1), -1)).reshape(m, 6, -1)
     ratio_rows = basis[lay.ratio(0):lay.ratio(0) + n]
     pitch_rows = basis[lay.pitch(0):lay.pitch(0) + n]
     if np.any(ratio_rows) or np.any(pitch_rows):
         # lines lₖ = Ad_{Cₖ₋₁} ξₖ (m, 6, n); ratio and pitch columns of eqs. (35), (44)-(46)
-        lines = np.einsum("mikj,kj->mik", ads.reshape(m, 6, n + 1, 6)[:, :, :n],
-                          chain.twists)
+        lines = np.einsum("mikj,kj->mik", ads[:, :, :n], chain.twists)
         cols = theta[:, None, :] * lines
         pitch_cols = np.zeros_like(cols)
         for jj in np.flatnonzero(chain.screw_of >= 0):
@@ -128,12 +120,14 @@ def _jacobian_block(chain: Chain, theta: Array, basis: Array) -> tuple[Array, Ar
             cols[:, :, jj] += (chain.pitch[jj] * theta[:, jj, None]) * lines[:, :, s]
             pitch_cols[:, :, jj] = (chain.ratios[jj] * theta[:, jj, None]) * lines[:, :, s]
         out += cols @ ratio_rows + pitch_cols @ pitch_rows
-    return out, c[-1] @ chain.tool
+    return out
 
 
 def calibration_jacobian(chain: Chain, theta: Array) -> tuple[Array, Array]:
     """Full Jacobian A (m, 6, Layout.size) and the model's tool poses g (m, 4, 4)."""
-    return jacobian_times(chain, theta, np.eye(Layout.of(chain).size))
+    coefficients = chain.coefficients(theta)
+    return (jacobian_times(chain, theta, np.eye(Layout.of(chain).size), coefficients),
+            chain.forward(theta, coefficients))
 
 
 def point_jacobian(a: Array, g: Array, chain: Chain, markers: NDArray[np.int_],
@@ -153,7 +147,8 @@ def point_jacobian(a: Array, g: Array, chain: Chain, markers: NDArray[np.int_],
 
 def spatial_error(measured: Array, model_poses: Array) -> Array:
     """y = vee(log(g_meas g⁻¹)) per sample (m, 6), eq. (5)."""
-    return se3.log(measured @ se3.inverse(model_poses))
+    rot = measured[:, :3, :3] @ np.swapaxes(model_poses[:, :3, :3], 1, 2)
+    return se3.log_rt(rot, measured[:, :3, 3] - (rot @ model_poses[:, :3, 3, None])[..., 0])
 
 
 def whitening(positions: Array, sigma_position: float, sigma_orientation: float) -> Array:

@@ -14,6 +14,7 @@ rₐθₐ + h·rⱼθⱼ. All frames are the measurement frame; lengths are in t
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from functools import cached_property
 from typing import Literal
 
 import numpy as np
@@ -28,6 +29,7 @@ ConstraintKind = Literal["parallel", "perpendicular", "intersecting"]
 JOINT_TYPES: tuple[str, ...] = ("revolute", "prismatic", "helical")
 CONSTRAINT_KINDS: tuple[str, ...] = ("parallel", "perpendicular", "intersecting")
 LENGTH_UNITS: dict[str, float] = {"m": 1.0, "mm": 1e-3}  # metres per unit
+_EYE4, _EYE6 = np.eye(4), np.eye(6)
 
 
 @dataclass(frozen=True)
@@ -182,41 +184,77 @@ class Chain:
             q[:, self.screw_of[j]] += self.pitch[j] * q[:, j]
         return q
 
-    def factors(self, q: Array) -> Array:
-        """Homogeneous exp(ξ̂ₖ qₖ) (n, m, 4, 4) for every factor and sample.
-
-        The closed form for a fixed unit axis (Rodrigues), exact for any angle:
-        R = I + sin q ω̂ + (1 − cos q) ω̂², p = (I − R)(ω × v) + ω ωᵀv q; a prismatic
-        factor (ω = 0) gives R = I, p = v q.
-        """
+    @cached_property
+    def _split(self) -> tuple[Array, Array]:
+        """Each factor twist as a zero-pitch rotation ξ₀ and a translation along its
+        axis, h[ω; 0] (revolute, helical) or [v; 0] (prismatic, ξ₀ = 0); they commute."""
         v, w = self.twists[:, :3], self.twists[:, 3:]
-        w_hat = se3.skew(w)  # (n, 3, 3), zero for prismatic factors
-        w_hat2 = w_hat @ w_hat
-        qt = q.T  # (n, m)
-        s = np.sin(qt)[..., None, None]
-        c1 = (1.0 - np.cos(qt))[..., None, None]
-        wxv = se3.cross(w, v)
-        a = (w_hat @ wxv[..., None])[:, None, :, 0]  # ω̂ (ω × v), (n, 1, 3)
-        b = (w_hat2 @ wxv[..., None])[:, None, :, 0]
-        axial = np.where(self.prismatic[:, None], v, w * np.sum(w * v, axis=1, keepdims=True))
-        out = np.zeros((self.n, q.shape[0], 4, 4))
-        out[..., :3, :3] = np.eye(3) + s * w_hat[:, None] + c1 * w_hat2[:, None]
-        out[..., :3, 3] = qt[..., None] * axial[:, None] - (s[..., 0] * a + c1[..., 0] * b)
-        out[..., 3, 3] = 1.0
-        return out
+        pitch = np.where(self.prismatic, 0.0, np.sum(w * v, axis=1))
+        rot = np.where(self.prismatic[:, None], 0.0, self.twists)
+        rot[:, :3] -= pitch[:, None] * w
+        trans = np.zeros_like(rot)
+        trans[:, :3] = np.where(self.prismatic[:, None], v, pitch[:, None] * w)
+        return rot, trans
 
-    def cumulative(self, theta: Array) -> Array:
+    @cached_property
+    def _exp_series(self) -> Array:
+        """(n, 4, 16): exp(ξ̂q) = I + sin q ξ̂₀ + (1 − cos q) ξ̂₀² + q (h[ω; 0])^, since
+        ξ̂₀³ = −ξ̂₀ for a unit ω and ξ̂₀ times the translation is zero."""
+        x0, tx = (se3.hat(part) for part in self._split)
+        return np.stack([np.broadcast_to(_EYE4, x0.shape), x0, x0 @ x0, tx],
+                        axis=1).reshape(self.n, 4, 16)
+
+    @cached_property
+    def _adjoint_series(self) -> Array:
+        """(n, 6, 36): Ad_{exp(ξ̂q)} = (I + sin q ad₀ + (1 − cos q) ad₀²)(I + q ad_t) for
+        the translation t = h[ω; 0] along the axis (ad₀³ = −ad₀, ad_t² = 0)."""
+        a0, at = (se3.ad(part) for part in self._split)
+        a02 = a0 @ a0
+        return np.stack([np.broadcast_to(_EYE6, a0.shape), a0, a02, at, a0 @ at, a02 @ at],
+                        axis=1).reshape(self.n, 6, 36)
+
+    def coefficients(self, theta: Array) -> Array:
+        """The functions of the factor coordinates q that the factors are linear in,
+        [1, sin q, 1 − cos q, q, q sin q, q (1 − cos q)] (n, m, 6). They depend on the
+        chain only through its ratios and pitches, so callers may keep them."""
+        qt = self.coordinates(np.atleast_2d(theta)).T[..., None]  # (n, m, 1)
+        s, c1 = np.sin(qt), 1.0 - np.cos(qt)
+        return np.concatenate([np.ones_like(qt), s, c1, qt, qt * s, qt * c1], axis=2)
+
+    def factors(self, coefficients: Array) -> Array:
+        """exp(ξ̂ₖ qₖ) (n, m, 4, 4) for every factor and sample, from ``coefficients``:
+        one product with the constant series matrices, exact for any angle."""
+        out = coefficients[..., :4] @ self._exp_series
+        return out.reshape(*out.shape[:2], 4, 4)
+
+    def factor_adjoints(self, coefficients: Array) -> Array:
+        """Ad_{exp(ξ̂ₖ qₖ)} (n, m, 6, 6), like ``factors``."""
+        out = coefficients @ self._adjoint_series
+        return out.reshape(*out.shape[:2], 6, 6)
+
+    def cumulative(self, theta: Array, coefficients: Array | None = None) -> Array:
         """Cumulative products C₀ = I, Cₖ = Cₖ₋₁ exp(ξ̂ₖqₖ), homogeneous (n+1, m, 4, 4)."""
-        e = self.factors(self.coordinates(theta))
+        e = self.factors(self.coefficients(theta) if coefficients is None else coefficients)
         c = np.empty((self.n + 1, *e.shape[1:]))
-        c[0] = np.eye(4)
+        c[0] = _EYE4
         for k in range(self.n):
             np.matmul(c[k], e[k], out=c[k + 1])
         return c
 
-    def forward(self, theta: Array) -> Array:
+    def cumulative_adjoints(self, theta: Array, coefficients: Array | None = None) -> Array:
+        """Ad_{C₀} … Ad_{Cₙ} side by side per sample (m, 6, n+1, 6), the layout the
+        Jacobian multiplies in one product; Ad_{Cₖ} = Ad_{Cₖ₋₁} Ad_{exp(ξ̂ₖqₖ)}."""
+        e = self.factor_adjoints(self.coefficients(theta) if coefficients is None
+                                 else coefficients)
+        ads = np.empty((e.shape[1], 6, self.n + 1, 6))
+        ads[:, :, 0] = _EYE6
+        for k in range(self.n):
+            np.matmul(ads[:, :, k], e[k], out=ads[:, :, k + 1])
+        return ads
+
+    def forward(self, theta: Array, coefficients: Array | None = None) -> Array:
         """Tool poses g(θ) (m, 4, 4), eq. (1)/(33)/(46), batched over samples."""
-        return self.cumulative(np.atleast_2d(theta))[-1] @ self.tool
+        return self.cumulative(theta, coefficients)[-1] @ self.tool
 
     def updated(self, eta: Array, eta_tool: Array, offsets: Array,
                 d_ratio: Array, d_pitch: Array, d_targets: Array | None = None) -> Chain:
@@ -243,20 +281,19 @@ class Chain:
         return replace(self, twists=twists, tool=tool, ratios=self.ratios + d_ratio,
                        pitch=self.pitch + d_pitch, targets=targets)
 
-    def points(self, theta: Array, markers: NDArray[np.int_]) -> tuple[Array, Array]:
+    def points(self, theta: Array, markers: NDArray[np.int_],
+               coefficients: Array | None = None) -> tuple[Array, Array]:
         """Measurement-frame positions (m, 3) of the targets seen at each sample, and
         the tool poses (m, 4, 4)."""
-        g = self.forward(theta)
+        g = self.forward(theta, coefficients)
         t = self.targets[markers]
         return np.einsum("mij,mj->mi", g[:, :3, :3], t) + g[:, :3, 3], g
 
 
 def normalise_twists(twists: Array, prismatic: NDArray[np.bool_]) -> Array:
     """Remove round-off drift: unit ω (unit v for prismatic joints)."""
-    out = twists.copy()
-    rev = ~prismatic
-    out[rev] /= np.linalg.norm(out[rev, 3:], axis=1, keepdims=True)
-    out[prismatic, :3] /= np.linalg.norm(out[prismatic, :3], axis=1, keepdims=True)
+    norms = np.linalg.norm(twists.reshape(-1, 2, 3), axis=2)  # |v|, |ω| per twist
+    out = twists / np.where(prismatic, norms[:, 0], norms[:, 1])[:, None]
     out[prismatic, 3:] = 0.0
     return out
 
