@@ -87,3 +87,20 @@ def test_cumulative_adjoints_are_the_adjoints_of_the_cumulative_products() -> No
     c, ads = chain.cumulative(theta), chain.cumulative_adjoints(theta)
     for k in range(chain.n + 1):
         np.testing.assert_allclose(ads[:, :, k], se3.adjoint(c[k]), atol=1e-9)
+
+
+def test_a_left_map_folds_into_the_product() -> None:
+    """jacobian_times(..., left=W) = W (A B), ratio and pitch columns included, also
+    across the blocks of CHUNK samples."""
+    from poe_calibration.core import jacobian
+
+    model = paper("scara", "strict")
+    chain = Chain.from_model(model)
+    rng = np.random.default_rng(6)
+    for m in (9, jacobian.CHUNK + 5):
+        theta = random_theta(model, m, rng)
+        basis = rng.normal(size=(Layout.of(chain).size, 11))
+        left = rng.normal(size=(m, 6, 6))
+        plain = jacobian.jacobian_times(chain, theta, basis)
+        np.testing.assert_allclose(jacobian.jacobian_times(chain, theta, basis, left=left),
+                                   left @ plain, rtol=1e-10, atol=1e-9)

@@ -74,3 +74,15 @@ def test_rotation_angle_and_vector_against_scipy(angle: float) -> None:
     if angle < 3.0:  # at π the axis sign is ambiguous (checked through exp above)
         np.testing.assert_allclose(se3.rotation_vector(rot), reference.as_rotvec(),
                                    atol=1e-12, rtol=1e-9)
+
+
+@pytest.mark.parametrize("angle", [0.0, 1e-12, 1e-9, 1e-6, 1e-4, 1e-2])
+def test_small_rotations_with_long_lever_arms(angle: float) -> None:
+    """Millimetre models: |v| ~ 1000 with a tiny rotation. The b ξ̂² term carries ω̂v,
+    first order in θ, so b must keep its relative precision near 0 (a cancelling
+    1 − cos θ would cost eps·|v|/θ here); exp and log stay at round-off of |v|."""
+    xi = random_twists(20, angle)
+    xi[:, :3] *= 1000.0
+    expected = np.array([expm(se3.hat(x)) for x in xi])
+    np.testing.assert_allclose(se3.exp(xi), expected, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(se3.log(se3.exp(xi)), xi, rtol=0, atol=1e-10)

@@ -181,9 +181,10 @@ def still_complementary(basis: ErrorBasis, chain: Chain, tol: float = 0.5) -> bo
     kernel[:, 3:, 1] = w
     kernel[prismatic] = 0.0
     kernel[prismatic, 3:, :] = v[prismatic, :, None]
-    kernel /= np.linalg.norm(kernel, axis=1, keepdims=True)
-    inside = np.linalg.norm(np.einsum("kia,kib->kab", basis.blocks, kernel), axis=1)
-    return bool(np.all(inside < tol))
+    inside = np.einsum("kia,kib->kab", basis.blocks, kernel)
+    # |Bᵀk|² < tol² |k|² for each kernel direction
+    return bool(np.all(np.einsum("kab,kab->kb", inside, inside)
+                       < tol * tol * np.einsum("kib,kib->kb", kernel, kernel)))
 
 
 @functools.lru_cache(maxsize=64)

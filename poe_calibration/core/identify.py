@@ -5,18 +5,23 @@ eqs. (3)/(8)/(36) and an error basis B (free, constrained or free-then-projected
 solves the whitened, column-scaled least-squares step, and updates the model exactly:
 ξₖ ← Ad_{exp(δηₖ)} ξₖ, Γ ← exp(δη_Γ) Γ, r ← r + δr, h ← h + δh.
 
-Convergence: the scaled step is below ``xtol`` or an accepted step lowers the cost by
-less than ``ftol`` of itself; else at ``max_iter`` the result says it did not converge.
+Convergence: the scaled step is below ``xtol``, an accepted step lowers the cost by
+less than ``ftol`` of itself, the next step is predicted to, or (free method) the
+decrease still to come, extrapolated from the last two, is below ``ftol`` of the cost;
+else at ``max_iter`` the result says it did not converge. A trial point is evaluated
+by its residual alone; the Jacobian is formed only when the fit goes on from it.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from functools import cached_property
 from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.linalg.lapack import dposv
 
 from poe_calibration.core import bases, jacobian, se3
 from poe_calibration.core.constraints import Relations, check_nominal, project, violation
@@ -234,10 +239,14 @@ class _Problem:
         if self.method == "constrained":
             free = self.free_basis(chain).matrix
             cols = np.hstack([cols, free])
-        rows = jacobian.jacobian_times(chain, self.theta, cols, self.coefficients(chain))
-        if self.markers is not None:
-            rows = jacobian.point_jacobian(rows, point.poses, chain, self.markers, cols)[0]
-        j = self._apply(rows).reshape(-1, cols.shape[1])
+        if self.markers is None:  # whitened in the product itself
+            rows = jacobian.jacobian_times(chain, self.theta, cols, self.coefficients(chain),
+                                           left=self.white)
+        else:
+            rows = jacobian.jacobian_times(chain, self.theta, cols, self.coefficients(chain))
+            rows = self._apply(jacobian.point_jacobian(rows, point.poses, chain,
+                                                       self.markers, cols)[0])
+        j = rows.reshape(-1, cols.shape[1])
         if free is None:
             return _Linearisation(point, basis, j, None)
         jf = j[:, basis.size:]
@@ -357,11 +366,23 @@ def _scaled_normal_equations(state: _Linearisation) -> tuple[Array, Array, Array
     return jtj / np.outer(scale, scale), (state.jacobian.T @ state.residual) / scale, scale
 
 
+def _solve_damped(a: Array, b: Array) -> Array:
+    """a⁻¹ b for the damped normal matrix: Cholesky (LAPACK dposv, without the checks
+    of the generic solvers, which cost more than the solve at this size), least squares
+    if round-off left it indefinite."""
+    _, x, info = dposv(a, b)
+    return x if info == 0 else np.linalg.lstsq(a, b, rcond=None)[0]
+
+
 def _remaining_gain(history: list[float]) -> float:
     """The cost decrease still to come, extrapolated as a geometric series from the
-    last two decreases (inf while there are fewer or they do not contract). For a
-    quadratically converging fit this overestimates what is left, so stopping on it
-    is safe, and it saves linearising once more only to see a negligible step."""
+    last two decreases (inf while there are fewer or they do not contract).
+
+    The free method converges quadratically (or linearly at a tiny rate: the residuals
+    are noise, small against the lever arms), so this overestimates what is left and
+    stopping on it saves linearising once more only to see a negligible step. The
+    constrained and projection methods are not used with it: their retraction or
+    projection makes them converge linearly at a rate that can grow near the end."""
     if len(history) < 3:
         return np.inf
     last, before = history[-2] - history[-1], history[-3] - history[-2]
@@ -401,8 +422,8 @@ def _levenberg_marquardt(problem: _Problem, chain: Chain, opt: Options, samples:
             _check_rank(run.singular_values, p, samples, model)
         step = 1.0  # projection method: halved while the projected step fits worse
         for _ in range(20):  # Levenberg–Marquardt with Nielsen's damping update
-            dx = step * np.linalg.solve(h + lam * eye, g)
-            predicted = float(2 * dx @ g - dx @ h @ dx)
+            dx = step * _solve_damped(h + lam * eye, g)
+            predicted = float(dx @ (2 * g - h @ dx))
             if negligible(predicted, state.cost):
                 break  # even the model predicts no gain: converged
             trial = problem.evaluate(problem.constrain(
@@ -429,7 +450,7 @@ def _levenberg_marquardt(problem: _Problem, chain: Chain, opt: Options, samples:
         if negligible(predicted, state.cost):
             run.reason, run.converged = "predicted cost change below ftol", True
             break
-        small_step = float(np.linalg.norm(dx)) <= opt.xtol * (1 + np.sqrt(state.cost))
+        small_step = math.sqrt(dx @ dx) <= opt.xtol * (1 + math.sqrt(state.cost))
         small_gain = negligible(abs(state.cost - trial.cost), state.cost)
         run.point = trial
         run.history.append(trial.cost)
@@ -437,7 +458,7 @@ def _levenberg_marquardt(problem: _Problem, chain: Chain, opt: Options, samples:
             run.reason = "step below xtol" if small_step else "cost change below ftol"
             run.converged = True
             break
-        if negligible(_remaining_gain(run.history), trial.cost):
+        if problem.method == "free" and negligible(_remaining_gain(run.history), trial.cost):
             run.reason, run.converged = "extrapolated remaining cost change below ftol", True
             break
         state = problem.linearise(trial)

@@ -76,30 +76,34 @@ CHUNK = 1024  # samples per block: the stacked Adjoints of a block stay in cache
 
 
 def jacobian_times(chain: Chain, theta: Array, basis: Array,
-                   coefficients: Array | None = None) -> Array:
+                   coefficients: Array | None = None, left: Array | None = None) -> Array:
     """A B (m, 6, p) for a basis B (Layout.size, p).
 
     A is a sum over the cumulative products: A B = Σⱼ Ad_{Cⱼ} Mⱼ with constant
     Mⱼ = B_ηⱼ₊₁ − B_ηⱼ (+ B_Γ for j = n, + ξⱼ₊₁ B_qⱼ₊₁ for offsets), eqs. (2c)–(2e); the
     ratio and pitch columns scale with θ (eq. 35) and are added per sample. Large
     sample sets go in blocks of CHUNK (measured 1.8× faster at 10,000 samples).
-    ``coefficients``: the chain's ``Chain.coefficients(theta)``, if already known."""
+    ``coefficients``: the chain's ``Chain.coefficients(theta)``, if already known.
+    ``left`` (m, 6, 6): per-sample maps applied in front, W A B (the whitening), folded
+    into the first of the cumulative Adjoints at no cost."""
     theta = np.atleast_2d(np.asarray(theta, dtype=float))
     if coefficients is None:
         coefficients = chain.coefficients(theta)
     if theta.shape[0] <= CHUNK:
-        return _jacobian_block(chain, theta, basis, coefficients)
+        return _jacobian_block(chain, theta, basis, coefficients, left)
     out = np.empty((theta.shape[0], 6, basis.shape[1]))
     for i in range(0, theta.shape[0], CHUNK):
         out[i:i + CHUNK] = _jacobian_block(chain, theta[i:i + CHUNK], basis,
-                                           coefficients[:, i:i + CHUNK])
+                                           coefficients[:, i:i + CHUNK],
+                                           None if left is None else left[i:i + CHUNK])
     return out
 
 
-def _jacobian_block(chain: Chain, theta: Array, basis: Array, coefficients: Array) -> Array:
+def _jacobian_block(chain: Chain, theta: Array, basis: Array, coefficients: Array,
+                    left: Array | None) -> Array:
     n, m = chain.n, theta.shape[0]
     lay = Layout.of(chain)
-    ads = chain.cumulative_adjoints(theta, coefficients)
+    ads = chain.cumulative_adjoints(theta, coefficients, left)
     eta = basis[:6 * n].reshape(n, 6, -1)
     consts = np.zeros((n + 1, 6, basis.shape[1]))
     consts[:n] += eta

@@ -185,33 +185,37 @@ class Chain:
         return q
 
     @cached_property
-    def _split(self) -> tuple[Array, Array]:
-        """Each factor twist as a zero-pitch rotation ξ₀ and a translation along its
-        axis, h[ω; 0] (revolute, helical) or [v; 0] (prismatic, ξ₀ = 0); they commute."""
-        v, w = self.twists[:, :3], self.twists[:, 3:]
-        pitch = np.where(self.prismatic, 0.0, np.sum(w * v, axis=1))
-        rot = np.where(self.prismatic[:, None], 0.0, self.twists)
-        rot[:, :3] -= pitch[:, None] * w
-        trans = np.zeros_like(rot)
-        trans[:, :3] = np.where(self.prismatic[:, None], v, pitch[:, None] * w)
-        return rot, trans
+    def _split(self) -> Array:
+        """(2, n, 6): each factor twist as a zero-pitch rotation ξ₀ and a translation
+        along its axis, h[ω; 0] (revolute, helical) or [v; 0] (prismatic, ξ₀ = 0); the
+        two commute."""
+        w = self.twists[:, 3:]
+        out = np.zeros((2, self.n, 6))
+        out[1, :, :3] = np.sum(w * self.twists[:, :3], axis=1, keepdims=True) * w
+        out[1, self.prismatic] = self.twists[self.prismatic]
+        out[0] = self.twists - out[1]
+        return out
 
     @cached_property
     def _exp_series(self) -> Array:
         """(n, 4, 16): exp(ξ̂q) = I + sin q ξ̂₀ + (1 − cos q) ξ̂₀² + q (h[ω; 0])^, since
         ξ̂₀³ = −ξ̂₀ for a unit ω and ξ̂₀ times the translation is zero."""
-        x0, tx = (se3.hat(part) for part in self._split)
-        return np.stack([np.broadcast_to(_EYE4, x0.shape), x0, x0 @ x0, tx],
-                        axis=1).reshape(self.n, 4, 16)
+        x0, tx = se3.hat(self._split)
+        out = np.empty((self.n, 4, 16))
+        out[:, 0], out[:, 1], out[:, 3] = _EYE4.ravel(), x0.reshape(-1, 16), tx.reshape(-1, 16)
+        out[:, 2] = (x0 @ x0).reshape(-1, 16)
+        return out
 
     @cached_property
     def _adjoint_series(self) -> Array:
         """(n, 6, 36): Ad_{exp(ξ̂q)} = (I + sin q ad₀ + (1 − cos q) ad₀²)(I + q ad_t) for
         the translation t = h[ω; 0] along the axis (ad₀³ = −ad₀, ad_t² = 0)."""
-        a0, at = (se3.ad(part) for part in self._split)
-        a02 = a0 @ a0
-        return np.stack([np.broadcast_to(_EYE6, a0.shape), a0, a02, at, a0 @ at, a02 @ at],
-                        axis=1).reshape(self.n, 6, 36)
+        a0, at = se3.ad(self._split)
+        out = np.empty((self.n, 6, 6, 6))
+        out[:, 0], out[:, 1], out[:, 3] = _EYE6, a0, at
+        np.matmul(a0, a0, out=out[:, 2])
+        np.matmul(out[:, 1:3], at[:, None], out=out[:, 4:6])
+        return out.reshape(self.n, 6, 36)
 
     def coefficients(self, theta: Array) -> Array:
         """The functions of the factor coordinates q that the factors are linear in,
@@ -241,13 +245,15 @@ class Chain:
             np.matmul(c[k], e[k], out=c[k + 1])
         return c
 
-    def cumulative_adjoints(self, theta: Array, coefficients: Array | None = None) -> Array:
+    def cumulative_adjoints(self, theta: Array, coefficients: Array | None = None,
+                            left: Array | None = None) -> Array:
         """Ad_{C₀} … Ad_{Cₙ} side by side per sample (m, 6, n+1, 6), the layout the
-        Jacobian multiplies in one product; Ad_{Cₖ} = Ad_{Cₖ₋₁} Ad_{exp(ξ̂ₖqₖ)}."""
+        Jacobian multiplies in one product; Ad_{Cₖ} = Ad_{Cₖ₋₁} Ad_{exp(ξ̂ₖqₖ)}. With
+        ``left`` (m, 6, 6), every block is premultiplied by it (W Ad_{Cₖ})."""
         e = self.factor_adjoints(self.coefficients(theta) if coefficients is None
                                  else coefficients)
         ads = np.empty((e.shape[1], 6, self.n + 1, 6))
-        ads[:, :, 0] = _EYE6
+        ads[:, :, 0] = _EYE6 if left is None else left
         for k in range(self.n):
             np.matmul(ads[:, :, k], e[k], out=ads[:, :, k + 1])
         return ads
@@ -264,18 +270,18 @@ class Chain:
         replaced by its equivalent Adjoint errors exp(ξₖ δqₖ) on every later factor
         and the tool (eq. 7), so the model stays free of offsets.
         """
-        twists = self.twists.copy()
-        tool = self.tool.copy()
-        moved = np.flatnonzero(offsets)
+        twists, tool = self.twists, self.tool
         # every exponential of the step in one batched call: offsets, δηₖ, δη_Γ
-        exps = se3.exp(np.vstack([self.twists[moved] * offsets[moved, None], eta,
-                                  eta_tool[None]]))
+        moved = np.flatnonzero(offsets)
+        exps = se3.exp(np.concatenate([self.twists[moved] * offsets[moved, None], eta,
+                                       eta_tool[None]]))
+        if moved.size:
+            twists = twists.copy()
         for i, k in enumerate(moved):
             twists[k + 1:] = twists[k + 1:] @ se3.adjoint(exps[i]).T
             tool = exps[i] @ tool
         ad_eta = se3.adjoint(exps[moved.size:moved.size + self.n])  # (n, 6, 6)
-        twists = np.einsum("kij,kj->ki", ad_eta, twists)
-        twists = normalise_twists(twists, self.prismatic)
+        twists = normalise_twists((ad_eta @ twists[:, :, None])[:, :, 0], self.prismatic)
         tool = exps[-1] @ tool
         targets = self.targets if d_targets is None else self.targets + d_targets
         return replace(self, twists=twists, tool=tool, ratios=self.ratios + d_ratio,
@@ -292,7 +298,8 @@ class Chain:
 
 def normalise_twists(twists: Array, prismatic: NDArray[np.bool_]) -> Array:
     """Remove round-off drift: unit ω (unit v for prismatic joints)."""
-    norms = np.linalg.norm(twists.reshape(-1, 2, 3), axis=2)  # |v|, |ω| per twist
+    halves = twists.reshape(-1, 2, 3)
+    norms = np.sqrt(np.einsum("kij,kij->ki", halves, halves))  # |v|, |ω| per twist
     out = twists / np.where(prismatic, norms[:, 0], norms[:, 1])[:, None]
     out[prismatic, 3:] = 0.0
     return out

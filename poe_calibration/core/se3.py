@@ -14,7 +14,7 @@ from scipy.spatial.transform import Rotation
 
 Array = NDArray[np.float64]
 
-_SMALL = 1e-3  # below this rotation angle, series expansions replace the closed forms
+_TINY = 1e-300  # guards sin(x)/x against 0/0; sin(x) = x exactly there
 
 
 def cross(a: ArrayLike, b: ArrayLike) -> Array:
@@ -41,6 +41,11 @@ def _generators() -> tuple[Array, Array, Array]:
 
 
 _SKEW, _HAT, _AD = _generators()
+# flattened R (9) → [vee of its skew part (3); tr R / 2]: the axis-angle parts in one product
+_ANGLE = np.zeros((9, 4))
+for _i, (_a, _b) in enumerate(((7, 5), (2, 6), (3, 1))):
+    _ANGLE[_a, _i], _ANGLE[_b, _i] = 0.5, -0.5
+_ANGLE[[0, 4, 8], 3] = 0.5
 _VEE = np.array([3, 7, 11, 9, 2, 4])  # [v; ω] entries of a flattened 4×4 ξ̂
 
 
@@ -69,14 +74,16 @@ def vee(m: ArrayLike) -> Array:
     return m.reshape(*m.shape[:-2], 16)[..., _VEE]
 
 
-def _series_coefficients(theta: Array) -> tuple[Array, Array]:
-    """b = (1 − cos θ)/θ², c = (θ − sin θ)/θ³ (exact near 0 by their series)."""
-    small = theta < _SMALL
-    t = np.where(small, 1.0, theta)
-    t2 = theta * theta
-    b = np.where(small, 0.5 - t2 / 24 + t2 * t2 / 720, (1 - np.cos(t)) / (t * t))
-    c = np.where(small, 1 / 6 - t2 / 120 + t2 * t2 / 5040, (t - np.sin(t)) / (t * t * t))
-    return b, c
+def _exp_coefficients(theta: Array) -> tuple[Array, Array]:
+    """b = (1 − cos θ)/θ² = ½ (sin(θ/2) / (θ/2))² and c = (θ − sin θ)/θ³.
+
+    b multiplies ξ̂², whose translation ω̂v is only first order in θ, so it is taken in
+    the half-angle form, which has no cancellation. c multiplies ξ̂³ (second order in
+    θ), so the rounding of θ − sin θ stays at machine precision there; below 1e-8 rad,
+    where the form turns 0/0, its term is below round-off anyway."""
+    half = 0.5 * np.maximum(theta, _TINY)
+    t = np.maximum(theta, 1e-8)
+    return 0.5 * (np.sin(half) / half) ** 2, (t - np.sin(t)) / (t * t * t)
 
 
 def exp(xi: ArrayLike) -> Array:
@@ -85,7 +92,8 @@ def exp(xi: ArrayLike) -> Array:
     xi = np.asarray(xi, dtype=float)
     x = hat(xi)
     x2 = x @ x
-    b, c = _series_coefficients(np.linalg.norm(xi[..., 3:], axis=-1))
+    w = xi[..., 3:]
+    b, c = _exp_coefficients(np.sqrt(np.einsum("...i,...i->...", w, w)))
     out = x + b[..., None, None] * x2 + c[..., None, None] * (x2 @ x)
     out += np.eye(4)
     return out
@@ -93,8 +101,9 @@ def exp(xi: ArrayLike) -> Array:
 
 def _angle_parts(rot: Array) -> tuple[Array, Array, Array]:
     """u = vee of the skew part (sin θ · axis), |u| = sin θ and cos θ of rotations."""
-    u = unskew(rot)
-    return u, np.linalg.norm(u, axis=-1), 0.5 * (np.trace(rot, axis1=-2, axis2=-1) - 1.0)
+    parts = rot.reshape(*rot.shape[:-2], 9) @ _ANGLE
+    u = parts[..., :3]
+    return u, np.sqrt(np.einsum("...i,...i->...", u, u)), parts[..., 3] - 0.5
 
 
 def rotation_angle(rot: ArrayLike) -> Array:
@@ -129,14 +138,13 @@ def log_rt(rot: ArrayLike, p: ArrayLike) -> Array:
     ``p`` (…, 3) → twists (…, 6) [v; ω] with |ω| ≤ π.
 
     The translation uses V⁻¹ = I − ½ ω̂ + c ω̂² with c = (1 − (θ/2) cot(θ/2)) / θ²,
-    which stays finite at π (and its series near 0).
+    which stays finite at π. Near 0 its cancellation costs relative precision in c
+    only, and c multiplies ω̂², so the translation keeps machine precision; below 1e-8
+    rad, where the form turns 0/0, the term is below round-off anyway.
     """
     w, theta = _rotation_log(np.asarray(rot, dtype=float))
-    small = theta < _SMALL
-    half = 0.5 * np.where(small, 1.0, theta)
-    t2 = theta * theta
-    c = np.where(small, 1 / 12 + t2 / 720 + t2 * t2 / 30240,
-                 (1 - half / np.tan(half)) / (4 * half * half))
+    half = 0.5 * np.maximum(theta, 1e-8)
+    c = (1 - half / np.tan(half)) / (4 * half * half)
     w_hat = skew(w)
     wp = w_hat @ np.asarray(p, dtype=float)[..., None]
     v = p - 0.5 * wp[..., 0] + c[..., None] * (w_hat @ wp)[..., 0]
