@@ -170,6 +170,7 @@ class _Problem:
         self.method, self.rel, self.masks = method, rel, masks
         self.basis_size: int | None = None
         self._free: bases.ErrorBasis | None = None
+        self._free_terms: jacobian.BasisTerms | None = None  # prepared with the free basis
         # the factors' functions of θ stay fixed while no ratio or pitch is identified
         self._fixed_coordinates = not any(mask.any() for mask in masks)
         self._coefficients: Array | None = None
@@ -192,6 +193,8 @@ class _Problem:
         if self._free is None or not bases.still_complementary(self._free, chain):
             self._free = bases.free_basis(chain, *self.masks,
                                           points=self.markers is not None)
+            self._free_terms = jacobian.BasisTerms.of(self._free.matrix,
+                                                      jacobian.Layout.of(chain))
         return self._free
 
     def basis(self, chain: Chain) -> bases.ErrorBasis:
@@ -223,7 +226,8 @@ class _Problem:
         else:
             x = np.einsum("mij,mj->mi", g[:, :3, :3], chain.targets[self.markers]) + g[:, :3, 3]
             err = self.poses[:, :3, 3] - x
-        return _Point(chain, self._apply(err[..., None]).reshape(-1), g, x)
+        y = err if self.white is None else np.einsum("mij,mj->mi", self.white, err)
+        return _Point(chain, y.reshape(-1), g, x)
 
     def norms(self, chain: Chain) -> Array:
         """Whitened error norm of every sample (m,)."""
@@ -239,11 +243,12 @@ class _Problem:
         if self.method == "constrained":
             free = self.free_basis(chain).matrix
             cols = np.hstack([cols, free])
+        terms = self._free_terms if basis is self._free else cols
         if self.markers is None:  # whitened in the product itself
-            rows = jacobian.jacobian_times(chain, self.theta, cols, self.coefficients(chain),
+            rows = jacobian.jacobian_times(chain, self.theta, terms, self.coefficients(chain),
                                            left=self.white)
         else:
-            rows = jacobian.jacobian_times(chain, self.theta, cols, self.coefficients(chain))
+            rows = jacobian.jacobian_times(chain, self.theta, terms, self.coefficients(chain))
             rows = self._apply(jacobian.point_jacobian(rows, point.poses, chain,
                                                        self.markers, cols)[0])
         j = rows.reshape(-1, cols.shape[1])
@@ -361,9 +366,10 @@ class _Run:
 def _scaled_normal_equations(state: _Linearisation) -> tuple[Array, Array, Array]:
     """JᵀJ and Jᵀr with unit-norm columns (Jacobi scaling), and the column norms."""
     jtj = state.jacobian.T @ state.jacobian
-    scale = np.sqrt(np.diag(jtj))
-    scale[scale == 0] = 1.0
-    return jtj / np.outer(scale, scale), (state.jacobian.T @ state.residual) / scale, scale
+    scale = np.sqrt(np.maximum(np.diag(jtj), np.finfo(float).tiny))  # a zero column stays 0
+    inverse = 1.0 / scale
+    return (jtj * np.outer(inverse, inverse), (state.jacobian.T @ state.residual) * inverse,
+            scale)
 
 
 def _solve_damped(a: Array, b: Array) -> Array:

@@ -72,12 +72,40 @@ class Layout:
                 p[7 * n + 6:8 * n + 6], p[8 * n + 6:9 * n + 6], p[9 * n + 6:].reshape(-1, 3))
 
 
+@dataclass(frozen=True)
+class BasisTerms:
+    """What the Jacobian needs of a basis B (Layout.size, p), prepared once per basis:
+    the constant Mⱼ = B_ηⱼ₊₁ − B_ηⱼ (+ B_Γ for j = n) stacked (6(n+1), p), and the offset,
+    ratio and pitch rows of B where any is non-zero (else None)."""
+
+    stacked: Array
+    offsets: Array | None
+    ratios: Array | None
+    pitches: Array | None
+
+    @staticmethod
+    def of(basis: Array, lay: Layout) -> BasisTerms:
+        n = lay.n
+        eta = basis[:6 * n].reshape(n, 6, -1)
+        consts = np.zeros((n + 1, 6, basis.shape[1]))
+        consts[:n] += eta
+        consts[1:] -= eta
+        consts[n] += basis[lay.tool]
+
+        def rows(start: int) -> Array | None:
+            block = basis[start:start + n]
+            return block if np.any(block) else None
+
+        return BasisTerms(consts.reshape(6 * (n + 1), -1), rows(lay.offset(0)),
+                          rows(lay.ratio(0)), rows(lay.pitch(0)))
+
+
 CHUNK = 1024  # samples per block: the stacked Adjoints of a block stay in cache
 
 
-def jacobian_times(chain: Chain, theta: Array, basis: Array,
+def jacobian_times(chain: Chain, theta: Array, basis: Array | BasisTerms,
                    coefficients: Array | None = None, left: Array | None = None) -> Array:
-    """A B (m, 6, p) for a basis B (Layout.size, p).
+    """A B (m, 6, p) for a basis B (Layout.size, p), or its prepared BasisTerms.
 
     A is a sum over the cumulative products: A B = Σⱼ Ad_{Cⱼ} Mⱼ with constant
     Mⱼ = B_ηⱼ₊₁ − B_ηⱼ (+ B_Γ for j = n, + ξⱼ₊₁ B_qⱼ₊₁ for offsets), eqs. (2c)–(2e); the
@@ -87,43 +115,42 @@ def jacobian_times(chain: Chain, theta: Array, basis: Array,
     ``left`` (m, 6, 6): per-sample maps applied in front, W A B (the whitening), folded
     into the first of the cumulative Adjoints at no cost."""
     theta = np.atleast_2d(np.asarray(theta, dtype=float))
+    terms = basis if isinstance(basis, BasisTerms) else BasisTerms.of(basis, Layout.of(chain))
     if coefficients is None:
         coefficients = chain.coefficients(theta)
     if theta.shape[0] <= CHUNK:
-        return _jacobian_block(chain, theta, basis, coefficients, left)
-    out = np.empty((theta.shape[0], 6, basis.shape[1]))
+        return _jacobian_block(chain, theta, terms, coefficients, left)
+    out = np.empty((theta.shape[0], 6, terms.stacked.shape[1]))
     for i in range(0, theta.shape[0], CHUNK):
-        out[i:i + CHUNK] = _jacobian_block(chain, theta[i:i + CHUNK], basis,
+        out[i:i + CHUNK] = _jacobian_block(chain, theta[i:i + CHUNK], terms,
                                            coefficients[:, i:i + CHUNK],
                                            None if left is None else left[i:i + CHUNK])
     return out
 
 
-def _jacobian_block(chain: Chain, theta: Array, basis: Array, coefficients: Array,
+def _jacobian_block(chain: Chain, theta: Array, terms: BasisTerms, coefficients: Array,
                     left: Array | None) -> Array:
     n, m = chain.n, theta.shape[0]
-    lay = Layout.of(chain)
     ads = chain.cumulative_adjoints(theta, coefficients, left)
-    eta = basis[:6 * n].reshape(n, 6, -1)
-    consts = np.zeros((n + 1, 6, basis.shape[1]))
-    consts[:n] += eta
-    consts[1:] -= eta
-    consts[n] += basis[lay.tool]
-    consts[:n] += chain.twists[:, :, None] * basis[lay.offset(0):lay.offset(0) + n][:, None]
+    consts = terms.stacked
+    if terms.offsets is not None:  # + ξⱼ₊₁ B_qⱼ₊₁ on the blocks j = 0 … n−1
+        consts = consts.copy()
+        consts[:6 * n] += (chain.twists[:, :, None] * terms.offsets[:, None]).reshape(6 * n, -1)
     # Ad_{C₀} … Ad_{Cₙ} side by side (6m, 6(n+1)) times the stacked Mⱼ: one product
-    out = (ads.reshape(6 * m, 6 * (n + 1)) @ consts.reshape(6 * (n + 1), -1)).reshape(m, 6, -1)
-    ratio_rows = basis[lay.ratio(0):lay.ratio(0) + n]
-    pitch_rows = basis[lay.pitch(0):lay.pitch(0) + n]
-    if np.any(ratio_rows) or np.any(pitch_rows):
-        # lines lₖ = Ad_{Cₖ₋₁} ξₖ (m, 6, n); ratio and pitch columns of eqs. (35), (44)-(46)
-        lines = np.einsum("mikj,kj->mik", ads[:, :, :n], chain.twists)
-        cols = theta[:, None, :] * lines
-        pitch_cols = np.zeros_like(cols)
-        for jj in np.flatnonzero(chain.screw_of >= 0):
-            s = chain.screw_of[jj]
-            cols[:, :, jj] += (chain.pitch[jj] * theta[:, jj, None]) * lines[:, :, s]
-            pitch_cols[:, :, jj] = (chain.ratios[jj] * theta[:, jj, None]) * lines[:, :, s]
-        out += cols @ ratio_rows + pitch_cols @ pitch_rows
+    out = (ads.reshape(6 * m, 6 * (n + 1)) @ consts).reshape(m, 6, -1)
+    if terms.ratios is None and terms.pitches is None:
+        return out
+    # lines lₖ = Ad_{Cₖ₋₁} ξₖ (m, 6, n); ratio and pitch columns of eqs. (35), (44)-(46)
+    lines = np.einsum("mikj,kj->mik", ads[:, :, :n], chain.twists)
+    cols = theta[:, None, :] * lines
+    pitch_cols = np.zeros_like(cols)
+    for jj in np.flatnonzero(chain.screw_of >= 0):
+        s = chain.screw_of[jj]
+        cols[:, :, jj] += (chain.pitch[jj] * theta[:, jj, None]) * lines[:, :, s]
+        pitch_cols[:, :, jj] = (chain.ratios[jj] * theta[:, jj, None]) * lines[:, :, s]
+    zero = np.zeros((n, out.shape[2]))
+    out += (cols @ (zero if terms.ratios is None else terms.ratios)
+            + pitch_cols @ (zero if terms.pitches is None else terms.pitches))
     return out
 
 

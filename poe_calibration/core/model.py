@@ -259,8 +259,13 @@ class Chain:
         return ads
 
     def forward(self, theta: Array, coefficients: Array | None = None) -> Array:
-        """Tool poses g(θ) (m, 4, 4), eq. (1)/(33)/(46), batched over samples."""
-        return self.cumulative(theta, coefficients)[-1] @ self.tool
+        """Tool poses g(θ) (m, 4, 4), eq. (1)/(33)/(46), batched over samples: the
+        product of ``cumulative`` without keeping its prefixes."""
+        e = self.factors(self.coefficients(theta) if coefficients is None else coefficients)
+        g = e[0]
+        for k in range(1, self.n):
+            g = g @ e[k]
+        return g @ self.tool
 
     def updated(self, eta: Array, eta_tool: Array, offsets: Array,
                 d_ratio: Array, d_pitch: Array, d_targets: Array | None = None) -> Chain:
@@ -272,20 +277,24 @@ class Chain:
         """
         twists, tool = self.twists, self.tool
         # every exponential of the step in one batched call: offsets, δηₖ, δη_Γ
-        moved = np.flatnonzero(offsets)
-        exps = se3.exp(np.concatenate([self.twists[moved] * offsets[moved, None], eta,
-                                       eta_tool[None]]))
+        moved = np.flatnonzero(offsets) if offsets.any() else np.zeros(0, dtype=int)
+        parts = [eta, eta_tool[None]]
         if moved.size:
+            parts.insert(0, self.twists[moved] * offsets[moved, None])
             twists = twists.copy()
+        exps = se3.exp(np.concatenate(parts))
         for i, k in enumerate(moved):
             twists[k + 1:] = twists[k + 1:] @ se3.adjoint(exps[i]).T
             tool = exps[i] @ tool
         ad_eta = se3.adjoint(exps[moved.size:moved.size + self.n])  # (n, 6, 6)
         twists = normalise_twists((ad_eta @ twists[:, :, None])[:, :, 0], self.prismatic)
         tool = exps[-1] @ tool
-        targets = self.targets if d_targets is None else self.targets + d_targets
-        return replace(self, twists=twists, tool=tool, ratios=self.ratios + d_ratio,
-                       pitch=self.pitch + d_pitch, targets=targets)
+        targets = self.targets if d_targets is None or not d_targets.size else (
+            self.targets + d_targets)
+        return replace(self, twists=twists, tool=tool,
+                       ratios=self.ratios + d_ratio if d_ratio.any() else self.ratios,
+                       pitch=self.pitch + d_pitch if d_pitch.any() else self.pitch,
+                       targets=targets)
 
     def points(self, theta: Array, markers: NDArray[np.int_],
                coefficients: Array | None = None) -> tuple[Array, Array]:

@@ -41,6 +41,7 @@ def _generators() -> tuple[Array, Array, Array]:
 
 
 _SKEW, _HAT, _AD = _generators()
+_EYE4 = np.eye(4)
 # flattened R (9) → [vee of its skew part (3); tr R / 2]: the axis-angle parts in one product
 _ANGLE = np.zeros((9, 4))
 for _i, (_a, _b) in enumerate(((7, 5), (2, 6), (3, 1))):
@@ -94,8 +95,8 @@ def exp(xi: ArrayLike) -> Array:
     x2 = x @ x
     w = xi[..., 3:]
     b, c = _exp_coefficients(np.sqrt(np.einsum("...i,...i->...", w, w)))
-    out = x + b[..., None, None] * x2 + c[..., None, None] * (x2 @ x)
-    out += np.eye(4)
+    out = x + x2 @ (b[..., None, None] * _EYE4 + c[..., None, None] * x)
+    out += _EYE4
     return out
 
 
