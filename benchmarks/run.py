@@ -17,7 +17,6 @@ import argparse
 import datetime as dt
 import os
 import platform
-import statistics
 import sys
 import time
 from pathlib import Path
@@ -49,31 +48,49 @@ def machine() -> str:
             f"scipy {scipy.__version__}")
 
 
-def timed(func, repeats: int) -> tuple[float, object]:
-    """Median wall time (s) of ``repeats`` calls after one warm-up, and the last result."""
+def timed(func, repeats: int, rounds: int = 1) -> tuple[list[float], object]:
+    """Wall times (s) of ``rounds`` x ``repeats`` calls after one warm-up, the rounds a
+    second apart (so one slow spell of the machine does not make the whole sample),
+    and the last result."""
     out = func()
     times = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        out = func()
-        times.append(time.perf_counter() - t)
-    return statistics.median(times), out
+    for r in range(rounds):
+        if r:
+            time.sleep(1.0)
+        for _ in range(repeats):
+            t = time.perf_counter()
+            out = func()
+            times.append(time.perf_counter() - t)
+    return times, out
+
+
+def spread(times: list[float]) -> str:
+    """Median, with the 10th-90th percentile range: this VM has slow spells of a few
+    seconds in which everything runs 1.5-2x slower, so one short batch can land in one;
+    hence rounds a second apart."""
+    p10, p50, p90 = np.percentile(np.array(times) * 1e3, [10, 50, 90])
+    return f"{p50:.2f} ms | {p10:.2f}-{p90:.2f} ms"
 
 
 def speed_table() -> list[str]:
     nominal = load_model(CONFIG / "paper_6dof" / "nominal.yaml")
     strict = load_model(CONFIG / "paper_6dof" / "strict.yaml")
-    rows = ["| case | poses | median time | iterations | rank |", "|---|---:|---:|---:|---:|"]
+    rows = ["| case | poses | median time | p10-p90 | calls | iterations | rank |",
+            "|---|---:|---:|---:|---:|---:|---:|"]
     for method in ("free", "constrained", "projection"):
         samples = simulated_samples(Setup(nominal, strict), np.random.default_rng(0))
-        t, res = timed(lambda s=samples, m=method: identify(nominal, s, Options(method=m)), 15)
-        rows.append(f"| 6-DoF, {method} | 100 | {t * 1e3:.1f} ms | {res.iterations} | "
+        rounds, repeats = (6, 50) if method == "free" else (3, 20)
+        calls = rounds * repeats
+        t, res = timed(lambda s=samples, m=method: identify(nominal, s, Options(method=m)),
+                       repeats, rounds)
+        rows.append(f"| 6-DoF, {method} | 100 | {spread(t)} | {calls} | {res.iterations} | "
                     f"{res.rank}/{res.parameters} |")
     for m in (1000, 10000):
         samples = simulated_samples(Setup(nominal, strict, calibration_poses=m),
                                     np.random.default_rng(1))
-        t, res = timed(lambda s=samples: identify(nominal, s), 5 if m == 1000 else 3)
-        rows.append(f"| 6-DoF, free | {m} | {t * 1e3:.1f} ms | {res.iterations} | "
+        calls = 30 if m == 1000 else 10
+        t, res = timed(lambda s=samples: identify(nominal, s), calls)
+        rows.append(f"| 6-DoF, free | {m} | {spread(t)} | {calls} | {res.iterations} | "
                     f"{res.rank}/{res.parameters} |")
     return rows
 
@@ -119,6 +136,7 @@ def main() -> None:
     figures = HERE / "figures"
     figures.mkdir(exist_ok=True)
     print("speed ...", file=sys.stderr)
+    load = " / ".join(f"{x:.2f}" for x in os.getloadavg())
     speed = speed_table()
     print("Monte Carlo ...", file=sys.stderr)
     mc, mc_time = monte_carlo_section(args.trials, figures)
@@ -130,8 +148,10 @@ def main() -> None:
         "",
         "## Identification speed (paper 6-DoF robot, noise 0.02 mm / 0.0002 rad, whitened)",
         "",
-        "Median wall time of repeated calls in one process, after a warm-up. Targets: "
-        "free 100 poses <= 3 ms, 10,000 poses <= 0.3 s.",
+        "Wall time of repeated calls in one process, after a warm-up, in rounds a second "
+        "apart: the median and the 10th-90th percentile range over all calls. Load "
+        "average before the run: "
+        f"{load}. Targets: free 100 poses <= 3 ms, 10,000 poses <= 0.3 s.",
         "",
         *speed,
         "",
