@@ -171,21 +171,22 @@ class _Problem:
         self.basis_size: int | None = None
         self._free: bases.ErrorBasis | None = None
         self._free_terms: jacobian.BasisTerms | None = None  # prepared with the free basis
-        # the factors' functions of θ stay fixed while no ratio or pitch is identified
-        self._fixed_coordinates = not any(mask.any() for mask in masks)
-        self._coefficients: Array | None = None
+        # the factors' functions of θ: fixed unless a ratio or pitch is identified
+        self._coefficients: tuple[Array, Array, Array] | None = None
 
     def _apply(self, rows: Array) -> Array:
         """Whiten (m, d, k) rows sample by sample."""
         return rows if self.white is None else self.white @ rows
 
     def coefficients(self, chain: Chain) -> Array:
-        """``Chain.coefficients`` of the samples, computed once while they stay fixed."""
-        if not self._fixed_coordinates:
-            return chain.coefficients(self.theta)
-        if self._coefficients is None:
-            self._coefficients = chain.coefficients(self.theta)
-        return self._coefficients
+        """``Chain.coefficients`` of the samples, kept while the chain's ratios and
+        pitches (all they depend on) stay those they were computed with."""
+        kept = self._coefficients
+        if kept is None or not (np.array_equal(kept[0], chain.ratios)
+                                and np.array_equal(kept[1], chain.pitch)):
+            kept = self._coefficients = (chain.ratios, chain.pitch,
+                                         chain.coefficients(self.theta))
+        return kept[2]
 
     def free_basis(self, chain: Chain) -> bases.ErrorBasis:
         """The free basis, kept from an earlier chain while it still complements the
