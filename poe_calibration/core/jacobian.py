@@ -179,7 +179,8 @@ def point_jacobian(a: Array, g: Array, chain: Chain, markers: NDArray[np.int_],
 def spatial_error(measured: Array, model_poses: Array) -> Array:
     """y = vee(log(g_meas g⁻¹)) per sample (m, 6), eq. (5)."""
     rot = measured[:, :3, :3] @ np.swapaxes(model_poses[:, :3, :3], 1, 2)
-    return se3.log_rt(rot, measured[:, :3, 3] - (rot @ model_poses[:, :3, 3, None])[..., 0])
+    return se3.log_rt(rot, measured[:, :3, 3]
+                      - np.einsum("mij,mj->mi", rot, model_poses[:, :3, 3]))
 
 
 def whitening(positions: Array, sigma_position: float, sigma_orientation: float) -> Array:

@@ -118,7 +118,7 @@ def _rotation_log(rot: Array) -> tuple[Array, Array]:
     """Rotation vectors (…, 3) and angles (…,) of rotation matrices (…, 3, 3)."""
     u, s, c = _angle_parts(rot)
     theta = np.arctan2(s, c)
-    w = u * np.divide(theta, s, out=np.ones_like(s), where=s > 0)[..., None]
+    w = u * (theta / np.maximum(s, _TINY))[..., None]  # u = 0 where s = 0
     near_pi = c < -0.9
     if np.any(near_pi):
         w[near_pi] = Rotation.from_matrix(rot[near_pi], assume_valid=True).as_rotvec()
@@ -147,8 +147,9 @@ def log_rt(rot: ArrayLike, p: ArrayLike) -> Array:
     half = 0.5 * np.maximum(theta, 1e-8)
     c = (1 - half / np.tan(half)) / (4 * half * half)
     w_hat = skew(w)
-    wp = w_hat @ np.asarray(p, dtype=float)[..., None]
-    v = p - 0.5 * wp[..., 0] + c[..., None] * (w_hat @ wp)[..., 0]
+    p = np.asarray(p, dtype=float)
+    wp = np.einsum("...ij,...j->...i", w_hat, p)  # ω × p
+    v = p - 0.5 * wp + c[..., None] * np.einsum("...ij,...j->...i", w_hat, wp)
     return np.concatenate([v, w], axis=-1)
 
 
