@@ -48,52 +48,45 @@ def machine() -> str:
             f"scipy {scipy.__version__}")
 
 
-def timed(func, repeats: int, rounds: int) -> tuple[list[list[float]], object]:
-    """Wall times (s) of ``rounds`` x ``repeats`` calls after one warm-up, round by round,
-    the rounds a second apart, and the last result."""
+def timed(func, repeats: int) -> tuple[list[float], object]:
+    """Wall times (s) of ``repeats`` back-to-back calls after one warm-up, and the last
+    result. Back to back on purpose: on this VM a pause of a second before a batch
+    makes its first calls up to 1.5x slower (the vCPU goes cold), which measures the
+    host rather than the code."""
     out = func()
-    times: list[list[float]] = []
-    for r in range(rounds):
-        if r:
-            time.sleep(1.0)
-        times.append([])
-        for _ in range(repeats):
-            t = time.perf_counter()
-            out = func()
-            times[-1].append(time.perf_counter() - t)
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        out = func()
+        times.append(time.perf_counter() - t)
     return times, out
 
 
-def spread(rounds: list[list[float]]) -> str:
-    """Median over all calls, the 10th-90th percentile range, and the median of the
-    quietest round. This VM has slow spells of a few seconds, invisible in the load
-    average, in which everything runs 1.3-1.7x slower (the previous core too); rounds
-    a second apart sample them, and the quietest round shows the code's own speed."""
-    ms = np.concatenate(rounds) * 1e3
-    p10, p50, p90 = np.percentile(ms, [10, 50, 90])
-    quiet = min(float(np.median(r)) for r in rounds) * 1e3
-    return f"{p50:.2f} ms | {p10:.2f}-{p90:.2f} ms | {quiet:.2f} ms"
+def spread(times: list[float]) -> str:
+    """Median over the calls, and the 10th-90th percentile range."""
+    p10, p50, p90 = np.percentile(np.array(times) * 1e3, [10, 50, 90])
+    return f"{p50:.2f} ms | {p10:.2f}-{p90:.2f} ms"
 
 
 def speed_table() -> list[str]:
     nominal = load_model(CONFIG / "paper_6dof" / "nominal.yaml")
     strict = load_model(CONFIG / "paper_6dof" / "strict.yaml")
-    rows = ["| case | poses | median | p10-p90 | quietest round | calls | iterations | rank |",
-            "|---|---:|---:|---:|---:|---:|---:|---:|"]
+    rows = ["| case | poses | median | p10-p90 | calls | iterations | rank |",
+            "|---|---:|---:|---:|---:|---:|---:|"]
     for method in ("free", "constrained", "projection"):
         samples = simulated_samples(Setup(nominal, strict), np.random.default_rng(0))
-        rounds, repeats = (10, 30) if method == "free" else (3, 20)
+        calls = 300 if method == "free" else 60
         t, res = timed(lambda s=samples, m=method: identify(nominal, s, Options(method=m)),
-                       repeats, rounds)
-        rows.append(f"| 6-DoF, {method} | 100 | {spread(t)} | {rounds * repeats} | "
-                    f"{res.iterations} | {res.rank}/{res.parameters} |")
+                       calls)
+        rows.append(f"| 6-DoF, {method} | 100 | {spread(t)} | {calls} | {res.iterations} | "
+                    f"{res.rank}/{res.parameters} |")
     for m in (1000, 10000):
         samples = simulated_samples(Setup(nominal, strict, calibration_poses=m),
                                     np.random.default_rng(1))
-        rounds, repeats = (3, 10) if m == 1000 else (2, 5)
-        t, res = timed(lambda s=samples: identify(nominal, s), repeats, rounds)
-        rows.append(f"| 6-DoF, free | {m} | {spread(t)} | {rounds * repeats} | "
-                    f"{res.iterations} | {res.rank}/{res.parameters} |")
+        calls = 30 if m == 1000 else 10
+        t, res = timed(lambda s=samples: identify(nominal, s), calls)
+        rows.append(f"| 6-DoF, free | {m} | {spread(t)} | {calls} | {res.iterations} | "
+                    f"{res.rank}/{res.parameters} |")
     return rows
 
 
@@ -150,11 +143,9 @@ def main() -> None:
         "",
         "## Identification speed (paper 6-DoF robot, noise 0.02 mm / 0.0002 rad, whitened)",
         "",
-        "Wall time of repeated calls in one process, after a warm-up, in rounds a second "
-        "apart: the median and the 10th-90th percentile range over all calls, and the "
-        "median of the quietest round (this VM has slow spells of a few seconds, invisible "
-        "in the load average, that slow everything by 1.3-1.7x). Load average before the "
-        "run: "
+        "Wall time of back-to-back calls in one process, after a warm-up: the median and "
+        "the 10th-90th percentile range over the calls (a pause before a batch makes its "
+        "first calls up to 1.5x slower on this VM). Load average before the run: "
         f"{load}. Targets: free 100 poses <= 3 ms, 10,000 poses <= 0.3 s.",
         "",
         *speed,

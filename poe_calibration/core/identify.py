@@ -67,11 +67,13 @@ class ResidualStats:
 
     @staticmethod
     def of(measured: Array, model_poses: Array) -> ResidualStats:
-        dp = np.linalg.norm(measured[:, :3, 3] - model_poses[:, :3, 3], axis=1)
+        d = measured[:, :3, 3] - model_poses[:, :3, 3]
+        dp2 = np.einsum("mi,mi->m", d, d)
         angle = se3.rotation_angle(np.swapaxes(model_poses[:, :3, :3], 1, 2)
                                    @ measured[:, :3, :3])
-        return ResidualStats(float(np.sqrt(np.mean(dp**2))), float(np.sqrt(np.mean(angle**2))),
-                             float(dp.max()), float(angle.max()))
+        a2 = angle * angle
+        return ResidualStats(math.sqrt(dp2.mean()), math.sqrt(a2.mean()),
+                             math.sqrt(dp2.max()), math.sqrt(a2.max()))
 
 
 @dataclass(frozen=True)
@@ -182,8 +184,7 @@ class _Problem:
         """``Chain.coefficients`` of the samples, kept while the chain's ratios and
         pitches (all they depend on) stay those they were computed with."""
         kept = self._coefficients
-        if kept is None or not (np.array_equal(kept[0], chain.ratios)
-                                and np.array_equal(kept[1], chain.pitch)):
+        if kept is None or not (_same(kept[0], chain.ratios) and _same(kept[1], chain.pitch)):
             kept = self._coefficients = (chain.ratios, chain.pitch,
                                          chain.coefficients(self.theta))
         return kept[2]
@@ -257,6 +258,11 @@ class _Problem:
             return _Linearisation(point, basis, j, None)
         jf = j[:, basis.size:]
         return _Linearisation(point, basis, j[:, :basis.size], (free, jf.T @ jf))
+
+
+def _same(a: Array, b: Array) -> bool:
+    """Equal arrays; a step that leaves them alone passes the very same array on."""
+    return a is b or np.array_equal(a, b)
 
 
 def _problem(model: Model, samples: Samples, method: str, weighting: str,

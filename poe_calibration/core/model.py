@@ -309,6 +309,8 @@ def normalise_twists(twists: Array, prismatic: NDArray[np.bool_]) -> Array:
     """Remove round-off drift: unit ω (unit v for prismatic joints)."""
     halves = twists.reshape(-1, 2, 3)
     norms = np.sqrt(np.einsum("kij,kij->ki", halves, halves))  # |v|, |ω| per twist
+    if not prismatic.any():
+        return twists / norms[:, 1:]
     out = twists / np.where(prismatic, norms[:, 0], norms[:, 1])[:, None]
     out[prismatic, 3:] = 0.0
     return out
