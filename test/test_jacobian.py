@@ -84,9 +84,14 @@ def test_factor_series_match_the_matrix_exponential(types: str, screw: bool) -> 
 def test_cumulative_adjoints_are_the_adjoints_of_the_cumulative_products() -> None:
     chain = Chain.from_model(paper("scara", "strict"))
     theta = random_theta(paper("scara", "strict"), 9, np.random.default_rng(5))
-    c, ads = chain.cumulative(theta), chain.cumulative_adjoints(theta)
+    ads = chain.cumulative_adjoints(theta)
+    e = chain.factors(chain.coefficients(theta))
+    c = np.broadcast_to(np.eye(4), e.shape[1:])
     for k in range(chain.n + 1):
-        np.testing.assert_allclose(ads[:, :, k], se3.adjoint(c[k]), atol=1e-9)
+        np.testing.assert_allclose(ads[:, :, k], se3.adjoint(c), atol=1e-9)
+        if k < chain.n:
+            c = c @ e[k]
+    np.testing.assert_allclose(c @ chain.tool, chain.forward(theta), atol=1e-9)
 
 
 def test_a_left_map_folds_into_the_product() -> None:

@@ -72,7 +72,9 @@ def test_rotation_angle_and_vector_against_scipy(angle: float) -> None:
     np.testing.assert_allclose(se3.rotation_angle(rot), reference.magnitude(), atol=1e-12,
                                rtol=1e-9)
     if angle < 3.0:  # at π the axis sign is ambiguous (checked through exp above)
-        np.testing.assert_allclose(se3.rotation_vector(rot), reference.as_rotvec(),
+        g = np.zeros((len(rot), 4, 4))
+        g[:, :3, :3], g[:, 3, 3] = rot, 1.0
+        np.testing.assert_allclose(se3.log(g)[:, 3:], reference.as_rotvec(),
                                    atol=1e-12, rtol=1e-9)
 
 

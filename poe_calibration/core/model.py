@@ -236,15 +236,6 @@ class Chain:
         out = coefficients @ self._adjoint_series
         return out.reshape(*out.shape[:2], 6, 6)
 
-    def cumulative(self, theta: Array, coefficients: Array | None = None) -> Array:
-        """Cumulative products C₀ = I, Cₖ = Cₖ₋₁ exp(ξ̂ₖqₖ), homogeneous (n+1, m, 4, 4)."""
-        e = self.factors(self.coefficients(theta) if coefficients is None else coefficients)
-        c = np.empty((self.n + 1, *e.shape[1:]))
-        c[0] = _EYE4
-        for k in range(self.n):
-            np.matmul(c[k], e[k], out=c[k + 1])
-        return c
-
     def cumulative_adjoints(self, theta: Array, coefficients: Array | None = None,
                             left: Array | None = None) -> Array:
         """Ad_{C₀} … Ad_{Cₙ} side by side per sample (m, 6, n+1, 6), the layout the
@@ -259,8 +250,7 @@ class Chain:
         return ads
 
     def forward(self, theta: Array, coefficients: Array | None = None) -> Array:
-        """Tool poses g(θ) (m, 4, 4), eq. (1)/(33)/(46), batched over samples: the
-        product of ``cumulative`` without keeping its prefixes."""
+        """Tool poses g(θ) (m, 4, 4), eq. (1)/(33)/(46), batched over samples."""
         e = self.factors(self.coefficients(theta) if coefficients is None else coefficients)
         g = e[0]
         for k in range(1, self.n):

@@ -1,9 +1,11 @@
 """SE(3) maths with twists ordered [v; ω], as in the paper (eq. 1, 2a).
 
-Every function is batched: leading dimensions are sample dimensions. The exponential
-and logarithm lean on ``scipy.spatial.transform`` for the rotation part (robust near
-θ = 0 and θ = π) and add the translational coupling V(ω) and its inverse, with series
-expansions where the closed forms lose precision.
+Every function is batched: leading dimensions are sample dimensions, and each is a few
+array operations, since the identification calls them on small batches where numpy's
+per-call cost dominates. hat, ad and skew are one product with constant generators.
+exp is I + ξ̂ + b ξ̂² + c ξ̂³ in forms that keep machine precision near θ = 0. log takes
+θ = atan2(sin θ, cos θ) and the axis from the skew part, or from
+``scipy.spatial.transform`` within 0.45 rad of π, where the skew part loses it.
 """
 
 from __future__ import annotations
@@ -54,13 +56,6 @@ def skew(w: ArrayLike) -> Array:
     """(…, 3) → (…, 3, 3) skew-symmetric matrices, so that skew(a) @ b = a × b."""
     w = np.asarray(w, dtype=float)
     return (w @ _SKEW).reshape(*w.shape[:-1], 3, 3)
-
-
-def unskew(m: ArrayLike) -> Array:
-    """(…, 3, 3) → (…, 3): the vector of the skew-symmetric part."""
-    m = np.asarray(m, dtype=float)
-    flat = m.reshape(*m.shape[:-2], 9)
-    return 0.5 * (flat[..., [7, 2, 3]] - flat[..., [5, 6, 1]])
 
 
 def hat(xi: ArrayLike) -> Array:
@@ -115,7 +110,11 @@ def rotation_angle(rot: ArrayLike) -> Array:
 
 
 def _rotation_log(rot: Array) -> tuple[Array, Array]:
-    """Rotation vectors (…, 3) and angles (…,) of rotation matrices (…, 3, 3)."""
+    """Rotation vectors (…, 3) and angles θ ∈ [0, π] (…,) of rotation matrices (…, 3, 3).
+
+    θ = atan2(|u|, (tr R − 1)/2) with u = vee of the skew part (= sin θ · axis) is exact
+    near 0; within about 0.45 rad of π the axis is taken from scipy (quaternion-based)
+    instead, where u loses it."""
     u, s, c = _angle_parts(rot)
     theta = np.arctan2(s, c)
     w = u * (theta / np.maximum(s, _TINY))[..., None]  # u = 0 where s = 0
@@ -123,15 +122,6 @@ def _rotation_log(rot: Array) -> tuple[Array, Array]:
     if np.any(near_pi):
         w[near_pi] = Rotation.from_matrix(rot[near_pi], assume_valid=True).as_rotvec()
     return w, theta
-
-
-def rotation_vector(rot: ArrayLike) -> Array:
-    """Rotation matrices (…, 3, 3) → rotation vectors (…, 3), angle in [0, π].
-
-    θ = atan2(|u|, (tr R − 1)/2) with u = vee of the skew part (= sin θ · axis) is exact
-    near 0; within about 0.45 rad of π the axis is taken from scipy (quaternion-based)
-    instead, where u loses it."""
-    return _rotation_log(np.asarray(rot, dtype=float))[0]
 
 
 def log_rt(rot: ArrayLike, p: ArrayLike) -> Array:
