@@ -13,24 +13,13 @@ import time
 from pathlib import Path
 
 import numpy as np
-from geometry_msgs.msg import PoseStamped
-from poe_calibration_msgs.msg import CalibrationStatus
-from sensor_msgs.msg import JointState
 
 from poe_calibration.core.identify import linearised
 from poe_calibration.core.model import random_theta
 from poe_calibration.core.planning import candidates_within_limits, pose_jacobians
 from poe_calibration.io.model_yaml import load_model
 from poe_calibration.io.samples_csv import read_samples_csv
-from poe_calibration.ros.testing import (
-    NodeProcess,
-    RosClient,
-    publish_dwell,
-    ros_environment,
-    script,
-    shm_clean,
-    wait_until_received,
-)
+from poe_calibration.ros.testing import node_rig, publish_dwell, wait_until_received
 
 DOMAIN_ID = 77
 CONFIG = Path(__file__).resolve().parent.parent / "config" / "paper_6dof"
@@ -52,26 +41,16 @@ def direct_gains(model, samples, candidates) -> np.ndarray:
 
 
 def test_status_suggests_the_candidate_with_the_largest_gain(tmp_path: Path) -> None:
-    env = ros_environment(DOMAIN_ID, tmp_path / "ros_log")
-    log = tmp_path / "session" / "samples.csv"
     nominal, truth = load_model(CONFIG / "nominal.yaml"), load_model(CONFIG / "strict.yaml")
-    args = [script("calibration_node"), "--ros-args"]
-    for p in (f"model:={CONFIG / 'nominal.yaml'}", f"sample_log:={log}", "window:=0.1",
+    params = (f"model:={CONFIG / 'nominal.yaml'}", "window:=0.1",
               "pose_still_tol_position:=0.0002", "pose_still_tol_orientation:=0.002",
               "status_period:=0.1", "next_pose_period:=0.3",
-              f"next_pose_candidates:={CANDIDATES}", f"next_pose_seed:={SEED}"):
-        args += ["-p", p]
-    node = NodeProcess(args, env, tmp_path / "node.log")
-    client = RosClient("test_next_pose_client", DOMAIN_ID)
-    statuses: list[CalibrationStatus] = []
-    client.node.create_subscription(CalibrationStatus, "/poe_calibration/status",
-                                    statuses.append, 10)
-    joints = client.node.create_publisher(JointState, "/joint_states", 10)
-    poses = client.node.create_publisher(PoseStamped, "/tracker/pose", 10)
+              f"next_pose_candidates:={CANDIDATES}", f"next_pose_seed:={SEED}")
     candidates = candidates_within_limits(nominal, CANDIDATES, SEED)
-    try:
+    with node_rig(tmp_path, DOMAIN_ID, params, "test_next_pose_client") as client:
+        statuses = client.statuses
         stamp = wait_until_received(client, lambda: statuses[-1] if statuses else None,
-                                    joints, poses, truth, timeout=20)
+                                    client.joints, client.poses, truth, timeout=20)
         first = statuses[-1]
         assert first.next_pose_samples == 0 and len(first.next_pose) == nominal.n
         assert np.isclose(candidates, first.next_pose, rtol=0, atol=1e-12).all(axis=1).any()
@@ -80,8 +59,8 @@ def test_status_suggests_the_candidate_with_the_largest_gain(tmp_path: Path) -> 
         rng = np.random.default_rng(4)
         stamp = max(time.time(), stamp)
         for theta in thetas:
-            stamp = publish_dwell(joints, poses, truth, theta, stamp + 0.05, sigma_p=2e-5,
-                                  sigma_o=2e-4, rng=rng)
+            stamp = publish_dwell(client.joints, client.poses, truth, theta, stamp + 0.05,
+                                  sigma_p=2e-5, sigma_o=2e-4, rng=rng)
             client.spin_for(0.005)
 
         def settled() -> bool:
@@ -90,12 +69,9 @@ def test_status_suggests_the_candidate_with_the_largest_gain(tmp_path: Path) -> 
 
         assert client.spin_until(settled, 15), \
             f"status {statuses[-1].samples} / {statuses[-1].next_pose_samples}:\n" \
-            f"{node.output()[-3000:]}"
+            f"{client.process.output()[-3000:]}"
         status = statuses[-1]
-    finally:
-        client.close()
-        node.stop()
-        shm_clean()
+        log = client.log
 
     samples = read_samples_csv(log, nominal.joint_names, length_unit="mm")
     assert len(samples) == len(thetas)

@@ -14,25 +14,14 @@ import time
 from pathlib import Path
 
 import numpy as np
-from geometry_msgs.msg import PoseStamped
 from mcap.reader import make_reader
-from poe_calibration_msgs.msg import CalibrationStatus
 from poe_calibration_msgs.srv import Identify
-from sensor_msgs.msg import JointState
 
 from poe_calibration.core.metrics import model_error
 from poe_calibration.core.model import random_theta
 from poe_calibration.io.model_yaml import load_model
 from poe_calibration.io.samples_csv import read_samples_csv
-from poe_calibration.ros.testing import (
-    NodeProcess,
-    RosClient,
-    publish_dwell,
-    ros_environment,
-    script,
-    shm_clean,
-    wait_until_received,
-)
+from poe_calibration.ros.testing import node_rig, publish_dwell, script, wait_until_received
 
 DOMAIN_ID = 76
 CONFIG = Path(__file__).resolve().parent.parent / "config" / "paper_6dof"
@@ -44,23 +33,14 @@ STILLNESS = {"window": "0.1", "pose_still_tol_position": "4e-05",
 
 
 def test_recorded_bag_replays_to_the_same_samples_and_calibration(tmp_path: Path) -> None:
-    env = ros_environment(DOMAIN_ID, tmp_path / "ros_log")
-    log, bag = tmp_path / "session" / "samples.csv", tmp_path / "session_bag"
-    params = {"model": str(NOMINAL), "sample_log": str(log), "record_bag": str(bag),
-              "sigma_position": str(SIGMA_P), "sigma_orientation": str(SIGMA_O),
-              "status_period": "0.2", **STILLNESS}
-    args = [script("calibration_node"), "--ros-args"]
-    for name, value in params.items():
-        args += ["-p", f"{name}:={value}"]
-    node = NodeProcess(args, env, tmp_path / "node.log")
-    client = RosClient("test_record_client", DOMAIN_ID)
-    statuses: list[CalibrationStatus] = []
-    client.node.create_subscription(CalibrationStatus, "/poe_calibration/status",
-                                    statuses.append, 10)
-    joints = client.node.create_publisher(JointState, "/joint_states", 10)
-    poses = client.node.create_publisher(PoseStamped, "/tracker/pose", 10)
+    bag = tmp_path / "session_bag"
+    params = (f"model:={NOMINAL}", f"record_bag:={bag}", f"sigma_position:={SIGMA_P}",
+              f"sigma_orientation:={SIGMA_O}", "status_period:=0.2",
+              *(f"{name}:={value}" for name, value in STILLNESS.items()))
     truth = load_model(STRICT)
-    try:
+    # a long grace: the recorder finishes the MCAP (summary, footer) on shutdown
+    with node_rig(tmp_path, DOMAIN_ID, params, "test_record_client", grace=10) as client:
+        statuses, joints, poses = client.statuses, client.joints, client.poses
         stamp = wait_until_received(client, lambda: statuses[-1] if statuses else None,
                                     joints, poses, truth, timeout=20)
         rng = np.random.default_rng(5)
@@ -70,18 +50,15 @@ def test_recorded_bag_replays_to_the_same_samples_and_calibration(tmp_path: Path
                                   sigma_o=SIGMA_O, rng=rng)
             client.spin_for(0.005)
         assert client.spin_until(lambda: statuses[-1].samples >= DWELLS, 20), \
-            f"{statuses[-1].samples} samples:\n{node.output()[-3000:]}"
+            f"{statuses[-1].samples} samples:\n{client.process.output()[-3000:]}"
         client.spin_for(0.5)  # nothing more arrives: the bag holds all the node saw
         assert statuses[-1].samples == DWELLS
         response = client.call(Identify, "/poe_calibration/identify",
                                Identify.Request(method="free"), timeout=30)
         assert response is not None and response.success, response and response.message
-    finally:
-        client.close()
-        code = node.stop(grace=10)
-        shm_clean()
-    out = node.output()
-    assert code == 0, out
+        log = client.log
+    out = client.process.output()
+    assert client.exit_code == 0, out
     assert "recorded" in out and str(bag) in out, out
 
     # a rosbag2 folder: metadata.yaml plus a finished MCAP (summary and footer written)

@@ -138,6 +138,7 @@ class RosClient:
         self.poses: Any = None
         self.log: Path | None = None
         self.process: NodeProcess | None = None
+        self.exit_code: int | None = None
 
     def spin_for(self, seconds: float) -> None:
         """Process callbacks for ``seconds``."""
@@ -184,10 +185,12 @@ ROS_KEYS = ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID", "ROS_LOG_DIR")
 
 @contextmanager
 def node_rig(tmp: Path, domain_id: int, params: Sequence[str],
-             client_name: str) -> Iterator[RosClient]:
+             client_name: str, grace: float = 3.0) -> Iterator[RosClient]:
     """A ``calibration_node`` with ``-p`` ``params`` (its sample log in ``tmp/session``)
     and a client in ``domain_id`` with ``statuses`` (every ~/status received) and the
-    ``joints``/``poses`` publishers; yields the client once the node has subscribed."""
+    ``joints``/``poses`` publishers; yields the client once the node has subscribed.
+    On exit the node is stopped (SIGINT, then ``grace`` s) and ``client.exit_code``
+    holds its exit status."""
     env = ros_environment(domain_id, tmp / "ros_log")
     saved = {key: os.environ.get(key) for key in ROS_KEYS}
     os.environ.update({key: env[key] for key in ROS_KEYS})  # this process's client too
@@ -210,7 +213,7 @@ def node_rig(tmp: Path, domain_id: int, params: Sequence[str],
         yield client
     finally:
         client.close()
-        node.stop()
+        client.exit_code = node.stop(grace)
         for key, value in saved.items():
             if value is None:
                 os.environ.pop(key, None)
