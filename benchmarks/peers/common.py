@@ -7,6 +7,7 @@ the converted nominal forward kinematics against ours (check_theta/check_poses,
 
 from __future__ import annotations
 
+import argparse
 import json
 import resource
 import statistics
@@ -97,6 +98,15 @@ def timed_inner(fn, repeats: int):
         out, s = fn()
         times.append(s)
     return out, statistics.median(times), times
+
+
+def arguments() -> tuple[dict, int]:
+    """An adapter's command line, ``DATA [--repeats N]``: the loaded data set and N."""
+    ap = argparse.ArgumentParser()
+    ap.add_argument("data")
+    ap.add_argument("--repeats", type=int, default=3)
+    a = ap.parse_args()
+    return load(a.data), a.repeats
 
 
 def skipped_unless_revolute(d, tool: str, why: str) -> bool:

@@ -13,7 +13,6 @@ data through its CSV loader; solve(method="lm"). Weights 1/σ (σ = 2e-5 m,
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import io
 import logging
@@ -123,11 +122,7 @@ def fk(model, data, frame_id, theta):
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("data")
-    ap.add_argument("--repeats", type=int, default=3)
-    a = ap.parse_args()
-    d = common.load(a.data)
+    d, repeats = common.arguments()
     if common.skipped_unless_revolute(d, "figaroh", "not run: the SCARA's reduction ratios "
                                       "and ball-screw coupling have no URDF/FIGAROH parameter"):
         return
@@ -168,7 +163,7 @@ def main() -> None:
         return (cal, res), s
 
     # same warm-up rule as common.timed: a first section < 5 s is not counted
-    (cal, res), med, times = common.timed_inner(section, a.repeats)
+    (cal, res), med, times = common.timed_inner(section, repeats)
     cfgd = cal.calib_config
     est = calc_updated_fkm(cal.model, cal.data, res.x, d["verify_theta"],
                            {**cfgd, "NbSample": len(d["verify_theta"])})

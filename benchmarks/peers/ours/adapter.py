@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 
@@ -18,11 +17,7 @@ ROOT = Path(__file__).resolve().parents[3]
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("data")
-    ap.add_argument("--repeats", type=int, default=3)
-    a = ap.parse_args()
-    d = common.load(a.data)
+    d, repeats = common.arguments()
     if str(d.get("kind", "synthetic")) == "real":  # gen_real.py: nominal DH + our frames, mm
         lo, hi = d["limits"]
         model = Model(str(d["robot"]), tuple(
@@ -36,7 +31,7 @@ def main() -> None:
     samples = Samples(tuple(model.joint_names), d["theta"], d["poses"])
     opts = Options(method="free", weighting="whiten", sigma_position=float(d["sigma_p"]),
                    sigma_orientation=float(d["sigma_o"]))
-    res, med, times = common.timed(lambda: identify(model, samples, opts), a.repeats)
+    res, med, times = common.timed(lambda: identify(model, samples, opts), repeats)
     g_cal = Chain.from_model(res.model).forward(d["verify_theta"])
     common.emit({"tool": "ours", "robot": str(d["robot"]), "seed": int(d["seed"]),
                  "n": int(d["n"]), "nominal_fk_err": fk_err, "iterations": res.iterations,

@@ -12,7 +12,6 @@ every MDH parameter, the world frame's 6, the tool's 3 position parameters
 
 from __future__ import annotations
 
-import argparse
 import sys
 from importlib.metadata import version
 from pathlib import Path
@@ -40,11 +39,7 @@ def fk(robot, theta):
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("data")
-    ap.add_argument("--repeats", type=int, default=3)
-    a = ap.parse_args()
-    d = common.load(a.data)
+    d, repeats = common.arguments()
     if common.skipped_unless_revolute(d, "pybotics", "not run: the SCARA's reduction ratios "
                                       "and ball-screw coupling have no MDH/pybotics parameter"):
         return
@@ -62,7 +57,7 @@ def main() -> None:
         handler.apply_optimization_vector(res.x)
         return handler, res
 
-    (handler, res), med, times = common.timed(run, a.repeats)
+    (handler, res), med, times = common.timed(run, repeats)
     g_cal = fk(handler.robot, d["verify_theta"])
     common.emit({"tool": "pybotics", "version": version("pybotics"), "robot": str(d["robot"]),
                  "seed": int(d["seed"]), "n": int(d["n"]), "nominal_fk_err": fk_err,

@@ -10,7 +10,6 @@ before every run.
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import io
 import sys
@@ -65,11 +64,7 @@ def fk(cal, theta):
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("data")
-    ap.add_argument("--repeats", type=int, default=3)
-    a = ap.parse_args()
-    d = common.load(a.data)
+    d, repeats = common.arguments()
     if common.skipped_unless_revolute(d, "robotkinecal", "only revolute joints are supported "
                                       "(SerialRobotKineCal raises ValueError on prismatic joints)"):
         return
@@ -88,7 +83,7 @@ def main() -> None:
             res = cal.solve()
         return cal, res, out.getvalue()
 
-    (cal, res, log), med, times = common.timed(run, a.repeats)
+    (cal, res, log), med, times = common.timed(run, repeats)
     g_cal = to_mm(fk(cal, d["verify_theta"]))
     common.emit({"tool": "robotkinecal", "version": __version__, "robot": str(d["robot"]),
                  "seed": int(d["seed"]), "n": int(d["n"]), "nominal_fk_err": fk_err,
