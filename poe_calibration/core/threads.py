@@ -10,24 +10,35 @@ from __future__ import annotations
 
 import functools
 from collections.abc import Callable
-from typing import ParamSpec, TypeVar
+from typing import Any, ParamSpec, TypeVar
 
+import scipy.linalg  # noqa: F401  loads scipy's BLAS beside numpy's before they are listed
 from threadpoolctl import ThreadpoolController
 
 P = ParamSpec("P")
 R = TypeVar("R")
-_controller: ThreadpoolController | None = None
+_blas: list[Any] | None = None  # threadpoolctl's controllers of the loaded BLAS libraries
 
 
 def single_blas_thread(func: Callable[P, R]) -> Callable[P, R]:
-    """Decorate ``func`` to run with the BLAS pool limited to one thread."""
+    """Decorate ``func`` to run with the BLAS pool limited to one thread. The libraries'
+    own controllers are set directly: ``ThreadpoolController.limit`` re-inspects them
+    at every call, which costs as much as a small identification's linear algebra."""
 
     @functools.wraps(func)
     def wrapper(*args: P.args, **kwargs: P.kwargs) -> R:
-        global _controller
-        if _controller is None:
-            _controller = ThreadpoolController()
-        with _controller.limit(limits=1, user_api="blas"):
+        global _blas
+        if _blas is None:
+            _blas = ThreadpoolController().select(user_api="blas").lib_controllers
+        before = [lib.num_threads for lib in _blas]
+        for lib, threads in zip(_blas, before, strict=True):
+            if threads != 1:
+                lib.set_num_threads(1)
+        try:
             return func(*args, **kwargs)
+        finally:
+            for lib, threads in zip(_blas, before, strict=True):
+                if threads != 1:
+                    lib.set_num_threads(threads)
 
     return wrapper
