@@ -50,6 +50,13 @@ def test_an_axis_through_the_origin_gets_a_fixed_perpendicular() -> None:
         np.testing.assert_allclose(blocks[k].T @ blocks[k], np.eye(4), atol=1e-12)
 
 
+@pytest.mark.parametrize("robot", ["6dof", "scara"])
+def test_a_basis_complements_the_kernel_of_its_own_chain(robot: str) -> None:
+    chain = Chain.from_model(paper(robot, "nominal"))  # the SCARA has a prismatic joint
+    none = np.zeros(chain.n, dtype=bool)
+    assert still_complementary(free_basis(chain, none, none), chain)
+
+
 def test_a_kept_basis_is_refused_once_an_axis_has_turned() -> None:
     chain = Chain.from_model(paper("6dof", "nominal"))
     none = np.zeros(chain.n, dtype=bool)

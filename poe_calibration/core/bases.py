@@ -175,16 +175,16 @@ def still_complementary(basis: ErrorBasis, chain: Chain, tol: float = 0.5) -> bo
         return False
     twists, prismatic = chain.twists, chain.prismatic
     w, v = twists[:, 3:], twists[:, :3]
-    kernel = np.zeros((chain.n, 6, 2))
-    kernel[:, :3, 0] = w
-    kernel[:, :3, 1] = v - np.sum(w * v, axis=1, keepdims=True) * w
-    kernel[:, 3:, 1] = w
-    kernel[prismatic] = 0.0
-    kernel[prismatic, 3:, :] = v[prismatic, :, None]
-    inside = np.einsum("kia,kib->kab", basis.blocks, kernel)
+    kernel = np.zeros((chain.n, 2, 6))  # the two directions as rows
+    kernel[:, 0, :3] = w
+    kernel[:, 1, :3] = v - se3.dot(w, v)[:, None] * w
+    kernel[:, 1, 3:] = w
+    if prismatic.any():
+        kernel[prismatic] = 0.0
+        kernel[prismatic, :, 3:] = v[prismatic, None]  # [0; v], twice
+    inside = kernel @ basis.blocks  # (n, 2, 4)
     # |Bᵀk|² < tol² |k|² for each kernel direction
-    return bool(np.all(np.einsum("kab,kab->kb", inside, inside)
-                       < tol * tol * np.einsum("kib,kib->kb", kernel, kernel)))
+    return bool((se3.dot(inside, inside) < tol * tol * se3.dot(kernel, kernel)).all())
 
 
 @functools.lru_cache(maxsize=64)

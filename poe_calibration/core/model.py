@@ -189,11 +189,12 @@ class Chain:
         """(2, n, 6): each factor twist as a zero-pitch rotation ξ₀ and a translation
         along its axis, h[ω; 0] (revolute, helical) or [v; 0] (prismatic, ξ₀ = 0); the
         two commute."""
-        w = self.twists[:, 3:]
+        t = self.twists
         out = np.zeros((2, self.n, 6))
-        out[1, :, :3] = np.sum(w * self.twists[:, :3], axis=1, keepdims=True) * w
-        out[1, self.prismatic] = self.twists[self.prismatic]
-        out[0] = self.twists - out[1]
+        np.multiply(se3.dot(t[:, 3:], t[:, :3])[:, None], t[:, 3:], out=out[1, :, :3])
+        if self.prismatic.any():
+            out[1, self.prismatic] = t[self.prismatic]
+        np.subtract(t, out[1], out=out[0])
         return out
 
     @cached_property
@@ -249,13 +250,19 @@ class Chain:
             np.matmul(ads[:, :, k], e[k], out=ads[:, :, k + 1])
         return ads
 
+    @cached_property
+    def _tool_series(self) -> Array:
+        """``_exp_series`` with the tool frame folded into the last factor: the series of
+        exp(ξ̂ₙqₙ) Γ, linear in the same coefficients."""
+        out = self._exp_series.copy()
+        out[-1] = (out[-1].reshape(4, 4, 4) @ self.tool).reshape(4, 16)
+        return out
+
     def forward(self, theta: Array, coefficients: Array | None = None) -> Array:
         """Tool poses g(θ) (m, 4, 4), eq. (1)/(33)/(46), batched over samples."""
-        e = self.factors(self.coefficients(theta) if coefficients is None else coefficients)
-        g = e[0]
-        for k in range(1, self.n):
-            g = g @ e[k]
-        return g @ self.tool
+        c = self.coefficients(theta) if coefficients is None else coefficients
+        e = c[..., :4] @ self._tool_series  # exp(ξ̂₁q₁), …, exp(ξ̂ₙqₙ) Γ
+        return _product(e.reshape(*e.shape[:2], 4, 4))
 
     def updated(self, eta: Array, eta_tool: Array, offsets: Array,
                 d_ratio: Array, d_pitch: Array, d_targets: Array | None = None) -> Chain:
@@ -267,16 +274,18 @@ class Chain:
         """
         twists, tool = self.twists, self.tool
         # every exponential of the step in one batched call: offsets, δηₖ, δη_Γ
-        moved = np.flatnonzero(offsets) if offsets.any() else np.zeros(0, dtype=int)
-        parts = [eta, eta_tool[None]]
-        if moved.size:
-            parts.insert(0, self.twists[moved] * offsets[moved, None])
+        if offsets.any():
+            moved = np.flatnonzero(offsets)
+            exps = se3.exp(np.concatenate([twists[moved] * offsets[moved, None], eta,
+                                           eta_tool[None]]))
             twists = twists.copy()
-        exps = se3.exp(np.concatenate(parts))
-        for i, k in enumerate(moved):
-            twists[k + 1:] = twists[k + 1:] @ se3.adjoint(exps[i]).T
-            tool = exps[i] @ tool
-        ad_eta = se3.adjoint(exps[moved.size:moved.size + self.n])  # (n, 6, 6)
+            for i, k in enumerate(moved):
+                twists[k + 1:] = twists[k + 1:] @ se3.adjoint(exps[i]).T
+                tool = exps[i] @ tool
+            exps = exps[moved.size:]
+        else:
+            exps = se3.exp(np.concatenate([eta, eta_tool[None]]))
+        ad_eta = se3.adjoint(exps[:self.n])  # (n, 6, 6)
         twists = normalise_twists((ad_eta @ twists[:, :, None])[:, :, 0], self.prismatic)
         tool = exps[-1] @ tool
         targets = self.targets if d_targets is None or not d_targets.size else (
@@ -295,10 +304,23 @@ class Chain:
         return np.einsum("mij,mj->mi", g[:, :3, :3], t) + g[:, :3, 3], g
 
 
+def _product(e: Array) -> Array:
+    """e[0] @ e[1] @ … @ e[k−1] of a stack (k, m, 4, 4). Neighbours are paired first in
+    one batched product: at these sizes numpy's cost is per call, not per matrix."""
+    if e.shape[0] >= 4:
+        half = e.shape[0] // 2
+        pairs = e[0:2 * half:2] @ e[1:2 * half:2]
+        e = pairs if e.shape[0] % 2 == 0 else np.concatenate([pairs, e[-1:]])
+    out = e[0]
+    for f in e[1:]:
+        out = out @ f
+    return out
+
+
 def normalise_twists(twists: Array, prismatic: NDArray[np.bool_]) -> Array:
     """Remove round-off drift: unit ω (unit v for prismatic joints)."""
     halves = twists.reshape(-1, 2, 3)
-    norms = np.sqrt(np.einsum("kij,kij->ki", halves, halves))  # |v|, |ω| per twist
+    norms = np.sqrt(se3.dot(halves, halves))  # |v|, |ω| per twist
     if not prismatic.any():
         return twists / norms[:, 1:]
     out = twists / np.where(prismatic, norms[:, 0], norms[:, 1])[:, None]

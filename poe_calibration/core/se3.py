@@ -10,6 +10,8 @@ exp is I + ξ̂ + b ξ̂² + c ξ̂³ in forms that keep machine precision near 
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial.transform import Rotation
@@ -26,6 +28,15 @@ def cross(a: ArrayLike, b: ArrayLike) -> Array:
     a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
     b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
     return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+
+
+def _einsum_dot(a: ArrayLike, b: ArrayLike) -> Array:
+    return np.einsum("...i,...i->...", a, b)
+
+
+# a·b over the last axis: numpy 2's vecdot costs half of einsum on the small batches of
+# the hot paths; numpy 1.26 (Ubuntu 24.04, ROS 2 Jazzy's platform) has only einsum
+dot: Callable[[ArrayLike, ArrayLike], Array] = getattr(np, "vecdot", _einsum_dot)
 
 
 def _generators() -> tuple[Array, Array, Array]:
@@ -89,7 +100,7 @@ def exp(xi: ArrayLike) -> Array:
     x = hat(xi)
     x2 = x @ x
     w = xi[..., 3:]
-    b, c = _exp_coefficients(np.sqrt(np.einsum("...i,...i->...", w, w)))
+    b, c = _exp_coefficients(np.sqrt(dot(w, w)))
     out = x + x2 @ (b[..., None, None] * _EYE4 + c[..., None, None] * x)
     out += _EYE4
     return out
@@ -99,7 +110,7 @@ def _angle_parts(rot: Array) -> tuple[Array, Array, Array]:
     """u = vee of the skew part (sin θ · axis), |u| = sin θ and cos θ of rotations."""
     parts = rot.reshape(*rot.shape[:-2], 9) @ _ANGLE
     u = parts[..., :3]
-    return u, np.sqrt(np.einsum("...i,...i->...", u, u)), parts[..., 3] - 0.5
+    return u, np.sqrt(dot(u, u)), parts[..., 3] - 0.5
 
 
 def rotation_angle(rot: ArrayLike) -> Array:
@@ -119,7 +130,7 @@ def _rotation_log(rot: Array) -> tuple[Array, Array]:
     theta = np.arctan2(s, c)
     w = u * (theta / np.maximum(s, _TINY))[..., None]  # u = 0 where s = 0
     near_pi = c < -0.9
-    if np.any(near_pi):
+    if near_pi.any():
         w[near_pi] = Rotation.from_matrix(rot[near_pi], assume_valid=True).as_rotvec()
     return w, theta
 
