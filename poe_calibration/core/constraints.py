@@ -18,6 +18,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from itertools import combinations
+from typing import ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -39,6 +40,8 @@ class Relations:
     perpendicular: tuple[tuple[int, int], ...]
     parallel: tuple[tuple[int, int], ...]
     intersecting: tuple[tuple[int, ...], ...]
+
+    NONE: ClassVar[Relations]
 
     @property
     def empty(self) -> bool:
@@ -65,6 +68,9 @@ class Relations:
                 pairs = list(combinations(sorted(idx), 2))
                 (perp if c.kind == "perpendicular" else par).extend(pairs)
         return Relations(tuple(perp), tuple(par), tuple(inter))
+
+
+Relations.NONE = Relations((), (), ())
 
 
 def axis_points(chain: Chain) -> Array:

@@ -40,6 +40,7 @@ METHODS: tuple[str, ...] = ("free", "constrained", "projection")
 # when an iteration improves χ² by less than 1e-5 of itself, far below the noise.
 METHOD_FTOL: dict[str, float] = {"free": 1e-10, "constrained": 1e-10, "projection": 1e-5}
 WEIGHTINGS: tuple[str, ...] = ("whiten", "none")
+_TINY = float(np.finfo(float).tiny)
 
 
 @dataclass(frozen=True)
@@ -68,12 +69,16 @@ class ResidualStats:
     @staticmethod
     def of(measured: Array, model_poses: Array) -> ResidualStats:
         d = measured[:, :3, 3] - model_poses[:, :3, 3]
-        dp2 = np.einsum("mi,mi->m", d, d)
-        angle = se3.rotation_angle(np.swapaxes(model_poses[:, :3, :3], 1, 2)
-                                   @ measured[:, :3, :3])
-        a2 = angle * angle
-        return ResidualStats(math.sqrt(dp2.mean()), math.sqrt(a2.mean()),
-                             math.sqrt(dp2.max()), math.sqrt(a2.max()))
+        rot = np.swapaxes(model_poses[:, :3, :3], 1, 2) @ measured[:, :3, :3]
+        return ResidualStats.of_squares(se3.dot(d, d), se3.rotation_angle(rot) ** 2)
+
+    @staticmethod
+    def of_squares(position: Array, orientation: Array | None) -> ResidualStats:
+        """From squared position and orientation errors per sample (m,); orientation
+        NaN when None (target positions)."""
+        a2 = np.full(1, np.nan) if orientation is None else orientation
+        return ResidualStats(math.sqrt(position.mean()), math.sqrt(a2.mean()),
+                             math.sqrt(position.max()), math.sqrt(a2.max()))
 
 
 @dataclass(frozen=True)
@@ -101,9 +106,9 @@ class Result:
 
 def ratio_pitch_masks(model: Model) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
     """Which ratios and pitches are identified."""
-    names = model.joint_names
+    names, screws = model.joint_names, pitch_joints(model)
     ratios = np.array([n in model.calibrate_ratios for n in names])
-    pitches = np.array([n in pitch_joints(model) for n in names])
+    pitches = np.array([n in screws for n in names])
     return ratios, pitches
 
 
@@ -113,17 +118,13 @@ class _Point:
 
     chain: Chain
     residual: Array  # (dm,), d = 6 rows a pose, 3 a target position
+    error: Array  # the same unwhitened (m, d): spatial errors or position errors
     poses: Array  # the model's tool poses (m, 4, 4)
     positions: Array | None  # the model's target positions (m, 3), position-only data
 
     @cached_property
     def cost(self) -> float:
         return float(self.residual @ self.residual)
-
-    @property
-    def predicted(self) -> Array:
-        """What the model predicts of each sample: the tool pose or target position."""
-        return self.poses if self.positions is None else self.positions
 
 
 @dataclass(frozen=True)
@@ -158,6 +159,7 @@ class _Problem:
                  weights: Array | None = None):
         self.theta = samples.theta
         self.poses = samples.poses
+        self.inverse = se3.inverse(samples.poses)  # g_meas⁻¹ of the spatial error (eq. 5)
         self.markers = samples.markers
         self.rows = 3 if samples.position_only else 6
         if weighting != "whiten":
@@ -224,12 +226,21 @@ class _Problem:
         target positions."""
         g = chain.forward(self.theta, self.coefficients(chain))
         if self.markers is None:
-            x, err = None, jacobian.spatial_error(self.poses, g)
+            x, err = None, jacobian.spatial_error(self.poses, g, self.inverse)
         else:
             x = np.einsum("mij,mj->mi", g[:, :3, :3], chain.targets[self.markers]) + g[:, :3, 3]
             err = self.poses[:, :3, 3] - x
         y = err if self.white is None else np.einsum("mij,mj->mi", self.white, err)
-        return _Point(chain, y.reshape(-1), g, x)
+        return _Point(chain, y.reshape(-1), err, g, x)
+
+    def stats(self, point: _Point) -> ResidualStats:
+        """Residual statistics at ``point``, from its unwhitened errors: |ω| of the
+        spatial error is the rotation angle between model and measurement."""
+        if point.positions is not None:
+            return ResidualStats.of_squares(se3.dot(point.error, point.error), None)
+        d = self.poses[:, :3, 3] - point.poses[:, :3, 3]
+        w = point.error[:, 3:]
+        return ResidualStats.of_squares(se3.dot(d, d), se3.dot(w, w))
 
     def norms(self, chain: Chain) -> Array:
         """Whitened error norm of every sample (m,)."""
@@ -311,18 +322,13 @@ def poorly_excited(samples: Samples, model: Model) -> list[str]:
     return [j.name for j, s, t in zip(model.joints, spread, tol, strict=True) if s < t]
 
 
-def residual_stats(chain: Chain, samples: Samples,
-                   predicted: Array | None = None) -> ResidualStats:
-    """Residuals of a chain on samples; orientation is NaN for target positions.
-    ``predicted``: the chain's tool poses (or target positions), if already known."""
+def residual_stats(chain: Chain, samples: Samples) -> ResidualStats:
+    """Residuals of a chain on samples; orientation is NaN for target positions."""
     if not samples.position_only:
-        g = chain.forward(samples.theta) if predicted is None else predicted
-        return ResidualStats.of(samples.poses, g)
-    x = (chain.points(samples.theta, samples.markers)[0]  # type: ignore[arg-type]
-         if predicted is None else predicted)
-    dp = np.linalg.norm(samples.positions - x, axis=1)
-    return ResidualStats(float(np.sqrt(np.mean(dp**2))), float("nan"), float(dp.max()),
-                         float("nan"))
+        return ResidualStats.of(samples.poses, chain.forward(samples.theta))
+    x = chain.points(samples.theta, samples.markers)[0]  # type: ignore[arg-type]
+    d = samples.positions - x
+    return ResidualStats.of_squares(se3.dot(d, d), None)
 
 
 def _check_targets(model: Model, samples: Samples) -> None:
@@ -373,9 +379,9 @@ class _Run:
 def _scaled_normal_equations(state: _Linearisation) -> tuple[Array, Array, Array]:
     """JᵀJ and Jᵀr with unit-norm columns (Jacobi scaling), and the column norms."""
     jtj = state.jacobian.T @ state.jacobian
-    scale = np.sqrt(np.maximum(np.diag(jtj), np.finfo(float).tiny))  # a zero column stays 0
+    scale = np.sqrt(np.maximum(jtj.diagonal(), _TINY))  # a zero column stays zero
     inverse = 1.0 / scale
-    return (jtj * np.outer(inverse, inverse), (state.jacobian.T @ state.residual) * inverse,
+    return (jtj * inverse * inverse[:, None], (state.jacobian.T @ state.residual) * inverse,
             scale)
 
 
@@ -504,7 +510,8 @@ def identify(model: Model, samples: Samples, options: Options | None = None,
     sigma_p = opt.sigma_position or meas.sigma_position
     sigma_o = opt.sigma_orientation or meas.sigma_orientation
     chain = Chain.from_model(model)
-    rel = Relations.from_model(model)
+    # the free method uses no relations
+    rel = Relations.from_model(model) if opt.method != "free" else Relations.NONE
     if opt.method != "free":
         check_nominal(model, chain, rel)
         chain = project(chain, rel)
@@ -525,20 +532,21 @@ def identify(model: Model, samples: Samples, options: Options | None = None,
         normal = problem.linearise(problem.evaluate(free_chain)).normal
         chain = retract(free_chain, rel, normal)  # type: ignore[arg-type]
     run = _levenberg_marquardt(problem, chain, opt, samples, model)
-    # reuse the LM's first forward kinematics when it started from the nominal model
-    before = (residual_stats(nominal, samples, run.start.predicted)
-              if run.start is not None and run.start.chain is nominal
+    # the residuals before: of the LM's first point when it started from the nominal model
+    before = (problem.stats(run.start) if run.start is not None and run.start.chain is nominal
               else residual_stats(nominal, samples))
     chain, basis, sv = run.point.chain, run.basis, run.singular_values
-    predicted: Array | None = run.point.predicted
     if opt.method == "projection":
-        chain, predicted = project(chain, rel), None
+        chain = project(chain, rel)
+        after = residual_stats(chain, samples)
+    else:
+        after = problem.stats(run.point)
     return Result(
         model=model.with_chain(chain), method=opt.method, weighting=opt.weighting,
         samples_used=len(samples), parameters=basis.size,
         rank=int(np.sum(sv > 1e-7 * sv[0])), iterations=iterations + run.iterations,
         converged=run.converged, reason=run.reason, before=before,
-        after=residual_stats(chain, samples, predicted),
+        after=after,
         singular_values=sv,
         constraint_violation=violation(chain, rel) if opt.method != "free" else 0.0,
         basis_composed=basis.composed, cost_history=run.history, sigma_position=sigma_p,

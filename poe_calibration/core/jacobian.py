@@ -176,11 +176,16 @@ def point_jacobian(a: Array, g: Array, chain: Chain, markers: NDArray[np.int_],
     return rows, x
 
 
-def spatial_error(measured: Array, model_poses: Array) -> Array:
-    """y = vee(log(g_meas g⁻¹)) per sample (m, 6), eq. (5)."""
-    rot = measured[:, :3, :3] @ np.swapaxes(model_poses[:, :3, :3], 1, 2)
-    return se3.log_rt(rot, measured[:, :3, 3]
-                      - np.einsum("mij,mj->mi", rot, model_poses[:, :3, 3]))
+def spatial_error(measured: Array, model_poses: Array,
+                  measured_inverse: Array | None = None) -> Array:
+    """y = vee(log(g_meas g⁻¹)) per sample (m, 6), eq. (5), taken as
+    −vee(log(g g_meas⁻¹)): with ``measured_inverse`` = se3.inverse(measured), kept by a
+    caller that compares the same measurements with many models, the relative pose is
+    one product of contiguous 4 × 4 matrices (a transposed 3 × 3 operand costs numpy
+    three times as much)."""
+    inv = se3.inverse(measured) if measured_inverse is None else measured_inverse
+    d = model_poses @ inv
+    return -se3.log_rt(d[:, :3, :3], d[:, :3, 3])
 
 
 def whitening(positions: Array, sigma_position: float, sigma_orientation: float) -> Array:
