@@ -88,3 +88,19 @@ def test_small_rotations_with_long_lever_arms(angle: float) -> None:
     expected = np.array([expm(se3.hat(x)) for x in xi])
     np.testing.assert_allclose(se3.exp(xi), expected, rtol=0, atol=1e-10)
     np.testing.assert_allclose(se3.log(se3.exp(xi)), xi, rtol=0, atol=1e-10)
+
+
+@pytest.mark.parametrize("angle", [1e-9, 1.0, np.pi - 1e-3, np.pi])
+def test_log_of_rotation_and_translation_matches_log_of_the_transform(angle: float) -> None:
+    """log_rt reads 3 × 3 rotations, log the rotation blocks of 4 × 4 transforms in
+    place: the same logarithm, also on the scipy branch near π."""
+    g = se3.exp(random_twists(12, angle))
+    np.testing.assert_allclose(se3.log_rt(g[:, :3, :3], g[:, :3, 3]), se3.log(g), rtol=0,
+                               atol=1e-14)
+
+
+def test_dot_fallback_for_numpy_1_26_matches_vecdot() -> None:
+    rng = np.random.default_rng(4)
+    a, b = rng.normal(size=(5, 7, 3)), rng.normal(size=(5, 7, 3))
+    np.testing.assert_allclose(se3._einsum_dot(a, b), np.sum(a * b, axis=-1), rtol=1e-14)
+    np.testing.assert_allclose(se3.dot(a, b), np.sum(a * b, axis=-1), rtol=1e-14)

@@ -78,7 +78,9 @@ def free_blocks(twists: Array, prismatic: NDArray[np.bool_]) -> Array:
                   twists[:, :3] - np.sum(axis * twists[:, :3], axis=1, keepdims=True) * axis)
     d = np.linalg.norm(v0, axis=1, keepdims=True)
     along = d > 1e-9
-    e1 = np.where(along, v0 / np.where(along, d, 1.0), perpendicular(axis))
+    e1 = v0 / np.where(along, d, 1.0)
+    if not along.all():
+        e1 = np.where(along, e1, perpendicular(axis))
     e = np.stack([e1, se3.cross(axis, e1)], axis=2)  # (n, 3, 2)
     lever = np.einsum("kia,ki->ka", e, v0)  # eᵢ·v₀ (n, 2)
     out = np.zeros((n, 6, 4))

@@ -184,8 +184,7 @@ def spatial_error(measured: Array, model_poses: Array,
     one product of contiguous 4 × 4 matrices (a transposed 3 × 3 operand costs numpy
     three times as much)."""
     inv = se3.inverse(measured) if measured_inverse is None else measured_inverse
-    d = model_poses @ inv
-    return -se3.log_rt(d[:, :3, :3], d[:, :3, 3])
+    return -se3.log(model_poses @ inv)
 
 
 def whitening(positions: Array, sigma_position: float, sigma_orientation: float) -> Array:

@@ -60,6 +60,9 @@ _ANGLE = np.zeros((9, 4))
 for _i, (_a, _b) in enumerate(((7, 5), (2, 6), (3, 1))):
     _ANGLE[_a, _i], _ANGLE[_b, _i] = 0.5, -0.5
 _ANGLE[[0, 4, 8], 3] = 0.5
+# the same map read off a flattened 4×4 transform: entry (i, j) is 4i + j there
+_ANGLE_G = np.zeros((16, 4))
+_ANGLE_G[[4 * i + j for i in range(3) for j in range(3)]] = _ANGLE
 _VEE = np.array([3, 7, 11, 9, 2, 4])  # [v; ω] entries of a flattened 4×4 ξ̂
 
 
@@ -106,9 +109,11 @@ def exp(xi: ArrayLike) -> Array:
     return out
 
 
-def _angle_parts(rot: Array) -> tuple[Array, Array, Array]:
-    """u = vee of the skew part (sin θ · axis), |u| = sin θ and cos θ of rotations."""
-    parts = rot.reshape(*rot.shape[:-2], 9) @ _ANGLE
+def _angle_parts(m: Array) -> tuple[Array, Array, Array]:
+    """u = vee of the skew part (sin θ · axis), |u| = sin θ and cos θ of rotations
+    (…, 3, 3), or of the rotation blocks of transforms (…, 4, 4) read in place."""
+    k = m.shape[-1]
+    parts = m.reshape(*m.shape[:-2], k * k) @ (_ANGLE if k == 3 else _ANGLE_G)
     u = parts[..., :3]
     return u, np.sqrt(dot(u, u)), parts[..., 3] - 0.5
 
@@ -121,7 +126,8 @@ def rotation_angle(rot: ArrayLike) -> Array:
 
 
 def _rotation_log(rot: Array) -> tuple[Array, Array]:
-    """Rotation vectors (…, 3) and angles θ ∈ [0, π] (…,) of rotation matrices (…, 3, 3).
+    """Rotation vectors (…, 3) and angles θ ∈ [0, π] (…,) of rotation matrices (…, 3, 3)
+    or of the rotation blocks of transforms (…, 4, 4).
 
     θ = atan2(|u|, (tr R − 1)/2) with u = vee of the skew part (= sin θ · axis) is exact
     near 0; within about 0.45 rad of π the axis is taken from scipy (quaternion-based)
@@ -131,7 +137,7 @@ def _rotation_log(rot: Array) -> tuple[Array, Array]:
     w = u * (theta / np.maximum(s, _TINY))[..., None]  # u = 0 where s = 0
     near_pi = c < -0.9
     if near_pi.any():
-        w[near_pi] = Rotation.from_matrix(rot[near_pi], assume_valid=True).as_rotvec()
+        w[near_pi] = Rotation.from_matrix(rot[near_pi, :3, :3], assume_valid=True).as_rotvec()
     return w, theta
 
 
@@ -144,20 +150,24 @@ def log_rt(rot: ArrayLike, p: ArrayLike) -> Array:
     only, and c multiplies ω̂², so the translation keeps machine precision; below 1e-8
     rad, where the form turns 0/0, the term is below round-off anyway.
     """
-    w, theta = _rotation_log(np.asarray(rot, dtype=float))
-    half = 0.5 * np.maximum(theta, 1e-8)
-    c = (1 - half / np.tan(half)) / (4 * half * half)
-    w_hat = skew(w)
-    p = np.asarray(p, dtype=float)
-    wp = np.einsum("...ij,...j->...i", w_hat, p)  # ω × p
-    v = p - 0.5 * wp + c[..., None] * np.einsum("...ij,...j->...i", w_hat, wp)
-    return np.concatenate([v, w], axis=-1)
+    return _log(np.asarray(rot, dtype=float), np.asarray(p, dtype=float))
 
 
 def log(g: ArrayLike) -> Array:
     """Logarithm, (…, 4, 4) → twist (…, 6) [v; ω] with |ω| ≤ π (see ``log_rt``)."""
     g = np.asarray(g, dtype=float)
-    return log_rt(g[..., :3, :3], g[..., :3, 3])
+    return _log(g, g[..., :3, 3])
+
+
+def _log(m: Array, p: Array) -> Array:
+    """``log_rt`` of the rotations (or transforms, rotation block read in place) ``m``."""
+    w, theta = _rotation_log(m)
+    half = 0.5 * np.maximum(theta, 1e-8)
+    c = (1 - half / np.tan(half)) / (4 * half * half)
+    w_hat = skew(w)
+    wp = np.einsum("...ij,...j->...i", w_hat, p)  # ω × p
+    v = p - 0.5 * wp + c[..., None] * np.einsum("...ij,...j->...i", w_hat, wp)
+    return np.concatenate([v, w], axis=-1)
 
 
 def inverse(g: ArrayLike) -> Array:
