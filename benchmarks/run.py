@@ -26,11 +26,15 @@ import scipy
 
 from poe_calibration.core.identify import Options, identify
 from poe_calibration.core.simulate import Setup, monte_carlo, simulated_samples
+from poe_calibration.core.threads import single_blas_thread
 from poe_calibration.io.model_yaml import load_model
 from poe_calibration.io.plots import error_histograms
 
 HERE = Path(__file__).resolve().parent
 CONFIG = HERE.parent / "config"
+GAUGE_QUIET = (
+    "on 2026-12-13 it read 53-55 us in quiet minutes and up to 69 us in slow spells, and the "
+    "free 100-pose median followed it at about 0.047 ms per us")
 INCLUDED = ("NODE.md", "REPLAY.md", "REAL_DATA.md", "PLANNING.md", "peers/RESULTS.md")
 
 
@@ -60,6 +64,27 @@ def timed(func, repeats: int) -> tuple[list[float], object]:
         out = func()
         times.append(time.perf_counter() - t)
     return times, out
+
+
+@single_blas_thread
+def reference_workload() -> float:
+    """Median wall time (us) of a fixed workload of the kind an identification is made
+    of (batched 4 x 4 products, ufuncs on 100-sample arrays, a 600 x 30 Gram matrix),
+    300 calls: a gauge of this VM's speed at the moment, whose host makes everything
+    up to 1.5x slower for minutes at a time. It tells a slow spell from a regression."""
+    rng = np.random.default_rng(0)
+    factors, x, j = rng.normal(size=(6, 100, 4, 4)), rng.normal(size=100), rng.normal(
+        size=(600, 30))
+
+    def work() -> None:
+        g = factors[0]
+        for f in factors[1:]:
+            g = g @ f
+        np.arctan2(np.sin(x), np.cos(x))
+        j.T @ j
+
+    times, _ = timed(work, 300)
+    return float(np.median(times) * 1e6)
 
 
 def spread(times: list[float]) -> str:
@@ -132,7 +157,9 @@ def main() -> None:
     figures.mkdir(exist_ok=True)
     print("speed ...", file=sys.stderr)
     load = " / ".join(f"{x:.2f}" for x in os.getloadavg())
+    gauge = reference_workload()
     speed = speed_table()
+    gauge_after = reference_workload()
     print("Monte Carlo ...", file=sys.stderr)
     mc, mc_time = monte_carlo_section(args.trials, figures)
     lines = [
@@ -146,7 +173,9 @@ def main() -> None:
         "Wall time of back-to-back calls in one process, after a warm-up: the median and "
         "the 10th-90th percentile range over the calls (a pause before a batch makes its "
         "first calls up to 1.5x slower on this VM). Load average before the run: "
-        f"{load}. Targets: free 100 poses <= 3 ms, 10,000 poses <= 0.3 s.",
+        f"{load}. Speed gauge (`reference_workload`, a fixed numpy workload of the same "
+        f"kind): {gauge:.0f} us before the table, {gauge_after:.0f} us after; "
+        f"{GAUGE_QUIET}. Targets: free 100 poses <= 3 ms, 10,000 poses <= 0.3 s.",
         "",
         *speed,
         "",
