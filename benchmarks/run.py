@@ -33,8 +33,8 @@ from poe_calibration.io.plots import error_histograms
 HERE = Path(__file__).resolve().parent
 CONFIG = HERE.parent / "config"
 GAUGE_QUIET = (
-    "on 2026-12-13 it read 53-55 us in quiet minutes and up to 69 us in slow spells, and the "
-    "free 100-pose median followed it at about 0.047 ms per us")
+    "on 2026-12-13 it read 53-55 us in quiet minutes, when the free 100-pose median was "
+    "2.5-2.7 ms, and 66-86 us in the host's slow spells, when that median was 3.1-3.5 ms")
 INCLUDED = ("NODE.md", "REPLAY.md", "REAL_DATA.md", "PLANNING.md", "peers/RESULTS.md")
 
 
@@ -52,12 +52,20 @@ def machine() -> str:
             f"scipy {scipy.__version__}")
 
 
+WARM_UP = 1.0  # s of untimed calls before each timed batch
+
+
 def timed(func, repeats: int) -> tuple[list[float], object]:
-    """Wall times (s) of ``repeats`` back-to-back calls after one warm-up, and the last
-    result. Back to back on purpose: on this VM a pause of a second before a batch
-    makes its first calls up to 1.5x slower (the vCPU goes cold), which measures the
+    """Wall times (s) of ``repeats`` back-to-back calls after a second of untimed calls,
+    and the last result. On this VM the first second of work after a pause (or after
+    the process starts) runs up to 1.5x slower, the vCPU being cold: measured here, the
+    first 300 free fits took a median of 3.19 ms and the next five batches 2.59-2.80
+    ms, and the speed gauge read 83 us before them and 53 us after. That measures the
     host rather than the code."""
     out = func()
+    start = time.perf_counter()
+    while time.perf_counter() - start < WARM_UP:
+        out = func()
     times = []
     for _ in range(repeats):
         t = time.perf_counter()
@@ -170,9 +178,10 @@ def main() -> None:
         "",
         "## Identification speed (paper 6-DoF robot, noise 0.02 mm / 0.0002 rad, whitened)",
         "",
-        "Wall time of back-to-back calls in one process, after a warm-up: the median and "
-        "the 10th-90th percentile range over the calls (a pause before a batch makes its "
-        "first calls up to 1.5x slower on this VM). Load average before the run: "
+        "Wall time of back-to-back calls in one process, after a second of untimed calls "
+        "(the first second of work after a pause runs up to 1.5x slower on this VM): the "
+        "median and the 10th-90th percentile range over the calls. Load average before "
+        "the run: "
         f"{load}. Speed gauge (`reference_workload`, a fixed numpy workload of the same "
         f"kind): {gauge:.0f} us before the table, {gauge_after:.0f} us after; "
         f"{GAUGE_QUIET}. Targets: free 100 poses <= 3 ms, 10,000 poses <= 0.3 s.",
