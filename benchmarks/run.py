@@ -34,7 +34,7 @@ HERE = Path(__file__).resolve().parent
 CONFIG = HERE.parent / "config"
 GAUGE_QUIET = (
     "on 2026-12-13 it read 53-55 us in quiet minutes, when the free 100-pose median was "
-    "2.5-2.7 ms, and 66-86 us in the host's slow spells, when that median was 3.1-3.5 ms")
+    "2.5-2.7 ms, and 66-124 us in the host's slow spells, when it was 3.1-4.8 ms")
 INCLUDED = ("NODE.md", "REPLAY.md", "REAL_DATA.md", "PLANNING.md", "peers/RESULTS.md")
 
 
@@ -57,10 +57,8 @@ WARM_UP = 1.0  # s of untimed calls before each timed batch
 
 def timed(func, repeats: int) -> tuple[list[float], object]:
     """Wall times (s) of ``repeats`` back-to-back calls after a second of untimed calls,
-    and the last result. On this VM the first second of work after a pause (or after
-    the process starts) runs up to 1.5x slower, the vCPU being cold: measured here, the
-    first 300 free fits took a median of 3.19 ms and the next five batches 2.59-2.80
-    ms, and the speed gauge read 83 us before them and 53 us after. That measures the
+    and the last result. Back to back and warmed up on purpose: on this VM the first
+    calls after a pause run up to 1.5x slower (the vCPU goes cold), which measures the
     host rather than the code."""
     out = func()
     start = time.perf_counter()
@@ -179,9 +177,8 @@ def main() -> None:
         "## Identification speed (paper 6-DoF robot, noise 0.02 mm / 0.0002 rad, whitened)",
         "",
         "Wall time of back-to-back calls in one process, after a second of untimed calls "
-        "(the first second of work after a pause runs up to 1.5x slower on this VM): the "
-        "median and the 10th-90th percentile range over the calls. Load average before "
-        "the run: "
+        "(the first calls after a pause run up to 1.5x slower on this VM): the median and "
+        "the 10th-90th percentile range over the calls. Load average before the run: "
         f"{load}. Speed gauge (`reference_workload`, a fixed numpy workload of the same "
         f"kind): {gauge:.0f} us before the table, {gauge_after:.0f} us after; "
         f"{GAUGE_QUIET}. Targets: free 100 poses <= 3 ms, 10,000 poses <= 0.3 s.",
