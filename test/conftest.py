@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import importlib.util
+import sys
 from pathlib import Path
+from types import ModuleType
 
 import numpy as np
 import pytest
@@ -19,6 +22,18 @@ DATASETS = ROOT.parent / "shared" / "datasets"
 def paper(robot: str, variant: str) -> Model:
     """config/paper_<robot>/<variant>.yaml."""
     return load_model(CONFIG / f"paper_{robot}" / f"{variant}.yaml")
+
+
+@pytest.fixture(scope="session")
+def mb() -> ModuleType:
+    """bags/make_bags.py, the simulated-session bag writer (a script, not a package
+    module)."""
+    spec = importlib.util.spec_from_file_location("make_bags", ROOT / "bags/make_bags.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules.setdefault("make_bags", module)  # dataclasses look their module up
+    spec.loader.exec_module(module)
+    return sys.modules["make_bags"]
 
 
 @pytest.fixture(scope="session")

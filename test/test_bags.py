@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-import importlib.util
 import shutil
-import sys
 import tracemalloc
 from pathlib import Path
 from types import ModuleType
@@ -30,21 +28,6 @@ from poe_calibration.session import SessionConfig
 ROOT = Path(__file__).resolve().parents[1]
 TS = get_typestore(Stores.ROS2_JAZZY)
 SIX_DOF = ROOT / "config/paper_6dof/strict.yaml"
-
-
-def load_make_bags() -> ModuleType:
-    """bags/make_bags.py (a script, not a package module)."""
-    spec = importlib.util.spec_from_file_location("make_bags", ROOT / "bags/make_bags.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules.setdefault("make_bags", module)  # dataclasses look their module up
-    spec.loader.exec_module(module)
-    return sys.modules["make_bags"]
-
-
-@pytest.fixture(scope="module")
-def mb() -> ModuleType:
-    return load_make_bags()
 
 
 @pytest.fixture(scope="module")

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.util
 import shutil
 import subprocess
 import sys
@@ -23,20 +22,6 @@ ROOT = Path(__file__).resolve().parents[1]
 SCRIPT = Path(sys.executable).parent / "poe-calibrate"
 BAGS = ROOT / "bags"
 UM = 1e-3  # a micrometre in mm
-
-
-def load_make_bags() -> ModuleType:
-    spec = importlib.util.spec_from_file_location("make_bags", ROOT / "bags/make_bags.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules.setdefault("make_bags", module)
-    spec.loader.exec_module(module)
-    return sys.modules["make_bags"]
-
-
-@pytest.fixture(scope="module")
-def mb() -> ModuleType:
-    return load_make_bags()
 
 
 def cli(*args: str | Path) -> subprocess.CompletedProcess[str]:
