@@ -159,7 +159,8 @@ class _Problem:
                  weights: Array | None = None):
         self.theta = samples.theta
         self.poses = samples.poses
-        self.inverse = se3.inverse(samples.poses)  # g_meas⁻¹ of the spatial error (eq. 5)
+        # g_meas⁻¹ of the spatial error (eq. 5)
+        self.inverse = None if samples.position_only else se3.inverse(samples.poses)
         self.markers = samples.markers
         self.rows = 3 if samples.position_only else 6
         if weighting != "whiten":
