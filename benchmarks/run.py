@@ -77,7 +77,8 @@ def reference_workload() -> float:
     """Median wall time (us) of a fixed workload of the kind an identification is made
     of (batched 4 x 4 products, ufuncs on 100-sample arrays, a 600 x 30 Gram matrix),
     300 calls: a gauge of this VM's speed at the moment, whose host makes everything
-    up to 1.5x slower for minutes at a time. It tells a slow spell from a regression."""
+    up to about 2x slower for minutes at a time (53 to 124 us on 2026-12-13). It tells
+    a slow spell from a regression."""
     rng = np.random.default_rng(0)
     factors, x, j = rng.normal(size=(6, 100, 4, 4)), rng.normal(size=100), rng.normal(
         size=(600, 30))

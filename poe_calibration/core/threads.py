@@ -23,7 +23,7 @@ _blas: list[Any] | None = None  # threadpoolctl's controllers of the loaded BLAS
 def single_blas_thread(func: Callable[P, R]) -> Callable[P, R]:
     """Decorate ``func`` to run with the BLAS pool limited to one thread. The libraries'
     own controllers are set directly: ``ThreadpoolController.limit`` re-inspects them
-    at every call, which costs as much as a small identification's linear algebra."""
+    at every call, about 15 us of a 3 ms identification."""
 
     @functools.wraps(func)
     def wrapper(*args: P.args, **kwargs: P.kwargs) -> R:
