@@ -29,7 +29,8 @@ from pathlib import Path
 import numpy as np
 
 from poe_calibration.core.constraints import Relations, project, violation
-from poe_calibration.core.model import Chain, Model
+from poe_calibration.core.kinematics import Chain
+from poe_calibration.core.model import Model
 from poe_calibration.io.model_yaml import model_from_dict, save_model
 
 HERE = Path(__file__).parent

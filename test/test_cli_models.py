@@ -11,8 +11,9 @@ from conftest import CONFIG, paper
 from test_cli import EXE, assert_clean_error, cli
 
 from poe_calibration.core import se3
+from poe_calibration.core.kinematics import Chain
 from poe_calibration.core.metrics import model_error
-from poe_calibration.core.model import Chain, random_theta
+from poe_calibration.core.model import random_theta
 from poe_calibration.core.samples import Samples
 from poe_calibration.core.simulate import measure
 from poe_calibration.io.dh import load_dh

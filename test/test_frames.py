@@ -11,7 +11,8 @@ from scipy.spatial.transform import Rotation
 from poe_calibration.core import se3
 from poe_calibration.core.frames import apply_frames, closed_form, estimate_frames
 from poe_calibration.core.identify import Options, ResidualStats, identify
-from poe_calibration.core.model import Chain, random_theta
+from poe_calibration.core.kinematics import Chain
+from poe_calibration.core.model import random_theta
 from poe_calibration.core.samples import Samples
 from poe_calibration.errors import InsufficientDataError, ModelError
 from poe_calibration.io.model_yaml import load_model

@@ -7,7 +7,8 @@ import pytest
 from conftest import paper, random_chain
 
 from poe_calibration.core.identifiability import paper_strategy, rank_of, sample_joints, study
-from poe_calibration.core.model import Chain, counts
+from poe_calibration.core.kinematics import Chain
+from poe_calibration.core.model import counts
 from poe_calibration.core.samples import Samples
 
 

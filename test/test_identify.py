@@ -8,8 +8,9 @@ from conftest import paper, random_chain
 
 from poe_calibration.core.constraints import Relations, violation
 from poe_calibration.core.identify import Options, identify
+from poe_calibration.core.kinematics import Chain
 from poe_calibration.core.metrics import model_error
-from poe_calibration.core.model import Chain, random_theta
+from poe_calibration.core.model import random_theta
 from poe_calibration.core.samples import Samples
 from poe_calibration.core.simulate import Setup, simulated_samples
 from poe_calibration.errors import InsufficientDataError, ModelError

@@ -9,7 +9,8 @@ from conftest import paper, random_chain
 
 from poe_calibration.core import se3
 from poe_calibration.core.jacobian import Layout, calibration_jacobian, spatial_error
-from poe_calibration.core.model import Chain, Model, random_theta
+from poe_calibration.core.kinematics import Chain
+from poe_calibration.core.model import Model, random_theta
 
 
 def finite_difference(chain: Chain, theta: np.ndarray, column: int, eps: float) -> np.ndarray:

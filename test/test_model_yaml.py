@@ -11,7 +11,8 @@ from conftest import CONFIG, paper
 
 from poe_calibration.core.constraints import Relations, violation
 from poe_calibration.core.identify import Options, identify
-from poe_calibration.core.model import Chain, random_theta
+from poe_calibration.core.kinematics import Chain
+from poe_calibration.core.model import random_theta
 from poe_calibration.core.samples import Samples
 from poe_calibration.errors import ModelError
 from poe_calibration.io.model_yaml import load_model, model_to_dict, save_model

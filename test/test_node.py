@@ -16,7 +16,8 @@ from poe_calibration_msgs.msg import CalibratedModel
 from poe_calibration_msgs.srv import Identify
 from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
 
-from poe_calibration.core.model import Chain, random_theta
+from poe_calibration.core.kinematics import Chain
+from poe_calibration.core.model import random_theta
 from poe_calibration.io.model_yaml import load_model
 from poe_calibration.ros.conversions import model_in_metres, msg_to_model
 from poe_calibration.ros.testing import (

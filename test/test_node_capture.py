@@ -16,7 +16,8 @@ import numpy as np
 import pytest
 from std_srvs.srv import Trigger
 
-from poe_calibration.core.model import Chain, random_theta
+from poe_calibration.core.kinematics import Chain
+from poe_calibration.core.model import random_theta
 from poe_calibration.io.model_yaml import load_model
 from poe_calibration.io.samples_csv import read_samples_csv
 from poe_calibration.ros.conversions import joint_state_msg, pose_stamped_msg

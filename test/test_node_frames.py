@@ -13,7 +13,8 @@ from poe_calibration_msgs.srv import Identify
 
 from poe_calibration.core import se3
 from poe_calibration.core.frames import apply_frames
-from poe_calibration.core.model import Chain, random_theta
+from poe_calibration.core.kinematics import Chain
+from poe_calibration.core.model import random_theta
 from poe_calibration.io.model_yaml import load_model
 from poe_calibration.ros.testing import node_rig, publish_dwell
 

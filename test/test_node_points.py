@@ -20,7 +20,8 @@ from poe_calibration_msgs.msg import CalibrationStatus
 from poe_calibration_msgs.srv import Identify
 from sensor_msgs.msg import JointState
 
-from poe_calibration.core.model import Chain, Model, Target, random_theta
+from poe_calibration.core.kinematics import Chain
+from poe_calibration.core.model import Model, Target, random_theta
 from poe_calibration.io.bags import open_bag
 from poe_calibration.io.model_yaml import load_model, save_model
 from poe_calibration.io.samples_csv import read_samples_csv

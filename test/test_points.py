@@ -12,7 +12,8 @@ from conftest import paper
 from poe_calibration.core.identifiability import study
 from poe_calibration.core.identify import Options, identify
 from poe_calibration.core.jacobian import Layout, calibration_jacobian, point_jacobian
-from poe_calibration.core.model import Chain, Model, Target, counts, random_theta
+from poe_calibration.core.kinematics import Chain
+from poe_calibration.core.model import Model, Target, counts, random_theta
 from poe_calibration.core.samples import Samples
 from poe_calibration.core.simulate import measure_points
 from poe_calibration.errors import ModelError, SampleError

@@ -13,7 +13,8 @@ from rosbags.typesys import Stores, get_typestore
 from test_bags import _joint_state
 
 from poe_calibration.core.identify import identify
-from poe_calibration.core.model import Chain, Model, Target, random_theta
+from poe_calibration.core.kinematics import Chain
+from poe_calibration.core.model import Model, Target, random_theta
 from poe_calibration.errors import BagError
 from poe_calibration.io.bags import JOINT_STATE, POINT_STAMPED, PointStampedDecoder, replay_bag
 from poe_calibration.io.model_yaml import load_model

@@ -14,7 +14,7 @@ import pytest
 from geometry_msgs.msg import PoseStamped
 from sensor_msgs.msg import JointState
 
-from poe_calibration.core.model import Chain
+from poe_calibration.core.kinematics import Chain
 from poe_calibration.io.model_yaml import load_model
 from poe_calibration.ros.conversions import pose_to_matrix, stamp_to_seconds
 from poe_calibration.ros.sim_robot import Trajectory

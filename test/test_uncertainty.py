@@ -9,7 +9,8 @@ import pytest
 from conftest import paper
 
 from poe_calibration.core.identify import Options, identify
-from poe_calibration.core.model import Chain, Measurement, random_theta
+from poe_calibration.core.kinematics import Chain
+from poe_calibration.core.model import Measurement, random_theta
 from poe_calibration.core.samples import Samples
 from poe_calibration.core.simulate import Setup, measure, simulated_samples
 from poe_calibration.core.uncertainty import (

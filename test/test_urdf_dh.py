@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 
 from poe_calibration.core import se3
-from poe_calibration.core.model import Chain, Model, random_theta
+from poe_calibration.core.kinematics import Chain
+from poe_calibration.core.model import Model, random_theta
 from poe_calibration.errors import ModelError
 from poe_calibration.io.dh import (
     dh_from_dict,

@@ -32,7 +32,8 @@ sys.path.insert(0, str(HERE))
 import common  # noqa: E402
 
 from poe_calibration.core.frames import apply_frames, estimate_frames  # noqa: E402
-from poe_calibration.core.model import Chain, Model  # noqa: E402
+from poe_calibration.core.kinematics import Chain  # noqa: E402
+from poe_calibration.core.model import Model  # noqa: E402
 
 NAME = "two_axis_positioner"
 MM_PER_M = 1000.0

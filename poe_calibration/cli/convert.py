@@ -15,7 +15,8 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from poe_calibration.core.model import Chain, Model, random_theta
+from poe_calibration.core.kinematics import Chain
+from poe_calibration.core.model import Model, random_theta
 from poe_calibration.errors import ModelError
 from poe_calibration.io.dh import dh_from_dict, model_to_dh, save_dh
 from poe_calibration.io.model_yaml import model_from_dict, save_model

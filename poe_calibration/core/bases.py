@@ -31,7 +31,7 @@ from poe_calibration.core.constraints import (
     residual_and_jacobian,
 )
 from poe_calibration.core.jacobian import Layout
-from poe_calibration.core.model import Chain
+from poe_calibration.core.kinematics import Chain
 
 Array = NDArray[np.float64]
 _RANK_TOL = 1e-9

@@ -33,7 +33,8 @@ from scipy.spatial.transform import Rotation
 
 from poe_calibration.core import se3
 from poe_calibration.core.identify import ResidualStats
-from poe_calibration.core.model import Chain, Model
+from poe_calibration.core.kinematics import Chain
+from poe_calibration.core.model import Model
 from poe_calibration.core.samples import Samples
 from poe_calibration.errors import InsufficientDataError, ModelError
 

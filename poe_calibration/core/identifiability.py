@@ -18,9 +18,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from poe_calibration.core import jacobian
+from poe_calibration.core.blas import single_blas_thread
 from poe_calibration.core.identify import linearised
+from poe_calibration.core.kinematics import Chain
 from poe_calibration.core.model import (
-    Chain,
     Model,
     counts,
     identifiable_dimension,
@@ -28,7 +29,6 @@ from poe_calibration.core.model import (
     random_theta,
 )
 from poe_calibration.core.samples import Samples
-from poe_calibration.core.threads import single_blas_thread
 
 Array = NDArray[np.float64]
 RANK_TOLERANCE = 1e-9  # relative to the largest singular value, columns normalised

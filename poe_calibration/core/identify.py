@@ -24,11 +24,12 @@ from numpy.typing import NDArray
 from scipy.linalg.lapack import dposv
 
 from poe_calibration.core import bases, jacobian, se3
+from poe_calibration.core.blas import single_blas_thread
 from poe_calibration.core.constraints import Relations, check_nominal, project, violation
-from poe_calibration.core.model import Chain, Model, pitch_joints
+from poe_calibration.core.kinematics import Chain
+from poe_calibration.core.model import Model, pitch_joints
 from poe_calibration.core.retraction import retract
 from poe_calibration.core.samples import Samples
-from poe_calibration.core.threads import single_blas_thread
 from poe_calibration.errors import InsufficientDataError, ModelError
 
 Array = NDArray[np.float64]

@@ -24,7 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from poe_calibration.core import se3
-from poe_calibration.core.model import Chain
+from poe_calibration.core.kinematics import Chain
 
 Array = NDArray[np.float64]
 

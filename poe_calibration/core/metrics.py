@@ -13,7 +13,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from poe_calibration.core.identify import ResidualStats
-from poe_calibration.core.model import Chain, Model
+from poe_calibration.core.kinematics import Chain
+from poe_calibration.core.model import Model
 from poe_calibration.core.samples import Samples
 
 Array = NDArray[np.float64]

@@ -1,4 +1,4 @@
-"""The POE model: joints, tool frame, reduction ratios, screw pitch; forward kinematics.
+"""The POE model: joints, tool frame, reduction ratios, screw pitch, relations, targets.
 
 Forward kinematics with reduction ratios (eq. 33):
 
@@ -14,14 +14,15 @@ rₐθₐ + h·rⱼθⱼ. All frames are the measurement frame; lengths are in t
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
-from functools import cached_property
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 from numpy.typing import NDArray
 
-from poe_calibration.core import se3
 from poe_calibration.errors import ModelError
+
+if TYPE_CHECKING:
+    from poe_calibration.core.kinematics import Chain
 
 Array = NDArray[np.float64]
 JointType = Literal["revolute", "prismatic", "helical"]
@@ -29,7 +30,6 @@ ConstraintKind = Literal["parallel", "perpendicular", "intersecting"]
 JOINT_TYPES: tuple[str, ...] = ("revolute", "prismatic", "helical")
 CONSTRAINT_KINDS: tuple[str, ...] = ("parallel", "perpendicular", "intersecting")
 LENGTH_UNITS: dict[str, float] = {"m": 1.0, "mm": 1e-3}  # metres per unit
-_EYE4, _EYE6 = np.eye(4), np.eye(6)
 
 
 @dataclass(frozen=True)
@@ -136,196 +136,6 @@ class Model:
         targets = tuple(replace(t, position=chain.targets[i].copy())
                         for i, t in enumerate(self.targets))
         return replace(self, joints=tuple(joints), tool=chain.tool.copy(), targets=targets)
-
-
-@dataclass(frozen=True)
-class Chain:
-    """The numbers identification works on: one exponential factor per joint.
-
-    ``twists`` (n, 6) are the factor twists (a decomposed helical joint's rotational
-    part ξ'); ``screw_of[j]`` is the factor index carrying joint j's screw translation
-    (−1 if none) and ``pitch[j]`` its pitch h.
-    """
-
-    twists: Array
-    tool: Array
-    ratios: Array
-    pitch: Array
-    screw_of: NDArray[np.int_]
-    prismatic: NDArray[np.bool_]
-    targets: Array = field(default_factory=lambda: np.zeros((0, 3)))  # (K, 3) tool frame
-
-    @staticmethod
-    def from_model(model: Model) -> Chain:
-        n = model.n
-        twists = np.array([j.twist for j in model.joints], dtype=float).reshape(n, 6)
-        pitch = np.zeros(n)
-        screw_of = np.full(n, -1, dtype=int)
-        for k, joint in enumerate(model.joints):
-            if joint.type == "helical" and joint.screw_axis is not None:
-                pitch[k] = joint.pitch
-                twists[k, :3] -= pitch[k] * twists[k, 3:]  # ξ' of eq. (44)
-                screw_of[k] = model.index(joint.screw_axis)
-        return Chain(twists=twists, tool=np.array(model.tool, dtype=float),
-                     ratios=np.array([j.ratio for j in model.joints], dtype=float),
-                     pitch=pitch, screw_of=screw_of,
-                     prismatic=np.array([j.type == "prismatic" for j in model.joints]),
-                     targets=np.array([t.position for t in model.targets],
-                                      dtype=float).reshape(-1, 3))
-
-    @property
-    def n(self) -> int:
-        return int(self.twists.shape[0])
-
-    def coordinates(self, theta: Array) -> Array:
-        """Factor coordinates q (m, n): rⱼθⱼ, plus h·rⱼθⱼ on a screw axis (eq. 46)."""
-        q = np.asarray(theta, dtype=float) * self.ratios
-        for j in np.flatnonzero(self.screw_of >= 0):
-            q[:, self.screw_of[j]] += self.pitch[j] * q[:, j]
-        return q
-
-    @cached_property
-    def _split(self) -> Array:
-        """(2, n, 6): each factor twist as a zero-pitch rotation ξ₀ and a translation
-        along its axis, h[ω; 0] (revolute, helical) or [v; 0] (prismatic, ξ₀ = 0); the
-        two commute."""
-        t = self.twists
-        out = np.zeros((2, self.n, 6))
-        np.multiply(se3.dot(t[:, 3:], t[:, :3])[:, None], t[:, 3:], out=out[1, :, :3])
-        if self.prismatic.any():
-            out[1, self.prismatic] = t[self.prismatic]
-        np.subtract(t, out[1], out=out[0])
-        return out
-
-    @cached_property
-    def _exp_series(self) -> Array:
-        """(n, 4, 16): exp(ξ̂q) = I + sin q ξ̂₀ + (1 − cos q) ξ̂₀² + q (h[ω; 0])^, since
-        ξ̂₀³ = −ξ̂₀ for a unit ω and ξ̂₀ times the translation is zero."""
-        x0, tx = se3.hat(self._split)
-        out = np.empty((self.n, 4, 16))
-        out[:, 0], out[:, 1], out[:, 3] = _EYE4.ravel(), x0.reshape(-1, 16), tx.reshape(-1, 16)
-        out[:, 2] = (x0 @ x0).reshape(-1, 16)
-        return out
-
-    @cached_property
-    def _adjoint_series(self) -> Array:
-        """(n, 6, 36): Ad_{exp(ξ̂q)} = (I + sin q ad₀ + (1 − cos q) ad₀²)(I + q ad_t) for
-        the translation t = h[ω; 0] along the axis (ad₀³ = −ad₀, ad_t² = 0)."""
-        a0, at = se3.ad(self._split)
-        out = np.empty((self.n, 6, 6, 6))
-        out[:, 0], out[:, 1], out[:, 3] = _EYE6, a0, at
-        np.matmul(a0, a0, out=out[:, 2])
-        np.matmul(out[:, 1:3], at[:, None], out=out[:, 4:6])
-        return out.reshape(self.n, 6, 36)
-
-    def coefficients(self, theta: Array) -> Array:
-        """The functions of the factor coordinates q that the factors are linear in,
-        [1, sin q, 1 − cos q, q, q sin q, q (1 − cos q)] (n, m, 6). They depend on the
-        chain only through its ratios and pitches, so callers may keep them."""
-        qt = self.coordinates(np.atleast_2d(theta)).T[..., None]  # (n, m, 1)
-        s, c1 = np.sin(qt), 1.0 - np.cos(qt)
-        return np.concatenate([np.ones_like(qt), s, c1, qt, qt * s, qt * c1], axis=2)
-
-    def factors(self, coefficients: Array) -> Array:
-        """exp(ξ̂ₖ qₖ) (n, m, 4, 4) for every factor and sample, from ``coefficients``:
-        one product with the constant series matrices, exact for any angle."""
-        out = coefficients[..., :4] @ self._exp_series
-        return out.reshape(*out.shape[:2], 4, 4)
-
-    def factor_adjoints(self, coefficients: Array) -> Array:
-        """Ad_{exp(ξ̂ₖ qₖ)} (n, m, 6, 6), like ``factors``."""
-        out = coefficients @ self._adjoint_series
-        return out.reshape(*out.shape[:2], 6, 6)
-
-    def cumulative_adjoints(self, theta: Array, coefficients: Array | None = None,
-                            left: Array | None = None) -> Array:
-        """Ad_{C₀} … Ad_{Cₙ} side by side per sample (m, 6, n+1, 6), the layout the
-        Jacobian multiplies in one product; Ad_{Cₖ} = Ad_{Cₖ₋₁} Ad_{exp(ξ̂ₖqₖ)}. With
-        ``left`` (m, 6, 6), every block is premultiplied by it (W Ad_{Cₖ})."""
-        e = self.factor_adjoints(self.coefficients(theta) if coefficients is None
-                                 else coefficients)
-        ads = np.empty((e.shape[1], 6, self.n + 1, 6))
-        ads[:, :, 0] = _EYE6 if left is None else left
-        for k in range(self.n):
-            np.matmul(ads[:, :, k], e[k], out=ads[:, :, k + 1])
-        return ads
-
-    @cached_property
-    def _tool_series(self) -> Array:
-        """``_exp_series`` with the tool frame folded into the last factor: the series of
-        exp(ξ̂ₙqₙ) Γ, linear in the same coefficients."""
-        out = self._exp_series.copy()
-        out[-1] = (out[-1].reshape(4, 4, 4) @ self.tool).reshape(4, 16)
-        return out
-
-    def forward(self, theta: Array, coefficients: Array | None = None) -> Array:
-        """Tool poses g(θ) (m, 4, 4), eq. (1)/(33)/(46), batched over samples."""
-        c = self.coefficients(theta) if coefficients is None else coefficients
-        e = c[..., :4] @ self._tool_series  # exp(ξ̂₁q₁), …, exp(ξ̂ₙqₙ) Γ
-        return _product(e.reshape(*e.shape[:2], 4, 4))
-
-    def updated(self, eta: Array, eta_tool: Array, offsets: Array,
-                d_ratio: Array, d_pitch: Array, d_targets: Array | None = None) -> Chain:
-        """Apply an identification step exactly.
-
-        Adjoint errors: ξₖ ← Ad_{exp(δηₖ)} ξₖ and Γ ← exp(δη_Γ) Γ. A joint offset δqₖ is
-        replaced by its equivalent Adjoint errors exp(ξₖ δqₖ) on every later factor
-        and the tool (eq. 7), so the model stays free of offsets.
-        """
-        twists, tool = self.twists, self.tool
-        # every exponential of the step in one batched call: offsets, δηₖ, δη_Γ
-        if offsets.any():
-            moved = np.flatnonzero(offsets)
-            exps = se3.exp(np.concatenate([twists[moved] * offsets[moved, None], eta,
-                                           eta_tool[None]]))
-            twists = twists.copy()
-            for i, k in enumerate(moved):
-                twists[k + 1:] = twists[k + 1:] @ se3.adjoint(exps[i]).T
-                tool = exps[i] @ tool
-            exps = exps[moved.size:]
-        else:
-            exps = se3.exp(np.concatenate([eta, eta_tool[None]]))
-        ad_eta = se3.adjoint(exps[:self.n])  # (n, 6, 6)
-        twists = normalise_twists((ad_eta @ twists[:, :, None])[:, :, 0], self.prismatic)
-        tool = exps[-1] @ tool
-        targets = self.targets if d_targets is None or not d_targets.size else (
-            self.targets + d_targets)
-        return replace(self, twists=twists, tool=tool,
-                       ratios=self.ratios + d_ratio if d_ratio.any() else self.ratios,
-                       pitch=self.pitch + d_pitch if d_pitch.any() else self.pitch,
-                       targets=targets)
-
-    def points(self, theta: Array, markers: NDArray[np.int_],
-               coefficients: Array | None = None) -> tuple[Array, Array]:
-        """Measurement-frame positions (m, 3) of the targets seen at each sample, and
-        the tool poses (m, 4, 4)."""
-        g = self.forward(theta, coefficients)
-        t = self.targets[markers]
-        return np.einsum("mij,mj->mi", g[:, :3, :3], t) + g[:, :3, 3], g
-
-
-def _product(e: Array) -> Array:
-    """e[0] @ e[1] @ … @ e[k−1] of a stack (k, m, 4, 4). Neighbours are paired first in
-    one batched product: at these sizes numpy's cost is per call, not per matrix."""
-    if e.shape[0] >= 4:
-        half = e.shape[0] // 2
-        pairs = e[0:2 * half:2] @ e[1:2 * half:2]
-        e = pairs if e.shape[0] % 2 == 0 else np.concatenate([pairs, e[-1:]])
-    out = e[0]
-    for f in e[1:]:
-        out = out @ f
-    return out
-
-
-def normalise_twists(twists: Array, prismatic: NDArray[np.bool_]) -> Array:
-    """Remove round-off drift: unit ω (unit v for prismatic joints)."""
-    halves = twists.reshape(-1, 2, 3)
-    norms = np.sqrt(se3.dot(halves, halves))  # |v|, |ω| per twist
-    if not prismatic.any():
-        return twists / norms[:, 1:]
-    out = twists / np.where(prismatic, norms[:, 0], norms[:, 1])[:, None]
-    out[prismatic, 3:] = 0.0
-    return out
 
 
 def direction(twist: Array, prismatic: bool) -> Array:

@@ -29,7 +29,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from poe_calibration.core.identify import linearised
-from poe_calibration.core.model import Chain, Model, random_theta
+from poe_calibration.core.kinematics import Chain
+from poe_calibration.core.model import Model, random_theta
 from poe_calibration.core.samples import Samples
 from poe_calibration.errors import InsufficientDataError, ModelError, SampleError
 

@@ -19,7 +19,8 @@ from scipy.spatial.transform import Rotation
 from scipy.stats import chi2
 
 from poe_calibration.core.identify import Options, Result, identify, sample_residuals
-from poe_calibration.core.model import Chain, Model
+from poe_calibration.core.kinematics import Chain
+from poe_calibration.core.model import Model
 from poe_calibration.core.samples import Samples
 from poe_calibration.errors import InsufficientDataError
 

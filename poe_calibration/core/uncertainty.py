@@ -30,8 +30,9 @@ from scipy import stats
 
 from poe_calibration.core import se3
 from poe_calibration.core.identify import Options, Result, identify, linearised
+from poe_calibration.core.kinematics import Chain
 from poe_calibration.core.metrics import arm_of, tool_points
-from poe_calibration.core.model import Chain, Measurement, Model
+from poe_calibration.core.model import Measurement, Model
 from poe_calibration.core.samples import Samples
 from poe_calibration.errors import InsufficientDataError, ModelError
 

@@ -36,7 +36,8 @@ from matplotlib.ticker import MaxNLocator
 from numpy.typing import NDArray
 
 from poe_calibration.core.identify import Options, Result, identify
-from poe_calibration.core.model import Chain, Model, counts, identifiable_dimension
+from poe_calibration.core.kinematics import Chain
+from poe_calibration.core.model import Model, counts, identifiable_dimension
 from poe_calibration.core.samples import Samples
 from poe_calibration.errors import PoeCalibrationError
 from poe_calibration.io.bags import ReplayOutcome

@@ -33,7 +33,8 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from poe_calibration.core.model import Chain, Model, random_theta
+from poe_calibration.core.kinematics import Chain
+from poe_calibration.core.model import Model, random_theta
 from poe_calibration.core.simulate import tracker_noise
 from poe_calibration.errors import PoeCalibrationError
 from poe_calibration.io.model_yaml import load_model

@@ -33,7 +33,8 @@ from rclpy.node import Node
 from rclpy.task import Future
 from sensor_msgs.msg import JointState
 
-from poe_calibration.core.model import Chain, Model
+from poe_calibration.core.kinematics import Chain
+from poe_calibration.core.model import Model
 from poe_calibration.core.simulate import tracker_noise
 from poe_calibration.ros.conversions import (
     joint_state_msg,

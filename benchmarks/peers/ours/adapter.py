@@ -9,7 +9,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import common
 
 from poe_calibration.core.identify import Options, identify
-from poe_calibration.core.model import Chain, Joint, Model
+from poe_calibration.core.kinematics import Chain
+from poe_calibration.core.model import Joint, Model
 from poe_calibration.core.samples import Samples
 from poe_calibration.io.model_yaml import load_model
 

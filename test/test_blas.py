@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from threadpoolctl import threadpool_info, threadpool_limits
 
-from poe_calibration.core.threads import single_blas_thread
+from poe_calibration.core.blas import single_blas_thread
 
 
 def blas_threads() -> list[int]:
