@@ -14,8 +14,9 @@ from poe_calibration_msgs.srv import Identify
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
 from rclpy.serialization import deserialize_message, serialize_message
+from ros_domain import domain_id
 
-DOMAIN_ID = 61
+DOMAIN_ID = domain_id()  # this process's own (ros_domain.py)
 TIMEOUT_S = 5.0
 
 

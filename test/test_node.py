@@ -15,6 +15,7 @@ import pytest
 from poe_calibration_msgs.msg import CalibratedModel
 from poe_calibration_msgs.srv import Identify
 from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
+from ros_domain import domain_id
 
 from poe_calibration.core.kinematics import Chain
 from poe_calibration.core.model import random_theta
@@ -27,7 +28,7 @@ from poe_calibration.ros.testing import (
     wait_until_received,
 )
 
-DOMAIN_ID = 70
+DOMAIN_ID = domain_id()  # this process's own (ros_domain.py)
 CONFIG = Path(__file__).resolve().parent.parent / "config" / "paper_6dof"
 SIGMA_P, SIGMA_O = 1e-6, 1e-5  # per message: m, rad
 DWELLS = 36
@@ -37,7 +38,7 @@ LATCHED = QoSProfile(depth=1, reliability=QoSReliabilityPolicy.RELIABLE,
 
 @pytest.fixture(scope="module")
 def rig(tmp_path_factory: pytest.TempPathFactory):
-    """The node under test and a client, in domain 70 on loopback."""
+    """The node under test and a client, in this process's domain on loopback."""
     params = [f"model:={CONFIG / 'nominal.yaml'}", "window:=0.1",
               "pose_still_tol_position:=2e-05", "pose_still_tol_orientation:=0.0002",
               f"sigma_position:={SIGMA_P}", f"sigma_orientation:={SIGMA_O}",

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from ros_domain import domain_id
 from std_srvs.srv import Trigger
 
 from poe_calibration.core.kinematics import Chain
@@ -28,14 +29,14 @@ from poe_calibration.ros.testing import (
     tool_pose_si,
 )
 
-DOMAIN_ID = 71
+DOMAIN_ID = domain_id()  # this process's own (ros_domain.py)
 CONFIG = Path(__file__).resolve().parent.parent / "config" / "paper_6dof"
 TRUTH = load_model(CONFIG / "strict.yaml")
 
 
 @pytest.fixture(scope="module")
 def rig(tmp_path_factory: pytest.TempPathFactory):
-    """A node with auto_capture off and a client, in domain 71 on loopback."""
+    """A node with auto_capture off and a client, in this process's domain on loopback."""
     params = [f"model:={CONFIG / 'nominal.yaml'}", "auto_capture:=false", "window:=0.2",
               "pose_still_tol_position:=0.0002", "pose_still_tol_orientation:=0.002",
               "status_period:=0.2"]

@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from poe_calibration_msgs.srv import Identify
+from ros_domain import domain_id
 
 from poe_calibration.core import se3
 from poe_calibration.core.frames import apply_frames
@@ -18,7 +19,7 @@ from poe_calibration.core.model import random_theta
 from poe_calibration.io.model_yaml import load_model
 from poe_calibration.ros.testing import node_rig, publish_dwell
 
-DOMAIN_ID = 81
+DOMAIN_ID = domain_id()  # this process's own (ros_domain.py)
 CONFIG = Path(__file__).resolve().parent.parent / "config" / "paper_6dof"
 TRACKER = se3.exp(np.array([1500.0, -800.0, 600.0, 0.3, -0.5, 0.4]))  # mm, rad
 

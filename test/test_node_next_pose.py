@@ -13,6 +13,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from ros_domain import domain_id
 
 from poe_calibration.core.identify import linearised
 from poe_calibration.core.model import random_theta
@@ -21,7 +22,7 @@ from poe_calibration.io.model_yaml import load_model
 from poe_calibration.io.samples_csv import read_samples_csv
 from poe_calibration.ros.testing import node_rig, publish_dwell, wait_until_received
 
-DOMAIN_ID = 77
+DOMAIN_ID = domain_id()  # this process's own (ros_domain.py)
 CONFIG = Path(__file__).resolve().parent.parent / "config" / "paper_6dof"
 CANDIDATES, SEED = 300, 17
 

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from poe_calibration_msgs.srv import Identify
+from ros_domain import domain_id
 
 from poe_calibration.core.model import random_theta
 from poe_calibration.core.samples import Samples
@@ -25,7 +26,7 @@ from poe_calibration.ros.testing import (
     wait_until_received,
 )
 
-DOMAIN_ID = 74
+DOMAIN_ID = domain_id()  # this process's own (ros_domain.py)
 CONFIG = Path(__file__).resolve().parent.parent / "config" / "paper_6dof"
 TRUTH = load_model(CONFIG / "strict.yaml")
 BUFFERED = 40_000

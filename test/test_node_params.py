@@ -9,10 +9,11 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+from ros_domain import domain_id
 
 from poe_calibration.ros.testing import NodeProcess, ros_environment, script, shm_clean
 
-DOMAIN_ID = 72
+DOMAIN_ID = domain_id()  # this process's own (ros_domain.py)
 CONFIG = Path(__file__).resolve().parent.parent / "config" / "paper_6dof"
 NOMINAL = str(CONFIG / "nominal.yaml")
 

@@ -18,6 +18,7 @@ import numpy as np
 from geometry_msgs.msg import PointStamped
 from poe_calibration_msgs.msg import CalibrationStatus
 from poe_calibration_msgs.srv import Identify
+from ros_domain import domain_id
 from sensor_msgs.msg import JointState
 
 from poe_calibration.core.kinematics import Chain
@@ -77,7 +78,7 @@ def point_error_si(model_si: Model, truth: Model, theta: np.ndarray) -> float:
 
 
 def test_targets_and_kinematics_are_identified_live(tmp_path: Path) -> None:
-    domain = 78
+    domain = domain_id()
     nominal_path, truth_path = models(tmp_path)
     nominal, truth = load_model(nominal_path), load_model(truth_path)
     bag = tmp_path / "points_bag"
@@ -146,7 +147,7 @@ def test_targets_and_kinematics_are_identified_live(tmp_path: Path) -> None:
 
 
 def test_sim_robot_targets_mode_feeds_the_node(tmp_path: Path) -> None:
-    domain = 79
+    domain = domain_id()
     nominal_path, truth_path = models(tmp_path)
     truth = load_model(truth_path)
     env = ros_environment(domain, tmp_path / "ros_log")

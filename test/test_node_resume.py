@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 from geometry_msgs.msg import PoseStamped
 from poe_calibration_msgs.msg import CalibrationStatus
+from ros_domain import domain_id
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
@@ -32,7 +33,7 @@ from poe_calibration.ros.testing import (
     wait_until_received,
 )
 
-DOMAIN_ID = 73
+DOMAIN_ID = domain_id()  # this process's own (ros_domain.py)
 CONFIG = Path(__file__).resolve().parent.parent / "config" / "paper_6dof"
 TRUTH = load_model(CONFIG / "strict.yaml")
 

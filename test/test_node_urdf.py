@@ -7,11 +7,12 @@ from pathlib import Path
 
 import yaml
 from poe_calibration_msgs.msg import CalibrationStatus
+from ros_domain import domain_id
 from test_urdf_dh import PAPER_URDF
 
 from poe_calibration.ros.testing import NodeProcess, RosClient, ros_environment, script, shm_clean
 
-DOMAIN_ID = 80
+DOMAIN_ID = domain_id()  # this process's own (ros_domain.py)
 
 
 def start(tmp_path: Path, params: dict[str, object]) -> NodeProcess:

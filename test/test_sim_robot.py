@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from geometry_msgs.msg import PoseStamped
+from ros_domain import domain_id
 from sensor_msgs.msg import JointState
 
 from poe_calibration.core.kinematics import Chain
@@ -20,7 +21,7 @@ from poe_calibration.ros.conversions import pose_to_matrix, stamp_to_seconds
 from poe_calibration.ros.sim_robot import Trajectory
 from poe_calibration.ros.testing import NodeProcess, RosClient, ros_environment, script, shm_clean
 
-DOMAIN_ID = 75
+DOMAIN_ID = domain_id()  # this process's own (ros_domain.py)
 CONFIG = Path(__file__).resolve().parent.parent / "config"
 TRUTH = load_model(CONFIG / "paper_6dof" / "strict.yaml")
 
