@@ -122,6 +122,43 @@ def speed_table() -> list[str]:
     return rows
 
 
+def interleaved(funcs: dict[str, object], calls: int) -> dict[str, list[float]]:
+    """Wall times (s) of ``calls`` rounds, each calling every function once in turn, after
+    a second of untimed rounds: a slow spell of the machine slows all of them alike."""
+    start = time.perf_counter()
+    while time.perf_counter() - start < WARM_UP:
+        for func in funcs.values():
+            func()  # type: ignore[operator]
+    times: dict[str, list[float]] = {name: [] for name in funcs}
+    for _ in range(calls):
+        for name, func in funcs.items():
+            t = time.perf_counter()
+            func()  # type: ignore[operator]
+            times[name].append(time.perf_counter() - t)
+    return times
+
+
+def ratio_table() -> list[str]:
+    """Constrained against free on the same samples, calls interleaved."""
+    nominal = load_model(CONFIG / "paper_6dof" / "nominal.yaml")
+    strict = load_model(CONFIG / "paper_6dof" / "strict.yaml")
+    rows = ["| poses | free median | constrained median | constrained / free | "
+            "median of per-round ratios | rounds | iterations (free, constrained) |",
+            "|---:|---:|---:|---:|---:|---:|---:|"]
+    for m, calls in ((100, 200), (10000, 12)):
+        samples = simulated_samples(Setup(nominal, strict, calibration_poses=m),
+                                    np.random.default_rng(0 if m == 100 else 1))
+        fits = {method: (lambda s=samples, k=method: identify(nominal, s, Options(method=k)))
+                for method in ("free", "constrained")}
+        times = interleaved(fits, calls)
+        free, cons = (np.median(times[k]) for k in ("free", "constrained"))
+        pairs = np.median(np.array(times["constrained"]) / np.array(times["free"]))
+        its = [fits[k]().iterations for k in ("free", "constrained")]
+        rows.append(f"| {m} | {free * 1e3:.2f} ms | {cons * 1e3:.2f} ms | {cons / free:.2f} | "
+                    f"{pairs:.2f} | {calls} | {its[0]}, {its[1]} |")
+    return rows
+
+
 def monte_carlo_section(trials: int, figures: Path) -> tuple[list[str], float]:
     rows = ["| robot | truth | method | max error p5 / p50 / p95 (mm) | "
             "mean error p50 (mm) |", "|---|---|---|---|---:|"]
@@ -167,6 +204,9 @@ def main() -> None:
     gauge = reference_workload()
     speed = speed_table()
     gauge_after = reference_workload()
+    ratio_load = " / ".join(f"{x:.2f}" for x in os.getloadavg())
+    ratio = single_blas_thread(ratio_table)()
+    gauge_ratio = reference_workload()
     print("Monte Carlo ...", file=sys.stderr)
     mc, mc_time = monte_carlo_section(args.trials, figures)
     lines = [
@@ -185,6 +225,18 @@ def main() -> None:
         f"{GAUGE_QUIET}. Targets: free 100 poses <= 3 ms, 10,000 poses <= 0.3 s.",
         "",
         *speed,
+        "",
+        "## Constrained against free (same samples, calls interleaved)",
+        "",
+        "Each round calls the free and then the constrained identification of the same "
+        "samples (paper 6-DoF robot, strict truth), after a second of untimed rounds, so "
+        "that a busy spell of the machine slows both alike; the ratio is of the medians, "
+        "and beside it the median of the per-round ratios. The constrained call includes "
+        "its free warm start. Load average before: "
+        f"{ratio_load}; speed gauge after: {gauge_ratio:.0f} us. Target: constrained / "
+        "free <= 2 at 100 and 10,000 poses.",
+        "",
+        *ratio,
         "",
         f"## Monte Carlo ({args.trials} trials, 100 calibration / 500 verification poses)",
         "",

@@ -28,6 +28,7 @@ from poe_calibration.core.constraints import (
     axis_points,
     chain_scale,
     intersection_points,
+    relation_jacobian,
     residual_and_jacobian,
 )
 from poe_calibration.core.jacobian import Layout
@@ -283,6 +284,95 @@ def tangent_restriction(chain: Chain, rel: Relations, basis: Array) -> Array:
     scale = max(np.linalg.norm(cx, 2) * max(np.linalg.norm(moved, 2), 1.0), 1.0)
     null = _null(lhs, lhs.shape[1], scale)[:basis.shape[1]]
     return basis @ _range(null.T)
+
+
+@dataclass(frozen=True)
+class Tangent:
+    """The relations linearised at a chain in the coordinates x of a free basis B
+    (p_full = B x), with the change δp of the intersection points eliminated.
+
+    To first order the relations' residual becomes c + G x + P δp (rows of length
+    dimension divided by L). With Q an orthonormal basis of the residuals no shift of
+    the points can absorb (the complement of range P) and QᵀG = U S Vᵀ, the first-order
+    conditions on x are Vᵀx = 0: the null space N of Vᵀ spans the tangent space of the
+    relations, and B N is the constrained error basis in closed form, what
+    ``tangent_restriction`` finds for the free basis. The composed basis spans the same
+    space whenever the composition succeeds; this one costs one small SVD."""
+
+    free: Array  # B (Layout.size, p)
+    gx: Array  # G (r, p)
+    point_inverse: Array  # P⁺ (3g, r): the points' change δp = −P⁺(c + G x)
+    violation_map: Array  # S⁻¹UᵀQQᵀ (k, r): Vᵀx = −S⁻¹UᵀQQᵀc cancels a violation c
+    rows: Array  # V (p, k)
+    null: Array  # N (p, t)
+    angle_rows: int  # the first rows (perpendicular, parallel) are angles
+    length: float  # L
+
+    @staticmethod
+    def at(chain: Chain, rel: Relations, free: Array, points: Array,
+           rank: int | None = None) -> Tangent:
+        """At ``chain`` with intersection points ``points``, in the coordinates of the
+        free basis ``free`` (no offset columns: its twist changes are −ad(ξₖ) δηₖ, eq. 7).
+
+        ``rank``: the number of independent relations, counted on them
+        (``relation_count``). Off them, rows that are redundant on them (ωₖ·(vₖ − p × ωₖ)
+        is the pitch, kept by every step) gain singular values of the size of the
+        violation: counted as relations, they would make the retraction divide by it."""
+        n = chain.n
+        big_l = chain_scale(chain)
+        angle_rows = len(rel.perpendicular) + 3 * len(rel.parallel)
+        cx, cp = relation_jacobian(chain, rel, points)
+        moved = -se3.ad(chain.twists) @ free[:6 * n].reshape(n, 6, -1)
+        gx = cx @ moved.reshape(6 * n, -1)
+        gx[angle_rows:] /= big_l
+        cp = cp / big_l
+        # QQᵀ = I − P P⁺, the projector onto the residuals the points cannot absorb
+        point_inverse = np.linalg.solve(cp.T @ cp, cp.T) if cp.shape[1] else cp.T
+        rest = np.eye(gx.shape[0]) - cp @ point_inverse
+        u, s, vt = np.linalg.svd(rest @ gx, full_matrices=True)
+        if rank is None:
+            rank = int(np.sum(s > _RANK_TOL * max(s.max(initial=0.0), 1.0)))
+        violation_map = (u[:, :rank] / s[:rank]).T @ rest
+        return Tangent(free, gx, point_inverse, violation_map, vt[:rank].T, vt[rank:].T,
+                       angle_rows, big_l)
+
+    @property
+    def size(self) -> int:
+        """Dimension of the tangent space: the constrained method's parameters."""
+        return int(self.null.shape[1])
+
+    @property
+    def rank(self) -> int:
+        """The number of independent relations."""
+        return int(self.rows.shape[1])
+
+    def scaled(self, residual: Array) -> Array:
+        """A residual of the relations with its length rows divided by L."""
+        out = residual.copy()
+        out[self.angle_rows:] /= self.length
+        return out
+
+    def basis(self) -> ErrorBasis:
+        """B N, the constrained error basis in the full layout."""
+        return ErrorBasis(self.free @ self.null, "constrained", composed=False)
+
+
+def relation_count(chain: Chain, rel: Relations) -> int:
+    """The number of independent relations at ``chain``, which satisfies them: the rank
+    of their linearisation with the intersection points eliminated (``Tangent``). A
+    property of the geometry, cached by it (a Monte Carlo study or a robust fit counts
+    once per nominal model)."""
+    return _relation_count(rel, chain.twists.tobytes(), chain.prismatic.tobytes())
+
+
+@functools.lru_cache(maxsize=64)
+def _relation_count(rel: Relations, twists_bytes: bytes, prismatic_bytes: bytes) -> int:
+    twists = np.frombuffer(twists_bytes).reshape(-1, 6)
+    n = twists.shape[0]
+    chain = Chain(twists, np.eye(4), np.ones(n), np.zeros(n), np.full(n, -1),
+                  np.frombuffer(prismatic_bytes, dtype=bool))
+    # any coordinates of the twists' changes will do: the kernel directions move none
+    return Tangent.at(chain, rel, np.eye(6 * n), intersection_points(chain, rel)).rank
 
 
 def constrained_basis(chain: Chain, rel: Relations, ratios: NDArray[np.bool_],

@@ -110,35 +110,58 @@ def _skew3(x: Array) -> Array:
 def residual_and_jacobian(chain: Chain, rel: Relations,
                           points: Array) -> tuple[Array, Array, Array]:
     """Residual c, ∂c/∂ξ (rows, 6n) and ∂c/∂p (rows, 3g) at twists and points."""
+    return (relation_residual(chain, rel, points), *relation_jacobian(chain, rel, points))
+
+
+def _rows(rel: Relations) -> int:
+    return (len(rel.perpendicular) + 3 * len(rel.parallel)
+            + 3 * sum(len(m) for m in rel.intersecting))
+
+
+def relation_residual(chain: Chain, rel: Relations, points: Array) -> Array:
+    """The residual c: one row a perpendicular pair (dᵢ·dⱼ), three a parallel pair
+    (d̂ᵢdⱼ = dᵢ × dⱼ), three an intersecting member (vₖ − p̂ωₖ), in that order."""
+    d = _directions(chain)
+    res = np.zeros(_rows(rel))
+    r = 0
+    for i, j in rel.perpendicular:
+        res[r] = d[i] @ d[j]
+        r += 1
+    for i, j in rel.parallel:
+        res[r:r + 3] = _skew3(d[i]) @ d[j]
+        r += 3
+    for gi, members in enumerate(rel.intersecting):
+        p_hat = _skew3(points[gi])
+        for k in members:
+            res[r:r + 3] = chain.twists[k, :3] - p_hat @ chain.twists[k, 3:]
+            r += 3
+    return res
+
+
+def relation_jacobian(chain: Chain, rel: Relations, points: Array) -> tuple[Array, Array]:
+    """∂c/∂ξ (rows, 6n) and ∂c/∂p (rows, 3g) of ``relation_residual``."""
     n, g = chain.n, len(rel.intersecting)
     d = _directions(chain)
     # column of each factor's direction inside the twist vector
     col = 6 * np.arange(n) + np.where(chain.prismatic, 0, 3)
-    rows = (len(rel.perpendicular) + 3 * len(rel.parallel)
-            + 3 * sum(len(m) for m in rel.intersecting))
-    res, jx, jp = np.zeros(rows), np.zeros((rows, 6 * n)), np.zeros((rows, 3 * g))
+    jx, jp = np.zeros((_rows(rel), 6 * n)), np.zeros((_rows(rel), 3 * g))
     r = 0
     for i, j in rel.perpendicular:
         jx[r, col[i]:col[i] + 3] = d[j]
         jx[r, col[j]:col[j] + 3] = d[i]
-        res[r] = d[i] @ d[j]
         r += 1
     for i, j in rel.parallel:
         jx[r:r + 3, col[i]:col[i] + 3] = -_skew3(d[j])
         jx[r:r + 3, col[j]:col[j] + 3] = _skew3(d[i])
-        res[r:r + 3] = _skew3(d[i]) @ d[j]
         r += 3
     for gi, members in enumerate(rel.intersecting):
-        p = points[gi]
-        p_hat = _skew3(p)
+        p_hat = _skew3(points[gi])
         for k in members:
-            v, w = chain.twists[k, :3], chain.twists[k, 3:]
             jx[r:r + 3, 6 * k:6 * k + 3] = np.eye(3)
             jx[r:r + 3, 6 * k + 3:6 * k + 6] = -p_hat
-            jp[r:r + 3, 3 * gi:3 * gi + 3] = _skew3(w)
-            res[r:r + 3] = v - p_hat @ w
+            jp[r:r + 3, 3 * gi:3 * gi + 3] = _skew3(chain.twists[k, 3:])
             r += 3
-    return res, jx, jp
+    return jx, jp
 
 
 def intersection_points(chain: Chain, rel: Relations) -> Array:
@@ -201,11 +224,12 @@ def project(chain: Chain, rel: Relations, *, tol: float = 1e-13,
     zeros_n = np.zeros(n)
     angle_rows = len(rel.perpendicular) + 3 * len(rel.parallel)
     for _ in range(max_iter):
-        c, cx, cp = residual_and_jacobian(chain, rel, points)
+        c = relation_residual(chain, rel, points)
         scaled = c.copy()
         scaled[angle_rows:] /= big_l  # intersection rows are lengths
         if np.max(np.abs(scaled), initial=0.0) < tol:
             break
+        cx, cp = relation_jacobian(chain, rel, points)
         q = axis_points(chain)
         # dξₖ/d(tₖ, rₖ) = −ad(ξₖ) [[L I, q̂ₖ], [0, I]], block-diagonal over the factors
         move = np.zeros((n, 6, 6))
@@ -230,9 +254,9 @@ def violation(chain: Chain, rel: Relations) -> float:
     intersections), at the best common points."""
     if rel.empty:
         return 0.0
-    c, _, _ = residual_and_jacobian(chain, rel, intersection_points(chain, rel))
+    c = relation_residual(chain, rel, intersection_points(chain, rel))
     return float(np.max(np.abs(c), initial=0.0))
 
 
-__all__ = ["Constraint", "Relations", "check_nominal", "project", "residual_and_jacobian",
-           "violation"]
+__all__ = ["Constraint", "Relations", "check_nominal", "project", "relation_residual",
+           "residual_and_jacobian", "violation"]

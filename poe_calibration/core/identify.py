@@ -1,9 +1,12 @@
 """Identification: Levenberg–Marquardt on the spatial error of eq. (5).
 
 Each iteration linearises y = vee(log(g_meas g⁻¹)) ≈ A B x with the Jacobian A of
-eqs. (3)/(8)/(36) and an error basis B (free, constrained or free-then-projected),
-solves the whitened, column-scaled least-squares step, and updates the model exactly:
-ξₖ ← Ad_{exp(δηₖ)} ξₖ, Γ ← exp(δη_Γ) Γ, r ← r + δr, h ← h + δh.
+eqs. (3)/(8)/(36) and an error basis B, solves the whitened, column-scaled
+least-squares step, and updates the model exactly: ξₖ ← Ad_{exp(δηₖ)} ξₖ,
+Γ ← exp(δη_Γ) Γ, r ← r + δr, h ← h + δh. B is the free basis; the constrained method
+steps in its restriction to the tangent space of the relations at the current model
+(``bases.Tangent``, one small SVD) and restores them after each step
+(``retraction``); the projection method steps freely and projects (III).
 
 Convergence: the scaled step is below ``xtol``, an accepted step lowers the cost by
 less than ``ftol`` of itself, the next step is predicted to, or (free method) the
@@ -14,6 +17,7 @@ by its residual alone; the Jacobian is formed only when the fit goes on from it.
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -25,7 +29,13 @@ from scipy.linalg.lapack import dposv
 
 from poe_calibration.core import bases, jacobian, se3
 from poe_calibration.core.blas import single_blas_thread
-from poe_calibration.core.constraints import Relations, check_nominal, project, violation
+from poe_calibration.core.constraints import (
+    Relations,
+    check_nominal,
+    intersection_points,
+    project,
+    violation,
+)
 from poe_calibration.core.kinematics import Chain
 from poe_calibration.core.model import Model, pitch_joints
 from poe_calibration.core.retraction import retract
@@ -99,7 +109,7 @@ class Result:
     after: ResidualStats
     singular_values: Array  # of the whitened Jacobian with unit-norm columns
     constraint_violation: float
-    basis_composed: bool
+    basis_composed: bool  # constrained: False, the fit steps in the tangent basis (Tangent)
     cost_history: list[float] = field(default_factory=list)
     sigma_position: float = float("nan")  # the noise the residuals were whitened with
     sigma_orientation: float = float("nan")
@@ -133,10 +143,25 @@ class _Linearisation:
     """The whitened problem linearised at one point."""
 
     point: _Point
-    basis: bases.ErrorBasis
-    jacobian: Array  # (dm, p)
-    # constrained method: a free basis B_f and (A B_f)ᵀ(A B_f), the retraction's metric
-    normal: tuple[Array, Array] | None
+    basis: bases.ErrorBasis  # the basis the method steps in
+    jacobian: Array  # (dm, p) in ``basis``; constrained: (dm, p_free) in the free basis
+    # constrained method: the relations linearised in the free basis; the step is taken
+    # in the coordinates of its tangent space, ``basis`` = B_f N
+    tangent: bases.Tangent | None = None
+
+    @cached_property
+    def gram(self) -> tuple[Array, Array]:
+        """JᵀJ and Jᵀr of ``jacobian``; (A B_f)ᵀ(A B_f) is the retraction's metric."""
+        return self.jacobian.T @ self.jacobian, self.jacobian.T @ self.residual
+
+    def normal_equations(self) -> tuple[Array, Array]:
+        """JᵀJ and Jᵀr in the coordinates of ``basis``: NᵀJᵀJN and NᵀJᵀr for the
+        constrained method, whose Jacobian in B_f N is never formed."""
+        jtj, jtr = self.gram
+        if self.tangent is None:
+            return jtj, jtr
+        null = self.tangent.null
+        return null.T @ jtj @ null, null.T @ jtr
 
     @property
     def chain(self) -> Chain:
@@ -174,11 +199,22 @@ class _Problem:
             root = np.sqrt(np.asarray(weights, dtype=float))[:, None, None]
             self.white = root * (np.eye(self.rows) if self.white is None else self.white)
         self.method, self.rel, self.masks = method, rel, masks
-        self.basis_size: int | None = None
         self._free: bases.ErrorBasis | None = None
+        # constrained: the chain the last retraction left and its intersection points
+        self._centres: tuple[Chain, Array] | None = None
+        self.relation_rank: int | None = None  # independent relations (on them)
         self._free_terms: jacobian.BasisTerms | None = None  # prepared with the free basis
         # the factors' functions of θ: fixed unless a ratio or pitch is identified
         self._coefficients: tuple[Array, Array, Array] | None = None
+
+    def for_method(self, method: str) -> _Problem:
+        """The same whitened samples for another method (the constrained fit's free
+        warm start): the whitening, g_meas⁻¹ and the factor coefficients are shared,
+        the method's own state (kept basis, intersection points) starts afresh."""
+        other = copy.copy(self)
+        other.method = method
+        other._free = other._free_terms = other._centres = other.relation_rank = None
+        return other
 
     def _apply(self, rows: Array) -> Array:
         """Whiten (m, d, k) rows sample by sample."""
@@ -204,21 +240,60 @@ class _Problem:
         return self._free
 
     def basis(self, chain: Chain) -> bases.ErrorBasis:
-        """The error basis the method steps in (projection steps freely, eq. III)."""
+        """The method's error basis as the analyses see it (``linearised``): the
+        composed constrained basis (III.A–E), else the free one (projection steps
+        freely, eq. III). The fit itself steps in the tangent basis (``linearise``)."""
         if self.method != "constrained" or self.rel.empty:
             return self.free_basis(chain)
-        basis = bases.constrained_basis(chain, self.rel, *self.masks,
-                                        points=self.markers is not None,
-                                        expected=self.basis_size)
-        if basis.composed:
-            self.basis_size = basis.size  # checked once against the tangent space
-        return basis
+        return bases.constrained_basis(chain, self.rel, *self.masks,
+                                       points=self.markers is not None)
+
+    def centres(self, chain: Chain) -> Array:
+        """The intersection points of ``chain``: those the retraction that made it
+        solved for, else the least-squares points of its axes."""
+        kept = self._centres
+        if kept is not None and kept[0] is chain:
+            return kept[1]
+        return intersection_points(chain, self.rel)
+
+    def onto_relations(self, chain: Chain, near: _Linearisation | None = None) -> Chain:
+        """``chain`` (a free solution) moved onto the relations by the retraction, in
+        the metric of ``near``, a free linearisation at or near it (made here if None)."""
+        if near is None:
+            point = self.evaluate(chain)
+            free = self.free_basis(chain)
+            near = _Linearisation(point, free, self.jacobian_in(point, free))
+        points = intersection_points(chain, self.rel)
+        tangent = bases.Tangent.at(chain, self.rel, near.basis.matrix, points,
+                                   self.relation_rank)
+        out, points = retract(chain, self.rel, tangent, near.gram[0], points)
+        self._centres = (out, points)
+        return out
+
+    def warm_start(self, chain: Chain, opt: Options, samples: Samples, model: Model,
+                   start: Model | None) -> tuple[Chain, int, _Point | None]:
+        """The constrained fit's start: the free solution (``start``, else fitted here
+        from ``chain``, the nominal model) moved onto the relations in the metric of
+        the free Jacobian; the free fit's iterations and its first point."""
+        free, near, iterations, first = self.for_method("free"), None, 0, None
+        if start is not None:
+            chain = Chain.from_model(start)
+        self.coefficients(chain)  # computed once, for both fits
+        if start is None:
+            run = _levenberg_marquardt(free, chain, opt, samples, model)
+            chain, near, iterations, first = (run.point.chain, run.state, run.iterations,
+                                              run.start)
+        self._free, self._free_terms = free._free, free._free_terms  # kept while valid
+        return self.onto_relations(chain, near), iterations, first
 
     def constrain(self, chain: Chain, state: _Linearisation) -> Chain:
         """After a step: restore the relations (constrained), or project onto them
         (the paper's projection method); the free method leaves the chain as it is."""
-        if self.method == "constrained":
-            return retract(chain, self.rel, state.normal)  # type: ignore[arg-type]
+        if self.method == "constrained" and state.tangent is not None:
+            out, points = retract(chain, self.rel, state.tangent, state.gram[0],
+                                  self.centres(state.chain))
+            self._centres = (out, points)
+            return out
         if self.method == "projection":  # loosely while iterating; exactly at the end
             return project(chain, self.rel, tol=1e-10)
         return chain
@@ -249,15 +324,23 @@ class _Problem:
         return np.linalg.norm(self.evaluate(chain).residual.reshape(-1, self.rows), axis=1)
 
     def linearise(self, point: _Point) -> _Linearisation:
-        """The Jacobian in the method's basis at ``point``; for the constrained method
-        also the free-basis normal matrix that the retraction measures with."""
+        """The Jacobian at ``point`` in the free basis, kept while it complements the
+        kernel; for the constrained method also the relations linearised in it, whose
+        tangent space the step is taken in (no basis is composed per iteration)."""
         chain = point.chain
-        basis = self.basis(chain)
+        free = self.free_basis(chain)
+        if self.method != "constrained" or self.rel.empty:
+            return _Linearisation(point, free, self.jacobian_in(point, free))
+        tangent = bases.Tangent.at(chain, self.rel, free.matrix, self.centres(chain),
+                                   self.relation_rank)
+        if self.relation_rank is None:
+            self.relation_rank = tangent.rank
+        return _Linearisation(point, tangent.basis(), self.jacobian_in(point, free), tangent)
+
+    def jacobian_in(self, point: _Point, basis: bases.ErrorBasis) -> Array:
+        """The whitened Jacobian (dm, p) at ``point`` in ``basis``."""
+        chain = point.chain
         cols = basis.matrix
-        free = None
-        if self.method == "constrained":
-            free = self.free_basis(chain).matrix
-            cols = np.hstack([cols, free])
         terms = self._free_terms if basis is self._free else cols
         if self.markers is None:  # whitened in the product itself
             rows = jacobian.jacobian_times(chain, self.theta, terms, self.coefficients(chain),
@@ -266,11 +349,7 @@ class _Problem:
             rows = jacobian.jacobian_times(chain, self.theta, terms, self.coefficients(chain))
             rows = self._apply(jacobian.point_jacobian(rows, point.poses, chain,
                                                        self.markers, cols)[0])
-        j = rows.reshape(-1, cols.shape[1])
-        if free is None:
-            return _Linearisation(point, basis, j, None)
-        jf = j[:, basis.size:]
-        return _Linearisation(point, basis, j[:, :basis.size], (free, jf.T @ jf))
+        return rows.reshape(-1, cols.shape[1])
 
 
 def _same(a: Array, b: Array) -> bool:
@@ -292,8 +371,9 @@ def linearised(model: Model, samples: Samples, method: str = "free",
                weighting: str = "whiten") -> tuple[Array, bases.ErrorBasis]:
     """The whitened Jacobian (dm, p) of ``samples`` at the model, in a method's basis."""
     problem = _problem(model, samples, method, weighting)
-    state = problem.linearise(problem.evaluate(Chain.from_model(model)))
-    return state.jacobian, state.basis
+    point = problem.evaluate(Chain.from_model(model))
+    basis = problem.basis(point.chain)
+    return problem.jacobian_in(point, basis), basis
 
 
 def sample_residuals(model: Model, samples: Samples, weighting: str = "whiten",
@@ -376,15 +456,15 @@ class _Run:
     history: list[float]
     singular_values: Array
     start: _Point | None = None  # the point it started from
+    state: _Linearisation | None = None  # its last linearisation
 
 
 def _scaled_normal_equations(state: _Linearisation) -> tuple[Array, Array, Array]:
     """JᵀJ and Jᵀr with unit-norm columns (Jacobi scaling), and the column norms."""
-    jtj = state.jacobian.T @ state.jacobian
+    jtj, jtr = state.normal_equations()
     scale = np.sqrt(np.maximum(jtj.diagonal(), _TINY))  # a zero column stays zero
     inverse = 1.0 / scale
-    return (jtj * inverse * inverse[:, None], (state.jacobian.T @ state.residual) * inverse,
-            scale)
+    return jtj * inverse * inverse[:, None], jtr * inverse, scale
 
 
 def _solve_damped(a: Array, b: Array) -> Array:
@@ -402,8 +482,9 @@ def _remaining_gain(history: list[float]) -> float:
     The free method converges quadratically (or linearly at a tiny rate: the residuals
     are noise, small against the lever arms), so this overestimates what is left and
     stopping on it saves linearising once more only to see a negligible step. The
-    constrained and projection methods are not used with it: their retraction or
-    projection makes them converge linearly at a rate that can grow near the end."""
+    projection method is not used with it: its projection makes it converge linearly
+    at a rate that can grow near the end; nor the constrained one, which stops on the
+    predicted change so that it can take its last step (``_take_last_step``)."""
     if len(history) < 3:
         return np.inf
     last, before = history[-2] - history[-1], history[-3] - history[-2]
@@ -426,7 +507,7 @@ def _levenberg_marquardt(problem: _Problem, chain: Chain, opt: Options, samples:
             f"parameters: need at least {need} samples ({need - len(samples)} more)",
             needed=need, have=len(samples))
     run = _Run(start, state.basis, 0, False, "maximum iterations reached", [start.cost],
-               np.zeros(0), start=start)
+               np.zeros(0), start=start, state=state)
     ftol = opt.ftol if opt.ftol is not None else METHOD_FTOL[problem.method]
 
     def negligible(change: float, cost: float) -> bool:
@@ -470,6 +551,8 @@ def _levenberg_marquardt(problem: _Problem, chain: Chain, opt: Options, samples:
             break
         if negligible(predicted, state.cost):
             run.reason, run.converged = "predicted cost change below ftol", True
+            if problem.method == "constrained":
+                _take_last_step(problem, state, dx / scale, run, ftol * state.cost)
             break
         small_step = math.sqrt(dx @ dx) <= opt.xtol * (1 + math.sqrt(state.cost))
         small_gain = negligible(abs(state.cost - trial.cost), state.cost)
@@ -483,8 +566,26 @@ def _levenberg_marquardt(problem: _Problem, chain: Chain, opt: Options, samples:
             run.reason, run.converged = "extrapolated remaining cost change below ftol", True
             break
         state = problem.linearise(trial)
-        run.basis = state.basis
+        run.basis, run.state = state.basis, state
     return run
+
+
+def _take_last_step(problem: _Problem, state: _Linearisation, step: Array, run: _Run,
+                    tolerance: float) -> None:
+    """The constrained method's last, negligible step, taken unless it fits worse by
+    more than ``tolerance`` (ftol of the cost).
+
+    From the free solution moved onto the relations (the warm start) the fit is already
+    within ftol of the optimum: the Gauss–Newton step predicts no gain worth another
+    linearisation, but it still moves the parameters by up to a few 1e-9 of their
+    scale. One retraction and one residual take them to the optimum. At this level the
+    cost itself is round-off: the relations hold to about 1e-16 L, and across them the
+    cost is steep when the data break them (it can rise by 1e-10 of itself)."""
+    trial = problem.evaluate(problem.constrain(_step(state.chain, state.basis.matrix, step),
+                                               state))
+    if trial.cost <= state.cost + tolerance:
+        run.point = trial
+        run.history.append(trial.cost)
 
 
 @single_blas_thread
@@ -497,8 +598,9 @@ def identify(model: Model, samples: Samples, options: Options | None = None,
     from (it is computed here when not given).
 
     The constrained method starts from the free solution moved onto the relations
-    (``warm_start``): the free problem is nearly linear, the constrained manifold is
-    curved, and from there the constrained iterations converge in a few steps.
+    (``warm_start``) in the metric of the free Jacobian. The free problem is nearly
+    linear and its solution makes the cost's gradient vanish, so that move is the
+    constrained Gauss–Newton step from it: one or two constrained iterations finish.
     """
     opt = options or Options()
     if opt.method not in METHODS:
@@ -511,31 +613,28 @@ def identify(model: Model, samples: Samples, options: Options | None = None,
     meas = model.default_measurement()
     sigma_p = opt.sigma_position or meas.sigma_position
     sigma_o = opt.sigma_orientation or meas.sigma_orientation
-    chain = Chain.from_model(model)
+    unprojected = chain = Chain.from_model(model)
     # the free method uses no relations
     rel = Relations.from_model(model) if opt.method != "free" else Relations.NONE
     if opt.method != "free":
         check_nominal(model, chain, rel)
-        chain = project(chain, rel)
+        chain = project(chain, rel)  # the very chain when it satisfies them already
     _check_targets(model, samples)
     nominal = chain  # the residuals "before" are the nominal model's (on the relations)
     masks = ratio_pitch_masks(model)
     iterations = 0
     problem = _Problem(samples, opt.weighting, sigma_p, sigma_o, opt.method, rel, masks,
                        weights)
-    if opt.method == "constrained" and opt.warm_start and not rel.empty:
-        if start is None:
-            free = _Problem(samples, opt.weighting, sigma_p, sigma_o, "free", rel, masks,
-                            weights)
-            first = _levenberg_marquardt(free, Chain.from_model(model), opt, samples, model)
-            iterations, free_chain = first.iterations, first.point.chain
-        else:
-            free_chain = Chain.from_model(start)
-        normal = problem.linearise(problem.evaluate(free_chain)).normal
-        chain = retract(free_chain, rel, normal)  # type: ignore[arg-type]
+    first = None  # the first point evaluated
+    if opt.method == "constrained" and not rel.empty:
+        problem.relation_rank = bases.relation_count(nominal, rel)
+        if opt.warm_start:
+            chain, iterations, first = problem.warm_start(unprojected, opt, samples, model,
+                                                          start)
     run = _levenberg_marquardt(problem, chain, opt, samples, model)
-    # the residuals before: of the LM's first point when it started from the nominal model
-    before = (problem.stats(run.start) if run.start is not None and run.start.chain is nominal
+    first = first or run.start
+    # the residuals before: of the first point when the fit started from the nominal model
+    before = (problem.stats(first) if first is not None and first.chain is nominal
               else residual_stats(nominal, samples))
     chain, basis, sv = run.point.chain, run.basis, run.singular_values
     if opt.method == "projection":

@@ -13,7 +13,7 @@ Adjoints (eq. 2a) and the tool pose are batched over samples.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from functools import cached_property
 from typing import TYPE_CHECKING
 
@@ -181,10 +181,10 @@ class Chain:
         tool = exps[-1] @ tool
         targets = self.targets if d_targets is None or not d_targets.size else (
             self.targets + d_targets)
-        return replace(self, twists=twists, tool=tool,
-                       ratios=self.ratios + d_ratio if d_ratio.any() else self.ratios,
-                       pitch=self.pitch + d_pitch if d_pitch.any() else self.pitch,
-                       targets=targets)
+        # the constructor, not dataclasses.replace: this runs at every trial step
+        return Chain(twists, tool, self.ratios + d_ratio if d_ratio.any() else self.ratios,
+                     self.pitch + d_pitch if d_pitch.any() else self.pitch, self.screw_of,
+                     self.prismatic, targets)
 
     def points(self, theta: Array, markers: NDArray[np.int_],
                coefficients: Array | None = None) -> tuple[Array, Array]:

@@ -7,10 +7,16 @@ least:
 
     min δᵀ (Bᵀ AᵀA B) δ   subject to   c(ξ(δ), p) = 0,
 
-solved by Newton iterations on the KKT system (the intersection points p are free).
-Moving the tool and the other joints to compensate is exactly what this metric
-allows, so the retraction leaves the cost where the step put it, and the
-Levenberg–Marquardt gain ratio stays meaningful.
+solved by Newton iterations (the intersection points p are free). Moving the tool and
+the other joints to compensate is exactly what this metric allows, so the retraction
+leaves the cost where the step put it, and the Levenberg–Marquardt gain ratio stays
+meaningful.
+
+The relations are linearised once, at the point the step started from (a
+``bases.Tangent``), and the Newton iterations reuse that linearisation: the violation
+to remove is second order in the step, so each iteration still gains several digits.
+Only a start far off the relations (the free solution of a robot that breaks them)
+linearises again where the gain slows.
 """
 
 from __future__ import annotations
@@ -18,53 +24,43 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from poe_calibration.core.bases import change_map
-from poe_calibration.core.constraints import (
-    Relations,
-    chain_scale,
-    intersection_points,
-    residual_and_jacobian,
-)
+from poe_calibration.core.bases import Tangent
+from poe_calibration.core.constraints import Relations, relation_residual
 from poe_calibration.core.jacobian import Layout
 from poe_calibration.core.kinematics import Chain
 
 Array = NDArray[np.float64]
 
 
-def retract(chain: Chain, rel: Relations, normal: tuple[Array, Array], *,
-            tol: float = 1e-14, max_iter: int = 8) -> Chain:
-    """The chain nearest to ``chain`` in the metric ``normal`` = (B, (AB)ᵀ(AB)), a free
-    basis and the whitened normal matrix in it, that satisfies the relations exactly."""
+def correction_map(tangent: Tangent, metric: Array) -> Array:
+    """K (p, k): the M-smallest x with Vᵀx = β is K β, for the metric M = ``metric``
+    (Bᵀ AᵀA B, scaled to unit mean eigenvalue; any positive scale gives the same K)."""
+    m = metric / (np.trace(metric) / metric.shape[0]) + 1e-12 * np.eye(metric.shape[0])
+    mv = np.linalg.solve(m, tangent.rows)  # M⁻¹V
+    return mv @ np.linalg.inv(tangent.rows.T @ mv)
+
+
+def retract(chain: Chain, rel: Relations, tangent: Tangent, metric: Array, points: Array,
+            *, tol: float = 1e-14, max_iter: int = 30) -> tuple[Chain, Array]:
+    """The chain nearest to ``chain`` in the metric ``metric`` = Bᵀ AᵀA B (B the
+    tangent's free basis) that satisfies the relations exactly, and its intersection
+    points; ``tangent`` linearises the relations at or near ``chain``, whose
+    intersection points are about ``points``."""
     if rel.empty:
-        return chain
-    n = chain.n
+        return chain, points
     lay = Layout.of(chain)
-    big_l = chain_scale(chain)
-    angle_rows = len(rel.perpendicular) + 3 * len(rel.parallel)
-    centres = intersection_points(chain, rel)
-    b, metric = normal
-    metric = metric / (np.trace(metric) / metric.shape[0])  # the objective's scale is free
-    metric = metric + 1e-12 * np.eye(metric.shape[0])
+    gain = correction_map(tangent, metric)
+    before = np.inf
     for _ in range(max_iter):
-        c, cx, cp = residual_and_jacobian(chain, rel, centres)
-        scaled = c.copy()
-        scaled[angle_rows:] /= big_l
-        if np.max(np.abs(scaled), initial=0.0) < tol:
+        c = tangent.scaled(relation_residual(chain, rel, points))
+        size = float(np.max(np.abs(c), initial=0.0))
+        if size < tol:
             break
-        g = cx @ change_map(chain, scaled=False)[:6 * n] @ b
-        g[angle_rows:] /= big_l
-        cp = cp / big_l
-        c = scaled
-        nb, npnt = g.shape[1], cp.shape[1]
-        kkt = np.zeros((nb + npnt + c.size,) * 2)
-        kkt[:nb, :nb] = metric
-        kkt[nb:nb + npnt, nb:nb + npnt] = 1e-12 * np.eye(npnt)
-        kkt[nb + npnt:, :nb] = g
-        kkt[nb + npnt:, nb:nb + npnt] = cp
-        kkt[:nb, nb + npnt:] = g.T
-        kkt[nb:nb + npnt, nb + npnt:] = cp.T
-        rhs = np.concatenate([np.zeros(nb + npnt), -c])
-        sol = np.linalg.lstsq(kkt, rhs, rcond=1e-14)[0]
-        chain = chain.updated(*lay.split(b @ sol[:nb]))
-        centres = centres + sol[nb:nb + npnt].reshape(-1, 3)
-    return chain
+        if size > 1e-2 * before:  # converging slowly: linearise where the chain is now
+            tangent = Tangent.at(chain, rel, tangent.free, points, tangent.rank)
+            gain = correction_map(tangent, metric)
+        before = size
+        x = gain @ (-tangent.violation_map @ c)
+        points = points - (tangent.point_inverse @ (c + tangent.gx @ x)).reshape(-1, 3)
+        chain = chain.updated(*lay.split(tangent.free @ x))
+    return chain, points
