@@ -4,24 +4,24 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from poe_calibration.cli.common import add_fit_arguments, fit_options
-from poe_calibration.core.frames import FramesEstimate, apply_frames, estimate_frames
-from poe_calibration.core.identify import Options, Result
-from poe_calibration.core.model import Model, random_theta
-from poe_calibration.core.robust import LOSSES, Outlier, fit_without_outliers, robust_identify
-from poe_calibration.core.samples import Samples
-from poe_calibration.core.uncertainty import compare_methods, covariance, predicted_accuracy
-from poe_calibration.io.model_yaml import load_model
-from poe_calibration.io.result import save_result
-from poe_calibration.io.samples_csv import read_samples_csv
+from poe_calibration.cli.main import COMMANDS
+from poe_calibration.core.robust import LOSSES
+
+if TYPE_CHECKING:
+    from poe_calibration.core.frames import FramesEstimate
+    from poe_calibration.core.identify import Options, Result
+    from poe_calibration.core.model import Model
+    from poe_calibration.core.robust import Outlier
+    from poe_calibration.core.samples import Samples
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("calibrate", help="identify a model from a samples CSV",
+    p = sub.add_parser("calibrate", help=COMMANDS["calibrate"],
                        description="SAMPLES.csv: a header, one column per joint (the model's "
                                    "names), then x,y,z,qx,qy,qz,qw of the measured tool pose, "
                                    "in the model's units.")
@@ -63,12 +63,19 @@ def summary(result: Result) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    from poe_calibration.core.robust import fit_without_outliers, robust_identify
+    from poe_calibration.io.model_yaml import load_model
+    from poe_calibration.io.result import save_result
+    from poe_calibration.io.samples_csv import read_samples_csv
+
     model = load_model(args.model)
     samples = read_samples_csv(args.samples, model.joint_names, length_unit=model.length_unit,
                                target_names=[t.name for t in model.targets])
     opt = fit_options(args)
     frames = None
     if args.estimate_frames:
+        from poe_calibration.core.frames import apply_frames, estimate_frames  # scipy.optimize
+
         frames = estimate_frames(model, samples, sigma_position=args.sigma_position,
                                  sigma_orientation=args.sigma_orientation)
         model = apply_frames(model, frames)
@@ -97,6 +104,8 @@ def run(args: argparse.Namespace) -> int:
 
 def frames_summary(frames: FramesEstimate, unit: str) -> str:
     """How far the estimated frames moved the nominal model."""
+    from scipy.spatial.transform import Rotation
+
     angle = float(np.degrees(Rotation.from_matrix(frames.base[:3, :3]).magnitude()))
     return (f"frames: instrument<-base moved {np.linalg.norm(frames.base[:3, 3]):.6g} {unit} "
             f"and {angle:.3f} deg; residual RMS {frames.before.rms_position:.6g} -> "
@@ -107,6 +116,9 @@ def uncertainty_report(model: Model, samples: Samples, result: Result,
                        opt: Options) -> dict[str, object]:
     """Covariance, predicted accuracy and (with relations) the method test, printed
     and returned for RESULT.yaml."""
+    from poe_calibration.core.model import random_theta
+    from poe_calibration.core.uncertainty import compare_methods, covariance, predicted_accuracy
+
     cov = covariance(model, samples, result, sigma_position=opt.sigma_position,
                      sigma_orientation=opt.sigma_orientation)
     grid = random_theta(model, 500, np.random.default_rng(0))

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from poe_calibration.cli.main import COMMANDS
 from poe_calibration.core.kinematics import Chain
 from poe_calibration.core.model import Model, random_theta
 from poe_calibration.errors import ModelError
@@ -26,7 +27,7 @@ FK_TOLERANCE_M = 1e-9
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("convert", help="MODEL.yaml <-> URDF <-> DH / modified-DH",
+    p = sub.add_parser("convert", help=COMMANDS["convert"],
                        description=__doc__.splitlines()[0])
     p.add_argument("input", help="MODEL.yaml / RESULT.yaml, a URDF, or a DH.yaml")
     p.add_argument("output", help="MODEL.yaml, .urdf, or a DH.yaml (with --to dh|mdh)")

@@ -5,13 +5,11 @@ from __future__ import annotations
 import argparse
 
 from poe_calibration.cli.common import write_json
-from poe_calibration.core.metrics import evaluate
-from poe_calibration.io.model_yaml import load_model
-from poe_calibration.io.samples_csv import read_samples_csv
+from poe_calibration.cli.main import COMMANDS
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("evaluate", help="errors of a model on held-out samples",
+    p = sub.add_parser("evaluate", help=COMMANDS["evaluate"],
                        description="The paper's four-point error (tool points 0 and 100 mm "
                                    "along each axis, in the model's unit) and residual RMS.")
     p.add_argument("model", help="MODEL.yaml or RESULT.yaml")
@@ -21,6 +19,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from poe_calibration.core.metrics import evaluate
+    from poe_calibration.io.model_yaml import load_model
+    from poe_calibration.io.samples_csv import read_samples_csv
+
     model = load_model(args.model)
     samples = read_samples_csv(args.samples, model.joint_names, length_unit=model.length_unit,
                                target_names=[t.name for t in model.targets])

@@ -5,12 +5,11 @@ from __future__ import annotations
 import argparse
 
 from poe_calibration.cli.common import write_json
-from poe_calibration.core.identifiability import sample_joints, study
-from poe_calibration.io.model_yaml import load_model
+from poe_calibration.cli.main import COMMANDS
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("identifiability", help="rank of the calibration Jacobian vs 4r+2t+6",
+    p = sub.add_parser("identifiability", help=COMMANDS["identifiability"],
                        description="Ranks of A_all, A and A_r (eqs. 3, 8, 36), the kernel "
                                    "(eqs. 14-15) and what is not identifiable, at the model.")
     p.add_argument("model", help="MODEL.yaml")
@@ -24,6 +23,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from poe_calibration.core.identifiability import sample_joints, study
+    from poe_calibration.io.model_yaml import load_model
+
     model = load_model(args.model)
     theta = sample_joints(model, args.samples, args.strategy, args.seed)
     report = study(model, theta)

@@ -17,6 +17,7 @@ from typing import TextIO
 
 import numpy as np
 
+from poe_calibration.cli.main import COMMANDS
 from poe_calibration.core.planning import (
     CRITERIA,
     candidates_within_limits,
@@ -28,7 +29,7 @@ from poe_calibration.io.model_yaml import load_model
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("plan", help="choose calibration poses by an observability criterion",
+    p = sub.add_parser("plan", help=COMMANDS["plan"],
                        description=__doc__.splitlines()[0] if __doc__ else None)
     p.add_argument("model", help="nominal MODEL.yaml")
     p.add_argument("--count", type=int, required=True, metavar="N", help="poses to choose")

@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from poe_calibration.cli.common import add_fit_arguments, fit_options
+from poe_calibration.cli.main import COMMANDS
 from poe_calibration.core.identify import identify, poorly_excited
 from poe_calibration.core.model import identifiable_dimension
 from poe_calibration.errors import InsufficientDataError
@@ -47,7 +48,7 @@ _STILLNESS = (
 def add_parser(subparsers: Any) -> None:
     """Register the ``replay`` command."""
     parser = subparsers.add_parser(
-        "replay", help="calibrate from a recorded rosbag2 (MCAP) bag",
+        "replay", help=COMMANDS["replay"],
         description=__doc__.splitlines()[0],
         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     parser.add_argument("bag", type=Path, help="rosbag2 folder (with metadata.yaml) or .mcap")

@@ -5,16 +5,16 @@ from __future__ import annotations
 import argparse
 
 from poe_calibration.cli.common import write_json
+from poe_calibration.cli.main import COMMANDS
 from poe_calibration.core.identify import METHODS, WEIGHTINGS
 from poe_calibration.core.simulate import Setup, monte_carlo
 from poe_calibration.errors import PoeCalibrationError
 from poe_calibration.io.model_yaml import load_model
-from poe_calibration.io.plots import error_histograms
 from poe_calibration.progress import Progress
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("simulate", help="Monte Carlo calibration against a known true robot",
+    p = sub.add_parser("simulate", help=COMMANDS["simulate"],
                        description="Each trial: noisy measurements of the true robot at random "
                                    "poses, identification of the nominal model by each method, "
                                    "the four-point error on noise-free verification poses.")
@@ -64,6 +64,8 @@ def run(args: argparse.Namespace) -> int:
         write_json(summary | {"unit": unit, "trials": args.trials, "seed": args.seed,
                               "weighting": args.weighting}, args.json)
     if args.plot:
+        from poe_calibration.io.plots import error_histograms  # matplotlib only when asked
+
         error_histograms({"nominal": {"nominal": study.max_error["nominal"]},
                           "calibrated": {m: study.max_error[m] for m in methods}},
                          args.plot, unit, f"{nominal.name} vs {truth.name}")
