@@ -9,15 +9,27 @@ pool around a call and restores it afterwards, so a user's own numpy keeps its t
 from __future__ import annotations
 
 import functools
+import sys
 from collections.abc import Callable
 from typing import Any, ParamSpec, TypeVar
-
-import scipy.linalg  # noqa: F401  loads scipy's BLAS beside numpy's before they are listed
-from threadpoolctl import ThreadpoolController
 
 P = ParamSpec("P")
 R = TypeVar("R")
 _blas: list[Any] | None = None  # threadpoolctl's controllers of the loaded BLAS libraries
+_with_scipy = False  # whether scipy's own BLAS was loaded when they were listed
+
+
+def _controllers() -> list[Any]:
+    """The BLAS libraries' controllers, listed at the first call (threadpoolctl is slow
+    to import) and again once scipy.linalg, with its own OpenBLAS, has been imported."""
+    global _blas, _with_scipy
+    scipy_loaded = "scipy.linalg" in sys.modules
+    if _blas is None or (scipy_loaded and not _with_scipy):
+        from threadpoolctl import ThreadpoolController
+
+        _blas = ThreadpoolController().select(user_api="blas").lib_controllers
+        _with_scipy = scipy_loaded
+    return _blas
 
 
 def single_blas_thread(func: Callable[P, R]) -> Callable[P, R]:
@@ -27,17 +39,15 @@ def single_blas_thread(func: Callable[P, R]) -> Callable[P, R]:
 
     @functools.wraps(func)
     def wrapper(*args: P.args, **kwargs: P.kwargs) -> R:
-        global _blas
-        if _blas is None:
-            _blas = ThreadpoolController().select(user_api="blas").lib_controllers
-        before = [lib.num_threads for lib in _blas]
-        for lib, threads in zip(_blas, before, strict=True):
+        blas = _controllers()
+        before = [lib.num_threads for lib in blas]
+        for lib, threads in zip(blas, before, strict=True):
             if threads != 1:
                 lib.set_num_threads(1)
         try:
             return func(*args, **kwargs)
         finally:
-            for lib, threads in zip(_blas, before, strict=True):
+            for lib, threads in zip(blas, before, strict=True):
                 if threads != 1:
                     lib.set_num_threads(threads)
 

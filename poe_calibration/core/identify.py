@@ -25,7 +25,6 @@ from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.linalg.lapack import dposv
 
 from poe_calibration.core import bases, jacobian, se3
 from poe_calibration.core.blas import single_blas_thread
@@ -471,6 +470,8 @@ def _solve_damped(a: Array, b: Array) -> Array:
     """a⁻¹ b for the damped normal matrix: Cholesky (LAPACK dposv, without the checks
     of the generic solvers, which cost more than the solve at this size), least squares
     if round-off left it indefinite."""
+    from scipy.linalg.lapack import dposv  # scipy.linalg loads at the first solve
+
     _, x, info = dposv(a, b)
     return x if info == 0 else np.linalg.lstsq(a, b, rcond=None)[0]
 

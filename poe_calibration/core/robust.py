@@ -15,8 +15,6 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.spatial.transform import Rotation
-from scipy.stats import chi2
 
 from poe_calibration.core.identify import Options, Result, identify, sample_residuals
 from poe_calibration.core.kinematics import Chain
@@ -26,11 +24,23 @@ from poe_calibration.errors import InsufficientDataError
 
 Array = NDArray[np.float64]
 LOSSES: tuple[str, ...] = ("linear", "huber", "cauchy")
-DEFAULT_SCALE = float(np.sqrt(chi2.ppf(0.99, 6)))
 
 
-def loss_weights(norms: Array, loss: str, scale: float = DEFAULT_SCALE) -> Array:
-    """IRLS weights w(ρ) of a loss (1 for the linear loss)."""
+def _chi2_quantile(q: float, dof: int) -> float:
+    from scipy.stats import chi2  # scipy.stats is slow to import: only robust fits need it
+
+    return float(chi2.ppf(q, dof))
+
+
+def default_scale() -> float:
+    """√χ²₆(0.99) ≈ 4.1, the losses' default scale."""
+    return float(np.sqrt(_chi2_quantile(0.99, 6)))
+
+
+def loss_weights(norms: Array, loss: str, scale: float | None = None) -> Array:
+    """IRLS weights w(ρ) of a loss (1 for the linear loss); ``scale`` defaults to
+    ``default_scale()``."""
+    scale = default_scale() if scale is None else scale
     if loss == "huber":
         return np.minimum(1.0, scale / np.maximum(norms, 1e-300))
     if loss == "cauchy":
@@ -43,7 +53,7 @@ def _sigmas(opt: Options) -> dict[str, float | None]:
 
 
 def robust_identify(model: Model, samples: Samples, options: Options | None = None,
-                    loss: str = "huber", scale: float = DEFAULT_SCALE,
+                    loss: str = "huber", scale: float | None = None,
                     rounds: int = 8) -> Result:
     """Identification under ``loss`` by IRLS: refit with updated weights until they
     settle (max change < 1e-3) or ``rounds`` fits were made."""
@@ -51,6 +61,7 @@ def robust_identify(model: Model, samples: Samples, options: Options | None = No
     result = identify(model, samples, opt)
     if loss == "linear":
         return result
+    scale = default_scale() if scale is None else scale
     weights = np.ones(len(samples))
     for _ in range(rounds):
         norms = sample_residuals(result.model, samples, opt.weighting, **_sigmas(opt))
@@ -83,9 +94,11 @@ class Outlier:
 def find_outliers(model: Model, samples: Samples, options: Options | None = None,
                   alpha: float = 0.01) -> list[Outlier]:
     """Samples of ``samples`` that ``model`` (a fitted model) does not explain."""
+    from scipy.spatial.transform import Rotation
+
     opt = options or Options()
     norms = sample_residuals(model, samples, opt.weighting, **_sigmas(opt))
-    threshold = float(np.sqrt(chi2.ppf(1 - alpha / max(len(samples), 1), 6)))
+    threshold = float(np.sqrt(_chi2_quantile(1 - alpha / max(len(samples), 1), 6)))
     g = Chain.from_model(model).forward(samples.theta)
     dp = np.linalg.norm(samples.poses[:, :3, 3] - g[:, :3, 3], axis=1)
     rel = np.einsum("mji,mjk->mik", g[:, :3, :3], samples.poses[:, :3, :3])

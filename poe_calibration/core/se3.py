@@ -14,7 +14,6 @@ from collections.abc import Callable
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.spatial.transform import Rotation
 
 Array = NDArray[np.float64]
 
@@ -137,6 +136,8 @@ def _rotation_log(rot: Array) -> tuple[Array, Array]:
     w = u * (theta / np.maximum(s, _TINY))[..., None]  # u = 0 where s = 0
     near_pi = c < -0.9
     if near_pi.any():
+        from scipy.spatial.transform import Rotation  # scipy.spatial: loaded when needed
+
         w[near_pi] = Rotation.from_matrix(rot[near_pi, :3, :3], assume_valid=True).as_rotvec()
     return w, theta
 
@@ -198,13 +199,70 @@ def ad(xi: ArrayLike) -> Array:
     return (xi @ _AD).reshape(*xi.shape[:-1], 6, 6)
 
 
+def rotation_from_quaternion(q: ArrayLike) -> Array:
+    """Rotation matrices (…, 3, 3) of quaternions (…, 4, scalar last, normalised here).
+
+    The formulas of ``scipy.spatial.transform.Rotation.from_quat(q).as_matrix()``, to
+    the last bit, without importing scipy.spatial: that import alone takes longer than
+    the rest of reading a model or a samples file (benchmarks/STARTUP.md)."""
+    q = np.asarray(q, dtype=float)
+    x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    norm = np.sqrt(((x * x + y * y) + z * z) + w * w)
+    if np.any(norm == 0):
+        raise ValueError("Found zero norm quaternions in `quat`.")
+    x, y, z, w = x / norm, y / norm, z / norm, w / norm
+    x2, y2, z2, w2 = x * x, y * y, z * z, w * w
+    xy, zw, xz, yw, yz, xw = x * y, z * w, x * z, y * w, y * z, x * w
+    out = np.stack([x2 - y2 - z2 + w2, 2 * (xy - zw), 2 * (xz + yw),
+                    2 * (xy + zw), -x2 + y2 - z2 + w2, 2 * (yz - xw),
+                    2 * (xz - yw), 2 * (yz + xw), -x2 - y2 + z2 + w2], axis=-1)
+    return out.reshape(*q.shape[:-1], 3, 3)
+
+
+def quaternion_from_rotation(rot: ArrayLike, canonical: bool = True) -> Array:
+    """Unit quaternions (…, 4, scalar last) of rotation matrices (…, 3, 3); with
+    ``canonical`` the one with w ≥ 0 (then the first non-zero of x, y, z positive).
+
+    Markley's method as in ``Rotation.from_matrix(rot).as_quat(canonical)``, to the last
+    bit. Matrices off SO(3) (scipy's test: R Rᵀ not within 1e-12 of I, or det ≤ 0) go
+    to scipy, which orthogonalises them or refuses them."""
+    m = np.asarray(rot, dtype=float)
+    gram = m @ np.swapaxes(m, -1, -2)
+    if not (np.isclose(gram, np.eye(3), atol=1e-12).all() and (np.linalg.det(m) > 0).all()):
+        from scipy.spatial.transform import Rotation
+
+        flat = Rotation.from_matrix(m.reshape(-1, 3, 3)).as_quat(canonical=canonical)
+        return flat.reshape(*m.shape[:-2], 4)
+    trace = m[..., 0, 0] + m[..., 1, 1] + m[..., 2, 2]
+    choice = np.argmax(np.stack([m[..., 0, 0], m[..., 1, 1], m[..., 2, 2], trace], axis=-1),
+                       axis=-1)
+    q = np.empty((*m.shape[:-2], 4))
+    for i in range(3):  # the largest diagonal element: the largest of x, y, z
+        j, k = (i + 1) % 3, (i + 2) % 3
+        sel, mi = choice == i, m[choice == i]
+        q[sel, i] = 1 - trace[sel] + 2 * mi[:, i, i]
+        q[sel, j] = mi[:, j, i] + mi[:, i, j]
+        q[sel, k] = mi[:, k, i] + mi[:, i, k]
+        q[sel, 3] = mi[:, k, j] - mi[:, j, k]
+    sel, mi = choice == 3, m[choice == 3]  # the trace: w the largest
+    q[sel, 0] = mi[:, 2, 1] - mi[:, 1, 2]
+    q[sel, 1] = mi[:, 0, 2] - mi[:, 2, 0]
+    q[sel, 2] = mi[:, 1, 0] - mi[:, 0, 1]
+    q[sel, 3] = 1 + trace[sel]
+    q /= np.sqrt(((q[..., 0] * q[..., 0] + q[..., 1] * q[..., 1]) + q[..., 2] * q[..., 2])
+                 + q[..., 3] * q[..., 3])[..., None]
+    if canonical:
+        x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+        flip = (w < 0) | ((w == 0) & ((x < 0) | ((x == 0) & ((y < 0) | ((y == 0) & (z < 0))))))
+        q[flip] *= -1
+    return q
+
+
 def from_pose(position: ArrayLike, quaternion_xyzw: ArrayLike) -> Array:
     """Positions (…, 3) and unit quaternions (…, 4, scalar last) → (…, 4, 4)."""
     position = np.asarray(position, dtype=float)
-    q = np.asarray(quaternion_xyzw, dtype=float)
-    rot = Rotation.from_quat(q.reshape(-1, 4)).as_matrix().reshape((*q.shape[:-1], 3, 3))
     out = np.zeros((*position.shape[:-1], 4, 4))
-    out[..., :3, :3] = rot
+    out[..., :3, :3] = rotation_from_quaternion(quaternion_xyzw)
     out[..., :3, 3] = position
     out[..., 3, 3] = 1.0
     return out
@@ -213,5 +271,4 @@ def from_pose(position: ArrayLike, quaternion_xyzw: ArrayLike) -> Array:
 def to_pose(g: ArrayLike) -> tuple[Array, Array]:
     """(…, 4, 4) → positions (…, 3) and quaternions (…, 4, scalar last, qw ≥ 0)."""
     g = np.asarray(g, dtype=float)
-    q = Rotation.from_matrix(g[..., :3, :3].reshape(-1, 3, 3)).as_quat(canonical=True)
-    return g[..., :3, 3].copy(), q.reshape((*g.shape[:-2], 4))
+    return g[..., :3, 3].copy(), quaternion_from_rotation(g[..., :3, :3])

@@ -13,12 +13,10 @@ from __future__ import annotations
 
 import os
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.spatial.transform import Rotation
 
 from poe_calibration.core.blas import single_blas_thread
 from poe_calibration.core.identify import Options, identify
@@ -56,6 +54,8 @@ def tracker_noise(g: Array, sigma_p: float, sigma_o: float,
     ``sigma_o`` per component, then ``sigma_p`` per position coordinate (a zero sigma
     draws nothing). The one noise model of the simulations, the simulator node and the
     node tests."""
+    from scipy.spatial.transform import Rotation  # scipy.spatial: loaded when noise is drawn
+
     out = np.array(g, dtype=float)
     shape = (*out.shape[:-2], 3)
     if sigma_o > 0:
@@ -146,6 +146,8 @@ class Study:
 def monte_carlo(setup: Setup, trials: int, seed: int = 0, workers: int | None = None,
                 progress: Callable[[int, int], None] | None = None) -> Study:
     """Run ``trials`` seeded trials over ``workers`` processes (default: all cores)."""
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
     workers = workers or os.cpu_count() or 1
     size = max(1, min(25, trials // (4 * workers) or 1))
     chunks = [range(i, min(i + size, trials)) for i in range(0, trials, size)]

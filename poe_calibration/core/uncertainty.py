@@ -26,7 +26,6 @@ from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy import stats
 
 from poe_calibration.core import se3
 from poe_calibration.core.identify import Options, Result, identify, linearised
@@ -263,6 +262,8 @@ def compare_methods(model: Model, samples: Samples, *, test: Test = "F", alpha: 
 
     ``options``: identification settings other than the method (weighting, σ's, ...).
     """
+    from scipy import stats  # slow to import: only this test needs it
+
     if test not in ("F", "chi2"):
         raise ModelError(f"unknown test {test!r}; expected F or chi2")
     if not 0.0 < alpha < 1.0:

@@ -31,8 +31,6 @@ from pathlib import Path
 from typing import Any
 
 import yaml
-from mcap.writer import CompressionType, Writer
-from rosbags.typesys import Stores, get_typestore
 
 from poe_calibration.errors import BagError
 
@@ -43,6 +41,8 @@ LIBRARY = "poe_calibration BagRecorder (mcap python)"
 
 
 def _typestore() -> Any:
+    from rosbags.typesys import Stores, get_typestore  # loaded when a recording starts
+
     return get_typestore(Stores.ROS2_JAZZY)
 
 
@@ -70,6 +70,8 @@ class BagRecorder:
 
     def __init__(self, path: str | Path, *, chunk_size: int = 1 << 20,
                  compression: str = "zstd") -> None:
+        from mcap.writer import CompressionType, Writer  # loaded when a recording starts
+
         path = Path(path)
         if path.exists():
             raise BagError("exists already, not overwriting", source=str(path))

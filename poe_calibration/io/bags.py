@@ -40,11 +40,10 @@ from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, TextIO
+from typing import TYPE_CHECKING, Any, TextIO
 
 import numpy as np
 from numpy.typing import NDArray
-from rosbags.highlevel import AnyReader
 
 from poe_calibration.core.model import Model
 from poe_calibration.core.samples import Samples
@@ -53,6 +52,9 @@ from poe_calibration.progress import Progress
 from poe_calibration.session import CalibrationSession, CapturedSample, SessionConfig
 from poe_calibration.session.clock import estimate_time_offset
 from poe_calibration.session.collector import MISSING_JOINT, OUT_OF_ORDER
+
+if TYPE_CHECKING:
+    from rosbags.highlevel import AnyReader
 
 JOINT_STATE = "sensor_msgs/msg/JointState"
 POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
@@ -246,6 +248,8 @@ def _bag_failure(path: Path, exc: BaseException) -> BagError:
 @contextmanager
 def open_bag(path: str | Path) -> Iterator[tuple[AnyReader, BagInfo]]:
     """Open a bag for reading; every reader failure becomes a :class:`BagError`."""
+    from rosbags.highlevel import AnyReader  # rosbags loads when a bag is read
+
     path = Path(path)
     reader = AnyReader(_reader_paths(path))
     try:

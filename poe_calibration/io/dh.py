@@ -39,7 +39,6 @@ from typing import Any, Literal
 import numpy as np
 import yaml
 from numpy.typing import ArrayLike, NDArray
-from scipy.spatial.transform import Rotation
 
 from poe_calibration.core import se3
 from poe_calibration.core.model import LENGTH_UNITS, Joint, Model
@@ -93,6 +92,8 @@ class DHTable:
 
 
 def _rot(axis: str, angle: float) -> Array:
+    from scipy.spatial.transform import Rotation
+
     g = np.eye(4)
     g[:3, :3] = Rotation.from_euler(axis, angle).as_matrix()
     return g
@@ -357,6 +358,8 @@ def _fail(source: str, field: str, message: str) -> ModelError:
 
 def _transform(raw: Any, field: str, source: str) -> Array:
     """``{position: [x,y,z], rpy: [r,p,y]}`` or ``{position, quaternion: [qx,qy,qz,qw]}``."""
+    from scipy.spatial.transform import Rotation
+
     if raw is None:
         return np.eye(4)
     if not isinstance(raw, dict):
@@ -480,6 +483,8 @@ def load_dh(path: str | Path) -> DHTable:
 
 def dh_to_dict(table: DHTable) -> dict[str, Any]:
     """The DH.yaml mapping of a table (full float precision)."""
+    from scipy.spatial.transform import Rotation
+
     def pose(g: Array) -> dict[str, list[float]]:
         q = Rotation.from_matrix(g[:3, :3]).as_quat(canonical=True)
         return {"position": [float(x) for x in g[:3, 3]], "quaternion": [float(x) for x in q]}

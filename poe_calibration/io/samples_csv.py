@@ -32,8 +32,8 @@ from typing import NoReturn, TextIO
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.spatial.transform import Rotation
 
+from poe_calibration.core import se3
 from poe_calibration.core.samples import Samples
 from poe_calibration.errors import SampleError
 
@@ -105,7 +105,7 @@ def read_samples_csv(path: PathLike, joint_names: Sequence[str], *,
     position = values[:, order[n:n + 3]]
     quat = _checked_quaternions(values[:, order[n + 3:]], data, source)
     poses = np.zeros((len(data), 4, 4))
-    poses[:, :3, :3] = Rotation.from_quat(quat).as_matrix()
+    poses[:, :3, :3] = se3.rotation_from_quaternion(quat)
     poses[:, :3, 3] = position
     poses[:, 3, 3] = 1.0
     stamps = values[:, stamp_index] if stamp_index is not None else None
@@ -456,8 +456,7 @@ def _checked_quaternions(quat: NDArray[np.float64], data: list[tuple[int, str]],
 def _rows(theta: NDArray[np.float64], poses: NDArray[np.float64],
           stamps: NDArray[np.float64] | None) -> NDArray[np.float64]:
     """The (m, columns) numeric table in this module's column order."""
-    quat = (Rotation.from_matrix(poses[:, :3, :3]).as_quat() if len(poses)
-            else np.zeros((0, 4)))
+    quat = se3.quaternion_from_rotation(poses[:, :3, :3], canonical=False)
     parts = [theta, poses[:, :3, 3], quat]
     if stamps is not None:
         parts.insert(0, np.asarray(stamps, dtype=float)[:, None])

@@ -27,7 +27,6 @@ from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.spatial.transform import Rotation
 
 from poe_calibration.core import se3
 from poe_calibration.core.model import LENGTH_UNITS, Joint, Model
@@ -89,6 +88,8 @@ def _floats(raw: str | None, size: int, default: tuple[float, ...], where: str,
 
 def _pose(xyz: Array, rpy: Array) -> Array:
     """URDF origin: translation xyz, fixed-axis roll-pitch-yaw R = Rz(y) Ry(p) Rx(r)."""
+    from scipy.spatial.transform import Rotation
+
     g = np.eye(4)
     g[:3, :3] = Rotation.from_euler("xyz", rpy).as_matrix()
     g[:3, 3] = xyz
@@ -213,6 +214,8 @@ def _fmt(values: Array) -> str:
 
 
 def _set_origin(el: ET.Element, g: Array) -> None:
+    from scipy.spatial.transform import Rotation
+
     origin = el.find("origin")
     if origin is None:
         origin = ET.SubElement(el, "origin")
@@ -313,6 +316,8 @@ def urdf_forward(text_or_path: str | Path, base_link: str, tip_link: str,
                  theta: Array) -> Array:
     """Forward kinematics (m, 4, 4) in metres straight from the URDF: the product of
     origins and joint motions. An independent check of the POE model, used in tests."""
+    from scipy.spatial.transform import Rotation
+
     root, src, _ = _parse(text_or_path, None)
     chain = _chain(root, base_link, tip_link, src)
     theta = np.atleast_2d(np.asarray(theta, dtype=float))

@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.ndimage import uniform_filter1d
-from scipy.signal import correlate
 
 from poe_calibration.errors import InsufficientDataError, SampleError
 
@@ -52,6 +50,8 @@ def _correlation_peak(t_j: NDArray[np.float64], x_j: NDArray[np.float64],
                       t_p: NDArray[np.float64], x_p: NDArray[np.float64], max_offset: float,
                       resolution: float, smoothing: float) -> float:
     """The lag (s) in [-max_offset, max_offset] maximising the activity correlation."""
+    from scipy.signal import correlate  # scipy.signal is slow to import: only here
+
     start = max(t_j[0], t_p[0])
     end = min(t_j[-1], t_p[-1])
     if end - start < 4 * max_offset:
@@ -88,6 +88,8 @@ def _checked(stamps: ArrayLike, positions: ArrayLike,
 def _activity(grid: NDArray[np.float64], t: NDArray[np.float64], x: NDArray[np.float64],
               width: int, step: float, name: str) -> NDArray[np.float64]:
     """Normalised (zero mean, unit variance) smoothed speed on ``grid``."""
+    from scipy.ndimage import uniform_filter1d
+
     resampled = np.column_stack([np.interp(grid, t, column) for column in x.T])
     smooth = uniform_filter1d(resampled, width, axis=0, mode="nearest")  # no edge spikes
     speed = np.linalg.norm(np.gradient(smooth, step, axis=0), axis=1)

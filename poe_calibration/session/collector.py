@@ -46,7 +46,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.spatial.transform import Rotation
 
 from poe_calibration.errors import InsufficientDataError, SampleError
 from poe_calibration.session.config import SessionConfig
@@ -525,6 +524,8 @@ class SampleCollector:
 
     def _capture(self, joints: _WindowStats, poses: _WindowStats) -> CapturedSample:
         """Average both windows into a sample, disarm and remember it."""
+        from scipy.spatial.transform import Rotation  # scipy.spatial: loaded at the first capture
+
         theta_si = joints.values.mean(axis=0)
         position_si = poses.values[:, :3].mean(axis=0)
         pose = np.eye(4)

@@ -34,7 +34,6 @@ from __future__ import annotations
 from functools import lru_cache
 
 import numpy as np
-from scipy.special import chndtr, ndtr
 
 _X = np.linspace(-9.0, 9.0, 3601)  # standard-normal grid for the range integral
 _PHI = np.exp(-0.5 * _X**2) / np.sqrt(2.0 * np.pi)
@@ -44,6 +43,8 @@ _CHI3 = np.sqrt(2.0 / np.pi) * _S**2 * np.exp(-0.5 * _S**2)
 
 def position_spread_tail(k: float, n: int) -> float:
     """P(any of 3 coordinates' max - min over n N(0, 1) samples > k)."""
+    from scipy.special import ndtr  # scipy.special: loaded when the tolerances are derived
+
     if n < 2:
         return 0.0
     inside = n * np.trapezoid(_PHI * (ndtr(_X + k) - ndtr(_X)) ** (n - 1), _X)
@@ -52,6 +53,8 @@ def position_spread_tail(k: float, n: int) -> float:
 
 def orientation_spread_tail(k: float, n: int) -> float:
     """P(max_i |n_i - n_last| > k) for n rotation vectors N(0, I3) (small angles)."""
+    from scipy.special import chndtr
+
     if n < 2:
         return 0.0
     inside = np.trapezoid(_CHI3 * chndtr(k * k, 3, _S**2) ** (n - 1), _S)
