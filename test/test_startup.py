@@ -74,15 +74,15 @@ def test_a_command_help_imports_that_command_only(command: str) -> None:
     assert heavy_in(modules, (*HEAVY, "scipy")) == []
 
 
-def test_calibrate_loads_no_scipy_but_its_linear_algebra(tmp_path: Path) -> None:
+def test_calibrate_loads_no_scipy(tmp_path: Path) -> None:
     nominal, strict = paper("6dof", "nominal"), paper("6dof", "strict")
     samples = simulated_samples(Setup(nominal, strict), np.random.default_rng(3))
     write_samples_csv(tmp_path / "s.csv", samples, "mm")
     modules, out = loaded_by("calibrate", NOMINAL, str(tmp_path / "s.csv"), "--output",
                              str(tmp_path / "r.yaml"))
     assert "rank 30 of 30" in out and (tmp_path / "r.yaml").exists()
-    assert {"numpy", "yaml", "scipy.linalg"} <= modules  # what it does use
-    assert heavy_in(modules) == []
+    assert {"numpy", "yaml", "threadpoolctl"} <= modules  # what it does use
+    assert heavy_in(modules, (*HEAVY, "scipy")) == []
     # the options that need more load it then, and only then
     modules, _ = loaded_by("calibrate", NOMINAL, str(tmp_path / "s.csv"), "--output",
                            str(tmp_path / "r2.yaml"), "--loss", "huber")

@@ -467,13 +467,13 @@ def _scaled_normal_equations(state: _Linearisation) -> tuple[Array, Array, Array
 
 
 def _solve_damped(a: Array, b: Array) -> Array:
-    """a⁻¹ b for the damped normal matrix: Cholesky (LAPACK dposv, without the checks
-    of the generic solvers, which cost more than the solve at this size), least squares
-    if round-off left it indefinite."""
-    from scipy.linalg.lapack import dposv  # scipy.linalg loads at the first solve
-
-    _, x, info = dposv(a, b)
-    return x if info == 0 else np.linalg.lstsq(a, b, rcond=None)[0]
+    """a⁻¹ b for the damped normal matrix: numpy's LU, least squares if it is singular.
+    (LAPACK's Cholesky dposv is a little faster per solve, but scipy.linalg for it
+    took longer to import than all of a command's other work: benchmarks/STARTUP.md.)"""
+    try:
+        return np.linalg.solve(a, b)
+    except np.linalg.LinAlgError:
+        return np.linalg.lstsq(a, b, rcond=None)[0]
 
 
 def _remaining_gain(history: list[float]) -> float:
