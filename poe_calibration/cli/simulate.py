@@ -7,10 +7,7 @@ import argparse
 from poe_calibration.cli.common import write_json
 from poe_calibration.cli.main import COMMANDS
 from poe_calibration.core.identify import METHODS, WEIGHTINGS
-from poe_calibration.core.simulate import Setup, monte_carlo
 from poe_calibration.errors import PoeCalibrationError
-from poe_calibration.io.model_yaml import load_model
-from poe_calibration.progress import Progress
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -34,6 +31,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from poe_calibration.core.simulate import Setup, monte_carlo
+    from poe_calibration.io.model_yaml import load_model
+    from poe_calibration.progress import Progress
+
     methods = tuple(m for m in args.methods.split(",") if m)
     bad = [m for m in methods if m not in METHODS]
     if bad or not methods:

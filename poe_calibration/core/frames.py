@@ -28,6 +28,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.optimize import least_squares
+from scipy.spatial.transform import Rotation
 
 from poe_calibration.core import se3
 from poe_calibration.core.identify import ResidualStats
@@ -53,8 +55,6 @@ class FramesEstimate:
 
 def _rotation(m: Array) -> Array:
     """The rotation nearest a 3×3 matrix (scaled to det > 0 first)."""
-    from scipy.spatial.transform import Rotation
-
     m = np.asarray(m, dtype=float)
     det = np.linalg.det(m)
     if abs(det) < 1e-300:
@@ -95,8 +95,6 @@ def closed_form(nominal: Array, measured: Array) -> tuple[Array, Array]:
 def _residual(params: Array, nominal: Array, measured: Array, sigma_p: float,
               sigma_o: float) -> Array:
     """Whitened tool-position and orientation errors of X · g_nom · Y."""
-    from scipy.spatial.transform import Rotation
-
     x, y = se3.exp(params[:6]), se3.exp(params[6:])
     model = x @ nominal @ y
     rot = Rotation.from_matrix(measured[:, :3, :3] @ np.swapaxes(model[:, :3, :3], 1, 2))
@@ -113,8 +111,6 @@ def estimate_frames(model: Model, samples: Samples, *, refine: bool = True,
     directions. ``refine`` polishes it by nonlinear least squares on positions and
     orientations weighted by the sigmas (default: the model's measurement noise).
     """
-    from scipy.optimize import least_squares  # scipy.optimize: loaded when frames are estimated
-
     if samples.joint_names != model.joint_names:
         raise ModelError(f"samples have joints {samples.joint_names}, the model "
                          f"{model.joint_names}")

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.spatial.transform import Rotation
 
 from poe_calibration.core.blas import single_blas_thread
 from poe_calibration.core.identify import Options, identify
@@ -54,8 +55,6 @@ def tracker_noise(g: Array, sigma_p: float, sigma_o: float,
     ``sigma_o`` per component, then ``sigma_p`` per position coordinate (a zero sigma
     draws nothing). The one noise model of the simulations, the simulator node and the
     node tests."""
-    from scipy.spatial.transform import Rotation  # scipy.spatial: loaded when noise is drawn
-
     out = np.array(g, dtype=float)
     shape = (*out.shape[:-2], 3)
     if sigma_o > 0:

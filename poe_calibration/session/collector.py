@@ -149,6 +149,10 @@ class SampleCollector:
                  on_sample: Callable[[CapturedSample], None] | None = None,
                  on_clock_jump: Callable[[str], None] | None = None,
                  targets: Sequence[str] | None = None) -> None:
+        # scipy.spatial (for the mean orientation of a capture) is loaded here, before
+        # the streams start: its import holds the interpreter for a fraction of a second
+        import scipy.spatial.transform  # noqa: F401
+
         self.joint_names = tuple(joint_names)
         self.targets = None if targets is None else tuple(targets)
         if self.targets is not None and (not self.targets
