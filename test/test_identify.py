@@ -101,15 +101,21 @@ def test_bad_options_are_refused() -> None:
 
 
 def test_fast_whitening_equals_the_whitening_matrices() -> None:
-    """_Problem applies [[I, -p̂], [0, I]] / σ without forming it: same numbers."""
+    """_Problem whitens with [[I, -p̂], [0, I]] / σ (measurement frame): same numbers as
+    the matrices written out here sample by sample."""
     from poe_calibration.core.identify import _problem
-    from poe_calibration.core.jacobian import whitening
 
     nominal, truth = paper("6dof", "nominal"), paper("6dof", "strict")
     samples = simulated_samples(Setup(nominal, truth), np.random.default_rng(12))
     rows = np.random.default_rng(13).normal(size=(len(samples), 6, 7))
     problem = _problem(nominal, samples, "free", "whiten")
-    expected = whitening(samples.poses[:, :3, 3], 0.02, 0.0002) @ rows
+    expected = np.empty_like(rows)
+    for i, p in enumerate(samples.poses[:, :3, 3]):
+        w = np.zeros((6, 6))
+        w[:3, :3] = np.eye(3) / 0.02
+        w[:3, 3:] = -np.array([[0, -p[2], p[1]], [p[2], 0, -p[0]], [-p[1], p[0], 0]]) / 0.02
+        w[3:, 3:] = np.eye(3) / 0.0002
+        expected[i] = w @ rows[i]
     np.testing.assert_allclose(problem._apply(rows), expected, rtol=1e-12, atol=1e-9)
 
 

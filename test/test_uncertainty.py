@@ -28,7 +28,8 @@ def test_covariance_shape_and_s2_near_one() -> None:
     nominal, strict = paper("6dof", "nominal"), paper("6dof", "strict")
     samples = simulated_samples(Setup(nominal, strict, calibration_poses=60),
                                 np.random.default_rng(3))
-    res = identify(nominal, samples)
+    fixed = Options(noise="fixed")  # whitened with the stated noise, as the test is about
+    res = identify(nominal, samples, fixed)
     cov = covariance(nominal, samples, res)
     assert cov.matrix.shape == (res.parameters, res.parameters) == (30, 30)
     assert cov.rank == 30 and cov.dof == 6 * 60 - 30
@@ -39,7 +40,7 @@ def test_covariance_shape_and_s2_near_one() -> None:
     assert "consistent with 1" in cov.sentence()
     # stated noise half the real one: s² ≈ 4, and the sentence says so
     half = replace(nominal, measurement=Measurement(SIGMA_P / 2, SIGMA_O / 2))
-    res_half = identify(half, samples)
+    res_half = identify(half, samples, fixed)
     cov_half = covariance(half, samples, res_half)
     assert cov_half.s2 == pytest.approx(4 * cov.s2, rel=0.05)
     assert "above 1" in cov_half.sentence()
@@ -48,10 +49,20 @@ def test_covariance_shape_and_s2_near_one() -> None:
                                atol=0.05 * np.abs(cov.matrix).max())
     # sigmas passed to Options rather than the model: tell covariance() the same
     res_opt = identify(nominal, samples, Options(sigma_position=SIGMA_P / 2,
-                                                 sigma_orientation=SIGMA_O / 2))
+                                                 sigma_orientation=SIGMA_O / 2, noise="fixed"))
     cov_opt = covariance(nominal, samples, res_opt, sigma_position=SIGMA_P / 2,
                          sigma_orientation=SIGMA_O / 2)
     assert cov_opt.s2 == pytest.approx(cov_half.s2, rel=1e-6)
+    # noise estimated (the default) from the half-stated start: the real noise is found,
+    # s² is 1 by construction, and the covariance is the one of the right sigmas
+    res_auto = identify(half, samples)
+    assert res_auto.noise is not None and res_auto.noise.mode == "auto"
+    assert res_auto.sigma_position == pytest.approx(SIGMA_P, rel=0.15)
+    assert res_auto.sigma_orientation == pytest.approx(SIGMA_O, rel=0.15)
+    cov_auto = covariance(half, samples, res_auto)
+    assert cov_auto.s2 == pytest.approx(1.0, rel=1e-3)
+    np.testing.assert_allclose(cov_auto.matrix, cov.matrix, rtol=0.3,
+                               atol=0.1 * np.abs(cov.matrix).max())
 
 
 def test_predicted_tool_position_std_matches_monte_carlo() -> None:
@@ -131,11 +142,16 @@ def test_f_test_is_robust_to_a_wrong_noise_scale() -> None:
     setup = Setup(nominal, strict, calibration_poses=100, sigma_position=3 * SIGMA_P,
                   sigma_orientation=3 * SIGMA_O)
     samples = simulated_samples(setup, np.random.default_rng(2))
-    f_choice = compare_methods(nominal, samples)
-    c_choice = compare_methods(nominal, samples, test="chi2")
+    fixed = Options(noise="fixed")  # whitened with the (wrong) stated noise
+    f_choice = compare_methods(nominal, samples, options=fixed)
+    c_choice = compare_methods(nominal, samples, test="chi2", options=fixed)
     assert f_choice.s2_free == pytest.approx(9, rel=0.2)
     assert f_choice.recommendation == "constrained"
     assert c_choice.recommendation == "free" and "far from 1" in c_choice.explanation
+    # with the noise estimated (the default) the χ² test is right again
+    auto = compare_methods(nominal, samples, test="chi2")
+    assert auto.s2_free == pytest.approx(1, rel=0.05)
+    assert auto.recommendation == "constrained"
 
 
 def test_compare_methods_needs_relations() -> None:

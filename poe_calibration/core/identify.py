@@ -5,6 +5,10 @@ eqs. (3)/(8)/(36) and an error basis B (free, constrained or free-then-projected
 solves the whitened, column-scaled least-squares step, and updates the model exactly:
 ξₖ ← Ad_{exp(δηₖ)} ξₖ, Γ ← exp(δη_Γ) Γ, r ← r + δr, h ← h + δh.
 
+The residuals are whitened with the measurement noise (``core.noise``): stated
+(``noise="fixed"``) or estimated from the residuals by variance components and refitted
+until they settle (``noise="auto"``, the default), in the frame where the noise lives.
+
 Convergence: the scaled step is below ``xtol``, an accepted step lowers the cost by
 less than ``ftol`` of itself, the next step is predicted to, or (free method) the
 decrease still to come, extrapolated from the last two, is below ``ftol`` of the cost;
@@ -15,7 +19,7 @@ by its residual alone; the Jacobian is formed only when the fit goes on from it.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 from typing import Literal
 
@@ -23,7 +27,9 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.linalg.lapack import dposv
 
-from poe_calibration.core import bases, jacobian, se3
+from poe_calibration.core import bases, jacobian, sanity, se3
+from poe_calibration.core import noise as noise_model
+from poe_calibration.core import targets as check_targets
 from poe_calibration.core.blas import single_blas_thread
 from poe_calibration.core.constraints import Relations, check_nominal, project, violation
 from poe_calibration.core.kinematics import Chain
@@ -41,21 +47,37 @@ METHODS: tuple[str, ...] = ("free", "constrained", "projection")
 # when an iteration improves χ² by less than 1e-5 of itself, far below the noise.
 METHOD_FTOL: dict[str, float] = {"free": 1e-10, "constrained": 1e-10, "projection": 1e-5}
 WEIGHTINGS: tuple[str, ...] = ("whiten", "none")
+NOISE_FRAME_CHOICES: tuple[str, ...] = (*noise_model.NOISE_FRAMES, "auto")
+RANK_TOLERANCE = 1e-7  # singular values of the scaled Jacobian, relative to the largest
 _TINY = float(np.finfo(float).tiny)
+Sigma = float | tuple[float, ...] | None
 
 
 @dataclass(frozen=True)
 class Options:
-    """Identification settings; ``sigma_*`` default to the model's measurement."""
+    """Identification settings, plain values a node or a command line passes through.
+
+    ``sigma_*``: the noise to whiten with, one number or three per axis (default: the
+    model's measurement section). ``noise``: ``auto`` estimates the noise from the
+    residuals (starting from those sigmas), ``fixed`` keeps them. ``noise_frame``:
+    ``measurement`` or ``tool`` (``core.noise``); None takes the model's
+    ``measurement.noise_frame``, and where that is not stated either ``auto`` picks
+    the more likely of the two for full poses (``measurement`` otherwise); ``auto``
+    asks for that choice explicitly. ``check_scale``: refuse samples whose units or
+    frame cannot be the model's (``core.sanity``).
+    """
 
     method: Method = "free"
     weighting: Weighting = "whiten"
-    sigma_position: float | None = None
-    sigma_orientation: float | None = None
+    sigma_position: Sigma = None
+    sigma_orientation: Sigma = None
     max_iter: int = 60
     warm_start: bool = True  # constrained: start from the free solution on the relations
     xtol: float = 1e-11
     ftol: float | None = None  # default 1e-10; projection 1e-5 (see METHOD_FTOL)
+    noise: str = "auto"
+    noise_frame: str | None = None
+    check_scale: bool = True
 
 
 @dataclass(frozen=True)
@@ -102,7 +124,10 @@ class Result:
     basis_composed: bool
     cost_history: list[float] = field(default_factory=list)
     sigma_position: float = float("nan")  # the noise the residuals were whitened with
-    sigma_orientation: float = float("nan")
+    sigma_orientation: float = float("nan")  # (RMS over axes and targets)
+    noise: noise_model.Estimate | None = None  # how that noise came about
+    check_targets: tuple[str, ...] = ()  # targets carried through, never measured
+    rank_threshold: float = float("nan")  # singular values above it count in ``rank``
 
 
 def ratio_pitch_masks(model: Model) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
@@ -155,7 +180,7 @@ class _Problem:
     """The whitened least-squares problem for one sample set and method: 6 rows a
     sample for full poses (eq. 5), 3 for a target position."""
 
-    def __init__(self, samples: Samples, weighting: str, sigma_p: float, sigma_o: float,
+    def __init__(self, samples: Samples, weighting: str, noise: noise_model.Noise,
                  method: str, rel: Relations, masks: tuple[NDArray[np.bool_], ...],
                  weights: Array | None = None):
         self.theta = samples.theta
@@ -164,12 +189,8 @@ class _Problem:
         self.inverse = None if samples.position_only else se3.inverse(samples.poses)
         self.markers = samples.markers
         self.rows = 3 if samples.position_only else 6
-        if weighting != "whiten":
-            self.white: Array | None = None
-        elif samples.position_only:
-            self.white = np.broadcast_to(np.eye(3) / sigma_p, (len(samples), 3, 3))
-        else:
-            self.white = jacobian.whitening(samples.poses[:, :3, 3], sigma_p, sigma_o)
+        self.white: Array | None = (noise_model.whitening(noise, samples)
+                                    if weighting == "whiten" else None)
         if weights is not None:  # per-sample weights of a robust (IRLS) fit
             root = np.sqrt(np.asarray(weights, dtype=float))[:, None, None]
             self.white = root * (np.eye(self.rows) if self.white is None else self.white)
@@ -278,30 +299,42 @@ def _same(a: Array, b: Array) -> bool:
     return a is b or np.array_equal(a, b)
 
 
+def stated_noise(model: Model, samples: Samples, sigma_position: Sigma = None,
+                 sigma_orientation: Sigma = None, frame: str | None = None) -> noise_model.Noise:
+    """The noise as stated: the sigmas given, else the model's, in ``frame`` (else the
+    model's noise frame, else the measurement frame)."""
+    stated = model.measurement.noise_frame if model.measurement is not None else None
+    return noise_model.initial(model, samples, frame or stated or "measurement",
+                               sigma_position, sigma_orientation)
+
+
 def _problem(model: Model, samples: Samples, method: str, weighting: str,
-             sigma_position: float | None = None,
-             sigma_orientation: float | None = None) -> _Problem:
-    meas = model.default_measurement()
-    return _Problem(samples, weighting, sigma_position or meas.sigma_position,
-                    sigma_orientation or meas.sigma_orientation, method,
-                    Relations.from_model(model), ratio_pitch_masks(model))
+             sigma_position: Sigma = None, sigma_orientation: Sigma = None,
+             noise: noise_model.Noise | None = None) -> _Problem:
+    noise = noise or stated_noise(model, samples, sigma_position, sigma_orientation)
+    return _Problem(samples, weighting, noise, method, Relations.from_model(model),
+                    ratio_pitch_masks(model))
 
 
 @single_blas_thread
 def linearised(model: Model, samples: Samples, method: str = "free",
-               weighting: str = "whiten") -> tuple[Array, bases.ErrorBasis]:
-    """The whitened Jacobian (dm, p) of ``samples`` at the model, in a method's basis."""
-    problem = _problem(model, samples, method, weighting)
+               weighting: str = "whiten", noise: noise_model.Noise | None = None,
+               ) -> tuple[Array, bases.ErrorBasis]:
+    """The whitened Jacobian (dm, p) of ``samples`` at the model, in a method's basis
+    (whitened with ``noise``, default the model's stated noise)."""
+    problem = _problem(model, samples, method, weighting, noise=noise)
     state = problem.linearise(problem.evaluate(Chain.from_model(model)))
     return state.jacobian, state.basis
 
 
 def sample_residuals(model: Model, samples: Samples, weighting: str = "whiten",
-                     sigma_position: float | None = None,
-                     sigma_orientation: float | None = None) -> Array:
+                     sigma_position: Sigma = None, sigma_orientation: Sigma = None,
+                     noise: noise_model.Noise | None = None) -> Array:
     """Whitened residual norm of every sample (m,): about √6 (√3 for a target
-    position) for pure noise."""
-    problem = _problem(model, samples, "free", weighting, sigma_position, sigma_orientation)
+    position) for pure noise. ``noise`` (e.g. a fit's ``result.noise.noise``) takes
+    precedence over the sigmas."""
+    problem = _problem(model, samples, "free", weighting, sigma_position, sigma_orientation,
+                       noise)
     return problem.norms(Chain.from_model(model))
 
 
@@ -334,7 +367,8 @@ def residual_stats(chain: Chain, samples: Samples) -> ResidualStats:
 
 
 def _check_targets(model: Model, samples: Samples) -> None:
-    """Position-only samples need targets in the model, each one seen."""
+    """Position-only samples need targets in the model, and markers among them (targets
+    no sample sees are check targets, carried through: ``core.targets``)."""
     if samples.markers is None:
         return
     k = len(model.targets)
@@ -344,23 +378,26 @@ def _check_targets(model: Model, samples: Samples) -> None:
     bad = samples.markers[(samples.markers < 0) | (samples.markers >= k)]
     if bad.size:
         raise ModelError(f"marker {int(bad[0])} is not a target of the model (it has {k})")
-    unseen = sorted(set(range(k)) - set(samples.markers.tolist()))
-    if unseen:
-        names = ", ".join(model.targets[i].name for i in unseen)
-        raise InsufficientDataError(f"targets {names} appear in no sample: their positions "
-                                    "cannot be identified; remove them from the model or "
-                                    "measure them", needed=len(samples) + 1, have=len(samples))
+
+
+def numerical_rank(sv: Array, tol: float = RANK_TOLERANCE) -> tuple[int, float]:
+    """(rank, threshold) of singular values ``sv`` (descending): those above ``tol``
+    times the largest count; a relative tolerance, so units and scale do not matter."""
+    threshold = float(tol * sv[0]) if sv.size else 0.0
+    return int(np.sum(sv > threshold)), threshold
 
 
 def _check_rank(sv: Array, p: int, samples: Samples, model: Model) -> None:
     """Refuse a rank-deficient problem, saying what is missing."""
-    rank = int(np.sum(sv > 1e-7 * sv[0]))
+    rank, threshold = numerical_rank(sv)
     if rank < p:
         need = max(needed_samples(p, 3 if samples.position_only else 6), 2 * model.n)
         raise InsufficientDataError(
-            f"the samples determine only {rank} of {p} parameters (rank-deficient Jacobian); "
-            f"poorly excited joints: {', '.join(poorly_excited(samples, model)) or 'none'}; "
-            f"add samples spread over every joint's range (at least {need} in all)",
+            f"the samples determine only {rank} of {p} parameters (rank-deficient Jacobian: "
+            f"{p - rank} singular values of the scaled, whitened Jacobian below "
+            f"{RANK_TOLERANCE:g} x the largest = {threshold:.3g}); poorly excited joints: "
+            f"{', '.join(poorly_excited(samples, model)) or 'none'}; add samples spread over "
+            f"every joint's range (at least {need} in all)",
             needed=max(need, len(samples) + 1), have=len(samples))
 
 
@@ -487,46 +524,159 @@ def _levenberg_marquardt(problem: _Problem, chain: Chain, opt: Options, samples:
     return run
 
 
+def _check_options(opt: Options) -> None:
+    if opt.method not in METHODS:
+        raise ModelError(f"unknown method {opt.method!r}; expected one of {', '.join(METHODS)}")
+    if opt.weighting not in WEIGHTINGS:
+        raise ModelError(f"unknown weighting {opt.weighting!r}; expected whiten or none")
+    if opt.noise not in noise_model.NOISE_MODES:
+        raise ModelError(f"unknown noise {opt.noise!r}; expected one of "
+                         f"{', '.join(noise_model.NOISE_MODES)}")
+    if opt.noise_frame is not None and opt.noise_frame not in NOISE_FRAME_CHOICES:
+        raise ModelError(f"unknown noise frame {opt.noise_frame!r}; expected one of "
+                         f"{', '.join(NOISE_FRAME_CHOICES)}")
+
+
 @single_blas_thread
 def identify(model: Model, samples: Samples, options: Options | None = None,
-             weights: Array | None = None, start: Model | None = None) -> Result:
+             weights: Array | None = None, start: Model | None = None, *,
+             noise: noise_model.Noise | None = None) -> Result:
     """Calibrate ``model`` from ``samples`` (joint names must be the model's).
 
     ``weights`` (m,) scale each sample's whitened residual squared (robust fits).
     ``start``: a free fit of the same samples to warm-start the constrained method
     from (it is computed here when not given).
+    ``noise``: the noise to start the estimation from (``noise="auto"``) or to whiten
+    with (``"fixed"``) instead of the stated one, e.g. an earlier fit's estimate.
 
     The constrained method starts from the free solution moved onto the relations
     (``warm_start``): the free problem is nearly linear, the constrained manifold is
-    curved, and from there the constrained iterations converge in a few steps.
+    curved, and from there the constrained iterations converge in a few steps. With
+    ``noise="auto"`` each refit starts from the previous solution. Targets of the model
+    that no sample sees are carried through as check targets (``core.targets``).
     """
     opt = options or Options()
-    if opt.method not in METHODS:
-        raise ModelError(f"unknown method {opt.method!r}; expected one of {', '.join(METHODS)}")
-    if opt.weighting not in WEIGHTINGS:
-        raise ModelError(f"unknown weighting {opt.weighting!r}; expected whiten or none")
+    _check_options(opt)
     if samples.joint_names != model.joint_names:
         raise ModelError(f"samples have joints {samples.joint_names}, the model "
                          f"{model.joint_names}")
-    meas = model.default_measurement()
-    sigma_p = opt.sigma_position or meas.sigma_position
-    sigma_o = opt.sigma_orientation or meas.sigma_orientation
+    _check_targets(model, samples)
+    if samples.position_only and np.unique(samples.markers).size < len(model.targets):
+        return _with_check_targets(model, samples, opt, weights, start, noise)
+    if opt.check_scale:
+        sanity.check_scale(model, samples)
+    iterations = [0]
+    last: list[_Point] = []  # where the latest fit ended
+
+    def fit(nz: noise_model.Noise, warm: _Point | None) -> tuple[Result, Array, Array, _Point]:
+        result, problem, point = _fit(model, samples, opt, nz, weights, start,
+                                      None if warm is None else warm.chain)
+        iterations[0] += result.iterations
+        last[:] = [point]
+        return (result, point.residual.reshape(len(samples), -1),
+                problem.linearise(point).jacobian, point)
+
+    if opt.weighting != "whiten":
+        result = _fit(model, samples, opt, noise or stated_noise(model, samples), weights,
+                      start, None)[0]
+        return replace(result, sigma_position=float("nan"), sigma_orientation=float("nan"))
+    frames, choice = _noise_frames(model, samples, opt, noise)
+    nz = (replace(noise, frame=frames[0]) if noise is not None else
+          stated_noise(model, samples, opt.sigma_position, opt.sigma_orientation, frames[0]))
+    if opt.noise == "fixed":
+        result, est = noise_model.fixed(fit, nz, samples, choice)
+    else:
+        result, est = noise_model.estimate(fit, nz, samples, choice)
+    if len(frames) > 1:
+        result, est = _other_frame(fit, samples, result, est, last[0])
+    return replace(result, noise=est, sigma_position=est.noise.sigma_position,
+                   sigma_orientation=est.noise.sigma_orientation, iterations=iterations[0])
+
+
+def _other_frame(fit: noise_model.Fit[Result], samples: Samples, result: Result,
+                 est: noise_model.Estimate, point: _Point) -> tuple[Result, noise_model.Estimate]:
+    """The measurement-frame estimate, or the tool frame's where it explains the
+    residuals better (a higher likelihood).
+
+    The tool frame is fitted only when the residuals of the measurement-frame solution,
+    with each frame's variance components at their maximum for them, do not already
+    favour the measurement frame by more than twice the parameter count, the most a
+    refit in the other frame's weighting could gain on −2 log L."""
+    here, _ = noise_model.profile(est.noise, samples, point.error, est.noise.frame)
+    there, start = noise_model.profile(est.noise, samples, point.error, "tool")
+    if there - here > 2 * result.parameters:
+        return result, replace(est, frame_choice=(
+            f"likelihood: the residuals favour {est.noise.frame} over tool "
+            f"(-2 log L lower by {there - here:.4g} at the same solution)"))
+    if est.mode == "fixed":
+        other, other_est = noise_model.fixed(fit, replace(est.noise, frame="tool"), samples,
+                                             "")
+    else:
+        other, other_est = noise_model.estimate(fit, start, samples, "", warm=point)
+    better = other_est.neg2_log_likelihood < est.neg2_log_likelihood
+    win, lose = (other_est, est) if better else (est, other_est)
+    sentence = (f"likelihood: {win.noise.frame} over {lose.noise.frame} (-2 log L "
+                f"{win.neg2_log_likelihood:.6g} vs {lose.neg2_log_likelihood:.6g})")
+    return (other, replace(other_est, frame_choice=sentence)) if better else (
+        result, replace(est, frame_choice=sentence))
+
+
+def _noise_frames(model: Model, samples: Samples, opt: Options,
+                  noise: noise_model.Noise | None) -> tuple[tuple[str, ...], str]:
+    """The noise frames to try, and why: given, the model's, or (auto) both."""
+    if noise is not None and opt.noise_frame in (None, noise.frame):
+        return (noise.frame,), "as the noise given"
+    if opt.noise_frame in noise_model.NOISE_FRAMES:
+        return (opt.noise_frame,), "given"  # type: ignore[return-value]
+    stated = model.measurement.noise_frame if model.measurement is not None else None
+    if opt.noise_frame is None and stated is not None:
+        return (stated,), "the model's measurement.noise_frame"
+    both = not samples.position_only and samples.covariance is None
+    if both and (opt.noise_frame == "auto" or opt.noise == "auto"):
+        return noise_model.NOISE_FRAMES, "likelihood"
+    return ("measurement",), "default (position-only or per-sample covariances)" if (
+        not both) else "default"
+
+
+def _with_check_targets(model: Model, samples: Samples, opt: Options, weights: Array | None,
+                        start: Model | None, noise: noise_model.Noise | None) -> Result:
+    """Fit the measured targets only, then carry the others (``core.targets``)."""
+    sub, measured, seen = check_targets.measured_only(model, samples)
+    sub_start = None if start is None else check_targets.measured_only(start, samples)[0]
+    sub_noise = None if noise is None else replace(
+        noise, position=np.atleast_2d(noise.position)[seen]
+        if np.atleast_2d(noise.position).shape[0] == len(model.targets) else noise.position)
+    result = identify(sub, measured, opt, weights, sub_start, noise=sub_noise)
+    carried = tuple(t.name for i, t in enumerate(model.targets) if i not in set(seen.tolist()))
+    est = result.noise
+    if est is not None:  # a check target's σ: the measured targets' (RMS), never estimated
+        pos = np.full((len(model.targets), 3), est.noise.sigma_position)
+        pos[seen] = np.atleast_2d(est.noise.position)
+        est = replace(est, noise=replace(est.noise, position=pos))
+    return replace(result, model=check_targets.carry(model, result.model, seen),
+                   check_targets=carried, noise=est)
+
+
+def _fit(model: Model, samples: Samples, opt: Options, noise: noise_model.Noise,
+         weights: Array | None, start: Model | None,
+         warm: Chain | None) -> tuple[Result, _Problem, _Point]:
+    """One identification with a given noise; ``warm``: a solution to start from (a
+    refit with other noise), else the nominal model (constrained: its free solution)."""
     chain = Chain.from_model(model)
     # the free method uses no relations
     rel = Relations.from_model(model) if opt.method != "free" else Relations.NONE
     if opt.method != "free":
         check_nominal(model, chain, rel)
         chain = project(chain, rel)
-    _check_targets(model, samples)
     nominal = chain  # the residuals "before" are the nominal model's (on the relations)
     masks = ratio_pitch_masks(model)
     iterations = 0
-    problem = _Problem(samples, opt.weighting, sigma_p, sigma_o, opt.method, rel, masks,
-                       weights)
-    if opt.method == "constrained" and opt.warm_start and not rel.empty:
+    problem = _Problem(samples, opt.weighting, noise, opt.method, rel, masks, weights)
+    if warm is not None:
+        chain = warm
+    elif opt.method == "constrained" and opt.warm_start and not rel.empty:
         if start is None:
-            free = _Problem(samples, opt.weighting, sigma_p, sigma_o, "free", rel, masks,
-                            weights)
+            free = _Problem(samples, opt.weighting, noise, "free", rel, masks, weights)
             first = _levenberg_marquardt(free, Chain.from_model(model), opt, samples, model)
             iterations, free_chain = first.iterations, first.point.chain
         else:
@@ -538,18 +688,22 @@ def identify(model: Model, samples: Samples, options: Options | None = None,
     before = (problem.stats(run.start) if run.start is not None and run.start.chain is nominal
               else residual_stats(nominal, samples))
     chain, basis, sv = run.point.chain, run.basis, run.singular_values
+    point = run.point
     if opt.method == "projection":
         chain = project(chain, rel)
+        point = problem.evaluate(chain)
         after = residual_stats(chain, samples)
     else:
         after = problem.stats(run.point)
+    rank, threshold = numerical_rank(sv)
     return Result(
         model=model.with_chain(chain), method=opt.method, weighting=opt.weighting,
         samples_used=len(samples), parameters=basis.size,
-        rank=int(np.sum(sv > 1e-7 * sv[0])), iterations=iterations + run.iterations,
+        rank=rank, iterations=iterations + run.iterations,
         converged=run.converged, reason=run.reason, before=before,
         after=after,
         singular_values=sv,
         constraint_violation=violation(chain, rel) if opt.method != "free" else 0.0,
-        basis_composed=basis.composed, cost_history=run.history, sigma_position=sigma_p,
-        sigma_orientation=sigma_o)
+        basis_composed=basis.composed, cost_history=run.history,
+        sigma_position=noise.sigma_position, sigma_orientation=noise.sigma_orientation,
+        rank_threshold=threshold), problem, point

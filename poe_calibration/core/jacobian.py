@@ -186,17 +186,3 @@ def spatial_error(measured: Array, model_poses: Array,
     inv = se3.inverse(measured) if measured_inverse is None else measured_inverse
     return -se3.log(model_poses @ inv)
 
-
-def whitening(positions: Array, sigma_position: float, sigma_orientation: float) -> Array:
-    """Per-sample (m, 6, 6) maps that whiten the spatial error.
-
-    The spatial error's v rows hold δp − p × δω: orientation noise times the lever arm
-    p would swamp the position accuracy. [[I, −p̂], [0, I]] recovers [δp; δω], which
-    is then divided by the measurement noise.
-    """
-    m = positions.shape[0]
-    w = np.zeros((m, 6, 6))
-    w[:, :3, :3] = np.eye(3) / sigma_position
-    w[:, :3, 3:] = -se3.skew(positions) / sigma_position
-    w[:, 3:, 3:] = np.eye(3) / sigma_orientation
-    return w

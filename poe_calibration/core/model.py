@@ -79,10 +79,27 @@ class Target:
 
 @dataclass(frozen=True)
 class Measurement:
-    """Measurement noise used to whiten the residual (standard deviations)."""
+    """Measurement noise used to whiten the residual (standard deviations).
+
+    ``sigma_position``/``sigma_orientation`` are one number each (the RMS over the axes
+    when per-axis values are given in ``position_axes``/``orientation_axes``). The
+    noise lives along the axes of ``noise_frame`` (``core.noise``): ``measurement`` (a
+    tracker), ``tool`` (a wrist camera seeing a fixed board), or None when not stated.
+    """
 
     sigma_position: float  # model length unit
     sigma_orientation: float  # rad
+    noise_frame: str | None = None
+    position_axes: tuple[float, float, float] | None = None  # per axis of the frame
+    orientation_axes: tuple[float, float, float] | None = None
+
+    def position_sigmas(self) -> NDArray[np.float64]:
+        """σ per axis (3,), model length unit."""
+        return np.array(self.position_axes or (self.sigma_position,) * 3, dtype=float)
+
+    def orientation_sigmas(self) -> NDArray[np.float64]:
+        """σ per axis (3,), rad."""
+        return np.array(self.orientation_axes or (self.sigma_orientation,) * 3, dtype=float)
 
 
 @dataclass(frozen=True)

@@ -27,6 +27,9 @@ class Samples:
         stamps: (m,) optional capture times in seconds (NaN when unknown).
         markers: (m,) for position-only samples (a laser tracker's targets), the index
             of the target seen; then only the translation of ``poses`` is measured.
+        covariance: (m, d, d) optional per-sample covariance of the measurement noise
+            in the noise frame (``core.noise``): d = 6 for poses, [x, y, z, rx, ry, rz]
+            (model length unit², rad²), d = 3 for target positions.
     """
 
     joint_names: tuple[str, ...]
@@ -34,6 +37,7 @@ class Samples:
     poses: NDArray[np.float64]
     stamps: NDArray[np.float64] = field(default=None)  # type: ignore[assignment]
     markers: NDArray[np.int_] | None = None
+    covariance: NDArray[np.float64] | None = None
 
     def __post_init__(self) -> None:
         theta = np.asarray(self.theta, dtype=float)
@@ -53,6 +57,13 @@ class Samples:
             if markers.shape != (theta.shape[0],):
                 raise SampleError(f"markers must be ({theta.shape[0]},), got {markers.shape}")
             object.__setattr__(self, "markers", markers)
+        if self.covariance is not None:
+            d = 3 if self.markers is not None else 6
+            cov = np.asarray(self.covariance, dtype=float)
+            if cov.shape != (theta.shape[0], d, d):
+                raise SampleError(f"covariance must be ({theta.shape[0]}, {d}, {d}), got "
+                                  f"{cov.shape}")
+            object.__setattr__(self, "covariance", cov)
 
     @property
     def position_only(self) -> bool:
@@ -67,11 +78,12 @@ class Samples:
     @staticmethod
     def of_points(joint_names: tuple[str, ...], theta: NDArray[np.float64],
                   points: NDArray[np.float64], markers: NDArray[np.int_],
-                  stamps: NDArray[np.float64] | None = None) -> Samples:
+                  stamps: NDArray[np.float64] | None = None,
+                  covariance: NDArray[np.float64] | None = None) -> Samples:
         """Position-only samples: target ``markers`` seen at ``points`` (m, 3)."""
         poses = np.broadcast_to(np.eye(4), (len(points), 4, 4)).copy()
         poses[:, :3, 3] = points
-        return Samples(joint_names, theta, poses, stamps, markers)
+        return Samples(joint_names, theta, poses, stamps, markers, covariance)
 
     def __len__(self) -> int:
         return int(self.theta.shape[0])
@@ -80,7 +92,8 @@ class Samples:
         """The samples at ``index`` (an index array, boolean mask or slice)."""
         return Samples(self.joint_names, self.theta[index], self.poses[index],
                        self.stamps[index],
-                       None if self.markers is None else self.markers[index])
+                       None if self.markers is None else self.markers[index],
+                       None if self.covariance is None else self.covariance[index])
 
     @staticmethod
     def concatenate(parts: list[Samples]) -> Samples:
@@ -94,6 +107,11 @@ class Samples:
             raise SampleError("cannot mix position-only and full-pose samples")
         markers = (np.concatenate([p.markers for p in parts])  # type: ignore[misc]
                    if kinds == {True} else None)
+        with_cov = {p.covariance is not None for p in parts}
+        if len(with_cov) > 1:
+            raise SampleError("cannot mix samples with and without covariances")
+        cov = (np.concatenate([p.covariance for p in parts])  # type: ignore[misc]
+               if with_cov == {True} else None)
         return Samples(names, np.concatenate([p.theta for p in parts]),
                        np.concatenate([p.poses for p in parts]),
-                       np.concatenate([p.stamps for p in parts]), markers)
+                       np.concatenate([p.stamps for p in parts]), markers, cov)

@@ -20,6 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
+from poe_calibration.core import se3
 from poe_calibration.core.blas import single_blas_thread
 from poe_calibration.core.identify import Options, identify
 from poe_calibration.core.kinematics import Chain
@@ -43,6 +44,7 @@ class Setup:
     verification_poses: int = 500
     sigma_position: float | None = None  # model units; default: the nominal's measurement
     sigma_orientation: float | None = None
+    noise: str = "fixed"  # the paper whitens with the known noise; "auto" estimates it
 
     def sigmas(self) -> tuple[float, float]:
         meas = self.nominal.default_measurement()
@@ -50,20 +52,32 @@ class Setup:
                 self.sigma_orientation or meas.sigma_orientation)
 
 
-def tracker_noise(g: Array, sigma_p: float, sigma_o: float,
+def tracker_noise(g: Array, sigma_p: float | Array, sigma_o: float | Array,
                   rng: np.random.Generator) -> Array:
     """``g`` (…, 4, 4) as a tracker measures it: a spatial rotation-vector error with
-    ``sigma_o`` per component, then ``sigma_p`` per position coordinate (a zero sigma
-    draws nothing). The one noise model of the simulations, the simulator node and the
-    node tests."""
+    ``sigma_o`` per component, then ``sigma_p`` per position coordinate (one number, or
+    three per axis of the measurement frame; a zero sigma draws nothing). The one noise
+    model of the simulations, the simulator node and the node tests (noise frame
+    ``measurement``, ``core.noise``)."""
     out = np.array(g, dtype=float)
     shape = (*out.shape[:-2], 3)
-    if sigma_o > 0:
+    if np.any(np.asarray(sigma_o) > 0):
         rot = Rotation.from_rotvec(rng.normal(0.0, sigma_o, shape).reshape(-1, 3))
         out[..., :3, :3] = rot.as_matrix().reshape(*shape, 3) @ out[..., :3, :3]
-    if sigma_p > 0:
+    if np.any(np.asarray(sigma_p) > 0):
         out[..., :3, 3] += rng.normal(0.0, sigma_p, shape)
     return out
+
+
+def camera_noise(g: Array, sigma_p: float | Array, sigma_o: float | Array,
+                 rng: np.random.Generator) -> Array:
+    """``g`` (…, 4, 4) as a camera on the tool measures it, seeing a fixed board (the
+    measurement frame): the board's pose in the camera, g⁻¹, gets a rotation-vector
+    error (``sigma_o``) and a position error (``sigma_p``), one number or three along
+    the camera's (the tool's) axes, as ``tracker_noise`` draws them; g_meas is its
+    inverse (noise frame ``tool``, ``core.noise``)."""
+    return se3.inverse(tracker_noise(se3.inverse(np.asarray(g, dtype=float)), sigma_p,
+                                     sigma_o, rng))
 
 
 def measure(truth: Model, theta: Array, sigma_p: float, sigma_o: float,
@@ -110,7 +124,7 @@ def run_trial(setup: Setup, seed: int, trial: int) -> Array:
         try:
             res = identify(setup.nominal, samples, Options(
                 method=method, weighting=setup.weighting, sigma_position=sigma_p,
-                sigma_orientation=sigma_o), start=free)
+                sigma_orientation=sigma_o, noise=setup.noise), start=free)
         except PoeCalibrationError:
             continue
         if method == "free":

@@ -127,7 +127,10 @@ def covariance(model: Model, samples: Samples, result: Result, *,
         raise ModelError(f"the result was fitted to {result.samples_used} samples, "
                          f"got {len(samples)}")
     fitted = _fit_model(result, sigma_position, sigma_orientation)
-    jac, _ = linearised(fitted, samples, result.method, result.weighting)
+    # whitened as the fit was: its noise (estimated or stated), unless overridden here
+    noise = (result.noise.noise if result.noise is not None and sigma_position is None
+             and sigma_orientation is None else None)
+    jac, _ = linearised(fitted, samples, result.method, result.weighting, noise=noise)
     m6, p = jac.shape
     dof = m6 - p
     if dof <= 0:
@@ -141,10 +144,11 @@ def covariance(model: Model, samples: Samples, result: Result, *,
     chi2 = float(result.cost_history[-1]) if result.cost_history else float("nan")
     s2 = chi2 / dof
     meas = fitted.default_measurement()
+    sp, so = ((noise.sigma_position, noise.sigma_orientation) if noise is not None
+              else (meas.sigma_position, meas.sigma_orientation))
     return Covariance(matrix=s2 * inv, unscaled=inv, s2=s2, chi2=chi2, dof=dof,
                       rank=int(keep.sum()), method=result.method, weighting=result.weighting,
-                      model=fitted, sigma_position=meas.sigma_position,
-                      sigma_orientation=meas.sigma_orientation)
+                      model=fitted, sigma_position=sp, sigma_orientation=so)
 
 
 def position_jacobian(cov: Covariance, theta: Array, points: Array | None = None) -> Array:
@@ -272,7 +276,10 @@ def compare_methods(model: Model, samples: Samples, *, test: Test = "F", alpha: 
                          "free one, there is nothing to compare")
     base = options or Options()
     free = identify(model, samples, replace(base, method="free"))
-    cons = identify(model, samples, replace(base, method="constrained"))
+    # both fits whitened alike: the noise estimated on the free fit, kept for the other
+    noise = free.noise.noise if free.noise is not None else None
+    cons = identify(model, samples, replace(base, method="constrained", noise="fixed"),
+                    noise=noise)
     q = free.parameters - cons.parameters
     dof = 6 * len(samples) - free.parameters
     if q <= 0 or dof <= 0:

@@ -17,7 +17,10 @@ A model file (lengths in ``units.length``: m or mm; angles in rad)::
     calibrate: {ratios: [joint_1]}     # or ratios: all
     constraints:
       - {type: perpendicular, joints: [joint_1, joint_2]}
-    measurement: {sigma_position: 0.02, sigma_orientation: 0.0002}
+    measurement:                       # noise used to whiten (optional)
+      sigma_position: 0.02             # length unit; or per axis [sx, sy, sz]
+      sigma_orientation: 0.0002        # rad; or per axis
+      noise_frame: measurement         # measurement (tracker) | tool (wrist camera)
     targets:                           # laser-tracker reflectors, tool frame (optional)
       - {name: T1, position: [0, 0, 50]}
 
@@ -44,6 +47,7 @@ from poe_calibration.core.model import (
     Model,
     Target,
 )
+from poe_calibration.core.noise import NOISE_FRAMES
 from poe_calibration.errors import ModelError
 
 AXIS_TOLERANCE = 1e-4  # |ω| (or |v| of a prismatic joint) may differ from 1 by this
@@ -193,6 +197,33 @@ def _targets(f: _Fields, raw: Any) -> tuple[Target, ...]:
     return tuple(out)
 
 
+def _sigmas(f: _Fields, value: Any, field: str) -> tuple[float, tuple[float, ...] | None]:
+    """A σ given as one positive number or three (per axis): (RMS, axes or None)."""
+    if isinstance(value, list | tuple):
+        axes = f.vector(value, field, 3)
+        if np.any(axes <= 0):
+            raise f.fail(field, f"expected three positive numbers, got {value!r}")
+        return float(np.sqrt(np.mean(axes ** 2))), tuple(float(a) for a in axes)
+    return f.number(value, field, positive=True), None
+
+
+def _measurement(f: _Fields, raw: Any) -> Measurement | None:
+    if raw is None:
+        return None
+    meas = f.mapping(raw, "measurement")
+    unknown = set(meas) - {"sigma_position", "sigma_orientation", "noise_frame"}
+    if unknown:
+        raise f.fail("measurement", f"unknown keys {sorted(unknown)}; expected "
+                     "sigma_position, sigma_orientation, noise_frame")
+    pos, pos_axes = _sigmas(f, meas.get("sigma_position"), "measurement.sigma_position")
+    ori, ori_axes = _sigmas(f, meas.get("sigma_orientation"), "measurement.sigma_orientation")
+    frame = meas.get("noise_frame")
+    if frame is not None and frame not in NOISE_FRAMES:
+        raise f.fail("measurement.noise_frame", f"expected one of {', '.join(NOISE_FRAMES)}, "
+                     f"got {frame!r}")
+    return Measurement(pos, ori, frame, pos_axes, ori_axes)  # type: ignore[arg-type]
+
+
 def model_from_dict(raw: Any, source: str = "<model>") -> Model:
     """Validate and build a Model from parsed YAML."""
     f = _Fields(source)
@@ -226,13 +257,7 @@ def model_from_dict(raw: Any, source: str = "<model>") -> Model:
     if not isinstance(ratios, list) or any(r not in names for r in ratios):
         raise f.fail("calibrate.ratios", f"expected 'all' or a list of joint names from "
                      f"{', '.join(names)}, got {ratios!r}")
-    measurement = None
-    if raw.get("measurement") is not None:
-        meas = f.mapping(raw["measurement"], "measurement")
-        measurement = Measurement(
-            f.number(meas.get("sigma_position"), "measurement.sigma_position", positive=True),
-            f.number(meas.get("sigma_orientation"), "measurement.sigma_orientation",
-                     positive=True))
+    measurement = _measurement(f, raw.get("measurement"))
     extra = {k: raw[k] for k in ("description", "calibration") if k in raw}
     return Model(name=str(raw.get("name", Path(source).stem)), joints=joints,
                  tool=_tool(f, raw["tool"]), length_unit=unit,
@@ -286,8 +311,14 @@ def model_to_dict(model: Model, calibration: dict[str, Any] | None = None) -> di
         out["constraints"] = [{"type": c.kind, "joints": list(c.joints)}
                               for c in model.constraints]
     if model.measurement is not None:
-        out["measurement"] = {"sigma_position": model.measurement.sigma_position,
-                              "sigma_orientation": model.measurement.sigma_orientation}
+        meas = model.measurement
+        out["measurement"] = {
+            "sigma_position": (list(meas.position_axes) if meas.position_axes
+                               else meas.sigma_position),
+            "sigma_orientation": (list(meas.orientation_axes) if meas.orientation_axes
+                                  else meas.sigma_orientation)}
+        if meas.noise_frame is not None:
+            out["measurement"]["noise_frame"] = meas.noise_frame
     if model.targets:
         out["targets"] = [{"name": t.name, "position": _floats(t.position)}
                           for t in model.targets]
