@@ -20,6 +20,13 @@ Translations: R_F t_Y − t_W = R_W t_G − t_F, linear least squares. An option
 Gauss–Newton refinement (scipy least_squares on the whitened residual) then polishes X
 and Y. After :func:`apply_frames` (ξₖ ← Ad_X ξₖ, Γ ← X Γ Y, eq. 1 with g_new(θ) =
 X g_nom(θ) Y) every twist and the tool are in the instrument frame.
+
+Target positions (a laser tracker's reflectors, x = g tₖ) carry no orientation: with
+the nominal target offsets tₖ the nominal model predicts points pⱼ = g_nom(θⱼ) tₖ in
+the base frame and the measured points satisfy xⱼ ≈ X pⱼ, a rigid point-set
+registration solved in closed form (Kabsch, ``Rotation.align_vectors`` on the centred
+points), then polished by least squares. Y stays the identity: a tool correction is a
+change of every target, which identification absorbs (``bases``).
 """
 
 from __future__ import annotations
@@ -31,7 +38,7 @@ from numpy.typing import NDArray
 from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
-from poe_calibration.core import se3
+from poe_calibration.core import sanity, se3
 from poe_calibration.core.identify import ResidualStats
 from poe_calibration.core.kinematics import Chain
 from poe_calibration.core.model import Model
@@ -103,13 +110,18 @@ def _residual(params: Array, nominal: Array, measured: Array, sigma_p: float,
 
 
 def estimate_frames(model: Model, samples: Samples, *, refine: bool = True,
-                    sigma_position: float | None = None,
-                    sigma_orientation: float | None = None) -> FramesEstimate:
-    """X and Y of (∗) for ``model`` and full-pose ``samples`` (model length unit).
+                    sigma_position: float | tuple[float, ...] | None = None,
+                    sigma_orientation: float | tuple[float, ...] | None = None,
+                    check_scale: bool = True) -> FramesEstimate:
+    """X and Y of (∗) for ``model`` and ``samples`` (model length unit): full poses, or
+    target positions (then X alone, by point-set registration).
 
     The closed form needs at least 3 samples with rotations about two non-parallel
-    directions. ``refine`` polishes it by nonlinear least squares on positions and
-    orientations weighted by the sigmas (default: the model's measurement noise).
+    directions (targets: 3 predicted points not on one line). ``refine`` polishes it by
+    nonlinear least squares on positions and orientations weighted by the sigmas
+    (default: the model's measurement noise; one number each, the RMS of per-axis
+    values). ``check_scale``: first refuse samples on another scale than the model
+    (a unit mistake, ``core.sanity``).
     """
     if samples.joint_names != model.joint_names:
         raise ModelError(f"samples have joints {samples.joint_names}, the model "
@@ -117,6 +129,10 @@ def estimate_frames(model: Model, samples: Samples, *, refine: bool = True,
     if len(samples) < 3:
         raise InsufficientDataError(f"{len(samples)} samples: the frames need at least 3",
                                     needed=3, have=len(samples))
+    if check_scale:
+        sanity.check_scale(model, samples, frames=False)
+    if samples.position_only:
+        return _point_frames(model, samples, refine)
     nominal = Chain.from_model(model).forward(samples.theta)
     measured = samples.poses
     x, y = closed_form(nominal, measured)
@@ -124,8 +140,8 @@ def estimate_frames(model: Model, samples: Samples, *, refine: bool = True,
     closed = ResidualStats.of(measured, x @ nominal @ y)
     if refine:
         meas = model.default_measurement()
-        sp = sigma_position or meas.sigma_position
-        so = sigma_orientation or meas.sigma_orientation
+        sp = _one(sigma_position) or meas.sigma_position
+        so = _one(sigma_orientation) or meas.sigma_orientation
         x0 = np.concatenate([se3.log(x), se3.log(y)])
         fit = least_squares(_residual, x0, args=(nominal, measured, sp, so), method="lm",
                             xtol=1e-14, ftol=1e-14)
@@ -137,6 +153,56 @@ def estimate_frames(model: Model, samples: Samples, *, refine: bool = True,
         after = closed
     return FramesEstimate(base=x, tool=y, before=before, after=after, closed_form=closed,
                           refined=refine)
+
+
+def _one(sigma: float | tuple[float, ...] | None) -> float | None:
+    """One σ for the polish: the RMS of per-axis values."""
+    return None if sigma is None else float(np.sqrt(np.mean(np.square(sigma))))
+
+
+def register_points(measured: Array, predicted: Array) -> Array:
+    """X (4, 4) minimising Σ |xⱼ − X pⱼ|² (Kabsch on the centred points)."""
+    cx, cp = measured.mean(axis=0), predicted.mean(axis=0)
+    spread = np.linalg.svd(predicted - cp, compute_uv=False)
+    if spread.size < 2 or spread[1] <= 1e-9 * max(spread[0], 1e-300):
+        raise InsufficientDataError(
+            "the model puts the measured targets on one line: the frame's rotation is not "
+            "determined; add samples moving more joints", needed=3, have=len(measured))
+    rot = Rotation.align_vectors(measured - cx, predicted - cp)[0].as_matrix()
+    x = np.eye(4)
+    x[:3, :3], x[:3, 3] = rot, cx - rot @ cp
+    return x
+
+
+def _point_stats(measured: Array, predicted: Array) -> ResidualStats:
+    d = measured - predicted
+    return ResidualStats.of_squares(se3.dot(d, d), None)
+
+
+def _point_frames(model: Model, samples: Samples, refine: bool) -> FramesEstimate:
+    """X for target positions: registration of the measured to the predicted points."""
+    if not model.targets:
+        raise ModelError("the samples are target positions but the model has no targets "
+                         "section (the tool-frame positions of the reflectors)")
+    if samples.markers.max(initial=0) >= len(model.targets):  # type: ignore[union-attr]
+        raise ModelError(f"marker {int(samples.markers.max())} is not a target of the model "  # type: ignore[union-attr]
+                         f"(it has {len(model.targets)})")
+    predicted = Chain.from_model(model).points(samples.theta, samples.markers)[0]  # type: ignore[arg-type]
+    measured = samples.positions
+    x = register_points(measured, predicted)
+
+    def moved(params: Array) -> Array:  # X exp(q̂) · p: the polish moves the closed form
+        g = x @ se3.exp(params)
+        return predicted @ g[:3, :3].T + g[:3, 3]
+
+    closed = after = _point_stats(measured, moved(np.zeros(6)))
+    if refine:
+        fit = least_squares(lambda q: (measured - moved(q)).ravel(), np.zeros(6), method="lm",
+                            xtol=1e-14, ftol=1e-14)
+        after = _point_stats(measured, moved(fit.x))
+        x = x @ se3.exp(fit.x)
+    return FramesEstimate(base=x, tool=np.eye(4), before=_point_stats(measured, predicted),
+                          after=after, closed_form=closed, refined=refine)
 
 
 def apply_frames(model: Model, est: FramesEstimate | tuple[Array, Array]) -> Model:

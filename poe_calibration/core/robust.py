@@ -1,32 +1,61 @@
 """Robust fits: Huber or Cauchy losses by iteratively reweighted least squares, and
 outlier detection with a refit without them.
 
-Each sample's whitened residual e (6 rows) has norm ρ = |e|; under the stated noise
-ρ² follows χ²(6). A loss replaces ρ² by 2·L(ρ), which IRLS realises with weights
-w = L'(ρ)/ρ: Huber keeps w = 1 up to ``scale`` and w = scale/ρ beyond, Cauchy
-w = 1/(1 + (ρ/scale)²). The default scale, √χ²₆(0.99) ≈ 4.1, leaves clean samples
-untouched. An outlier is a sample whose ρ² exceeds the χ²(6) quantile at α/m
-(Bonferroni over the m samples) after the (robust) fit.
+Each sample's whitened residual e has d rows, 6 for a pose and 3 for a target position,
+and norm ρ = |e|; under the noise the fit was whitened with, ρ² follows χ²(d). A loss
+replaces ρ² by 2·L(ρ), which IRLS realises with weights w = L'(ρ)/ρ: Huber keeps w = 1
+up to ``scale`` and w = scale/ρ beyond, Cauchy w = 1/(1 + (ρ/scale)²). The default
+scale, √χ²_d(0.99) (4.1 for poses, 3.4 for positions), leaves clean samples untouched.
+With noise estimated from the residuals (``noise="auto"``) outliers would inflate it, so
+between IRLS rounds the noise is rescaled robustly (the median ρ² against χ²_d's
+median) before the weights are taken. An outlier is a sample whose ρ² exceeds the
+χ²(d) quantile at α/m (Bonferroni over the m samples) after the (robust) fit.
+
+Dropping more than ``max_fraction`` of the samples (default 20 %) is not cleaning but a
+symptom, and is refused with the likely cause: a stated noise far too small, samples in
+another frame, or in other units.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.spatial.transform import Rotation
 from scipy.stats import chi2
 
-from poe_calibration.core.identify import Options, Result, identify, sample_residuals
+from poe_calibration.core import noise as noise_model
+from poe_calibration.core.identify import (
+    Options,
+    Result,
+    identify,
+    needed_samples,
+    sample_residuals,
+    stated_noise,
+)
 from poe_calibration.core.kinematics import Chain
 from poe_calibration.core.model import Model
 from poe_calibration.core.samples import Samples
+from poe_calibration.core.sanity import scale_ratio
 from poe_calibration.errors import InsufficientDataError
 
 Array = NDArray[np.float64]
 LOSSES: tuple[str, ...] = ("linear", "huber", "cauchy")
-DEFAULT_SCALE = float(np.sqrt(chi2.ppf(0.99, 6)))
+MAX_FRACTION = 0.2  # the most outliers dropped before it is an error
+
+
+def rows_of(samples: Samples) -> int:
+    """Rows of a sample's whitened residual: 3 for a target position, 6 for a pose."""
+    return 3 if samples.position_only else 6
+
+
+def default_scale(rows: int) -> float:
+    """√χ²_d(0.99): the loss keeps every clean sample at full weight."""
+    return float(np.sqrt(chi2.ppf(0.99, rows)))
+
+
+DEFAULT_SCALE = default_scale(6)
 
 
 def loss_weights(norms: Array, loss: str, scale: float = DEFAULT_SCALE) -> Array:
@@ -38,27 +67,51 @@ def loss_weights(norms: Array, loss: str, scale: float = DEFAULT_SCALE) -> Array
     return np.ones_like(norms)
 
 
-def _sigmas(opt: Options) -> dict[str, float | None]:
-    return {"sigma_position": opt.sigma_position, "sigma_orientation": opt.sigma_orientation}
+def _noise(result: Result, model: Model, samples: Samples, opt: Options) -> noise_model.Noise:
+    """The noise ``result`` was whitened with (the stated one if it has none)."""
+    if result.noise is not None:
+        return result.noise.noise
+    return stated_noise(model, samples, opt.sigma_position, opt.sigma_orientation)
+
+
+def _norms(result: Result, model: Model, samples: Samples, opt: Options) -> Array:
+    return sample_residuals(result.model, samples, opt.weighting,
+                            noise=_noise(result, model, samples, opt))
+
+
+def _robust_rescale(norms: Array, rows: int) -> float:
+    """Factor on the noise that brings the median ρ² to χ²_d's median (≥ 1: only an
+    inflated estimate is corrected)."""
+    if norms.size == 0:
+        return 1.0
+    return max(1.0, math.sqrt(float(np.median(norms ** 2)) / float(chi2.median(rows))))
 
 
 def robust_identify(model: Model, samples: Samples, options: Options | None = None,
-                    loss: str = "huber", scale: float = DEFAULT_SCALE,
+                    loss: str = "huber", scale: float | None = None,
                     rounds: int = 8) -> Result:
     """Identification under ``loss`` by IRLS: refit with updated weights until they
-    settle (max change < 1e-3) or ``rounds`` fits were made."""
+    settle (max change < 1e-3) or ``rounds`` fits were made. ``scale`` defaults to
+    √χ²_d(0.99) for d rows a sample."""
     opt = options or Options()
+    rows = rows_of(samples)
+    scale = default_scale(rows) if scale is None else scale
     result = identify(model, samples, opt)
     if loss == "linear":
         return result
     weights = np.ones(len(samples))
     for _ in range(rounds):
-        norms = sample_residuals(result.model, samples, opt.weighting, **_sigmas(opt))
+        nz = _noise(result, model, samples, opt)
+        norms = _norms(result, model, samples, opt)
+        if opt.noise == "auto":
+            factor = _robust_rescale(norms, rows)
+            norms = norms / factor
+            nz = nz.scaled(factor, covariance=samples.covariance is not None)
         new = loss_weights(norms, loss, scale)
         if np.max(np.abs(new - weights)) < 1e-3:
             break
         weights = new
-        result = identify(model, samples, opt, weights=weights)
+        result = identify(model, samples, opt, weights=weights, noise=nz)
     return result
 
 
@@ -69,50 +122,96 @@ class Outlier:
     index: int
     stamp: float
     position_error: float  # model length unit
-    orientation_error: float  # rad
+    orientation_error: float  # rad; NaN for a target position
     whitened_norm: float
     threshold: float
+    rows: int = 6  # degrees of freedom of the test: 6 a pose, 3 a target position
+    unit: str = ""  # the model's length unit
 
     @property
     def reason(self) -> str:
+        unit = f" {self.unit}" if self.unit else ""
+        what = (f"position off by {self.position_error:.4g}{unit}" if self.rows == 3 else
+                f"position off by {self.position_error:.4g}{unit}, orientation by "
+                f"{self.orientation_error:.3g} rad")
         return (f"whitened residual {self.whitened_norm:.3g} above {self.threshold:.3g} "
-                f"(chi-square 6 at alpha/m): position off by {self.position_error:.4g}, "
-                f"orientation by {self.orientation_error:.3g} rad")
+                f"(chi-square {self.rows} at alpha/m): {what}")
 
 
 def find_outliers(model: Model, samples: Samples, options: Options | None = None,
-                  alpha: float = 0.01) -> list[Outlier]:
-    """Samples of ``samples`` that ``model`` (a fitted model) does not explain."""
+                  alpha: float = 0.01, noise: noise_model.Noise | None = None) -> list[Outlier]:
+    """Samples of ``samples`` that ``model`` (a fitted model) does not explain, tested
+    with the noise the fit was whitened with (``noise``, e.g. ``result.noise.noise``;
+    default the stated one)."""
     opt = options or Options()
-    norms = sample_residuals(model, samples, opt.weighting, **_sigmas(opt))
-    threshold = float(np.sqrt(chi2.ppf(1 - alpha / max(len(samples), 1), 6)))
-    g = Chain.from_model(model).forward(samples.theta)
-    dp = np.linalg.norm(samples.poses[:, :3, 3] - g[:, :3, 3], axis=1)
-    rel = np.einsum("mji,mjk->mik", g[:, :3, :3], samples.poses[:, :3, :3])
-    angle = Rotation.from_matrix(rel, assume_valid=True).magnitude()
+    rows = rows_of(samples)
+    norms = sample_residuals(model, samples, opt.weighting, opt.sigma_position,
+                             opt.sigma_orientation, noise=noise)
+    threshold = float(np.sqrt(chi2.ppf(1 - alpha / max(len(samples), 1), rows)))
+    chain = Chain.from_model(model)
+    if samples.position_only:
+        x = chain.points(samples.theta, samples.markers)[0]  # type: ignore[arg-type]
+        dp, angle = np.linalg.norm(samples.positions - x, axis=1), np.full(len(samples),
+                                                                          np.nan)
+    else:
+        g = chain.forward(samples.theta)
+        dp = np.linalg.norm(samples.positions - g[:, :3, 3], axis=1)
+        rel = np.einsum("mji,mjk->mik", g[:, :3, :3], samples.poses[:, :3, :3])
+        angle = np.arccos(np.clip((np.trace(rel, axis1=1, axis2=2) - 1) / 2, -1.0, 1.0))
     return [Outlier(int(i), float(samples.stamps[i]), float(dp[i]), float(angle[i]),
-                    float(norms[i]), threshold) for i in np.flatnonzero(norms > threshold)]
+                    float(norms[i]), threshold, rows, model.length_unit)
+            for i in np.flatnonzero(norms > threshold)]
+
+
+def likely_cause(model: Model, samples: Samples, result: Result) -> str:
+    """Why a fit leaves many samples unexplained, most likely first."""
+    causes = []
+    ratio = scale_ratio(model, samples)
+    if np.isfinite(ratio) and not 0.5 < ratio < 2.0:
+        causes.append(f"wrong units? the measured positions spread {ratio:.3g} times as far "
+                      "as the model predicts")
+    b, a = result.before.rms_position, result.after.rms_position
+    if b > 0 and a > 0.2 * b:
+        causes.append(f"wrong frame? the fit only reduced the position residual from "
+                      f"{b:.4g} to {a:.4g} {model.length_unit} RMS (estimate the frames first)")
+    if result.noise is not None and result.noise.dof > 0:
+        s2 = result.noise.chi2 / result.noise.dof
+        if result.noise.mode == "fixed" and s2 > 4.0:
+            causes.append(f"sigma too small? the residuals are {math.sqrt(s2):.3g} times the "
+                          f"stated noise ({result.sigma_position:.3g} {model.length_unit}"
+                          + ("" if samples.position_only
+                             else f", {result.sigma_orientation:.3g} rad")
+                          + "; estimate it with noise auto)")
+    causes.append("or the data are not from this robot and instrument setup (mixed files, "
+                  "joint order, a moved instrument)")
+    return "; ".join(causes)
 
 
 def fit_without_outliers(model: Model, samples: Samples, options: Options | None = None,
-                         loss: str = "huber", alpha: float = 0.01,
-                         rounds: int = 3) -> tuple[Result, list[Outlier]]:
+                         loss: str = "huber", alpha: float = 0.01, rounds: int = 3,
+                         max_fraction: float = MAX_FRACTION) -> tuple[Result, list[Outlier]]:
     """Robust fit, drop the outliers it reveals, refit on the rest; repeat until none
     is left or ``rounds`` passes. Returns the final fit and every sample dropped
-    (indices into ``samples``)."""
+    (indices into ``samples``). More than ``max_fraction`` of the samples dropped, or
+    too few left for the parameters, is an InsufficientDataError naming the likely
+    cause."""
     opt = options or Options()
+    rows = rows_of(samples)
     keep = np.arange(len(samples))
     dropped: list[Outlier] = []
     result = robust_identify(model, samples, opt, loss)
     for _ in range(rounds):
-        found = find_outliers(result.model, samples.subset(keep), opt, alpha)
+        found = find_outliers(result.model, samples.subset(keep), opt, alpha,
+                              noise=_noise(result, model, samples.subset(keep), opt))
         if not found:
             break
         dropped += [replace(o, index=int(keep[o.index])) for o in found]
         keep = np.delete(keep, [o.index for o in found])
-        if 6 * len(keep) < result.parameters:
+        if len(dropped) > max_fraction * len(samples) or rows * len(keep) < result.parameters:
             raise InsufficientDataError(
-                f"{len(dropped)} of {len(samples)} samples are outliers; too few remain",
-                needed=-(-result.parameters // 6), have=len(keep))
+                f"{len(dropped)} of {len(samples)} samples are outliers (more than "
+                f"{max_fraction:.0%} may not be dropped): the fit does not explain the data; "
+                + likely_cause(model, samples, result),
+                needed=needed_samples(result.parameters, rows), have=len(keep))
         result = robust_identify(model, samples.subset(keep), opt, loss)
     return result, sorted(dropped, key=lambda o: o.index)
