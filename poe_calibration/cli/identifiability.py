@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 
 from poe_calibration.cli.common import write_json
-from poe_calibration.core.identifiability import sample_joints, study
+from poe_calibration.core.identifiability import RANK_TOLERANCE, sample_joints, study
 from poe_calibration.io.model_yaml import load_model
 
 
@@ -19,6 +19,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--strategy", choices=("random", "paper"), default="random",
                    help="random poses, or the 2n samples of eq. (16)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--rank-tolerance", type=float, default=RANK_TOLERANCE, metavar="TOL",
+                   help="singular values (unit-norm columns) above TOL times the largest count "
+                        f"in the rank (default {RANK_TOLERANCE:g})")
     p.add_argument("--json", action="store_true", help="print JSON instead of text")
     p.set_defaults(run=run)
 
@@ -26,7 +29,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     model = load_model(args.model)
     theta = sample_joints(model, args.samples, args.strategy, args.seed)
-    report = study(model, theta)
+    report = study(model, theta, tol=args.rank_tolerance)
     if args.json:
         data = report.to_dict()
         data["strategy"] = args.strategy

@@ -7,7 +7,7 @@ model and a measurement) put them. The 100 mm arm is expressed in the model's un
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
@@ -46,28 +46,53 @@ def model_error(model: Model, truth: Model, theta: Array) -> Array:
 
 
 @dataclass(frozen=True)
+class TargetErrors:
+    """Errors of the predicted against the measured positions of one target."""
+
+    samples: int
+    max_error: float
+    mean_error: float
+    rms_error: float
+
+    @staticmethod
+    def of(err: Array) -> TargetErrors:
+        return TargetErrors(int(err.size), float(err.max()), float(err.mean()),
+                            float(np.sqrt(np.mean(err ** 2))))
+
+
+@dataclass(frozen=True)
 class Evaluation:
-    """A model on held-out measured samples (model units, rad)."""
+    """A model on held-out measured samples (model units, rad).
+
+    ``max_error``/``mean_error``: the four-point error of full poses, the distance of
+    measured and predicted target for target positions; ``targets``: per target."""
 
     samples: int
     max_error: float
     mean_error: float
     rms_position: float
     rms_orientation: float
+    targets: dict[str, TargetErrors] = field(default_factory=dict)
 
-    def to_dict(self) -> dict[str, float | int]:
-        return dict(self.__dict__)
+    def to_dict(self) -> dict[str, object]:
+        out: dict[str, object] = {k: v for k, v in self.__dict__.items() if k != "targets"}
+        if self.targets:
+            out["targets"] = {name: dict(t.__dict__) for name, t in self.targets.items()}
+        return out
 
 
 def evaluate(model: Model, samples: Samples) -> Evaluation:
     """Errors of ``model`` on measured ``samples``. For target positions the error of
-    a sample is the distance between the measured and the predicted target."""
+    a sample is the distance between the measured and the predicted target, also given
+    per target (check targets included)."""
     chain = Chain.from_model(model)
     if samples.position_only:
         x, _ = chain.points(samples.theta, samples.markers)  # type: ignore[arg-type]
         err = np.linalg.norm(samples.positions - x, axis=1)
+        per = {t.name: TargetErrors.of(err[samples.markers == i])
+               for i, t in enumerate(model.targets) if np.any(samples.markers == i)}
         return Evaluation(len(samples), float(err.max()), float(err.mean()),
-                          float(np.sqrt(np.mean(err**2))), float("nan"))
+                          float(np.sqrt(np.mean(err**2))), float("nan"), per)
     g = chain.forward(samples.theta)
     err = four_point_error(g, samples.poses, arm_of(model))
     stats = ResidualStats.of(samples.poses, g)
