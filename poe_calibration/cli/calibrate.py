@@ -12,7 +12,13 @@ from poe_calibration.cli.common import add_fit_arguments, fit_options
 from poe_calibration.core.frames import FramesEstimate, apply_frames, estimate_frames
 from poe_calibration.core.identify import Options, Result
 from poe_calibration.core.model import Model, random_theta
-from poe_calibration.core.robust import LOSSES, Outlier, fit_without_outliers, robust_identify
+from poe_calibration.core.robust import (
+    LOSSES,
+    MAX_FRACTION,
+    Outlier,
+    fit_without_outliers,
+    robust_identify,
+)
 from poe_calibration.core.samples import Samples
 from poe_calibration.core.uncertainty import compare_methods, covariance, predicted_accuracy
 from poe_calibration.io.model_yaml import load_model
@@ -23,8 +29,9 @@ from poe_calibration.io.samples_csv import read_samples_csv
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("calibrate", help="identify a model from a samples CSV",
                        description="SAMPLES.csv: a header, one column per joint (the model's "
-                                   "names), then x,y,z,qx,qy,qz,qw of the measured tool pose, "
-                                   "in the model's units.")
+                                   "names), then x,y,z,qx,qy,qz,qw of the measured tool pose "
+                                   "(or marker,x,y,z of a target), in the model's units, and "
+                                   "optionally the noise covariance columns cov_<a>_<b>.")
     p.add_argument("model", help="nominal MODEL.yaml")
     p.add_argument("samples", help="SAMPLES.csv")
     add_fit_arguments(p)
@@ -35,9 +42,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         "and refit; they are listed in the result")
     p.add_argument("--alpha", type=float, default=0.01,
                    help="false-alarm rate of the outlier test over all samples (0.01)")
+    p.add_argument("--max-rejected", type=float, default=MAX_FRACTION, metavar="FRACTION",
+                   help="with --reject-outliers, fail instead of dropping more than this "
+                        f"fraction of the samples (default {MAX_FRACTION:g})")
     p.add_argument("--estimate-frames", action="store_true",
                    help="first estimate the instrument<-base and tool transforms in closed "
-                        "form (AX = YB), for a nominal model given in the robot's base frame")
+                        "form (AX = YB; target positions: point-set registration), for a "
+                        "nominal model given in the robot's base frame")
     p.add_argument("--uncertainty", action="store_true",
                    help="also report the parameters' covariance, the predicted accuracy over "
                         "the workspace and, with relations declared, whether the data support "
@@ -51,15 +62,47 @@ def summary(result: Result) -> str:
     """A few lines a person reads after a calibration."""
     u = result.model.length_unit
     b, a = result.before, result.after
-    return "\n".join([
+    lines = [
         f"{result.method} / {result.weighting}: {result.samples_used} samples, rank "
         f"{result.rank} of {result.parameters} parameters, {result.iterations} iterations "
         f"({result.reason})",
         f"  position residual RMS {b.rms_position:.6g} -> {a.rms_position:.6g} {u} "
-        f"(max {a.max_position:.6g})",
-        f"  orientation residual RMS {b.rms_orientation:.6g} -> {a.rms_orientation:.6g} rad",
-    ] + ([f"  relations kept to {result.constraint_violation:.2g}"]
-         if result.method != "free" else []))
+        f"(max {a.max_position:.6g})"]
+    if a.rms_orientation == a.rms_orientation:  # not measured for target positions
+        lines.append(f"  orientation residual RMS {b.rms_orientation:.6g} -> "
+                     f"{a.rms_orientation:.6g} rad")
+    if result.noise is not None:
+        lines.append("  " + noise_summary(result))
+    if result.check_targets:
+        lines.append(f"  check targets {', '.join(result.check_targets)} (in no sample) "
+                     "carried with the rigid part of the measured targets' change")
+    if result.method != "free":
+        lines.append(f"  relations kept to {result.constraint_violation:.2g}")
+    return "\n".join(lines)
+
+
+def noise_summary(result: Result) -> str:
+    """One line: the noise the fit was whitened with and how it came about."""
+    est, u = result.noise, result.model.length_unit
+    assert est is not None
+    nz = est.noise
+    if nz.position.ndim == 2 and result.model.targets:
+        pos = ", ".join(f"{t.name} {p:.4g}" for t, p in zip(
+            result.model.targets, np.sqrt(np.mean(nz.position ** 2, axis=1)), strict=True))
+        what = f"position {pos} {u}"
+    else:
+        what = (f"position {_axes(nz.position)} {u}, orientation {_axes(nz.orientation)} rad")
+    how = (f"estimated in {est.refits} fits{'' if est.converged else ' (NOT settled)'}"
+           if est.mode == "auto" else "as stated")
+    return (f"noise ({est.mode}, {nz.frame} frame, {est.frame_choice}): {what}; {how}; "
+            f"chi-square {est.chi2:.4g} for {est.dof} degrees of freedom"
+            + (f"; {est.note}" if est.note else ""))
+
+
+def _axes(x: np.ndarray) -> str:
+    x = np.ravel(x)
+    return f"{x[0]:.4g}" if np.allclose(x, x[0]) else "[" + ", ".join(f"{v:.4g}" for v in x) + "]"
+
 
 
 def run(args: argparse.Namespace) -> int:
@@ -70,12 +113,14 @@ def run(args: argparse.Namespace) -> int:
     frames = None
     if args.estimate_frames:
         frames = estimate_frames(model, samples, sigma_position=args.sigma_position,
-                                 sigma_orientation=args.sigma_orientation)
+                                 sigma_orientation=args.sigma_orientation,
+                                 check_scale=args.check_scale)
         model = apply_frames(model, frames)
         print(frames_summary(frames, model.length_unit))
     outliers: list[Outlier] = []
     if args.reject_outliers:
-        result, outliers = fit_without_outliers(model, samples, opt, args.loss, args.alpha)
+        result, outliers = fit_without_outliers(model, samples, opt, args.loss, args.alpha,
+                                                max_fraction=args.max_rejected)
     else:
         result = robust_identify(model, samples, opt, args.loss)
     out = Path(args.output) if args.output else Path(args.samples).with_suffix(".result.yaml")
@@ -98,20 +143,23 @@ def run(args: argparse.Namespace) -> int:
 def frames_summary(frames: FramesEstimate, unit: str) -> str:
     """How far the estimated frames moved the nominal model."""
     angle = float(np.degrees(Rotation.from_matrix(frames.base[:3, :3]).magnitude()))
-    return (f"frames: instrument<-base moved {np.linalg.norm(frames.base[:3, 3]):.6g} {unit} "
-            f"and {angle:.3f} deg; residual RMS {frames.before.rms_position:.6g} -> "
-            f"{frames.after.rms_position:.6g} {unit}")
+    b, a = frames.before, frames.after
+    text = (f"frames: instrument<-base moved {np.linalg.norm(frames.base[:3, 3]):.6g} {unit} "
+            f"and {angle:.3f} deg; position residual RMS {b.rms_position:.6g} -> "
+            f"{a.rms_position:.6g} {unit}")
+    if a.rms_orientation == a.rms_orientation:
+        text += f", orientation {b.rms_orientation:.4g} -> {a.rms_orientation:.4g} rad"
+    return text
 
 
 def uncertainty_report(model: Model, samples: Samples, result: Result,
                        opt: Options) -> dict[str, object]:
     """Covariance, predicted accuracy and (with relations) the method test, printed
     and returned for RESULT.yaml."""
-    cov = covariance(model, samples, result, sigma_position=opt.sigma_position,
-                     sigma_orientation=opt.sigma_orientation)
+    # whitened with the fit's own noise (estimated or stated), which the result carries
+    cov = covariance(model, samples, result)
     grid = random_theta(model, 500, np.random.default_rng(0))
-    acc = predicted_accuracy(model, samples, result, grid, sigma_position=opt.sigma_position,
-                             sigma_orientation=opt.sigma_orientation)
+    acc = predicted_accuracy(model, samples, result, grid)
     unit = model.length_unit
     print(f"  {cov.sentence()}")
     print(f"  predicted tool-position accuracy over 500 workspace poses (1 sigma): median "

@@ -7,25 +7,55 @@ import json
 from pathlib import Path
 from typing import Any
 
-from poe_calibration.core.identify import METHODS, WEIGHTINGS, Options
+from poe_calibration.core.identify import METHODS, NOISE_FRAME_CHOICES, WEIGHTINGS, Options
+from poe_calibration.core.noise import NOISE_MODES
+
+
+def sigma(text: str) -> float | tuple[float, ...]:
+    """A σ on the command line: one number, or three per axis separated by commas."""
+    try:
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number or three (x,y,z), got {text!r}"
+                                         ) from None
+    if len(values) not in (1, 3) or not all(v > 0 and v < float("inf") for v in values):
+        raise argparse.ArgumentTypeError(f"expected one positive number or three (x,y,z), "
+                                         f"got {text!r}")
+    return values[0] if len(values) == 1 else values
 
 
 def add_fit_arguments(parser: argparse.ArgumentParser) -> None:
-    """--method, --weighting and the measurement noise used for whitening."""
+    """--method, --weighting, the measurement noise used for whitening and the checks."""
     parser.add_argument("--method", choices=METHODS, default="free",
                         help="free (default), constrained or projection (section III)")
     parser.add_argument("--weighting", choices=WEIGHTINGS, default="whiten",
                         help="whiten each sample by its measurement noise (default) or none")
-    parser.add_argument("--sigma-position", type=float, metavar="S",
-                        help="position noise, model length unit (default: the model file's "
-                             "measurement section, else 0.02 mm)")
-    parser.add_argument("--sigma-orientation", type=float, metavar="S",
-                        help="orientation noise, rad (default: the model file's, else 0.0002)")
+    parser.add_argument("--noise", choices=NOISE_MODES, default="auto",
+                        help="auto (default): estimate the position and orientation noise "
+                             "(per target for points) from the residuals and refit until it "
+                             "settles, starting from the sigmas; fixed: whiten with the sigmas")
+    parser.add_argument("--noise-frame", choices=NOISE_FRAME_CHOICES, default=None,
+                        help="where the noise lives: measurement (a tracker, a fixed camera) or "
+                             "tool (a wrist camera seeing a fixed board); default: the model "
+                             "file's measurement.noise_frame, else with --noise auto the more "
+                             "likely of the two for poses (auto), else measurement")
+    parser.add_argument("--sigma-position", type=sigma, metavar="S",
+                        help="position noise, model length unit, one number or SX,SY,SZ along "
+                             "the noise frame's axes (default: the model file's measurement "
+                             "section, else 0.02 mm)")
+    parser.add_argument("--sigma-orientation", type=sigma, metavar="S",
+                        help="orientation noise, rad, one number or three (default: the model "
+                             "file's, else 0.0002)")
+    parser.add_argument("--no-scale-check", dest="check_scale", action="store_false",
+                        help="do not refuse samples whose scale (units) or frame cannot be the "
+                             "model's")
 
 
 def fit_options(args: argparse.Namespace) -> Options:
     return Options(method=args.method, weighting=args.weighting,
-                   sigma_position=args.sigma_position, sigma_orientation=args.sigma_orientation)
+                   sigma_position=args.sigma_position, sigma_orientation=args.sigma_orientation,
+                   noise=args.noise, noise_frame=args.noise_frame,
+                   check_scale=args.check_scale)
 
 
 def write_json(data: Any, target: str | None) -> None:

@@ -6,6 +6,7 @@ import argparse
 
 from poe_calibration.cli.common import write_json
 from poe_calibration.core.metrics import evaluate
+from poe_calibration.core.model import Model
 from poe_calibration.io.model_yaml import load_model
 from poe_calibration.io.samples_csv import read_samples_csv
 
@@ -13,7 +14,8 @@ from poe_calibration.io.samples_csv import read_samples_csv
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("evaluate", help="errors of a model on held-out samples",
                        description="The paper's four-point error (tool points 0 and 100 mm "
-                                   "along each axis, in the model's unit) and residual RMS.")
+                                   "along each axis, in the model's unit) and residual RMS; "
+                                   "for target positions the target error, per target.")
     p.add_argument("model", help="MODEL.yaml or RESULT.yaml")
     p.add_argument("samples", help="SAMPLES.csv (held out from calibration)")
     p.add_argument("--json", action="store_true", help="print JSON")
@@ -27,9 +29,25 @@ def run(args: argparse.Namespace) -> int:
     ev = evaluate(model, samples)
     if args.json:
         write_json(ev.to_dict() | {"unit": model.length_unit}, None)
+        return 0
+    u = model.length_unit
+    if samples.position_only:
+        print(f"{ev.samples} samples: target error max {ev.max_error:.6g} {u}, mean "
+              f"{ev.mean_error:.6g} {u}, RMS {ev.rms_position:.6g} {u}")
+        checks = _check_targets(model)
+        for name, t in ev.targets.items():
+            print(f"  {name}{' (check target)' if name in checks else ''}: {t.samples} "
+                  f"samples, RMS {t.rms_error:.6g} {u}, mean {t.mean_error:.6g} {u}, max "
+                  f"{t.max_error:.6g} {u}")
     else:
-        u = model.length_unit
         print(f"{ev.samples} samples: four-point error max {ev.max_error:.6g} {u}, mean "
               f"{ev.mean_error:.6g} {u}; RMS position {ev.rms_position:.6g} {u}, orientation "
               f"{ev.rms_orientation:.6g} rad")
     return 0
+
+
+def _check_targets(model: Model) -> set[str]:
+    """Targets RESULT.yaml says were carried through the fit, never measured."""
+    section = model.extra.get("calibration")
+    checks = section.get("check_targets") if isinstance(section, dict) else None
+    return set(checks.get("targets", [])) if isinstance(checks, dict) else set()

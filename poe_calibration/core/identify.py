@@ -128,6 +128,7 @@ class Result:
     noise: noise_model.Estimate | None = None  # how that noise came about
     check_targets: tuple[str, ...] = ()  # targets carried through, never measured
     rank_threshold: float = float("nan")  # singular values above it count in ``rank``
+    position_only: bool = False  # fitted to target positions (3 rows a sample)
 
 
 def ratio_pitch_masks(model: Model) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
@@ -631,11 +632,13 @@ def _noise_frames(model: Model, samples: Samples, opt: Options,
     stated = model.measurement.noise_frame if model.measurement is not None else None
     if opt.noise_frame is None and stated is not None:
         return (stated,), "the model's measurement.noise_frame"
-    both = not samples.position_only and samples.covariance is None
-    if both and (opt.noise_frame == "auto" or opt.noise == "auto"):
+    if samples.position_only:
+        return ("measurement",), "target positions: the measurement frame"
+    if samples.covariance is not None:
+        return ("measurement",), "default for per-sample covariances"
+    if opt.noise_frame == "auto" or opt.noise == "auto":
         return noise_model.NOISE_FRAMES, "likelihood"
-    return ("measurement",), "default (position-only or per-sample covariances)" if (
-        not both) else "default"
+    return ("measurement",), "default"
 
 
 def _with_check_targets(model: Model, samples: Samples, opt: Options, weights: Array | None,
@@ -706,4 +709,4 @@ def _fit(model: Model, samples: Samples, opt: Options, noise: noise_model.Noise,
         constraint_violation=violation(chain, rel) if opt.method != "free" else 0.0,
         basis_composed=basis.composed, cost_history=run.history,
         sigma_position=noise.sigma_position, sigma_orientation=noise.sigma_orientation,
-        rank_threshold=threshold), problem, point
+        rank_threshold=threshold, position_only=samples.position_only), problem, point

@@ -164,24 +164,24 @@ def find_outliers(model: Model, samples: Samples, options: Options | None = None
 
 
 def likely_cause(model: Model, samples: Samples, result: Result) -> str:
-    """Why a fit leaves many samples unexplained, most likely first."""
+    """Why a fit leaves many samples unexplained, the evidence first."""
     causes = []
     ratio = scale_ratio(model, samples)
     if np.isfinite(ratio) and not 0.5 < ratio < 2.0:
         causes.append(f"wrong units? the measured positions spread {ratio:.3g} times as far "
                       "as the model predicts")
-    b, a = result.before.rms_position, result.after.rms_position
-    if b > 0 and a > 0.2 * b:
-        causes.append(f"wrong frame? the fit only reduced the position residual from "
-                      f"{b:.4g} to {a:.4g} {model.length_unit} RMS (estimate the frames first)")
-    if result.noise is not None and result.noise.dof > 0:
-        s2 = result.noise.chi2 / result.noise.dof
-        if result.noise.mode == "fixed" and s2 > 4.0:
-            causes.append(f"sigma too small? the residuals are {math.sqrt(s2):.3g} times the "
-                          f"stated noise ({result.sigma_position:.3g} {model.length_unit}"
-                          + ("" if samples.position_only
-                             else f", {result.sigma_orientation:.3g} rad")
-                          + "; estimate it with noise auto)")
+    est = result.noise
+    if est is not None and est.dof > 0 and est.mode == "fixed" and est.chi2 > 4.0 * est.dof:
+        causes.append(f"sigma too small? the residuals are {math.sqrt(est.chi2 / est.dof):.3g} "
+                      f"times the stated noise ({result.sigma_position:.3g} "
+                      f"{model.length_unit}" + ("" if samples.position_only else
+                                                f", {result.sigma_orientation:.3g} rad")
+                      + "): estimate it (noise auto) or state a larger one")
+    spread = float(np.sqrt(np.mean(np.var(samples.positions, axis=0)) * 3))
+    if result.before.rms_position > 0.1 * spread:
+        causes.append(f"wrong frame? the model was {result.before.rms_position:.4g} "
+                      f"{model.length_unit} RMS from the samples before the fit, against a "
+                      f"workspace of {spread:.4g}: estimate the frames first")
     causes.append("or the data are not from this robot and instrument setup (mixed files, "
                   "joint order, a moved instrument)")
     return "; ".join(causes)

@@ -7,8 +7,11 @@ wherever it was made. The file loads back as a MODEL.yaml.
 from __future__ import annotations
 
 import datetime as _dt
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from poe_calibration.core.identify import Result
 from poe_calibration.core.model import identifiable_dimension
@@ -25,14 +28,13 @@ def calibration_section(result: Result, *, source: str = "",
         "samples_used": result.samples_used,
         "parameters": result.parameters,
         "rank": result.rank,
-        "identifiable_dimension": identifiable_dimension(result.model),
+        "rank_threshold": result.rank_threshold,
+        "identifiable_dimension": _dimension(result),
         "iterations": result.iterations,
         "converged": result.converged,
         "stop_reason": result.reason,
         "constraint_violation": result.constraint_violation,
-        "noise": {"sigma_position": result.sigma_position,
-                  "sigma_orientation": result.sigma_orientation,
-                  "unit": f"{unit}, rad"},
+        "noise": _noise(result),
         "residuals": {
             "unit": f"position {unit}, orientation rad",
             "before": _stats(result.before),
@@ -40,11 +42,47 @@ def calibration_section(result: Result, *, source: str = "",
         },
         "date": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
     }
+    if result.check_targets:
+        section["check_targets"] = {
+            "targets": list(result.check_targets),
+            "note": "never measured: moved with the rigid part of the fitted change of the "
+                    "measured targets (core.targets); check the calibration on them"}
     if source:
         section["samples"] = source
     if extra:
         section |= extra
     return section
+
+
+def _noise(result: Result) -> dict[str, Any]:
+    """The noise the fit was whitened with: estimated (auto) or as stated (fixed), its
+    frame and why, the refits, and the χ² of the final fit."""
+    unit = result.model.length_unit
+    if result.noise is None:
+        return {"sigma_position": _num(result.sigma_position),
+                "sigma_orientation": _num(result.sigma_orientation), "unit": f"{unit}, rad"}
+    est = result.noise
+    if result.position_only:  # the measured targets' sigmas (check targets have none)
+        keep = [i for i, t in enumerate(result.model.targets)
+                if t.name not in result.check_targets]
+        names = tuple(result.model.targets[i].name for i in keep)
+        est = replace(est, noise=replace(est.noise, position=np.atleast_2d(
+            est.noise.position)[keep]))
+        return {"sigma_position_rms": result.sigma_position, **est.to_dict(names, unit)}
+    return {"sigma_position_rms": result.sigma_position,
+            "sigma_orientation_rms": result.sigma_orientation, **est.to_dict((), unit)}
+
+
+def _dimension(result: Result) -> int:
+    """4r + 2t + 6 (+ ratios, pitches); 4r + 2t + 3K for K measured targets."""
+    if not result.position_only:
+        return identifiable_dimension(result.model)
+    return (identifiable_dimension(result.model, points=True)
+            - 3 * len(result.check_targets))
+
+
+def _num(x: float) -> float | None:
+    return None if x != x else float(x)
 
 
 def _stats(stats: Any) -> dict[str, float | None]:

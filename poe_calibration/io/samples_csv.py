@@ -17,6 +17,13 @@ Format::
 
       joint_1,...,joint_n,marker,x,y,z
 
+* An instrument that reports its own noise may add the covariance of each sample: the
+  upper triangle ``cov_<a>_<b>`` of the covariance of [x, y, z, rx, ry, rz] (poses: 21
+  columns, cov_x_x, cov_x_y, ..., cov_rz_rz) or of [x, y, z] (target positions: 6
+  columns), in the model's length unit squared and rad² (rx, ry, rz: a rotation vector),
+  along the axes of the noise frame (``measurement.noise_frame``: the measurement
+  frame, or the tool's for a wrist camera). Each must be symmetric positive definite.
+
 :func:`read_samples_csv` and :func:`write_samples_csv` handle whole files;
 :class:`SampleLog` appends one durable row per captured sample (``fsync`` after each) and
 resumes or rotates an existing log without ever deleting one.
@@ -34,12 +41,15 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial.transform import Rotation
 
+from poe_calibration.core.noise import validate_covariance
 from poe_calibration.core.samples import Samples
 from poe_calibration.errors import SampleError
 
 POSE_COLUMNS: tuple[str, ...] = ("x", "y", "z", "qx", "qy", "qz", "qw")
 POINT_COLUMNS: tuple[str, ...] = ("marker", "x", "y", "z")
 STAMP_COLUMN = "stamp"
+COVARIANCE_AXES: tuple[str, ...] = ("x", "y", "z", "rx", "ry", "rz")
+COVARIANCE_PREFIX = "cov_"
 QUATERNION_TOLERANCE = 1e-3
 ROTATION_TOLERANCE = 1e-6
 _UNIT_PATTERN = re.compile(r"length unit:\s*([^;\s]+)")
@@ -54,6 +64,45 @@ def header_columns(joint_names: Sequence[str], *, stamp: bool,
     _check_joint_names(joint_names)
     return (([STAMP_COLUMN] if stamp else []) + list(joint_names)
             + list(POINT_COLUMNS if points else POSE_COLUMNS))
+
+
+def covariance_columns(rows: int) -> list[str]:
+    """``cov_<a>_<b>`` for the upper triangle of a (rows × rows) covariance."""
+    names = COVARIANCE_AXES[:rows]
+    return [f"{COVARIANCE_PREFIX}{names[i]}_{names[j]}" for i in range(rows)
+            for j in range(i, rows)]
+
+
+def covariance_comment(length_unit: str) -> str:
+    """The comment stating the covariance columns' units and frame."""
+    return (f"# cov_<a>_<b>: noise covariance of [x y z rx ry rz] ({length_unit}^2, rad^2; "
+            "r: rotation vector) along the axes of the noise frame (measurement.noise_frame)")
+
+
+def _covariance(values: NDArray[np.float64], columns: list[str], rows: int,
+                lines: list[tuple[int, str]], source: str) -> NDArray[np.float64]:
+    """The (m, rows, rows) covariances of the parsed rows, validated per file line."""
+    cov = np.zeros((len(values), rows, rows))
+    names = COVARIANCE_AXES[:rows]
+    for i in range(rows):
+        for j in range(i, rows):
+            col = values[:, columns.index(f"{COVARIANCE_PREFIX}{names[i]}_{names[j]}")]
+            cov[:, i, j] = cov[:, j, i] = col
+    return validate_covariance(cov, np.array([n for n, _ in lines]), source)
+
+
+def _covariance_columns(columns: list[str], rows: int, source: str) -> list[str]:
+    """The covariance columns of a header: none, or all of them."""
+    given = [c for c in columns if c.startswith(COVARIANCE_PREFIX)]
+    if not given:
+        return []
+    wanted = covariance_columns(rows)
+    missing = [c for c in wanted if c not in given]
+    extra = [c for c in given if c not in wanted]
+    if missing or extra:
+        raise SampleError(f"covariance columns must be all of {','.join(wanted)} "
+                          f"(missing {missing}, unknown {extra})", source=source)
+    return wanted
 
 
 def comment_line(length_unit: str) -> str:
@@ -93,7 +142,9 @@ def read_samples_csv(path: PathLike, joint_names: Sequence[str], *,
     if "marker" in columns:
         return _read_points(columns, data, joint_names, target_names, source,
                             f"{source}:{header_line}", allow_empty)
-    order, stamp_index = _match_columns(columns, joint_names, f"{source}:{header_line}")
+    cov_cols = _covariance_columns(columns, 6, f"{source}:{header_line}")
+    order, stamp_index = _match_columns(columns, joint_names, f"{source}:{header_line}",
+                                        (*POSE_COLUMNS, *cov_cols))
     if not data:
         if allow_empty:
             return _empty_samples(joint_names)
@@ -103,13 +154,14 @@ def read_samples_csv(path: PathLike, joint_names: Sequence[str], *,
     n = len(joint_names)
     theta = values[:, order[:n]]
     position = values[:, order[n:n + 3]]
-    quat = _checked_quaternions(values[:, order[n + 3:]], data, source)
+    quat = _checked_quaternions(values[:, order[n + 3:n + 7]], data, source)
     poses = np.zeros((len(data), 4, 4))
     poses[:, :3, :3] = Rotation.from_quat(quat).as_matrix()
     poses[:, :3, 3] = position
     poses[:, 3, 3] = 1.0
     stamps = values[:, stamp_index] if stamp_index is not None else None
-    return Samples(tuple(joint_names), theta, poses, stamps)
+    cov = _covariance(values, columns, 6, data, source) if cov_cols else None
+    return Samples(tuple(joint_names), theta, poses, stamps, covariance=cov)
 
 
 def write_samples_csv(path: PathLike, samples: Samples, length_unit: str) -> None:
@@ -122,8 +174,13 @@ def write_samples_csv(path: PathLike, samples: Samples, length_unit: str) -> Non
     has_stamp = bool(np.isfinite(samples.stamps).any())
     columns = header_columns(samples.joint_names, stamp=has_stamp)
     rows = _rows(samples.theta, samples.poses, samples.stamps if has_stamp else None)
+    if samples.covariance is not None:
+        columns += covariance_columns(6)
+        rows = np.hstack([rows, _triangle(samples.covariance)])
     with open(path, "w", encoding="utf-8", newline="\n") as stream:
         stream.write(comment_line(length_unit) + "\n")
+        if samples.covariance is not None:
+            stream.write(covariance_comment(length_unit) + "\n")
         stream.write(",".join(columns) + "\n")
         if len(rows):
             np.savetxt(stream, rows, fmt="%.17g", delimiter=",")
@@ -331,8 +388,10 @@ def _check_unit(comments: list[str], expected: str | None, source: str) -> None:
 def _read_points(columns: list[str], data: list[tuple[int, str]], joint_names: Sequence[str],
                  target_names: Sequence[str], source: str, header_source: str,
                  allow_empty: bool = False) -> Samples:
-    """Position-only rows: joints, marker (name or index), x, y, z."""
-    order, stamp_index = _match_columns(columns, joint_names, header_source, POINT_COLUMNS)
+    """Position-only rows: joints, marker (name or index), x, y, z (and covariances)."""
+    cov_cols = _covariance_columns(columns, 3, header_source)
+    order, stamp_index = _match_columns(columns, joint_names, header_source,
+                                        (*POINT_COLUMNS, *cov_cols))
     if not data and allow_empty:
         n = len(joint_names)
         return Samples.of_points(tuple(joint_names), np.zeros((0, n)), np.zeros((0, 3)),
@@ -357,9 +416,10 @@ def _read_points(columns: list[str], data: list[tuple[int, str]], joint_names: S
     _check_finite(values, lines, columns, stamp_index, source)
     n = len(joint_names)
     stamps = values[:, stamp_index] if stamp_index is not None else None
+    cov = _covariance(values, columns, 3, lines, source) if cov_cols else None
     return Samples.of_points(tuple(joint_names), values[:, order[:n]],
                              values[:, order[n + 1:n + 4]], values[:, order[n]].astype(int),
-                             stamps)
+                             stamps, cov)
 
 
 def write_points_csv(path: PathLike, samples: Samples, length_unit: str,
@@ -368,14 +428,19 @@ def write_points_csv(path: PathLike, samples: Samples, length_unit: str,
     if samples.markers is None:
         raise SampleError("write_points_csv needs position-only samples (with markers)")
     has_stamp = bool(np.isfinite(samples.stamps).any())
+    cov = None if samples.covariance is None else _triangle(samples.covariance)
     with open(path, "w", encoding="utf-8", newline="\n") as stream:
         stream.write(comment_line(length_unit) + "\n")
+        if cov is not None:
+            stream.write(covariance_comment(length_unit) + "\n")
         stream.write(",".join(([STAMP_COLUMN] if has_stamp else []) + list(samples.joint_names)
-                              + list(POINT_COLUMNS)) + "\n")
+                              + list(POINT_COLUMNS)
+                              + (covariance_columns(3) if cov is not None else [])) + "\n")
         for i in range(len(samples)):
             row = ([f"{samples.stamps[i]:.17g}"] if has_stamp else []) + [
                 f"{v:.17g}" for v in samples.theta[i]] + [target_names[samples.markers[i]]] + [
-                f"{v:.17g}" for v in samples.positions[i]]
+                f"{v:.17g}" for v in samples.positions[i]] + (
+                [] if cov is None else [f"{v:.17g}" for v in cov[i]])
             stream.write(",".join(row) + "\n")
 
 
@@ -462,6 +527,12 @@ def _rows(theta: NDArray[np.float64], poses: NDArray[np.float64],
     if stamps is not None:
         parts.insert(0, np.asarray(stamps, dtype=float)[:, None])
     return np.hstack(parts)
+
+
+def _triangle(cov: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The upper triangles (m, d(d+1)/2) in ``covariance_columns`` order."""
+    i, j = np.triu_indices(cov.shape[1])
+    return cov[:, i, j]
 
 
 def _empty_samples(joint_names: Sequence[str]) -> Samples:
