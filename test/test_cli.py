@@ -108,3 +108,97 @@ def test_bad_inputs_exit_2_without_a_traceback(session_csv, tmp_path: Path) -> N
     scara = str(CONFIG / "paper_scara" / "nominal.yaml")
     assert_clean_error(cli("calibrate", scara, str(calib)), "joint")
     assert read_samples_csv(calib, paper("6dof", "nominal").joint_names).theta.shape[0] == 100
+
+
+def _tracker_files(folder: Path, sigma: float = 0.02,
+                   offset: tuple[float, float, float] = (1200.0, -1500.0, 600.0),
+                   ) -> tuple[Path, Path, Path]:
+    """A laser tracker 2 m / 40° from the robot's base (unknown to the model), three
+    reflectors measured and a fourth (CHECK) kept aside: a model in the base frame with
+    the four targets, the calibration CSV (T0-T2 only) and a held-out CSV (all four)."""
+    from dataclasses import replace
+
+    from scipy.spatial.transform import Rotation
+
+    from poe_calibration.core.frames import apply_frames
+    from poe_calibration.core.model import Target, random_theta
+    from poe_calibration.core.samples import Samples
+    from poe_calibration.core.simulate import measure_points
+    from poe_calibration.io.model_yaml import save_model
+    from poe_calibration.io.samples_csv import write_points_csv
+
+    layout = [[0.0, -20.0, 40.0], [45.0, 10.0, 40.0], [-10.0, 30.0, 60.0], [25.0, 35.0, 70.0]]
+    targets = tuple(Target(n, np.array(p)) for n, p in zip(("T0", "T1", "T2", "CHECK"), layout,
+                                                           strict=True))
+    nominal = replace(paper("6dof", "nominal"), targets=targets, measurement=None)
+    x = np.eye(4)
+    x[:3, :3] = Rotation.from_rotvec(np.deg2rad(40) * np.array([1, 2, 3]) / np.sqrt(14)
+                                     ).as_matrix()
+    x[:3, 3] = offset
+    truth = apply_frames(replace(paper("6dof", "strict"), targets=targets), (x, np.eye(4)))
+    rng = np.random.default_rng(31)
+    names = [t.name for t in targets]
+    theta = random_theta(nominal, 108, rng)
+    seen, _ = measure_points(replace(truth, targets=targets[:3]), theta, sigma, rng)
+    calib = Samples.of_points(nominal.joint_names, theta, seen, np.arange(108) % 3)
+    theta_h = random_theta(nominal, 80, rng)
+    held_x, held_m = measure_points(truth, theta_h, sigma, rng)
+    held = Samples.of_points(nominal.joint_names, theta_h, held_x, held_m)
+    save_model(folder / "tracker.yaml", nominal)
+    write_points_csv(folder / "calib.csv", calib, "mm", names)
+    write_points_csv(folder / "held.csv", held, "mm", names)
+    return folder / "tracker.yaml", folder / "calib.csv", folder / "held.csv"
+
+
+def test_laser_tracker_with_check_target_as_documented(tmp_path: Path) -> None:
+    """`calibrate MODEL SAMPLES --estimate-frames` with no noise flags, then `evaluate`
+    on held-out samples of every target, the check target included (issue 12)."""
+    model, calib, held = _tracker_files(tmp_path)
+    out = tmp_path / "result.yaml"
+    proc = cli("calibrate", str(model), str(calib), "--estimate-frames", "--output", str(out))
+    assert proc.returncode == 0, proc.stderr
+    assert "nan" not in proc.stdout and "orientation residual" not in proc.stdout
+    assert "noise (auto, measurement frame" in proc.stdout
+    assert "check targets CHECK" in proc.stdout
+    text = cli("evaluate", str(out), str(held)).stdout
+    assert "target error" in text and "four-point" not in text
+    assert "CHECK (check target)" in text
+    data = json.loads(cli("evaluate", str(out), str(held), "--json").stdout)
+    assert set(data["targets"]) == {"T0", "T1", "T2", "CHECK"}
+    for name, t in data["targets"].items():  # every target to the tracker's noise
+        assert t["rms_error"] < 0.05, (name, t)  # mm: noise 0.02 per axis, ~0.035 in 3-D
+
+
+def test_misuse_ends_in_a_clear_error(session_csv, tmp_path: Path) -> None:
+    """Every misuse of issue 12 exits 2 with the cause named, never a wrong model."""
+    calib, _ = session_csv
+    samples = read_samples_csv(calib, paper("6dof", "nominal").joint_names)
+    poses = samples.poses.copy()
+    poses[:, :3, 3] /= 1000  # exported in m, the model is in mm
+    metres = tmp_path / "metres.csv"
+    from dataclasses import replace
+    write_samples_csv(metres, replace(samples, poses=poses), "mm")
+    assert_clean_error(cli("calibrate", NOMINAL, str(metres)),
+                       "look like they are in m while the model is in mm", "--no-scale-check")
+    assert_clean_error(cli("calibrate", NOMINAL, str(metres), "--estimate-frames"),
+                       "look like they are in m")
+    far = tmp_path / "far"
+    far.mkdir()
+    model, points, _ = _tracker_files(far, offset=(40_000.0, 30_000.0, 0.0))  # 50 m datum
+    assert_clean_error(cli("calibrate", str(model), str(points)),
+                       "in another frame than the model", "--estimate-frames")
+    proc = cli("calibrate", str(model), str(points), "--estimate-frames")
+    assert proc.returncode == 0, proc.stderr
+    model, points, _ = _tracker_files(tmp_path, sigma=0.2)
+    assert_clean_error(cli("calibrate", str(model), str(points), "--estimate-frames",
+                           "--reject-outliers", "--noise", "fixed", "--output",
+                           str(tmp_path / "r.yaml")),
+                       "more than 20% may not be dropped", "sigma too small?")
+    proc = cli("calibrate", str(model), str(points), "--estimate-frames", "--reject-outliers",
+               "--output", str(tmp_path / "r.yaml"))
+    assert proc.returncode == 0, proc.stderr
+    assert "dropped sample" not in proc.stdout
+    assert_clean_error(cli("calibrate", str(model), str(points), "--estimate-frames",
+                           "--noise-frame", "tool"), "needs full poses")
+    proc = cli("calibrate", NOMINAL, str(calib), "--sigma-position", "0.1,0.2")
+    assert proc.returncode == 2 and "three (x,y,z)" in proc.stderr

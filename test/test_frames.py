@@ -101,3 +101,53 @@ def test_bad_inputs(paper: tuple) -> None:
     g = Chain.from_model(nominal).forward(one_axis)
     with pytest.raises(InsufficientDataError, match="do not determine the frame rotations"):
         estimate_frames(nominal, Samples(nominal.joint_names, one_axis, g))
+
+
+def _targets(model, shift: float = 0.0):  # noqa: ANN001, ANN202
+    from dataclasses import replace
+
+    from poe_calibration.core.model import Target
+    return replace(model, targets=tuple(
+        Target(f"T{i}", np.array([40.0 * i, -25.0 + 15 * i, 50.0 + 10 * i]) + shift)
+        for i in range(3)))
+
+
+def test_point_frames_converge_from_a_base_frame_nominal(paper: tuple) -> None:
+    """A laser tracker 2 m and 40° away from the robot's base, the nominal model in the
+    base frame: the registration of the measured to the predicted target positions,
+    then identification, reach the tracker's noise (issue 12, item 4)."""
+    from poe_calibration.core.metrics import evaluate
+    from poe_calibration.core.simulate import measure_points
+
+    nominal, strict = _targets(paper[0]), _targets(paper[1], shift=0.3)
+    truth = apply_frames(strict, (X_TRUE, np.eye(4)))
+    rng = np.random.default_rng(3)
+    theta = random_theta(nominal, 120, rng)
+    x, markers = measure_points(truth, theta, 0.02, rng)
+    samples = Samples.of_points(nominal.joint_names, theta, x, markers)
+    est = estimate_frames(nominal, samples)
+    # "before" is the nominal model's own point residual, not a pose comparison
+    predicted = Chain.from_model(nominal).points(theta, markers)[0]
+    assert est.before.rms_position == pytest.approx(
+        float(np.sqrt(np.mean(np.sum((x - predicted) ** 2, axis=1)))))
+    assert np.isnan(est.before.rms_orientation) and np.isnan(est.after.rms_orientation)
+    # the rest is the nominal model's own error (its tool is ~130 mm off the truth's)
+    assert est.before.rms_position > 1500.0 and est.after.rms_position < 200.0  # mm
+    angle = Rotation.from_matrix(est.base[:3, :3].T @ X_TRUE[:3, :3]).magnitude()
+    assert angle < np.deg2rad(3.0)  # the nominal model itself is off by degrees
+    np.testing.assert_array_equal(est.tool, np.eye(4))
+    result = identify(apply_frames(nominal, est), samples)
+    assert result.converged
+    check = random_theta(nominal, 200, rng)
+    x_v, m_v = measure_points(truth, check, 0.0, rng)
+    held = evaluate(result.model, Samples.of_points(nominal.joint_names, check, x_v, m_v))
+    assert held.max_error < 0.05  # mm, against the noise-free truth
+
+
+def test_point_frames_need_spread_targets(paper: tuple) -> None:
+    nominal = _targets(paper[0])
+    theta = np.zeros((5, 6))
+    points = Chain.from_model(nominal).points(theta, np.zeros(5, dtype=int))[0]
+    with pytest.raises(InsufficientDataError, match="on one line"):
+        estimate_frames(nominal, Samples.of_points(nominal.joint_names, theta, points,
+                                                   np.zeros(5, dtype=int)))

@@ -66,3 +66,71 @@ def test_too_few_samples_are_rank_deficient() -> None:
     samples = Samples(model.joint_names, theta, Chain.from_model(model).forward(theta))
     rank, size = rank_of(model, samples)
     assert size == 30 and rank < 30
+
+
+UR5_URDF = """<?xml version="1.0"?>
+<robot name="ur5">
+  <link name="base_link"/><link name="shoulder"/><link name="upper_arm"/><link name="forearm"/>
+  <link name="wrist_1"/><link name="wrist_2"/><link name="wrist_3"/><link name="tool0"/>
+  <joint name="shoulder_pan" type="revolute"><parent link="base_link"/><child link="shoulder"/>
+    <origin xyz="0 0 0.089159" rpy="0 0 0"/><axis xyz="0 0 1"/>
+    <limit lower="-3.14" upper="3.14" effort="1" velocity="1"/></joint>
+  <joint name="shoulder_lift" type="revolute"><parent link="shoulder"/><child link="upper_arm"/>
+    <origin xyz="0 0.13585 0" rpy="0 1.57079632679 0"/><axis xyz="0 1 0"/>
+    <limit lower="-3.14" upper="3.14" effort="1" velocity="1"/></joint>
+  <joint name="elbow" type="revolute"><parent link="upper_arm"/><child link="forearm"/>
+    <origin xyz="0 -0.1197 0.425" rpy="0 0 0"/><axis xyz="0 1 0"/>
+    <limit lower="-3.14" upper="3.14" effort="1" velocity="1"/></joint>
+  <joint name="wrist_1_joint" type="revolute"><parent link="forearm"/><child link="wrist_1"/>
+    <origin xyz="0 0 0.39225" rpy="0 1.57079632679 0"/><axis xyz="0 1 0"/>
+    <limit lower="-3.14" upper="3.14" effort="1" velocity="1"/></joint>
+  <joint name="wrist_2_joint" type="revolute"><parent link="wrist_1"/><child link="wrist_2"/>
+    <origin xyz="0 0.093 0" rpy="0 0 0"/><axis xyz="0 0 1"/>
+    <limit lower="-3.14" upper="3.14" effort="1" velocity="1"/></joint>
+  <joint name="wrist_3_joint" type="revolute"><parent link="wrist_2"/><child link="wrist_3"/>
+    <origin xyz="0 0 0.09465" rpy="0 0 0"/><axis xyz="0 1 0"/>
+    <limit lower="-3.14" upper="3.14" effort="1" velocity="1"/></joint>
+  <joint name="tool_fixed" type="fixed"><parent link="wrist_3"/><child link="tool0"/>
+    <origin xyz="0 0.0823 0" rpy="0 0 1.57079632679"/></joint>
+</robot>
+"""
+
+
+def test_a_rounded_half_pi_urdf_is_full_rank_not_above_nor_deficient() -> None:
+    """The issue's UR5 (rpy 1.57079632679, a π/2 rounded to 1e-11): a joint axis tilts
+    by 1e-11, which made a column of pure round-off; scaled to unit norm it read as a
+    31st direction, "rank 31 of 42 (DEFICIENT)" with a maximum of 30. The relative
+    tolerance leaves such columns out; a rank above the maximum is an artefact, with
+    its gap in the singular values, never a deficiency (issue 12, item 7)."""
+    from poe_calibration.io.urdf import model_from_urdf
+
+    model = model_from_urdf(UR5_URDF, "base_link", "tool0")
+    assert abs(model.joints[4].twist[3]) > 1e-12  # the rounded π/2 tilts this axis
+    theta = sample_joints(model, 100, "random", seed=0)
+    report = study(model, theta)
+    assert report.rank == report.expected_rank == 30
+    assert report.kernel_dimension == 12 and report.free_basis_rank == 30
+    text = report.text()
+    assert "full" in text and "above 1e-09 x the largest" in text
+    assert "DEFICIENT" not in text
+    # a tolerance below round-off counts noise as rank: reported as above the maximum
+    loose = study(model, theta, tol=1e-17)
+    assert loose.rank > 30
+    text = loose.text()
+    assert "ABOVE the maximum 30" in text and "gap" in text and "DEFICIENT" not in text
+
+
+def test_the_fit_says_which_threshold_its_rank_check_used() -> None:
+    from poe_calibration.core.identify import identify
+    from poe_calibration.errors import InsufficientDataError
+
+    model = paper("6dof", "nominal")
+    theta = sample_joints(model, 50, "random", seed=0)
+    theta[:, 5] = 0.0
+    samples = Samples(model.joint_names, theta, Chain.from_model(model).forward(theta))
+    with pytest.raises(InsufficientDataError, match=r"below 1e-07 x the largest = [0-9.e+-]+\)"):
+        identify(model, samples)
+    ok = identify(model, Samples(model.joint_names, theta := sample_joints(model, 50, "random",
+                                                                            seed=1),
+                                 Chain.from_model(model).forward(theta)))
+    assert ok.rank == 30 and 0 < ok.rank_threshold < 1e-6 * ok.singular_values[0]

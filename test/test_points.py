@@ -100,3 +100,55 @@ def test_files_round_trip_and_bad_markers(tmp_path: Path) -> None:
         read_samples_csv(tmp_path / "bad.csv", nominal.joint_names, target_names=["T0", "T1"])
     with pytest.raises(ModelError, match="no targets section"):
         identify(paper("6dof", "nominal"), samples)
+
+
+def test_check_targets_are_carried_with_the_rigid_change(tmp_path: Path) -> None:
+    """A reflector never measured (CHECK) is carried through the fit with the rigid part
+    of the measured targets' change: where the true robot puts it is predicted to the
+    tracker's noise, while left at its nominal tool-frame position it is millimetres off
+    (issue 12, item 5). Tool and targets of the truth differ from the nominal by a
+    rigid motion (the targets' plate is machined, the tool mounting is not known)."""
+    from poe_calibration.core import se3
+    from poe_calibration.core.targets import rigid_change
+    from poe_calibration.io.result import save_result
+
+    layout = tuple(Target(f"T{i}", np.array(p)) for i, p in enumerate(
+        [[0.0, -20.0, 40.0], [45.0, 10.0, 40.0], [-10.0, 30.0, 60.0]]))  # not on one line
+    check = Target("CHECK", np.array([25.0, 35.0, 70.0]))
+    nominal = replace(paper("6dof", "nominal"), targets=(*layout, check))
+    strict = paper("6dof", "strict")
+    truth = replace(strict, tool=strict.tool @ se3.exp(np.array([1.0, -2.0, 0.5, 0.01, -0.02,
+                                                                 0.015])),
+                    targets=nominal.targets)
+    measured = point_samples(replace(truth, targets=layout), 150, 6, sigma=0.02)
+    res = identify(nominal, measured)
+    assert res.check_targets == ("CHECK",)
+    assert [t.name for t in res.model.targets] == ["T0", "T1", "T2", "CHECK"]
+    theta = random_theta(nominal, 200, np.random.default_rng(7))
+    seen = np.full(200, 3)
+    want = Chain.from_model(truth).points(theta, seen)[0]
+    carried = np.linalg.norm(Chain.from_model(res.model).points(theta, seen)[0] - want, axis=1)
+    left = replace(res.model, targets=(*res.model.targets[:3], check))
+    stale = np.linalg.norm(Chain.from_model(left).points(theta, seen)[0] - want, axis=1)
+    assert carried.max() < 0.05 < 1.0 < stale.min()  # mm
+    save_result(tmp_path / "r.yaml", res)
+    section = load_model(tmp_path / "r.yaml").extra["calibration"]
+    assert section["check_targets"]["targets"] == ["CHECK"]  # type: ignore[index]
+    assert set(section["noise"]["sigma_position_per_target"]) == {"T0", "T1", "T2"}  # type: ignore[index]
+    assert section["identifiable_dimension"] == 4 * 6 + 3 * 3  # type: ignore[index]
+    # the rigid part itself: exact for 3 points, a translation for 1, the shortest
+    # rotation for 2
+    pts = np.array([[0.0, 0, 0], [1, 0, 0], [0, 2, 0]])
+    g = se3.exp(np.array([0.3, -0.2, 0.1, 0.2, 0.1, -0.3]))
+    rot, d = rigid_change(pts, pts @ g[:3, :3].T + g[:3, 3])
+    np.testing.assert_allclose(rot, g[:3, :3], atol=1e-12)
+    np.testing.assert_allclose(d, g[:3, 3], atol=1e-12)
+    rot, d = rigid_change(pts[:1], pts[:1] + [1.0, 2.0, 3.0])
+    np.testing.assert_array_equal(rot, np.eye(3))
+    np.testing.assert_allclose(d, [1.0, 2.0, 3.0])
+    rot, _ = rigid_change(pts[:2], np.array([[0.0, 0, 0], [0, 1, 0]]))
+    np.testing.assert_allclose(rot @ [1.0, 0, 0], [0, 1, 0], atol=1e-12)
+    np.testing.assert_allclose(rot @ [0, 0, 1.0], [0, 0, 1], atol=1e-12)  # shortest
+    line = np.array([[0.0, 0, 0], [1, 0, 0], [3, 0, 0]])  # on one line: as two points
+    rot, _ = rigid_change(line, line @ g[:3, :3].T)
+    np.testing.assert_allclose(rot @ [1.0, 0, 0], g[:3, :3] @ [1.0, 0, 0], atol=1e-12)

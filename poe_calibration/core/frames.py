@@ -25,8 +25,9 @@ Target positions (a laser tracker's reflectors, x = g tₖ) carry no orientation
 the nominal target offsets tₖ the nominal model predicts points pⱼ = g_nom(θⱼ) tₖ in
 the base frame and the measured points satisfy xⱼ ≈ X pⱼ, a rigid point-set
 registration solved in closed form (Kabsch, ``Rotation.align_vectors`` on the centred
-points), then polished by least squares. Y stays the identity: a tool correction is a
-change of every target, which identification absorbs (``bases``).
+points), then polished by least squares together with the measured targets' tool-frame
+positions (targets no sample sees move with their rigid change, ``core.targets``). Y
+stays the identity: a tool correction is a change of every target.
 """
 
 from __future__ import annotations
@@ -43,6 +44,7 @@ from poe_calibration.core.identify import ResidualStats
 from poe_calibration.core.kinematics import Chain
 from poe_calibration.core.model import Model
 from poe_calibration.core.samples import Samples
+from poe_calibration.core.targets import rigid_change
 from poe_calibration.errors import InsufficientDataError, ModelError
 
 Array = NDArray[np.float64]
@@ -58,6 +60,7 @@ class FramesEstimate:
     after: ResidualStats  # X · g_nom · Y
     closed_form: ResidualStats  # the linear solution, before refinement
     refined: bool
+    targets: Array | None = None  # (K, 3) target positions (tool frame), target positions
 
 
 def _rotation(m: Array) -> Array:
@@ -190,24 +193,48 @@ def _point_frames(model: Model, samples: Samples, refine: bool) -> FramesEstimat
     predicted = Chain.from_model(model).points(samples.theta, samples.markers)[0]  # type: ignore[arg-type]
     measured = samples.positions
     x = register_points(measured, predicted)
-
-    def moved(params: Array) -> Array:  # X exp(q̂) · p: the polish moves the closed form
-        g = x @ se3.exp(params)
-        return predicted @ g[:3, :3].T + g[:3, 3]
-
-    closed = after = _point_stats(measured, moved(np.zeros(6)))
+    closed = after = _point_stats(measured, predicted @ x[:3, :3].T + x[:3, 3])
+    targets = None
     if refine:
-        fit = least_squares(lambda q: (measured - moved(q)).ravel(), np.zeros(6), method="lm",
-                            xtol=1e-14, ftol=1e-14)
-        after = _point_stats(measured, moved(fit.x))
-        x = x @ se3.exp(fit.x)
+        x, targets, after = _polish_points(model, samples, x)
     return FramesEstimate(base=x, tool=np.eye(4), before=_point_stats(measured, predicted),
-                          after=after, closed_form=closed, refined=refine)
+                          after=after, closed_form=closed, refined=refine, targets=targets)
+
+
+def _polish_points(model: Model, samples: Samples,
+                   x: Array) -> tuple[Array, Array, ResidualStats]:
+    """X and the measured targets' positions by least squares from the closed form."""
+    g = Chain.from_model(model).forward(samples.theta)
+    nominal = np.array([t.position for t in model.targets], dtype=float)
+    seen = np.unique(samples.markers)  # type: ignore[arg-type]
+    slot = np.full(len(nominal), -1)
+    slot[seen] = np.arange(seen.size)
+
+    def predicted(q: Array) -> Array:  # X exp(q̂) · g (t + δt)
+        t = nominal[samples.markers] + q[6:].reshape(-1, 3)[slot[samples.markers]]
+        p = np.einsum("mij,mj->mi", g[:, :3, :3], t) + g[:, :3, 3]
+        h = x @ se3.exp(q[:6])
+        return p @ h[:3, :3].T + h[:3, 3]
+
+    fit = least_squares(lambda q: (samples.positions - predicted(q)).ravel(),
+                        np.zeros(6 + 3 * seen.size), method="lm", xtol=1e-14, ftol=1e-14)
+    moved = nominal.copy()
+    moved[seen] += fit.x[6:].reshape(-1, 3)
+    if seen.size < len(nominal):  # check targets: the rigid part of the measured ones'
+        rot, d = rigid_change(nominal[seen], moved[seen])
+        unseen = np.setdiff1d(np.arange(len(nominal)), seen)
+        moved[unseen] = nominal[unseen] @ rot.T + d
+    return x @ se3.exp(fit.x[:6]), moved, _point_stats(samples.positions, predicted(fit.x))
 
 
 def apply_frames(model: Model, est: FramesEstimate | tuple[Array, Array]) -> Model:
-    """The model with g_new(θ) = X · g(θ) · Y: ξₖ ← Ad_X ξₖ, tool ← X · tool · Y."""
+    """The model with g_new(θ) = X · g(θ) · Y: ξₖ ← Ad_X ξₖ, tool ← X · tool · Y (and
+    the targets' positions the estimate found, for target positions)."""
     x, y = (est.base, est.tool) if isinstance(est, FramesEstimate) else est
     ad_x = se3.adjoint(x)
     joints = tuple(replace(j, twist=ad_x @ j.twist) for j in model.joints)
-    return replace(model, joints=joints, tool=x @ model.tool @ y)
+    out = replace(model, joints=joints, tool=x @ model.tool @ y)
+    if isinstance(est, FramesEstimate) and est.targets is not None:
+        out = replace(out, targets=tuple(replace(t, position=est.targets[i].copy())
+                                         for i, t in enumerate(model.targets)))
+    return out

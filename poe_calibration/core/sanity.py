@@ -7,8 +7,11 @@ give a confident, wrong model:
 - a unit mistake (positions in m against a model in mm, or the reverse): the spread of
   the measured positions about their centroid, which does not depend on the frames, is
   then about 1000 (or 0.001) times the spread the model predicts;
-- samples in another frame than the model's (the instrument's, with the model in the
-  robot's base frame): the model's residual is then larger than the whole workspace.
+- samples far from the model's frame (positions in another datum, or in other units
+  where the spreads cannot tell): the model's residual is then far larger than the whole
+  workspace (FAR times its diameter). A tracker metres and tens of degrees from the
+  robot's base is not refused: identification converges from there, and
+  ``core.frames`` gives it a closer start.
 """
 
 from __future__ import annotations
@@ -23,7 +26,11 @@ from poe_calibration.core.samples import Samples
 from poe_calibration.errors import SampleError
 
 Array = NDArray[np.float64]
-SCALE_LIMIT = 30.0  # spreads differing by more than this factor are refused
+SCALE_LIMIT = 3.0  # spreads differing by more than this factor are refused
+# ... when the model predicts a spread of at least this fraction of its own size (a
+# handful of samples at nearly one pose spread by their noise, not by the robot)
+MIN_SPREAD = 1e-3
+FAR = 10.0  # a residual this many workspace diameters is refused
 OFF = "if the data are right, turn this check off (check_scale=False, --no-scale-check)"
 
 
@@ -42,12 +49,15 @@ def _spread(x: Array) -> float:
 
 def scale_ratio(model: Model, samples: Samples) -> float:
     """Spread of the measured positions over the spread the model predicts (≈ 1), NaN
-    when either is zero or there are fewer than 3 samples."""
+    when there are fewer than 3 samples or the predicted spread is too small to tell
+    (below MIN_SPREAD of the model's size)."""
     if len(samples) < 3:
         return float("nan")
     predicted, measured = _spread(predicted_positions(model, samples)), _spread(
         samples.positions)
-    return measured / predicted if predicted > 0 and measured > 0 else float("nan")
+    if predicted <= MIN_SPREAD * chain_scale(Chain.from_model(model)) or measured <= 0:
+        return float("nan")
+    return measured / predicted
 
 
 def unit_guess(model: Model, ratio: float) -> str:
@@ -57,7 +67,7 @@ def unit_guess(model: Model, ratio: float) -> str:
         factor = model.metres_per_unit / per  # measured numbers per model unit if in `other`
         if other != unit and abs(np.log10(ratio / factor)) < 0.3:
             return (f"the samples look like they are in {other} while the model is in "
-                    f"{unit}: convert them (or state units.length: {other} in the model)")
+                    f"{unit}: convert one to the other's unit")
     if abs(np.log10(ratio / 25.4)) < 0.2 or abs(np.log10(ratio * 25.4)) < 0.2:
         return "a factor near 25.4: inches against millimetres?"
     return "the samples and the model are not on the same scale (units, or another robot?)"
@@ -81,9 +91,9 @@ def check_scale(model: Model, samples: Samples, *, frames: bool = True) -> None:
     residual = float(np.sqrt(np.mean(np.sum((samples.positions - predicted) ** 2, axis=1))))
     size = max(2 * float(np.max(np.linalg.norm(predicted - predicted.mean(axis=0), axis=1))),
                chain_scale(Chain.from_model(model)))
-    if residual > size:
+    if residual > FAR * size:
         raise SampleError(
             f"the model's position residual ({residual:.4g} {model.length_unit} RMS) is "
-            f"larger than the workspace ({size:.4g} {model.length_unit}): the samples are "
-            "in another frame than the model (estimate the frames first: "
+            f"{residual / size:.3g} times the workspace ({size:.4g} {model.length_unit}): "
+            "the samples are in another frame than the model (estimate the frames first: "
             "--estimate-frames, core.frames) or in other units; " + OFF)

@@ -8,8 +8,8 @@ rigid part, the rotation and translation that best move the measured targets' no
 positions onto their fitted ones (Kabsch, ``Rotation.align_vectors``), is applied to
 every check target; what is left (each measured target's own offset) is unknown for a
 target never measured. With one measured target the rigid part is its translation, with
-two the shortest rotation between the two targets' joining lines and the translation of
-their midpoint.
+two (or all on one line) the shortest rotation between the lines joining them and the
+translation of their centroid: the turn about that line is not determined.
 """
 
 from __future__ import annotations
@@ -39,10 +39,14 @@ def measured_only(model: Model, samples: Samples) -> tuple[Model, Samples, NDArr
 def rigid_change(before: Array, after: Array) -> tuple[Array, Array]:
     """(R, d) with after ≈ R before + d, least squares over the points (k, 3)."""
     cb, ca = before.mean(axis=0), after.mean(axis=0)
-    if len(before) == 1:
-        rot = np.eye(3)
-    elif len(before) == 2:
-        rot = _shortest_rotation(before[1] - before[0], after[1] - after[0])
+    spread = np.linalg.svd(before - cb, compute_uv=False) if len(before) > 1 else np.zeros(1)
+    if spread[0] <= 1e-12 * max(float(np.abs(before).max()), 1e-300):
+        rot = np.eye(3)  # one point (or all at one place): a translation only
+    elif len(spread) < 2 or spread[1] <= 1e-9 * spread[0]:  # on one line
+        axis = np.linalg.svd(before - cb)[2][0]
+        ends = np.argsort((before - cb) @ axis)[[0, -1]]
+        rot = _shortest_rotation(before[ends[1]] - before[ends[0]],
+                                 after[ends[1]] - after[ends[0]])
     else:
         rot = Rotation.align_vectors(after - ca, before - cb)[0].as_matrix()
     return rot, ca - rot @ cb
