@@ -12,7 +12,7 @@ from poe_calibration.core import se3
 from poe_calibration.core.frames import apply_frames, closed_form, estimate_frames
 from poe_calibration.core.identify import Options, ResidualStats, identify
 from poe_calibration.core.kinematics import Chain
-from poe_calibration.core.model import random_theta
+from poe_calibration.core.model import Model, random_theta
 from poe_calibration.core.samples import Samples
 from poe_calibration.errors import InsufficientDataError, ModelError
 from poe_calibration.io.model_yaml import load_model
@@ -103,7 +103,7 @@ def test_bad_inputs(paper: tuple) -> None:
         estimate_frames(nominal, Samples(nominal.joint_names, one_axis, g))
 
 
-def _targets(model, shift: float = 0.0):  # noqa: ANN001, ANN202
+def _targets(model: Model, shift: float = 0.0) -> Model:
     from dataclasses import replace
 
     from poe_calibration.core.model import Target

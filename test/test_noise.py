@@ -175,7 +175,7 @@ def test_model_yaml_states_the_noise_frame_and_per_axis_sigmas(tmp_path: Path) -
                                          r"of measurement, tool, got 'camera'"):
         model_from_dict(raw, "m.yaml")
     raw["measurement"] = {"sigma_position": [0.1, -0.1, 0.4], "sigma_orientation": 0.001}
-    with pytest.raises(ModelError, match="measurement.sigma_position: expected three positive"):
+    with pytest.raises(ModelError, match=r"measurement\.sigma_position: expected three positive"):
         model_from_dict(raw, "m.yaml")
     # the model's frame is used when no option says otherwise
     samples = noisy(paper("6dof", "strict"), 60, 11, "tool")
@@ -225,7 +225,7 @@ def test_per_sample_covariances_round_trip_and_whiten(tmp_path: Path) -> None:
     header = lines[2].split(",")
     row = lines[5].split(",")
     row[header.index("cov_x_y")] = "1.0"  # not positive definite: |xy| > sqrt(xx yy)
-    (tmp_path / "bad.csv").write_text("\n".join(lines[:5] + [",".join(row)] + lines[6:]))
+    (tmp_path / "bad.csv").write_text("\n".join([*lines[:5], ",".join(row), *lines[6:]]))
     with pytest.raises(SampleError, match=r"bad.csv:6: covariance is not positive definite"):
         read_samples_csv(tmp_path / "bad.csv", nominal.joint_names)
     (tmp_path / "part.csv").write_text(text.replace(",cov_rz_rz", ",cov_rz_rx"))

@@ -143,7 +143,7 @@ def test_check_targets_are_carried_with_the_rigid_change(tmp_path: Path) -> None
     rot, d = rigid_change(pts, pts @ g[:3, :3].T + g[:3, 3])
     np.testing.assert_allclose(rot, g[:3, :3], atol=1e-12)
     np.testing.assert_allclose(d, g[:3, 3], atol=1e-12)
-    rot, d = rigid_change(pts[:1], pts[:1] + [1.0, 2.0, 3.0])
+    rot, d = rigid_change(pts[:1], pts[:1] + np.array([1.0, 2.0, 3.0]))
     np.testing.assert_array_equal(rot, np.eye(3))
     np.testing.assert_allclose(d, [1.0, 2.0, 3.0])
     rot, _ = rigid_change(pts[:2], np.array([[0.0, 0, 0], [0, 1, 0]]))

@@ -10,7 +10,7 @@ from scipy.stats import chi2
 from poe_calibration.core.identify import Options, identify
 from poe_calibration.core.kinematics import Chain
 from poe_calibration.core.metrics import model_error
-from poe_calibration.core.model import random_theta
+from poe_calibration.core.model import Model, random_theta
 from poe_calibration.core.robust import (
     default_scale,
     find_outliers,
@@ -60,7 +60,8 @@ def test_robust_losses_resist_outliers_and_leave_clean_data_alone() -> None:
     assert model_error(a, b, theta_v).max() < 0.01
 
 
-def tracker_samples(seed: int, m: int = 108, sigma: float = 0.02):  # noqa: ANN201
+def tracker_samples(seed: int, m: int = 108,
+                    sigma: float = 0.02) -> tuple[Model, Model, Samples]:
     """A laser tracker following 3 reflectors in turn (the issue's 108-sample case)."""
     from dataclasses import replace
 

@@ -40,7 +40,7 @@ def test_a_planted_unit_mistake_is_refused() -> None:
     in_m = scaled(samples, 1e-3)  # the tracker exported metres, the model is in mm
     with pytest.raises(SampleError, match="look like they are in m while the model is in mm"):
         identify(nominal, in_m)
-    with pytest.raises(SampleError, match="spread 0.00"):
+    with pytest.raises(SampleError, match=r"spread 0\.00"):
         estimate_frames(nominal, in_m)
     metres = in_metres(nominal)
     with pytest.raises(SampleError, match="look like they are in mm while the model is in m"):
