@@ -76,7 +76,7 @@ def _error(nominal: Model, truth: Model, theta: np.ndarray, method: str,
     samples = Samples(nominal.joint_names, theta,
                       measure(truth, theta, meas.sigma_position, meas.sigma_orientation, rng))
     try:
-        res = identify(nominal, samples, Options(method=method))
+        res = identify(nominal, samples, Options(method=method, noise="fixed"))  # known noise
     except PoeCalibrationError:
         return float("inf")
     return float(model_error(res.model, truth, theta_v).max())

@@ -108,15 +108,15 @@ def speed_table() -> list[str]:
     for method in ("free", "constrained", "projection"):
         samples = simulated_samples(Setup(nominal, strict), np.random.default_rng(0))
         calls = 300 if method == "free" else 60
-        t, res = timed(lambda s=samples, m=method: identify(nominal, s, Options(method=m)),
-                       calls)
+        t, res = timed(lambda s=samples, m=method: identify(nominal, s, Options(
+            method=m, noise="fixed")), calls)  # one fit, with the stated noise
         rows.append(f"| 6-DoF, {method} | 100 | {spread(t)} | {calls} | {res.iterations} | "
                     f"{res.rank}/{res.parameters} |")
     for m in (1000, 10000):
         samples = simulated_samples(Setup(nominal, strict, calibration_poses=m),
                                     np.random.default_rng(1))
         calls = 30 if m == 1000 else 10
-        t, res = timed(lambda s=samples: identify(nominal, s), calls)
+        t, res = timed(lambda s=samples: identify(nominal, s, Options(noise="fixed")), calls)
         rows.append(f"| 6-DoF, free | {m} | {spread(t)} | {calls} | {res.iterations} | "
                     f"{res.rank}/{res.parameters} |")
     return rows

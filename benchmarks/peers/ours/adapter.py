@@ -30,8 +30,9 @@ def main() -> None:
     fk_err = common.check_nominal(Chain.from_model(model).forward(d["check_theta"]),
                                   d["check_poses"], "ours")
     samples = Samples(tuple(model.joint_names), d["theta"], d["poses"])
+    # whitened with the data file's sigma, as FIGAROH is (noise="fixed": not estimated)
     opts = Options(method="free", weighting="whiten", sigma_position=float(d["sigma_p"]),
-                   sigma_orientation=float(d["sigma_o"]))
+                   sigma_orientation=float(d["sigma_o"]), noise="fixed")
     res, med, times = common.timed(lambda: identify(model, samples, opts), repeats)
     g_cal = Chain.from_model(res.model).forward(d["verify_theta"])
     common.emit({"tool": "ours", "robot": str(d["robot"]), "seed": int(d["seed"]),
