@@ -128,9 +128,11 @@ def test_stopping_on_the_extrapolated_gain_loses_nothing(robot: str, method: str
     round-off) must neither lower the cost nor move the model measurably."""
     nominal, truth = paper(robot, "nominal"), paper(robot, "strict")
     samples = simulated_samples(Setup(nominal, truth), np.random.default_rng(21))
-    res = identify(nominal, samples, Options(method=method))
+    # the stated noise in both fits: the test is about the stopping rule, not the noise
+    res = identify(nominal, samples, Options(method=method, noise="fixed"))
     assert res.converged
-    again = identify(res.model, samples, Options(method=method, ftol=0.0, warm_start=False))
+    again = identify(res.model, samples, Options(method=method, ftol=0.0, warm_start=False,
+                                                 noise="fixed"))
     cost, polished = res.cost_history[-1], again.cost_history[-1]
     assert polished == pytest.approx(cost, rel=1e-9)
     theta_v = random_theta(nominal, 200, np.random.default_rng(22))

@@ -80,7 +80,8 @@ def test_auto_recovers_the_simulated_sigmas(drawn: str, seed: int) -> None:
     assert res.sigma_orientation == pytest.approx(SIGMA_O, rel=0.1)
     assert est.chi2 == pytest.approx(est.dof, rel=1e-3)  # χ² = redundancy at convergence
     given = identify(nominal, samples, Options(noise_frame=drawn))
-    assert given.sigma_position == pytest.approx(res.sigma_position, rel=1e-6)
+    # the same estimate from another start, to the refit tolerance (0.1 % a step)
+    assert given.sigma_position == pytest.approx(res.sigma_position, rel=3e-3)
     assert given.noise is not None and given.noise.frame_choice == "given"
     theta = random_theta(nominal, 300, np.random.default_rng(seed + 50))
     known = identify(nominal, samples, Options(noise="fixed", noise_frame=drawn,

@@ -414,6 +414,7 @@ class _Run:
     history: list[float]
     singular_values: Array
     start: _Point | None = None  # the point it started from
+    jacobian: Array | None = None  # of its last linearisation (at or next to ``point``)
 
 
 def _scaled_normal_equations(state: _Linearisation) -> tuple[Array, Array, Array]:
@@ -464,7 +465,7 @@ def _levenberg_marquardt(problem: _Problem, chain: Chain, opt: Options, samples:
             f"parameters: need at least {need} samples ({need - len(samples)} more)",
             needed=need, have=len(samples))
     run = _Run(start, state.basis, 0, False, "maximum iterations reached", [start.cost],
-               np.zeros(0), start=start)
+               np.zeros(0), start=start, jacobian=state.jacobian)
     ftol = opt.ftol if opt.ftol is not None else METHOD_FTOL[problem.method]
 
     def negligible(change: float, cost: float) -> bool:
@@ -521,7 +522,7 @@ def _levenberg_marquardt(problem: _Problem, chain: Chain, opt: Options, samples:
             run.reason, run.converged = "extrapolated remaining cost change below ftol", True
             break
         state = problem.linearise(trial)
-        run.basis = state.basis
+        run.basis, run.jacobian = state.basis, state.jacobian
     return run
 
 
@@ -570,12 +571,13 @@ def identify(model: Model, samples: Samples, options: Options | None = None,
     last: list[_Point] = []  # where the latest fit ended
 
     def fit(nz: noise_model.Noise, warm: _Point | None) -> tuple[Result, Array, Array, _Point]:
-        result, problem, point = _fit(model, samples, opt, nz, weights, start,
-                                      None if warm is None else warm.chain)
+        # the redundancy numbers take the fit's last Jacobian: at its final point or one
+        # converged step before it, which changes them by nothing that matters
+        result, point, jac = _fit(model, samples, opt, nz, weights, start,
+                                  None if warm is None else warm.chain)
         iterations[0] += result.iterations
         last[:] = [point]
-        return (result, point.residual.reshape(len(samples), -1),
-                problem.linearise(point).jacobian, point)
+        return result, point.residual.reshape(len(samples), -1), jac, point
 
     if opt.weighting != "whiten":
         result = _fit(model, samples, opt, noise or stated_noise(model, samples), weights,
@@ -662,7 +664,7 @@ def _with_check_targets(model: Model, samples: Samples, opt: Options, weights: A
 
 def _fit(model: Model, samples: Samples, opt: Options, noise: noise_model.Noise,
          weights: Array | None, start: Model | None,
-         warm: Chain | None) -> tuple[Result, _Problem, _Point]:
+         warm: Chain | None) -> tuple[Result, _Point, Array]:
     """One identification with a given noise; ``warm``: a solution to start from (a
     refit with other noise), else the nominal model (constrained: its free solution)."""
     chain = Chain.from_model(model)
@@ -691,7 +693,7 @@ def _fit(model: Model, samples: Samples, opt: Options, noise: noise_model.Noise,
     before = (problem.stats(run.start) if run.start is not None and run.start.chain is nominal
               else residual_stats(nominal, samples))
     chain, basis, sv = run.point.chain, run.basis, run.singular_values
-    point = run.point
+    point, jac = run.point, run.jacobian
     if opt.method == "projection":
         chain = project(chain, rel)
         point = problem.evaluate(chain)
@@ -709,4 +711,4 @@ def _fit(model: Model, samples: Samples, opt: Options, noise: noise_model.Noise,
         constraint_violation=violation(chain, rel) if opt.method != "free" else 0.0,
         basis_composed=basis.composed, cost_history=run.history,
         sigma_position=noise.sigma_position, sigma_orientation=noise.sigma_orientation,
-        rank_threshold=threshold, position_only=samples.position_only), problem, point
+        rank_threshold=threshold, position_only=samples.position_only), point, jac

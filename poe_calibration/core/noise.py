@@ -24,7 +24,8 @@ factor. ``auto`` estimates the variance components from the residuals of the fit
 refits until they settle (Förstner's iteration): a component c (the position rows, the
 orientation rows, or one target's rows) is rescaled by σ_c² ← σ_c² Σ_c ŵ²/Σ_c r with
 ŵ the whitened residuals and r = 1 − hᵢᵢ their redundancy numbers (hᵢᵢ the diagonal of
-the hat matrix J (JᵀJ)⁻¹ Jᵀ of the whitened Jacobian). At convergence χ² = Σ ŵ² equals
+the hat matrix J (JᵀJ)⁻¹ Jᵀ of the whitened Jacobian; summed over a component's rows,
+n_c − tr(N⁻¹ N_c) with N = JᵀJ and N_c its rows' part). At convergence χ² = Σ ŵ² equals
 the redundancy m·d − p: each component's residuals are as large as its stated noise.
 """
 
@@ -183,30 +184,43 @@ def log_det(noise: Noise, samples: Samples) -> float:
     return float(2 * np.sum(np.log(row_sigmas(noise, samples))))
 
 
-def redundancy(jacobian: Array) -> Array:
-    """Redundancy numbers rᵢ = 1 − hᵢᵢ of every row of a whitened Jacobian (N, p):
-    the share of a row's noise left in its residual. They sum to N − p."""
-    norms = np.sqrt(np.maximum(np.einsum("ij,ij->j", jacobian, jacobian), 1e-300))
-    j = jacobian / norms
-    factor = cho_factor(j.T @ j)
-    return 1.0 - np.einsum("ij,ji->i", j, cho_solve(factor, j.T))
-
-
-def components(noise: Noise, samples: Samples, red: Array) -> tuple[NDArray[np.int_], int]:
+def component_index(noise: Noise, samples: Samples) -> tuple[NDArray[np.int_], int]:
     """The variance component of every row (m, d), and how many there are: position and
-    orientation for poses, one per target for target positions (pooled into one if a
-    target's redundancy is too small), one factor with per-sample covariances."""
-    m, d = red.shape
+    orientation for poses, one per target for target positions, one factor with
+    per-sample covariances."""
+    m = len(samples)
     if samples.covariance is not None:
+        d = samples.covariance.shape[1]
         return np.zeros((m, d), dtype=int), 1
     if not samples.position_only:
         return np.broadcast_to(np.repeat([0, 1], 3), (m, 6)), 2
     k = np.atleast_2d(noise.position).shape[0]
-    per = np.bincount(samples.markers, weights=red.sum(axis=1), minlength=k)  # type: ignore[arg-type]
-    seen = per > 0
-    if np.any(per[seen] < MIN_REDUNDANCY):
-        return np.zeros((m, d), dtype=int), 1
-    return np.repeat(samples.markers[:, None], d, axis=1), k  # type: ignore[index]
+    return np.repeat(samples.markers[:, None], 3, axis=1), k  # type: ignore[index]
+
+
+def redundancies(jacobian: Array, comp: NDArray[np.int_], count: int) -> Array:
+    """Σ rᵢ over the rows of each component (count,): rᵢ = 1 − hᵢᵢ is a row's share
+    of its noise left in the residual, and Σ_c hᵢᵢ = tr(N⁻¹ N_c) with N = JᵀJ and N_c
+    the normal matrix of component c's rows (the whitened Jacobian J, N·d × p)."""
+    rows = comp.ravel()
+    blocks = np.empty((count, jacobian.shape[1], jacobian.shape[1]))
+    for c in range(count):
+        jc = jacobian[rows == c] if count > 1 else jacobian
+        blocks[c] = jc.T @ jc
+    normal = blocks.sum(axis=0)
+    scale = 1.0 / np.sqrt(np.maximum(normal.diagonal(), 1e-300))  # Jacobi: traces unchanged
+    factor = cho_factor(normal * scale * scale[:, None])
+    n = np.bincount(rows, minlength=count).astype(float)
+    return n - np.array([np.trace(cho_solve(factor, b * scale * scale[:, None]))
+                         for b in blocks])
+
+
+def _pooled(samples: Samples, comp: NDArray[np.int_], count: int,
+            red: Array) -> tuple[NDArray[np.int_], int, Array]:
+    """Targets pooled into one component when one of them has too little redundancy."""
+    if samples.position_only and count > 1 and np.any(red[red > 0] < MIN_REDUNDANCY):
+        return np.zeros_like(comp), 1, np.array([red.sum()])
+    return comp, count, red
 
 
 def _floors(samples: Samples) -> tuple[float, float]:
@@ -214,12 +228,11 @@ def _floors(samples: Samples) -> tuple[float, float]:
     return _FLOOR * max(spread, 1e-300), _FLOOR
 
 
-def updated(noise: Noise, samples: Samples, residual: Array, red: Array) -> Noise:
+def updated(noise: Noise, samples: Samples, residual: Array, jacobian: Array) -> Noise:
     """One Förstner step: every component's σ scaled by √(Σ ŵ² / Σ r) over its rows;
-    a component with too little redundancy keeps its σ."""
-    comp, count = components(noise, samples, red)
+    a component with too little redundancy keeps its σ (targets: all are pooled)."""
+    comp, count, den = _pooled(samples, *_index_and_redundancy(noise, samples, jacobian))
     num = np.bincount(comp.ravel(), weights=(residual ** 2).ravel(), minlength=count)
-    den = np.bincount(comp.ravel(), weights=red.ravel(), minlength=count)
     scale = np.where(den >= MIN_REDUNDANCY, np.sqrt(num / np.maximum(den, 1e-300)), 1.0)
     floor_p, floor_o = _floors(samples)
     if samples.covariance is not None:
@@ -230,6 +243,12 @@ def updated(noise: Noise, samples: Samples, residual: Array, red: Array) -> Nois
     pos = np.atleast_2d(noise.position)
     per_target = scale[0] if count == 1 else scale[:, None]
     return replace(noise, position=np.maximum(pos * per_target, floor_p))
+
+
+def _index_and_redundancy(noise: Noise, samples: Samples,
+                          jacobian: Array) -> tuple[NDArray[np.int_], int, Array]:
+    comp, count = component_index(noise, samples)
+    return comp, count, redundancies(jacobian, comp, count)
 
 
 def change(a: Noise, b: Noise) -> float:
@@ -303,8 +322,7 @@ def estimate(fit: Fit[R], start: Noise, samples: Samples, frame_choice: str, *,
     noise = start
     result, residual, jac, warm = fit(noise, warm)
     dof = int(jac.shape[0] - jac.shape[1])
-    red = redundancy(jac).reshape(residual.shape)
-    _, count = components(noise, samples, red)
+    _, count, _ = _pooled(samples, *_index_and_redundancy(noise, samples, jac))
     if dof < MIN_REDUNDANCY * count:
         return result, _estimate("fixed", noise, samples, 1, True, residual, jac,
                                  frame_choice, f"too few degrees of freedom ({dof}) to "
@@ -312,15 +330,13 @@ def estimate(fit: Fit[R], start: Noise, samples: Samples, frame_choice: str, *,
                                  "was used")
     converged, refits = False, 1
     while refits < max_refits:
-        new = updated(noise, samples, residual, red)
-        settled = change(noise, new) < tol
+        new = updated(noise, samples, residual, jac)
+        if change(noise, new) < tol:  # settled: the last fit stands, with its noise
+            converged = True
+            break
         noise = new
         result, residual, jac, warm = fit(noise, warm)
         refits += 1
-        if settled:
-            converged = True
-            break
-        red = redundancy(jac).reshape(residual.shape)
     return result, _estimate("auto", noise, samples, refits, converged, residual, jac,
                              frame_choice)
 
@@ -334,7 +350,7 @@ def profile(start: Noise, samples: Samples, errors: Array, frame: str) -> tuple[
     z = np.einsum("mij,mj->mi", frame_map(samples, frame), errors)
     white = z / row_sigmas(nz, samples) if samples.covariance is None else np.einsum(
         "mij,mj->mi", whitening(nz, samples), errors)
-    comp, count = components(nz, samples, np.ones_like(z))
+    comp, count = component_index(nz, samples)
     n = np.bincount(comp.ravel(), minlength=count).astype(float)
     ratio = np.bincount(comp.ravel(), weights=(white ** 2).ravel(), minlength=count) / n
     ratio = np.maximum(ratio, 1e-300)
