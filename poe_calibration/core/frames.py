@@ -20,6 +20,14 @@ Translations: R_F t_Y − t_W = R_W t_G − t_F, linear least squares. An option
 Gauss–Newton refinement (scipy least_squares on the whitened residual) then polishes X
 and Y. After :func:`apply_frames` (ξₖ ← Ad_X ξₖ, Γ ← X Γ Y, eq. 1 with g_new(θ) =
 X g_nom(θ) Y) every twist and the tool are in the instrument frame.
+
+Target positions (a laser tracker's reflectors, x = g tₖ) carry no orientation: with
+the nominal target offsets tₖ the nominal model predicts points pⱼ = g_nom(θⱼ) tₖ in
+the base frame and the measured points satisfy xⱼ ≈ X pⱼ, a rigid point-set
+registration solved in closed form (Kabsch, ``Rotation.align_vectors`` on the centred
+points), then polished by least squares together with the measured targets' tool-frame
+positions (targets no sample sees move with their rigid change, ``core.targets``). Y
+stays the identity: a tool correction is a change of every target.
 """
 
 from __future__ import annotations
@@ -31,11 +39,12 @@ from numpy.typing import NDArray
 from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
-from poe_calibration.core import se3
+from poe_calibration.core import sanity, se3
 from poe_calibration.core.identify import ResidualStats
 from poe_calibration.core.kinematics import Chain
 from poe_calibration.core.model import Model
 from poe_calibration.core.samples import Samples
+from poe_calibration.core.targets import rigid_change
 from poe_calibration.errors import InsufficientDataError, ModelError
 
 Array = NDArray[np.float64]
@@ -51,6 +60,7 @@ class FramesEstimate:
     after: ResidualStats  # X · g_nom · Y
     closed_form: ResidualStats  # the linear solution, before refinement
     refined: bool
+    targets: Array | None = None  # (K, 3) target positions (tool frame), target positions
 
 
 def _rotation(m: Array) -> Array:
@@ -103,13 +113,18 @@ def _residual(params: Array, nominal: Array, measured: Array, sigma_p: float,
 
 
 def estimate_frames(model: Model, samples: Samples, *, refine: bool = True,
-                    sigma_position: float | None = None,
-                    sigma_orientation: float | None = None) -> FramesEstimate:
-    """X and Y of (∗) for ``model`` and full-pose ``samples`` (model length unit).
+                    sigma_position: float | tuple[float, ...] | None = None,
+                    sigma_orientation: float | tuple[float, ...] | None = None,
+                    check_scale: bool = True) -> FramesEstimate:
+    """X and Y of (∗) for ``model`` and ``samples`` (model length unit): full poses, or
+    target positions (then X alone, by point-set registration).
 
     The closed form needs at least 3 samples with rotations about two non-parallel
-    directions. ``refine`` polishes it by nonlinear least squares on positions and
-    orientations weighted by the sigmas (default: the model's measurement noise).
+    directions (targets: 3 predicted points not on one line). ``refine`` polishes it by
+    nonlinear least squares on positions and orientations weighted by the sigmas
+    (default: the model's measurement noise; one number each, the RMS of per-axis
+    values). ``check_scale``: first refuse samples on another scale than the model
+    (a unit mistake, ``core.sanity``).
     """
     if samples.joint_names != model.joint_names:
         raise ModelError(f"samples have joints {samples.joint_names}, the model "
@@ -117,6 +132,10 @@ def estimate_frames(model: Model, samples: Samples, *, refine: bool = True,
     if len(samples) < 3:
         raise InsufficientDataError(f"{len(samples)} samples: the frames need at least 3",
                                     needed=3, have=len(samples))
+    if check_scale:
+        sanity.check_scale(model, samples, frames=False)
+    if samples.position_only:
+        return _point_frames(model, samples, refine)
     nominal = Chain.from_model(model).forward(samples.theta)
     measured = samples.poses
     x, y = closed_form(nominal, measured)
@@ -124,8 +143,8 @@ def estimate_frames(model: Model, samples: Samples, *, refine: bool = True,
     closed = ResidualStats.of(measured, x @ nominal @ y)
     if refine:
         meas = model.default_measurement()
-        sp = sigma_position or meas.sigma_position
-        so = sigma_orientation or meas.sigma_orientation
+        sp = _one(sigma_position) or meas.sigma_position
+        so = _one(sigma_orientation) or meas.sigma_orientation
         x0 = np.concatenate([se3.log(x), se3.log(y)])
         fit = least_squares(_residual, x0, args=(nominal, measured, sp, so), method="lm",
                             xtol=1e-14, ftol=1e-14)
@@ -139,9 +158,83 @@ def estimate_frames(model: Model, samples: Samples, *, refine: bool = True,
                           refined=refine)
 
 
+def _one(sigma: float | tuple[float, ...] | None) -> float | None:
+    """One σ for the polish: the RMS of per-axis values."""
+    return None if sigma is None else float(np.sqrt(np.mean(np.square(sigma))))
+
+
+def register_points(measured: Array, predicted: Array) -> Array:
+    """X (4, 4) minimising Σ |xⱼ − X pⱼ|² (Kabsch on the centred points)."""
+    cx, cp = measured.mean(axis=0), predicted.mean(axis=0)
+    spread = np.linalg.svd(predicted - cp, compute_uv=False)
+    if spread.size < 2 or spread[1] <= 1e-9 * max(spread[0], 1e-300):
+        raise InsufficientDataError(
+            "the model puts the measured targets on one line: the frame's rotation is not "
+            "determined; add samples moving more joints", needed=3, have=len(measured))
+    rot = Rotation.align_vectors(measured - cx, predicted - cp)[0].as_matrix()
+    x = np.eye(4)
+    x[:3, :3], x[:3, 3] = rot, cx - rot @ cp
+    return x
+
+
+def _point_stats(measured: Array, predicted: Array) -> ResidualStats:
+    d = measured - predicted
+    return ResidualStats.of_squares(se3.dot(d, d), None)
+
+
+def _point_frames(model: Model, samples: Samples, refine: bool) -> FramesEstimate:
+    """X for target positions: registration of the measured to the predicted points."""
+    if not model.targets:
+        raise ModelError("the samples are target positions but the model has no targets "
+                         "section (the tool-frame positions of the reflectors)")
+    if samples.markers.max(initial=0) >= len(model.targets):  # type: ignore[union-attr]
+        raise ModelError(f"marker {int(samples.markers.max())} is not a target of the model "  # type: ignore[union-attr]
+                         f"(it has {len(model.targets)})")
+    predicted = Chain.from_model(model).points(samples.theta, samples.markers)[0]  # type: ignore[arg-type]
+    measured = samples.positions
+    x = register_points(measured, predicted)
+    closed = after = _point_stats(measured, predicted @ x[:3, :3].T + x[:3, 3])
+    targets = None
+    if refine:
+        x, targets, after = _polish_points(model, samples, x)
+    return FramesEstimate(base=x, tool=np.eye(4), before=_point_stats(measured, predicted),
+                          after=after, closed_form=closed, refined=refine, targets=targets)
+
+
+def _polish_points(model: Model, samples: Samples,
+                   x: Array) -> tuple[Array, Array, ResidualStats]:
+    """X and the measured targets' positions by least squares from the closed form."""
+    g = Chain.from_model(model).forward(samples.theta)
+    nominal = np.array([t.position for t in model.targets], dtype=float)
+    seen = np.unique(samples.markers)  # type: ignore[arg-type]
+    slot = np.full(len(nominal), -1)
+    slot[seen] = np.arange(seen.size)
+
+    def predicted(q: Array) -> Array:  # X exp(q̂) · g (t + δt)
+        t = nominal[samples.markers] + q[6:].reshape(-1, 3)[slot[samples.markers]]
+        p = np.einsum("mij,mj->mi", g[:, :3, :3], t) + g[:, :3, 3]
+        h = x @ se3.exp(q[:6])
+        return p @ h[:3, :3].T + h[:3, 3]
+
+    fit = least_squares(lambda q: (samples.positions - predicted(q)).ravel(),
+                        np.zeros(6 + 3 * seen.size), method="lm", xtol=1e-14, ftol=1e-14)
+    moved = nominal.copy()
+    moved[seen] += fit.x[6:].reshape(-1, 3)
+    if seen.size < len(nominal):  # check targets: the rigid part of the measured ones'
+        rot, d = rigid_change(nominal[seen], moved[seen])
+        unseen = np.setdiff1d(np.arange(len(nominal)), seen)
+        moved[unseen] = nominal[unseen] @ rot.T + d
+    return x @ se3.exp(fit.x[:6]), moved, _point_stats(samples.positions, predicted(fit.x))
+
+
 def apply_frames(model: Model, est: FramesEstimate | tuple[Array, Array]) -> Model:
-    """The model with g_new(θ) = X · g(θ) · Y: ξₖ ← Ad_X ξₖ, tool ← X · tool · Y."""
+    """The model with g_new(θ) = X · g(θ) · Y: ξₖ ← Ad_X ξₖ, tool ← X · tool · Y (and
+    the targets' positions the estimate found, for target positions)."""
     x, y = (est.base, est.tool) if isinstance(est, FramesEstimate) else est
     ad_x = se3.adjoint(x)
     joints = tuple(replace(j, twist=ad_x @ j.twist) for j in model.joints)
-    return replace(model, joints=joints, tool=x @ model.tool @ y)
+    out = replace(model, joints=joints, tool=x @ model.tool @ y)
+    if isinstance(est, FramesEstimate) and est.targets is not None:
+        out = replace(out, targets=tuple(replace(t, position=est.targets[i].copy())
+                                         for i, t in enumerate(model.targets)))
+    return out
