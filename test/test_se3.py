@@ -5,8 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from scipy.linalg import expm
+from scipy.spatial.transform import Rotation
 
-from poe_calibration.core import se3
+from poe_calibration.core import compat, se3
 
 RNG = np.random.default_rng(7)
 
@@ -99,8 +100,28 @@ def test_log_of_rotation_and_translation_matches_log_of_the_transform(angle: flo
                                atol=1e-14)
 
 
-def test_dot_fallback_for_numpy_1_26_matches_vecdot() -> None:
+def test_vecdot_fallback_of_numpy_1_26_matches_numpy() -> None:
+    """core.compat's einsum fallback (what numpy 1.26 runs: ``make test-oldest``) against
+    the reference; se3.dot is numpy's vecdot exactly when numpy has one."""
     rng = np.random.default_rng(4)
     a, b = rng.normal(size=(5, 7, 3)), rng.normal(size=(5, 7, 3))
-    np.testing.assert_allclose(se3._einsum_dot(a, b), np.sum(a * b, axis=-1), rtol=1e-14)
+    np.testing.assert_allclose(compat.einsum_vecdot(a, b), np.sum(a * b, axis=-1),
+                               rtol=1e-14)
     np.testing.assert_allclose(se3.dot(a, b), np.sum(a * b, axis=-1), rtol=1e-14)
+    numpy_major = int(np.__version__.split(".")[0])
+    assert compat.HAS_NUMPY_VECDOT == (numpy_major >= 2)
+    assert se3.dot is (np.vecdot if numpy_major >= 2 else compat.einsum_vecdot)
+
+
+@pytest.mark.parametrize("angle", [1e-12, 1e-6, 0.3, np.pi - 1e-6, np.pi])
+def test_quaternion_angle_is_the_rotation_angle_of_the_relative_rotation(angle: float) -> None:
+    rng = np.random.default_rng(5)
+    ref = Rotation.random(50, random_state=6)
+    axes = rng.normal(size=(50, 3))
+    step = Rotation.from_rotvec(angle * axes / np.linalg.norm(axes, axis=1, keepdims=True))
+    rot = step * ref
+    expected = se3.rotation_angle(np.swapaxes(ref.as_matrix(), 1, 2) @ rot.as_matrix())
+    quats = rot.as_quat() * rng.choice([-1.0, 1.0], size=(50, 1))  # either sign
+    got = se3.quaternion_angle(quats, ref.as_quat())
+    np.testing.assert_allclose(got, expected, rtol=0, atol=1e-14)
+    np.testing.assert_allclose(got, angle, rtol=1e-9, atol=2e-15)

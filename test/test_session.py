@@ -255,13 +255,17 @@ def test_data_gap_inside_a_dwell_gives_no_duplicate() -> None:
     check_samples(collector.pop_samples(), traj)
 
 
-def feed_until(collector: SampleCollector, streams: Streams, t_stop: float) -> None:
+def feed_until(collector: SampleCollector, streams: Streams, t_stop: float,
+               pose_stop: float | None = None) -> None:
+    """Feed the joints stamped up to ``t_stop``, the poses up to ``pose_stop`` (default
+    ``t_stop``)."""
+    pose_stop = t_stop if pose_stop is None else pose_stop
     for kind, i in streams.events:
         if kind == "j":
             if streams.joint_t[i] > t_stop:
                 break
             collector.add_joint_state(streams.joint_t[i], NAMES, streams.joint_q[i])
-        elif streams.pose_t[i] <= t_stop:
+        elif streams.pose_t[i] <= pose_stop:
             collector.add_pose(streams.pose_t[i], streams.pose_p[i], streams.pose_q[i])
 
 
@@ -277,12 +281,20 @@ def test_capture_now() -> None:
     feed_until(collector, streams, DWELL + 0.3)  # moving
     with pytest.raises(SampleError, match="not still"):
         collector.capture_now()
+    # stale data, judged by the streams' own stamps: the tracker stopped reporting at the
+    # dwell, the joints went on into the next move; the common window is still, but it
+    # is not the pose the robot reports now
+    stale = new_collector(auto_capture=False)
+    feed_until(stale, streams, DWELL + 0.3, pose_stop=DWELL - 0.1)
+    with pytest.raises(SampleError, match=r"joint 'j\d' spread .* \(moved after the common"):
+        stale.capture_now()
+    feed_until(stale, streams, DWELL + 0.3)  # the tracker reports again: moving
+    with pytest.raises(SampleError, match="not still"):
+        stale.capture_now()
     collector = new_collector(auto_capture=False)
     feed_until(collector, streams, DWELL + MOVE + 0.9)
     assert collector.pop_samples() == []
-    with pytest.raises(InsufficientDataError, match="old"):
-        collector.capture_now(now=DWELL + MOVE + 3.0)
-    sample = collector.capture_now(now=DWELL + MOVE + 0.9)
+    sample = collector.capture_now()
     single = make_trajectory(1, seed=0)
     single.targets = traj.targets[1:]
     single.dwells = [(0.0, DWELL)]

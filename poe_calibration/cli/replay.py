@@ -1,7 +1,7 @@
 """``poe-calibrate replay BAG MODEL.yaml``: calibrate from a recorded rosbag2 bag.
 
 The bag's joint states and tool poses are streamed, in time order, through the same
-calibration session the live node uses (:mod:`poe_calibration.io.bags`); the captured
+calibration session the live node uses (:mod:`poe_calibration.session.replay`); the captured
 samples are identified (:func:`poe_calibration.core.identify.identify`) and the result
 is written in the model file's units. Errors in the bag (missing topic, wrong type,
 missing joint, truncated or corrupt file) end the program with exit code 2.
@@ -18,16 +18,12 @@ from poe_calibration.cli.common import add_fit_arguments, fit_options
 from poe_calibration.core.identify import identify, poorly_excited
 from poe_calibration.core.model import identifiable_dimension
 from poe_calibration.errors import InsufficientDataError
-from poe_calibration.io.bags import (
-    DEFAULT_JOINT_TOPIC,
-    DEFAULT_POSE_TOPIC,
-    ReplayOutcome,
-    replay_bag,
-)
+from poe_calibration.io.bags import DEFAULT_JOINT_TOPIC, DEFAULT_POSE_TOPIC, replay_bag
 from poe_calibration.io.model_yaml import load_model
 from poe_calibration.io.result import save_result
 from poe_calibration.io.samples_csv import write_points_csv, write_samples_csv
 from poe_calibration.session import SessionConfig
+from poe_calibration.session.replay import ReplayOutcome
 
 _STILLNESS = (
     ("window", "S", "stillness window: a sample averages the last S seconds (0.5)"),

@@ -16,6 +16,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial.transform import Rotation
 
+from poe_calibration.core.compat import vecdot
+
 Array = NDArray[np.float64]
 
 _TINY = 1e-300  # guards sin(x)/x against 0/0; sin(x) = x exactly there
@@ -30,13 +32,8 @@ def cross(a: ArrayLike, b: ArrayLike) -> Array:
     return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
 
 
-def _einsum_dot(a: ArrayLike, b: ArrayLike) -> Array:
-    return np.einsum("...i,...i->...", a, b)
-
-
-# a·b over the last axis: numpy 2's vecdot costs half of einsum on the small batches of
-# the hot paths; numpy 1.26 (Ubuntu 24.04, ROS 2 Jazzy's platform) has only einsum
-dot: Callable[[ArrayLike, ArrayLike], Array] = getattr(np, "vecdot", _einsum_dot)
+# a·b over the last axis (numpy's vecdot, or its numpy 1.26 fallback: core.compat)
+dot: Callable[[ArrayLike, ArrayLike], Array] = vecdot
 
 
 def _generators() -> tuple[Array, Array, Array]:
@@ -123,6 +120,17 @@ def rotation_angle(rot: ArrayLike) -> Array:
     near 0 and near π."""
     _, s, c = _angle_parts(np.asarray(rot, dtype=float))
     return np.arctan2(s, c)
+
+
+def quaternion_angle(q: ArrayLike, q_ref: ArrayLike) -> Array:
+    """Rotation angles θ ∈ [0, π] from unit quaternions ``q_ref`` to ``q`` (…, 4, scalar
+    last): :func:`rotation_angle` of R(q_ref)ᵀ R(q) without building the matrices, as
+    2 atan2(|r_xyz|, |r_w|) of the relative quaternion r = q_ref* ⊗ q (exact near 0 and
+    near π; the sign of either quaternion does not matter)."""
+    q = np.asarray(q, dtype=float)
+    r = np.asarray(q_ref, dtype=float)
+    rel_v = r[..., 3:] * q[..., :3] - q[..., 3:] * r[..., :3] - cross(r[..., :3], q[..., :3])
+    return 2.0 * np.arctan2(np.sqrt(dot(rel_v, rel_v)), np.abs(dot(q, r)))
 
 
 def _rotation_log(rot: Array) -> tuple[Array, Array]:

@@ -40,7 +40,7 @@ from poe_calibration.core.kinematics import Chain
 from poe_calibration.core.model import Model, counts, identifiable_dimension
 from poe_calibration.core.samples import Samples
 from poe_calibration.errors import PoeCalibrationError
-from poe_calibration.io.bags import ReplayOutcome
+from poe_calibration.session.replay import ReplayOutcome
 
 HOLD_OUT_EVERY = 5  # every 5th captured sample is held out for the report's check
 _CSS = """

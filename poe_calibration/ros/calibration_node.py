@@ -68,12 +68,7 @@ from poe_calibration.io.model_yaml import load_model
 from poe_calibration.io.result import save_result
 from poe_calibration.io.samples_csv import SampleLog
 from poe_calibration.io.urdf import model_from_urdf
-from poe_calibration.ros.conversions import (
-    joint_state_fields,
-    model_to_msg,
-    point_fields,
-    pose_fields,
-)
+from poe_calibration.ros.conversions import model_to_msg, point_fields, pose_fields
 from poe_calibration.session import REJECTION_REASONS, CalibrationSession, SessionConfig
 from poe_calibration.session.collector import CapturedSample
 
@@ -324,12 +319,13 @@ def open_recorder(settings: Settings) -> BagRecorder | None:
 
 
 def recording(recorder: BagRecorder, topic: str, msg_type: Any,
-              handler: Callable[[Any], None]) -> Callable[[bytes], None]:
+              handler: Callable[[Any, int], None]) -> Callable[[bytes], None]:
     """A raw-subscription handler: record the CDR bytes as received, then hand the
-    deserialised message to ``handler`` (the bytes are never re-serialised)."""
+    deserialised message and its log time (the receive time, ns) to ``handler`` (the
+    bytes are never re-serialised)."""
     def handle(raw: bytes) -> None:
-        recorder.record(topic, raw)
-        handler(deserialize_message(raw, msg_type))
+        received_ns = recorder.record(topic, raw)
+        handler(deserialize_message(raw, msg_type), received_ns)
     return handle
 
 
@@ -419,7 +415,6 @@ class CalibrationNode(Node):
         self.model = load_nominal(self.settings)
         self._scale = self.model.metres_per_unit
         self.targets = target_names(self.settings, self.model)
-        self._target_set = frozenset(self.targets or ())
         self.log = open_log(self.settings, self.model)
         try:
             config = SessionConfig.for_model(self.model, **self.settings.session)
@@ -430,7 +425,8 @@ class CalibrationNode(Node):
             self.session = CalibrationSession(self.model.joint_names, config, log=self.log,
                                               on_sample=self._on_sample,
                                               on_clock_jump=self._on_clock_jump,
-                                              targets=self.targets)
+                                              targets=self.targets,
+                                              point_target=self.settings.point_target)
         except PoeCalibrationError as exc:
             raise ConfigError(f"parameter 'sample_log' ({self.log.path}): {exc}") from None
         self.session.time_offset = self.settings.time_offset
@@ -496,25 +492,30 @@ class CalibrationNode(Node):
 
     # -- streams ------------------------------------------------------------------------
 
-    def _on_joint_state(self, msg: JointState) -> None:
-        stamp, names, positions = joint_state_fields(msg)
-        self._feed("joint state", lambda: self.session.add_joint_state(stamp, names, positions))
+    # Each message goes to the session with its own fields and receive time (the session
+    # applies the stamp and target rules: poe_calibration.session.messages).
 
-    def _on_pose(self, msg: PoseStamped) -> None:
-        stamp, position, quat = pose_fields(msg)
+    def _on_joint_state(self, msg: JointState, received_ns: int | None = None) -> None:
+        self._feed("joint state", received_ns, self.session.receive_joint_state,
+                   msg.header.stamp, msg.name, msg.position)
+
+    def _on_pose(self, msg: PoseStamped, received_ns: int | None = None) -> None:
         self._frame_id = msg.header.frame_id
-        self._feed("pose", lambda: self.session.add_pose(stamp, position, quat))
+        self._feed("pose", received_ns, self.session.receive_pose, msg.header.stamp,
+                   *pose_fields(msg)[1:])
 
-    def _on_point(self, msg: PointStamped) -> None:
-        stamp, position, frame = point_fields(msg)
-        marker = frame if frame in self._target_set or not self.settings.point_target \
-            else self.settings.point_target
-        self._feed(f"point ({frame!r})", lambda: self.session.add_point(stamp, position, marker))
+    def _on_point(self, msg: PointStamped, received_ns: int | None = None) -> None:
+        self._feed(f"point ({msg.header.frame_id!r})", received_ns, self.session.receive_point,
+                   msg.header.stamp, *point_fields(msg)[1:])
 
-    def _feed(self, stream: str, add: Callable[[], str | None]) -> None:
+    def _feed(self, stream: str, received_ns: int | None, receive: Callable[..., str | None],
+              stamp: Any, *fields: Any) -> None:
+        """``receive(sec, nanosec, received_ns, *fields)`` under the lock; a message taken
+        without a recorder was received now (the wall clock, as the recorder's log time)."""
+        received = time.time_ns() if received_ns is None else received_ns
         try:
             with self._lock:
-                reason = add()
+                reason = receive(stamp.sec, stamp.nanosec, received, *fields)
         except (OSError, PoeCalibrationError) as exc:  # e.g. the log's disk is full
             self.get_logger().error(f"sample not stored: {exc}",
                                     throttle_duration_sec=WARN_THROTTLE_S)
@@ -544,15 +545,12 @@ class CalibrationNode(Node):
 
     # -- services -----------------------------------------------------------------------
 
-    def _now(self) -> float:
-        return self.get_clock().now().nanoseconds * 1e-9
-
     def _on_capture(self, request: Trigger.Request,
                     response: Trigger.Response) -> Trigger.Response:
         try:
             self.pump.drain()  # the newest data first
             with self._lock:
-                sample = self.session.capture_now(now=self._now())
+                sample = self.session.capture_now()
                 count = len(self.session.buffer)
         except (OSError, PoeCalibrationError) as exc:
             response.success, response.message = False, f"no sample captured: {exc}"

@@ -1,8 +1,19 @@
 """Turning live or recorded streams into calibration samples (pure numpy/scipy).
 
-The ROS node and the offline bag replay both feed plain numbers (stamps in s, SI
-positions) to one :class:`CalibrationSession`; see :mod:`.collector` for the stillness,
-matching and capture rule.
+Everything that decides what a sample is lives here, once, and the ROS node and the
+offline replay call it identically: each message's own fields go to one
+:class:`CalibrationSession` (``receive_joint_state``, ``receive_pose``,
+``receive_point``).
+
+* :mod:`.messages`: a message's time (a zero stamp falls back to the receive time) and a
+  target point's target (the frame_id rule);
+* :mod:`.collector`: stream matching, stillness and the capture rule, with
+  :mod:`.stillness` (the spreads, the reasons, the tolerances from the noise) and
+  :mod:`.config` (the settings and their validation, :meth:`SessionConfig.for_model`);
+* :mod:`.session`: collector + sample buffer + durable log;
+* :mod:`.replay`: recorded streams through a session (the bag replay's loop), with
+  :mod:`.dwells` (dwells that gave no sample, and the collector's reason why);
+* :mod:`.clock`: the clock offset between two streams.
 """
 
 from poe_calibration.session.buffer import SampleBuffer, SampleSink
@@ -13,12 +24,16 @@ from poe_calibration.session.collector import (
     SampleCollector,
 )
 from poe_calibration.session.config import SessionConfig
+from poe_calibration.session.dwells import DwellMonitor, MissedDwell
+from poe_calibration.session.messages import message_stamp, point_target_of
 from poe_calibration.session.session import CalibrationSession, SessionLog, SessionStatus
 
 __all__ = [
     "REJECTION_REASONS",
     "CalibrationSession",
     "CapturedSample",
+    "DwellMonitor",
+    "MissedDwell",
     "SampleBuffer",
     "SampleCollector",
     "SampleSink",
@@ -26,4 +41,6 @@ __all__ = [
     "SessionLog",
     "SessionStatus",
     "estimate_time_offset",
+    "message_stamp",
+    "point_target_of",
 ]

@@ -48,8 +48,16 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial.transform import Rotation
 
+from poe_calibration.core.se3 import quaternion_angle
 from poe_calibration.errors import InsufficientDataError, SampleError
 from poe_calibration.session.config import SessionConfig
+from poe_calibration.session.stillness import (
+    joint_reason,
+    joint_spreads,
+    orientation_spread,
+    position_spread,
+    tracker_reason,
+)
 from poe_calibration.session.stream import StreamBuffer
 
 NAN = "nan"
@@ -211,6 +219,11 @@ class SampleCollector:
         return self._counters.clock_jumps
 
     @property
+    def last_joint_stamp(self) -> float:
+        """The newest accepted joint-state stamp (s; -inf before the first)."""
+        return float(self._joints.last_stamp)
+
+    @property
     def captured(self) -> int:
         """Samples captured so far (auto and on demand)."""
         return self._counters.samples
@@ -298,31 +311,40 @@ class SampleCollector:
         samples, self._pending = self._pending, []
         return samples
 
-    def capture_now(self, now: float | None = None) -> CapturedSample:
+    def capture_now(self) -> CapturedSample:
         """One sample from the latest common window, on demand.
 
-        Args:
-            now: the current time on the joint clock; if given, the newest data of both
-                streams must be younger than one window.
+        The sample must be of the pose both streams report now, judged by their own
+        stamps (never by the time of the call): neither stream's newest stamp may be
+        more than a window from the other's (a stream that stopped reporting is stale),
+        the common window must be covered and still, and neither stream may have moved
+        between the window and its newest message.
 
         Raises:
-            InsufficientDataError: a stream has no data, is stale, lags the other by more
-                than a window, or does not cover the window.
-            SampleError: the streams are not still (names the stream, spread and tolerance).
+            InsufficientDataError: a stream has no data, lags the other by more than a
+                window, or does not cover the window.
+            SampleError: the streams are not still, or moved since the common window
+                (names the stream, spread and tolerance).
         """
         t_end = self._common_end()
-        self._check_recent(t_end, now)
+        self._check_lag()
         joints, poses = self._joint_stats(t_end), self._pose_stats(t_end)
-        for name, stats in (("joint-state", joints), ("pose", poses)):
-            why_not = self._coverage(stats.stamps, t_end)
-            if why_not:
-                raise InsufficientDataError(f"{name} stream does not cover the last "
-                                            f"{self.config.window} s: {why_not}",
-                                            source="capture_now")
-        reason = self._not_still_reason(joints, poses)
+        why_not = self._uncovered(joints, poses, t_end)
+        if why_not:
+            raise InsufficientDataError(why_not, source="capture_now")
+        reason = self._not_still_reason(joints, poses) or self._moved_since(t_end)
         if reason:
             raise SampleError(f"not still: {reason}", source="capture_now")
         return self._capture(joints, poses)
+
+    def why_not_captured(self, t_end: float) -> str:
+        """Why the window ending at ``t_end`` (joint clock) is not a sample: the coverage
+        and stillness checks of the auto capture, in its order, on the buffered data
+        ('' when the window is covered and still). For diagnosis (:mod:`.dwells`)."""
+        if not (len(self._joints) and len(self._poses)):
+            return "no buffered data of one stream (a clock jump cleared them?)"
+        joints, poses = self._joint_stats(t_end), self._pose_stats(t_end)
+        return self._uncovered(joints, poses, t_end) or self._not_still_reason(joints, poses)
 
     def rearm(self) -> None:
         """Allow the next still window to be captured even without motion first."""
@@ -374,18 +396,41 @@ class SampleCollector:
                                         else "no tool poses received", source="capture_now")
         return min(self._joints.last_stamp, self._poses.last_stamp + self._time_offset)
 
-    def _check_recent(self, t_end: float, now: float | None) -> None:
-        window = self.config.window
-        pose_last = self._poses.last_stamp + self._time_offset
-        lag = self._joints.last_stamp - pose_last
-        if abs(lag) > window:
-            behind = "pose" if lag > 0 else "joint-state"
+    def _check_lag(self) -> None:
+        """A stream whose newest stamp is more than a window behind the other's stopped
+        reporting: its data is not of the current pose."""
+        lag = self._joints.last_stamp - (self._poses.last_stamp + self._time_offset)
+        if abs(lag) > self.config.window:
+            behind = self._tracker_name if lag > 0 else "joint-state"
             raise InsufficientDataError(f"{behind} stream is {abs(lag):.3g} s behind the "
                                         "other (no recent data)", source="capture_now")
-        if now is not None and now - t_end > window:
-            raise InsufficientDataError(f"newest common data is {now - t_end:.3g} s old "
-                                        f"(more than the {window} s window)",
-                                        source="capture_now")
+
+    @property
+    def _tracker_name(self) -> str:
+        return "target-point" if self.points else "pose"
+
+    def _uncovered(self, joints: _WindowStats, poses: _WindowStats, t_end: float) -> str:
+        """Why the two windows are not covered ('' when both are)."""
+        for name, stats in (("joint-state", joints), (self._tracker_name, poses)):
+            why_not = self._coverage(stats.stamps, t_end)
+            if why_not:
+                return (f"{name} stream does not cover the last {self.config.window} s: "
+                        f"{why_not}")
+        return ""
+
+    def _moved_since(self, t_end: float) -> str:
+        """Why the streams are not still from the window's start through each one's newest
+        message ('' when they are): a sample must be of the pose reported now."""
+        start = t_end - self.config.window
+        _, joint_values = self._joints.window(start, self._joints.last_stamp)
+        reason = joint_reason(self.config, self.joint_names, joint_values)
+        if not reason:
+            _, values = self._poses.window(start - self._time_offset, self._poses.last_stamp)
+            several = self.points and bool(np.any(values[:, 3] != values[-1, 3]))
+            orientation = 0.0 if self.points else orientation_spread(values[:, 3:])
+            reason = tracker_reason(self.config, position_spread(values[:, :3]), orientation,
+                                    several_targets=several)
+        return f"{reason} (moved after the common window)" if reason else ""
 
     def _maybe_evaluate(self) -> None:
         if not (self.config.auto_capture and len(self._joints) and len(self._poses)):
@@ -462,7 +507,7 @@ class SampleCollector:
 
     def _joint_stats(self, t_end: float) -> _WindowStats:
         stamps, values = self._joints.window(t_end - self.config.window, t_end)
-        spread = float((values.max(axis=0) - values.min(axis=0)).max()) if len(stamps) else 0.0
+        spread = float(joint_spreads(values).max()) if len(stamps) else 0.0
         return _WindowStats(stamps, values, (spread,), spread > self.config.joint_still_tol)
 
     def _pose_stats(self, t_end: float, lazy: bool = False) -> _WindowStats:
@@ -474,37 +519,26 @@ class SampleCollector:
             stamps = stamps + offset
         position = orientation = 0.0
         if len(stamps):
-            xyz = values[:, :3]
-            position = float((xyz.max(axis=0) - xyz.min(axis=0)).max())
+            position = position_spread(values[:, :3])
             if lazy and position > cfg.pose_still_tol_position:
                 return _WindowStats(stamps, values, (position, math.nan), True)
             if self.points:  # (position spread, 1 if the window holds another target)
                 other = float(np.any(values[:, 3] != values[-1, 3]))
                 return _WindowStats(stamps, values, (position, other),
                                     position > cfg.pose_still_tol_position or bool(other))
-            min_dot = float(np.abs(values[:, 3:] @ values[-1, 3:]).min())
-            orientation = 2.0 * math.acos(min(1.0, min_dot))
+            orientation = orientation_spread(values[:, 3:])
         moving = (position > cfg.pose_still_tol_position
                   or orientation > cfg.pose_still_tol_orientation)
         return _WindowStats(stamps, values, (position, orientation), moving)
 
     def _not_still_reason(self, joints: _WindowStats, poses: _WindowStats) -> str:
-        cfg = self.config
+        """Why the two windows are not still ('' when they are)."""
         if joints.moving:
-            spread = joints.values.max(axis=0) - joints.values.min(axis=0)
-            worst = int(np.argmax(spread))
-            return (f"joint {self.joint_names[worst]!r} spread {spread[worst]:.3g} > "
-                    f"joint_still_tol {cfg.joint_still_tol:g}")
-        position, orientation = poses.spreads
-        if self.points and position <= cfg.pose_still_tol_position and orientation:
-            return "the window holds points of more than one target"
-        if position > cfg.pose_still_tol_position:
-            return (f"tool position spread {position:.3g} m > pose_still_tol_position "
-                    f"{cfg.pose_still_tol_position:g} m")
-        if orientation > cfg.pose_still_tol_orientation:
-            return (f"tool orientation spread {orientation:.3g} rad > "
-                    f"pose_still_tol_orientation {cfg.pose_still_tol_orientation:g} rad")
-        return ""
+            return joint_reason(self.config, self.joint_names, joints.values)
+        position, other = poses.spreads
+        if self.points:
+            return tracker_reason(self.config, position, several_targets=bool(other))
+        return tracker_reason(self.config, position, other)
 
     def _differs_from_last(self, joints: _WindowStats, poses: _WindowStats) -> bool:
         """Whether the still data is somewhere else than the last sample (motion unseen)."""
@@ -517,8 +551,7 @@ class SampleCollector:
                      > cfg.pose_still_tol_position)
         if self.points or last.quat is None:
             return moved or int(poses.values[-1, 3]) != last.marker
-        quat = poses.values[-1, 3:]
-        angle = 2.0 * math.acos(min(1.0, abs(float(quat @ last.quat))))
+        angle = float(quaternion_angle(poses.values[-1, 3:], last.quat))
         return moved or angle > cfg.pose_still_tol_orientation
 
     # -- capture ------------------------------------------------------------------------

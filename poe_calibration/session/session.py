@@ -11,9 +11,11 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from poe_calibration.core.samples import Samples
+from poe_calibration.errors import SampleError
 from poe_calibration.session.buffer import SampleBuffer
 from poe_calibration.session.collector import CapturedSample, SampleCollector
 from poe_calibration.session.config import SessionConfig
+from poe_calibration.session.messages import message_stamp, point_target_of
 
 
 class SessionLog(Protocol):
@@ -40,10 +42,16 @@ class SessionStatus:
     armed: bool
     time_offset: float
     clock_jumps: int = 0
+    receive_time_stamps: int = 0  # messages with a zero header stamp: receive time used
 
 
 class CalibrationSession:
     """What the node and the bag replay drive: feed messages, get samples.
+
+    Both feed each message's own fields through :meth:`receive_joint_state`,
+    :meth:`receive_pose` and :meth:`receive_point` (the stamp and target rules of
+    :mod:`.messages`, then the collector's matching and stillness), so a replay of the
+    messages a node received captures the node's samples and counts its rejections.
 
     Args:
         joint_names: the model's joint names in model order.
@@ -57,13 +65,26 @@ class CalibrationSession:
             buffered streams (``SessionConfig.clock_jump_messages``).
         targets: the model's target names: a *points session* (:meth:`add_point`; the
             log takes ``marker=`` and :meth:`samples` are position-only).
+        point_target: a points session's target for points whose frame_id names none of
+            ``targets`` (None: such points are rejected as ``unknown_target``).
+
+    Raises:
+        SampleError: bad joint or target names, or a ``point_target`` that is not a target.
     """
 
     def __init__(self, joint_names: Sequence[str], config: SessionConfig | None = None, *,
                  log: SessionLog | None = None, prismatic_joints: Collection[str] = (),
                  on_sample: Callable[[CapturedSample], None] | None = None,
                  on_clock_jump: Callable[[str], None] | None = None,
-                 targets: Sequence[str] | None = None) -> None:
+                 targets: Sequence[str] | None = None,
+                 point_target: str | None = None) -> None:
+        if point_target and (targets is None or point_target not in targets):
+            raise SampleError(f"{point_target!r} is not a target of the model "
+                              f"({', '.join(targets or ()) or 'no targets'})",
+                              source="CalibrationSession.point_target")
+        self.point_target = point_target or None
+        self._targets = frozenset(targets or ())
+        self._receive_time_stamps = 0
         self.log = log
         self.on_sample = on_sample
         self.collector = SampleCollector(joint_names, config,
@@ -97,9 +118,39 @@ class CalibrationSession:
         """See :meth:`SampleCollector.add_point`."""
         return self.collector.add_point(stamp, position, marker)
 
-    def capture_now(self, now: float | None = None) -> CapturedSample:
+    def receive_joint_state(self, sec: int, nanosec: int, received_ns: int,
+                            names: Sequence[str],
+                            positions: Sequence[float] | NDArray[np.float64]) -> str | None:
+        """Feed a received ``sensor_msgs/JointState``: header stamp ``sec``, ``nanosec``,
+        receive time ``received_ns`` (ns), names and positions (rad, m). None if accepted,
+        else the rejection reason (:data:`~poe_calibration.session.REJECTION_REASONS`)."""
+        return self.collector.add_joint_state(self._stamp(sec, nanosec, received_ns), names,
+                                              positions)
+
+    def receive_pose(self, sec: int, nanosec: int, received_ns: int, position: ArrayLike,
+                     quaternion_xyzw: ArrayLike) -> str | None:
+        """Feed a received ``geometry_msgs/PoseStamped`` (position m, unit quaternion x, y,
+        z, w); as :meth:`receive_joint_state`."""
+        return self.collector.add_pose(self._stamp(sec, nanosec, received_ns), position,
+                                       quaternion_xyzw)
+
+    def receive_point(self, sec: int, nanosec: int, received_ns: int, position: ArrayLike,
+                      frame_id: str) -> str | None:
+        """Feed a received ``geometry_msgs/PointStamped`` (position m) whose ``frame_id``
+        names the target (or not: :func:`~.messages.point_target_of`); as
+        :meth:`receive_joint_state`."""
+        marker = point_target_of(frame_id, self._targets, self.point_target)
+        return self.collector.add_point(self._stamp(sec, nanosec, received_ns), position,
+                                        marker)
+
+    def _stamp(self, sec: int, nanosec: int, received_ns: int) -> float:
+        stamp, received = message_stamp(sec, nanosec, received_ns)
+        self._receive_time_stamps += received
+        return stamp
+
+    def capture_now(self) -> CapturedSample:
         """Capture, store and return one sample now (see :meth:`SampleCollector.capture_now`)."""
-        sample = self.collector.capture_now(now)
+        sample = self.collector.capture_now()
         self._store(sample)
         return sample
 
@@ -124,7 +175,8 @@ class CalibrationSession:
         return SessionStatus(samples=len(self.buffer), rejected=dict(self.collector.rejected),
                              joint_states=joint_states, poses=poses,
                              armed=self.collector.armed, time_offset=self.time_offset,
-                             clock_jumps=self.collector.clock_jumps)
+                             clock_jumps=self.collector.clock_jumps,
+                             receive_time_stamps=self._receive_time_stamps)
 
     def _store(self, sample: CapturedSample) -> None:
         self.buffer.add(sample)

@@ -1,4 +1,8 @@
-"""Stillness tolerances from the tracker's measurement noise.
+"""Stillness: the spreads a window is judged by, why a window is not still, and the
+tolerances from the tracker's measurement noise.
+
+The spreads and reasons below are the only ones: the collector's auto capture and
+``capture_now`` and the replay's dwell diagnosis (:mod:`.dwells`) all use them.
 
 The collector calls a window *moving* when a spread (max - min) of the readings in it
 exceeds a tolerance. Noise alone has a spread that grows with the number of readings N
@@ -31,10 +35,19 @@ motion above ``joint_still_tol``) is seen as motion.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from functools import lru_cache
+from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import NDArray
+from scipy.integrate import trapezoid
 from scipy.special import chndtr, ndtr
+
+from poe_calibration.core.se3 import quaternion_angle
+
+if TYPE_CHECKING:
+    from poe_calibration.session.config import SessionConfig
 
 _X = np.linspace(-9.0, 9.0, 3601)  # standard-normal grid for the range integral
 _PHI = np.exp(-0.5 * _X**2) / np.sqrt(2.0 * np.pi)
@@ -46,7 +59,7 @@ def position_spread_tail(k: float, n: int) -> float:
     """P(any of 3 coordinates' max - min over n N(0, 1) samples > k)."""
     if n < 2:
         return 0.0
-    inside = n * np.trapezoid(_PHI * (ndtr(_X + k) - ndtr(_X)) ** (n - 1), _X)
+    inside = n * trapezoid(_PHI * (ndtr(_X + k) - ndtr(_X)) ** (n - 1), _X)
     return float(1.0 - min(1.0, inside) ** 3)
 
 
@@ -54,7 +67,7 @@ def orientation_spread_tail(k: float, n: int) -> float:
     """P(max_i |n_i - n_last| > k) for n rotation vectors N(0, I3) (small angles)."""
     if n < 2:
         return 0.0
-    inside = np.trapezoid(_CHI3 * chndtr(k * k, 3, _S**2) ** (n - 1), _S)
+    inside = trapezoid(_CHI3 * chndtr(k * k, 3, _S**2) ** (n - 1), _S)
     return float(1.0 - min(1.0, inside))
 
 
@@ -82,3 +95,50 @@ def still_sigmas(n: int, false_motion: float = 1e-7) -> tuple[float, float]:
         raise ValueError(f"false_motion must be in (0, 1), got {false_motion!r}")
     n = max(int(n), 2)
     return _solve("position", n, false_motion), _solve("orientation", n, false_motion)
+
+
+# -- spreads and reasons (the collector's rule; see SessionConfig) --------------------
+
+
+def joint_spreads(values: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Each joint's spread (max - min) over a window of joint rows (m, n), SI."""
+    return values.max(axis=0) - values.min(axis=0)
+
+
+def position_spread(xyz: NDArray[np.float64]) -> float:
+    """The largest tool position coordinate spread (max - min) over a window (m, 3)."""
+    return float((xyz.max(axis=0) - xyz.min(axis=0)).max())
+
+
+def orientation_spread(quats: NDArray[np.float64]) -> float:
+    """The largest angle (rad) between a tool orientation in the window (m, 4 unit
+    quaternions x, y, z, w) and the newest one. The angle decreases in ``|q_i·q_newest|``,
+    so only the reading with the smallest one is measured (``se3.quaternion_angle``)."""
+    worst = int(np.argmin(np.abs(quats @ quats[-1])))
+    return float(quaternion_angle(quats[worst], quats[-1]))
+
+
+def joint_reason(config: SessionConfig, names: Sequence[str],
+                 values: NDArray[np.float64]) -> str:
+    """Why joint rows (m, n) over a window are not still ('' when they are)."""
+    spread = joint_spreads(values)
+    worst = int(np.argmax(spread))
+    if spread[worst] <= config.joint_still_tol:
+        return ""
+    return (f"joint {names[worst]!r} spread {spread[worst]:.3g} > joint_still_tol "
+            f"{config.joint_still_tol:g}")
+
+
+def tracker_reason(config: SessionConfig, position: float, orientation: float = 0.0, *,
+                   several_targets: bool = False) -> str:
+    """Why tracker readings with these spreads (m, rad) over a window are not still ('' when
+    they are); ``several_targets``: target points of more than one target."""
+    if position > config.pose_still_tol_position:
+        return (f"tool position spread {position:.3g} m > pose_still_tol_position "
+                f"{config.pose_still_tol_position:g} m")
+    if several_targets:
+        return "the window holds points of more than one target"
+    if orientation > config.pose_still_tol_orientation:
+        return (f"tool orientation spread {orientation:.3g} rad > "
+                f"pose_still_tol_orientation {config.pose_still_tol_orientation:g} rad")
+    return ""

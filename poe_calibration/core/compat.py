@@ -1,0 +1,30 @@
+"""Version-specific numpy and scipy code, in one place.
+
+The package supports Ubuntu 24.04's libraries (numpy 1.26.4, scipy 1.11.4: what ROS 2
+Jazzy users have) as well as the newest releases; anything that exists in only some of
+them is chosen here, once, and the rest of the package imports it from here.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+__all__ = ["HAS_NUMPY_VECDOT", "einsum_vecdot", "vecdot"]
+
+
+def einsum_vecdot(a: ArrayLike, b: ArrayLike) -> NDArray[np.float64]:
+    """a·b over the last axis with ``np.einsum``: numpy 1.26's way to write ``np.vecdot``
+    (added in numpy 2.0), for real arrays."""
+    return np.einsum("...i,...i->...", a, b)
+
+
+HAS_NUMPY_VECDOT: bool = hasattr(np, "vecdot")
+"""Whether numpy has ``vecdot`` (numpy >= 2.0)."""
+
+# numpy 2's vecdot costs about half of einsum on the small batches of the hot paths
+vecdot: Callable[[ArrayLike, ArrayLike], NDArray[np.float64]] = (
+    np.vecdot if HAS_NUMPY_VECDOT else einsum_vecdot)
+"""a·b over the last axis: ``np.vecdot`` where numpy has it, else :func:`einsum_vecdot`."""
