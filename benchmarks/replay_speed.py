@@ -68,10 +68,12 @@ def _median(fn: Callable[[], Any], repeats: int) -> float:
 class _NullSession(CalibrationSession):
     """Accepts everything and does nothing: measures reading + decoding + the loop."""
 
-    def add_joint_state(self, stamp: float, names: Any, positions: Any) -> str | None:
+    def receive_joint_state(self, sec: int, nanosec: int, received_ns: int, names: Any,
+                            positions: Any) -> str | None:
         return None
 
-    def add_pose(self, stamp: float, position: Any, quaternion_xyzw: Any) -> str | None:
+    def receive_pose(self, sec: int, nanosec: int, received_ns: int, position: Any,
+                     quaternion_xyzw: Any) -> str | None:
         return None
 
 

@@ -7,7 +7,8 @@ import pytest
 from conftest import paper, random_chain
 
 from poe_calibration.core.constraints import Relations, violation
-from poe_calibration.core.identify import Options, identify
+from poe_calibration.core.identify import Options, identify, linearised
+from poe_calibration.core.jacobian import whitening
 from poe_calibration.core.kinematics import Chain
 from poe_calibration.core.metrics import model_error
 from poe_calibration.core.model import random_theta
@@ -100,17 +101,16 @@ def test_bad_options_are_refused() -> None:
         identify(nominal, samples, Options(method="magic"))  # type: ignore[arg-type]
 
 
-def test_fast_whitening_equals_the_whitening_matrices() -> None:
-    """_Problem applies [[I, -p̂], [0, I]] / σ without forming it: same numbers."""
-    from poe_calibration.core.identify import _problem
-    from poe_calibration.core.jacobian import whitening
-
+def test_whitened_jacobian_is_the_whitening_matrices_times_the_jacobian() -> None:
+    """The fit whitens inside the Jacobian product: the same numbers as the whitening
+    matrices [[I, -p̂], [0, I]] / σ applied sample by sample to the unweighted rows."""
     nominal, truth = paper("6dof", "nominal"), paper("6dof", "strict")
     samples = simulated_samples(Setup(nominal, truth), np.random.default_rng(12))
-    rows = np.random.default_rng(13).normal(size=(len(samples), 6, 7))
-    problem = _problem(nominal, samples, "free", "whiten")
-    expected = whitening(samples.poses[:, :3, 3], 0.02, 0.0002) @ rows
-    np.testing.assert_allclose(problem._apply(rows), expected, rtol=1e-12, atol=1e-9)
+    white, basis = linearised(nominal, samples, "free", "whiten")
+    plain, _ = linearised(nominal, samples, "free", "none")
+    m, p = len(samples), basis.size
+    expected = whitening(samples.poses[:, :3, 3], 0.02, 0.0002) @ plain.reshape(m, 6, p)
+    np.testing.assert_allclose(white, expected.reshape(-1, p), rtol=1e-12, atol=1e-9)
 
 
 @pytest.mark.parametrize("robot", ["6dof", "scara"])

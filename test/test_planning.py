@@ -13,7 +13,7 @@ from poe_calibration.core.identify import identify
 from poe_calibration.core.metrics import model_error
 from poe_calibration.core.model import random_theta
 from poe_calibration.core.planning import (
-    _gains,
+    candidate_gains,
     candidates_within_limits,
     criterion_value,
     next_best_pose,
@@ -34,7 +34,7 @@ def test_vectorised_gain_is_the_log_det_increase() -> None:
     jac = pose_jacobians(nominal, candidates_within_limits(nominal, 20, rng))
     base = jac[:8].reshape(-1, 30)
     info = base.T @ base
-    gains = _gains(jac[8:], np.linalg.inv(info))
+    gains = candidate_gains(jac[8:], np.linalg.inv(info))
     for k, block in enumerate(jac[8:]):
         want = criterion_value(np.concatenate([jac[:8], block[None]]), "D") - np.linalg.slogdet(
             info)[1]

@@ -6,7 +6,6 @@ import os
 import subprocess
 import sys
 import textwrap
-import time
 from pathlib import Path
 
 import numpy as np
@@ -119,15 +118,16 @@ def test_unit_mismatch(tmp_path: Path) -> None:
         read_samples_csv(path, NAMES, length_unit="m")
 
 
-def test_large_file_loads_fast(tmp_path: Path) -> None:
+def test_large_file_round_trips(tmp_path: Path) -> None:
+    """100,000 rows read back exactly (speed: benchmarks/samples_csv_speed.py)."""
     samples = random_samples(100_000)
     path = tmp_path / "big.csv"
     write_samples_csv(path, samples, "mm")
-    start = time.perf_counter()
     back = read_samples_csv(path, NAMES)
-    elapsed = time.perf_counter() - start
     assert len(back) == 100_000
-    assert elapsed < 1.0, f"read took {elapsed:.2f} s"
+    np.testing.assert_array_equal(back.theta, samples.theta)
+    np.testing.assert_array_equal(back.stamps, samples.stamps)
+    np.testing.assert_allclose(back.poses, samples.poses, rtol=0, atol=1e-15)
 
 
 def test_log_append_resume_and_header_check(tmp_path: Path) -> None:

@@ -2,8 +2,7 @@
 
 from __future__ import annotations
 
-import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -318,7 +317,7 @@ def test_memory_is_bounded() -> None:
     q = np.zeros(4)
     for i in range(60_000):  # 60 s at 1 kHz
         collector.add_joint_state(i * 1e-3, NAMES, q)
-    buffer = collector._joints
+    buffer = collector.buffers[0]
     assert buffer.capacity <= 4096 and len(buffer) <= 2 * buffer.capacity
 
 
@@ -394,23 +393,6 @@ def test_config_validation() -> None:
         SessionConfig(max_time_offset=1.0)
 
 
-def test_cost_per_joint_state_is_small() -> None:
-    collector = new_collector()
-    q = np.array([0.1, 0.2, 0.3, 0.04])
-    names = [*NAMES, "gripper"]
-    positions = [*q, 0.0]
-    pose_p, pose_q = np.array([0.5, 0.1, 0.3]), np.array([0.0, 0.0, 0.0, 1.0])
-    count = 20_000
-    start = time.perf_counter()
-    for i in range(count):
-        t = i * 1e-3
-        collector.add_joint_state(t, names, positions)
-        if i % 4 == 0:
-            collector.add_pose(t, pose_p, pose_q)
-    per_message = (time.perf_counter() - start) / (count * 1.25)
-    assert per_message < 100e-6, f"{per_message * 1e6:.1f} us per message"
-
-
 # -- stillness tolerances from the model's noise (SessionConfig.for_model) ---------------
 
 PAPER_POS, PAPER_ROT = 2e-5, 2e-4  # the paper's tracker noise: m, rad
@@ -447,9 +429,15 @@ def test_for_model_takes_units_prismatic_joints_and_noise_from_the_model() -> No
         < cfg.pose_still_tol_position
     with pytest.raises(SampleError, match="unknown"):
         SessionConfig.for_model(toy_model(), windw=1.0)
-    # the collector takes the prismatic joints from the config
-    collector = SampleCollector(NAMES, cfg)
-    np.testing.assert_array_equal(collector._joint_scale, [1, 1, 1, MM])
+    # the collector takes the prismatic joints from the config: 0.05 m is 50 mm
+    collector = SampleCollector(NAMES, replace(cfg, auto_capture=False))
+    for i in range(200):
+        stamp = i * 0.005
+        collector.add_joint_state(stamp, NAMES, [0.1, 0.2, 0.3, 0.05])
+        collector.add_pose(stamp, [0.4, 0.0, 0.3], [0.0, 0.0, 0.0, 1.0])
+    sample = collector.capture_now()
+    np.testing.assert_allclose(sample.theta, [0.1, 0.2, 0.3, 50.0], rtol=1e-12)
+    np.testing.assert_allclose(sample.pose[:3, 3], [400.0, 0.0, 300.0], rtol=1e-12)
 
 
 def test_spread_tails_match_monte_carlo() -> None:
@@ -586,25 +574,58 @@ def test_clock_jump_needs_consecutive_late_stamps_and_can_be_disabled() -> None:
 # -- evaluation schedule ------------------------------------------------------------------
 
 
-class _EveryMessage(SampleCollector):
+def feed_evaluating_every_message(collector: SampleCollector, streams: Streams) -> None:
     """Reference: stillness evaluated at every message (no skipping, no period)."""
-
-    def _evaluate(self, t_end: float) -> None:
-        super()._evaluate(t_end)
-        self._next_eval = -np.inf
+    for kind, i in streams.events:
+        if kind == "j":
+            collector.add_joint_state(streams.joint_t[i], NAMES, streams.joint_q[i])
+        else:
+            collector.add_pose(streams.pose_t[i], streams.pose_p[i], streams.pose_q[i])
+        collector.evaluate()
 
 
 def test_skipped_evaluations_capture_the_same_dwells() -> None:
     traj = make_trajectory(6, seed=30)
     streams = make_streams(traj, seed=31, pose_latency=0.03)
-    fast, reference = new_collector(), _EveryMessage(NAMES, config(),
-                                                     prismatic_joints=("slide",))
+    fast, reference = new_collector(), new_collector()
     feed(fast, streams)
-    feed(reference, streams)
+    feed_evaluating_every_message(reference, streams)
     got, want = fast.pop_samples(), reference.pop_samples()
     check_samples(got, traj)
     check_samples(want, traj)
     for a, b in zip(got, want, strict=True):  # at most one eval_period (+1 pose) later
         assert 0 <= a.stamp - b.stamp <= fast.config.eval_period + 0.004 + 1e-9
     messages = len(streams.events)
-    assert fast._counters.evaluations < 0.05 * messages < reference._counters.evaluations
+    assert fast.evaluations < 0.05 * messages < 0.9 * messages < reference.evaluations
+
+
+def test_cost_grows_with_stream_time_not_with_messages() -> None:
+    """The per-message work is O(1): stillness is evaluated per stream time (at most once
+    per eval_period while armed, per motion_check_period while disarmed), so 4x the
+    message rate over the same dwell costs no more evaluations (speed itself:
+    benchmarks/replay_speed.py)."""
+    evaluations, buffered, messages = [], [], []
+    for rate in (250.0, 1000.0):  # joint states per second; poses at a quarter
+        collector = new_collector()
+        names = [*NAMES, "gripper"]
+        positions = [0.1, 0.2, 0.3, 0.04, 0.0]
+        pose_p, pose_q = np.array([0.5, 0.1, 0.3]), np.array([0.0, 0.0, 0.0, 1.0])
+        count = round(20.0 * rate)  # a 20 s dwell
+        for i in range(count):
+            t = i / rate
+            collector.add_joint_state(t, names, positions)
+            if i % 4 == 0:
+                collector.add_pose(t, pose_p, pose_q)
+        assert len(collector.pop_samples()) == 1  # one dwell, one sample
+        evaluations.append(collector.evaluations)
+        messages.append(count * 1.25)
+        buffered.append(max(len(b) for b in collector.buffers))
+    cfg = SessionConfig()
+    # armed until the first full window (about window / eval_period), then disarmed: a
+    # bound in stream time, whatever the rate
+    bound = cfg.window / cfg.eval_period + 20.0 / cfg.motion_check_period + 10
+    assert max(evaluations) <= bound, evaluations
+    assert evaluations[1] < 0.02 * messages[1], evaluations
+    # memory: a bounded horizon of rows, proportional to the rate
+    horizon = 2 * cfg.window + cfg.max_time_offset + 0.1
+    assert buffered[1] <= 2 * horizon * 1000.0 + 8

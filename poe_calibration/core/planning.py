@@ -88,8 +88,11 @@ def criterion_value(jac: Array, criterion: Criterion = "D") -> float:
     return float(np.exp(np.mean(np.log(sv))) / np.sqrt(jac.shape[0]))
 
 
-def _gains(jac: Array, minv: Array) -> Array:
-    """log det(I₆ + Jₖ M⁻¹ Jₖᵀ) for every block (c,), vectorised over candidates."""
+def candidate_gains(jac: Array, minv: Array) -> Array:
+    """The D-criterion gain of adding each candidate pose to a set with information
+    matrix M: log det(M + JₖᵀJₖ) - log det M = log det(I₆ + Jₖ M⁻¹ Jₖᵀ) (matrix
+    determinant lemma), for candidate Jacobian blocks ``jac`` (c, 6, p) and ``minv`` =
+    M⁻¹ (p, p); vectorised over the candidates (c,), -inf where not positive."""
     c, _, p = jac.shape
     jm = (jac.reshape(c * 6, p) @ minv).reshape(c, 6, p)
     s = np.einsum("kip,kjp->kij", jm, jac) + np.eye(6)
@@ -151,7 +154,7 @@ def plan_poses(model: Model, candidates: Array, count: int, criterion: Criterion
     chosen = np.zeros(c, dtype=bool)
     order: list[int] = []
     for _ in range(count):
-        gains = np.where(chosen, -np.inf, _gains(jac, minv) + jitter)
+        gains = np.where(chosen, -np.inf, candidate_gains(jac, minv) + jitter)
         best = int(np.argmax(gains))
         order.append(best)
         chosen[best] = True
@@ -162,10 +165,10 @@ def plan_poses(model: Model, candidates: Array, count: int, criterion: Criterion
         for slot in range(count):
             out = order[slot]
             reduced = _update(minv, jac[out], -1.0)
-            gains = _gains(jac, reduced) + jitter
+            gains = candidate_gains(jac, reduced) + jitter
             gains[chosen] = -np.inf
             best = int(np.argmax(gains))
-            keep_gain = float(_gains(jac[out:out + 1], reduced)[0]) + jitter[out]
+            keep_gain = float(candidate_gains(jac[out:out + 1], reduced)[0]) + jitter[out]
             if gains[best] > keep_gain + 1e-9:
                 chosen[out], chosen[best] = False, True
                 order[slot] = best
@@ -243,7 +246,7 @@ class NextBestPose:
         tol = 1e-9 * max(1.0, float(np.abs(info_s).max()))
         ridge = _RIDGE if np.linalg.matrix_rank(info_s, tol=tol) < p else 0.0
         minv = np.linalg.inv(info_s + ridge * np.eye(p))
-        return _gains(self._cand, 0.5 * (minv + minv.T))
+        return candidate_gains(self._cand, 0.5 * (minv + minv.T))
 
     def best(self) -> tuple[int, float]:
         """(index into the candidates, gain) of the most informative candidate."""

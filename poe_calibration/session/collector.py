@@ -219,6 +219,17 @@ class SampleCollector:
         return self._counters.clock_jumps
 
     @property
+    def evaluations(self) -> int:
+        """Stillness evaluations of the auto capture so far: its cost grows with these,
+        not with the messages (see ``SessionConfig.eval_period``)."""
+        return self._counters.evaluations
+
+    @property
+    def buffers(self) -> tuple[StreamBuffer, StreamBuffer]:
+        """The joint-state and tracker stream buffers (SI rows; for inspection only)."""
+        return self._joints, self._poses
+
+    @property
     def last_joint_stamp(self) -> float:
         """The newest accepted joint-state stamp (s; -inf before the first)."""
         return float(self._joints.last_stamp)
@@ -431,6 +442,14 @@ class SampleCollector:
             reason = tracker_reason(self.config, position_spread(values[:, :3]), orientation,
                                     several_targets=several)
         return f"{reason} (moved after the common window)" if reason else ""
+
+    def evaluate(self) -> None:
+        """One auto-capture step at the streams' common end, due or not (each message
+        triggers one when due); nothing without data of both streams or with
+        ``auto_capture`` off. A second step at the same end captures nothing new."""
+        if self.config.auto_capture and len(self._joints) and len(self._poses):
+            self._evaluate(min(self._joints.last_stamp,
+                               self._poses.last_stamp + self._time_offset))
 
     def _maybe_evaluate(self) -> None:
         if not (self.config.auto_capture and len(self._joints) and len(self._poses)):
