@@ -6,6 +6,7 @@ SHELL := /bin/bash
 .DEFAULT_GOAL := test
 
 PYTHON      ?= python3
+# The venv every recipe uses; `make test-oldest` runs the same recipes on .venv-oldest.
 VENV        := $(CURDIR)/.venv
 PY          := $(VENV)/bin/python
 PIP         := $(PY) -m pip --disable-pip-version-check --no-input
@@ -15,9 +16,14 @@ MSG_FILES   := $(shell find $(MSG_PKG) -type f 2>/dev/null)
 MIN_CMAKE   := 3.22
 JOBS        ?= 2
 
-# Test isolation (see /work/shared/notes/ros2-jazzy-wheels.md).
+# Test isolation (see /work/shared/notes/ros2-jazzy-wheels.md): each pytest process
+# (each xdist worker) locks its own domain at or after ROS_DOMAIN_ID (test/ros_domain.py).
 ROS_DOMAIN_ID ?= 42
 PYTEST_ARGS ?=
+# pytest-xdist workers (the DDS tests mostly wait on the nodes: more than the cores)
+TEST_WORKERS ?= 3
+# pip constraints over requirements.txt (test-oldest: constraints-oldest.txt)
+PIP_CONSTRAINTS ?=
 RUFF_PATHS  := $(wildcard poe_calibration test benchmarks)
 
 # Stamps live inside .venv, so a new or removed venv re-runs everything.
@@ -29,15 +35,16 @@ STAMP_SETUP := $(VENV)/.stamp-setup
 # library set-up (LD_LIBRARY_PATH): never pass it on.
 unexport _ROS_WHEELS_BOOTSTRAP_COMPLETE
 
-.PHONY: setup test lint demo bench bench-peers clean
+.PHONY: setup test lint demo bench bench-peers clean test-oldest test-under-load
 
 setup: $(STAMP_SETUP)
 
 # 1. the venv and every pip dependency (ROS 2 Jazzy wheels included)
-$(STAMP_DEPS): requirements.txt
+$(STAMP_DEPS): requirements.txt $(PIP_CONSTRAINTS)
 	@echo "== setup: Python environment in $(VENV)"
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
-	$(PIP) install -q --progress-bar off -r requirements.txt
+	$(PIP) install -q --progress-bar off -r requirements.txt \
+	  $(if $(PIP_CONSTRAINTS),-c $(PIP_CONSTRAINTS))
 	touch $@
 
 # 2. the interface package msg_defs/poe_calibration_msgs, built with rosidl and
@@ -89,11 +96,33 @@ test: setup
 	@log_dir=$$(mktemp -d "$${TMPDIR:-/tmp}/poe_calibration-ros-log.XXXXXX"); rc=0; \
 	ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST ROS_DOMAIN_ID=$(ROS_DOMAIN_ID) \
 	ROS_LOG_DIR=$$log_dir AMENT_PREFIX_PATH=$(VENV) \
-	  $(PY) -m pytest -q test $(PYTEST_ARGS) || rc=$$?; \
+	  $(PY) -m pytest -q -n $(TEST_WORKERS) test $(PYTEST_ARGS) || rc=$$?; \
 	if [ $$rc -eq 5 ]; then echo "error: pytest collected no tests (exit 5)" >&2; fi; \
 	echo "== ruff check $(RUFF_PATHS)"; \
 	$(VENV)/bin/ruff check $(RUFF_PATHS) || { [ $$rc -ne 0 ] || rc=1; }; \
 	exit $$rc
+
+# -- the suite on Ubuntu 24.04's library versions (what Jazzy users have) -----------------
+# The same recipes on a second venv with constraints-oldest.txt. matplotlib 3.6.3 has
+# wheels for CPython <= 3.11 only (Ubuntu builds its own for its 3.12), so this venv takes
+# a Python 3.11: pyenv's, else python3.11 on PATH, else python3 (with a note).
+OLDEST_VENV   := $(CURDIR)/.venv-oldest
+OLDEST_PYTHON ?= $(or $(lastword $(sort $(wildcard $(HOME)/.pyenv/versions/3.11.*/bin/python))),$(shell command -v python3.11 2>/dev/null))
+
+test-oldest:
+	@py='$(OLDEST_PYTHON)'; if [ -z "$$py" ]; then py=python3; \
+	  echo "note: no Python 3.11 (pyenv or python3.11 on PATH): $(OLDEST_VENV) uses python3"; fi; \
+	echo "== test-oldest: $$("$$py" --version) with $$(grep -v '^#' constraints-oldest.txt | xargs)"; \
+	$(MAKE) --no-print-directory test VENV=$(OLDEST_VENV) BUILD_DIR=$(CURDIR)/build-oldest \
+	  PYTHON="$$py" PIP_CONSTRAINTS=$(CURDIR)/constraints-oldest.txt
+
+# -- the suite with one busy process per core, three runs that must all pass ----------------
+# (benchmarks/test_under_load.py; RECORD=benchmarks/TESTS.md appends the times there)
+LOAD_RUNS ?= 3
+RECORD    ?=
+test-under-load: setup
+	$(PY) benchmarks/test_under_load.py --runs $(LOAD_RUNS) $(if $(RECORD),--record $(RECORD)) \
+	  -- $(MAKE) --no-print-directory test
 
 lint: setup
 	$(VENV)/bin/ruff check $(RUFF_PATHS)
@@ -111,5 +140,6 @@ bench-peers: setup
 
 # Removes what make setup builds; never touches data, config or results.
 clean:
-	rm -rf $(VENV) $(BUILD_DIR) install log .pytest_cache .ruff_cache *.egg-info
+	rm -rf $(VENV) $(BUILD_DIR) $(OLDEST_VENV) build-oldest install log .pytest_cache \
+	  .ruff_cache *.egg-info
 	find poe_calibration test benchmarks -name __pycache__ -type d -prune -exec rm -rf {} + 2>/dev/null || true

@@ -1,8 +1,12 @@
-"""Shared fixtures: the paper's robots and random chains with every joint type."""
+"""Shared fixtures: the paper's robots, random chains with every joint type, and the
+``poe-calibrate`` command run in this process."""
 
 from __future__ import annotations
 
+import contextlib
 import importlib.util
+import io
+import subprocess
 import sys
 from pathlib import Path
 from types import ModuleType
@@ -10,6 +14,7 @@ from types import ModuleType
 import numpy as np
 import pytest
 
+from poe_calibration.cli.main import main
 from poe_calibration.core import se3
 from poe_calibration.core.model import Joint, Model
 from poe_calibration.io.model_yaml import load_model
@@ -17,6 +22,26 @@ from poe_calibration.io.model_yaml import load_model
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "config"
 DATASETS = ROOT.parent / "shared" / "datasets"
+
+
+def run_cli(*args: str | Path, cwd: Path | None = None) -> subprocess.CompletedProcess[str]:
+    """``poe-calibrate ARGS`` run in this process (``cli.main.main``, what the console
+    script calls): its exit code (argparse's ``SystemExit`` included) and what it printed.
+    An exception escaping ``main`` (a traceback for a user) fails the calling test. The
+    console script itself is run as a subprocess in test_cli.py and test_replay.py."""
+    argv = [str(a) for a in args]
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.ExitStack() as stack:
+        if cwd is not None:
+            stack.enter_context(contextlib.chdir(cwd))
+        stack.enter_context(contextlib.redirect_stdout(out))
+        stack.enter_context(contextlib.redirect_stderr(err))
+        try:
+            code = main(argv)
+        except SystemExit as exc:  # argparse: --help, --version, bad usage
+            code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 2)
+    return subprocess.CompletedProcess(["poe-calibrate", *argv], code, out.getvalue(),
+                                       err.getvalue())
 
 
 def paper(robot: str, variant: str) -> Model:

@@ -191,11 +191,12 @@ def test_bare_mcap_reads_like_the_folder(mb: ModuleType, tmp_path: Path, model) 
 
 
 def test_memory_is_flat_in_the_bag_length(mb: ModuleType, tmp_path: Path, model) -> None:
-    peaks = []
-    for dwells in (40, 120):
-        bag = tmp_path / f"len{dwells}"
-        mb.write_bag(bag, model, mb.SimSpec(dwells=dwells, seed=3))
-        replay_bag(bag, model)  # warm caches (imports, type store)
+    peaks, bags = [], []
+    for dwells in (40, 120):  # short moves and dwells: the length ratio is what counts
+        bags.append(tmp_path / f"len{dwells}")
+        mb.write_bag(bags[-1], model, mb.SimSpec(dwells=dwells, seed=3, move=0.3, dwell=0.7))
+    assert len(replay_bag(bags[0], model).samples) == 40  # also warms caches (imports)
+    for bag in bags:
         tracemalloc.start()
         replay_bag(bag, model)
         peaks.append(tracemalloc.get_traced_memory()[1])

@@ -1,4 +1,5 @@
-"""`poe-calibrate` as a user runs it: a subprocess of the installed console script."""
+"""`poe-calibrate` as a user runs it: its main() in this process (``conftest.run_cli``),
+and the installed console script as a subprocess for exit codes and tracebacks."""
 
 from __future__ import annotations
 
@@ -11,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import CONFIG, paper
+from conftest import CONFIG, paper, run_cli
 
 from poe_calibration.core.simulate import Setup, simulated_samples
 from poe_calibration.io.samples_csv import read_samples_csv, write_samples_csv
@@ -22,7 +23,12 @@ STRICT = str(CONFIG / "paper_6dof" / "strict.yaml")
 
 
 def cli(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([EXE, *args], capture_output=True, text=True, cwd=cwd,
+    return run_cli(*args, cwd=cwd)
+
+
+def console_script(*args: str) -> subprocess.CompletedProcess[str]:
+    """The installed ``poe-calibrate`` as a subprocess."""
+    return subprocess.run([EXE, *args], capture_output=True, text=True,
                           env=os.environ | {"PYTHONWARNINGS": "ignore"}, timeout=300)
 
 
@@ -108,3 +114,12 @@ def test_bad_inputs_exit_2_without_a_traceback(session_csv, tmp_path: Path) -> N
     scara = str(CONFIG / "paper_scara" / "nominal.yaml")
     assert_clean_error(cli("calibrate", scara, str(calib)), "joint")
     assert read_samples_csv(calib, paper("6dof", "nominal").joint_names).theta.shape[0] == 100
+
+
+def test_console_script_exits_2_without_a_traceback(tmp_path: Path) -> None:
+    """The installed console script: a bad file gives exit 2 and one line, no traceback."""
+    proc = console_script("calibrate", str(tmp_path / "nope.yaml"), str(tmp_path / "s.csv"))
+    assert_clean_error(proc, "poe-calibrate calibrate: error:", "nope.yaml", "cannot read")
+    assert len(proc.stderr.strip().splitlines()) == 1
+    version = cli("--version")
+    assert version.returncode == 0 and version.stdout.startswith("poe-calibrate ")

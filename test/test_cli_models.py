@@ -1,14 +1,13 @@
 """`poe-calibrate calibrate --estimate-frames --uncertainty` and `poe-calibrate convert`,
-run as a user runs them."""
+run as a user runs them (main() in this process: ``conftest.run_cli``)."""
 
 from __future__ import annotations
 
-import subprocess
 from pathlib import Path
 
 import numpy as np
 from conftest import CONFIG, paper
-from test_cli import EXE, assert_clean_error, cli
+from test_cli import assert_clean_error, cli
 
 from poe_calibration.core import se3
 from poe_calibration.core.kinematics import Chain
@@ -67,4 +66,4 @@ def test_convert_errors_exit_2(tmp_path: Path) -> None:
     (tmp_path / "bad.urdf").write_text("<robot name='r'><link name='a'/></robot>")
     assert_clean_error(cli("convert", str(tmp_path / "bad.urdf"), str(tmp_path / "m.yaml"),
                            "--base-link", "a", "--tip-link", "tool0"), "tool0")
-    assert subprocess.run([EXE, "convert", "--help"], capture_output=True).returncode == 0
+    assert cli("convert", "--help").returncode == 0

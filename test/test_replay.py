@@ -1,4 +1,5 @@
-"""``poe-calibrate replay``: end to end through the console script, against the truth."""
+"""``poe-calibrate replay``: end to end, against the truth (main() in this process,
+``conftest.run_cli``; the SCARA bag through the installed console script)."""
 
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ from types import ModuleType
 import numpy as np
 import pytest
 import yaml
+from conftest import run_cli
 
 from poe_calibration.core.identify import Options, identify
 from poe_calibration.core.metrics import model_error
@@ -25,6 +27,11 @@ UM = 1e-3  # a micrometre in mm
 
 
 def cli(*args: str | Path) -> subprocess.CompletedProcess[str]:
+    return run_cli("replay", *args, cwd=ROOT)
+
+
+def console_script(*args: str | Path) -> subprocess.CompletedProcess[str]:
+    """The installed ``poe-calibrate replay`` as a subprocess."""
     return subprocess.run([str(SCRIPT), "replay", *map(str, args)], capture_output=True,
                           text=True, timeout=300, cwd=ROOT)
 
@@ -68,8 +75,8 @@ def test_bundled_6dof_bag_recovers_the_truth(tmp_path: Path, method: str) -> Non
 
 def test_bundled_scara_bag_recovers_the_truth(tmp_path: Path) -> None:
     result = tmp_path / "result.yaml"
-    run = cli(BAGS / "paper_scara_session", ROOT / "config/paper_scara/nominal.yaml",
-              "--method", "constrained", "--output", result)
+    run = console_script(BAGS / "paper_scara_session", ROOT / "config/paper_scara/nominal.yaml",
+                         "--method", "constrained", "--output", result)
     assert run.returncode == 0, run.stderr
     assert "40 samples from 40 dwells" in run.stdout
     assert four_point_max(result, ROOT / "config/paper_scara/strict.yaml") < 10 * UM

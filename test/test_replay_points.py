@@ -103,9 +103,8 @@ def test_unnamed_points_take_point_target(tmp_path: Path) -> None:
 
 
 def test_replay_command_on_a_point_bag(tmp_path: Path) -> None:
-    """The console script: points in, RESULT.yaml with targets and the samples CSV out."""
-    import subprocess
-    import sys
+    """The replay command: points in, RESULT.yaml with targets and the samples CSV out."""
+    from conftest import run_cli
 
     from poe_calibration.io.model_yaml import save_model
     from poe_calibration.io.samples_csv import read_samples_csv
@@ -115,11 +114,9 @@ def test_replay_command_on_a_point_bag(tmp_path: Path) -> None:
     rng = np.random.default_rng(9)
     point_bag(tmp_path / "points", truth, random_theta(truth, 45, rng), rng)
     save_model(tmp_path / "nominal.yaml", nominal)
-    exe = str(Path(sys.executable).parent / "poe-calibrate")
-    proc = subprocess.run([exe, "replay", str(tmp_path / "points"), str(tmp_path / "nominal.yaml"),
-                           "--pose-topic", "/tracker/point", "--output", str(tmp_path / "r.yaml"),
-                           "--samples-out", str(tmp_path / "s.csv")], capture_output=True,
-                          text=True, timeout=120)
+    proc = run_cli("replay", tmp_path / "points", tmp_path / "nominal.yaml",
+                   "--pose-topic", "/tracker/point", "--output", tmp_path / "r.yaml",
+                   "--samples-out", tmp_path / "s.csv")
     assert proc.returncode == 0, proc.stderr
     result = load_model(tmp_path / "r.yaml")
     assert [t.name for t in result.targets] == ["T0", "T1", "T2"]

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import scipy
 from scipy.linalg import expm
 from scipy.spatial.transform import Rotation
 
@@ -125,3 +126,14 @@ def test_quaternion_angle_is_the_rotation_angle_of_the_relative_rotation(angle: 
     got = se3.quaternion_angle(quats, ref.as_quat())
     np.testing.assert_allclose(got, expected, rtol=0, atol=1e-14)
     np.testing.assert_allclose(got, angle, rtol=1e-9, atol=2e-15)
+
+
+def test_rotation_from_matrix_is_scipys_on_every_version() -> None:
+    """core.compat's from_matrix: SciPy's rotations, with or without assume_valid (SciPy
+    1.11 has none: ``make test-oldest``)."""
+    rot = Rotation.random(20, random_state=7)
+    got = compat.rotation_from_matrix(rot.as_matrix())
+    np.testing.assert_allclose(got.as_matrix(), rot.as_matrix(), rtol=0, atol=1e-14)
+    scipy_minor = tuple(int(x) for x in scipy.__version__.split(".")[:2])
+    if scipy_minor <= (1, 11):
+        assert not compat.FROM_MATRIX_ASSUMES_VALID

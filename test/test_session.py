@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -19,6 +20,7 @@ from poe_calibration.session import (
     SampleBuffer,
     SampleCollector,
     SessionConfig,
+    SettingError,
     estimate_time_offset,
 )
 from poe_calibration.session.stillness import (
@@ -391,6 +393,18 @@ def test_config_validation() -> None:
         SessionConfig(window=0.0)
     with pytest.raises(SampleError, match="max_time_offset"):
         SessionConfig(max_time_offset=1.0)
+    # the error names the setting (what the node maps to its parameter), also on a change
+    # of a valid config and through for_model
+    for build, setting in ((lambda: replace(SessionConfig(), max_gap=-1.0), "max_gap"),
+                           (lambda: SessionConfig(window=0.2, motion_check_period=0.2),
+                            "motion_check_period"),
+                           (lambda: SessionConfig.for_model(toy_model(), window=math.inf),
+                            "window"),
+                           (lambda: SessionConfig.for_model(toy_model(), joint_tol=1.0),
+                            "joint_tol")):
+        with pytest.raises(SettingError) as info:
+            build()
+        assert info.value.setting == setting and setting in str(info.value)
 
 
 # -- stillness tolerances from the model's noise (SessionConfig.for_model) ---------------

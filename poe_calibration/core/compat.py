@@ -11,8 +11,10 @@ from collections.abc import Callable
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy.spatial.transform import Rotation
 
-__all__ = ["HAS_NUMPY_VECDOT", "einsum_vecdot", "vecdot"]
+__all__ = ["FROM_MATRIX_ASSUMES_VALID", "HAS_NUMPY_VECDOT", "einsum_vecdot",
+           "rotation_from_matrix", "vecdot"]
 
 
 def einsum_vecdot(a: ArrayLike, b: ArrayLike) -> NDArray[np.float64]:
@@ -28,3 +30,24 @@ HAS_NUMPY_VECDOT: bool = hasattr(np, "vecdot")
 vecdot: Callable[[ArrayLike, ArrayLike], NDArray[np.float64]] = (
     np.vecdot if HAS_NUMPY_VECDOT else einsum_vecdot)
 """a·b over the last axis: ``np.vecdot`` where numpy has it, else :func:`einsum_vecdot`."""
+
+
+def _from_matrix_takes_assume_valid() -> bool:
+    try:
+        Rotation.from_matrix(np.eye(3), assume_valid=True)
+    except TypeError:  # SciPy before assume_valid (e.g. 1.11)
+        return False
+    return True
+
+
+FROM_MATRIX_ASSUMES_VALID: bool = _from_matrix_takes_assume_valid()
+"""Whether ``Rotation.from_matrix`` takes ``assume_valid`` (newer SciPy)."""
+
+
+def rotation_from_matrix(matrix: ArrayLike) -> Rotation:
+    """``Rotation.from_matrix`` of matrices known to be rotations: without re-orthogonalising
+    them where SciPy can skip it (``assume_valid=True``), else SciPy's plain call (the same
+    rotations, a little slower)."""
+    if FROM_MATRIX_ASSUMES_VALID:
+        return Rotation.from_matrix(matrix, assume_valid=True)
+    return Rotation.from_matrix(matrix)

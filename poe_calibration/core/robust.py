@@ -15,9 +15,9 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.spatial.transform import Rotation
 from scipy.stats import chi2
 
+from poe_calibration.core.compat import rotation_from_matrix
 from poe_calibration.core.identify import Options, Result, identify, sample_residuals
 from poe_calibration.core.kinematics import Chain
 from poe_calibration.core.model import Model
@@ -89,7 +89,7 @@ def find_outliers(model: Model, samples: Samples, options: Options | None = None
     g = Chain.from_model(model).forward(samples.theta)
     dp = np.linalg.norm(samples.poses[:, :3, 3] - g[:, :3, 3], axis=1)
     rel = np.einsum("mji,mjk->mik", g[:, :3, :3], samples.poses[:, :3, :3])
-    angle = Rotation.from_matrix(rel, assume_valid=True).magnitude()
+    angle = rotation_from_matrix(rel).magnitude()
     return [Outlier(int(i), float(samples.stamps[i]), float(dp[i]), float(angle[i]),
                     float(norms[i]), threshold) for i in np.flatnonzero(norms > threshold)]
 

@@ -16,7 +16,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial.transform import Rotation
 
-from poe_calibration.core.compat import vecdot
+from poe_calibration.core.compat import rotation_from_matrix, vecdot
 
 Array = NDArray[np.float64]
 
@@ -145,7 +145,7 @@ def _rotation_log(rot: Array) -> tuple[Array, Array]:
     w = u * (theta / np.maximum(s, _TINY))[..., None]  # u = 0 where s = 0
     near_pi = c < -0.9
     if near_pi.any():
-        w[near_pi] = Rotation.from_matrix(rot[near_pi, :3, :3], assume_valid=True).as_rotvec()
+        w[near_pi] = rotation_from_matrix(rot[near_pi, :3, :3]).as_rotvec()
     return w, theta
 
 

@@ -23,7 +23,7 @@ from poe_calibration.session.collector import (
     CapturedSample,
     SampleCollector,
 )
-from poe_calibration.session.config import SessionConfig
+from poe_calibration.session.config import SessionConfig, SettingError
 from poe_calibration.session.dwells import DwellMonitor, MissedDwell
 from poe_calibration.session.messages import message_stamp, point_target_of
 from poe_calibration.session.session import CalibrationSession, SessionLog, SessionStatus
@@ -40,6 +40,7 @@ __all__ = [
     "SessionConfig",
     "SessionLog",
     "SessionStatus",
+    "SettingError",
     "estimate_time_offset",
     "message_stamp",
     "point_target_of",

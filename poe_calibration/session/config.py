@@ -11,6 +11,15 @@ from poe_calibration.errors import SampleError
 if TYPE_CHECKING:
     from poe_calibration.core.model import Model
 
+class SettingError(SampleError):
+    """A session setting is out of range: :attr:`setting` names it (the node maps it to its
+    parameter of the same name, the CLI to its option)."""
+
+    def __init__(self, setting: str, message: str) -> None:
+        self.setting = setting
+        super().__init__(message, source=f"SessionConfig.{setting}")
+
+
 DEFAULT_TRACKER_RATE = 1000.0  # Hz assumed by for_model (conservative: more readings)
 DEFAULT_FALSE_MOTION = 1e-7  # P(a still window is called moving) per evaluation
 
@@ -21,7 +30,8 @@ class SessionConfig:
 
     All tolerances are in SI units, as the streams arrive (ROS and bags are SI). Build
     it with :meth:`for_model` for a model: the node and the bag replay then use the same
-    settings and capture the same samples.
+    settings and capture the same samples. The settings are checked here and only here
+    (also on ``dataclasses.replace``): a bad one raises :class:`SettingError` naming it.
 
     Attributes:
         window: stillness window (s): a sample averages the last ``window`` seconds.
@@ -77,19 +87,17 @@ class SessionConfig:
         for name in positive:
             value = getattr(self, name)
             if not value > 0 or value == float("inf"):
-                raise SampleError(f"must be a positive finite number, got {value!r}",
-                                  source=f"SessionConfig.{name}")
+                raise SettingError(name, f"must be a positive finite number, got {value!r}")
         if not 0 <= self.max_time_offset < self.window:
-            raise SampleError(f"must be in [0, window={self.window}), got "
-                              f"{self.max_time_offset!r}", source="SessionConfig.max_time_offset")
+            raise SettingError("max_time_offset", f"must be in [0, window={self.window}), "
+                               f"got {self.max_time_offset!r}")
         if self.motion_check_period > 0.5 * self.window:
-            raise SampleError(f"must be at most window / 2 = {0.5 * self.window} (motion "
-                              f"would go unseen), got {self.motion_check_period!r}",
-                              source="SessionConfig.motion_check_period")
+            raise SettingError("motion_check_period", f"must be at most window / 2 = "
+                               f"{0.5 * self.window} (motion would go unseen), got "
+                               f"{self.motion_check_period!r}")
         jumps = self.clock_jump_messages
         if isinstance(jumps, bool) or not isinstance(jumps, int) or jumps < 0:
-            raise SampleError(f"must be an integer >= 0, got {jumps!r}",
-                              source="SessionConfig.clock_jump_messages")
+            raise SettingError("clock_jump_messages", f"must be an integer >= 0, got {jumps!r}")
         object.__setattr__(self, "prismatic_joints", tuple(self.prismatic_joints))
 
     @classmethod
@@ -115,18 +123,20 @@ class SessionConfig:
             false_motion: accepted probability of calling a still window moving.
             overrides: field values that replace the above; None values are ignored (so
                 unset command-line options can be passed straight through).
+
+        Raises:
+            SettingError: an unknown or out-of-range setting (``setting`` names it).
         """
         from poe_calibration.session.stillness import still_sigmas
 
         given = {k: v for k, v in overrides.items() if v is not None}
         unknown = set(given) - {f.name for f in fields(cls)}
         if unknown:
-            raise SampleError(f"unknown setting(s) {sorted(unknown)}",
-                              source="SessionConfig.for_model")
+            raise SettingError(sorted(unknown)[0], f"unknown setting(s) {sorted(unknown)}")
         if not (tracker_rate > 0 and math.isfinite(tracker_rate)):
             raise SampleError(f"must be a positive finite rate, got {tracker_rate!r}",
                               source="SessionConfig.for_model.tracker_rate")
-        window = float(given.get("window", cls.window))
+        window = cls(**given).window  # the given settings checked before they are used
         meas = model.default_measurement()
         k_position, k_orientation = still_sigmas(math.ceil(window * tracker_rate),
                                                  false_motion)
