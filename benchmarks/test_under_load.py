@@ -97,7 +97,7 @@ def main() -> int:
         result = "passed" if code == 0 else f"FAILED (exit {code})"
         print(f"== loaded run {run}/{args.runs}: {result} in {elapsed:.0f} s (load {load})",
               flush=True)
-        date = _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M")
+        date = _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M")
         rows.append(f"| {date} | {machine} | `{' '.join(args.command)}` | {load} | "
                     f"{args.hogs} | {result} | {elapsed // 60:.0f} min {elapsed % 60:.0f} s |")
         if code != 0:
