@@ -96,7 +96,7 @@ test: setup
 	@log_dir=$$(mktemp -d "$${TMPDIR:-/tmp}/poe_calibration-ros-log.XXXXXX"); rc=0; \
 	ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST ROS_DOMAIN_ID=$(ROS_DOMAIN_ID) \
 	ROS_LOG_DIR=$$log_dir AMENT_PREFIX_PATH=$(VENV) \
-	  $(PY) -m pytest -q -n $(TEST_WORKERS) test $(PYTEST_ARGS) || rc=$$?; \
+	  $(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadgroup test $(PYTEST_ARGS) || rc=$$?; \
 	if [ $$rc -eq 5 ]; then echo "error: pytest collected no tests (exit 5)" >&2; fi; \
 	echo "== ruff check $(RUFF_PATHS)"; \
 	$(VENV)/bin/ruff check $(RUFF_PATHS) || { [ $$rc -ne 0 ] || rc=1; }; \

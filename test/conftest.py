@@ -101,3 +101,12 @@ def random_chain(types: str, seed: int, *, screw: bool = False,
     tool = se3.exp(np.r_[rng.uniform(-0.3, 0.3, 3), rng.normal(0, 0.5, 3)])
     return Model(name=f"random_{types}", joints=tuple(joints), tool=tool, length_unit="m",
                  calibrate_ratios=frozenset(j.name for j in joints) if ratios else frozenset())
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Under pytest-xdist (``--dist loadgroup``), the tests of a module that share its node
+    (the module-scoped ``rig`` fixture) run on one worker: one node per module, not one
+    per worker; every other test goes to whichever worker is free."""
+    for item in items:
+        if "rig" in getattr(item, "fixturenames", ()):
+            item.add_marker(pytest.mark.xdist_group(item.path.name))

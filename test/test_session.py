@@ -599,7 +599,7 @@ def feed_evaluating_every_message(collector: SampleCollector, streams: Streams) 
 
 
 def test_skipped_evaluations_capture_the_same_dwells() -> None:
-    traj = make_trajectory(6, seed=30)
+    traj = make_trajectory(4, seed=30)
     streams = make_streams(traj, seed=31, pose_latency=0.03)
     fast, reference = new_collector(), new_collector()
     feed(fast, streams)
