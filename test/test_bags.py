@@ -159,6 +159,29 @@ def test_rosbags_writer_bag_with_remapped_topics(tmp_path: Path, model) -> None:
     assert out.stats.missed_dwells == []
 
 
+def test_dwells_without_a_sample_carry_the_collectors_reason(mb: ModuleType, tmp_path: Path,
+                                                            model) -> None:
+    """The replay's diagnosis names, per dwell without a sample, the collector's own
+    reason for the dwell's last window (the capture's spreads, tolerances and coverage)."""
+    noisy = tmp_path / "noisy"  # 1 mm tracker noise: never still at the model's tolerance
+    mb.write_bag(noisy, model, mb.SimSpec(dwells=4, seed=6, sigma_position=1e-3))
+    out = replay_bag(noisy, model)
+    assert len(out.samples) == 0 and out.stats.dwells == 4
+    assert [m.reason.split(" > ")[0].split(" spread")[0] for m in out.stats.missed_dwells] \
+        == ["tool position"] * 4
+    tol = out.config.pose_still_tol_position
+    assert all(f"> pose_still_tol_position {tol:g} m" in m.reason
+               for m in out.stats.missed_dwells)
+    gappy = tmp_path / "gappy"  # joint states at 100 Hz, a 5 ms max_gap: never covered
+    mb.write_bag(gappy, model, mb.SimSpec(dwells=3, seed=7))
+    strict = replay_bag(gappy, model, config=SessionConfig.for_model(model, max_gap=0.005))
+    assert len(strict.samples) == 0 and len(strict.stats.missed_dwells) == 3
+    assert all(m.reason.startswith("joint-state stream does not cover the last 0.5 s: a ")
+               and "max_gap 0.005 s" in m.reason for m in strict.stats.missed_dwells)
+    clean = replay_bag(gappy, model)  # the same bag at the default settings: every dwell
+    assert len(clean.samples) == clean.stats.dwells == 3 and clean.stats.missed_dwells == []
+
+
 def test_zero_header_stamps_fall_back_to_log_time(tmp_path: Path, model) -> None:
     theta = np.array([[0.1, 0.2, -0.3, 0.4, 0.5, -0.6], [0.3, -0.1, 0.2, -0.5, 0.4, 0.7]])
     bag = tmp_path / "zero"
