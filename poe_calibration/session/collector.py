@@ -25,6 +25,12 @@ Matching and capture rule
   collector re-arms when it sees motion, or, if a data gap hid the motion, when the still
   data's newest values differ from the last sample by more than a tolerance. A long dwell
   gives one sample.
+* Capture on demand (:meth:`SampleCollector.capture_now`): the latest common window, if
+  both streams cover it and are still, and the sample is of the pose reported now: neither
+  stream's newest stamp is more than a window from the other's (a stream that stopped is
+  stale) and neither moved between the window and its newest message. All judged by the
+  streams' own stamps, never by the time of the call (a busy machine delays a call, not
+  the data).
 * Clock jumps: a stamp older than its stream's newest is rejected (``out_of_order``);
   after ``clock_jump_messages`` consecutive such rejections on one stream its clock has
   jumped back (a restarted publisher, a looped recording): both streams' buffers are
