@@ -122,7 +122,7 @@ LOAD_RUNS ?= 3
 RECORD    ?=
 test-under-load: setup
 	$(PY) benchmarks/test_under_load.py --runs $(LOAD_RUNS) $(if $(RECORD),--record $(RECORD)) \
-	  -- $(MAKE) --no-print-directory test
+	  $(if $(PYTEST_ARGS),--note "PYTEST_ARGS=$(PYTEST_ARGS)") -- $(MAKE) --no-print-directory test
 
 lint: setup
 	$(VENV)/bin/ruff check $(RUFF_PATHS)

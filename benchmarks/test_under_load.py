@@ -85,6 +85,8 @@ def main() -> int:
     parser.add_argument("--max-seconds", type=float, default=1200.0,
                         help="the busy processes stop by themselves after this long")
     parser.add_argument("--record", type=Path, help="append the times to this Markdown file")
+    parser.add_argument("--note", default="", help="recorded with the command (e.g. the "
+                        "pytest arguments)")
     parser.add_argument("command", nargs="*", default=["make", "test"],
                         help="the suite (default: make test)")
     args = parser.parse_args()
@@ -98,7 +100,8 @@ def main() -> int:
         print(f"== loaded run {run}/{args.runs}: {result} in {elapsed:.0f} s (load {load})",
               flush=True)
         date = _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M")
-        rows.append(f"| {date} | {machine} | `{' '.join(args.command)}` | {load} | "
+        note = f" {args.note}" if args.note else ""
+        rows.append(f"| {date} | {machine} | `{' '.join(args.command)}`{note} | {load} | "
                     f"{args.hogs} | {result} | {elapsed // 60:.0f} min {elapsed % 60:.0f} s |")
         if code != 0:
             break
