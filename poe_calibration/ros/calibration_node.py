@@ -382,9 +382,12 @@ class StreamPump:
         self._thread.start()
 
     def stop(self) -> None:
+        """Stop and join the pump thread. No timeout: main() closes the sample log and
+        the bag recorder next, which the thread must not be writing to (a drain is
+        bounded: non-blocking takes of at most the queue depth)."""
         self._stop.set()
         if self._thread.is_alive():
-            self._thread.join(timeout=1.0)
+            self._thread.join()
 
     def _run(self) -> None:
         while not self._stop.wait(self.period):
