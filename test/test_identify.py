@@ -7,7 +7,7 @@ import pytest
 from conftest import paper, random_chain
 
 from poe_calibration.core.constraints import Relations, violation
-from poe_calibration.core.identify import Options, identify
+from poe_calibration.core.identify import Options, identify, linearised
 from poe_calibration.core.kinematics import Chain
 from poe_calibration.core.metrics import model_error
 from poe_calibration.core.model import random_theta
@@ -100,23 +100,24 @@ def test_bad_options_are_refused() -> None:
         identify(nominal, samples, Options(method="magic"))  # type: ignore[arg-type]
 
 
-def test_fast_whitening_equals_the_whitening_matrices() -> None:
-    """_Problem whitens with [[I, -p̂], [0, I]] / σ (measurement frame): same numbers as
-    the matrices written out here sample by sample."""
-    from poe_calibration.core.identify import _problem
-
+def test_whitened_jacobian_is_the_whitening_matrices_times_the_jacobian() -> None:
+    """The fit whitens inside the Jacobian product (measurement frame): the same numbers
+    as the matrices [[I, -p̂], [0, I]] / σ, written out here sample by sample, applied
+    to the unweighted rows."""
     nominal, truth = paper("6dof", "nominal"), paper("6dof", "strict")
     samples = simulated_samples(Setup(nominal, truth), np.random.default_rng(12))
-    rows = np.random.default_rng(13).normal(size=(len(samples), 6, 7))
-    problem = _problem(nominal, samples, "free", "whiten")
+    white, basis = linearised(nominal, samples, "free", "whiten")
+    plain, _ = linearised(nominal, samples, "free", "none")
+    m, p = len(samples), basis.size
+    rows = plain.reshape(m, 6, p)
     expected = np.empty_like(rows)
-    for i, p in enumerate(samples.poses[:, :3, 3]):
+    for i, x in enumerate(samples.poses[:, :3, 3]):
         w = np.zeros((6, 6))
         w[:3, :3] = np.eye(3) / 0.02
-        w[:3, 3:] = -np.array([[0, -p[2], p[1]], [p[2], 0, -p[0]], [-p[1], p[0], 0]]) / 0.02
+        w[:3, 3:] = -np.array([[0, -x[2], x[1]], [x[2], 0, -x[0]], [-x[1], x[0], 0]]) / 0.02
         w[3:, 3:] = np.eye(3) / 0.0002
         expected[i] = w @ rows[i]
-    np.testing.assert_allclose(problem._apply(rows), expected, rtol=1e-12, atol=1e-9)
+    np.testing.assert_allclose(white, expected.reshape(-1, p), rtol=1e-12, atol=1e-9)
 
 
 @pytest.mark.parametrize("robot", ["6dof", "scara"])

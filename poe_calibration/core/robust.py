@@ -26,6 +26,7 @@ from numpy.typing import NDArray
 from scipy.stats import chi2
 
 from poe_calibration.core import noise as noise_model
+from poe_calibration.core import se3
 from poe_calibration.core.identify import (
     Options,
     Result,
@@ -157,7 +158,7 @@ def find_outliers(model: Model, samples: Samples, options: Options | None = None
         g = chain.forward(samples.theta)
         dp = np.linalg.norm(samples.positions - g[:, :3, 3], axis=1)
         rel = np.einsum("mji,mjk->mik", g[:, :3, :3], samples.poses[:, :3, :3])
-        angle = np.arccos(np.clip((np.trace(rel, axis1=1, axis2=2) - 1) / 2, -1.0, 1.0))
+        angle = se3.rotation_angle(rel)
     return [Outlier(int(i), float(samples.stamps[i]), float(dp[i]), float(angle[i]),
                     float(norms[i]), threshold, rows, model.length_unit)
             for i in np.flatnonzero(norms > threshold)]

@@ -1,0 +1,53 @@
+"""Version-specific numpy and scipy code, in one place.
+
+The package supports Ubuntu 24.04's libraries (numpy 1.26.4, scipy 1.11.4: what ROS 2
+Jazzy users have) as well as the newest releases; anything that exists in only some of
+them is chosen here, once, and the rest of the package imports it from here.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.spatial.transform import Rotation
+
+__all__ = ["FROM_MATRIX_ASSUMES_VALID", "HAS_NUMPY_VECDOT", "einsum_vecdot",
+           "rotation_from_matrix", "vecdot"]
+
+
+def einsum_vecdot(a: ArrayLike, b: ArrayLike) -> NDArray[np.float64]:
+    """a·b over the last axis with ``np.einsum``: numpy 1.26's way to write ``np.vecdot``
+    (added in numpy 2.0), for real arrays."""
+    return np.einsum("...i,...i->...", a, b)
+
+
+HAS_NUMPY_VECDOT: bool = hasattr(np, "vecdot")
+"""Whether numpy has ``vecdot`` (numpy >= 2.0)."""
+
+# numpy 2's vecdot costs about half of einsum on the small batches of the hot paths
+vecdot: Callable[[ArrayLike, ArrayLike], NDArray[np.float64]] = (
+    np.vecdot if HAS_NUMPY_VECDOT else einsum_vecdot)
+"""a·b over the last axis: ``np.vecdot`` where numpy has it, else :func:`einsum_vecdot`."""
+
+
+def _from_matrix_takes_assume_valid() -> bool:
+    try:
+        Rotation.from_matrix(np.eye(3), assume_valid=True)
+    except TypeError:  # SciPy before assume_valid (e.g. 1.11)
+        return False
+    return True
+
+
+FROM_MATRIX_ASSUMES_VALID: bool = _from_matrix_takes_assume_valid()
+"""Whether ``Rotation.from_matrix`` takes ``assume_valid`` (newer SciPy)."""
+
+
+def rotation_from_matrix(matrix: ArrayLike) -> Rotation:
+    """``Rotation.from_matrix`` of matrices known to be rotations: without re-orthogonalising
+    them where SciPy can skip it (``assume_valid=True``), else SciPy's plain call (the same
+    rotations, a little slower)."""
+    if FROM_MATRIX_ASSUMES_VALID:
+        return Rotation.from_matrix(matrix, assume_valid=True)
+    return Rotation.from_matrix(matrix)
