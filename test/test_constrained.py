@@ -25,10 +25,23 @@ from poe_calibration.core.constraints import (
     violation,
 )
 from poe_calibration.core.identify import Options, identify, ratio_pitch_masks
-from poe_calibration.core.jacobian import Layout, calibration_jacobian, spatial_error, whitening
+from poe_calibration.core.jacobian import Layout, calibration_jacobian, spatial_error
 from poe_calibration.core.kinematics import Chain
 from poe_calibration.core.samples import Samples
 from poe_calibration.core.simulate import Setup, simulated_samples
+
+# the stated noise in every fit here: the tests are about the optimum at a given noise
+FIXED = Options(noise="fixed")
+CONSTRAINED = Options(method="constrained", noise="fixed")
+
+
+def _whitening(positions: np.ndarray, sigma_p: float, sigma_o: float) -> np.ndarray:
+    """[[I, −p̂], [0, I]] / σ per sample: noise in the measurement frame (core.noise)."""
+    w = np.zeros((len(positions), 6, 6))
+    w[:, :3, :3] = np.eye(3) / sigma_p
+    w[:, :3, 3:] = -se3.skew(positions) / sigma_p
+    w[:, 3:, 3:] = np.eye(3) / sigma_o
+    return w
 
 
 def _residual(chain: Chain, samples: Samples, white: np.ndarray) -> np.ndarray:
@@ -40,7 +53,7 @@ def reference_optimum(model, samples: Samples, start: Chain) -> tuple[Chain, flo
     """(chain, cost, last relative cost change) of feasible Gauss–Newton from ``start``."""
     rel = Relations.from_model(model)
     meas = model.default_measurement()
-    white = whitening(samples.poses[:, :3, 3], meas.sigma_position, meas.sigma_orientation)
+    white = _whitening(samples.poses[:, :3, 3], meas.sigma_position, meas.sigma_orientation)
     chain = project(start, rel)
     n, lay = chain.n, Layout.of(chain)
     ratios, pitches = ratio_pitch_masks(model)
@@ -103,8 +116,8 @@ def test_constrained_fit_reaches_the_optimum_of_an_independent_solver(
     nominal, truth = paper("6dof", "nominal"), paper("6dof", variant)
     samples = simulated_samples(Setup(nominal, truth, calibration_poses=poses),
                                 np.random.default_rng(seed))
-    free = identify(nominal, samples)
-    cons = identify(nominal, samples, Options(method="constrained"))
+    free = identify(nominal, samples, FIXED)
+    cons = identify(nominal, samples, CONSTRAINED)
     ref, ref_cost, ref_change = reference_optimum(nominal, samples, Chain.from_model(free.model))
     assert ref_change < 1e-12  # the reference itself converged
     rel = Relations.from_model(nominal)
@@ -150,8 +163,8 @@ def test_the_warm_start_lands_on_the_constrained_optimum() -> None:
     take rows that are redundant on them and land far off)."""
     nominal, truth = paper("6dof", "nominal"), paper("6dof", "strict")
     samples = simulated_samples(Setup(nominal, truth), np.random.default_rng(3))
-    free = identify(nominal, samples)
-    cons = identify(nominal, samples, Options(method="constrained"), start=free.model)
+    free = identify(nominal, samples, FIXED)
+    cons = identify(nominal, samples, CONSTRAINED, start=free.model)
     assert cons.iterations == 1 and cons.converged
     first, last = cons.cost_history[0], cons.cost_history[-1]
     assert abs(first - last) < 1e-9 * last

@@ -7,7 +7,7 @@ import pytest
 from conftest import paper, random_chain
 
 from poe_calibration.core.constraints import Relations, violation
-from poe_calibration.core.identify import Options, identify
+from poe_calibration.core.identify import Options, identify, linearised
 from poe_calibration.core.kinematics import Chain
 from poe_calibration.core.metrics import model_error
 from poe_calibration.core.model import random_theta
@@ -100,17 +100,24 @@ def test_bad_options_are_refused() -> None:
         identify(nominal, samples, Options(method="magic"))  # type: ignore[arg-type]
 
 
-def test_fast_whitening_equals_the_whitening_matrices() -> None:
-    """_Problem applies [[I, -p̂], [0, I]] / σ without forming it: same numbers."""
-    from poe_calibration.core.identify import _problem
-    from poe_calibration.core.jacobian import whitening
-
+def test_whitened_jacobian_is_the_whitening_matrices_times_the_jacobian() -> None:
+    """The fit whitens inside the Jacobian product (measurement frame): the same numbers
+    as the matrices [[I, -p̂], [0, I]] / σ, written out here sample by sample, applied
+    to the unweighted rows."""
     nominal, truth = paper("6dof", "nominal"), paper("6dof", "strict")
     samples = simulated_samples(Setup(nominal, truth), np.random.default_rng(12))
-    rows = np.random.default_rng(13).normal(size=(len(samples), 6, 7))
-    problem = _problem(nominal, samples, "free", "whiten")
-    expected = whitening(samples.poses[:, :3, 3], 0.02, 0.0002) @ rows
-    np.testing.assert_allclose(problem._apply(rows), expected, rtol=1e-12, atol=1e-9)
+    white, basis = linearised(nominal, samples, "free", "whiten")
+    plain, _ = linearised(nominal, samples, "free", "none")
+    m, p = len(samples), basis.size
+    rows = plain.reshape(m, 6, p)
+    expected = np.empty_like(rows)
+    for i, x in enumerate(samples.poses[:, :3, 3]):
+        w = np.zeros((6, 6))
+        w[:3, :3] = np.eye(3) / 0.02
+        w[:3, 3:] = -np.array([[0, -x[2], x[1]], [x[2], 0, -x[0]], [-x[1], x[0], 0]]) / 0.02
+        w[3:, 3:] = np.eye(3) / 0.0002
+        expected[i] = w @ rows[i]
+    np.testing.assert_allclose(white, expected.reshape(-1, p), rtol=1e-12, atol=1e-9)
 
 
 @pytest.mark.parametrize("robot", ["6dof", "scara"])
@@ -122,9 +129,11 @@ def test_stopping_on_the_extrapolated_gain_loses_nothing(robot: str, method: str
     round-off) must neither lower the cost nor move the model measurably."""
     nominal, truth = paper(robot, "nominal"), paper(robot, "strict")
     samples = simulated_samples(Setup(nominal, truth), np.random.default_rng(21))
-    res = identify(nominal, samples, Options(method=method))
+    # the stated noise in both fits: the test is about the stopping rule, not the noise
+    res = identify(nominal, samples, Options(method=method, noise="fixed"))
     assert res.converged
-    again = identify(res.model, samples, Options(method=method, ftol=0.0, warm_start=False))
+    again = identify(res.model, samples, Options(method=method, ftol=0.0, warm_start=False,
+                                                 noise="fixed"))
     cost, polished = res.cost_history[-1], again.cost_history[-1]
     assert polished == pytest.approx(cost, rel=1e-9)
     theta_v = random_theta(nominal, 200, np.random.default_rng(22))
