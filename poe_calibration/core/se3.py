@@ -230,11 +230,17 @@ def quaternion_from_rotation(rot: ArrayLike, canonical: bool = True) -> Array:
     ``canonical`` the one with w ≥ 0 (then the first non-zero of x, y, z positive).
 
     Markley's method as in ``Rotation.from_matrix(rot).as_quat(canonical)``, to the last
-    bit. Matrices off SO(3) (scipy's test: R Rᵀ not within 1e-12 of I, or det ≤ 0) go
-    to scipy, which orthogonalises them or refuses them."""
+    bit. Matrices with det ≤ 0 (a reflection, a null frame) are refused, as newer scipy
+    does (1.11 returns a quaternion for them); others off SO(3) (scipy's test: R Rᵀ not
+    within 1e-12 of I) go to scipy, which orthogonalises them."""
     m = np.asarray(rot, dtype=float)
+    det = np.linalg.det(m)
+    if not (det > 0).all():
+        i = int(np.flatnonzero(~(np.ravel(det) > 0))[0])
+        raise ValueError(f"non-positive determinant (left-handed or null frame) of rotation "
+                         f"matrix {i}: {m.reshape(-1, 3, 3)[i].tolist()}")
     gram = m @ np.swapaxes(m, -1, -2)
-    if not (np.isclose(gram, np.eye(3), atol=1e-12).all() and (np.linalg.det(m) > 0).all()):
+    if not np.isclose(gram, np.eye(3), atol=1e-12).all():
         from scipy.spatial.transform import Rotation
 
         flat = Rotation.from_matrix(m.reshape(-1, 3, 3)).as_quat(canonical=canonical)
