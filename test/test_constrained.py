@@ -50,7 +50,12 @@ def _residual(chain: Chain, samples: Samples, white: np.ndarray) -> np.ndarray:
 
 
 def reference_optimum(model, samples: Samples, start: Chain) -> tuple[Chain, float, float]:
-    """(chain, cost, last relative cost change) of feasible Gauss–Newton from ``start``."""
+    """(chain, cost, length of the last Gauss–Newton step) of feasible Gauss–Newton from
+    ``start``. It stops when the cost changes by at most 1e-15 of itself or no step
+    lowers it (round-off: whitened residuals of 0.02 mm noise against metre-sized poses
+    lose about five of their digits); the length of the last step, in the scaled
+    coordinates (lengths over the chain's scale, angles), says whether that was the
+    optimum."""
     rel = Relations.from_model(model)
     meas = model.default_measurement()
     white = _whitening(samples.poses[:, :3, 3], meas.sigma_position, meas.sigma_orientation)
@@ -65,7 +70,7 @@ def reference_optimum(model, samples: Samples, start: Chain) -> tuple[Chain, flo
     scale = np.r_[np.tile(np.r_[np.full(3, big_l), np.ones(3)], n + 1),
                   np.ones(cols.size - 6 * n - 6)]
     y = _residual(chain, samples, white)
-    change = np.inf
+    last_step = np.inf
     for _ in range(60):
         a = (white @ calibration_jacobian(chain, samples.theta)[0][:, :, cols]).reshape(
             -1, cols.size) * scale
@@ -80,6 +85,7 @@ def reference_optimum(model, samples: Samples, start: Chain) -> tuple[Chain, flo
         u, s2, _ = np.linalg.svd(null, full_matrices=False)
         tangent = u[:, s2 > 1e-10]
         z = np.linalg.lstsq(a @ tangent, y, rcond=None)[0]
+        last_step = float(np.linalg.norm(z))
         cost, step = float(y @ y), 1.0
         while step > 1e-6:  # halve a step that fits worse
             full = np.zeros(lay.size)
@@ -92,10 +98,9 @@ def reference_optimum(model, samples: Samples, start: Chain) -> tuple[Chain, flo
         else:
             break
         chain, y = trial, y_trial
-        change = abs(cost - y @ y) / cost
-        if change <= 1e-15:
+        if abs(cost - y @ y) <= 1e-15 * cost:
             break
-    return chain, float(y @ y), change
+    return chain, float(y @ y), last_step
 
 
 def _differences(got: Chain, want: Chain) -> dict[str, float]:
@@ -118,8 +123,8 @@ def test_constrained_fit_reaches_the_optimum_of_an_independent_solver(
                                 np.random.default_rng(seed))
     free = identify(nominal, samples, FIXED)
     cons = identify(nominal, samples, CONSTRAINED)
-    ref, ref_cost, ref_change = reference_optimum(nominal, samples, Chain.from_model(free.model))
-    assert ref_change < 1e-12  # the reference itself converged
+    ref, ref_cost, ref_step = reference_optimum(nominal, samples, Chain.from_model(free.model))
+    assert ref_step < 1e-12  # the reference itself converged: its last step is round-off
     rel = Relations.from_model(nominal)
     assert violation(ref, rel) < 1e-10
     got = Chain.from_model(cons.model)
