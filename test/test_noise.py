@@ -92,6 +92,36 @@ def test_auto_recovers_the_simulated_sigmas(drawn: str, seed: int) -> None:
     assert e_auto < 1.05 * e_known
 
 
+def test_redundancy_numbers_are_one_minus_the_hat_matrix_diagonal() -> None:
+    """noise.redundancies (one solve for every component) against the hat matrix
+    H = J (JᵀJ)⁻¹ Jᵀ written out: Σ_c (1 − hᵢᵢ) over each component's rows, also for
+    columns scaled 1e-2 to 1e3 apart (the Jacobi scaling must leave the traces)."""
+    rng = np.random.default_rng(8)
+    jac = rng.normal(size=(60, 7)) * np.array([1.0, 10.0, 1e3, 1e-2, 1.0, 1.0, 5.0])
+    comp = rng.integers(0, 3, size=(10, 6))
+    hat = jac @ np.linalg.solve(jac.T @ jac, jac.T)
+    expected = np.bincount(comp.ravel(), weights=1.0 - np.diag(hat), minlength=3)
+    np.testing.assert_allclose(noise_model.redundancies(jac, comp, 3), expected, rtol=1e-12)
+    np.testing.assert_allclose(noise_model.redundancies(jac, np.zeros_like(comp), 1),
+                               [60 - 7], rtol=1e-12)
+
+
+@pytest.mark.parametrize("method", ["free", "constrained"])
+def test_auto_counts_the_redundancy_of_the_method(method: str) -> None:
+    """The constrained fit steps in the tangent space of the relations (21 of the free
+    basis's 30 directions for the 6-DoF robot): the noise estimate's degrees of
+    freedom are 6m − 21 there, 6m − 30 free, and χ² settles at them."""
+    nominal, truth = paper("6dof", "nominal"), paper("6dof", "strict")
+    samples = noisy(truth, 150, 4, "measurement")
+    res = identify(nominal, samples, Options(method=method, noise_frame="measurement"))
+    est = res.noise
+    assert est is not None and est.converged and res.parameters == {"free": 30,
+                                                                    "constrained": 21}[method]
+    assert est.dof == 6 * len(samples) - res.parameters
+    assert est.chi2 == pytest.approx(est.dof, rel=1e-3)
+    assert res.sigma_position == pytest.approx(SIGMA_P, rel=0.15)
+
+
 def test_tool_frame_noise_whitened_in_its_frame_calibrates_better() -> None:
     """A wrist camera's anisotropic noise (depth 4x lateral): whitened in the tool frame,
     the model is more accurate than whitened in the measurement frame."""

@@ -137,3 +137,17 @@ def test_rotation_from_matrix_is_scipys_on_every_version() -> None:
     scipy_minor = tuple(int(x) for x in scipy.__version__.split(".")[:2])
     if scipy_minor <= (1, 11):
         assert not compat.from_matrix_assumes_valid()
+
+
+def test_trapezoid_of_every_numpy_is_the_trapezoidal_rule() -> None:
+    """core.compat's trapezoid (np.trapezoid, numpy 1.26's np.trapz: make test-oldest)
+    against scipy's and against the integral it approximates (the stillness tails)."""
+    from scipy.integrate import trapezoid
+
+    x = np.linspace(-9.0, 9.0, 3601)
+    y = np.exp(-0.5 * x**2)
+    assert compat.trapezoid(y, x) == pytest.approx(trapezoid(y, x), rel=1e-14)
+    assert compat.trapezoid(y, x) == pytest.approx(np.sqrt(2 * np.pi), rel=1e-12)
+    numpy_major = int(np.__version__.split(".")[0])
+    assert compat.trapezoid is (np.trapezoid if numpy_major >= 2 else np.trapz)
+
