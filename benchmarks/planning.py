@@ -37,7 +37,7 @@ from poe_calibration.core.planning import (
     pose_jacobians,
 )
 from poe_calibration.core.samples import Samples
-from poe_calibration.core.simulate import measure
+from poe_calibration.core.simulate import measure, pool_context
 from poe_calibration.errors import PoeCalibrationError
 from poe_calibration.io.model_yaml import load_model
 
@@ -192,7 +192,7 @@ def main(argv: list[str] | None = None) -> int:
             for m in args.methods for s in range(args.seeds)]
     t0 = time.perf_counter()
     rows: list[dict] = []
-    with ProcessPoolExecutor(max_workers=args.workers) as pool:
+    with ProcessPoolExecutor(max_workers=args.workers, mp_context=pool_context()) as pool:
         for i, part in enumerate(pool.map(run_seed, jobs), start=1):
             rows += part
             print(f"{i}/{len(jobs)} done ({time.perf_counter() - t0:.0f} s)", file=sys.stderr)

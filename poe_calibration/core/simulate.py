@@ -11,6 +11,7 @@ not depend on how trials are spread over processes.
 
 from __future__ import annotations
 
+import multiprocessing
 import os
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -157,6 +158,14 @@ class Study:
                 for n in self.names}
 
 
+def pool_context() -> multiprocessing.context.BaseContext:
+    """Worker processes started from a clean server process (``forkserver``, else
+    ``spawn``), never forked from this one: a process with BLAS or DDS threads running
+    can deadlock a forked child (Python 3.12 warns, 3.14 changes the default)."""
+    methods = multiprocessing.get_all_start_methods()
+    return multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
+
+
 def monte_carlo(setup: Setup, trials: int, seed: int = 0, workers: int | None = None,
                 progress: Callable[[int, int], None] | None = None) -> Study:
     """Run ``trials`` seeded trials over ``workers`` processes (default: all cores)."""
@@ -172,7 +181,7 @@ def monte_carlo(setup: Setup, trials: int, seed: int = 0, workers: int | None = 
             if progress:
                 progress(done, trials)
     else:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
+        with ProcessPoolExecutor(max_workers=workers, mp_context=pool_context()) as pool:
             futures = {pool.submit(_chunk, (setup, seed, c)): ci for ci, c in enumerate(chunks)}
             for fut in as_completed(futures):
                 ci = futures[fut]
