@@ -5,7 +5,11 @@ SHELL := /bin/bash
 .SHELLFLAGS := -euo pipefail -c
 .DEFAULT_GOAL := test
 
-PYTHON      ?= python3
+# The interpreter of .venv: ROS 2 Jazzy's Python, 3.12 (Ubuntu 24.04), where there is
+# one (on PATH or from pyenv) that runs, else python3.
+PYTHON      ?= $(or $(shell for p in python3.12 $(wildcard $(HOME)/.pyenv/versions/3.12.*/bin/python); do \
+                 "$$p" -c 'import sys, venv; assert sys.version_info[:2] == (3, 12)' 2>/dev/null \
+                 && { command -v "$$p"; break; }; done),python3)
 # The venv every recipe uses; `make test-oldest` runs the same recipes on .venv-oldest.
 VENV        := $(CURDIR)/.venv
 PY          := $(VENV)/bin/python
@@ -16,7 +20,7 @@ MSG_FILES   := $(shell find $(MSG_PKG) -type f 2>/dev/null)
 MIN_CMAKE   := 3.22
 JOBS        ?= 2
 
-# Test isolation (see /work/shared/notes/ros2-jazzy-wheels.md): each pytest process
+# Test isolation (see ../shared/notes/ros2-jazzy-wheels.md): each pytest process
 # (each xdist worker) locks its own domain at or after ROS_DOMAIN_ID (test/ros_domain.py).
 ROS_DOMAIN_ID ?= 42
 PYTEST_ARGS ?=
