@@ -3,10 +3,12 @@
 - one identification per method of the paper's 6-DoF robot from 100 noisy poses
   (median wall time of repeats, in-process, after a warm-up);
 - scaling of the free method to 1,000 and 10,000 poses;
+- constrained against free on the same samples at 100 and 10,000 poses, calls
+  interleaved, one fit (stated noise) and the default noise estimation;
 - the paper's Monte Carlo (III.E, IV.C): 1,000 trials x 3 methods on the strict and
   relax robots, 6-DoF and SCARA, on every core, with histograms like Figs. 4 and 6.
 
-Usage: benchmarks/run.py [--trials N] [--out benchmarks/RESULTS.md]
+Usage: benchmarks/run.py [--trials N] [--out benchmarks/RESULTS.md] [--ratio-only]
 The other benchmark files (node, replay, real data, planning, peers) write their own
 Markdown; RESULTS.md links to them and copies their tables in.
 """
@@ -140,24 +142,57 @@ def interleaved(funcs: dict[str, object], calls: int) -> dict[str, list[float]]:
 
 
 def ratio_table() -> list[str]:
-    """Constrained against free on the same samples, calls interleaved."""
+    """Constrained against free on the same samples, calls interleaved: one fit at the
+    stated noise (``noise="fixed"``, what the target is about) and the default
+    ``noise="auto"`` (refits until the estimate settles, both noise frames tried)."""
     nominal = load_model(CONFIG / "paper_6dof" / "nominal.yaml")
     strict = load_model(CONFIG / "paper_6dof" / "strict.yaml")
-    rows = ["| poses | free median | constrained median | constrained / free | "
-            "median of per-round ratios | rounds | iterations (free, constrained) |",
-            "|---:|---:|---:|---:|---:|---:|---:|"]
+    rows = ["| noise | poses | free median | constrained median | constrained / free | "
+            "median of per-round ratios | rounds | iterations (free, constrained) | fits |",
+            "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for m, calls in ((100, 200), (10000, 12)):
         samples = simulated_samples(Setup(nominal, strict, calibration_poses=m),
                                     np.random.default_rng(0 if m == 100 else 1))
-        fits = {method: (lambda s=samples, k=method: identify(nominal, s, Options(method=k)))
-                for method in ("free", "constrained")}
-        times = interleaved(fits, calls)
-        free, cons = (np.median(times[k]) for k in ("free", "constrained"))
-        pairs = np.median(np.array(times["constrained"]) / np.array(times["free"]))
-        its = [fits[k]().iterations for k in ("free", "constrained")]
-        rows.append(f"| {m} | {free * 1e3:.2f} ms | {cons * 1e3:.2f} ms | {cons / free:.2f} | "
-                    f"{pairs:.2f} | {calls} | {its[0]}, {its[1]} |")
+        fits = {(noise, method): (lambda s=samples, k=method, n=noise: identify(
+            nominal, s, Options(method=k, noise=n)))
+            for noise in ("fixed", "auto") for method in ("free", "constrained")}
+        times = interleaved(fits, calls)  # all four in each round
+        for noise in ("fixed", "auto"):
+            free, cons = (np.median(times[noise, k]) for k in ("free", "constrained"))
+            pairs = np.median(np.array(times[noise, "constrained"])
+                              / np.array(times[noise, "free"]))
+            res = [fits[noise, k]() for k in ("free", "constrained")]
+            refits = ", ".join(str(r.noise.refits) for r in res if r.noise is not None)
+            rows.append(f"| {noise} | {m} | {free * 1e3:.2f} ms | {cons * 1e3:.2f} ms | "
+                        f"{cons / free:.2f} | {pairs:.2f} | {calls} | {res[0].iterations}, "
+                        f"{res[1].iterations} | {refits} |")
     return rows
+
+
+def ratio_section() -> list[str]:
+    """The constrained-against-free section of RESULTS.md, measured now (also run alone:
+    ``benchmarks/run.py --ratio-only`` prints it)."""
+    ratio_load = " / ".join(f"{x:.2f}" for x in os.getloadavg())
+    table = single_blas_thread(ratio_table)()
+    gauge_ratio = reference_workload()
+    return [
+        "## Constrained against free (same samples, calls interleaved)",
+        "",
+        "Each round calls the free and the constrained identification of the same samples "
+        "(paper 6-DoF robot, strict truth), each with the stated noise (fixed: one fit) "
+        "and estimating it (auto, the default: refits until it settles, the tool frame "
+        "tried by likelihood), after a second of untimed rounds, so that a busy spell of "
+        "the machine slows all alike; the ratio is of the medians, and beside it the "
+        "median of the per-round ratios. The constrained call includes its free warm "
+        "start; iterations are summed over fits. Measured on "
+        f"{dt.date.today().isoformat()} with Python {platform.python_version()}, numpy "
+        f"{np.__version__}, scipy {scipy.__version__}; load average before: "
+        f"{ratio_load}; speed gauge after: {gauge_ratio:.0f} us. Target (one fit, "
+        "fixed): constrained / free <= 2 at 100 and 10,000 poses.",
+        "",
+        *table,
+        "",
+    ]
 
 
 def monte_carlo_section(trials: int, figures: Path) -> tuple[list[str], float]:
@@ -197,7 +232,12 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--trials", type=int, default=1000)
     parser.add_argument("--out", type=Path, default=HERE / "RESULTS.md")
+    parser.add_argument("--ratio-only", action="store_true",
+                        help="print the constrained-against-free section only")
     args = parser.parse_args()
+    if args.ratio_only:
+        print("\n".join(ratio_section()))
+        return
     figures = HERE / "figures"
     figures.mkdir(exist_ok=True)
     print("speed ...", file=sys.stderr)
@@ -205,9 +245,7 @@ def main() -> None:
     gauge = reference_workload()
     speed = speed_table()
     gauge_after = reference_workload()
-    ratio_load = " / ".join(f"{x:.2f}" for x in os.getloadavg())
-    ratio = single_blas_thread(ratio_table)()
-    gauge_ratio = reference_workload()
+    ratio = ratio_section()
     print("Monte Carlo ...", file=sys.stderr)
     mc, mc_time = monte_carlo_section(args.trials, figures)
     lines = [
@@ -227,18 +265,7 @@ def main() -> None:
         "",
         *speed,
         "",
-        "## Constrained against free (same samples, calls interleaved)",
-        "",
-        "Each round calls the free and then the constrained identification of the same "
-        "samples (paper 6-DoF robot, strict truth), after a second of untimed rounds, so "
-        "that a busy spell of the machine slows both alike; the ratio is of the medians, "
-        "and beside it the median of the per-round ratios. The constrained call includes "
-        "its free warm start. Load average before: "
-        f"{ratio_load}; speed gauge after: {gauge_ratio:.0f} us. Target: constrained / "
-        "free <= 2 at 100 and 10,000 poses.",
-        "",
         *ratio,
-        "",
         f"## Monte Carlo ({args.trials} trials, 100 calibration / 500 verification poses)",
         "",
         "Four-point error (tool points 0 and 100 mm along each axis) between the true and "
