@@ -36,3 +36,8 @@ class InsufficientDataError(PoeCalibrationError):
 
 class BagError(PoeCalibrationError):
     """A recorded bag cannot be read or lacks what the replay needs."""
+
+
+class ConfigError(PoeCalibrationError):
+    """A node parameter, or a file or package a parameter names, is unusable; the message
+    names the parameter and what is expected (the node exits with code 2)."""

@@ -254,20 +254,17 @@ def test_not_a_bag(tmp_path: Path, model) -> None:
 # -- recording ----------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("form", ["folder", "bare"])
-def test_recorder_output_replays_identically(mb: ModuleType, tmp_path: Path, model,
-                                             form: str) -> None:
+def test_recorder_output_replays_identically(mb: ModuleType, tmp_path: Path, model) -> None:
     spec = mb.SimSpec(dwells=8, seed=5)
     reference = tmp_path / "reference"
     mb.write_bag(reference, model, spec)  # rosbags' Writer
-    target = tmp_path / ("recorded" if form == "folder" else "recorded.mcap")
+    target = tmp_path / "recorded"
     with BagRecorder(target) as recorder:
         recorder.add_topic(spec.joint_topic, "sensor_msgs/msg/JointState")
         recorder.add_topic(spec.pose_topic, "geometry_msgs/PoseStamped")
         for msg in mb.simulate(model, spec):  # the bytes rosbags' serializer produced
             recorder.write(msg.topic, msg.log_time_ns, msg.data)
-    if form == "folder":
-        assert (target / "metadata.yaml").exists()
+    assert (target / "metadata.yaml").exists()
     a, b = replay_bag(reference, model), replay_bag(target, model)
     assert len(a.samples) == 8
     assert a.stats.messages == b.stats.messages
@@ -282,13 +279,13 @@ def test_recorder_file_reads_with_the_official_mcap_reader(mb: ModuleType, tmp_p
     from mcap_ros2.reader import read_ros2_messages
 
     spec = mb.SimSpec(dwells=2, seed=5)
-    target = tmp_path / "x.mcap"
+    target = tmp_path / "x"
     with BagRecorder(target) as recorder:
         recorder.add_topic(spec.joint_topic, JOINT_STATE)
         recorder.add_topic(spec.pose_topic, POSE_STAMPED)
         for msg in mb.simulate(model, spec):
             recorder.write(msg.topic, msg.log_time_ns, msg.data)
-    decoded = list(read_ros2_messages(str(target)))
+    decoded = list(read_ros2_messages(str(target / "x.mcap")))
     assert len(decoded) == recorder.message_count
     first_joint = next(m for m in decoded if m.channel.topic == spec.joint_topic)
     assert list(first_joint.ros_msg.name) == list(model.joint_names)
@@ -304,6 +301,8 @@ def test_recorder_refuses_misuse(tmp_path: Path) -> None:
     recorder.close()  # idempotent
     with pytest.raises(BagError, match="exists already"):
         BagRecorder(tmp_path / "r")
+    with pytest.raises(BagError, match="is a folder"):
+        BagRecorder(tmp_path / "bare.mcap")
 
 
 def test_session_config_for_raises_pose_tolerances_to_the_noise(model) -> None:
