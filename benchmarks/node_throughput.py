@@ -39,15 +39,11 @@ from poe_calibration.core.simulate import measure
 from poe_calibration.io.model_yaml import load_model
 from poe_calibration.io.samples_csv import write_samples_csv
 from poe_calibration.ros.sim_robot import SimRobot
-from poe_calibration.ros.testing import (
-    NodeProcess,
-    RosClient,
-    ros_environment,
-    script,
-    shm_clean,
-)
 
 HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parent / "test"))  # the test rig is not part of the package
+from ros_rig import NodeProcess, RosClient, ros_environment, script, shm_clean  # noqa: E402
+
 CONFIG = HERE.parent / "config" / "paper_6dof"
 JOINT_RATE, POSE_RATE = 1000.0, 250.0
 CPU_TARGET, IDENTIFY_TARGET = 0.25, 1.0

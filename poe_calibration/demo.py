@@ -12,7 +12,10 @@ verification poses, and the calibrated twists. Everything is stopped at the end
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
+import signal
+import subprocess
 import sys
 import tempfile
 import time
@@ -43,25 +46,23 @@ def run(samples: int, domain_id: int, workdir: Path) -> int:
     from poe_calibration_msgs.srv import Identify
     from rclpy.executors import SingleThreadedExecutor
 
-    from poe_calibration.ros.testing import NodeProcess, ros_environment, script, shm_clean
-
     config = _config_dir()
-    env = ros_environment(domain_id, workdir / "ros_log")
-    os.environ.update({k: env[k] for k in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID",
-                                            "ROS_LOG_DIR")})
+    os.environ.update(ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID=str(domain_id),
+                      ROS_LOG_DIR=str(workdir / "ros_log"))
+    os.environ.pop("ROS_STATIC_PEERS", None)
     session = workdir / "session"
-    node_cmd = [script("calibration_node"), "--ros-args",
+    node_cmd = [*_module("calibration_node"), "--ros-args",
                 "-p", f"model:={config / 'nominal.yaml'}",
                 "-p", f"sample_log:={session / 'samples.csv'}", "-p", "resume:=false",
                 "-p", "window:=0.25",  # pose tolerances: from the model's noise
                 "-p", "sigma_position:=2e-05", "-p", "sigma_orientation:=0.0002"]
-    sim_cmd = [script("sim_robot"), "--ros-args", "-p", f"model:={config / 'strict.yaml'}",
+    sim_cmd = [*_module("sim_robot"), "--ros-args", "-p", f"model:={config / 'strict.yaml'}",
                "-p", "joint_rate:=200.0", "-p", "pose_rate:=100.0", "-p", "dwell:=0.4",
                "-p", "move_time:=0.2", "-p", "seed:=7", "-p", "noise_position:=2e-05",
                "-p", "noise_orientation:=0.0002"]
     print(f"ROS_DOMAIN_ID={domain_id}, loopback only; work folder {workdir}")
-    procs = [NodeProcess(node_cmd, env, workdir / "calibration_node.log"),
-             NodeProcess(sim_cmd, env, workdir / "sim_robot.log")]
+    procs = [_start(node_cmd, workdir / "calibration_node.log"),
+             _start(sim_cmd, workdir / "sim_robot.log")]
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=domain_id)
     node = rclpy.create_node("poe_calibration_demo", context=context)
@@ -76,8 +77,8 @@ def run(samples: int, domain_id: int, workdir: Path) -> int:
         while time.monotonic() - t0 < 120:
             executor.spin_once(timeout_sec=0.1)
             for proc, name in zip(procs, ("calibration_node", "sim_robot"), strict=True):
-                if not proc.alive():
-                    print(f"error: {name} exited with {proc.proc.returncode}", file=sys.stderr)
+                if proc.poll() is not None:
+                    print(f"error: {name} exited with {proc.returncode}", file=sys.stderr)
                     return 1
             if latest and latest[-1].samples != shown:
                 status = latest[-1]
@@ -103,15 +104,38 @@ def run(samples: int, domain_id: int, workdir: Path) -> int:
         print(f"identified: {response.message}")
     finally:
         for proc in reversed(procs):
-            proc.stop()  # SIGINT, then SIGKILL of the process group
+            _stop(proc)
         executor.shutdown()
         node.destroy_node()
         rclpy.shutdown(context=context)
-        shm_clean()
     report(load_model(config / "nominal.yaml"), load_model(config / "strict.yaml"),
            load_model(session / "RESULT.yaml"))
     print(f"done in {time.monotonic() - t0:.1f} s")
     return 0
+
+
+def _module(node: str) -> list[str]:
+    """The command running ``node``'s console script with this interpreter (found
+    wherever the package is importable: a venv or a colcon install)."""
+    return [sys.executable, "-m", f"poe_calibration.ros.{node}"]
+
+
+def _start(cmd: list[str], log: Path) -> subprocess.Popen[bytes]:
+    """``cmd`` in its own process group, its output in ``log``."""
+    with open(log, "wb") as out:
+        return subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT,
+                                start_new_session=True)
+
+
+def _stop(proc: subprocess.Popen[bytes], grace: float = 5.0) -> None:
+    """SIGINT the process group (a node ends cleanly), SIGKILL it after ``grace`` s."""
+    for sig in (signal.SIGINT, signal.SIGKILL):
+        if proc.poll() is not None:
+            return
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, sig)
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            proc.wait(timeout=grace)
 
 
 def report(nominal: Model, truth: Model, calibrated: Model) -> None:

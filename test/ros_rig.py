@@ -1,4 +1,8 @@
-"""Helpers for driving the nodes over real DDS from tests, the demo and benchmarks.
+"""The test rig: driving the nodes over real DDS from tests and benchmarks.
+
+Not shipped with the package (the demo needs none of it); benchmarks import it from
+here (``sys.path``). Executables are found where colcon and ``ros2 run`` look
+(``<prefix>/lib/poe_calibration``) and in this interpreter's venv (:func:`script`).
 
 - :class:`NodeProcess`: a console script in its own process group (SIGINT, then SIGKILL
   of the group), its output in a file;
@@ -15,6 +19,7 @@ Every process gets ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and the caller's
 from __future__ import annotations
 
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -46,9 +51,21 @@ Array = NDArray[np.float64]
 
 
 def script(name: str) -> str:
-    """The console script ``name`` of this interpreter's venv (else from PATH)."""
-    path = Path(sys.executable).parent / name
-    return str(path) if path.exists() else name
+    """The executable ``name``: poe_calibration's in ``lib/poe_calibration`` of its
+    install prefix (colcon, ``ros2 run``), else this interpreter's venv ``bin``, else
+    from PATH."""
+    places = [Path(sys.executable).parent / name]
+    try:
+        from ament_index_python.packages import get_package_prefix
+
+        places.insert(0, Path(get_package_prefix("poe_calibration")) / "lib" /
+                      "poe_calibration" / name)
+    except (LookupError, ValueError):  # not in the ament index (AMENT_PREFIX_PATH)
+        pass
+    for path in places:
+        if path.is_file() and os.access(path, os.X_OK):
+            return str(path)
+    return shutil.which(name) or name
 
 
 def ros_environment(domain_id: int, log_dir: Path | str) -> dict[str, str]:

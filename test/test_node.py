@@ -16,17 +16,17 @@ from poe_calibration_msgs.msg import CalibratedModel
 from poe_calibration_msgs.srv import Identify
 from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
 from ros_domain import domain_id
-
-from poe_calibration.core.kinematics import Chain
-from poe_calibration.core.model import random_theta
-from poe_calibration.io.model_yaml import load_model
-from poe_calibration.ros.conversions import model_in_metres, msg_to_model
-from poe_calibration.ros.testing import (
+from ros_rig import (
     RosClient,
     node_rig,
     publish_dwell,
     wait_until_received,
 )
+
+from poe_calibration.core.kinematics import Chain
+from poe_calibration.core.model import random_theta
+from poe_calibration.io.model_yaml import load_model
+from poe_calibration.ros.conversions import model_in_metres, msg_to_model
 
 DOMAIN_ID = domain_id()  # this process's own (ros_domain.py)
 CONFIG = Path(__file__).resolve().parent.parent / "config" / "paper_6dof"

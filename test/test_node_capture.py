@@ -15,6 +15,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 from ros_domain import domain_id
+from ros_rig import (
+    RosClient,
+    node_rig,
+    publish_dwell,
+    tool_pose_si,
+)
 from std_srvs.srv import Trigger
 
 from poe_calibration.core.kinematics import Chain
@@ -22,12 +28,6 @@ from poe_calibration.core.model import random_theta
 from poe_calibration.io.model_yaml import load_model
 from poe_calibration.io.samples_csv import read_samples_csv
 from poe_calibration.ros.conversions import joint_state_msg, pose_stamped_msg
-from poe_calibration.ros.testing import (
-    RosClient,
-    node_rig,
-    publish_dwell,
-    tool_pose_si,
-)
 
 DOMAIN_ID = domain_id()  # this process's own (ros_domain.py)
 CONFIG = Path(__file__).resolve().parent.parent / "config" / "paper_6dof"

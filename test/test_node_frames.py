@@ -11,13 +11,13 @@ import numpy as np
 import pytest
 from poe_calibration_msgs.srv import Identify
 from ros_domain import domain_id
+from ros_rig import node_rig, publish_dwell
 
 from poe_calibration.core import se3
 from poe_calibration.core.frames import apply_frames
 from poe_calibration.core.kinematics import Chain
 from poe_calibration.core.model import random_theta
 from poe_calibration.io.model_yaml import load_model
-from poe_calibration.ros.testing import node_rig, publish_dwell
 
 DOMAIN_ID = domain_id()  # this process's own (ros_domain.py)
 CONFIG = Path(__file__).resolve().parent.parent / "config" / "paper_6dof"

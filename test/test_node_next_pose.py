@@ -14,13 +14,13 @@ from pathlib import Path
 
 import numpy as np
 from ros_domain import domain_id
+from ros_rig import node_rig, publish_dwell, wait_until_received
 
 from poe_calibration.core.identify import linearised
 from poe_calibration.core.model import random_theta
 from poe_calibration.core.planning import candidates_within_limits, pose_jacobians
 from poe_calibration.io.model_yaml import load_model
 from poe_calibration.io.samples_csv import read_samples_csv
-from poe_calibration.ros.testing import node_rig, publish_dwell, wait_until_received
 
 DOMAIN_ID = domain_id()  # this process's own (ros_domain.py)
 CONFIG = Path(__file__).resolve().parent.parent / "config" / "paper_6dof"

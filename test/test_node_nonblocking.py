@@ -14,17 +14,17 @@ import numpy as np
 import pytest
 from poe_calibration_msgs.srv import Identify
 from ros_domain import domain_id
+from ros_rig import (
+    node_rig,
+    publish_dwell,
+    wait_until_received,
+)
 
 from poe_calibration.core.model import random_theta
 from poe_calibration.core.samples import Samples
 from poe_calibration.core.simulate import measure
 from poe_calibration.io.model_yaml import load_model
 from poe_calibration.io.samples_csv import write_samples_csv
-from poe_calibration.ros.testing import (
-    node_rig,
-    publish_dwell,
-    wait_until_received,
-)
 
 DOMAIN_ID = domain_id()  # this process's own (ros_domain.py)
 CONFIG = Path(__file__).resolve().parent.parent / "config" / "paper_6dof"

@@ -10,8 +10,7 @@ from pathlib import Path
 
 import pytest
 from ros_domain import domain_id
-
-from poe_calibration.ros.testing import NodeProcess, ros_environment, script, shm_clean
+from ros_rig import NodeProcess, ros_environment, script, shm_clean
 
 DOMAIN_ID = domain_id()  # this process's own (ros_domain.py)
 CONFIG = Path(__file__).resolve().parent.parent / "config" / "paper_6dof"

@@ -19,15 +19,7 @@ from geometry_msgs.msg import PointStamped
 from poe_calibration_msgs.msg import CalibrationStatus
 from poe_calibration_msgs.srv import Identify
 from ros_domain import domain_id
-from sensor_msgs.msg import JointState
-
-from poe_calibration.core.kinematics import Chain
-from poe_calibration.core.model import Model, Target, random_theta
-from poe_calibration.io.bags import open_bag
-from poe_calibration.io.model_yaml import load_model, save_model
-from poe_calibration.io.samples_csv import read_samples_csv
-from poe_calibration.ros.conversions import model_in_metres, msg_to_model, point_stamped_msg
-from poe_calibration.ros.testing import (
+from ros_rig import (
     NodeProcess,
     RosClient,
     publish_point_dwell,
@@ -36,6 +28,14 @@ from poe_calibration.ros.testing import (
     shm_clean,
     wait_until_received,
 )
+from sensor_msgs.msg import JointState
+
+from poe_calibration.core.kinematics import Chain
+from poe_calibration.core.model import Model, Target, random_theta
+from poe_calibration.io.bags import open_bag
+from poe_calibration.io.model_yaml import load_model, save_model
+from poe_calibration.io.samples_csv import read_samples_csv
+from poe_calibration.ros.conversions import model_in_metres, msg_to_model, point_stamped_msg
 
 CONFIG = Path(__file__).resolve().parent.parent / "config" / "paper_6dof"
 SIGMA_P = 1e-6  # m per reading

@@ -17,12 +17,12 @@ import numpy as np
 from mcap.reader import make_reader
 from poe_calibration_msgs.srv import Identify
 from ros_domain import domain_id
+from ros_rig import node_rig, publish_dwell, script, wait_until_received
 
 from poe_calibration.core.metrics import model_error
 from poe_calibration.core.model import random_theta
 from poe_calibration.io.model_yaml import load_model
 from poe_calibration.io.samples_csv import read_samples_csv
-from poe_calibration.ros.testing import node_rig, publish_dwell, script, wait_until_received
 
 DOMAIN_ID = domain_id()  # this process's own (ros_domain.py)
 CONFIG = Path(__file__).resolve().parent.parent / "config" / "paper_6dof"

@@ -16,14 +16,7 @@ import pytest
 from geometry_msgs.msg import PoseStamped
 from poe_calibration_msgs.msg import CalibrationStatus
 from ros_domain import domain_id
-from sensor_msgs.msg import JointState
-from std_srvs.srv import Trigger
-
-from poe_calibration.core.model import random_theta
-from poe_calibration.io.model_yaml import load_model
-from poe_calibration.io.samples_csv import read_samples_csv
-from poe_calibration.ros.conversions import stamp_to_seconds
-from poe_calibration.ros.testing import (
+from ros_rig import (
     NodeProcess,
     RosClient,
     publish_dwell,
@@ -32,6 +25,13 @@ from poe_calibration.ros.testing import (
     shm_clean,
     wait_until_received,
 )
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
+
+from poe_calibration.core.model import random_theta
+from poe_calibration.io.model_yaml import load_model
+from poe_calibration.io.samples_csv import read_samples_csv
+from poe_calibration.ros.conversions import stamp_to_seconds
 
 DOMAIN_ID = domain_id()  # this process's own (ros_domain.py)
 CONFIG = Path(__file__).resolve().parent.parent / "config" / "paper_6dof"

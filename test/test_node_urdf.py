@@ -8,9 +8,8 @@ from pathlib import Path
 import yaml
 from poe_calibration_msgs.msg import CalibrationStatus
 from ros_domain import domain_id
+from ros_rig import NodeProcess, RosClient, ros_environment, script, shm_clean
 from test_urdf_dh import PAPER_URDF
-
-from poe_calibration.ros.testing import NodeProcess, RosClient, ros_environment, script, shm_clean
 
 DOMAIN_ID = domain_id()  # this process's own (ros_domain.py)
 

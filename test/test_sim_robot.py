@@ -13,13 +13,13 @@ import numpy as np
 import pytest
 from geometry_msgs.msg import PoseStamped
 from ros_domain import domain_id
+from ros_rig import NodeProcess, RosClient, ros_environment, script, shm_clean
 from sensor_msgs.msg import JointState
 
 from poe_calibration.core.kinematics import Chain
 from poe_calibration.io.model_yaml import load_model
 from poe_calibration.ros.conversions import pose_to_matrix, stamp_to_seconds
 from poe_calibration.ros.sim_robot import Trajectory
-from poe_calibration.ros.testing import NodeProcess, RosClient, ros_environment, script, shm_clean
 
 DOMAIN_ID = domain_id()  # this process's own (ros_domain.py)
 CONFIG = Path(__file__).resolve().parent.parent / "config"

@@ -29,24 +29,23 @@ from geometry_msgs.msg import PointStamped, PoseStamped
 from numpy.typing import NDArray
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.exceptions import InvalidParameterTypeException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from poe_calibration.core.kinematics import Chain
 from poe_calibration.core.model import Model, random_theta
 from poe_calibration.core.simulate import tracker_noise
-from poe_calibration.errors import PoeCalibrationError
+from poe_calibration.errors import ConfigError, PoeCalibrationError
 from poe_calibration.io.model_yaml import load_model
 from poe_calibration.ros.conversions import (
     joint_state_msg,
     point_stamped_msg,
     pose_stamped_msg,
 )
+from poe_calibration.ros.runner import run
 
 Array = NDArray[np.float64]
 NODE_NAME = "sim_robot"
-EXIT_BAD_CONFIG = 2
 _STR, _DBL, _INT = (ParameterType.PARAMETER_STRING, ParameterType.PARAMETER_DOUBLE,
                     ParameterType.PARAMETER_INTEGER)
 
@@ -69,10 +68,6 @@ PARAMETERS: dict[str, tuple[Any, int, str]] = {
                                             "targets)."),
 }
 MODES = ("poses", "targets")
-
-
-class ConfigError(Exception):
-    """A bad parameter; the message names it."""
 
 
 @dataclass
@@ -137,13 +132,13 @@ class SimRobot(Node):
                     name, default, ParameterDescriptor(name=name, type=kind,
                                                        description=text)).value
             except InvalidParameterTypeException as exc:
-                raise ConfigError(f"parameter '{name}' has the wrong type: {exc}") from None
+                raise ConfigError(f"parameter '{name}' has the wrong type: {exc}") from exc
         if not values["model"]:
             raise ConfigError("parameter 'model' is required (the true robot's MODEL.yaml)")
         try:
             self.model = load_model(values["model"])
         except PoeCalibrationError as exc:
-            raise ConfigError(f"parameter 'model': {exc}") from None
+            raise ConfigError(f"parameter 'model': {exc}") from exc
         self.joint_rate = _positive(values, "joint_rate")
         self.pose_rate = _positive(values, "pose_rate")
         self.noise_position = _positive(values, "noise_position", zero=True)
@@ -177,6 +172,10 @@ class SimRobot(Node):
 
     def start(self) -> None:
         """Start publishing."""
+        self.get_logger().info(
+            f"true robot {self.model.name}: joints at {self.joint_rate:g} Hz, tracker at "
+            f"{self.pose_rate:g} Hz, noise {self.noise_position:g} m / "
+            f"{self.noise_orientation:g} rad")
         self._thread.start()
 
     def stop(self) -> None:
@@ -250,32 +249,7 @@ def _next(deadline: float, period: float, now: float) -> float:
 
 def main(args: list[str] | None = None) -> int:
     """Console script ``sim_robot``; exit code 2 on a bad parameter."""
-    rclpy.init(args=args)
-    node: SimRobot | None = None
-    executor = SingleThreadedExecutor()
-    code = 0
-    try:
-        node = SimRobot()
-        executor.add_node(node)
-        node.get_logger().info(
-            f"true robot {node.model.name}: joints at {node.joint_rate:g} Hz, tracker at "
-            f"{node.pose_rate:g} Hz, noise {node.noise_position:g} m / "
-            f"{node.noise_orientation:g} rad")
-        node.start()
-        executor.spin()
-    except ConfigError as exc:
-        rclpy.logging.get_logger(NODE_NAME).fatal(f"bad configuration: {exc}")
-        code = EXIT_BAD_CONFIG
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.stop()
-        executor.shutdown(timeout_sec=0.5)
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    return run(SimRobot, NODE_NAME, args)
 
 
 if __name__ == "__main__":

@@ -330,6 +330,21 @@ class SampleCollector:
         self._last_capture = None
         self._next_eval = -math.inf
 
+    def reconfigure(self, config: SessionConfig) -> None:
+        """Judge stillness and matching by ``config`` from now on (a node's parameters
+        changed while running). The buffered messages, counters, samples and the arming
+        state are kept, so the dwell the robot stands at is not captured twice;
+        ``length_scale`` and ``prismatic_joints`` come from the model and must not change.
+        """
+        if (config.length_scale, config.prismatic_joints) != (
+                self.config.length_scale, self.config.prismatic_joints):
+            raise SampleError("length_scale and prismatic_joints are the model's: they "
+                              "cannot change in a running session", source="reconfigure")
+        self.config = config
+        horizon = 2 * config.window + config.max_time_offset + 0.1
+        self._joints.horizon = self._poses.horizon = horizon
+        self._next_eval = -math.inf
+
     def clear_streams(self) -> None:
         """Forget buffered messages (after a clock jump); counters and samples are kept."""
         self._joints.clear()

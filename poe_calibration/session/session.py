@@ -118,6 +118,11 @@ class CalibrationSession:
         self.collector.rearm()
         return archived
 
+    def reconfigure(self, config: SessionConfig) -> None:
+        """New stillness and matching settings from now on (see
+        :meth:`SampleCollector.reconfigure`)."""
+        self.collector.reconfigure(config)
+
     def status(self) -> SessionStatus:
         """Current counters."""
         joint_states, poses = self.collector.accepted

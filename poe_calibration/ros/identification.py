@@ -1,0 +1,107 @@
+"""What ``~/identify`` does with the buffered samples, in the node's settings (no ROS).
+
+Move the nominal model onto closed-form estimated frames when asked (AX = YB,
+:mod:`poe_calibration.core.frames`), identify (:func:`poe_calibration.core.identify.identify`
+with the node's method, weighting and noise), and write RESULT.yaml atomically beside the
+sample log: the same core fit and the same RESULT.yaml as ``poe-calibrate calibrate``
+and the replay.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from poe_calibration.errors import InsufficientDataError, PoeCalibrationError
+
+if TYPE_CHECKING:
+    from poe_calibration.core.identify import Options, Result
+    from poe_calibration.core.model import Model
+    from poe_calibration.core.samples import Samples
+    from poe_calibration.ros.parameters import Settings
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """An identification's answer: ``result`` is set when one was computed (converged
+    or not); ``success`` only when it converged and RESULT.yaml was written."""
+
+    success: bool
+    message: str
+    result: Result | None = None
+
+
+def options(method: str, settings: Settings, metres_per_unit: float) -> Options:
+    """The fit's options from the node's parameters (noise in SI to the model's unit)."""
+    from poe_calibration.core.identify import Options
+
+    return Options(method=method, weighting=settings.weighting,  # type: ignore[arg-type]
+                   sigma_position=settings.sigma_position / metres_per_unit or None,
+                   sigma_orientation=settings.sigma_orientation or None)
+
+
+def start_model(model: Model, samples: Samples, opt: Options, estimate: bool,
+                info: Callable[[str], None]) -> Model:
+    """The nominal model, moved onto the estimated frames when ``estimate`` is set and the
+    samples are full poses."""
+    if not estimate or samples.position_only:
+        return model
+    from poe_calibration.core.frames import apply_frames, estimate_frames
+
+    est = estimate_frames(model, samples, sigma_position=opt.sigma_position,
+                          sigma_orientation=opt.sigma_orientation)
+    scale = model.metres_per_unit
+    info(f"frames estimated: tracker<-base moved {np.linalg.norm(est.base[:3, 3]) * scale:.4g}"
+         f" m; residual RMS {est.before.rms_position * scale * 1e3:.4g} -> "
+         f"{est.after.rms_position * scale * 1e3:.4g} mm")
+    return apply_frames(model, est)
+
+
+def identify_samples(model: Model, samples: Samples, method: str, settings: Settings,
+                     result_path: Path, source: str,
+                     info: Callable[[str], None]) -> Outcome:
+    """Identify ``model`` from ``samples`` and write ``result_path`` on success."""
+    from poe_calibration.core.identify import identify
+
+    opt = options(method, settings, model.metres_per_unit)
+    started = time.monotonic()
+    try:
+        result = identify(start_model(model, samples, opt, settings.estimate_frames, info),
+                          samples, opt)
+    except InsufficientDataError as exc:
+        return Outcome(False, f"{exc} ({max(exc.needed - exc.have, 1)} more samples needed)")
+    except PoeCalibrationError as exc:
+        return Outcome(False, f"identification failed: {exc}")
+    text = summary(result, model.metres_per_unit, time.monotonic() - started)
+    if not result.converged:
+        return Outcome(False, f"did not converge ({result.reason}): {text}", result)
+    try:
+        write_result(result_path, result, source)
+    except OSError as exc:
+        return Outcome(False, f"identified but {result_path} not written: {exc}", result)
+    return Outcome(True, f"{text}; written to {result_path}", result)
+
+
+def summary(result: Result, metres_per_unit: float, seconds: float) -> str:
+    """One line: method, samples, rank, iterations, RMS before and after (mm, rad)."""
+    mm = metres_per_unit * 1e3
+    return (f"{result.method}: {result.samples_used} samples, rank {result.rank}/"
+            f"{result.parameters}, {result.iterations} iterations, RMS position "
+            f"{result.before.rms_position * mm:.4g} -> {result.after.rms_position * mm:.4g} "
+            f"mm, orientation {result.before.rms_orientation:.3g} -> "
+            f"{result.after.rms_orientation:.3g} rad, {seconds:.2f} s")
+
+
+def write_result(path: Path, result: Result, source: str) -> None:
+    """RESULT.yaml, written to a temporary name and renamed (readers never see half)."""
+    from poe_calibration.io.result import save_result
+
+    tmp = path.with_name(f".{path.name}.tmp")
+    save_result(tmp, result, source=source)
+    os.replace(tmp, path)

@@ -1,0 +1,157 @@
+"""Subscriptions and a service that the node serves from its own threads, not the executor.
+
+- :class:`StreamPump` drains the two stream subscriptions in batches every few ms. rclpy's
+  executor costs a fraction of a millisecond of Python per message; at 1 kHz JointState
+  plus 250 Hz PoseStamped that alone would take a large share of a core
+  (``benchmarks/NODE.md`` has the numbers), while batch draining stays cheap. A capture
+  drains the queues first, so it always holds the newest data.
+- :class:`ServiceWorker` answers one service (``~/identify``) and runs background jobs on
+  one thread: a long identification never delays the streams, ``~/capture``, the status
+  timer or the parameter services, which stay on a single-threaded executor.
+
+Both take entities of a :class:`PolledGroup`, a callback group the executor never runs,
+so every entity still belongs to the one node and shows in ``ros2 node info``.
+"""
+
+from __future__ import annotations
+
+import queue
+import threading
+from collections.abc import Callable
+from typing import Any
+
+from rclpy.callback_groups import CallbackGroup
+from rclpy.exceptions import InvalidHandle
+from rclpy.serialization import deserialize_message
+from rclpy.service import Service
+from rclpy.subscription import Subscription
+
+from poe_calibration.io.bag_writer import BagRecorder
+
+WARN_THROTTLE_S = 2.0
+
+
+class PolledGroup(CallbackGroup):
+    """A callback group the executor never runs: our own threads take its entities."""
+
+    def can_execute(self, entity: Any) -> bool:
+        return False
+
+    def beginning_execution(self, entity: Any) -> bool:
+        return False
+
+    def ending_execution(self, entity: Any) -> None:
+        pass
+
+
+class StreamPump:
+    """Drains subscriptions in batches from a plain thread every ``period`` s."""
+
+    def __init__(self, period: float, logger: Any) -> None:
+        self.period = period
+        self.logger = logger
+        self._subs: list[tuple[Subscription, Callable[[Any], None]]] = []
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="streams", daemon=True)
+
+    def add(self, sub: Subscription, handler: Callable[[Any], None]) -> None:
+        """Hand every message of ``sub`` to ``handler`` (call before :meth:`start`)."""
+        self._subs.append((sub, handler))
+
+    def drain(self) -> int:
+        """Take and handle every queued message now; returns how many."""
+        count = 0
+        with self._lock:
+            for sub, handler in self._subs:
+                with sub.handle:
+                    while True:
+                        taken = sub.handle.take_message(sub.msg_type, sub.raw)
+                        if taken is None:
+                            break
+                        handler(taken[0])
+                        count += 1
+        return count
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout=1.0)
+
+    def _run(self) -> None:
+        while not self._stop.wait(self.period):
+            try:
+                self.drain()
+            except InvalidHandle:  # shutting down
+                return
+            except Exception as exc:  # a bug in a handler must not stop the streams
+                self.logger.error(f"stream handler failed: {exc!r}",
+                                  throttle_duration_sec=WARN_THROTTLE_S)
+
+
+class ServiceWorker:
+    """One thread that answers ``service`` (looked for every ``period`` s) and runs the
+    jobs handed to :meth:`submit`, one at a time, in order."""
+
+    def __init__(self, service: Service, handler: Callable[[Any, Any], Any], period: float,
+                 logger: Any) -> None:
+        self.service = service
+        self.handler = handler
+        self.period = period
+        self.logger = logger
+        self._jobs: queue.Queue[Callable[[], None] | None] = queue.Queue()
+        self._thread = threading.Thread(target=self._run, name="identify", daemon=True)
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def submit(self, job: Callable[[], None]) -> None:
+        """Run ``job`` on the worker thread after what is queued already."""
+        self._jobs.put(job)
+
+    def stop(self, timeout: float = 1.0) -> None:
+        """Ask the thread to end after its current job; wait up to ``timeout`` s."""
+        self._jobs.put(None)
+        if self._thread.is_alive():
+            self._thread.join(timeout=timeout)
+
+    def _answer(self) -> None:
+        srv = self.service
+        while True:
+            with srv.handle:
+                request, header = srv.handle.service_take_request(srv.srv_type.Request)
+            if header is None:
+                return
+            srv.send_response(self.handler(request, srv.srv_type.Response()), header)
+
+    def _run(self) -> None:
+        while True:
+            try:
+                job = self._jobs.get(timeout=self.period)
+            except queue.Empty:
+                job = None
+            else:
+                if job is None:
+                    return
+            try:
+                if job is not None:
+                    job()
+                self._answer()
+            except InvalidHandle:  # shutting down
+                return
+            except Exception as exc:  # a bug in a handler must not end the service
+                self.logger.error(f"identify worker failed: {exc!r}",
+                                  throttle_duration_sec=WARN_THROTTLE_S)
+
+
+def recording(recorder: BagRecorder, topic: str, msg_type: Any,
+              handler: Callable[[Any], None]) -> Callable[[bytes], None]:
+    """A raw-subscription handler: record the CDR bytes as received, then hand the
+    deserialised message to ``handler`` (the bytes are never re-serialised)."""
+    def handle(raw: bytes) -> None:
+        recorder.record(topic, raw)
+        handler(deserialize_message(raw, msg_type))
+    return handle

@@ -1,0 +1,79 @@
+"""Running one node as a process: start, spin, and end cleanly on Ctrl-C or SIGTERM.
+
+Shared by ``calibration_node`` and ``sim_robot``. rclpy's signal handlers (installed by
+``rclpy.init``) end the spin on the first SIGINT or SIGTERM. ``ros2 launch`` then sends
+the node a second SIGINT of its own while it is tearing down, so further signals are
+ignored from the first one on: teardown runs to its end, the exit code is 0 and no
+traceback is printed. A bad parameter or file ends the process with code 2 and one
+line naming it.
+"""
+
+from __future__ import annotations
+
+import signal
+from collections.abc import Callable
+
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+
+from poe_calibration.errors import ConfigError
+
+EXIT_OK = 0
+EXIT_BAD_CONFIG = 2
+
+
+def run(make_node: Callable[[], Node], name: str, args: list[str] | None = None) -> int:
+    """Run the node ``make_node()`` builds on a single-threaded executor until shutdown.
+
+    A node with threads of its own has ``start()`` (called once it is on the executor)
+    and ``stop()`` (called before it is destroyed, also after a failed start).
+
+    Returns the exit code: 0 after Ctrl-C, SIGTERM or an external shutdown, 2 when the
+    node refused its configuration (:class:`ConfigError`, logged as one fatal line).
+    """
+    node: Node | None = None
+    code = EXIT_OK
+    try:
+        rclpy.init(args=args)
+        executor = SingleThreadedExecutor()
+        try:
+            node = make_node()
+            executor.add_node(node)
+            _start(node)
+            executor.spin()
+        finally:
+            ignore_further_signals()
+            _stop(node)
+            executor.shutdown(timeout_sec=0.5)
+            if node is not None:
+                node.destroy_node()
+    except ConfigError as exc:
+        rclpy.logging.get_logger(name).fatal(f"bad configuration: {exc}")
+        code = EXIT_BAD_CONFIG
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        ignore_further_signals()
+        rclpy.try_shutdown()
+    return code
+
+
+def ignore_further_signals() -> None:
+    """From now on SIGINT and SIGTERM do nothing (the process is ending anyway; SIGKILL
+    still ends a teardown that hangs)."""
+    rclpy.signals.uninstall_signal_handlers()  # else rclpy restores Python's at shutdown
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+
+
+def _start(node: Node) -> None:
+    start = getattr(node, "start", None)
+    if start is not None:
+        start()
+
+
+def _stop(node: Node | None) -> None:
+    stop = getattr(node, "stop", None)
+    if stop is not None:
+        stop()

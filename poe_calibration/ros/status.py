@@ -1,0 +1,131 @@
+"""What ``~/status`` reports beyond the session's counters, kept cheap enough for a timer.
+
+- the rank of the buffered samples against the method's error basis (4r + 2t + 6 for a
+  full-pose data set, eq. (47)), and how many more samples ~/identify needs;
+- the joints the samples barely moved;
+- the next best pose to measure: the D-optimal candidate of a fixed seeded set within
+  the joint limits (:class:`poe_calibration.core.planning.NextBestPose`).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from poe_calibration.core.model import Model
+    from poe_calibration.core.planning import NextBestPose
+    from poe_calibration.core.samples import Samples
+
+RANK_PROBE = 2000  # rank of the first samples; the whole set only if they fall short
+PLAN_CHUNK = 1000  # samples linearised per status tick for the next pose (about 20 ms)
+
+# (generation of the sample set, samples held, the samples in [start, stop))
+Snapshot = Callable[[int, int], "tuple[int, int, Samples]"]
+
+
+class Progress:
+    """Rank, samples needed and the next best pose for the buffered samples of ``model``
+    (``empty``: a sample set of none, poses or points as the session takes).
+
+    ``generation`` counts sample sets: ``~/reset`` starts a new one, and what was cached
+    for the old one is dropped.
+    """
+
+    def __init__(self, model: Model, empty: Samples) -> None:
+        self.model = model
+        self.empty = empty  # no samples, of the session's kind (poses, or points)
+        self.points = empty.position_only
+        self._columns: dict[str, int] = {}  # error-basis size per method
+        self._rank: tuple[int, str, int, int] | None = None  # generation, method, n, rank
+        self.planner: NextBestPose | None = None
+        self._plan_generation = 0
+        self._plan_due = 0.0
+        self.next_pose: tuple[list[float], float, int] = ([], 0.0, 0)
+
+    def columns(self, method: str) -> int:
+        """Columns of the error basis of ``method`` (the rank a full data set gives)."""
+        if method not in self._columns:
+            from poe_calibration.core.identifiability import rank_of
+
+            self._columns[method] = rank_of(self.model, self.empty, method)[1]
+        return self._columns[method]
+
+    def min_samples(self, method: str, least: int = 0) -> int:
+        """Fewest samples ~/identify accepts: ``least`` if set, else enough rows for the
+        unknowns (6 a pose, 3 a point) and at least two per joint."""
+        if least > 0:
+            return least
+        from poe_calibration.core.identify import needed_samples
+
+        return max(needed_samples(self.columns(method), 3 if self.points else 6),
+                   2 * self.model.n)
+
+    def rank(self, samples: Samples, generation: int, method: str) -> int:
+        """Rank of the buffered set, cheap: a full rank never drops while samples are only
+        added, and a full-rank prefix means a full-rank set."""
+        from poe_calibration.core.identifiability import rank_of
+
+        n = len(samples)
+        if n == 0:
+            return 0
+        full = self.columns(method)
+        cached = self._rank
+        if cached is not None and cached[:2] == (generation, method):
+            if cached[2] == n or cached[3] == full:
+                return cached[3]
+        rank = rank_of(self.model, samples.subset(slice(0, RANK_PROBE)), method)[0]
+        if rank < full and n > RANK_PROBE:
+            rank = rank_of(self.model, samples, method)[0]
+        self._rank = (generation, method, n, rank)
+        return rank
+
+    def poorly_excited(self, samples: Samples) -> list[str]:
+        """Joints the samples barely moved (all of them before the first sample)."""
+        from poe_calibration.core.identify import poorly_excited
+
+        if not len(samples):
+            return list(self.model.joint_names)
+        return poorly_excited(samples, self.model)
+
+    # -- the next best pose ---------------------------------------------------------------
+
+    def plan(self, candidates: int, seed: int, method: str) -> None:
+        """(Re)build the next-pose planner: ``candidates`` seeded poses within the joint
+        limits (0: off; always off for points, the candidates being full poses)."""
+        self.next_pose = ([], 0.0, 0)
+        self._plan_due = 0.0
+        if not candidates or self.points:
+            self.planner = None
+            return
+        from poe_calibration.core.planning import NextBestPose, candidates_within_limits
+
+        self.planner = NextBestPose(self.model, candidates_within_limits(
+            self.model, candidates, seed), method)
+
+    def update_next_pose(self, snapshot: Snapshot, period: float) -> None:
+        """Bring the next best pose up to date, at most every ``period`` s and at most
+        ``PLAN_CHUNK`` new samples a call (a resumed log of many samples is taken over
+        several calls). ``snapshot(start, stop)`` copies the samples under the caller's
+        lock."""
+        planner = self.planner
+        now = time.monotonic()
+        if planner is None or now < self._plan_due:
+            return
+        generation, have, new = snapshot(planner.samples, planner.samples + PLAN_CHUNK)
+        if generation != self._plan_generation:  # ~/reset: a new sample set
+            planner.reset()
+            self._plan_generation = generation
+            generation, have, new = snapshot(0, PLAN_CHUNK)
+        planner.add(new)
+        if planner.samples < have:
+            return  # still catching up; the rest on the next calls
+        index, gain = planner.best()
+        theta = planner.candidates[index] * np.array(
+            [self.model.metres_per_unit if j.type == "prismatic" else 1.0
+             for j in self.model.joints])  # SI
+        self.next_pose = ([float(x) for x in theta], gain, planner.samples)
+        self._plan_due = now + period
