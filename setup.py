@@ -26,19 +26,22 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE_NAME]),
         ('share/' + PACKAGE_NAME, ['package.xml']),
+        ('share/' + PACKAGE_NAME + '/launch', sorted(glob('launch/*.launch.py'))),
         *config_data_files(),
     ],
-    # rclpy and the message packages come from ROS (apt on a real install, the
-    # ros-jazzy-* wheels in .venv here), so they are not listed.
+    # rclpy, the message packages, ament_index_python and launch come from ROS (apt on
+    # a real install, the ros-jazzy-* wheels in .venv here), so they are not listed.
+    # threadpoolctl is optional (core/blas.py uses it when importable).
     install_requires=[
         'numpy',
         'scipy',
         'threadpoolctl',
         'pyyaml',
         'rosbags',
-        'mcap',
         'matplotlib',
     ],
+    # what `colcon test` looks at to run the suite with pytest (not unittest)
+    extras_require={'test': ['pytest', 'mcap-ros2-support']},
     zip_safe=True,
     maintainer='poe_calibration maintainers',
     maintainer_email='maintainer@example.com',

@@ -9,6 +9,7 @@ here (``sys.path``). Executables are found where colcon and ``ros2 run`` look
 - :class:`RosClient`: an rclpy node in its own :class:`rclpy.Context` with a
   single-threaded executor and ``spin_until``;
 - :func:`publish_dwell`: exact synthetic still data of a true robot at one pose;
+  :func:`feed_dwells`: dwells one by one, each until the node reports its sample;
 - :func:`node_rig`: a calibration node under test plus a client that publishes the
   streams and records ``~/status``, torn down cleanly.
 
@@ -31,6 +32,7 @@ from typing import Any, BinaryIO
 
 import numpy as np
 import rclpy
+import yaml
 from geometry_msgs.msg import PointStamped, PoseStamped
 from numpy.typing import NDArray
 from rclpy.executors import SingleThreadedExecutor
@@ -48,6 +50,7 @@ from poe_calibration.ros.conversions import (
 )
 
 Array = NDArray[np.float64]
+GUARD = 60.0  # s: an upper bound on one wait for the node, never expected to be reached
 
 
 def script(name: str) -> str:
@@ -66,6 +69,9 @@ def script(name: str) -> str:
         if path.is_file() and os.access(path, os.X_OK):
             return str(path)
     return shutil.which(name) or name
+
+
+ROS2 = script("ros2")  # the real ros2 command (make setup installs it when it can)
 
 
 def ros_environment(domain_id: int, log_dir: Path | str) -> dict[str, str]:
@@ -89,11 +95,12 @@ def shm_clean() -> None:
 class NodeProcess:
     """A node's console script running in its own process group."""
 
-    def __init__(self, cmd: Sequence[str], env: dict[str, str], log: Path) -> None:
+    def __init__(self, cmd: Sequence[str], env: dict[str, str], log: Path,
+                 cwd: Path | None = None) -> None:
         self.cmd = list(cmd)
         self.log = log
         self._out: BinaryIO = open(log, "ab")  # closed in stop()
-        self.proc = subprocess.Popen(self.cmd, env=env, stdout=self._out,
+        self.proc = subprocess.Popen(self.cmd, env=env, cwd=cwd, stdout=self._out,
                                      stderr=subprocess.STDOUT, start_new_session=True)
 
     @property
@@ -198,6 +205,52 @@ class RosClient:
         rclpy.try_shutdown(context=self.context)
 
 
+class Ros2:
+    """The ``ros2`` command (:data:`ROS2`) with ``env`` (a test's domain, loopback only)
+    run in ``cwd``."""
+
+    def __init__(self, env: dict[str, str], cwd: Path) -> None:
+        self.env, self.cwd = env, cwd
+
+    def __call__(self, *args: str, timeout: float = GUARD) -> subprocess.CompletedProcess[str]:
+        return subprocess.run([ROS2, *args], env=self.env, cwd=self.cwd, capture_output=True,
+                              text=True, timeout=timeout)
+
+    def start(self, *args: str) -> subprocess.Popen[str]:
+        """``ros2 *args`` started, its output piped (read it after it ended)."""
+        return subprocess.Popen([ROS2, *args], env=self.env, cwd=self.cwd, text=True,
+                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+
+    def until(self, args: tuple[str, ...], done: Callable[[str], bool] | None = None,
+              guard: float = GUARD) -> str:
+        """Run ``ros2 *args`` again until ``done(stdout)`` (default: the node was found);
+        its last output. A fresh ``ros2`` process must discover the node first, which
+        can take longer than the verb's ``--spin-time``."""
+        deadline = time.monotonic() + guard
+        while True:
+            run = self(*args)
+            out = run.stdout + run.stderr
+            found = "Node not found" not in out and "Unable to find node" not in out
+            if (found if done is None else done(run.stdout)) or time.monotonic() > deadline:
+                return out
+            time.sleep(0.2)
+
+    def param(self, *args: str) -> str:
+        """``ros2 param <args> --no-daemon`` once the node was found; its output."""
+        return self.until(("param", *args, "--no-daemon", "--spin-time", "2")).strip()
+
+    def echo_once(self, topic: str, guard: float = GUARD) -> dict:
+        """The first message of ``topic`` (``ros2 topic echo --once``) as a dict; tried
+        again until one arrives (a latched topic: once it was published)."""
+        deadline = time.monotonic() + guard
+        while True:
+            run = self("topic", "echo", "--once", "--no-daemon", "--spin-time", "3",
+                       "--timeout", "10", topic)
+            if run.returncode == 0 and run.stdout.strip():
+                return yaml.safe_load(run.stdout.split("\n---")[0])
+            assert time.monotonic() < deadline, f"nothing on {topic}: {run.stderr}"
+
+
 ROS_KEYS = ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID", "ROS_LOG_DIR")
 
 
@@ -220,8 +273,9 @@ def node_rig(tmp: Path, domain_id: int, params: Sequence[str],
     client = RosClient(client_name, domain_id)
     client.node.create_subscription(CalibrationStatus, "/poe_calibration/status",
                                     client.statuses.append, 10)
-    client.joints = client.node.create_publisher(JointState, "/joint_states", 10)
-    client.poses = client.node.create_publisher(PoseStamped, "/tracker/pose", 10)
+    # deep publisher queues: a dwell is published faster than the node drains it
+    client.joints = client.node.create_publisher(JointState, "/joint_states", 100)
+    client.poses = client.node.create_publisher(PoseStamped, "/tracker/pose", 100)
     client.log = log
     client.process = node
     try:
@@ -284,6 +338,32 @@ def wait_until_received(client: RosClient, status: Callable[[], Any], joint_pub:
     raise TimeoutError(f"the node did not receive both streams within {timeout} s")
 
 
+def feed_dwells(client: RosClient, samples: Callable[[], int],
+                publish: Callable[[int, float], float], count: int, start: float, *,
+                timeout: float = 5.0, tries: int = 3) -> float:
+    """Publish dwells 0 .. ``count`` - 1 and wait, after each, until the node's
+    ``~/status`` (``samples()``: its latest sample count) counts it.
+
+    ``publish(k, first_stamp)`` sends still data of dwell k and returns its last stamp.
+    The node's stream subscriptions are best effort: a dwell it did not capture within
+    ``timeout`` s (messages lost under load) is sent again with later stamps, up to
+    ``tries`` times, so a test gets exactly one sample per dwell. (The same still pose
+    again is never a second sample: the node re-arms only after motion.) Returns the
+    last stamp.
+    """
+    stamp = start
+    for k in range(count):
+        want = samples() + 1
+        for _ in range(tries):
+            stamp = publish(k, stamp + 0.05)
+            if client.spin_until(lambda want=want: samples() >= want, timeout):
+                break
+        else:
+            raise AssertionError(f"dwell {k} not captured in {tries} tries: the node "
+                                 f"reports {samples()} samples, expected {want}")
+    return stamp
+
+
 def publish_dwell(joint_pub: Any, pose_pub: Any, truth: Model, theta: Array, start: float, *,
                   duration: float = 0.2, rate: float = 200.0, sigma_p: float = 0.0,
                   sigma_o: float = 0.0, rng: np.random.Generator | None = None,
@@ -339,11 +419,15 @@ def publish_point_dwell(joint_pub: Any, point_pub: Any, truth: Model, theta: Arr
 
 
 __all__ = [
+    "GUARD",
+    "ROS2",
     "JointState",
     "NodeProcess",
     "PointStamped",
     "PoseStamped",
+    "Ros2",
     "RosClient",
+    "feed_dwells",
     "publish_dwell",
     "publish_point_dwell",
     "ros_environment",

@@ -34,3 +34,20 @@ def test_one_thread_inside_and_the_setting_restored_after() -> None:
         except RuntimeError:
             pass
         assert blas_threads() == [2] * libraries  # restored when the call raises too
+
+
+def test_the_core_runs_without_threadpoolctl() -> None:
+    """threadpoolctl is optional (no rosdep key): the decorator then changes nothing."""
+    import subprocess
+    import sys
+
+    code = ("import sys; sys.modules['threadpoolctl'] = None\n"
+            "import numpy as np\n"
+            "from poe_calibration.core import blas\n"
+            "assert blas.ThreadpoolController is None\n"
+            "f = blas.single_blas_thread(lambda a: a @ a)\n"
+            "assert (f(np.eye(3)) == np.eye(3)).all()\n"
+            "from poe_calibration.core.identify import identify\n")
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=120)
+    assert run.returncode == 0, run.stderr

@@ -17,7 +17,9 @@ from poe_calibration_msgs.srv import Identify
 from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
 from ros_domain import domain_id
 from ros_rig import (
+    GUARD,
     RosClient,
+    feed_dwells,
     node_rig,
     publish_dwell,
     wait_until_received,
@@ -56,20 +58,20 @@ def latest_samples(rig: RosClient) -> int:
 
 
 def feed(rig: RosClient, thetas: np.ndarray, seed: int) -> None:
-    """Publish one dwell per row of ``thetas`` and wait until each became a sample."""
+    """One dwell per row of ``thetas``, each until the node reports it as a sample."""
     truth = load_model(CONFIG / "strict.yaml")
     rng = np.random.default_rng(seed)
-    rig.spin_until(lambda: rig.statuses, 5)
+    assert rig.spin_until(lambda: rig.statuses, GUARD)
     start_count = latest_samples(rig)
-    stamp = max(time.time(), rig.last_stamp)  # stamps run ahead of the wall clock
-    for theta in thetas:
-        stamp = publish_dwell(rig.joints, rig.poses, truth, theta, stamp + 0.05,
-                              sigma_p=SIGMA_P, sigma_o=SIGMA_O, rng=rng)
-        rig.spin_for(0.005)
-    rig.last_stamp = stamp
-    target = start_count + len(thetas)
-    assert rig.spin_until(lambda: latest_samples(rig) >= target, 15), \
-        f"{latest_samples(rig)} samples, expected {target}:\n{rig.process.output()[-3000:]}"
+
+    def dwell(k: int, start: float) -> float:
+        return publish_dwell(rig.joints, rig.poses, truth, thetas[k], start, sigma_p=SIGMA_P,
+                             sigma_o=SIGMA_O, rng=rng)
+
+    # stamps run ahead of the wall clock
+    rig.last_stamp = feed_dwells(rig, lambda: latest_samples(rig), dwell, len(thetas),
+                                 max(time.time(), rig.last_stamp))
+    assert latest_samples(rig) == start_count + len(thetas), rig.process.output()[-3000:]
 
 
 def test_identify_with_too_few_samples_says_how_many_more(rig):
@@ -133,7 +135,7 @@ def test_identified_model_matches_truth_and_late_subscriber_gets_it(rig):
     late: list[CalibratedModel] = []
     rig.node.create_subscription(CalibratedModel, "/poe_calibration/calibrated_model",
                                  late.append, LATCHED)
-    assert rig.spin_until(lambda: late, 5), "late subscriber got no model"
+    assert rig.spin_until(lambda: late, GUARD), "late subscriber got no model"
     assert late[0].samples_used == msg.samples_used
     assert late[0].twists == msg.twists
 

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from poe_calibration_msgs.srv import Identify
 from ros_domain import domain_id
-from ros_rig import node_rig, publish_dwell
+from ros_rig import GUARD, feed_dwells, node_rig, publish_dwell, wait_until_received
 
 from poe_calibration.core import se3
 from poe_calibration.core.frames import apply_frames
@@ -32,15 +32,17 @@ def test_frames_then_identification_over_dds(tmp_path_factory: pytest.TempPathFa
               "sigma_position:=1e-06", "sigma_orientation:=1e-05", "status_period:=0.2"]
     with node_rig(tmp_path_factory.mktemp("frames"), DOMAIN_ID, params,
                   "test_frames_client") as rig:
-        assert rig.spin_until(lambda: rig.statuses, 10), rig.process.output()
+        stamp = wait_until_received(rig, lambda: rig.statuses[-1] if rig.statuses else None,
+                                    rig.joints, rig.poses, truth, timeout=GUARD)
         rng = np.random.default_rng(4)
-        stamp = time.time()
-        for theta in random_theta(truth, 30, rng):
-            stamp = publish_dwell(rig.joints, rig.poses, truth, theta, stamp + 0.05,
-                                  sigma_p=1e-6, sigma_o=1e-5, rng=rng)
-            rig.spin_for(0.005)
-        assert rig.spin_until(lambda: rig.statuses and rig.statuses[-1].samples >= 30, 15), \
-            rig.process.output()[-3000:]
+        thetas = random_theta(truth, 30, rng)
+
+        def dwell(k: int, start: float) -> float:
+            return publish_dwell(rig.joints, rig.poses, truth, thetas[k], start,
+                                 sigma_p=1e-6, sigma_o=1e-5, rng=rng)
+
+        feed_dwells(rig, lambda: rig.statuses[-1].samples, dwell, len(thetas),
+                    max(time.time(), stamp))
         response = rig.call(Identify, "/poe_calibration/identify", Identify.Request(),
                             timeout=30)
         assert response is not None and response.success, response and response.message

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 from ros_domain import domain_id
-from ros_rig import node_rig, publish_dwell, wait_until_received
+from ros_rig import GUARD, feed_dwells, node_rig, publish_dwell, wait_until_received
 
 from poe_calibration.core.identify import linearised
 from poe_calibration.core.model import random_theta
@@ -58,17 +58,19 @@ def test_status_suggests_the_candidate_with_the_largest_gain(tmp_path: Path) -> 
 
         thetas = random_theta(truth, 10, np.random.default_rng(3))
         rng = np.random.default_rng(4)
-        stamp = max(time.time(), stamp)
-        for theta in thetas:
-            stamp = publish_dwell(client.joints, client.poses, truth, theta, stamp + 0.05,
-                                  sigma_p=2e-5, sigma_o=2e-4, rng=rng)
-            client.spin_for(0.005)
+
+        def dwell(k: int, start: float) -> float:
+            return publish_dwell(client.joints, client.poses, truth, thetas[k], start,
+                                 sigma_p=2e-5, sigma_o=2e-4, rng=rng)
+
+        feed_dwells(client, lambda: statuses[-1].samples, dwell, len(thetas),
+                    max(time.time(), stamp))
 
         def settled() -> bool:
             s = statuses[-1]
             return s.samples == len(thetas) and s.next_pose_samples == len(thetas)
 
-        assert client.spin_until(settled, 15), \
+        assert client.spin_until(settled, GUARD), \
             f"status {statuses[-1].samples} / {statuses[-1].next_pose_samples}:\n" \
             f"{client.process.output()[-3000:]}"
         status = statuses[-1]

@@ -15,6 +15,7 @@ import pytest
 from poe_calibration_msgs.srv import Identify
 from ros_domain import domain_id
 from ros_rig import (
+    GUARD,
     node_rig,
     publish_dwell,
     wait_until_received,
@@ -45,7 +46,7 @@ def rig(tmp_path_factory: pytest.TempPathFactory):
               "pose_still_tol_position:=0.0002", "pose_still_tol_orientation:=0.002",
               "status_period:=0.1"]
     with node_rig(tmp, DOMAIN_ID, params, "test_nonblocking_client") as client:
-        assert client.spin_until(lambda: client.statuses, 20), client.process.output()
+        assert client.spin_until(lambda: client.statuses, GUARD), client.process.output()
         client.last_stamp = wait_until_received(client, lambda: client.statuses[-1],
                                                 client.joints, client.poses, TRUTH)
         yield client
@@ -55,21 +56,30 @@ def test_samples_are_captured_while_identify_runs(rig):
     assert rig.statuses[-1].samples == BUFFERED
     future = rig.call_async(Identify, "/poe_calibration/identify", Identify.Request())
     started = time.monotonic()
-    assert rig.spin_until(lambda: rig.statuses[-1].identifying or future.done(), 10)
+    assert rig.spin_until(lambda: rig.statuses[-1].identifying or future.done(), GUARD)
     assert not future.done(), "identification ended too soon to show anything"
 
     theta = random_theta(TRUTH, 1, np.random.default_rng(42))[0]
-    publish_dwell(rig.joints, rig.poses, TRUTH, theta, max(time.time(), rig.last_stamp + 0.1),
-                  sigma_p=2e-5, sigma_o=2e-4)
-    assert rig.spin_until(lambda: rig.statuses[-1].samples == BUFFERED + 1 or future.done(), 30)
+
+    def captured_or_answered() -> bool:
+        return rig.statuses[-1].samples == BUFFERED + 1 or future.done()
+
+    stamp, deadline = max(time.time(), rig.last_stamp + 0.05), time.monotonic() + GUARD
+    while not captured_or_answered() and time.monotonic() < deadline:
+        # sent again while not captured (best-effort streams); the same still pose is
+        # never a second sample
+        stamp = publish_dwell(rig.joints, rig.poses, TRUTH, theta, stamp + 0.05,
+                              sigma_p=2e-5, sigma_o=2e-4)
+        rig.spin_until(captured_or_answered, 1.0)
+    assert captured_or_answered()
     captured_at = time.monotonic() - started
     assert not future.done(), (f"the dwell was only captured after identify answered "
                                f"({captured_at:.2f} s)")
     assert rig.statuses[-1].identifying
-    assert rig.spin_until(future.done, 60)
+    assert rig.spin_until(future.done, GUARD)
     answered_at = time.monotonic() - started
     response = future.result()
     assert response.success, response.message
     assert response.model.samples_used == BUFFERED  # the snapshot taken at the call
     assert captured_at < answered_at
-    assert rig.spin_until(lambda: not rig.statuses[-1].identifying, 2)
+    assert rig.spin_until(lambda: not rig.statuses[-1].identifying, GUARD)

@@ -20,8 +20,10 @@ from poe_calibration_msgs.msg import CalibrationStatus
 from poe_calibration_msgs.srv import Identify
 from ros_domain import domain_id
 from ros_rig import (
+    GUARD,
     NodeProcess,
     RosClient,
+    feed_dwells,
     publish_point_dwell,
     ros_environment,
     script,
@@ -89,24 +91,28 @@ def test_targets_and_kinematics_are_identified_live(tmp_path: Path) -> None:
     statuses: list[CalibrationStatus] = []
     client.node.create_subscription(CalibrationStatus, "/poe_calibration/status",
                                     statuses.append, 10)
-    joints = client.node.create_publisher(JointState, "/joint_states", 10)
-    points = client.node.create_publisher(PointStamped, "/tracker/point", 10)
+    joints = client.node.create_publisher(JointState, "/joint_states", 100)
+    points = client.node.create_publisher(PointStamped, "/tracker/point", 100)
     try:
         stamp = wait_until_received(client, lambda: statuses[-1] if statuses else None,
-                                    joints, points, truth, timeout=20)
+                                    joints, points, truth, timeout=GUARD)
         # a point of no model target (and no point_target): counted, dropped, warned
         stamp = max(time.time(), stamp) + 0.01
-        points.publish(point_stamped_msg(stamp, "nonsense", np.zeros(3)))
-        assert client.spin_until(lambda: rejected(statuses[-1])["unknown_target"] == 1, 5)
+        sent = 0
+        while sent < 3 and not rejected(statuses[-1])["unknown_target"]:
+            sent += 1  # best effort: sent again if it was lost on the way
+            points.publish(point_stamped_msg(stamp, "nonsense", np.zeros(3)))
+            client.spin_until(lambda: rejected(statuses[-1])["unknown_target"] >= 1, 5)
+        assert 1 <= rejected(statuses[-1])["unknown_target"] <= sent
 
         rng = np.random.default_rng(11)
         thetas = random_theta(truth, DWELLS, np.random.default_rng(12))
-        for k, theta in enumerate(thetas):
-            stamp = publish_point_dwell(joints, points, truth, theta, k % len(TARGETS),
-                                        stamp + 0.05, sigma_p=SIGMA_P, rng=rng)
-            client.spin_for(0.005)
-        assert client.spin_until(lambda: statuses[-1].samples >= DWELLS, 20), \
-            f"{statuses[-1].samples} samples:\n{node.output()[-3000:]}"
+
+        def dwell(k: int, start: float) -> float:
+            return publish_point_dwell(joints, points, truth, thetas[k], k % len(TARGETS),
+                                       start, sigma_p=SIGMA_P, rng=rng)
+
+        feed_dwells(client, lambda: statuses[-1].samples, dwell, DWELLS, stamp)
         status = statuses[-1]
         assert status.samples == DWELLS
         assert status.rank == status.expected_rank and status.samples_needed == 0
@@ -170,7 +176,7 @@ def test_sim_robot_targets_mode_feeds_the_node(tmp_path: Path) -> None:
         lambda m: joint_msgs.__setitem__((m.header.stamp.sec, m.header.stamp.nanosec), m), 100)
     try:
         assert client.spin_until(lambda: len(seen) >= 200 and bool(statuses)
-                                 and statuses[-1].samples >= 4, 25), \
+                                 and statuses[-1].samples >= 4, GUARD), \
             f"{statuses[-1].samples if statuses else None} samples:\n{node.output()[-2000:]}" \
             f"\n{sim.output()[-2000:]}"
     finally:

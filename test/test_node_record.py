@@ -17,7 +17,7 @@ import numpy as np
 from mcap.reader import make_reader
 from poe_calibration_msgs.srv import Identify
 from ros_domain import domain_id
-from ros_rig import node_rig, publish_dwell, script, wait_until_received
+from ros_rig import feed_dwells, node_rig, publish_dwell, script, wait_until_received
 
 from poe_calibration.core.metrics import model_error
 from poe_calibration.core.model import random_theta
@@ -45,13 +45,14 @@ def test_recorded_bag_replays_to_the_same_samples_and_calibration(tmp_path: Path
         stamp = wait_until_received(client, lambda: statuses[-1] if statuses else None,
                                     joints, poses, truth, timeout=20)
         rng = np.random.default_rng(5)
-        stamp = max(time.time(), stamp)
-        for theta in random_theta(truth, DWELLS, np.random.default_rng(6)):
-            stamp = publish_dwell(joints, poses, truth, theta, stamp + 0.05, sigma_p=SIGMA_P,
-                                  sigma_o=SIGMA_O, rng=rng)
-            client.spin_for(0.005)
-        assert client.spin_until(lambda: statuses[-1].samples >= DWELLS, 20), \
-            f"{statuses[-1].samples} samples:\n{client.process.output()[-3000:]}"
+        thetas = random_theta(truth, DWELLS, np.random.default_rng(6))
+
+        def dwell(k: int, start: float) -> float:
+            return publish_dwell(joints, poses, truth, thetas[k], start, sigma_p=SIGMA_P,
+                                 sigma_o=SIGMA_O, rng=rng)
+
+        feed_dwells(client, lambda: statuses[-1].samples, dwell, DWELLS,
+                    max(time.time(), stamp))
         client.spin_for(0.5)  # nothing more arrives: the bag holds all the node saw
         assert statuses[-1].samples == DWELLS
         response = client.call(Identify, "/poe_calibration/identify",

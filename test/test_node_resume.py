@@ -17,8 +17,10 @@ from geometry_msgs.msg import PoseStamped
 from poe_calibration_msgs.msg import CalibrationStatus
 from ros_domain import domain_id
 from ros_rig import (
+    GUARD,
     NodeProcess,
     RosClient,
+    feed_dwells,
     publish_dwell,
     ros_environment,
     script,
@@ -71,19 +73,27 @@ class Rig:
             args += ["-p", p]
         self.node = NodeProcess(args, self.env, self.tmp / f"node{self.runs}.log")
         self.statuses.clear()
-        assert self.client.spin_until(lambda: self.statuses, 15), \
+        assert self.client.spin_until(lambda: self.statuses, GUARD), \
             f"no status from the node:\n{self.node.output()}"
         self.stamp = max(self.stamp, wait_until_received(
             self.client, lambda: self.statuses[-1] if self.statuses else None, self.joints,
             self.poses, TRUTH))
         return self.node
 
-    def feed(self, thetas: np.ndarray, seed: int) -> None:
+    def feed(self, thetas: np.ndarray, seed: int, *, confirm: bool = True) -> None:
+        """One dwell per row; with ``confirm`` each until the node reports its sample."""
         rng = np.random.default_rng(seed)
+
+        def dwell(k: int, start: float) -> float:
+            return publish_dwell(self.joints, self.poses, TRUTH, thetas[k], start,
+                                 sigma_p=2e-5, sigma_o=2e-4, rng=rng)
+
         stamp = max(time.time(), self.stamp)
-        for theta in thetas:
-            stamp = publish_dwell(self.joints, self.poses, TRUTH, theta, stamp + 0.05,
-                                  sigma_p=2e-5, sigma_o=2e-4, rng=rng)
+        if confirm:
+            self.stamp = feed_dwells(self.client, self.samples, dwell, len(thetas), stamp)
+            return
+        for k in range(len(thetas)):
+            stamp = dwell(k, stamp + 0.05)
         self.stamp = stamp
 
     def samples(self) -> int:
@@ -115,8 +125,8 @@ def test_sigkill_and_restart_lose_no_sample(rig):
     thetas = random_theta(TRUTH, 12, np.random.default_rng(31))
     node = rig.start()
     rig.feed(thetas[:8], 1)
-    assert rig.client.spin_until(lambda: rig.samples() >= 8, 10), node.output()
-    rig.feed(thetas[8:], 2)
+    assert rig.samples() == 8, node.output()
+    rig.feed(thetas[8:], 2, confirm=False)
     node.kill()  # SIGKILL while samples may still be arriving
     announced = len(re.findall(r"sample \d+ captured", node.output()))
     on_disk = read_samples_csv(rig.log, TRUTH.joint_names, length_unit="mm")
@@ -125,12 +135,12 @@ def test_sigkill_and_restart_lose_no_sample(rig):
     assert np.allclose(on_disk.theta, thetas[:len(on_disk)], atol=1e-12)
 
     node = rig.start("resume:=true")
-    assert rig.client.spin_until(lambda: rig.samples() == len(on_disk), 5), \
+    assert rig.client.spin_until(lambda: rig.samples() == len(on_disk), GUARD), \
         f"resumed {rig.samples()} of {len(on_disk)}:\n{node.output()}"
     assert f"resumed {len(on_disk)} samples" in rig.statuses[-1].last_message
     more = random_theta(TRUTH, 2, np.random.default_rng(32))
     rig.feed(more, 3)
-    assert rig.client.spin_until(lambda: rig.samples() == len(on_disk) + 2, 10)
+    assert rig.samples() == len(on_disk) + 2
     after = read_samples_csv(rig.log, TRUTH.joint_names, length_unit="mm")
     assert np.allclose(after.theta, np.vstack([on_disk.theta, more]), atol=1e-12)
 
@@ -141,7 +151,7 @@ def test_reset_empties_the_buffer_and_keeps_the_log(rig):
     assert response.success, response.message
     archived = rig.log.with_name("samples.1.csv")
     assert str(archived) in response.message
-    assert rig.client.spin_until(lambda: rig.samples() == 0, 5)
+    assert rig.client.spin_until(lambda: rig.samples() == 0, GUARD)
     kept = read_samples_csv(archived, TRUTH.joint_names, length_unit="mm")
     assert np.array_equal(kept.theta, before.theta)
     assert len(read_samples_csv(rig.log, TRUTH.joint_names, length_unit="mm",
@@ -152,12 +162,12 @@ def test_restart_without_resume_archives_the_old_log(rig):
     # (reset re-arms the capture: the still pose the robot stands at may come first)
     thetas = random_theta(TRUTH, 2, np.random.default_rng(33))
     rig.feed(thetas, 4)
-    assert rig.client.spin_until(lambda: rig.samples() >= 2, 10)
     rig.client.spin_for(0.3)
     count = rig.samples()
+    assert count >= 2
     rig.node.stop()
     rig.start("resume:=false")
-    assert rig.client.spin_until(lambda: rig.samples() == 0, 5)
+    assert rig.client.spin_until(lambda: rig.samples() == 0, GUARD)
     archived = read_samples_csv(rig.log.with_name("samples.2.csv"), TRUTH.joint_names,
                                 length_unit="mm")
     assert len(archived) == count

@@ -8,7 +8,7 @@ from pathlib import Path
 import yaml
 from poe_calibration_msgs.msg import CalibrationStatus
 from ros_domain import domain_id
-from ros_rig import NodeProcess, RosClient, ros_environment, script, shm_clean
+from ros_rig import GUARD, NodeProcess, RosClient, ros_environment, script, shm_clean
 from test_urdf_dh import PAPER_URDF
 
 DOMAIN_ID = domain_id()  # this process's own (ros_domain.py)
@@ -34,7 +34,7 @@ def test_robot_description_gives_the_nominal_model(tmp_path: Path, monkeypatch) 
     client.node.create_subscription(CalibrationStatus, "/poe_calibration/status",
                                     statuses.append, 10)
     try:
-        assert client.spin_until(lambda: statuses, 20), node.output()
+        assert client.spin_until(lambda: statuses, GUARD), node.output()
         # six revolute joints from the URDF: 4r + 2t + 6 = 30 identifiable parameters
         assert statuses[-1].expected_rank == 30, node.output()
         assert node.alive()

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from geometry_msgs.msg import PoseStamped
 from ros_domain import domain_id
-from ros_rig import NodeProcess, RosClient, ros_environment, script, shm_clean
+from ros_rig import GUARD, NodeProcess, RosClient, ros_environment, script, shm_clean
 from sensor_msgs.msg import JointState
 
 from poe_calibration.core.kinematics import Chain
@@ -71,7 +71,7 @@ def streams(tmp_path, monkeypatch):
                        "-p", "dwell:=0.5", "-p", "move_time:=0.3", "-p", "seed:=3",
                        "-p", "time_offset:=0.02"], env, tmp_path / "sim.log")
     try:
-        assert client.spin_until(lambda: joints and poses, 15), sim.output()
+        assert client.spin_until(lambda: joints and poses, GUARD), sim.output()
         yield client, joints, poses, sim
     finally:
         client.close()
@@ -83,10 +83,22 @@ def test_streams_rates_frame_offset_and_noise(streams):
     client, joints, poses, sim = streams
     joints.clear()
     poses.clear()
-    client.spin_for(2.0)
+
+    def span(msgs: list) -> float:
+        """Seconds of the simulator's clock the messages received so far cover."""
+        return (stamp_to_seconds(msgs[-1].header.stamp) - stamp_to_seconds(msgs[0].header.stamp)
+                if len(msgs) > 1 else 0.0)
+
+    # 2 s of the simulator's stamps, however long this process takes to receive them
+    assert client.spin_until(lambda: span(joints) > 2.0 and span(poses) > 2.0, GUARD)
     assert sim.alive()
-    assert len(joints) > 1700, f"{len(joints)} joint states in 2 s at 1 kHz"
-    assert len(poses) > 425, f"{len(poses)} poses in 2 s at 250 Hz"
+
+    def within_2s(msgs: list) -> int:
+        stamps = np.array([stamp_to_seconds(m.header.stamp) for m in msgs])
+        return int(np.count_nonzero(stamps < stamps[0] + 2.0))
+
+    assert within_2s(joints) > 1700, f"{within_2s(joints)} joint states in 2 s at 1 kHz"
+    assert within_2s(poses) > 425, f"{within_2s(poses)} poses in 2 s at 250 Hz"
     assert {p.header.frame_id for p in poses} == {"lab"}
     assert list(joints[0].name) == list(TRUTH.joint_names)
 

@@ -4,6 +4,10 @@ The core's matrices are thin (6m × p with p ≈ 30): OpenBLAS spreads even a 60
 product over every core, and on a busy two-core machine its threads wait for each
 other, measured at 40× slower (3 ms instead of 70 µs). threadpoolctl limits the BLAS
 pool around a call and restores it afterwards, so a user's own numpy keeps its threads.
+
+threadpoolctl is an accelerator, not a requirement: without it (it has no rosdep key, so
+a rosdep-only install may lack it) the functions run unchanged on the BLAS pool as it is
+(``OPENBLAS_NUM_THREADS=1`` then gives the same effect for the whole process).
 """
 
 from __future__ import annotations
@@ -13,7 +17,11 @@ from collections.abc import Callable
 from typing import Any, ParamSpec, TypeVar
 
 import scipy.linalg  # noqa: F401  loads scipy's BLAS beside numpy's before they are listed
-from threadpoolctl import ThreadpoolController
+
+try:
+    from threadpoolctl import ThreadpoolController
+except ImportError:  # optional: see the module docstring
+    ThreadpoolController = None  # type: ignore[assignment,misc]  # optional dependency
 
 P = ParamSpec("P")
 R = TypeVar("R")
@@ -23,7 +31,10 @@ _blas: list[Any] | None = None  # threadpoolctl's controllers of the loaded BLAS
 def single_blas_thread(func: Callable[P, R]) -> Callable[P, R]:
     """Decorate ``func`` to run with the BLAS pool limited to one thread. The libraries'
     own controllers are set directly: ``ThreadpoolController.limit`` re-inspects them
-    at every call, about 15 us of a 3 ms identification."""
+    at every call, about 15 us of a 3 ms identification. Without threadpoolctl ``func``
+    is returned as it is."""
+    if ThreadpoolController is None:
+        return func
 
     @functools.wraps(func)
     def wrapper(*args: P.args, **kwargs: P.kwargs) -> R:

@@ -278,9 +278,10 @@ class CalibrationNode(Node):
         self._last_message = f"sample {count} captured"
         self.get_logger().info(f"sample {count} captured ({sample.n_joint_states} joint "
                                f"states, {sample.n_poses} poses averaged)")
-        every = self.settings.auto_identify
-        if every and count >= self._auto_due:
-            self._auto_due = count + every
+        s = self.settings
+        if s.auto_identify and count >= max(self._auto_due,
+                                            self.progress.min_samples(s.method, s.min_samples)):
+            self._auto_due = count + s.auto_identify
             self.worker.submit(self._auto_identify)
 
     # -- services -----------------------------------------------------------------------

@@ -42,6 +42,7 @@ from poe_calibration.ros.conversions import (
     point_stamped_msg,
     pose_stamped_msg,
 )
+from poe_calibration.ros.parameters import resolve_file
 from poe_calibration.ros.runner import run
 
 Array = NDArray[np.float64]
@@ -50,7 +51,8 @@ _STR, _DBL, _INT = (ParameterType.PARAMETER_STRING, ParameterType.PARAMETER_DOUB
                     ParameterType.PARAMETER_INTEGER)
 
 PARAMETERS: dict[str, tuple[Any, int, str]] = {
-    "model": ("", _STR, "Path of the true robot's MODEL.yaml (required)."),
+    "model": ("", _STR, "The true robot's MODEL.yaml: a path, or package://<pkg>/<path> "
+                        "(required)."),
     "joint_state_topic": ("/joint_states", _STR, "sensor_msgs/JointState topic."),
     "pose_topic": ("/tracker/pose", _STR, "geometry_msgs/PoseStamped topic of the tool."),
     "frame_id": ("tracker", _STR, "frame_id of the tracker poses (the measurement frame)."),
@@ -135,8 +137,9 @@ class SimRobot(Node):
                 raise ConfigError(f"parameter '{name}' has the wrong type: {exc}") from exc
         if not values["model"]:
             raise ConfigError("parameter 'model' is required (the true robot's MODEL.yaml)")
+        path = resolve_file(values["model"], "model")
         try:
-            self.model = load_model(values["model"])
+            self.model = load_model(path)
         except PoeCalibrationError as exc:
             raise ConfigError(f"parameter 'model': {exc}") from exc
         self.joint_rate = _positive(values, "joint_rate")

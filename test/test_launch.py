@@ -1,0 +1,50 @@
+"""``ros2 launch poe_calibration demo.launch.py``: a live session to an identified model,
+then Ctrl-C ends the launch and both nodes with exit code 0 and no traceback.
+
+A terminal's Ctrl-C signals the whole process group (launch and the nodes), and launch
+then sends each node a SIGINT of its own while it is shutting down: the test does the
+same. The wait for the model is on the latched ``~/calibrated_model`` (a late
+``ros2 topic echo --once``), bounded only as a hang guard.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+from pathlib import Path
+
+import pytest
+from ros_domain import domain_id
+from ros_rig import ROS2, Ros2, ros_environment, shm_clean
+
+pytestmark = pytest.mark.skipif(
+    not os.access(ROS2, os.X_OK),
+    reason="the ros2 command is not installed: make setup installs it from "
+           "../shared/ros2-tools/install.sh, which is absent here")
+
+
+def test_demo_launch_identifies_and_ctrl_c_ends_it_cleanly(tmp_path: Path) -> None:
+    env = ros_environment(domain_id(), tmp_path / "ros_log") | {"ROS_HOME": str(tmp_path)}
+    with open(tmp_path / "launch.log", "wb") as log:
+        launch = subprocess.Popen([ROS2, "launch", "poe_calibration", "demo.launch.py",
+                                   "auto_identify:=12"], env=env, cwd=tmp_path, stdout=log,
+                                  stderr=subprocess.STDOUT, start_new_session=True)
+    try:
+        model = Ros2(env, tmp_path).echo_once("/poe_calibration/calibrated_model",
+                                              guard=120)
+        assert model["samples_used"] >= 12 and model["rank"] == 30, model
+        assert model["rms_position"] < 1e-4  # m: the paper's noise, averaged
+        assert (tmp_path / "poe_calibration" / "demo" / "RESULT.yaml").is_file()
+    finally:
+        os.killpg(launch.pid, signal.SIGINT)  # Ctrl-C
+        try:
+            code = launch.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            os.killpg(launch.pid, signal.SIGKILL)
+            code = None
+        shm_clean()
+    out = (tmp_path / "launch.log").read_text(errors="replace")
+    assert code == 0, out[-3000:]
+    assert "Traceback" not in out, out[-3000:]
+    assert out.count("process has finished cleanly") == 2, out[-3000:]
