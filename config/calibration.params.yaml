@@ -7,7 +7,7 @@
 # launch/calibration.launch.py loads this file; -p and launch arguments given after it win.
 # Units: SI (m, rad, s) as on every ROS interface. A name the node does not know is
 # refused at start (exit 2), so a misspelt parameter never goes unnoticed.
-# test_node_params.py checks that this file lists exactly the node's parameters and defaults.
+# test_packaging.py checks that this file lists exactly the node's parameters and defaults.
 /poe_calibration:
   ros__parameters:
     # --- Fixed for the node's life (read_only: `ros2 param set` refuses them) ---

@@ -126,3 +126,12 @@ def test_every_key_resolves_for_jazzy_on_noble(tmp_path: Path) -> None:
     out = run.stdout + run.stderr
     assert run.returncode == 0 and "ERROR" not in out and "Cannot locate" not in out, out
     assert "pip3 install -U rosbags" in out  # python3-rosbags-pip
+
+
+def test_the_node_names_the_core_methods_and_weightings() -> None:
+    """ros.parameters keeps its own copy (declaring parameters loads no fit)."""
+    from poe_calibration.core import identify
+    from poe_calibration.ros import parameters
+
+    assert parameters.METHODS == identify.METHODS
+    assert parameters.WEIGHTINGS == identify.WEIGHTINGS

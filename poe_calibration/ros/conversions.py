@@ -14,6 +14,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 from builtin_interfaces.msg import Time
@@ -23,8 +24,10 @@ from poe_calibration_msgs.msg import CalibratedModel
 from sensor_msgs.msg import JointState
 
 from poe_calibration.core import se3
-from poe_calibration.core.identify import Result
 from poe_calibration.core.model import Joint, Measurement, Model, Target
+
+if TYPE_CHECKING:
+    from poe_calibration.core.identify import Result
 
 Array = NDArray[np.float64]
 

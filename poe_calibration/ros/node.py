@@ -215,11 +215,13 @@ class CalibrationNode(Node):
         """After a change was accepted: the new settings take effect now."""
         old, new = self.settings, params.validate(self._values())
         self.settings = new
-        if new.session != old.session or new.time_offset != old.time_offset:
+        if new.time_offset != old.time_offset:
+            with self._lock:
+                self.session.time_offset = new.time_offset
+        if new.session != old.session:
             config = params.session_config(self.model, new)
             with self._lock:
                 self.session.reconfigure(config)
-                self.session.time_offset = new.time_offset
         if new.status_period != old.status_period:
             self.status_timer.timer_period_ns = round(new.status_period * 1e9)
         if (new.method, new.next_pose_candidates, new.next_pose_seed) != (

@@ -35,7 +35,7 @@ if TYPE_CHECKING:
     from poe_calibration.session import SessionConfig
 
 # Kept here rather than imported from core.identify so that declaring the parameters does
-# not load the fit (and scipy.linalg) before the node is up; test_node_params checks
+# not load the fit (and scipy.linalg) before the node is up; test_packaging checks
 # that they agree.
 METHODS = ("free", "constrained", "projection")
 WEIGHTINGS = ("whiten", "none")

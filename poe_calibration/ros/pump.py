@@ -18,7 +18,7 @@ from __future__ import annotations
 import queue
 import threading
 from collections.abc import Callable
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from rclpy.callback_groups import CallbackGroup
 from rclpy.exceptions import InvalidHandle
@@ -26,7 +26,8 @@ from rclpy.serialization import deserialize_message
 from rclpy.service import Service
 from rclpy.subscription import Subscription
 
-from poe_calibration.io.bag_writer import BagRecorder
+if TYPE_CHECKING:
+    from poe_calibration.io.bag_writer import BagRecorder
 
 WARN_THROTTLE_S = 2.0
 

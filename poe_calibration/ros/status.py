@@ -42,6 +42,7 @@ class Progress:
         self._columns: dict[str, int] = {}  # error-basis size per method
         self._rank: tuple[int, str, int, int] | None = None  # generation, method, n, rank
         self.planner: NextBestPose | None = None
+        self._wanted: tuple[int, int, str] | None = None  # the planner to build
         self._plan_generation = 0
         self._plan_due = 0.0
         self.next_pose: tuple[list[float], float, int] = ([], 0.0, 0)
@@ -94,26 +95,34 @@ class Progress:
     # -- the next best pose ---------------------------------------------------------------
 
     def plan(self, candidates: int, seed: int, method: str) -> None:
-        """(Re)build the next-pose planner: ``candidates`` seeded poses within the joint
-        limits (0: off; always off for points, the candidates being full poses)."""
+        """(Re)plan the next pose: ``candidates`` seeded poses within the joint limits (0:
+        off; always off for points, the candidates being full poses). The planner is built
+        on the next :meth:`update_next_pose`, off the node's start."""
         self.next_pose = ([], 0.0, 0)
         self._plan_due = 0.0
-        if not candidates or self.points:
-            self.planner = None
-            return
-        from poe_calibration.core.planning import NextBestPose, candidates_within_limits
+        self.planner = None
+        self._wanted = (candidates, seed, method) if candidates and not self.points else None
 
-        self.planner = NextBestPose(self.model, candidates_within_limits(
-            self.model, candidates, seed), method)
+    def _build_planner(self) -> NextBestPose | None:
+        if self.planner is None and self._wanted is not None:
+            from poe_calibration.core.planning import NextBestPose, candidates_within_limits
+
+            count, seed, method = self._wanted
+            self.planner = NextBestPose(self.model, candidates_within_limits(
+                self.model, count, seed), method)
+            self._plan_generation = -1  # take every sample of the current set
+        return self.planner
 
     def update_next_pose(self, snapshot: Snapshot, period: float) -> None:
         """Bring the next best pose up to date, at most every ``period`` s and at most
         ``PLAN_CHUNK`` new samples a call (a resumed log of many samples is taken over
         several calls). ``snapshot(start, stop)`` copies the samples under the caller's
         lock."""
-        planner = self.planner
         now = time.monotonic()
-        if planner is None or now < self._plan_due:
+        if now < self._plan_due:
+            return
+        planner = self._build_planner()
+        if planner is None:
             return
         generation, have, new = snapshot(planner.samples, planner.samples + PLAN_CHUNK)
         if generation != self._plan_generation:  # ~/reset: a new sample set

@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.ndimage import uniform_filter1d
-from scipy.signal import correlate
 
 from poe_calibration.errors import InsufficientDataError, SampleError
 
@@ -62,6 +60,8 @@ def _correlation_peak(t_j: NDArray[np.float64], x_j: NDArray[np.float64],
     width = max(1, round(smoothing / resolution))
     a_j = _activity(grid, t_j, x_j, width, resolution, "joint")
     a_p = _activity(grid, t_p, x_p, width, resolution, "pose")
+    from scipy.signal import correlate  # here: scipy.signal takes long to import
+
     corr = correlate(a_j, a_p, mode="full", method="fft")
     lags = np.arange(-(len(a_p) - 1), len(a_j))
     inside = np.abs(lags) <= round(max_offset / resolution)
@@ -88,6 +88,8 @@ def _checked(stamps: ArrayLike, positions: ArrayLike,
 def _activity(grid: NDArray[np.float64], t: NDArray[np.float64], x: NDArray[np.float64],
               width: int, step: float, name: str) -> NDArray[np.float64]:
     """Normalised (zero mean, unit variance) smoothed speed on ``grid``."""
+    from scipy.ndimage import uniform_filter1d
+
     resampled = np.column_stack([np.interp(grid, t, column) for column in x.T])
     smooth = uniform_filter1d(resampled, width, axis=0, mode="nearest")  # no edge spikes
     speed = np.linalg.norm(np.gradient(smooth, step, axis=0), axis=1)

@@ -333,17 +333,21 @@ class SampleCollector:
     def reconfigure(self, config: SessionConfig) -> None:
         """Judge stillness and matching by ``config`` from now on (a node's parameters
         changed while running). The buffered messages, counters, samples and the arming
-        state are kept, so the dwell the robot stands at is not captured twice;
-        ``length_scale`` and ``prismatic_joints`` come from the model and must not change.
+        state are kept, so the dwell the robot stands at is not captured twice; when
+        ``auto_capture`` comes on, only windows ending after the newest message so far
+        are captured (none from while it was off). ``length_scale`` and
+        ``prismatic_joints`` come from the model and must not change.
         """
         if (config.length_scale, config.prismatic_joints) != (
                 self.config.length_scale, self.config.prismatic_joints):
             raise SampleError("length_scale and prismatic_joints are the model's: they "
                               "cannot change in a running session", source="reconfigure")
+        switched_on = config.auto_capture and not self.config.auto_capture
         self.config = config
         horizon = 2 * config.window + config.max_time_offset + 0.1
         self._joints.horizon = self._poses.horizon = horizon
-        self._next_eval = -math.inf
+        newest = max(self._joints.last_stamp, self._poses.last_stamp + self._time_offset)
+        self._next_eval = math.nextafter(newest, math.inf) if switched_on else -math.inf
 
     def clear_streams(self) -> None:
         """Forget buffered messages (after a clock jump); counters and samples are kept."""

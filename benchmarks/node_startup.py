@@ -1,0 +1,133 @@
+"""calibration_node: time from process start to ready (its services answerable).
+
+Each run starts the console script (the paper's 6-DoF nominal model, an empty sample
+log) and a client in this process waits, on loopback Fast DDS, until ``~/capture`` and
+``~/identify`` are available and the first ``~/status`` arrived; times are from the
+``Popen`` call, by this process's monotonic clock. Runs alternate with two import
+timings in fresh interpreters: the modules the node imports before it is ready, and the
+same plus scipy.signal and scipy.ndimage, which the node imported at start before they
+were made lazy (only the clock-offset estimate uses them). The speed gauge of
+``benchmarks/run.py`` is read before and after, to tell a slow spell of the machine
+from a regression.
+
+Usage: benchmarks/node_startup.py [--runs N] [--out benchmarks/NODE_STARTUP.md]
+Loopback only, ROS_DOMAIN_ID 87 by default.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as dt
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parent / "test"))  # the test rig is not part of the package
+sys.path.insert(0, str(HERE))
+from node_throughput import machine  # noqa: E402
+from ros_rig import NodeProcess, RosClient, ros_environment, script, shm_clean  # noqa: E402
+from run import reference_workload  # noqa: E402
+
+CONFIG = HERE.parent / "config" / "paper_6dof"
+TARGET_S = 1.5
+NODE_IMPORTS = "import poe_calibration.ros.node"
+OLD_IMPORTS = NODE_IMPORTS + "; import scipy.signal, scipy.ndimage"
+
+
+def import_time(statement: str) -> float:
+    """Wall time (s) of a fresh interpreter running ``statement``."""
+    start = time.perf_counter()
+    subprocess.run([sys.executable, "-c", statement], check=True)
+    return time.perf_counter() - start
+
+
+def start_to_ready(client: RosClient, env: dict[str, str], work: Path, run: int) -> float:
+    """Seconds from starting the node to its services and first status."""
+    from poe_calibration_msgs.msg import CalibrationStatus
+    from poe_calibration_msgs.srv import Identify
+    from std_srvs.srv import Trigger
+
+    statuses: list[CalibrationStatus] = []
+    sub = client.node.create_subscription(CalibrationStatus, "/poe_calibration/status",
+                                          statuses.append, 10)
+    capture = client.node.create_client(Trigger, "/poe_calibration/capture")
+    identify = client.node.create_client(Identify, "/poe_calibration/identify")
+    cmd = [script("calibration_node"), "--ros-args",
+           "-p", f"model:={CONFIG / 'nominal.yaml'}",
+           "-p", f"sample_log:={work / f'run{run}' / 'samples.csv'}", "-p", "status_period:=0.05"]
+    start = time.monotonic()
+    node = NodeProcess(cmd, env, work / f"node{run}.log")
+    try:
+        ready = client.spin_until(lambda: capture.service_is_ready()
+                                  and identify.service_is_ready() and statuses, 60)
+        if not ready:
+            raise RuntimeError(f"node not ready within 60 s:\n{node.output()}")
+        return time.monotonic() - start
+    finally:
+        node.stop()
+        client.node.destroy_subscription(sub)
+        client.node.destroy_client(capture)
+        client.node.destroy_client(identify)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--runs", type=int, default=7)
+    parser.add_argument("--domain-id", type=int, default=87)
+    parser.add_argument("--out", type=Path, default=HERE / "NODE_STARTUP.md")
+    args = parser.parse_args(argv)
+    gauge = reference_workload()
+    load = Path("/proc/loadavg").read_text().split()[:3]
+    ready, new, old = [], [], []
+    with tempfile.TemporaryDirectory(prefix="node_startup.") as tmp:
+        work = Path(tmp)
+        env = ros_environment(args.domain_id, work / "ros_log")
+        os.environ.update({k: env[k] for k in ("ROS_AUTOMATIC_DISCOVERY_RANGE",
+                                                "ROS_DOMAIN_ID", "ROS_LOG_DIR")})
+        client = RosClient("node_startup_bench", args.domain_id)
+        try:
+            for run in range(args.runs):
+                ready.append(start_to_ready(client, env, work, run))
+                new.append(import_time(NODE_IMPORTS))
+                old.append(import_time(OLD_IMPORTS))
+        finally:
+            client.close()
+            shm_clean()
+    gauge_after = reference_workload()
+    load_after = Path("/proc/loadavg").read_text().split()[:3]
+    median = statistics.median(ready)
+
+    def row(label: str, times: list[float]) -> str:
+        return (f"| {label} | {statistics.median(times):.2f} s | {min(times):.2f}-"
+                f"{max(times):.2f} s |")
+
+    text = "\n".join([
+        "# calibration_node start-up",
+        "",
+        f"{dt.date.today().isoformat()}, {machine()}; `benchmarks/node_startup.py` "
+        f"({args.runs} runs each, interleaved). Load average {' '.join(load)} before, "
+        f"{' '.join(load_after)} after; speed gauge {gauge:.0f} us before, "
+        f"{gauge_after:.0f} us after (see RESULTS.md for what it reads in quiet minutes).",
+        "",
+        "| measure | median | min-max |",
+        "|---|---:|---:|",
+        row("start to ready (`~/capture`, `~/identify` up, first `~/status`)", ready),
+        row(f"fresh interpreter: `{NODE_IMPORTS}`", new),
+        row("fresh interpreter: the same + scipy.signal, scipy.ndimage (before)", old),
+        "",
+        f"Target: start to ready under {TARGET_S} s on a quiet machine; this run: "
+        f"median {median:.2f} s ({'ok' if median < TARGET_S else 'over'}).",
+        "",
+    ])
+    print(text)
+    args.out.write_text(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
