@@ -35,7 +35,7 @@ LAUNCH_FILES := $(wildcard launch/*.launch.py)
 # library set-up (LD_LIBRARY_PATH): never pass it on.
 unexport _ROS_WHEELS_BOOTSTRAP_COMPLETE
 
-.PHONY: setup ros2-tools test lint demo bench bench-peers clean
+.PHONY: setup ros2-tools test test-colcon lint demo bench bench-peers clean
 
 setup: $(STAMP_SETUP) ros2-tools
 
@@ -117,6 +117,27 @@ test: setup
 	echo "== ruff check $(RUFF_PATHS)"; \
 	$(VENV)/bin/ruff check $(RUFF_PATHS) || { [ $$rc -ne 0 ] || rc=1; }; \
 	exit $$rc
+
+# The package as a ROS user builds it: a colcon workspace with this repository as
+# src/poe_calibration (a link), both packages built with colcon from PyPI on top of the
+# venv's ROS wheels, then `colcon test`: the whole pytest suite, the nodes run from
+# install/poe_calibration/lib/poe_calibration. CI runs it after make test.
+COLCON_WS   := $(BUILD_DIR)/colcon_ws
+test-colcon: setup
+	$(PY) -c 'import colcon_core' 2>/dev/null || \
+	  $(PIP) install -q --progress-bar off 'colcon-common-extensions>=0.3,<0.4' 2>&1 | { grep -v "^WARNING: Location" || true; }
+	rm -rf $(COLCON_WS); mkdir -p $(COLCON_WS)/src; ln -s $(CURDIR) $(COLCON_WS)/src/poe_calibration
+	@log_dir=$$(mktemp -d "$${TMPDIR:-/tmp}/poe_calibration-colcon-log.XXXXXX"); \
+	cd $(COLCON_WS) && export PATH=$(VENV)/bin:$$PATH AMENT_PREFIX_PATH=$(VENV) \
+	  CMAKE_PREFIX_PATH=$(VENV) ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST \
+	  ROS_DOMAIN_ID=$(ROS_DOMAIN_ID) ROS_LOG_DIR=$$log_dir; \
+	colcon build --base-paths src/poe_calibration src/poe_calibration/msg_defs/poe_calibration_msgs \
+	  --cmake-args -DPython3_EXECUTABLE=$(PY) -DBUILD_TESTING=OFF; \
+	set +u; source install/setup.bash; set -u; \
+	test "$$(ros2 pkg prefix poe_calibration)" = $(COLCON_WS)/install/poe_calibration; \
+	colcon test --packages-select poe_calibration --event-handlers console_direct+ \
+	  --pytest-args -q $(PYTEST_ARGS); \
+	colcon test-result --verbose
 
 lint: setup
 	$(VENV)/bin/ruff check $(RUFF_PATHS)

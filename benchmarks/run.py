@@ -35,7 +35,8 @@ CONFIG = HERE.parent / "config"
 GAUGE_QUIET = (
     "on 2026-12-13 it read 53-55 us in quiet minutes, when the free 100-pose median was "
     "2.5-2.9 ms, and 66-124 us in the host's slow spells, when it was 3.1-5.0 ms")
-INCLUDED = ("NODE.md", "REPLAY.md", "REAL_DATA.md", "PLANNING.md", "peers/RESULTS.md")
+INCLUDED = ("NODE.md", "NODE_STARTUP.md", "REPLAY.md", "REAL_DATA.md", "PLANNING.md",
+            "peers/RESULTS.md")
 
 
 def machine() -> str:

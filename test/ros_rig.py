@@ -237,7 +237,7 @@ class Ros2:
 
     def param(self, *args: str) -> str:
         """``ros2 param <args> --no-daemon`` once the node was found; its output."""
-        return self.until(("param", *args, "--no-daemon", "--spin-time", "2")).strip()
+        return self.until(("param", *args, "--no-daemon", "--spin-time", "1")).strip()
 
     def echo_once(self, topic: str, guard: float = GUARD) -> dict:
         """The first message of ``topic`` (``ros2 topic echo --once``) as a dict; tried
@@ -340,7 +340,8 @@ def wait_until_received(client: RosClient, status: Callable[[], Any], joint_pub:
 
 def feed_dwells(client: RosClient, samples: Callable[[], int],
                 publish: Callable[[int, float], float], count: int, start: float, *,
-                timeout: float = 5.0, tries: int = 3) -> float:
+                timeout: float = 5.0, tries: int = 3,
+                explain: Callable[[], str] | None = None) -> float:
     """Publish dwells 0 .. ``count`` - 1 and wait, after each, until the node's
     ``~/status`` (``samples()``: its latest sample count) counts it.
 
@@ -349,7 +350,7 @@ def feed_dwells(client: RosClient, samples: Callable[[], int],
     ``timeout`` s (messages lost under load) is sent again with later stamps, up to
     ``tries`` times, so a test gets exactly one sample per dwell. (The same still pose
     again is never a second sample: the node re-arms only after motion.) Returns the
-    last stamp.
+    last stamp; ``explain()`` adds to the error when a dwell never became a sample.
     """
     stamp = start
     for k in range(count):
@@ -360,7 +361,8 @@ def feed_dwells(client: RosClient, samples: Callable[[], int],
                 break
         else:
             raise AssertionError(f"dwell {k} not captured in {tries} tries: the node "
-                                 f"reports {samples()} samples, expected {want}")
+                                 f"reports {samples()} samples, expected {want}"
+                                 + (f" ({explain()})" if explain else ""))
     return stamp
 
 

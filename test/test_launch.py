@@ -48,3 +48,5 @@ def test_demo_launch_identifies_and_ctrl_c_ends_it_cleanly(tmp_path: Path) -> No
     assert code == 0, out[-3000:]
     assert "Traceback" not in out, out[-3000:]
     assert out.count("process has finished cleanly") == 2, out[-3000:]
+    # launch escalates to SIGTERM when a process ignores SIGINT for its sigterm_timeout
+    assert "SIGTERM" not in out and "SIGKILL" not in out, out[-3000:]

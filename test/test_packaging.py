@@ -104,7 +104,7 @@ def test_setup_installs_launch_files_and_the_params_file(monkeypatch) -> None:
                     reason="rosdep is not installed (pip install rosdep)")
 @pytest.mark.skipif(not ROSDISTRO.is_dir(), reason=f"no rosdep database at {ROSDISTRO}")
 def test_every_key_resolves_for_jazzy_on_noble(tmp_path: Path) -> None:
-    rosdep = shutil.which("rosdep") or str(Path(sys.executable).parent / "rosdep")
+    tool = shutil.which("rosdep") or str(Path(sys.executable).parent / "rosdep")
     sources = tmp_path / "sources"
     sources.mkdir()
     (sources / "20-local.list").write_text(
@@ -116,16 +116,26 @@ def test_every_key_resolves_for_jazzy_on_noble(tmp_path: Path) -> None:
             "distribution_type": "ros2", "python_version": 3}}}))
     env = dict(os.environ, ROSDEP_SOURCE_PATH=str(sources), ROS_HOME=str(tmp_path / "home"),
                ROSDISTRO_INDEX_URL=f"file://{tmp_path / 'index.yaml'}", ROS_PYTHON_VERSION="3")
-    update = subprocess.run([rosdep, "update", "--rosdistro", "jazzy"], env=env,
-                            capture_output=True, text=True, timeout=300)
-    assert update.returncode == 0, update.stdout + update.stderr
-    run = subprocess.run([rosdep, "install", "--simulate", "--from-paths", str(ROOT),
-                          str(MSG_PKG), "--ignore-src", "--rosdistro", "jazzy",
-                          "--os", "ubuntu:noble", "-y"], env=env, capture_output=True,
-                         text=True, timeout=300)
-    out = run.stdout + run.stderr
-    assert run.returncode == 0 and "ERROR" not in out and "Cannot locate" not in out, out
-    assert "pip3 install -U rosbags" in out  # python3-rosbags-pip
+    for name in ("AMENT_PREFIX_PATH", "ROS_PACKAGE_PATH", "COLCON_PREFIX_PATH"):
+        env.pop(name, None)  # what this machine has installed must not matter
+
+    def rosdep(*args: str) -> str:
+        run = subprocess.run([tool, *args], env=env, capture_output=True, text=True,
+                             timeout=300)
+        assert run.returncode == 0, f"rosdep {' '.join(args)}:\n{run.stdout}{run.stderr}"
+        return run.stdout + run.stderr
+
+    rosdep("update", "--rosdistro", "jazzy")
+    where = ("--from-paths", str(ROOT), str(MSG_PKG), "--ignore-src")
+    keys = rosdep("keys", *where).split()
+    declared = (depends(ROOT / "package.xml", "exec_depend", "depend", "test_depend")
+                | depends(MSG_PKG / "package.xml", "depend", "exec_depend", "buildtool_depend"))
+    assert set(keys) == declared - {"poe_calibration_msgs"}  # a package of the workspace
+    resolved = rosdep("resolve", *keys, "--rosdistro", "jazzy", "--os", "ubuntu:noble")
+    assert "ERROR" not in resolved and "rosbags" in resolved, resolved
+    out = rosdep("install", "--simulate", *where, "--rosdistro", "jazzy", "--os",
+                 "ubuntu:noble", "-y")
+    assert "ERROR" not in out and "Cannot locate" not in out, out
 
 
 def test_the_node_names_the_core_methods_and_weightings() -> None:

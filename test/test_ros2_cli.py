@@ -13,6 +13,7 @@ from __future__ import annotations
 import os
 import subprocess
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -155,34 +156,52 @@ def test_service_calls_topic_echo_and_the_latched_model(rig) -> None:
     before = rig.statuses[-1].samples
     answers: list[str] = []
 
+    def held_still(k: int, start: float, call: Callable[[], Callable[[], bool]]) -> float:
+        """The robot still at pose k (real-time streams) for a window, then while the
+        capture ``call()`` started (it returns "answered?") has not answered: a capture
+        refuses data older than the stillness window, however long the call takes."""
+        stamp = publish_dwell(rig.joints, rig.poses, TRUTH, thetas[k], start, duration=0.15,
+                              rate=100.0, sigma_p=2e-5, sigma_o=2e-4, rng=rng, realtime=True)
+        answered = call()
+        while not answered():
+            stamp = publish_dwell(rig.joints, rig.poses, TRUTH, thetas[k], stamp + 0.01,
+                                  duration=0.05, rate=100.0, sigma_p=2e-5, sigma_o=2e-4,
+                                  rng=rng, realtime=True)
+            rig.spin_for(0.005)
+        return stamp
+
     def cli_dwell(k: int, start: float) -> float:
-        """~/capture with ``ros2 service call`` (auto capture is off) while the robot
-        stands still: real-time streams at ``theta`` until the command has answered (a
-        capture refuses data older than the stillness window)."""
-        command = rig.ros2.start("service", "call", "/poe_calibration/capture",
-                                 "std_srvs/srv/Trigger", "{}")
-        stamp = start
-        while command.poll() is None:
-            stamp = publish_dwell(rig.joints, rig.poses, TRUTH, thetas[k],
-                                  max(time.time(), stamp + 0.01), duration=0.1, rate=100.0,
-                                  sigma_p=2e-5, sigma_o=2e-4, rng=rng, realtime=True)
-        answers.append(command.communicate(timeout=GUARD)[0])
+        """~/capture with ``ros2 service call`` (auto capture is off)."""
+        command: list[subprocess.Popen[str]] = []
+
+        def call() -> Callable[[], bool]:
+            command.append(rig.ros2.start("service", "call", "/poe_calibration/capture",
+                                          "std_srvs/srv/Trigger", "{}"))
+            return lambda: command[0].poll() is not None
+
+        stamp = held_still(k, max(time.time(), start), call)
+        answers.append(command[0].communicate(timeout=GUARD)[0])
         return stamp
 
     stamp = feed_dwells(rig, lambda: rig.statuses[-1].samples, cli_dwell, 1,
-                        max(time.time(), rig.last_stamp))
+                        max(time.time(), rig.last_stamp), explain=lambda: answers[-1])
     assert "success=True" in answers[-1] and f"sample {before + 1} captured" in answers[-1]
 
-    def one_dwell(k: int, start: float) -> float:
-        """A dwell, then ~/capture (from this client: the ros2 command showed it works)."""
-        last = publish_dwell(rig.joints, rig.poses, TRUTH, thetas[k + 1], start, sigma_p=2e-5,
-                             sigma_o=2e-4, rng=rng)
-        rig.spin_for(0.05)
-        rig.call(Trigger, "/poe_calibration/capture", Trigger.Request())
-        return last
+    def client_dwell(k: int, start: float) -> float:
+        """~/capture from this client (the ros2 command showed it works), faster."""
+        futures = []
 
-    rig.last_stamp = feed_dwells(rig, lambda: rig.statuses[-1].samples, one_dwell,
-                                 DWELLS - 1, stamp)
+        def call() -> Callable[[], bool]:
+            futures.append(rig.call_async(Trigger, "/poe_calibration/capture",
+                                          Trigger.Request()))
+            return futures[0].done
+
+        stamp = held_still(k + 1, max(time.time(), start), call)
+        answers.append(futures[0].result().message)
+        return stamp
+
+    rig.last_stamp = feed_dwells(rig, lambda: rig.statuses[-1].samples, client_dwell,
+                                 DWELLS - 1, stamp, explain=lambda: answers[-1])
     status = rig.ros2.echo_once("/poe_calibration/status")
     assert status["samples"] == before + DWELLS and status["expected_rank"] == 30, status
 

@@ -8,8 +8,8 @@ are SI (REP 103); lengths are converted to the model's unit at the edge
 
 Threads (a lock guards the session between them):
 
-- the executor (single-threaded: rclpy Jazzy's multi-threaded executor was measured to
-  deliver callbacks seconds late) runs ``~/capture``, ``~/reset``, the parameter
+- the executor (single-threaded: rclpy Jazzy's multi-threaded executor can deliver
+  callbacks seconds late under load) runs ``~/capture``, ``~/reset``, the parameter
   services and the status timer;
 - the stream pump drains the two stream subscriptions in batches (:mod:`.pump`);
 - the identify worker answers ``~/identify`` and runs ``auto_identify``, so a long

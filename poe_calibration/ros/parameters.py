@@ -128,10 +128,10 @@ PARAMETERS: dict[str, Spec] = {
     # -- capture: the session's stillness and matching rule --------------------------------
     "auto_capture": Spec(True, "Capture a sample automatically at every still dwell."),
     "window": Spec(0.5, "Stillness window (s); a sample averages it.", range=(0.1, 60.0),
-                   expects="a positive number of seconds, 0.1 to 60"),
+                   expects="a positive number of seconds"),
     "joint_still_tol": Spec(1e-4, "Largest joint spread over the window to be still (rad, "
                                   "or m).", range=(1e-12, 1.0),
-                            expects="a positive spread up to 1 rad (or m)"),
+                            expects="a positive spread (rad, or m)"),
     "pose_still_tol_position": Spec(0.0, "Largest tool position spread over the window (m); "
                                          "0: from the model's measurement noise.",
                                     range=(0.0, 1.0), expects=">= 0 m (0: from the noise)"),
@@ -214,7 +214,7 @@ def declare(node: Node) -> dict[str, Any]:
             raise ConfigError(f"parameter '{name}' must be {_TYPE_NAMES[type(spec.default)]}"
                               f": {exc}") from exc
         except InvalidParameterValueException as exc:
-            raise ConfigError(f"parameter '{name}' must be {spec.expects}, in "
+            raise ConfigError(f"parameter '{name}' must be {spec.expects} in "
                               f"{_range_text(spec)}: {exc}") from exc
     unknown = unknown_overrides(node)
     if unknown:
