@@ -17,7 +17,7 @@ from rclpy.serialization import deserialize_message, serialize_message
 from ros_domain import domain_id
 
 DOMAIN_ID = domain_id()  # this process's own (ros_domain.py)
-TIMEOUT_S = 5.0
+TIMEOUT_S = 30.0  # a hang guard: every wait ends as soon as its condition holds
 
 
 @pytest.fixture

@@ -215,6 +215,14 @@ def test_service_calls_topic_echo_and_the_latched_model(rig) -> None:
     assert rig.spin_until(lambda: rig.statuses[-1].samples == 0, GUARD)
 
 
+def test_ros2_run_finds_every_executable_of_the_package(rig) -> None:
+    listed = rig.ros2("pkg", "executables", "poe_calibration").stdout.split()
+    assert listed == ["poe_calibration", "calibration_node", "poe_calibration",
+                      "poe-calibrate", "poe_calibration", "sim_robot"], listed
+    run = rig.ros2("run", "poe_calibration", "poe-calibrate", "--help")
+    assert run.returncode == 0 and "replay" in run.stdout, run.stdout + run.stderr
+
+
 def test_interface_show() -> None:
     env = dict(os.environ)
     out = subprocess.run([ROS2, "interface", "show", "poe_calibration_msgs/srv/Identify"],

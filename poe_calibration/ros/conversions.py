@@ -32,6 +32,11 @@ if TYPE_CHECKING:
 Array = NDArray[np.float64]
 
 
+def msg_type_name(msg_type: type) -> str:
+    """``pkg/msg/Name`` of a generated message class (as bags and ``ros2 topic`` name it)."""
+    return f"{msg_type.__module__.split('.')[0]}/msg/{msg_type.__name__}"
+
+
 # -- time ------------------------------------------------------------------------------
 
 def stamp_to_seconds(stamp: Time) -> float:

@@ -32,16 +32,13 @@ from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
-from poe_calibration.errors import (
-    BagError,
-    ConfigError,
-    PoeCalibrationError,
-)
+from poe_calibration.errors import BagError, ConfigError, PoeCalibrationError
 from poe_calibration.io.samples_csv import SampleLog
 from poe_calibration.ros import parameters as params
 from poe_calibration.ros.conversions import (
     joint_state_fields,
     model_to_msg,
+    msg_type_name,
     point_fields,
     pose_fields,
 )
@@ -164,7 +161,7 @@ class CalibrationNode(Node):
                                            callback_group=polled,
                                            raw=self.recorder is not None)
             if self.recorder is not None:
-                self.recorder.add_topic(sub.topic_name, _type_name(msg_type))
+                self.recorder.add_topic(sub.topic_name, msg_type_name(msg_type))
                 handler = recording(self.recorder, sub.topic_name, msg_type, handler)
             self.pump.add(sub, handler)
         self.create_service(Trigger, "~/capture", self._on_capture)
@@ -412,8 +409,3 @@ class CalibrationNode(Node):
             self.get_logger().error(f"next pose not computed: {exc}",
                                     throttle_duration_sec=WARN_THROTTLE_S)
         self.status_pub.publish(self.build_status())
-
-
-def _type_name(msg_type: Any) -> str:
-    """``pkg/msg/Name`` of a generated message class."""
-    return f"{msg_type.__module__.split('.')[0]}/msg/{msg_type.__name__}"
