@@ -120,7 +120,8 @@ test: setup
 
 # The package as a ROS user builds it: a colcon workspace with this repository as
 # src/poe_calibration (a link), both packages built with colcon from PyPI on top of the
-# venv's ROS wheels, then `colcon test`: the whole pytest suite, the nodes run from
+# venv's ROS wheels, the install sourced (it must come first in the ament index), then
+# `colcon test`: the whole pytest suite, the nodes run from
 # install/poe_calibration/lib/poe_calibration. CI runs it after make test.
 COLCON_WS   := $(BUILD_DIR)/colcon_ws
 test-colcon: setup
@@ -134,7 +135,8 @@ test-colcon: setup
 	colcon build --base-paths src/poe_calibration src/poe_calibration/msg_defs/poe_calibration_msgs \
 	  --cmake-args -DPython3_EXECUTABLE=$(PY) -DBUILD_TESTING=OFF; \
 	set +u; source install/setup.bash; set -u; \
-	test "$$(ros2 pkg prefix poe_calibration)" = $(COLCON_WS)/install/poe_calibration; \
+	prefix=$$($(PY) -c 'import ament_index_python as a; print(a.get_package_prefix("poe_calibration"))'); \
+	test "$$prefix" = $(COLCON_WS)/install/poe_calibration; \
 	colcon test --packages-select poe_calibration --event-handlers console_direct+ \
 	  --pytest-args -q $(PYTEST_ARGS); \
 	colcon test-result --verbose
