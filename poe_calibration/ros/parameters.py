@@ -376,14 +376,15 @@ def target_names(settings: Settings, model: Model) -> tuple[str, ...] | None:
 
 def load_nominal(settings: Settings) -> Model:
     """The nominal model: a MODEL.yaml, a URDF file, or the robot_description text."""
-    from poe_calibration.io.model_yaml import load_model
-    from poe_calibration.io.urdf import model_from_urdf
-
     path = settings.model_path
     name = "model" if path is not None else "robot_description"
     try:
         if path is not None and path.suffix != ".urdf":
+            from poe_calibration.io.model_yaml import load_model
+
             return load_model(path)
+        from poe_calibration.io.urdf import model_from_urdf
+
         source = path if path is not None else settings.robot_description
         return model_from_urdf(source, settings.base_link, settings.tip_link,
                                source=str(source) if isinstance(source, Path)
