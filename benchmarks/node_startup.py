@@ -2,8 +2,9 @@
 
 Each run starts the console script (the paper's 6-DoF nominal model, an empty sample
 log) and a client in this process waits, on loopback Fast DDS, until ``~/capture`` and
-``~/identify`` are available and the first ``~/status`` arrived; times are from the
-``Popen`` call, by this process's monotonic clock. Runs alternate with two import
+``~/identify`` are available (ready), then for the first ``~/status``; times are from
+the ``Popen`` call. The node's own start-up log line (its wall clock) splits the time
+into the node's work and discovery. Runs alternate with two import
 timings in fresh interpreters: the modules the node imports before it is ready, and the
 same plus scipy.signal and scipy.ndimage, which the node imported at start before they
 were made lazy (only the clock-offset estimate uses them). The speed gauge of
@@ -19,6 +20,7 @@ from __future__ import annotations
 import argparse
 import datetime as dt
 import os
+import re
 import statistics
 import subprocess
 import sys
@@ -46,8 +48,10 @@ def import_time(statement: str) -> float:
     return time.perf_counter() - start
 
 
-def start_to_ready(client: RosClient, env: dict[str, str], work: Path, run: int) -> float:
-    """Seconds from starting the node to its services and first status."""
+def start_to_ready(client: RosClient, env: dict[str, str], work: Path,
+                   run: int) -> tuple[float, float, float]:
+    """Seconds from starting the node to its start-up log line (the node built, about to
+    spin), to both services available here, and to the first status received."""
     from poe_calibration_msgs.msg import CalibrationStatus
     from poe_calibration_msgs.srv import Identify
     from std_srvs.srv import Trigger
@@ -59,15 +63,19 @@ def start_to_ready(client: RosClient, env: dict[str, str], work: Path, run: int)
     identify = client.node.create_client(Identify, "/poe_calibration/identify")
     cmd = [script("calibration_node"), "--ros-args",
            "-p", f"model:={CONFIG / 'nominal.yaml'}",
-           "-p", f"sample_log:={work / f'run{run}' / 'samples.csv'}", "-p", "status_period:=0.05"]
-    start = time.monotonic()
+           "-p", f"sample_log:={work / f'run{run}' / 'samples.csv'}"]
+    wall, start = time.time(), time.monotonic()
     node = NodeProcess(cmd, env, work / f"node{run}.log")
     try:
-        ready = client.spin_until(lambda: capture.service_is_ready()
-                                  and identify.service_is_ready() and statuses, 60)
-        if not ready:
+        if not client.spin_until(lambda: capture.service_is_ready()
+                                 and identify.service_is_ready(), 60):
             raise RuntimeError(f"node not ready within 60 s:\n{node.output()}")
-        return time.monotonic() - start
+        services = time.monotonic() - start
+        client.spin_until(lambda: statuses, 60)
+        status = time.monotonic() - start
+        line = next(x for x in node.output().splitlines() if "logging samples to" in x)
+        built = float(re.search(r"\[(\d+\.\d+)\]", line).group(1)) - wall  # node's clock
+        return built, services, status
     finally:
         node.stop()
         client.node.destroy_subscription(sub)
@@ -83,7 +91,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     gauge = reference_workload()
     load = Path("/proc/loadavg").read_text().split()[:3]
-    ready, new, old, gauges = [], [], [], []
+    built, ready, status, new, old, gauges = [], [], [], [], [], []
     with tempfile.TemporaryDirectory(prefix="node_startup.") as tmp:
         work = Path(tmp)
         env = ros_environment(args.domain_id, work / "ros_log")
@@ -93,7 +101,9 @@ def main(argv: list[str] | None = None) -> int:
         try:
             for run in range(args.runs):
                 gauges.append(reference_workload())
-                ready.append(start_to_ready(client, env, work, run))
+                times = start_to_ready(client, env, work, run)
+                for column, value in zip((built, ready, status), times, strict=True):
+                    column.append(value)
                 new.append(import_time(NODE_IMPORTS))
                 old.append(import_time(OLD_IMPORTS))
         finally:
@@ -118,7 +128,9 @@ def main(argv: list[str] | None = None) -> int:
         "",
         "| measure | median | min-max |",
         "|---|---:|---:|",
-        row("start to ready (`~/capture`, `~/identify` up, first `~/status`)", ready),
+        row("start to the node's start-up log line (built, about to spin)", built),
+        row("start to ready: `~/capture` and `~/identify` available to a client", ready),
+        row("start to the first `~/status` received", status),
         row(f"fresh interpreter: `{NODE_IMPORTS}`", new),
         row("fresh interpreter: the same + scipy.signal, scipy.ndimage (before)", old),
         "",
