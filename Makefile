@@ -125,8 +125,10 @@ test: setup
 # install/poe_calibration/lib/poe_calibration. CI runs it after make test.
 COLCON_WS   := $(BUILD_DIR)/colcon_ws
 test-colcon: setup
-	$(PY) -c 'import colcon_core' 2>/dev/null || \
-	  $(PIP) install -q --progress-bar off 'colcon-common-extensions>=0.3,<0.4' 2>&1 | { grep -v "^WARNING: Location" || true; }
+	@# colcon, and rosdep for test_packaging's check of the dependency keys
+	$(PY) -c 'import colcon_core, rosdep2' 2>/dev/null || \
+	  $(PIP) install -q --progress-bar off 'colcon-common-extensions>=0.3,<0.4' 'rosdep>=0.25,<1' \
+	  2>&1 | { grep -v "^WARNING: Location" || true; }
 	rm -rf $(COLCON_WS); mkdir -p $(COLCON_WS)/src; ln -s $(CURDIR) $(COLCON_WS)/src/poe_calibration
 	@log_dir=$$(mktemp -d "$${TMPDIR:-/tmp}/poe_calibration-colcon-log.XXXXXX"); \
 	cd $(COLCON_WS) && export PATH=$(VENV)/bin:$$PATH AMENT_PREFIX_PATH=$(VENV) \

@@ -47,6 +47,9 @@ CONFIG = Path(__file__).resolve().parent.parent / "config" / "paper_6dof"
 TRUTH = load_model(CONFIG / "strict.yaml")
 NOMINAL_URL = "package://poe_calibration/config/paper_6dof/nominal.yaml"
 DWELLS = 14  # >= 12, the fewest ~/identify accepts for 30 parameters and 6 joints
+# A capture refuses data older than the stillness window: a window well above the
+# hiccups of a busy test process that publishes the streams in real time.
+WINDOW = 0.4
 
 
 @pytest.fixture(scope="module")
@@ -58,7 +61,7 @@ def rig(tmp_path_factory: pytest.TempPathFactory):
     os.environ.update(env)
     node = NodeProcess([ROS2, "run", "poe_calibration", "calibration_node", "--ros-args",
                         "-p", f"model:={NOMINAL_URL}", "-p", "sample_log:=session/samples.csv",
-                        "-p", "auto_capture:=false", "-p", "window:=0.1",
+                        "-p", "auto_capture:=false", "-p", f"window:={WINDOW}",
                         "-p", "pose_still_tol_position:=0.0002",
                         "-p", "pose_still_tol_orientation:=0.002", "-p", "status_period:=0.2"],
                        env, work / "node.log", cwd=work)
@@ -106,7 +109,7 @@ def test_one_node_with_its_services_and_topics(rig) -> None:
 def test_param_list_get_describe_dump(rig) -> None:
     listed = rig.ros2.param("list", "/poe_calibration").split()
     assert set(PARAMETERS) | {"use_sim_time"} <= set(listed)
-    assert rig.ros2.param("get", "/poe_calibration", "window") == "Double value is: 0.1"
+    assert rig.ros2.param("get", "/poe_calibration", "window") == f"Double value is: {WINDOW}"
     assert rig.ros2.param("get", "/poe_calibration", "use_sim_time") == \
         "Boolean value is: False"
     described = rig.ros2.param("describe", "/poe_calibration", "window", "model")
@@ -115,7 +118,7 @@ def test_param_list_get_describe_dump(rig) -> None:
     assert "Read only: true" in model, described
     dumped = yaml.safe_load(rig.ros2.param("dump", "/poe_calibration"))
     values = dumped["/poe_calibration"]["ros__parameters"]
-    assert values["model"] == NOMINAL_URL and values["window"] == 0.1
+    assert values["model"] == NOMINAL_URL and values["window"] == WINDOW
     assert values["auto_capture"] is False and values["method"] == "free"
     assert rig.process.alive()
 
@@ -131,7 +134,7 @@ def test_param_set_takes_effect_or_says_why_not(rig) -> None:
     assert rig.spin_until(lambda: rig.statuses[-1].expected_rank == 30, GUARD)
     refused = set_("method", "bogus")
     assert "Setting parameter failed" in refused and "free, constrained, projection" in refused
-    refused = set_("max_time_offset", "0.2")  # not below window = 0.1
+    refused = set_("max_time_offset", str(WINDOW))  # not below the window
     assert "Setting parameter failed" in refused and "window" in refused, refused
     refused = set_("model", "other.yaml")
     assert "Setting parameter failed" in refused and "read-only" in refused, refused
@@ -160,7 +163,8 @@ def test_service_calls_topic_echo_and_the_latched_model(rig) -> None:
         """The robot still at pose k (real-time streams) for a window, then while the
         capture ``call()`` started (it returns "answered?") has not answered: a capture
         refuses data older than the stillness window, however long the call takes."""
-        stamp = publish_dwell(rig.joints, rig.poses, TRUTH, thetas[k], start, duration=0.15,
+        stamp = publish_dwell(rig.joints, rig.poses, TRUTH, thetas[k], start,
+                              duration=WINDOW + 0.05,
                               rate=100.0, sigma_p=2e-5, sigma_o=2e-4, rng=rng, realtime=True)
         answered = call()
         while not answered():
