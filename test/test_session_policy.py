@@ -21,16 +21,7 @@ import pytest
 from geometry_msgs.msg import PointStamped, PoseStamped
 from poe_calibration_msgs.msg import CalibrationStatus
 from ros_domain import domain_id
-from sensor_msgs.msg import JointState
-
-from poe_calibration.core.kinematics import Chain
-from poe_calibration.core.model import Model, Target, random_theta
-from poe_calibration.core.samples import Samples
-from poe_calibration.io.bags import replay_bag
-from poe_calibration.io.model_yaml import load_model, save_model
-from poe_calibration.io.samples_csv import read_samples_csv, write_points_csv, write_samples_csv
-from poe_calibration.ros.conversions import joint_state_msg, point_stamped_msg, pose_stamped_msg
-from poe_calibration.ros.testing import (
+from ros_rig import (
     NodeProcess,
     RosClient,
     ros_environment,
@@ -40,6 +31,15 @@ from poe_calibration.ros.testing import (
     tool_pose_si,
     wait_until_received,
 )
+from sensor_msgs.msg import JointState
+
+from poe_calibration.core.kinematics import Chain
+from poe_calibration.core.model import Model, Target, random_theta
+from poe_calibration.core.samples import Samples
+from poe_calibration.io.bags import replay_bag
+from poe_calibration.io.model_yaml import load_model, save_model
+from poe_calibration.io.samples_csv import read_samples_csv, write_points_csv, write_samples_csv
+from poe_calibration.ros.conversions import joint_state_msg, point_stamped_msg, pose_stamped_msg
 from poe_calibration.session import REJECTION_REASONS, SessionConfig
 
 CONFIG = Path(__file__).resolve().parent.parent / "config" / "paper_6dof"
