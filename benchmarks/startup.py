@@ -126,17 +126,12 @@ def import_profile(cmd: list[str], top: int = 6) -> str:
 
 def node_start(runs: int, domain_id: int) -> list[float]:
     """Seconds from starting ``calibration_node`` until its ``~/identify`` and
-    ``~/capture`` services are seen by a client on loopback (``runs`` fresh nodes)."""
-    from poe_calibration_msgs.srv import Identify
-    from std_srvs.srv import Trigger
-
-    from poe_calibration.ros.testing import (
-        NodeProcess,
-        RosClient,
-        ros_environment,
-        script,
-        shm_clean,
-    )
+    ``~/capture`` services are seen by a client on loopback (``runs`` fresh nodes):
+    the measure of benchmarks/node_startup.py, which splits it further."""
+    sys.path.insert(0, str(ROOT / "test"))  # the test rig is not part of the package
+    sys.path.insert(0, str(HERE))
+    from node_startup import start_to_ready
+    from ros_rig import RosClient, ros_environment, shm_clean
 
     out = []
     with tempfile.TemporaryDirectory(prefix="startup_node.") as tmp:
@@ -147,25 +142,7 @@ def node_start(runs: int, domain_id: int) -> list[float]:
         client = RosClient("startup_probe", domain_id)
         try:
             for run in range(runs):
-                identify = client.node.create_client(Identify, "/poe_calibration/identify")
-                capture = client.node.create_client(Trigger, "/poe_calibration/capture")
-                start = time.perf_counter()
-                node = NodeProcess([script("calibration_node"), "--ros-args", "-p",
-                                    f"model:={MODEL}", "-p",
-                                    f"sample_log:={Path(tmp) / f'log{run}' / 's.csv'}"],
-                                   env, Path(tmp) / f"node{run}.log")
-                try:
-                    ready = client.spin_until(
-                        lambda a=identify, b=capture: a.service_is_ready() and b.service_is_ready(),
-                        60)
-                    elapsed = time.perf_counter() - start
-                    if not ready:
-                        raise RuntimeError(f"node not ready in 60 s:\n{node.output()}")
-                    out.append(elapsed)
-                finally:
-                    node.stop()
-                    client.node.destroy_client(identify)
-                    client.node.destroy_client(capture)
+                out.append(start_to_ready(client, env, Path(tmp), run)[1])
                 client.spin_for(1.0)  # let the node's endpoints leave discovery
         finally:
             client.close()

@@ -62,3 +62,17 @@ def test_a_blas_loaded_after_the_first_call_is_limited_too() -> None:
     run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          timeout=120)
     assert run.returncode == 0, run.stderr
+
+
+def test_the_core_runs_without_threadpoolctl() -> None:
+    """threadpoolctl is optional (no rosdep key): the decorator then changes nothing."""
+    code = ("import sys; sys.modules['threadpoolctl'] = None\n"
+            "import numpy as np\n"
+            "from poe_calibration.core import blas\n"
+            "assert not blas.HAS_THREADPOOLCTL\n"
+            "f = blas.single_blas_thread(lambda a: a @ a)\n"
+            "assert (f(np.eye(3)) == np.eye(3)).all()\n"
+            "from poe_calibration.core.identify import identify\n")
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=120)
+    assert run.returncode == 0, run.stderr

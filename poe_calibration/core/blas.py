@@ -4,14 +4,23 @@ The core's matrices are thin (6m × p with p ≈ 30): OpenBLAS spreads even a 60
 product over every core, and on a busy two-core machine its threads wait for each
 other, measured at 40× slower (3 ms instead of 70 µs). threadpoolctl limits the BLAS
 pool around a call and restores it afterwards, so a user's own numpy keeps its threads.
+
+threadpoolctl is an accelerator, not a requirement: without it (it has no rosdep key, so
+a rosdep-only install may lack it) the functions run unchanged on the BLAS pool as it is
+(``OPENBLAS_NUM_THREADS=1`` then gives the same effect for the whole process).
 """
 
 from __future__ import annotations
 
 import functools
+import importlib.util
 import sys
 from collections.abc import Callable
 from typing import Any, ParamSpec, TypeVar
+
+# threadpoolctl is optional (see above); it is imported at the first limited call, since
+# its import takes longer than a small identification
+HAS_THREADPOOLCTL: bool = importlib.util.find_spec("threadpoolctl") is not None
 
 P = ParamSpec("P")
 R = TypeVar("R")
@@ -35,7 +44,10 @@ def _controllers() -> list[Any]:
 def single_blas_thread(func: Callable[P, R]) -> Callable[P, R]:
     """Decorate ``func`` to run with the BLAS pool limited to one thread. The libraries'
     own controllers are set directly: ``ThreadpoolController.limit`` re-inspects them
-    at every call, about 15 us of a 3 ms identification."""
+    at every call, about 15 us of a 3 ms identification. Without threadpoolctl ``func``
+    is returned as it is."""
+    if not HAS_THREADPOOLCTL:
+        return func
 
     @functools.wraps(func)
     def wrapper(*args: P.args, **kwargs: P.kwargs) -> R:
