@@ -47,6 +47,14 @@
     method: free
     # Residual weighting: whiten | none.
     weighting: whiten
+    # Measurement noise: auto (estimated from the residuals by variance components and
+    # refitted, reported in RESULT.yaml) | fixed (sigma_position / sigma_orientation, else
+    # the model's).
+    noise: auto
+    # Frame the measurement noise lives in: measurement (a tracker, motion capture) | tool
+    # (a wrist camera seeing a fixed board) | auto (the likelier); empty: the model's
+    # measurement.noise_frame, else auto.
+    noise_frame: ""
     # Position noise for the weighting (m); 0: the model's. Range [0, 1].
     sigma_position: 0.0
     # Orientation noise for the weighting (rad); 0: the model's. Range [0, pi].

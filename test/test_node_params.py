@@ -79,6 +79,8 @@ def _clean_shm():
     ((f"model:={NOMINAL}", "window:=1"), "'window'", "double"),
     ((f"model:={NOMINAL}", "window:=-0.5"), "'window'", "positive"),
     ((f"model:={NOMINAL}", "weighting:=equal"), "'weighting'", "whiten, none"),
+    ((f"model:={NOMINAL}", "noise:=sometimes"), "'noise'", "auto, fixed"),
+    ((f"model:={NOMINAL}", "noise_frame:=camera"), "'noise_frame'", "measurement, tool"),
     ((f"model:={NOMINAL}", "max_time_offset:=0.9"), "'max_time_offset'", "window"),
     ((f"model:={NOMINAL}", "min_samples:=-3"), "'min_samples'", ">= 0"),
     ((f"model:={NOMINAL}", "auto_capture:=maybe"), "'auto_capture'", "boolean"),

@@ -138,10 +138,12 @@ def test_every_key_resolves_for_jazzy_on_noble(tmp_path: Path) -> None:
     assert "ERROR" not in out and "Cannot locate" not in out, out
 
 
-def test_the_node_names_the_core_methods_and_weightings() -> None:
+def test_the_node_names_the_core_methods_weightings_and_noise() -> None:
     """ros.parameters keeps its own copy (declaring parameters loads no fit)."""
-    from poe_calibration.core import identify
+    from poe_calibration.core import identify, noise
     from poe_calibration.ros import parameters
 
     assert parameters.METHODS == identify.METHODS
     assert parameters.WEIGHTINGS == identify.WEIGHTINGS
+    assert parameters.NOISE_MODES == noise.NOISE_MODES
+    assert parameters.NOISE_FRAMES == identify.NOISE_FRAME_CHOICES

@@ -140,6 +140,10 @@ def test_param_set_takes_effect_or_says_why_not(rig) -> None:
     assert "Setting parameter failed" in refused and "read-only" in refused, refused
     refused = set_("window", "-1.0")  # out of the declared range
     assert "Setting parameter failed" in refused, refused
+    refused = set_("noise", "sometimes")
+    assert "Setting parameter failed" in refused and "auto, fixed" in refused, refused
+    refused = set_("noise_frame", "camera")
+    assert "Setting parameter failed" in refused and "measurement, tool" in refused, refused
     assert rig.ros2.param("get", "/poe_calibration", "method") == "String value is: free"
     assert rig.process.alive()
 
@@ -214,6 +218,15 @@ def test_service_calls_topic_echo_and_the_latched_model(rig) -> None:
     model = rig.ros2.echo_once("/poe_calibration/calibrated_model")  # a late subscriber
     assert model["samples_used"] == before + DWELLS and model["method"] == "free"
     assert len(model["twists"]) == 6 and model["rms_position"] < 1e-4  # m
+    result = rig.work / "session" / "RESULT.yaml"
+    assert yaml.safe_load(result.read_text())["calibration"]["noise"]["mode"] == "auto"
+    assert rig.ros2.param("set", "/poe_calibration", "noise", "fixed") == \
+        "Set parameter successful"
+    assert "success=True" in call("identify", "poe_calibration_msgs/srv/Identify", "{}")
+    noise = yaml.safe_load(result.read_text())["calibration"]["noise"]
+    assert noise["mode"] == "fixed", noise  # the parameter took effect at the next fit
+    assert rig.ros2.param("set", "/poe_calibration", "noise", "auto") == \
+        "Set parameter successful"
 
     assert "success=True" in call("reset", "std_srvs/srv/Trigger")
     assert rig.spin_until(lambda: rig.statuses[-1].samples == 0, GUARD)

@@ -42,15 +42,16 @@ def options(method: str, settings: Settings, metres_per_unit: float) -> Options:
     from poe_calibration.core.identify import Options
 
     return Options(method=method, weighting=settings.weighting,  # type: ignore[arg-type]
+                   noise=settings.noise, noise_frame=settings.noise_frame or None,
                    sigma_position=settings.sigma_position / metres_per_unit or None,
                    sigma_orientation=settings.sigma_orientation or None)
 
 
 def start_model(model: Model, samples: Samples, opt: Options, estimate: bool,
                 info: Callable[[str], None]) -> Model:
-    """The nominal model, moved onto the estimated frames when ``estimate`` is set and the
-    samples are full poses."""
-    if not estimate or samples.position_only:
+    """The nominal model, moved onto the estimated frames when ``estimate`` is set (full
+    poses: AX = YB; target positions: point-set registration, ``core.frames``)."""
+    if not estimate:
         return model
     from poe_calibration.core.frames import apply_frames, estimate_frames
 

@@ -39,6 +39,8 @@ if TYPE_CHECKING:
 # that they agree.
 METHODS = ("free", "constrained", "projection")
 WEIGHTINGS = ("whiten", "none")
+NOISE_MODES = ("auto", "fixed")
+NOISE_FRAMES = ("measurement", "tool", "auto")
 DEFAULT_POSE_TOPIC = "/tracker/pose"
 PACKAGE_URL = "package://"
 SESSIONS_FOLDER = "poe_calibration"  # under $ROS_HOME
@@ -111,6 +113,15 @@ PARAMETERS: dict[str, Spec] = {
                    expects="one of " + ", ".join(METHODS)),
     "weighting": Spec("whiten", "Residual weighting: whiten | none.",
                       expects="one of " + ", ".join(WEIGHTINGS)),
+    "noise": Spec("auto", "Measurement noise: auto (estimated from the residuals by "
+                          "variance components and refitted, reported in RESULT.yaml) | "
+                          "fixed (sigma_position / sigma_orientation, else the model's).",
+                  expects="one of " + ", ".join(NOISE_MODES)),
+    "noise_frame": Spec("", "Frame the measurement noise lives in: measurement (a tracker, "
+                            "motion capture) | tool (a wrist camera seeing a fixed board) | "
+                            "auto (the likelier); empty: the model's measurement.noise_frame, "
+                            "else auto.",
+                        expects="empty or one of " + ", ".join(NOISE_FRAMES)),
     "sigma_position": Spec(0.0, "Position noise for the weighting (m); 0: the model's.",
                            range=(0.0, 1.0), expects=">= 0 m (0: the model's noise)"),
     "sigma_orientation": Spec(0.0, "Orientation noise for the weighting (rad); 0: the "
@@ -183,6 +194,8 @@ class Settings:
     record_bag: Path | None
     method: str
     weighting: str
+    noise: str
+    noise_frame: str  # "" : the model's, else chosen by likelihood
     session: dict[str, Any]  # SessionConfig.for_model overrides (None: the model's)
     time_offset: float
     sigma_position: float
@@ -282,7 +295,8 @@ def validate(values: dict[str, Any]) -> Settings:
     resolves the paths.
     """
     _check_model_source(values)
-    for name, allowed in (("method", METHODS), ("weighting", WEIGHTINGS)):
+    for name, allowed in (("method", METHODS), ("weighting", WEIGHTINGS),
+                          ("noise", NOISE_MODES), ("noise_frame", ("", *NOISE_FRAMES))):
         if values[name] not in allowed:
             raise ConfigError(f"parameter '{name}' must be one of {', '.join(allowed)}, got "
                               f"{values[name]!r}")
@@ -313,7 +327,8 @@ def validate(values: dict[str, Any]) -> Settings:
         resume=values["resume"],
         record_bag=resolve_file(values["record_bag"], "record_bag")
         if values["record_bag"] else None,
-        method=values["method"], weighting=values["weighting"], session=session,
+        method=values["method"], weighting=values["weighting"], noise=values["noise"],
+        noise_frame=values["noise_frame"], session=session,
         time_offset=values["time_offset"], sigma_position=values["sigma_position"],
         sigma_orientation=values["sigma_orientation"], min_samples=values["min_samples"],
         estimate_frames=values["estimate_frames"], auto_identify=values["auto_identify"],
