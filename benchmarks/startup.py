@@ -180,8 +180,9 @@ def main() -> None:
             runs.append((before, {name: statistics.median(t) for name, t in run.items()}))
         profiles = {name: import_profile(cmd) for name, cmd in cmds.items()
                     if "pass" not in name}
+        # the node itself (the calibration_node entry point imports it inside main)
         profiles["the node's module (import only)"] = import_profile(
-            [sys.executable, "-c", "import poe_calibration.ros.calibration_node"])
+            [sys.executable, "-c", "import poe_calibration.ros.node"])
     load_after = " / ".join(f"{x:.2f}" for x in os.getloadavg())
     node = node_start(args.node_runs, args.domain_id) if args.node_runs else []
     med = {name: statistics.median(t) for name, t in times.items()}
