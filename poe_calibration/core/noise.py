@@ -38,7 +38,6 @@ from typing import Any, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.linalg import cho_factor, cho_solve
 
 from poe_calibration.core import se3
 from poe_calibration.core.model import Model
@@ -209,10 +208,13 @@ def redundancies(jacobian: Array, comp: NDArray[np.int_], count: int) -> Array:
         blocks[c] = jc.T @ jc
     normal = blocks.sum(axis=0)
     scale = 1.0 / np.sqrt(np.maximum(normal.diagonal(), 1e-300))  # Jacobi: traces unchanged
-    factor = cho_factor(normal * scale * scale[:, None])
+    p = normal.shape[0]
+    # one solve for every component's block (numpy's LU: scipy.linalg's Cholesky would
+    # cost its import, longer than a whole calibration's other work: benchmarks/STARTUP.md)
+    right = np.moveaxis(blocks * scale * scale[:, None], 0, 1).reshape(p, count * p)
+    solved = np.linalg.solve(normal * scale * scale[:, None], right).reshape(p, count, p)
     n = np.bincount(rows, minlength=count).astype(float)
-    return n - np.array([np.trace(cho_solve(factor, b * scale * scale[:, None]))
-                         for b in blocks])
+    return n - np.einsum("ici->c", solved)
 
 
 def _pooled(samples: Samples, comp: NDArray[np.int_], count: int,

@@ -20,10 +20,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.stats import chi2
 
 from poe_calibration.core import noise as noise_model
 from poe_calibration.core import se3
@@ -51,16 +51,24 @@ def rows_of(samples: Samples) -> int:
     return 3 if samples.position_only else 6
 
 
-def default_scale(rows: int) -> float:
-    """√χ²_d(0.99): the loss keeps every clean sample at full weight."""
-    return float(np.sqrt(chi2.ppf(0.99, rows)))
+def _chi2() -> Any:
+    """``scipy.stats.chi2``, imported here: scipy.stats is slow to import, and only
+    robust fits and outlier tests need it."""
+    from scipy.stats import chi2
+
+    return chi2
 
 
-DEFAULT_SCALE = default_scale(6)
+def default_scale(rows: int = 6) -> float:
+    """√χ²_d(0.99) (4.1 for poses, 3.4 for positions): the loss keeps every clean sample
+    at full weight."""
+    return float(np.sqrt(_chi2().ppf(0.99, rows)))
 
 
-def loss_weights(norms: Array, loss: str, scale: float = DEFAULT_SCALE) -> Array:
-    """IRLS weights w(ρ) of a loss (1 for the linear loss)."""
+def loss_weights(norms: Array, loss: str, scale: float | None = None) -> Array:
+    """IRLS weights w(ρ) of a loss (1 for the linear loss); ``scale`` defaults to
+    ``default_scale()``, that of a pose."""
+    scale = default_scale() if scale is None else scale
     if loss == "huber":
         return np.minimum(1.0, scale / np.maximum(norms, 1e-300))
     if loss == "cauchy":
@@ -85,7 +93,7 @@ def _robust_rescale(norms: Array, rows: int) -> float:
     inflated estimate is corrected)."""
     if norms.size == 0:
         return 1.0
-    return max(1.0, math.sqrt(float(np.median(norms ** 2)) / float(chi2.median(rows))))
+    return max(1.0, math.sqrt(float(np.median(norms ** 2)) / float(_chi2().median(rows))))
 
 
 def robust_identify(model: Model, samples: Samples, options: Options | None = None,
@@ -95,11 +103,11 @@ def robust_identify(model: Model, samples: Samples, options: Options | None = No
     settle (max change < 1e-3) or ``rounds`` fits were made. ``scale`` defaults to
     √χ²_d(0.99) for d rows a sample."""
     opt = options or Options()
+    result = identify(model, samples, opt)
+    if loss == "linear":  # no scipy.stats for a plain fit
+        return result
     rows = rows_of(samples)
     scale = default_scale(rows) if scale is None else scale
-    result = identify(model, samples, opt)
-    if loss == "linear":
-        return result
     weights = np.ones(len(samples))
     for _ in range(rounds):
         nz = _noise(result, model, samples, opt)
@@ -148,7 +156,7 @@ def find_outliers(model: Model, samples: Samples, options: Options | None = None
     rows = rows_of(samples)
     norms = sample_residuals(model, samples, opt.weighting, opt.sigma_position,
                              opt.sigma_orientation, noise=noise)
-    threshold = float(np.sqrt(chi2.ppf(1 - alpha / max(len(samples), 1), rows)))
+    threshold = float(np.sqrt(_chi2().ppf(1 - alpha / max(len(samples), 1), rows)))
     chain = Chain.from_model(model)
     if samples.position_only:
         x = chain.points(samples.theta, samples.markers)[0]  # type: ignore[arg-type]

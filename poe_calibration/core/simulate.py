@@ -14,7 +14,6 @@ from __future__ import annotations
 import multiprocessing
 import os
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 
 import numpy as np
@@ -169,6 +168,8 @@ def pool_context() -> multiprocessing.context.BaseContext:
 def monte_carlo(setup: Setup, trials: int, seed: int = 0, workers: int | None = None,
                 progress: Callable[[int, int], None] | None = None) -> Study:
     """Run ``trials`` seeded trials over ``workers`` processes (default: all cores)."""
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
     workers = workers or os.cpu_count() or 1
     size = max(1, min(25, trials // (4 * workers) or 1))
     chunks = [range(i, min(i + size, trials)) for i in range(0, trials, size)]

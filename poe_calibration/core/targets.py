@@ -18,7 +18,6 @@ from dataclasses import replace
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.spatial.transform import Rotation
 
 from poe_calibration.core.model import Model
 from poe_calibration.core.samples import Samples
@@ -38,6 +37,8 @@ def measured_only(model: Model, samples: Samples) -> tuple[Model, Samples, NDArr
 
 def rigid_change(before: Array, after: Array) -> tuple[Array, Array]:
     """(R, d) with after ≈ R before + d, least squares over the points (k, 3)."""
+    from scipy.spatial.transform import Rotation  # scipy.spatial: only with check targets
+
     cb, ca = before.mean(axis=0), after.mean(axis=0)
     spread = np.linalg.svd(before - cb, compute_uv=False) if len(before) > 1 else np.zeros(1)
     if spread[0] <= 1e-12 * max(float(np.abs(before).max()), 1e-300):
@@ -54,6 +55,8 @@ def rigid_change(before: Array, after: Array) -> tuple[Array, Array]:
 
 def _shortest_rotation(a: Array, b: Array) -> Array:
     """The smallest rotation turning the direction of a into that of b."""
+    from scipy.spatial.transform import Rotation
+
     axis = np.cross(a, b)
     s, c = np.linalg.norm(axis), float(a @ b)
     if s < 1e-15 * max(np.linalg.norm(a) * np.linalg.norm(b), 1e-300):

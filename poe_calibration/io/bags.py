@@ -26,14 +26,12 @@ import struct
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
+from functools import cache
 from pathlib import Path
-from typing import Any, TextIO
+from typing import TYPE_CHECKING, Any, TextIO
 
 import numpy as np
 from numpy.typing import NDArray
-from rosbags.highlevel import AnyReader, AnyReaderError
-from rosbags.rosbag2 import ReaderError
-from rosbags.serde import SerdeError
 
 from poe_calibration.core.model import Model
 from poe_calibration.errors import BagError
@@ -44,6 +42,9 @@ __all__ = ["DEFAULT_JOINT_TOPIC", "DEFAULT_POSE_TOPIC", "JOINT_STATE", "POINT_ST
            "POSE_STAMPED", "BagInfo", "BagStreams", "JointStateDecoder",
            "PointStampedDecoder", "PoseStampedDecoder", "TopicSummary", "check_topics",
            "open_bag", "replay_bag"]
+
+if TYPE_CHECKING:
+    from rosbags.highlevel import AnyReader
 
 JOINT_STATE = "sensor_msgs/msg/JointState"
 POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
@@ -74,14 +75,26 @@ def _zstd_errors() -> tuple[type[BaseException], ...]:
     return tuple(found)
 
 
-# What rosbags raises on a truncated or corrupt file: its own reader errors, and what its
-# MCAP parser and decompressors (zstd; lz4: RuntimeError) raise on damaged bytes.
-READ_ERRORS: tuple[type[BaseException], ...] = (
-    AnyReaderError, ReaderError, OSError, EOFError, ValueError, struct.error,
-    ArithmeticError, RuntimeError, *_zstd_errors())
-# What a decoder raises on a malformed message (UnicodeDecodeError is a ValueError).
-MESSAGE_ERRORS: tuple[type[BaseException], ...] = (struct.error, ValueError, IndexError,
-                                                    SerdeError)
+@cache
+def read_errors() -> tuple[type[BaseException], ...]:
+    """What rosbags raises on a truncated or corrupt file: its own reader errors, and what
+    its MCAP parser and decompressors (zstd; lz4: RuntimeError) raise on damaged bytes.
+    (Asked when a bag is read: rosbags is not imported to parse a command line.)"""
+    from rosbags.highlevel import AnyReaderError
+    from rosbags.rosbag2 import ReaderError
+
+    return (AnyReaderError, ReaderError, OSError, EOFError, ValueError, struct.error,
+            ArithmeticError, RuntimeError, *_zstd_errors())
+
+
+@cache
+def message_errors() -> tuple[type[BaseException], ...]:
+    """What a decoder raises on a malformed message (UnicodeDecodeError is a ValueError)."""
+    from rosbags.serde import SerdeError
+
+    return struct.error, ValueError, IndexError, SerdeError
+
+
 _DAMAGED = "the file is truncated or corrupt; an interrupted recording lacks its index"
 
 
@@ -253,11 +266,13 @@ def _bag_failure(path: Path, exc: BaseException) -> BagError:
 @contextmanager
 def open_bag(path: str | Path) -> Iterator[tuple[AnyReader, BagInfo]]:
     """Open a bag for reading; a reader failure becomes a :class:`BagError`."""
+    from rosbags.highlevel import AnyReader  # rosbags loads when a bag is read
+
     path = Path(path)
     try:
         reader = AnyReader(_reader_paths(path))
         reader.open()
-    except READ_ERRORS as exc:
+    except read_errors() as exc:
         raise _bag_failure(path, exc) from exc
     try:
         counts: dict[str, list[Any]] = {}
@@ -329,7 +344,7 @@ class BagStreams:
             tracker_type = POINT_STAMPED if self.points else POSE_STAMPED
             decode_tracker = (PointStampedDecoder if self.points else _PoseOnly)(
                 lambda raw: store.deserialize_cdr(raw, tracker_type))
-            joint_topic = self.joint_topic
+            joint_topic, malformed = self.joint_topic, message_errors()
             for topic, log_ns, raw in self._raw(reader, info):
                 try:
                     if topic == joint_topic:
@@ -337,7 +352,7 @@ class BagStreams:
                         yield True, log_ns, sec, nsec, names, positions
                     else:
                         yield (False, log_ns, *decode_tracker(raw))
-                except MESSAGE_ERRORS as exc:
+                except malformed as exc:
                     raise BagError(f"malformed message on {topic} at log time "
                                    f"{log_ns * 1e-9:.9f} s: {exc}",
                                    source=str(info.path)) from exc
@@ -346,13 +361,13 @@ class BagStreams:
         """(topic, log time ns, CDR bytes) in log-time order; read failures: BagError."""
         wanted = [c for c in reader.connections
                   if c.topic in (self.joint_topic, self.tracker_topic)]
-        items = reader.messages(connections=wanted)
+        items, damaged = reader.messages(connections=wanted), read_errors()
         while True:
             try:
                 conn, log_ns, raw = next(items)
             except StopIteration:
                 return
-            except READ_ERRORS as exc:
+            except damaged as exc:
                 raise _bag_failure(info.path, exc) from exc
             yield conn.topic, log_ns, raw
 

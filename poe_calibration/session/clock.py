@@ -50,6 +50,8 @@ def _correlation_peak(t_j: NDArray[np.float64], x_j: NDArray[np.float64],
                       t_p: NDArray[np.float64], x_p: NDArray[np.float64], max_offset: float,
                       resolution: float, smoothing: float) -> float:
     """The lag (s) in [-max_offset, max_offset] maximising the activity correlation."""
+    from scipy.signal import correlate  # scipy.signal is slow to import: only here
+
     start = max(t_j[0], t_p[0])
     end = min(t_j[-1], t_p[-1])
     if end - start < 4 * max_offset:
@@ -60,8 +62,6 @@ def _correlation_peak(t_j: NDArray[np.float64], x_j: NDArray[np.float64],
     width = max(1, round(smoothing / resolution))
     a_j = _activity(grid, t_j, x_j, width, resolution, "joint")
     a_p = _activity(grid, t_p, x_p, width, resolution, "pose")
-    from scipy.signal import correlate  # here: scipy.signal takes long to import
-
     corr = correlate(a_j, a_p, mode="full", method="fft")
     lags = np.arange(-(len(a_p) - 1), len(a_j))
     inside = np.abs(lags) <= round(max_offset / resolution)

@@ -52,7 +52,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.spatial.transform import Rotation
 
 from poe_calibration.core.se3 import quaternion_angle
 from poe_calibration.errors import InsufficientDataError, SampleError
@@ -164,6 +163,10 @@ class SampleCollector:
                  on_sample: Callable[[CapturedSample], None] | None = None,
                  on_clock_jump: Callable[[str], None] | None = None,
                  targets: Sequence[str] | None = None) -> None:
+        # scipy.spatial (for the mean orientation of a capture) is loaded here, before
+        # the streams start: its import holds the interpreter for a fraction of a second
+        import scipy.spatial.transform  # noqa: F401
+
         self.joint_names = tuple(joint_names)
         self.targets = None if targets is None else tuple(targets)
         if self.targets is not None and (not self.targets
@@ -602,6 +605,8 @@ class SampleCollector:
 
     def _capture(self, joints: _WindowStats, poses: _WindowStats) -> CapturedSample:
         """Average both windows into a sample, disarm and remember it."""
+        from scipy.spatial.transform import Rotation  # scipy.spatial: loaded at the first capture
+
         theta_si = joints.values.mean(axis=0)
         position_si = poses.values[:, :3].mean(axis=0)
         pose = np.eye(4)

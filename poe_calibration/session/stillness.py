@@ -41,9 +41,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.integrate import trapezoid
-from scipy.special import chndtr, ndtr
 
+from poe_calibration.core.compat import trapezoid
 from poe_calibration.core.se3 import quaternion_angle
 
 if TYPE_CHECKING:
@@ -57,6 +56,8 @@ _CHI3 = np.sqrt(2.0 / np.pi) * _S**2 * np.exp(-0.5 * _S**2)
 
 def position_spread_tail(k: float, n: int) -> float:
     """P(any of 3 coordinates' max - min over n N(0, 1) samples > k)."""
+    from scipy.special import ndtr  # scipy.special: loaded when the tolerances are derived
+
     if n < 2:
         return 0.0
     inside = n * trapezoid(_PHI * (ndtr(_X + k) - ndtr(_X)) ** (n - 1), _X)
@@ -65,6 +66,8 @@ def position_spread_tail(k: float, n: int) -> float:
 
 def orientation_spread_tail(k: float, n: int) -> float:
     """P(max_i |n_i - n_last| > k) for n rotation vectors N(0, I3) (small angles)."""
+    from scipy.special import chndtr
+
     if n < 2:
         return 0.0
     inside = trapezoid(_CHI3 * chndtr(k * k, 3, _S**2) ** (n - 1), _S)
