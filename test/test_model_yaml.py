@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -122,3 +123,19 @@ def test_paper_models_load() -> None:
     for robot in ("6dof", "scara"):
         for variant in ("nominal", "strict", "relax"):
             assert paper(robot, variant).n in (6, 4)
+
+
+def test_a_change_of_length_unit_keeps_the_noise_frame_and_axes() -> None:
+    """Measurement.scaled (model_in_metres, msg_to_model): the position sigmas, per axis
+    too, change with the length unit; the frame and the orientation sigmas do not."""
+    from poe_calibration.core.model import Measurement
+    from poe_calibration.ros.conversions import model_in_metres
+
+    mm = Measurement(0.05, 2e-4, noise_frame="tool", position_axes=(0.02, 0.05, 0.07),
+                     orientation_axes=(1e-4, 2e-4, 3e-4))
+    metres = mm.scaled(1e-3)
+    assert metres.noise_frame == "tool" and metres.orientation_axes == mm.orientation_axes
+    np.testing.assert_allclose(metres.position_sigmas(), [2e-5, 5e-5, 7e-5], rtol=1e-15)
+    assert metres.sigma_position == pytest.approx(5e-5, rel=1e-15)
+    model = replace(paper("6dof", "nominal"), measurement=mm)
+    assert model_in_metres(model).measurement == metres

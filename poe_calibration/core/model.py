@@ -101,6 +101,14 @@ class Measurement:
         """σ per axis (3,), rad."""
         return np.array(self.orientation_axes or (self.sigma_orientation,) * 3, dtype=float)
 
+    def scaled(self, length: float) -> Measurement:
+        """The same noise with lengths multiplied by ``length`` (a change of length unit):
+        frame and orientation kept, position sigmas (per axis too) scaled."""
+        axes = self.position_axes
+        return replace(self, sigma_position=self.sigma_position * length,
+                       position_axes=None if axes is None else
+                       (axes[0] * length, axes[1] * length, axes[2] * length))
+
 
 @dataclass(frozen=True)
 class Model:

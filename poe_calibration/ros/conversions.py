@@ -24,7 +24,7 @@ from poe_calibration_msgs.msg import CalibratedModel
 from sensor_msgs.msg import JointState
 
 from poe_calibration.core import se3
-from poe_calibration.core.model import Joint, Measurement, Model, Target
+from poe_calibration.core.model import Joint, Model, Target
 
 if TYPE_CHECKING:
     from poe_calibration.core.identify import Result
@@ -188,8 +188,7 @@ def msg_to_model(msg: CalibratedModel, template: Model) -> Model:
     return Model(name=template.name, joints=tuple(joints), tool=pose_to_matrix(msg.tool),
                  length_unit="m", constraints=template.constraints,
                  calibrate_ratios=template.calibrate_ratios,
-                 measurement=Measurement(measurement.sigma_position * scale,
-                                         measurement.sigma_orientation), targets=targets)
+                 measurement=measurement.scaled(scale), targets=targets)
 
 
 def model_in_metres(model: Model) -> Model:
@@ -208,7 +207,7 @@ def model_in_metres(model: Model) -> Model:
     meas = model.default_measurement()
     return Model(name=model.name, joints=tuple(joints), tool=tool, length_unit="m",
                  constraints=model.constraints, calibrate_ratios=model.calibrate_ratios,
-                 measurement=Measurement(meas.sigma_position * scale, meas.sigma_orientation),
+                 measurement=meas.scaled(scale),
                  extra=dict(model.extra),
                  targets=tuple(replace(t, position=np.asarray(t.position) * scale)
                                for t in model.targets))
