@@ -65,7 +65,7 @@ $(STAMP_MSGS): $(STAMP_DEPS) $(MSG_FILES)
 	  echo "error: no C++ compiler; install one, e.g. apt-get install -y g++" >&2; exit 1; fi
 	cmake_bin=$$(command -v cmake || true); \
 	if [ -z "$$cmake_bin" ] || [ "$$(printf '%s\n' $(MIN_CMAKE) \
-	    "$$($$cmake_bin --version | head -n1 | awk '{print $$3}')" | sort -V | head -n1)" != $(MIN_CMAKE) ]; then \
+	    "$$($$cmake_bin --version | sed -n 1p | awk '{print $$3}')" | sort -V | sed -n 1p)" != $(MIN_CMAKE) ]; then \
 	  echo "system cmake missing or older than $(MIN_CMAKE): installing cmake from PyPI"; \
 	  $(PIP) install -q --progress-bar off 'cmake>=$(MIN_CMAKE),<4'; cmake_bin=$(VENV)/bin/cmake; \
 	fi; \
