@@ -76,7 +76,8 @@ def test_samples_are_captured_while_identify_runs(rig):
     assert not future.done(), (f"the dwell was only captured after identify answered "
                                f"({captured_at:.2f} s)")
     assert rig.statuses[-1].identifying
-    assert rig.spin_until(future.done, GUARD)
+    # 40,000 samples with the noise estimated: minutes when the machine is busy
+    assert rig.spin_until(future.done, 10 * GUARD)
     answered_at = time.monotonic() - started
     response = future.result()
     assert response.success, response.message

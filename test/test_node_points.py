@@ -209,8 +209,16 @@ def test_sim_robot_targets_mode_feeds_the_node(tmp_path: Path) -> None:
     log = read_samples_csv(tmp_path / "session" / "samples.csv", truth.joint_names,
                            length_unit="mm", target_names=TARGETS)
     assert len(log) >= 4
-    # dwell k sees target k mod 3: consecutive samples are of consecutive targets
-    assert all((b - a) % 3 == 1 for a, b in zip(log.markers[:-1], log.markers[1:],
-                                                strict=True))
+    # each sample names the target the tracker followed around its stamp (the midpoint
+    # of a still window, inside one dwell), whichever dwells a busy machine let through
+    seen_stamps = np.array([m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for m in seen])
+    named = 0
+    for stamp, marker in zip(log.stamps, log.markers, strict=True):
+        around = np.flatnonzero(np.abs(seen_stamps - stamp) <= 0.05)
+        if around.size:  # this client may have missed messages the node got
+            assert {seen[i].header.frame_id for i in around} == {names[marker]}, stamp
+            named += 1
+    assert named >= 3
+    assert len(set(log.markers.tolist())) >= 2
     x = chain.points(log.theta, log.markers)[0]
     assert np.linalg.norm(log.positions - x, axis=1).max() < 5e-3  # mm

@@ -224,7 +224,7 @@ def test_service_calls_topic_echo_and_the_latched_model(rig) -> None:
         "Set parameter successful"
     assert "success=True" in call("identify", "poe_calibration_msgs/srv/Identify", "{}")
     noise = yaml.safe_load(result.read_text())["calibration"]["noise"]
-    assert noise["mode"] == "fixed", noise  # the parameter took effect at the next fit
+    assert noise["mode"] == "fixed", noise  # the parameter applied from the next fit on
     assert rig.ros2.param("set", "/poe_calibration", "noise", "auto") == \
         "Set parameter successful"
 

@@ -198,7 +198,7 @@ def test_node_and_replay_of_its_bag_capture_the_same_samples(tmp_path: Path,
     for reason in ("nan", "missing_joint", "length_mismatch", "out_of_order"):
         assert live_rejected[reason] > 0, live_rejected
     assert live_rejected["unnormalised_quaternion" if not points else "nan"] > 0
-    assert out.stats.log_time_stamps > 0  # zero header stamps took the receive time
+    assert out.stats.log_time_stamps > 0  # zero header stamps fell back on the receive time
     dwell_of = [int(np.argmin(np.abs(thetas - t).max(axis=1))) for t in live.theta]
     assert np.allclose(live.theta, thetas[dwell_of], rtol=0, atol=1e-12)
     plans = [dwell_plan(k, points) for k in dwell_of]

@@ -89,16 +89,21 @@ def test_streams_rates_frame_offset_and_noise(streams):
         return (stamp_to_seconds(msgs[-1].header.stamp) - stamp_to_seconds(msgs[0].header.stamp)
                 if len(msgs) > 1 else 0.0)
 
-    # 2 s of the simulator's stamps, however long this process takes to receive them
-    assert client.spin_until(lambda: span(joints) > 2.0 and span(poses) > 2.0, GUARD)
+    # 2 s of the simulator's stamps and the nominal count in them, however long this
+    # process takes to receive them (a busy machine delays messages, never the grid)
+    assert client.spin_until(lambda: span(joints) > 2.0 and span(poses) > 2.0
+                             and len(joints) > 1700 and len(poses) > 425, GUARD)
     assert sim.alive()
 
-    def within_2s(msgs: list) -> int:
-        stamps = np.array([stamp_to_seconds(m.header.stamp) for m in msgs])
-        return int(np.count_nonzero(stamps < stamps[0] + 2.0))
+    def on_grid(msgs: list, rate: float) -> None:
+        """Stamps advance in whole periods of ``rate``, one period between most."""
+        gaps = np.diff([stamp_to_seconds(m.header.stamp) for m in msgs]) * rate
+        assert (gaps > 0.5).all(), "stamps out of order or repeated"
+        assert np.abs(gaps - np.round(gaps)).max() < 2e-6 * rate, "stamps off the tick grid"
+        assert np.median(gaps) == pytest.approx(1.0, abs=1e-3), f"not at {rate:g} Hz"
 
-    assert within_2s(joints) > 1700, f"{within_2s(joints)} joint states in 2 s at 1 kHz"
-    assert within_2s(poses) > 425, f"{within_2s(poses)} poses in 2 s at 250 Hz"
+    on_grid(joints, 1000.0)
+    on_grid(poses, 250.0)
     assert {p.header.frame_id for p in poses} == {"lab"}
     assert list(joints[0].name) == list(TRUTH.joint_names)
 

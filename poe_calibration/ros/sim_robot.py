@@ -6,7 +6,7 @@ It publishes its JointState at ``joint_rate`` and the tracker's PoseStamped of t
 at ``pose_rate``, with Gaussian noise (``noise_position`` m per coordinate,
 ``noise_orientation`` rad per rotation-vector component), all in SI. The trajectory is
 a pure function of the time since start and ``seed`` (:class:`Trajectory`); the noise
-is seeded too. Publishing runs in a plain thread on a monotonic schedule so 1 kHz works.
+is seeded too. Publishing runs in a plain thread on a fixed tick grid so 1 kHz works.
 
 With ``mode: targets`` the tracker is a laser tracker following one retro-reflector at
 a time: instead of poses it publishes ``geometry_msgs/PointStamped`` on ``point_topic``
@@ -213,41 +213,50 @@ class SimRobot(Node):
         return pose_stamped_msg(stamp, self.frame_id, self.measured_pose(theta))
 
     def _run(self) -> None:
+        """Publish on a fixed tick grid, as a robot controller's cycle does.
+
+        Tick k of a stream is stamped ``start + k / rate`` on the ROS clock, and the
+        trajectory is evaluated at that same instant, so stamps stay on the nominal grid
+        and joint states and poses that fall on one instant share it exactly, however
+        late the thread runs on a busy machine. A short delay is caught up tick by tick;
+        a long one skips whole ticks (:func:`_next_tick`), as a dropped cycle would.
+        """
         start = time.monotonic()
-        joint_period, pose_period = 1.0 / self.joint_rate, 1.0 / self.pose_rate
-        next_joint = next_pose = start
+        stamp0 = self.get_clock().now().nanoseconds
+        periods = (1.0 / self.joint_rate, 1.0 / self.pose_rate)
+        ticks = [0, 0]
         while not self._stop.is_set():
-            now_mono = time.monotonic()
-            due = min(next_joint, next_pose)
-            if due > now_mono:
-                time.sleep(min(due - now_mono, 0.05))
+            now = time.monotonic() - start
+            due = (ticks[0] * periods[0], ticks[1] * periods[1])
+            stream = 0 if due[0] <= due[1] else 1  # joints first when both fall due
+            if due[stream] > now:
+                time.sleep(min(due[stream] - now, 0.05))
                 continue
-            t = now_mono - start
-            stamp = self.get_clock().now().nanoseconds * 1e-9
+            t = due[stream]
+            stamp = (stamp0 + round(t * 1e9)) * 1e-9
             theta = self.trajectory.theta_at(t)
             try:
-                if next_joint <= now_mono:
+                if stream == 0:
                     self.joint_pub.publish(joint_state_msg(stamp, self._names, theta * self._si))
-                    self.published[0] += 1
-                    next_joint = _next(next_joint, joint_period, now_mono)
-                if next_pose <= now_mono:
+                else:
                     self.pose_pub.publish(self._measurement(stamp + self.time_offset, t,
                                                             theta))
-                    self.published[1] += 1
-                    next_pose = _next(next_pose, pose_period, now_mono)
             except Exception:  # context shut down under us: stop quietly
                 if not rclpy.ok(context=self.context):
                     return
                 raise
+            self.published[stream] += 1
+            ticks[stream] = _next_tick(ticks[stream], periods[stream], now)
 
 
-CATCH_UP_S = 0.1  # behind by less than this: catch up (exact rate); more: skip ahead
+CATCH_UP_S = 0.1  # behind by less than this: catch up tick by tick; more: skip ahead
 
 
-def _next(deadline: float, period: float, now: float) -> float:
-    """The next deadline: keeps the nominal rate through short hiccups, skips long ones."""
-    deadline += period
-    return now + period if deadline < now - CATCH_UP_S else deadline
+def _next_tick(tick: int, period: float, now: float) -> int:
+    """The next tick to publish: the following one, or the current one after a long delay."""
+    if (tick + 1) * period >= now - CATCH_UP_S:
+        return tick + 1
+    return math.ceil(now / period)
 
 
 def main(args: list[str] | None = None) -> int:
