@@ -1,43 +1,42 @@
-"""Typed errors shared by every layer.
+"""The package's errors, for users: ``from poe_calibration.errors import ModelError``.
 
-Each error names where the bad input is (file, line, field, sample or message) and what
-was expected; the CLI turns them into exit code 2, the node into a logged, counted
-rejection.
+The hierarchy (one base, :class:`PoeCalibrationError`) is defined in
+:mod:`poe_calibration.core.errors`, so the core imports nothing above it; this module
+re-exports it, with :class:`~poe_calibration.session.config.SettingError` of the session
+layer (loaded on first use).
 """
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING, Any
 
-class PoeCalibrationError(Exception):
-    """Base of every error this package raises on purpose."""
+from poe_calibration.core.errors import (
+    BagError,
+    ConfigError,
+    IdentificationError,
+    InsufficientDataError,
+    ModelError,
+    PoeCalibrationError,
+    SampleError,
+)
 
-    def __init__(self, message: str, *, source: str | None = None) -> None:
-        self.source = source
-        super().__init__(f"{source}: {message}" if source else message)
+if TYPE_CHECKING:
+    from poe_calibration.session.config import SettingError
 
-
-class ModelError(PoeCalibrationError):
-    """A model (file or object) is malformed or self-contradictory."""
-
-
-class SampleError(PoeCalibrationError):
-    """A sample (file row, message or array entry) is malformed."""
-
-
-class InsufficientDataError(PoeCalibrationError):
-    """Too few or too poorly spread samples for the requested identification."""
-
-    def __init__(self, message: str, *, needed: int = 0, have: int = 0,
-                 source: str | None = None) -> None:
-        self.needed = needed
-        self.have = have
-        super().__init__(message, source=source)
-
-
-class BagError(PoeCalibrationError):
-    """A recorded bag cannot be read or lacks what the replay needs."""
+__all__ = [
+    "BagError",
+    "ConfigError",
+    "IdentificationError",
+    "InsufficientDataError",
+    "ModelError",
+    "PoeCalibrationError",
+    "SampleError",
+    "SettingError",
+]
 
 
-class ConfigError(PoeCalibrationError):
-    """A node parameter, or a file or package a parameter names, is unusable; the message
-    names the parameter and what is expected (the node exits with code 2)."""
+def __getattr__(name: str) -> Any:
+    if name == "SettingError":  # the session layer's, imported only when asked for
+        from poe_calibration.session.config import SettingError
+        return SettingError
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -389,9 +389,9 @@ def test_estimate_time_offset() -> None:
 
 
 def test_config_validation() -> None:
-    with pytest.raises(SampleError, match="window"):
+    with pytest.raises(SettingError, match="window"):
         SessionConfig(window=0.0)
-    with pytest.raises(SampleError, match="max_time_offset"):
+    with pytest.raises(SettingError, match="max_time_offset"):
         SessionConfig(max_time_offset=1.0)
     # the error names the setting (what the node maps to its parameter), also on a change
     # of a valid config and through for_model
@@ -441,7 +441,7 @@ def test_for_model_takes_units_prismatic_joints_and_noise_from_the_model() -> No
     slow = SessionConfig.for_model(toy_model(), tracker_rate=50.0)
     assert 0.85 * cfg.pose_still_tol_position < slow.pose_still_tol_position \
         < cfg.pose_still_tol_position
-    with pytest.raises(SampleError, match="unknown"):
+    with pytest.raises(SettingError, match="unknown"):
         SessionConfig.for_model(toy_model(), windw=1.0)
     # the collector takes the prismatic joints from the config: 0.05 m is 50 mm
     collector = SampleCollector(NAMES, replace(cfg, auto_capture=False))
@@ -581,7 +581,7 @@ def test_clock_jump_needs_consecutive_late_stamps_and_can_be_disabled() -> None:
         collector.add_joint_state(1.0, NAMES, q)
     collector.add_pose(10.0, pose_p, pose_q)
     assert collector.clock_jumps == 0
-    with pytest.raises(SampleError, match="clock_jump_messages"):
+    with pytest.raises(SettingError, match="clock_jump_messages"):
         SessionConfig(clock_jump_messages=-1)
 
 

@@ -15,9 +15,9 @@ def sigma(text: str) -> float | tuple[float, ...]:
     """A σ on the command line: one number, or three per axis separated by commas."""
     try:
         values = tuple(float(v) for v in text.split(","))
-    except ValueError:
+    except ValueError as err:
         raise argparse.ArgumentTypeError(f"expected a number or three (x,y,z), got {text!r}"
-                                         ) from None
+                                         ) from err
     if len(values) not in (1, 3) or not all(v > 0 and v < float("inf") for v in values):
         raise argparse.ArgumentTypeError(f"expected one positive number or three (x,y,z), "
                                          f"got {text!r}")

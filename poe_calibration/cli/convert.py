@@ -50,7 +50,7 @@ def _read(path: Path, args: argparse.Namespace) -> Model:
     try:
         raw = yaml.safe_load(path.read_text())
     except OSError as exc:
-        raise ModelError(f"cannot read: {exc.strerror}", source=str(path)) from None
+        raise ModelError(f"cannot read: {exc.strerror}", source=str(path)) from exc
     if isinstance(raw, dict) and "convention" in raw:  # a DH.yaml (io.dh)
         return dh_from_dict(raw, str(path)).to_model()
     return model_from_dict(raw, str(path))

@@ -7,7 +7,7 @@ import argparse
 from poe_calibration.cli.common import write_json
 from poe_calibration.cli.main import COMMANDS
 from poe_calibration.core.identify import METHODS, WEIGHTINGS
-from poe_calibration.errors import PoeCalibrationError
+from poe_calibration.errors import ConfigError, ModelError
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -38,14 +38,14 @@ def run(args: argparse.Namespace) -> int:
     methods = tuple(m for m in args.methods.split(",") if m)
     bad = [m for m in methods if m not in METHODS]
     if bad or not methods:
-        raise PoeCalibrationError(f"--methods: unknown {bad or 'empty list'}; expected a "
-                                  f"comma-separated list from {','.join(METHODS)}")
+        raise ConfigError(f"--methods: unknown {bad or 'empty list'}; expected a "
+                          f"comma-separated list from {','.join(METHODS)}")
     if args.trials < 1 or args.calibration_poses < 1 or args.verification_poses < 1:
-        raise PoeCalibrationError("--trials and the pose counts must be positive")
+        raise ConfigError("--trials and the pose counts must be positive")
     nominal, truth = load_model(args.nominal), load_model(args.truth)
     if nominal.joint_names != truth.joint_names:
-        raise PoeCalibrationError(f"{args.truth}: joints {truth.joint_names} differ from the "
-                                  f"nominal's {nominal.joint_names}")
+        raise ModelError(f"{args.truth}: joints {truth.joint_names} differ from the "
+                         f"nominal's {nominal.joint_names}")
     setup = Setup(nominal, truth, methods, args.weighting, args.calibration_poses,
                   args.verification_poses)
     bar = Progress("trials")

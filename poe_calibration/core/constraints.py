@@ -24,9 +24,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from poe_calibration.core import se3
+from poe_calibration.core.errors import ModelError
 from poe_calibration.core.kinematics import Chain
 from poe_calibration.core.model import Constraint, Model
-from poe_calibration.errors import ModelError
 
 Array = NDArray[np.float64]
 

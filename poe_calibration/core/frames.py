@@ -40,12 +40,12 @@ from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
 from poe_calibration.core import sanity, se3
+from poe_calibration.core.errors import InsufficientDataError, ModelError
 from poe_calibration.core.identify import ResidualStats
 from poe_calibration.core.kinematics import Chain
 from poe_calibration.core.model import Model
 from poe_calibration.core.samples import Samples
 from poe_calibration.core.targets import rigid_change
-from poe_calibration.errors import InsufficientDataError, ModelError
 
 Array = NDArray[np.float64]
 

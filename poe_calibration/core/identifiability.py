@@ -202,7 +202,7 @@ def _point_study(model: Model, chain: Chain, theta: Array, a_full: Array, g: Arr
                  markers: NDArray[np.int_], tol: float = RANK_TOLERANCE) -> Report:
     """The study for target positions: [I, −x̂] rows, tool replaced by the targets."""
     if not model.targets:
-        from poe_calibration.errors import ModelError
+        from poe_calibration.core.errors import ModelError
         raise ModelError("position-only identifiability needs the model's targets section")
     lay = jacobian.Layout.of(chain)
     rows, x = jacobian.point_jacobian(a_full, g, chain, markers)

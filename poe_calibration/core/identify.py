@@ -41,11 +41,11 @@ from poe_calibration.core.constraints import (
     project,
     violation,
 )
+from poe_calibration.core.errors import InsufficientDataError, ModelError
 from poe_calibration.core.kinematics import Chain
 from poe_calibration.core.model import Model, pitch_joints
 from poe_calibration.core.retraction import retract
 from poe_calibration.core.samples import Samples
-from poe_calibration.errors import InsufficientDataError, ModelError
 
 Array = NDArray[np.float64]
 Method = Literal["free", "constrained", "projection"]

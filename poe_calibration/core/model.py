@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING, Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from poe_calibration.errors import ModelError
+from poe_calibration.core.errors import ModelError
 
 if TYPE_CHECKING:
     from poe_calibration.core.kinematics import Chain
@@ -140,9 +140,9 @@ class Model:
         """Position of joint ``name``; a ModelError naming ``where`` if absent."""
         try:
             return self.joint_names.index(name)
-        except ValueError:
+        except ValueError as err:
             raise ModelError(f"unknown joint {name!r}; the model's joints are "
-                             f"{', '.join(self.joint_names)}", source=where or None) from None
+                             f"{', '.join(self.joint_names)}", source=where or None) from err
 
     def default_measurement(self) -> Measurement:
         """The model's measurement noise, or the paper's (0.02 mm, 0.0002 rad)."""

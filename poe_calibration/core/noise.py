@@ -40,9 +40,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from poe_calibration.core import se3
+from poe_calibration.core.errors import ModelError, SampleError
 from poe_calibration.core.model import Model
 from poe_calibration.core.samples import Samples
-from poe_calibration.errors import ModelError, SampleError
 
 Array = NDArray[np.float64]
 NOISE_MODES: tuple[str, ...] = ("auto", "fixed")

@@ -28,11 +28,11 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from poe_calibration.core.errors import InsufficientDataError, ModelError, SampleError
 from poe_calibration.core.identify import linearised
 from poe_calibration.core.kinematics import Chain
 from poe_calibration.core.model import Model, random_theta
 from poe_calibration.core.samples import Samples
-from poe_calibration.errors import InsufficientDataError, ModelError, SampleError
 
 Array = NDArray[np.float64]
 Criterion = Literal["D", "O1"]

@@ -27,6 +27,7 @@ from numpy.typing import NDArray
 
 from poe_calibration.core import noise as noise_model
 from poe_calibration.core import se3
+from poe_calibration.core.errors import InsufficientDataError
 from poe_calibration.core.identify import (
     Options,
     Result,
@@ -39,7 +40,6 @@ from poe_calibration.core.kinematics import Chain
 from poe_calibration.core.model import Model
 from poe_calibration.core.samples import Samples
 from poe_calibration.core.sanity import scale_ratio
-from poe_calibration.errors import InsufficientDataError
 
 Array = NDArray[np.float64]
 LOSSES: tuple[str, ...] = ("linear", "huber", "cauchy")

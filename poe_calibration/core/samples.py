@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from poe_calibration.errors import SampleError
+from poe_calibration.core.errors import SampleError
 
 
 @dataclass(frozen=True)

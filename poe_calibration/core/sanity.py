@@ -20,10 +20,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from poe_calibration.core.constraints import chain_scale
+from poe_calibration.core.errors import SampleError
 from poe_calibration.core.kinematics import Chain
 from poe_calibration.core.model import LENGTH_UNITS, Model
 from poe_calibration.core.samples import Samples
-from poe_calibration.errors import SampleError
 
 Array = NDArray[np.float64]
 SCALE_LIMIT = 3.0  # spreads differing by more than this factor are refused

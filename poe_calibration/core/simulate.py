@@ -22,12 +22,12 @@ from scipy.spatial.transform import Rotation
 
 from poe_calibration.core import se3
 from poe_calibration.core.blas import single_blas_thread
+from poe_calibration.core.errors import PoeCalibrationError
 from poe_calibration.core.identify import Options, identify
 from poe_calibration.core.kinematics import Chain
 from poe_calibration.core.metrics import arm_of, four_point_error
 from poe_calibration.core.model import Model, random_theta
 from poe_calibration.core.samples import Samples
-from poe_calibration.errors import PoeCalibrationError
 
 Array = NDArray[np.float64]
 

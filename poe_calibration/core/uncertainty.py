@@ -28,12 +28,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from poe_calibration.core import se3
+from poe_calibration.core.errors import InsufficientDataError, ModelError
 from poe_calibration.core.identify import Options, Result, identify, linearised
 from poe_calibration.core.kinematics import Chain
 from poe_calibration.core.metrics import arm_of, tool_points
 from poe_calibration.core.model import Measurement, Model
 from poe_calibration.core.samples import Samples
-from poe_calibration.errors import InsufficientDataError, ModelError
 
 Array = NDArray[np.float64]
 Test = Literal["F", "chi2"]

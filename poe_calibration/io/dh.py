@@ -115,8 +115,8 @@ def link_transform(convention: str, d: float, theta: float, a: float, alpha: flo
 def _rigid(g: Any, field: str, source: str) -> Array:
     try:
         g = np.array(g, dtype=float)
-    except (TypeError, ValueError):
-        raise ModelError(f"{field}: expected a 4x4 matrix of numbers", source=source) from None
+    except (TypeError, ValueError) as err:
+        raise ModelError(f"{field}: expected a 4x4 matrix of numbers", source=source) from err
     if g.shape != (4, 4) or not np.all(np.isfinite(g)):
         raise ModelError(f"{field}: expected a finite 4x4 matrix, got shape {g.shape}",
                          source=source)
@@ -153,9 +153,9 @@ def model_from_dh(rows: ArrayLike, convention: str = "dh", *,
     for i, row in enumerate(raw):
         try:
             vals = [float(x) for x in row]
-        except (TypeError, ValueError):
+        except (TypeError, ValueError) as err:
             raise ModelError(f"row {i + 1}: expected 4 numbers (d, theta, a, alpha), got "
-                             f"{row!r}", source=source) from None
+                             f"{row!r}", source=source) from err
         if len(vals) != 4:
             raise ModelError(f"row {i + 1}: expected 4 columns (d, theta, a, alpha), got "
                              f"{len(vals)}", source=source)
@@ -375,8 +375,8 @@ def _transform(raw: Any, field: str, source: str) -> Array:
                         f"{value!r}")
         try:
             out = np.array([float(v) for v in value])
-        except (TypeError, ValueError):
-            raise _fail(source, f"{field}.{key}", f"expected numbers, got {value!r}") from None
+        except (TypeError, ValueError) as err:
+            raise _fail(source, f"{field}.{key}", f"expected numbers, got {value!r}") from err
         if not np.all(np.isfinite(out)):
             raise _fail(source, f"{field}.{key}", f"expected finite numbers, got {value!r}")
         return out
@@ -475,9 +475,9 @@ def load_dh(path: str | Path) -> DHTable:
     try:
         raw = yaml.safe_load(path.read_text())
     except OSError as exc:
-        raise ModelError(f"cannot read the DH file: {exc.strerror}", source=str(path)) from None
+        raise ModelError(f"cannot read the DH file: {exc.strerror}", source=str(path)) from exc
     except yaml.YAMLError as exc:
-        raise ModelError(f"not valid YAML: {exc}", source=str(path)) from None
+        raise ModelError(f"not valid YAML: {exc}", source=str(path)) from exc
     return dh_from_dict(raw, str(path))
 
 

@@ -74,8 +74,8 @@ class _Fields:
             raise self.fail(field, f"expected a list of {size} numbers, got {value!r}")
         try:
             out = np.array([float(x) for x in value])
-        except (TypeError, ValueError):
-            raise self.fail(field, f"expected {size} numbers, got {value!r}") from None
+        except (TypeError, ValueError) as err:
+            raise self.fail(field, f"expected {size} numbers, got {value!r}") from err
         if not np.all(np.isfinite(out)):
             raise self.fail(field, f"expected finite numbers, got {value!r}")
         return out
@@ -272,13 +272,13 @@ def load_model(path: str | Path) -> Model:
     try:
         text = path.read_text()
     except OSError as exc:
-        raise ModelError(f"cannot read the model file: {exc.strerror}", source=str(path)) from None
+        raise ModelError(f"cannot read the model file: {exc.strerror}", source=str(path)) from exc
     try:
         raw = yaml.safe_load(text)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f"{path}:{mark.line + 1}" if mark else str(path)
-        raise ModelError(f"not valid YAML: {getattr(exc, 'problem', exc)}", source=where) from None
+        raise ModelError(f"not valid YAML: {getattr(exc, 'problem', exc)}", source=where) from exc
     return model_from_dict(raw, str(path))
 
 

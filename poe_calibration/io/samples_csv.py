@@ -489,9 +489,9 @@ def _raise_first_bad_field(data: list[tuple[int, str]], width: int, columns: lis
         for column, field_text in zip(columns, fields, strict=True):
             try:
                 float(field_text)
-            except ValueError:
+            except ValueError as err:
                 raise SampleError(f"column {column!r}: {field_text.strip()!r} is not a number",
-                                  source=f"{source}:{number}") from None
+                                  source=f"{source}:{number}") from err
     raise SampleError("cannot parse the sample rows", source=source)
 
 

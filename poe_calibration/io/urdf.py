@@ -57,14 +57,14 @@ def _parse(text_or_path: str | Path, source: str | None) -> tuple[ET.Element, st
         try:
             text = path.read_text()
         except OSError as exc:
-            raise ModelError(f"cannot read the URDF: {exc.strerror}", source=src) from None
+            raise ModelError(f"cannot read the URDF: {exc.strerror}", source=src) from exc
     else:
         text, src = str(text_or_path), source or "<urdf>"
     parser = ET.XMLParser(target=ET.TreeBuilder(insert_comments=True))
     try:
         root = ET.fromstring(text, parser=parser)
     except ET.ParseError as exc:
-        raise ModelError(f"not valid XML: {exc}", source=src) from None
+        raise ModelError(f"not valid XML: {exc}", source=src) from exc
     if root.tag != "robot":
         raise ModelError(f"expected a <robot> root element, got <{root.tag}>", source=src)
     start = text.find("<robot")
@@ -79,8 +79,8 @@ def _floats(raw: str | None, size: int, default: tuple[float, ...], where: str,
     parts = raw.split()
     try:
         out = np.array([float(x) for x in parts])
-    except ValueError:
-        raise ModelError(f"{where}: expected {size} numbers, got {raw!r}", source=src) from None
+    except ValueError as err:
+        raise ModelError(f"{where}: expected {size} numbers, got {raw!r}", source=src) from err
     if out.shape != (size,) or not np.all(np.isfinite(out)):
         raise ModelError(f"{where}: expected {size} finite numbers, got {raw!r}", source=src)
     return out

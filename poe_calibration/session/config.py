@@ -6,12 +6,12 @@ import math
 from dataclasses import dataclass, fields
 from typing import TYPE_CHECKING, Any
 
-from poe_calibration.errors import SampleError
+from poe_calibration.core.errors import ConfigError
 
 if TYPE_CHECKING:
     from poe_calibration.core.model import Model
 
-class SettingError(SampleError):
+class SettingError(ConfigError):
     """A session setting is out of range: :attr:`setting` names it (the node maps it to its
     parameter of the same name, the CLI to its option)."""
 
@@ -134,7 +134,7 @@ class SessionConfig:
         if unknown:
             raise SettingError(sorted(unknown)[0], f"unknown setting(s) {sorted(unknown)}")
         if not (tracker_rate > 0 and math.isfinite(tracker_rate)):
-            raise SampleError(f"must be a positive finite rate, got {tracker_rate!r}",
+            raise ConfigError(f"must be a positive finite rate, got {tracker_rate!r}",
                               source="SessionConfig.for_model.tracker_rate")
         window = cls(**given).window  # the given settings checked before they are used
         meas = model.default_measurement()

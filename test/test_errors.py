@@ -1,0 +1,152 @@
+"""The error hierarchy: one base, each bad input its class, the cause kept, exit 2 bare."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from conftest import CONFIG, paper
+
+from poe_calibration import errors
+from poe_calibration.core import errors as core_errors
+from poe_calibration.core.simulate import Setup, simulated_samples
+from poe_calibration.errors import (
+    BagError,
+    ConfigError,
+    IdentificationError,
+    InsufficientDataError,
+    ModelError,
+    PoeCalibrationError,
+    SampleError,
+    SettingError,
+)
+from poe_calibration.io.bags import open_bag
+from poe_calibration.io.dh import load_dh
+from poe_calibration.io.model_yaml import load_model
+from poe_calibration.io.samples_csv import read_samples_csv, write_samples_csv
+from poe_calibration.io.urdf import model_from_urdf
+from poe_calibration.session import SessionConfig
+
+NOMINAL = CONFIG / "paper_6dof" / "nominal.yaml"
+
+
+def test_every_error_is_a_poe_calibration_error() -> None:
+    classes = [getattr(errors, name) for name in errors.__all__]
+    assert len(classes) == 8 and all(issubclass(c, PoeCalibrationError) for c in classes)
+    assert issubclass(SettingError, ConfigError)
+    assert issubclass(InsufficientDataError, IdentificationError)
+    # one definition: the package root re-exports the core's classes
+    assert errors.ModelError is core_errors.ModelError
+    assert set(core_errors.__all__) == set(errors.__all__) - {"SettingError"}
+    # the five kinds of bad input are five distinct branches
+    kinds = (ConfigError, ModelError, SampleError, BagError, IdentificationError)
+    assert all(not issubclass(a, b) for a in kinds for b in kinds if a is not b)
+    with pytest.raises(AttributeError):
+        errors.NoSuchError  # noqa: B018
+
+
+def test_the_source_prefixes_the_message() -> None:
+    err = ModelError("expected a list", source="robot.yaml:3")
+    assert str(err) == "robot.yaml:3: expected a list" and err.source == "robot.yaml:3"
+    short = InsufficientDataError("too few", needed=6, have=2)
+    assert (short.needed, short.have, short.source, str(short)) == (6, 2, None, "too few")
+
+
+def raised(call, kind: type[PoeCalibrationError]) -> PoeCalibrationError:
+    with pytest.raises(kind) as info:
+        call()
+    assert type(info.value) is kind
+    return info.value
+
+
+def test_a_model_file_that_cannot_be_read_keeps_the_os_error(tmp_path: Path) -> None:
+    err = raised(lambda: load_model(tmp_path / "absent.yaml"), ModelError)
+    assert "absent.yaml" in str(err) and isinstance(err.__cause__, FileNotFoundError)
+
+
+def test_a_model_file_that_is_not_yaml_keeps_the_parse_error(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("name: x\njoints: [a, b\n")
+    err = raised(lambda: load_model(bad), ModelError)
+    assert f"{bad}:" in str(err) and isinstance(err.__cause__, yaml.YAMLError)
+
+
+def test_a_model_field_that_is_not_numbers_keeps_the_value_error(tmp_path: Path) -> None:
+    raw = yaml.safe_load(NOMINAL.read_text())
+    raw["joints"][1]["twist"][2] = "x"
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(yaml.safe_dump(raw))
+    err = raised(lambda: load_model(bad), ModelError)
+    assert "joints[1].twist" in str(err) and "'x'" in str(err)
+    assert isinstance(err.__cause__, ValueError)
+
+
+def test_a_urdf_that_is_not_xml_keeps_the_parse_error() -> None:
+    err = raised(lambda: model_from_urdf("<robot><link", "base", "tool", source="r.urdf"),
+                 ModelError)
+    assert str(err).startswith("r.urdf: not valid XML") and isinstance(
+        err.__cause__, ET.ParseError)
+
+
+def test_a_dh_row_that_is_not_numbers_keeps_the_value_error(tmp_path: Path) -> None:
+    bad = tmp_path / "robot.dh.yaml"
+    bad.write_text("name: r\nconvention: dh\nunits: {length: m}\njoints:\n"
+                   "  - {name: j1, type: revolute, d: 0.1, theta: 0, a: 0, alpha: 0}\n"
+                   "tool: {position: [0, zero, 0.1], quaternion: [0, 0, 0, 1]}\n")
+    err = raised(lambda: load_dh(bad), ModelError)
+    assert "tool.position" in str(err) and "zero" in str(err)
+    assert isinstance(err.__cause__, ValueError)
+    err = raised(lambda: load_dh(tmp_path / "absent.dh.yaml"), ModelError)
+    assert isinstance(err.__cause__, FileNotFoundError)
+
+
+def test_a_sample_row_that_is_not_a_number_keeps_the_value_error(tmp_path: Path) -> None:
+    nominal = paper("6dof", "nominal")
+    samples = simulated_samples(Setup(nominal, nominal, calibration_poses=3),
+                                np.random.default_rng(5))
+    path = tmp_path / "s.csv"
+    write_samples_csv(path, samples, "mm")
+    lines = path.read_text().splitlines()
+    row = len(lines) - 1  # the last sample
+    fields = lines[row].split(",")
+    fields[1] = "1.2.3"
+    lines[row] = ",".join(fields)
+    path.write_text("\n".join(lines) + "\n")
+    err = raised(lambda: read_samples_csv(path, nominal.joint_names, length_unit="mm"),
+                 SampleError)
+    assert f"{path}:{row + 1}" in str(err) and "'1.2.3'" in str(err)
+    assert isinstance(err.__cause__, ValueError)
+
+
+def test_a_corrupt_bag_keeps_the_reader_error(tmp_path: Path) -> None:
+    bad = tmp_path / "broken.mcap"
+    bad.write_bytes(b"\x89MCAP0\r\n" + bytes(64))
+
+    def read() -> None:
+        with open_bag(bad):
+            pass
+
+    err = raised(read, BagError)
+    assert "broken.mcap" in str(err) and err.__cause__ is not None
+
+
+def test_a_bad_session_setting_is_a_config_error() -> None:
+    err = raised(lambda: SessionConfig(window=-1.0), SettingError)
+    assert isinstance(err, ConfigError) and err.setting == "window"
+
+
+def test_the_cli_prints_the_message_never_the_chain(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("name: [\n")
+    run = subprocess.run([sys.executable, "-m", "poe_calibration.cli.main", "evaluate",
+                          str(bad), str(tmp_path / "s.csv")],
+                         capture_output=True, text=True, timeout=120)
+    assert run.returncode == 2, run.stderr
+    assert run.stderr.startswith("poe-calibrate evaluate: error: ") and str(bad) in run.stderr
+    for chain in ("Traceback", "direct cause", "During handling"):
+        assert chain not in run.stderr
