@@ -175,8 +175,10 @@ test-colcon: setup
 	  --pytest-args -q $(PYTEST_ARGS); \
 	colcon test-result --verbose
 
+# ruff, then mypy over the package (mypy.ini); not part of `make test`, which stays quick.
 lint: setup
 	$(VENV)/bin/ruff check $(RUFF_PATHS)
+	$(VENV)/bin/mypy --config-file mypy.ini
 
 demo: setup
 	AMENT_PREFIX_PATH=$(VENV) $(PY) -m poe_calibration.demo
@@ -192,5 +194,5 @@ bench-peers: setup
 # Removes what make setup builds; never touches data, config or results.
 clean:
 	rm -rf $(VENV) $(BUILD_DIR) $(OLDEST_VENV) build-oldest install log .pytest_cache \
-	  .ruff_cache *.egg-info
+	  .ruff_cache .mypy_cache *.egg-info
 	find poe_calibration test benchmarks -name __pycache__ -type d -prune -exec rm -rf {} + 2>/dev/null || true

@@ -61,7 +61,7 @@ def fit_options(args: argparse.Namespace) -> Options:
 def write_json(data: Any, target: str | None) -> None:
     """JSON to a file, or to stdout for ``-``/None."""
     text = json.dumps(data, indent=2)
-    if target in (None, "-"):
+    if target is None or target == "-":
         print(text)
     else:
         Path(target).write_text(text + "\n")

@@ -129,8 +129,8 @@ def change_map(chain: Chain, *, scaled: bool = True) -> Array:
 
 
 def _extras(lay: Layout, ratios: NDArray[np.bool_], pitches: NDArray[np.bool_]) -> Array:
-    cols = [lay.ratio(j) for j in np.flatnonzero(ratios)]
-    cols += [lay.pitch(j) for j in np.flatnonzero(pitches)]
+    cols = [lay.ratio(j) for j in np.flatnonzero(ratios).tolist()]
+    cols += [lay.pitch(j) for j in np.flatnonzero(pitches).tolist()]
     out = np.zeros((lay.size, len(cols)))
     out[cols, np.arange(len(cols))] = 1.0
     return out

@@ -28,7 +28,7 @@ __all__ = ["HAS_NUMPY_VECDOT", "einsum_vecdot", "from_matrix_assumes_valid",
 def einsum_vecdot(a: ArrayLike, b: ArrayLike) -> NDArray[np.float64]:
     """a·b over the last axis with ``np.einsum``: numpy 1.26's way to write ``np.vecdot``
     (added in numpy 2.0), for real arrays."""
-    return np.einsum("...i,...i->...", a, b)
+    return np.einsum("...i,...i->...", np.asarray(a), np.asarray(b))
 
 
 HAS_NUMPY_VECDOT: bool = hasattr(np, "vecdot")
@@ -41,8 +41,9 @@ vecdot: Callable[[ArrayLike, ArrayLike], NDArray[np.float64]] = (
 
 # numpy 2.0 renamed trapz to trapezoid (and 2.4 removed trapz); scipy.integrate's would
 # import scipy.optimize, scipy.sparse and scipy.linalg with it, for one sum
-trapezoid: Callable[..., Any] = (
-    np.trapezoid if hasattr(np, "trapezoid") else np.trapz)  # type: ignore[attr-defined]
+# (looked up by a computed name: each numpy lacks one of the two, and the type check runs
+# on either)
+trapezoid: Callable[..., Any] = getattr(np, "trapezoid" if hasattr(np, "trapezoid") else "trapz")
 """The trapezoidal rule: ``np.trapezoid`` (numpy >= 2.0), else ``np.trapz``."""
 
 

@@ -187,10 +187,10 @@ def _point_frames(model: Model, samples: Samples, refine: bool) -> FramesEstimat
     if not model.targets:
         raise ModelError("the samples are target positions but the model has no targets "
                          "section (the tool-frame positions of the reflectors)")
-    if samples.markers.max(initial=0) >= len(model.targets):  # type: ignore[union-attr]
-        raise ModelError(f"marker {int(samples.markers.max())} is not a target of the model "  # type: ignore[union-attr]
+    if samples.target_index.max(initial=0) >= len(model.targets):
+        raise ModelError(f"marker {int(samples.target_index.max())} is not a target of the model "
                          f"(it has {len(model.targets)})")
-    predicted = Chain.from_model(model).points(samples.theta, samples.markers)[0]  # type: ignore[arg-type]
+    predicted = Chain.from_model(model).points(samples.theta, samples.target_index)[0]
     measured = samples.positions
     x = register_points(measured, predicted)
     closed = after = _point_stats(measured, predicted @ x[:3, :3].T + x[:3, 3])
@@ -206,7 +206,7 @@ def _polish_points(model: Model, samples: Samples,
     """X and the measured targets' positions by least squares from the closed form."""
     g = Chain.from_model(model).forward(samples.theta)
     nominal = np.array([t.position for t in model.targets], dtype=float)
-    seen = np.unique(samples.markers)  # type: ignore[arg-type]
+    seen = np.unique(samples.target_index)
     slot = np.full(len(nominal), -1)
     slot[seen] = np.arange(seen.size)
 

@@ -118,8 +118,8 @@ class Result:
     """What an identification gives back."""
 
     model: Model
-    method: str
-    weighting: str
+    method: Method
+    weighting: Weighting
     samples_used: int
     parameters: int  # columns of the error basis
     rank: int  # numerical rank of the whitened Jacobian in that basis
@@ -368,7 +368,9 @@ class _Problem:
         """The whitened Jacobian (dm, p) at ``point`` in ``basis``."""
         chain = point.chain
         cols = basis.matrix
-        terms = self._free_terms if basis is self._free else cols
+        terms: jacobian.BasisTerms | Array = cols
+        if basis is self._free and self._free_terms is not None:  # prepared with it
+            terms = self._free_terms
         if self.markers is None:  # whitened in the product itself
             rows = jacobian.jacobian_times(chain, self.theta, terms, self.coefficients(chain),
                                            left=self.white)
@@ -447,7 +449,7 @@ def residual_stats(chain: Chain, samples: Samples) -> ResidualStats:
     """Residuals of a chain on samples; orientation is NaN for target positions."""
     if not samples.position_only:
         return ResidualStats.of(samples.poses, chain.forward(samples.theta))
-    x = chain.points(samples.theta, samples.markers)[0]  # type: ignore[arg-type]
+    x = chain.points(samples.theta, samples.target_index)[0]
     d = samples.positions - x
     return ResidualStats.of_squares(se3.dot(d, d), None)
 
@@ -671,7 +673,7 @@ def identify(model: Model, samples: Samples, options: Options | None = None,
         raise ModelError(f"samples have joints {samples.joint_names}, the model "
                          f"{model.joint_names}")
     _check_targets(model, samples)
-    if samples.position_only and np.unique(samples.markers).size < len(model.targets):
+    if samples.position_only and np.unique(samples.target_index).size < len(model.targets):
         return _with_check_targets(model, samples, opt, weights, start, noise)
     if opt.check_scale:
         sanity.check_scale(model, samples)
@@ -738,7 +740,7 @@ def _noise_frames(model: Model, samples: Samples, opt: Options,
     if noise is not None and opt.noise_frame in (None, noise.frame):
         return (noise.frame,), "as the noise given"
     if opt.noise_frame in noise_model.NOISE_FRAMES:
-        return (opt.noise_frame,), "given"  # type: ignore[return-value]
+        return (opt.noise_frame,), "given"
     stated = model.measurement.noise_frame if model.measurement is not None else None
     if opt.noise_frame is None and stated is not None:
         return (stated,), "the model's measurement.noise_frame"
@@ -798,7 +800,8 @@ def _fit(model: Model, samples: Samples, opt: Options, noise: noise_model.Noise,
     before = (problem.stats(first) if first is not None and first.chain is nominal
               else residual_stats(nominal, samples))
     chain, basis, sv = run.point.chain, run.basis, run.singular_values
-    point, jac = run.point, run.state.basis_jacobian()  # type: ignore[union-attr]
+    assert run.state is not None, "the Levenberg-Marquardt loop linearises at least once"
+    point, jac = run.point, run.state.basis_jacobian()
     if opt.method == "projection":
         chain = project(chain, rel)
         point = problem.evaluate(chain)

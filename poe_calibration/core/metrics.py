@@ -87,7 +87,7 @@ def evaluate(model: Model, samples: Samples) -> Evaluation:
     per target (check targets included)."""
     chain = Chain.from_model(model)
     if samples.position_only:
-        x, _ = chain.points(samples.theta, samples.markers)  # type: ignore[arg-type]
+        x, _ = chain.points(samples.theta, samples.target_index)
         err = np.linalg.norm(samples.positions - x, axis=1)
         per = {t.name: TargetErrors.of(err[samples.markers == i])
                for i, t in enumerate(model.targets) if np.any(samples.markers == i)}

@@ -194,7 +194,7 @@ def component_index(noise: Noise, samples: Samples) -> tuple[NDArray[np.int_], i
     if not samples.position_only:
         return np.broadcast_to(np.repeat([0, 1], 3), (m, 6)), 2
     k = np.atleast_2d(noise.position).shape[0]
-    return np.repeat(samples.markers[:, None], 3, axis=1), k  # type: ignore[index]
+    return np.repeat(samples.target_index[:, None], 3, axis=1), k
 
 
 def redundancies(jacobian: Array, comp: NDArray[np.int_], count: int) -> Array:
@@ -274,13 +274,6 @@ class Estimate:
     frame_choice: str  # why this frame
     note: str = ""  # e.g. why auto fell back to the stated noise
     neg2_log_likelihood: float = float("nan")  # χ² + Σ log det Σᵢ, model units
-
-    def scaled(self, factor: float, *, covariance: bool = False) -> Noise:
-        """Every σ times ``factor`` (the variance factor with per-sample covariances)."""
-        if covariance:
-            return replace(self, factor=self.factor * factor)
-        return replace(self, position=self.position * factor,
-                       orientation=self.orientation * factor)
 
     def to_dict(self, target_names: tuple[str, ...] = (), unit: str = "") -> dict[str, Any]:
         out: dict[str, Any] = {"mode": self.mode, **self.noise.to_dict(target_names),

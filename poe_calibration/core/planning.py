@@ -149,7 +149,7 @@ def plan_poses(model: Model, candidates: Array, count: int, criterion: Criterion
     scale[scale == 0] = 1.0
     jac = jac_all / scale
     rng = np.random.default_rng(seed)
-    jitter = 1e-12 * rng.random(c)  # tie-breaking only
+    jitter = 1e-12 * rng.random((c,))  # tie-breaking only
     minv = np.eye(p) / _RIDGE
     chosen = np.zeros(c, dtype=bool)
     order: list[int] = []

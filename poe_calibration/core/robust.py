@@ -159,7 +159,7 @@ def find_outliers(model: Model, samples: Samples, options: Options | None = None
     threshold = float(np.sqrt(_chi2().ppf(1 - alpha / max(len(samples), 1), rows)))
     chain = Chain.from_model(model)
     if samples.position_only:
-        x = chain.points(samples.theta, samples.markers)[0]  # type: ignore[arg-type]
+        x = chain.points(samples.theta, samples.target_index)[0]
         dp, angle = np.linalg.norm(samples.positions - x, axis=1), np.full(len(samples),
                                                                           np.nan)
     else:

@@ -35,7 +35,9 @@ class Samples:
     joint_names: tuple[str, ...]
     theta: NDArray[np.float64]
     poses: NDArray[np.float64]
-    stamps: NDArray[np.float64] = field(default=None)  # type: ignore[assignment]
+    # None (no stamps) is accepted and __post_init__ replaces it by NaN: the attribute
+    # is always an array, as typed
+    stamps: NDArray[np.float64] = field(default=None)  # type: ignore[arg-type]
     markers: NDArray[np.int_] | None = None
     covariance: NDArray[np.float64] | None = None
 
@@ -71,6 +73,14 @@ class Samples:
         return self.markers is not None
 
     @property
+    def target_index(self) -> NDArray[np.int_]:
+        """(m,) the target each position-only sample saw (``markers``, never None);
+        a :class:`SampleError` for tool poses, which have none."""
+        if self.markers is None:
+            raise SampleError("these samples are tool poses: they have no target index")
+        return self.markers
+
+    @property
     def positions(self) -> NDArray[np.float64]:
         """(m, 3) measured positions (tool origin or target)."""
         return self.poses[:, :3, 3]
@@ -83,12 +93,13 @@ class Samples:
         """Position-only samples: target ``markers`` seen at ``points`` (m, 3)."""
         poses = np.broadcast_to(np.eye(4), (len(points), 4, 4)).copy()
         poses[:, :3, 3] = points
+        stamps = np.full(len(points), np.nan) if stamps is None else stamps
         return Samples(joint_names, theta, poses, stamps, markers, covariance)
 
     def __len__(self) -> int:
         return int(self.theta.shape[0])
 
-    def subset(self, index: NDArray[np.int_] | slice) -> Samples:
+    def subset(self, index: NDArray[np.int_] | NDArray[np.bool_] | slice) -> Samples:
         """The samples at ``index`` (an index array, boolean mask or slice)."""
         return Samples(self.joint_names, self.theta[index], self.poses[index],
                        self.stamps[index],
@@ -105,13 +116,13 @@ class Samples:
         kinds = {p.position_only for p in parts}
         if len(kinds) > 1:
             raise SampleError("cannot mix position-only and full-pose samples")
-        markers = (np.concatenate([p.markers for p in parts])  # type: ignore[misc]
+        markers = (np.concatenate([p.target_index for p in parts])
                    if kinds == {True} else None)
         with_cov = {p.covariance is not None for p in parts}
         if len(with_cov) > 1:
             raise SampleError("cannot mix samples with and without covariances")
-        cov = (np.concatenate([p.covariance for p in parts])  # type: ignore[misc]
-               if with_cov == {True} else None)
+        covs = [p.covariance for p in parts if p.covariance is not None]
+        cov = np.concatenate(covs) if with_cov == {True} else None
         return Samples(names, np.concatenate([p.theta for p in parts]),
                        np.concatenate([p.poses for p in parts]),
                        np.concatenate([p.stamps for p in parts]), markers, cov)

@@ -38,7 +38,7 @@ def predicted_positions(model: Model, samples: Samples) -> Array:
     """Where the model puts what was measured (tool origins or targets), (m, 3)."""
     chain = Chain.from_model(model)
     if samples.position_only:
-        return chain.points(samples.theta, samples.markers)[0]  # type: ignore[arg-type]
+        return chain.points(samples.theta, samples.target_index)[0]
     return chain.forward(samples.theta)[:, :3, 3]
 
 

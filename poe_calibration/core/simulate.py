@@ -15,6 +15,7 @@ import multiprocessing
 import os
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -23,7 +24,7 @@ from scipy.spatial.transform import Rotation
 from poe_calibration.core import se3
 from poe_calibration.core.blas import single_blas_thread
 from poe_calibration.core.errors import PoeCalibrationError
-from poe_calibration.core.identify import Options, identify
+from poe_calibration.core.identify import Method, Options, Weighting, identify
 from poe_calibration.core.kinematics import Chain
 from poe_calibration.core.metrics import arm_of, four_point_error
 from poe_calibration.core.model import Model, random_theta
@@ -38,8 +39,8 @@ class Setup:
 
     nominal: Model
     truth: Model
-    methods: tuple[str, ...] = ("free", "constrained", "projection")
-    weighting: str = "whiten"
+    methods: tuple[Method, ...] = ("free", "constrained", "projection")
+    weighting: Weighting = "whiten"
     calibration_poses: int = 100
     verification_poses: int = 500
     sigma_position: float | None = None  # model units; default: the nominal's measurement
@@ -147,9 +148,9 @@ class Study:
     max_error: dict[str, Array]
     mean_error: dict[str, Array]
 
-    def summary(self) -> dict[str, dict[str, object]]:
+    def summary(self) -> dict[str, dict[str, dict[str, Any]]]:
         """p5 / p50 / p95 over trials of the per-trial max and mean errors, plus values."""
-        def pct(x: Array) -> dict[str, object]:
+        def pct(x: Array) -> dict[str, Any]:
             p5, p50, p95 = np.nanpercentile(x, [5, 50, 95])
             return {"p5": float(p5), "p50": float(p50), "p95": float(p95),
                     "trials": [float(v) for v in x]}

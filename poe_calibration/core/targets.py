@@ -28,7 +28,7 @@ Array = NDArray[np.float64]
 def measured_only(model: Model, samples: Samples) -> tuple[Model, Samples, NDArray[np.int_]]:
     """The model with only the targets the samples see, the samples renumbered to it,
     and the indices of the targets seen (into ``model.targets``)."""
-    seen = np.unique(samples.markers)  # type: ignore[arg-type]
+    seen = np.unique(samples.target_index)
     index = np.full(len(model.targets), -1)
     index[seen] = np.arange(seen.size)
     sub = replace(model, targets=tuple(model.targets[i] for i in seen))

@@ -22,7 +22,7 @@ whitened Jacobian J = W A B (6m, p). Standard least-squares theory then gives
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -197,11 +197,11 @@ def predicted_accuracy(model: Model, samples: Samples, result: Result, theta_gri
 
 
 def predicted_four_point(model: Model, samples: Samples, result: Result, theta_grid: Array,
-                         **kwargs: object) -> Array:
+                         **kwargs: Any) -> Array:
     """(g, 4): predicted RMS position error of the four tool points of section III.E,
     (0, 0, 0), (100, 0, 0), (0, 100, 0), (0, 0, 100) mm, at each pose (model units).
     The largest of the four is the RMS counterpart of the paper's per-pose error."""
-    return predicted_accuracy(model, samples, result, theta_grid,  # type: ignore[arg-type]
+    return predicted_accuracy(model, samples, result, theta_grid,
                               points=tool_points(arm_of(model)), **kwargs)
 
 

@@ -27,6 +27,7 @@ from __future__ import annotations
 import threading
 import time
 from pathlib import Path
+from typing import Final
 
 from rosbags.interfaces import Connection
 from rosbags.rosbag2 import (
@@ -41,7 +42,7 @@ from rosbags.typesys import Stores, TypesysError, get_typestore
 from poe_calibration.errors import BagError
 
 LIBRARY = "poe_calibration BagRecorder (rosbags)"
-METADATA_VERSION = 9
+METADATA_VERSION: Final = 9
 
 
 def normalise_msgtype(msgtype: str) -> str:

@@ -32,16 +32,17 @@ last frame on axis n nearest the tool origin (x from the tool's x); ``base`` and
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, cast
 
 import numpy as np
 import yaml
 from numpy.typing import ArrayLike, NDArray
 
 from poe_calibration.core import se3
-from poe_calibration.core.model import LENGTH_UNITS, Joint, Model
+from poe_calibration.core.model import LENGTH_UNITS, Joint, JointType, Model
 from poe_calibration.errors import ModelError
 
 Array = NDArray[np.float64]
@@ -128,7 +129,7 @@ def _rigid(g: Any, field: str, source: str) -> Array:
     return g
 
 
-def model_from_dh(rows: ArrayLike, convention: str = "dh", *,
+def model_from_dh(rows: Sequence[Sequence[float]] | Array, convention: str = "dh", *,
                   joint_types: tuple[str, ...] | list[str] | None = None,
                   base: ArrayLike | None = None, tool: ArrayLike | None = None,
                   length_unit: str = "m", joint_names: tuple[str, ...] | list[str] | None = None,
@@ -192,8 +193,11 @@ def model_from_dh(rows: ArrayLike, convention: str = "dh", *,
             axis_frame = g  # Rz Tz commute: frame i's z is joint i's axis
         zt = _Z_SLIDE if types[i] == "prismatic" else _Z_TWIST
         twist = se3.adjoint(axis_frame) @ zt
-        lim = None if lims[i] is None else (float(lims[i][0]), float(lims[i][1]))
-        joints.append(Joint(name=names[i], type=types[i], twist=twist, limits=lim))
+        given = lims[i]
+        lim = None if given is None else (float(given[0]), float(given[1]))
+        # checked above: revolute or prismatic
+        joint_type = cast(JointType, types[i])
+        joints.append(Joint(name=names[i], type=joint_type, twist=twist, limits=lim))
     return Model(name=name, joints=tuple(joints), tool=g @ tool_g, length_unit=length_unit,
                  extra={"description": f"from a {convention.upper()} table ({source})"})
 
@@ -210,6 +214,16 @@ def _perp(x: Array, z: Array) -> Array | None:
     p = x - (x @ z) * z
     n = np.linalg.norm(p)
     return p / n if n > 1e-9 else None
+
+
+def _first_perp(z: Array, *candidates: Array) -> Array:
+    """The unit part perpendicular to unit z of the first candidate not along z, else of
+    the x or y axis (z cannot lie along both)."""
+    for x in (*candidates, np.array([1.0, 0, 0]), np.array([0.0, 1, 0])):
+        p = _perp(x, z)
+        if p is not None:
+            return p
+    raise AssertionError(f"no direction perpendicular to {z}")  # unreachable for unit z
 
 
 def _project(point: Array, line_p: Array, line_z: Array) -> Array:
@@ -229,12 +243,7 @@ def _normal(p1: Array, z1: Array, p2: Array, z2: Array, ref: Array,
         foot1 = ref
         foot2 = _project(ref, p2, z2)
         gap = foot2 - foot1
-        x = _perp(gap, z1) if np.linalg.norm(gap) > 1e-12 else None
-        if x is None:
-            x = _perp(x_ref, z1)
-            x = x if x is not None else _perp(np.array([1.0, 0, 0]), z1)
-            if x is None:
-                x = _perp(np.array([0.0, 1, 0]), z1)
+        x = _first_perp(z1, *((gap,) if np.linalg.norm(gap) > 1e-12 else ()), x_ref)
         foot2 = foot1 + (gap @ x) * x if np.linalg.norm(gap) > 1e-12 else foot1
     else:
         x = c / s
@@ -283,7 +292,7 @@ def model_to_dh(model: Model, convention: str = "dh") -> DHTable:
     if convention not in CONVENTIONS:
         raise ModelError(f"convention: expected one of {', '.join(CONVENTIONS)}, got "
                          f"{convention!r}")
-    lines: list[tuple[Array, Array]] = []
+    lines: list[tuple[Array | None, Array]] = []  # (a point on the axis or None, axis)
     for j in model.joints:
         if j.type == "helical":
             raise ModelError(f"joint {j.name!r}: a helical joint has no DH form")
@@ -291,7 +300,7 @@ def model_to_dh(model: Model, convention: str = "dh") -> DHTable:
             raise ModelError(f"joint {j.name!r}: a DH table cannot hold a reduction ratio "
                              f"({j.ratio!r})")
         if j.type == "prismatic":
-            lines.append((None, _unit(j.twist[:3])))  # type: ignore[arg-type]
+            lines.append((None, _unit(j.twist[:3])))
         else:
             w = _unit(j.twist[3:])
             lines.append((np.cross(w, j.twist[:3]), w))
@@ -305,44 +314,40 @@ def model_to_dh(model: Model, convention: str = "dh") -> DHTable:
     # base frame: on axis 1 nearest the measurement origin, x from the measurement x
     p1, z1 = fix(0, np.zeros(3))
     o0 = _project(np.zeros(3), p1, z1)
-    x0 = _perp(np.array([1.0, 0, 0]), z1)
-    x0 = x0 if x0 is not None else _perp(np.array([0.0, 1, 0]), z1)
+    x0 = _first_perp(z1)
     frames = [_frame(o0, z1, x0)]
-    lines[0] = (p1, z1)
+    axes = [(p1, z1)]  # (point, direction) of each axis placed so far
     if convention == "dh":
         # frame i (1..n−1): z along axis i+1, origin on it at the normal from axis i
         for i in range(1, n):
             prev = frames[-1]
-            pa, za = lines[i - 1]
+            pa, za = axes[i - 1]
             pb, zb = fix(i, prev[:3, 3])
-            lines[i] = (pb, zb)
+            axes.append((pb, zb))
             _, foot_b, x = _normal(pa, za, pb, zb, prev[:3, 3], prev[:3, 0])
             frames.append(_frame(foot_b, zb, x))
         # frame n: z along axis n, on it nearest the tool origin
-        pa, za = lines[n - 1]
+        pa, za = axes[n - 1]
         on = _project(tool[:3, 3], pa, za)
     else:
         # frame i (1..n−1): z along axis i, origin on it at the normal to axis i+1
         foot = _project(o0, p1, z1)
         for i in range(n - 1):
             prev = frames[-1]
-            pa, za = lines[i]
+            pa, za = axes[i]
             pb, zb = fix(i + 1, foot)
-            lines[i + 1] = (pb, zb)
+            axes.append((pb, zb))
             foot_a, foot_b, x = _normal(pa, za, pb, zb, foot, prev[:3, 0])
             frames.append(_frame(foot_a, za, x))
             foot = foot_b
-        pa, za = lines[n - 1]
+        pa, za = axes[n - 1]
         on = _project(tool[:3, 3], pa, za)
     prev_x = frames[-1][:3, 0]
-    xn = _perp(tool[:3, 0], za)
-    if xn is None:
-        xn = _perp(prev_x, za)
-        xn = xn if xn is not None else _perp(tool[:3, 1], za)
+    xn = _first_perp(za, tool[:3, 0], prev_x, tool[:3, 1])
     frames.append(_frame(on, za, xn))
     rows = np.array([_row(convention, frames[i], frames[i + 1]) for i in range(n)])
     base = frames[0]
-    return DHTable(convention=convention, rows=rows,  # type: ignore[arg-type]
+    return DHTable(convention=cast(Convention, convention), rows=rows,  # checked above
                    joint_types=tuple(j.type for j in model.joints),
                    base=base, tool=se3.inverse(frames[-1]) @ tool,
                    length_unit=model.length_unit, joint_names=model.joint_names,
@@ -495,8 +500,9 @@ def dh_to_dict(table: DHTable) -> dict[str, Any]:
             "name": table.joint_names[i] if table.joint_names else f"joint_{i + 1}",
             "type": table.joint_types[i], "d": float(d), "theta": float(th), "a": float(a),
             "alpha": float(al)}
-        if table.limits and table.limits[i] is not None:
-            item["limits"] = [float(v) for v in table.limits[i]]
+        limits = table.limits[i] if table.limits else None
+        if limits is not None:
+            item["limits"] = [float(v) for v in limits]
         joints.append(item)
     return {"name": table.name, "convention": table.convention,
             "units": {"length": table.length_unit}, "joints": joints,

@@ -197,13 +197,15 @@ def _targets(f: _Fields, raw: Any) -> tuple[Target, ...]:
     return tuple(out)
 
 
-def _sigmas(f: _Fields, value: Any, field: str) -> tuple[float, tuple[float, ...] | None]:
+def _sigmas(f: _Fields, value: Any,
+            field: str) -> tuple[float, tuple[float, float, float] | None]:
     """A σ given as one positive number or three (per axis): (RMS, axes or None)."""
     if isinstance(value, list | tuple):
         axes = f.vector(value, field, 3)
         if np.any(axes <= 0):
             raise f.fail(field, f"expected three positive numbers, got {value!r}")
-        return float(np.sqrt(np.mean(axes ** 2))), tuple(float(a) for a in axes)
+        x, y, z = (float(a) for a in axes)
+        return float(np.sqrt(np.mean(axes ** 2))), (x, y, z)
     return f.number(value, field, positive=True), None
 
 
@@ -221,7 +223,7 @@ def _measurement(f: _Fields, raw: Any) -> Measurement | None:
     if frame is not None and frame not in NOISE_FRAMES:
         raise f.fail("measurement.noise_frame", f"expected one of {', '.join(NOISE_FRAMES)}, "
                      f"got {frame!r}")
-    return Measurement(pos, ori, frame, pos_axes, ori_axes)  # type: ignore[arg-type]
+    return Measurement(pos, ori, frame, pos_axes, ori_axes)
 
 
 def model_from_dict(raw: Any, source: str = "<model>") -> Model:

@@ -247,7 +247,7 @@ def write_report(directory: str | Path, model: Model, result: Result,
         options: the identification options (for the held-out check).
         title: page title (default: model and bag names).
     """
-    opts = options or Options(method=result.method, weighting=result.weighting)  # type: ignore[arg-type]
+    opts = options or Options(method=result.method, weighting=result.weighting)
     samples, stats, info = outcome.samples, outcome.stats, outcome.info
     unit = model.length_unit
     out = Path(directory)

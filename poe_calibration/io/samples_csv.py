@@ -159,7 +159,7 @@ def read_samples_csv(path: PathLike, joint_names: Sequence[str], *,
     poses[:, :3, :3] = se3.rotation_from_quaternion(quat)
     poses[:, :3, 3] = position
     poses[:, 3, 3] = 1.0
-    stamps = values[:, stamp_index] if stamp_index is not None else None
+    stamps = values[:, stamp_index] if stamp_index is not None else np.full(len(data), np.nan)
     cov = _covariance(values, columns, 6, data, source) if cov_cols else None
     return Samples(tuple(joint_names), theta, poses, stamps, covariance=cov)
 

@@ -29,11 +29,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from poe_calibration.core import se3
-from poe_calibration.core.model import LENGTH_UNITS, Joint, Model
+from poe_calibration.core.model import LENGTH_UNITS, Joint, JointType, Model
 from poe_calibration.errors import ModelError
 
 Array = NDArray[np.float64]
-MOVING = {"revolute": "revolute", "continuous": "revolute", "prismatic": "prismatic"}
+MOVING: dict[str, JointType] = {"revolute": "revolute", "continuous": "revolute",
+                                "prismatic": "prismatic"}
 UNSUPPORTED = ("floating", "planar")
 ON_AXIS_TOLERANCE = 1e-9  # m: a tip frame this close to the last axis may be its joint frame
 
@@ -108,23 +109,25 @@ def _origin(joint: ET.Element, name: str, src: str) -> Array:
 def _chain(root: ET.Element, base_link: str, tip_link: str, src: str) -> list[_ChainJoint]:
     """The joints from base_link to tip_link, in order, validated."""
     links = {el.get("name") for el in root.findall("link")}
-    for role, link in (("base_link", base_link), ("tip_link", tip_link)):
-        if link not in links:
-            raise ModelError(f"{role} {link!r} is not a <link> of the URDF (links: "
+    for role, wanted in (("base_link", base_link), ("tip_link", tip_link)):
+        if wanted not in links:
+            raise ModelError(f"{role} {wanted!r} is not a <link> of the URDF (links: "
                              f"{', '.join(sorted(str(x) for x in links))})", source=src)
     parent_joint: dict[str, ET.Element] = {}
     for el in root.findall("joint"):
         child = el.find("child")
-        if child is not None and child.get("link") is not None:
-            parent_joint[child.get("link")] = el
+        child_link = child.get("link") if child is not None else None
+        if child_link is not None:
+            parent_joint[child_link] = el
     path: list[ET.Element] = []
-    link = tip_link
+    link: str | None = tip_link
     while link != base_link:
-        el = parent_joint.get(link)
-        if el is None or len(path) > len(parent_joint):
+        found = parent_joint.get(link) if link is not None else None
+        if found is None or len(path) > len(parent_joint):
             raise ModelError(f"broken chain: no joint path from base_link {base_link!r} to "
                              f"tip_link {tip_link!r} (link {link!r} has no parent joint on the "
                              f"way up from the tip)", source=src)
+        el = found
         path.append(el)
         parent = el.find("parent")
         link = parent.get("link") if parent is not None else None
@@ -144,7 +147,8 @@ def _chain(root: ET.Element, base_link: str, tip_link: str, src: str) -> list[_C
             raise ModelError(f"joint {name!r} is a <mimic> joint: a mimic joint is not an "
                              f"independent coordinate of a serial chain; not supported",
                              source=src)
-        axis = _floats(el.find("axis").get("xyz") if el.find("axis") is not None else None,
+        axis_el = el.find("axis")
+        axis = _floats(axis_el.get("xyz") if axis_el is not None else None,
                        3, (1, 0, 0), f"joint {name!r} <axis xyz>", src)
         norm = float(np.linalg.norm(axis))
         if jtype != "fixed" and norm < 1e-12:

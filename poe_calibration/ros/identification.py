@@ -14,14 +14,14 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, cast
 
 import numpy as np
 
 from poe_calibration.errors import InsufficientDataError, PoeCalibrationError
 
 if TYPE_CHECKING:
-    from poe_calibration.core.identify import Options, Result
+    from poe_calibration.core.identify import Method, Options, Result
     from poe_calibration.core.model import Model
     from poe_calibration.core.samples import Samples
     from poe_calibration.ros.parameters import Settings
@@ -41,7 +41,8 @@ def options(method: str, settings: Settings, metres_per_unit: float) -> Options:
     """The fit's options from the node's parameters (noise in SI to the model's unit)."""
     from poe_calibration.core.identify import Options
 
-    return Options(method=method, weighting=settings.weighting,  # type: ignore[arg-type]
+    # the node checks a method against METHODS before asking (Options checks it again)
+    return Options(method=cast("Method", method), weighting=settings.weighting,
                    noise=settings.noise, noise_frame=settings.noise_frame or None,
                    sigma_position=settings.sigma_position / metres_per_unit or None,
                    sigma_orientation=settings.sigma_orientation or None)

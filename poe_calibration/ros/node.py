@@ -160,10 +160,11 @@ class CalibrationNode(Node):
             sub = self.create_subscription(msg_type, topic, handler, stream_qos,
                                            callback_group=polled,
                                            raw=self.recorder is not None)
+            callback: Callable[[Any], None] = handler
             if self.recorder is not None:
                 self.recorder.add_topic(sub.topic_name, msg_type_name(msg_type))
-                handler = recording(self.recorder, sub.topic_name, msg_type, handler)
-            self.pump.add(sub, handler)
+                callback = recording(self.recorder, sub.topic_name, msg_type, handler)
+            self.pump.add(sub, callback)
         self.create_service(Trigger, "~/capture", self._on_capture)
         self.create_service(Trigger, "~/reset", self._on_reset)
         identify = self.create_service(Identify, "~/identify", self._on_identify,

@@ -31,6 +31,7 @@ if TYPE_CHECKING:
     from rcl_interfaces.msg import ParameterDescriptor
     from rclpy.node import Node
 
+    from poe_calibration.core.identify import Weighting
     from poe_calibration.core.model import Model
     from poe_calibration.session import SessionConfig
 
@@ -193,7 +194,7 @@ class Settings:
     resume: bool
     record_bag: Path | None
     method: str
-    weighting: str
+    weighting: Weighting
     noise: str
     noise_frame: str  # "" : the model's, else chosen by likelihood
     session: dict[str, Any]  # SessionConfig.for_model overrides (None: the model's)

@@ -124,12 +124,14 @@ class ServiceWorker:
 
     def _answer(self) -> None:
         srv = self.service
+        # a generated service class: rclpy's SrvType protocol declares no Request/Response
+        srv_type: Any = srv.srv_type
         while True:
             with srv.handle:
-                request, header = srv.handle.service_take_request(srv.srv_type.Request)
+                request, header = srv.handle.service_take_request(srv_type.Request)
             if header is None:
                 return
-            srv.send_response(self.handler(request, srv.srv_type.Response()), header)
+            srv.send_response(self.handler(request, srv_type.Response()), header)
 
     def _run(self) -> None:
         while True:

@@ -19,8 +19,9 @@ class SampleSink(Protocol):
     The session layer sits below ``io``, so it only knows this interface.
     """
 
-    def append(self, theta: ArrayLike, pose: ArrayLike, stamp: float = ...) -> None:
-        """Write one sample durably (a target point's sink also takes ``marker=``)."""
+    def append(self, theta: ArrayLike, pose: ArrayLike, stamp: float = ..., *,
+               marker: int | None = ...) -> None:
+        """Write one sample durably (a target point's with its ``marker``)."""
 
 
 class SampleBuffer:
@@ -66,7 +67,7 @@ class SampleBuffer:
                               else "this buffer holds poses: no marker", source="SampleBuffer")
         if write and self.sink is not None:
             if self.points:
-                self.sink.append(theta_arr, pose_arr, float(stamp), marker=marker)  # type: ignore[call-arg]
+                self.sink.append(theta_arr, pose_arr, float(stamp), marker=marker)
             else:
                 self.sink.append(theta_arr, pose_arr, float(stamp))
         if marker is not None:

@@ -12,17 +12,14 @@ from numpy.typing import ArrayLike, NDArray
 
 from poe_calibration.core.samples import Samples
 from poe_calibration.errors import SampleError
-from poe_calibration.session.buffer import SampleBuffer
+from poe_calibration.session.buffer import SampleBuffer, SampleSink
 from poe_calibration.session.collector import CapturedSample, SampleCollector
 from poe_calibration.session.config import SessionConfig
 from poe_calibration.session.messages import message_stamp, point_target_of
 
 
-class SessionLog(Protocol):
+class SessionLog(SampleSink, Protocol):
     """A resumable, rotatable durable log (``io.samples_csv.SampleLog`` is one)."""
-
-    def append(self, theta: ArrayLike, pose: ArrayLike, stamp: float = ...) -> None:
-        """Write one sample durably."""
 
     def load(self) -> Samples:
         """The samples already in the log."""
