@@ -1,11 +1,15 @@
 """Build script for the poe_calibration ament_python package."""
 
 import os
+import xml.etree.ElementTree as ET
 from glob import glob
 
 from setuptools import find_packages, setup
 
 PACKAGE_NAME = 'poe_calibration'
+# the one version source: package.xml (poe_calibration.__version__ reads the metadata)
+VERSION = ET.parse(os.path.join(os.path.dirname(os.path.abspath(__file__)),
+                                'package.xml')).findtext('version').strip()
 
 
 def config_data_files():
@@ -21,8 +25,10 @@ def config_data_files():
 
 setup(
     name=PACKAGE_NAME,
-    version='0.1.0',
+    version=VERSION,
     packages=find_packages(exclude=['test', 'test.*']),
+    # PEP 561: the package's inline type hints are for users' type checkers too
+    package_data={PACKAGE_NAME: ['py.typed']},
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE_NAME]),
         ('share/' + PACKAGE_NAME, ['package.xml']),
@@ -42,7 +48,7 @@ setup(
     ],
     # what `colcon test` looks at to run the suite with pytest (not unittest)
     extras_require={'test': ['pytest', 'mcap-ros2-support']},
-    zip_safe=True,
+    zip_safe=False,  # PEP 561: type checkers read py.typed from a folder, not an egg
     maintainer='poe_calibration maintainers',
     maintainer_email='maintainer@example.com',
     description='Product-of-exponentials kinematic calibration of serial robots (ROS 2).',

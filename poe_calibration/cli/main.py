@@ -17,7 +17,6 @@ import os
 import sys
 from collections.abc import Collection, Sequence
 
-from poe_calibration import __version__
 from poe_calibration.errors import PoeCalibrationError
 
 # command → the summary ``poe-calibrate --help`` lists; its module is cli.<command>
@@ -36,6 +35,17 @@ class _Parser(argparse.ArgumentParser):
     """argparse exits 2 on bad usage already; keep its message, drop nothing."""
 
 
+class _Version(argparse.Action):
+    """``--version``: the package's version, looked up only when asked for."""
+
+    def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace,
+                 values: object, option_string: str | None = None) -> None:
+        from poe_calibration import __version__
+
+        print(f"{parser.prog} {__version__}")  # on stdout, as argparse's own
+        parser.exit()
+
+
 def command_of(argv: Sequence[str]) -> str | None:
     """The command named on a command line: its first word that is not an option (the
     program itself has only --help and --version)."""
@@ -46,7 +56,8 @@ def build_parser(full: Collection[str] = tuple(COMMANDS)) -> argparse.ArgumentPa
     """The parser; the commands in ``full`` get their sub-parsers (their modules are
     imported), the others are listed by name and summary only."""
     parser = _Parser(prog="poe-calibrate", description=__doc__.splitlines()[0])
-    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+    parser.add_argument("--version", action=_Version, nargs=0,
+                        help="show the program's version number and exit")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name, summary in COMMANDS.items():
         if name in full:

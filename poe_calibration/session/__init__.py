@@ -14,19 +14,31 @@ offline replay call it identically: each message's own fields go to one
 * :mod:`.replay`: recorded streams through a session (the bag replay's loop), with
   :mod:`.dwells` (dwells that gave no sample, and the collector's reason why);
 * :mod:`.clock`: the clock offset between two streams.
+
+What users import from here is named in ``__all__``; each name loads its module on first
+use. (The replay itself is ``poe_calibration.session.replay.replay``: the function has
+its module's name.)
 """
 
-from poe_calibration.session.buffer import SampleBuffer, SampleSink
-from poe_calibration.session.clock import estimate_time_offset
-from poe_calibration.session.collector import (
-    REJECTION_REASONS,
-    CapturedSample,
-    SampleCollector,
-)
-from poe_calibration.session.config import SessionConfig, SettingError
-from poe_calibration.session.dwells import DwellMonitor, MissedDwell
-from poe_calibration.session.messages import message_stamp, point_target_of
-from poe_calibration.session.session import CalibrationSession, SessionLog, SessionStatus
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+from poe_calibration._exports import lazy_exports
+
+if TYPE_CHECKING:
+    from poe_calibration.session.buffer import SampleBuffer, SampleSink
+    from poe_calibration.session.clock import estimate_time_offset
+    from poe_calibration.session.collector import (
+        REJECTION_REASONS,
+        CapturedSample,
+        SampleCollector,
+    )
+    from poe_calibration.session.config import SessionConfig, SettingError
+    from poe_calibration.session.dwells import DwellMonitor, MissedDwell
+    from poe_calibration.session.messages import message_stamp, point_target_of
+    from poe_calibration.session.replay import ReplayOutcome, ReplayStats
+    from poe_calibration.session.session import CalibrationSession, SessionLog, SessionStatus
 
 __all__ = [
     "REJECTION_REASONS",
@@ -34,6 +46,8 @@ __all__ = [
     "CapturedSample",
     "DwellMonitor",
     "MissedDwell",
+    "ReplayOutcome",
+    "ReplayStats",
     "SampleBuffer",
     "SampleCollector",
     "SampleSink",
@@ -45,3 +59,17 @@ __all__ = [
     "message_stamp",
     "point_target_of",
 ]
+
+_EXPORTS = {
+    "buffer": ("SampleBuffer", "SampleSink"),
+    "clock": ("estimate_time_offset",),
+    "collector": ("REJECTION_REASONS", "CapturedSample", "SampleCollector"),
+    "config": ("SessionConfig", "SettingError"),
+    "dwells": ("DwellMonitor", "MissedDwell"),
+    "messages": ("message_stamp", "point_target_of"),
+    "replay": ("ReplayOutcome", "ReplayStats"),
+    "session": ("CalibrationSession", "SessionLog", "SessionStatus"),
+}
+
+if not TYPE_CHECKING:  # the checkers see the imports above
+    __getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
