@@ -8,7 +8,7 @@ into the node's work and discovery. Runs alternate with two import
 timings in fresh interpreters: the modules the node imports before it is ready, and the
 same plus scipy.signal and scipy.ndimage, which the node imported at start before they
 were made lazy (only the clock-offset estimate uses them). The speed gauge of
-``benchmarks/run.py`` is read before and after, to tell a slow spell of the machine
+``benchmarks/run.py`` is read before and after, to tell a slower moment of the machine
 from a regression.
 
 Usage: benchmarks/node_startup.py [--runs N] [--out benchmarks/NODE_STARTUP.md]

@@ -34,9 +34,6 @@ from poe_calibration.io.plots import error_histograms
 
 HERE = Path(__file__).resolve().parent
 CONFIG = HERE.parent / "config"
-GAUGE_QUIET = (
-    "on 2026-12-13 it read 53-55 us in quiet minutes, when the free 100-pose median was "
-    "2.5-2.9 ms, and 66-124 us in the host's slow spells, when it was 3.1-5.0 ms")
 INCLUDED = ("STARTUP.md", "NODE.md", "NODE_STARTUP.md", "REPLAY.md", "REAL_DATA.md",
             "PLANNING.md", "peers/RESULTS.md")
 
@@ -60,9 +57,9 @@ WARM_UP = 1.0  # s of untimed calls before each timed batch
 
 def timed(func, repeats: int) -> tuple[list[float], object]:
     """Wall times (s) of ``repeats`` back-to-back calls after a second of untimed calls,
-    and the last result. Back to back and warmed up on purpose: on this VM the first
-    calls after a pause run up to 1.5x slower (the vCPU goes cold), which measures the
-    host rather than the code."""
+    and the last result. Back to back and warmed up on purpose: the first calls after a
+    pause run slower (a virtual CPU or caches gone cold), which measures the host rather
+    than the code."""
     out = func()
     start = time.perf_counter()
     while time.perf_counter() - start < WARM_UP:
@@ -79,9 +76,9 @@ def timed(func, repeats: int) -> tuple[list[float], object]:
 def reference_workload() -> float:
     """Median wall time (us) of a fixed workload of the kind an identification is made
     of (batched 4 x 4 products, ufuncs on 100-sample arrays, a 600 x 30 Gram matrix),
-    300 calls: a gauge of this VM's speed at the moment, whose host makes everything
-    up to about 2x slower for minutes at a time (53 to 124 us on 2026-12-13). It tells
-    a slow spell from a regression."""
+    300 calls: a gauge of the machine's speed at the moment. A shared host can make
+    everything slower for minutes at a time; read beside the times, the gauge tells a
+    slower machine from slower code (RESULTS.md gives its readings)."""
     rng = np.random.default_rng(0)
     factors, x, j = rng.normal(size=(6, 100, 4, 4)), rng.normal(size=100), rng.normal(
         size=(600, 30))
@@ -127,7 +124,7 @@ def speed_table() -> list[str]:
 
 def interleaved(funcs: dict[str, object], calls: int) -> dict[str, list[float]]:
     """Wall times (s) of ``calls`` rounds, each calling every function once in turn, after
-    a second of untimed rounds: a slow spell of the machine slows all of them alike."""
+    a second of untimed rounds: a slower moment of the machine slows all of them alike."""
     start = time.perf_counter()
     while time.perf_counter() - start < WARM_UP:
         for func in funcs.values():
@@ -234,6 +231,9 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=HERE / "RESULTS.md")
     parser.add_argument("--ratio-only", action="store_true",
                         help="print the constrained-against-free section only")
+    parser.add_argument("--gauge-quiet", type=float, metavar="US",
+                        help="the speed gauge's reading on this machine when it is quiet, "
+                             "from earlier runs (default: the lowest reading of this run)")
     args = parser.parse_args()
     if args.ratio_only:
         print("\n".join(ratio_section()))
@@ -248,6 +248,11 @@ def main() -> None:
     ratio = ratio_section()
     print("Monte Carlo ...", file=sys.stderr)
     mc, mc_time = monte_carlo_section(args.trials, figures)
+    gauge_end = reference_workload()
+    quiet_text = (f"{args.gauge_quiet:.0f} us when the machine is quiet (given)"
+                  if args.gauge_quiet else
+                  f"the lowest reading, {min(gauge, gauge_after, gauge_end):.0f} us, is "
+                  "this run's quietest moment")
     lines = [
         "# Benchmark results",
         "",
@@ -257,11 +262,12 @@ def main() -> None:
         "## Identification speed (paper 6-DoF robot, noise 0.02 mm / 0.0002 rad, whitened)",
         "",
         "Wall time of back-to-back calls in one process, after a second of untimed calls "
-        "(the first calls after a pause run up to 1.5x slower on this VM): the median and "
-        "the 10th-90th percentile range over the calls. Load average before the run: "
-        f"{load}. Speed gauge (`reference_workload`, a fixed numpy workload of the same "
-        f"kind): {gauge:.0f} us before the table, {gauge_after:.0f} us after; "
-        f"{GAUGE_QUIET}. Targets: free 100 poses <= 3 ms, 10,000 poses <= 0.3 s.",
+        "(the first calls after a pause run slower): the median and the 10th-90th "
+        f"percentile range over the calls. Load average before the run: {load}. Speed gauge "
+        f"(`reference_workload`, a fixed numpy workload of the same kind): {gauge:.0f} us "
+        f"before the table, {gauge_after:.0f} us after, {gauge_end:.0f} us after the Monte "
+        f"Carlo; {quiet_text}: the times scale roughly with the gauge. Targets: free 100 "
+        "poses <= 3 ms, 10,000 poses <= 0.3 s.",
         "",
         *speed,
         "",

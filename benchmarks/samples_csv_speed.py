@@ -1,8 +1,8 @@
 """Sample CSV speed: writing and reading 100,000 samples (io.samples_csv).
 
 The test suite checks that a 100,000-row file reads back exactly
-(test_samples_csv.py::test_large_file_round_trips); how fast is measured here, on the
-machine's own terms (median of several runs, the machine may be shared).
+(test_samples_csv.py::test_large_file_round_trips); this benchmark measures how fast,
+as the median of several runs (the machine may be shared).
 
 Run: .venv/bin/python benchmarks/samples_csv_speed.py [--rows N] [--repeats K]
 """

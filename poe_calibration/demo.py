@@ -1,4 +1,4 @@
-"""A live calibration over ROS 2 on this machine (``python -m poe_calibration.demo``).
+"""A live calibration over ROS 2 on the local host (``python -m poe_calibration.demo``).
 
 Starts ``calibration_node`` (nominal: the paper's 6-DoF model) and ``sim_robot``
 (truth: the strict 6-DoF model, tracker noise 0.02 mm / 0.0002 rad) as subprocesses,

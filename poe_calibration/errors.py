@@ -35,8 +35,12 @@ __all__ = [
 ]
 
 
-def __getattr__(name: str) -> Any:
+def _session_error(name: str) -> Any:
     if name == "SettingError":  # the session layer's, imported only when asked for
         from poe_calibration.session.config import SettingError
         return SettingError
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+if not TYPE_CHECKING:  # the checkers see the import above
+    __getattr__ = _session_error

@@ -109,7 +109,7 @@ def test_check_targets_are_carried_with_the_rigid_change(tmp_path: Path) -> None
     (issue 12, item 5). Tool and targets of the truth differ from the nominal by a
     rigid motion (the targets' plate is machined, the tool mounting is not known)."""
     from poe_calibration.core import se3
-    from poe_calibration.core.targets import rigid_change
+    from poe_calibration.core.check_targets import rigid_change
     from poe_calibration.io.result import save_result
 
     layout = tuple(Target(f"T{i}", np.array(p)) for i, p in enumerate(

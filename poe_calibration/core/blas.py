@@ -1,8 +1,8 @@
 """Run the core's small dense algebra on one BLAS thread.
 
 The core's matrices are thin (6m × p with p ≈ 30): OpenBLAS spreads even a 600 × 60
-product over every core, and on a busy two-core machine its threads wait for each
-other, measured at 40× slower (3 ms instead of 70 µs). threadpoolctl limits the BLAS
+product over every core, and on a busy machine its threads wait for each other, many
+times longer than one thread takes for the whole product. threadpoolctl limits the BLAS
 pool around a call and restores it afterwards, so a user's own numpy keeps its threads.
 
 threadpoolctl is an accelerator, not a requirement: without it (it has no rosdep key, so
@@ -44,8 +44,8 @@ def _controllers() -> list[Any]:
 def single_blas_thread(func: Callable[P, R]) -> Callable[P, R]:
     """Decorate ``func`` to run with the BLAS pool limited to one thread. The libraries'
     own controllers are set directly: ``ThreadpoolController.limit`` re-inspects them
-    at every call, about 15 us of a 3 ms identification. Without threadpoolctl ``func``
-    is returned as it is."""
+    at every call, a cost that shows beside a millisecond identification. Without
+    threadpoolctl ``func`` is returned as it is."""
     if not HAS_THREADPOOLCTL:
         return func
 

@@ -26,7 +26,7 @@ the nominal target offsets tₖ the nominal model predicts points pⱼ = g_nom(�
 the base frame and the measured points satisfy xⱼ ≈ X pⱼ, a rigid point-set
 registration solved in closed form (Kabsch, ``Rotation.align_vectors`` on the centred
 points), then polished by least squares together with the measured targets' tool-frame
-positions (targets no sample sees move with their rigid change, ``core.targets``). Y
+positions (targets no sample sees move with their rigid change, ``core.check_targets``). Y
 stays the identity: a tool correction is a change of every target.
 """
 
@@ -40,12 +40,12 @@ from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
 from poe_calibration.core import sanity, se3
+from poe_calibration.core.check_targets import rigid_change
 from poe_calibration.core.errors import InsufficientDataError, ModelError
 from poe_calibration.core.identify import ResidualStats
 from poe_calibration.core.kinematics import Chain
 from poe_calibration.core.model import Model
 from poe_calibration.core.samples import Samples
-from poe_calibration.core.targets import rigid_change
 
 Array = NDArray[np.float64]
 

@@ -30,9 +30,8 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from poe_calibration.core import bases, jacobian, sanity, se3
+from poe_calibration.core import bases, check_targets, jacobian, sanity, se3
 from poe_calibration.core import noise as noise_model
-from poe_calibration.core import targets as check_targets
 from poe_calibration.core.blas import single_blas_thread
 from poe_calibration.core.constraints import (
     Relations,
@@ -456,7 +455,7 @@ def residual_stats(chain: Chain, samples: Samples) -> ResidualStats:
 
 def _check_targets(model: Model, samples: Samples) -> None:
     """Position-only samples need targets in the model, and markers among them (targets
-    no sample sees are check targets, carried through: ``core.targets``)."""
+    no sample sees are check targets, carried through: ``core.check_targets``)."""
     if samples.markers is None:
         return
     k = len(model.targets)
@@ -665,7 +664,7 @@ def identify(model: Model, samples: Samples, options: Options | None = None,
     linear and its solution makes the cost's gradient vanish, so that move is the
     constrained Gauss–Newton step from it: one or two constrained iterations finish.
     With ``noise="auto"`` each refit starts from the previous solution. Targets of the
-    model that no sample sees are carried through as check targets (``core.targets``).
+    model that no sample sees are carried through as check targets (``core.check_targets``).
     """
     opt = options or Options()
     _check_options(opt)
@@ -755,7 +754,7 @@ def _noise_frames(model: Model, samples: Samples, opt: Options,
 
 def _with_check_targets(model: Model, samples: Samples, opt: Options, weights: Array | None,
                         start: Model | None, noise: noise_model.Noise | None) -> Result:
-    """Fit the measured targets only, then carry the others (``core.targets``)."""
+    """Fit the measured targets only, then carry the others (``core.check_targets``)."""
     sub, measured, seen = check_targets.measured_only(model, samples)
     sub_start = None if start is None else check_targets.measured_only(start, samples)[0]
     sub_noise = None if noise is None else replace(

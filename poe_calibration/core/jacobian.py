@@ -110,7 +110,7 @@ def jacobian_times(chain: Chain, theta: Array, basis: Array | BasisTerms,
     A is a sum over the cumulative products: A B = Σⱼ Ad_{Cⱼ} Mⱼ with constant
     Mⱼ = B_ηⱼ₊₁ − B_ηⱼ (+ B_Γ for j = n, + ξⱼ₊₁ B_qⱼ₊₁ for offsets), eqs. (2c)–(2e); the
     ratio and pitch columns scale with θ (eq. 35) and are added per sample. Large
-    sample sets go in blocks of CHUNK (measured 1.8× faster at 10,000 samples).
+    sample sets go in blocks of CHUNK (each block's intermediates stay in cache).
     ``coefficients``: the chain's ``Chain.coefficients(theta)``, if already known.
     ``left`` (m, 6, 6): per-sample maps applied in front, W A B (the whitening), folded
     into the first of the cumulative Adjoints at no cost."""

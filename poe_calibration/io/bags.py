@@ -11,8 +11,9 @@ the live node feeds what it receives; :func:`replay_bag` does both.
 * Units: bags are SI (REP 103); the session divides lengths by the model's
   ``metres_per_unit``.
 * Decoding: little-endian CDR (what every ROS 2 middleware on x86/ARM writes) is read
-  with a dedicated decoder for the three message types (about 3x faster than a generic
-  deserialiser); other encodings fall back to rosbags' ``deserialize_cdr``.
+  with a dedicated decoder for the three message types (it reads the fields the replay
+  uses, where a generic deserialiser builds every message object); other encodings
+  fall back to rosbags' ``deserialize_cdr``.
 
 Errors (all :class:`~poe_calibration.errors.BagError`, which the CLI turns into exit 2):
 a missing, truncated or corrupt file; a bag without one of the two topics (the message

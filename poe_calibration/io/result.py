@@ -46,7 +46,7 @@ def calibration_section(result: Result, *, source: str = "",
         section["check_targets"] = {
             "targets": list(result.check_targets),
             "note": "never measured: moved with the rigid part of the fitted change of the "
-                    "measured targets (core.targets); check the calibration on them"}
+                    "measured targets (core.check_targets); check the calibration on them"}
     if source:
         section["samples"] = source
     if extra:

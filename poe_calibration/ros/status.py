@@ -21,7 +21,7 @@ if TYPE_CHECKING:
     from poe_calibration.core.samples import Samples
 
 RANK_PROBE = 2000  # rank of the first samples; the whole set only if they fall short
-PLAN_CHUNK = 1000  # samples linearised per status tick for the next pose (about 20 ms)
+PLAN_CHUNK = 1000  # samples linearised per status tick for the next pose (a tick stays short)
 
 # (generation of the sample set, samples held, the samples in [start, stop))
 Snapshot = Callable[[int, int], "tuple[int, int, Samples]"]
