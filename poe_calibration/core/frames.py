@@ -26,7 +26,7 @@ the nominal target offsets tₖ the nominal model predicts points pⱼ = g_nom(�
 the base frame and the measured points satisfy xⱼ ≈ X pⱼ, a rigid point-set
 registration solved in closed form (Kabsch, ``Rotation.align_vectors`` on the centred
 points), then polished by least squares together with the measured targets' tool-frame
-positions (targets no sample sees move with their rigid change, ``core.targets``). Y
+positions (targets no sample sees move with their rigid change, ``core.check_targets``). Y
 stays the identity: a tool correction is a change of every target.
 """
 
@@ -40,12 +40,12 @@ from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
 from poe_calibration.core import sanity, se3
+from poe_calibration.core.check_targets import rigid_change
+from poe_calibration.core.errors import InsufficientDataError, ModelError
 from poe_calibration.core.identify import ResidualStats
 from poe_calibration.core.kinematics import Chain
 from poe_calibration.core.model import Model
 from poe_calibration.core.samples import Samples
-from poe_calibration.core.targets import rigid_change
-from poe_calibration.errors import InsufficientDataError, ModelError
 
 Array = NDArray[np.float64]
 
@@ -187,10 +187,10 @@ def _point_frames(model: Model, samples: Samples, refine: bool) -> FramesEstimat
     if not model.targets:
         raise ModelError("the samples are target positions but the model has no targets "
                          "section (the tool-frame positions of the reflectors)")
-    if samples.markers.max(initial=0) >= len(model.targets):  # type: ignore[union-attr]
-        raise ModelError(f"marker {int(samples.markers.max())} is not a target of the model "  # type: ignore[union-attr]
+    if samples.target_index.max(initial=0) >= len(model.targets):
+        raise ModelError(f"marker {int(samples.target_index.max())} is not a target of the model "
                          f"(it has {len(model.targets)})")
-    predicted = Chain.from_model(model).points(samples.theta, samples.markers)[0]  # type: ignore[arg-type]
+    predicted = Chain.from_model(model).points(samples.theta, samples.target_index)[0]
     measured = samples.positions
     x = register_points(measured, predicted)
     closed = after = _point_stats(measured, predicted @ x[:3, :3].T + x[:3, 3])
@@ -206,7 +206,7 @@ def _polish_points(model: Model, samples: Samples,
     """X and the measured targets' positions by least squares from the closed form."""
     g = Chain.from_model(model).forward(samples.theta)
     nominal = np.array([t.position for t in model.targets], dtype=float)
-    seen = np.unique(samples.markers)  # type: ignore[arg-type]
+    seen = np.unique(samples.target_index)
     slot = np.full(len(nominal), -1)
     slot[seen] = np.arange(seen.size)
 

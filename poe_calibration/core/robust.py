@@ -27,6 +27,7 @@ from numpy.typing import NDArray
 
 from poe_calibration.core import noise as noise_model
 from poe_calibration.core import se3
+from poe_calibration.core.errors import InsufficientDataError
 from poe_calibration.core.identify import (
     Options,
     Result,
@@ -39,7 +40,6 @@ from poe_calibration.core.kinematics import Chain
 from poe_calibration.core.model import Model
 from poe_calibration.core.samples import Samples
 from poe_calibration.core.sanity import scale_ratio
-from poe_calibration.errors import InsufficientDataError
 
 Array = NDArray[np.float64]
 LOSSES: tuple[str, ...] = ("linear", "huber", "cauchy")
@@ -159,7 +159,7 @@ def find_outliers(model: Model, samples: Samples, options: Options | None = None
     threshold = float(np.sqrt(_chi2().ppf(1 - alpha / max(len(samples), 1), rows)))
     chain = Chain.from_model(model)
     if samples.position_only:
-        x = chain.points(samples.theta, samples.markers)[0]  # type: ignore[arg-type]
+        x = chain.points(samples.theta, samples.target_index)[0]
         dp, angle = np.linalg.norm(samples.positions - x, axis=1), np.full(len(samples),
                                                                           np.nan)
     else:

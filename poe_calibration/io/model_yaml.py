@@ -74,8 +74,8 @@ class _Fields:
             raise self.fail(field, f"expected a list of {size} numbers, got {value!r}")
         try:
             out = np.array([float(x) for x in value])
-        except (TypeError, ValueError):
-            raise self.fail(field, f"expected {size} numbers, got {value!r}") from None
+        except (TypeError, ValueError) as err:
+            raise self.fail(field, f"expected {size} numbers, got {value!r}") from err
         if not np.all(np.isfinite(out)):
             raise self.fail(field, f"expected finite numbers, got {value!r}")
         return out
@@ -197,13 +197,15 @@ def _targets(f: _Fields, raw: Any) -> tuple[Target, ...]:
     return tuple(out)
 
 
-def _sigmas(f: _Fields, value: Any, field: str) -> tuple[float, tuple[float, ...] | None]:
+def _sigmas(f: _Fields, value: Any,
+            field: str) -> tuple[float, tuple[float, float, float] | None]:
     """A σ given as one positive number or three (per axis): (RMS, axes or None)."""
     if isinstance(value, list | tuple):
         axes = f.vector(value, field, 3)
         if np.any(axes <= 0):
             raise f.fail(field, f"expected three positive numbers, got {value!r}")
-        return float(np.sqrt(np.mean(axes ** 2))), tuple(float(a) for a in axes)
+        x, y, z = (float(a) for a in axes)
+        return float(np.sqrt(np.mean(axes ** 2))), (x, y, z)
     return f.number(value, field, positive=True), None
 
 
@@ -221,7 +223,7 @@ def _measurement(f: _Fields, raw: Any) -> Measurement | None:
     if frame is not None and frame not in NOISE_FRAMES:
         raise f.fail("measurement.noise_frame", f"expected one of {', '.join(NOISE_FRAMES)}, "
                      f"got {frame!r}")
-    return Measurement(pos, ori, frame, pos_axes, ori_axes)  # type: ignore[arg-type]
+    return Measurement(pos, ori, frame, pos_axes, ori_axes)
 
 
 def model_from_dict(raw: Any, source: str = "<model>") -> Model:
@@ -272,13 +274,13 @@ def load_model(path: str | Path) -> Model:
     try:
         text = path.read_text()
     except OSError as exc:
-        raise ModelError(f"cannot read the model file: {exc.strerror}", source=str(path)) from None
+        raise ModelError(f"cannot read the model file: {exc.strerror}", source=str(path)) from exc
     try:
         raw = yaml.safe_load(text)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f"{path}:{mark.line + 1}" if mark else str(path)
-        raise ModelError(f"not valid YAML: {getattr(exc, 'problem', exc)}", source=where) from None
+        raise ModelError(f"not valid YAML: {getattr(exc, 'problem', exc)}", source=where) from exc
     return model_from_dict(raw, str(path))
 
 

@@ -159,7 +159,7 @@ def read_samples_csv(path: PathLike, joint_names: Sequence[str], *,
     poses[:, :3, :3] = se3.rotation_from_quaternion(quat)
     poses[:, :3, 3] = position
     poses[:, 3, 3] = 1.0
-    stamps = values[:, stamp_index] if stamp_index is not None else None
+    stamps = values[:, stamp_index] if stamp_index is not None else np.full(len(data), np.nan)
     cov = _covariance(values, columns, 6, data, source) if cov_cols else None
     return Samples(tuple(joint_names), theta, poses, stamps, covariance=cov)
 
@@ -489,9 +489,9 @@ def _raise_first_bad_field(data: list[tuple[int, str]], width: int, columns: lis
         for column, field_text in zip(columns, fields, strict=True):
             try:
                 float(field_text)
-            except ValueError:
+            except ValueError as err:
                 raise SampleError(f"column {column!r}: {field_text.strip()!r} is not a number",
-                                  source=f"{source}:{number}") from None
+                                  source=f"{source}:{number}") from err
     raise SampleError("cannot parse the sample rows", source=source)
 
 
