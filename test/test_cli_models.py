@@ -62,7 +62,11 @@ def test_convert_model_to_dh_and_back(tmp_path: Path) -> None:
 
 
 def test_convert_errors_exit_2(tmp_path: Path) -> None:
-    assert_clean_error(cli("convert", str(NOMINAL), str(tmp_path / "x.urdf")), "--template")
+    # without a template a URDF is generated; a template needs its chain's links named
+    assert_clean_error(cli("convert", str(NOMINAL), str(tmp_path / "x.urdf"), "--template",
+                           str(tmp_path / "t.urdf")), "--base-link", "--tip-link")
+    scara = NOMINAL.parent.parent / "paper_scara" / "nominal.yaml"
+    assert_clean_error(cli("convert", str(scara), str(tmp_path / "s.urdf")), "helical")
     (tmp_path / "bad.urdf").write_text("<robot name='r'><link name='a'/></robot>")
     assert_clean_error(cli("convert", str(tmp_path / "bad.urdf"), str(tmp_path / "m.yaml"),
                            "--base-link", "a", "--tip-link", "tool0"), "tool0")

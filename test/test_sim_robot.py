@@ -125,3 +125,72 @@ def test_streams_rates_frame_offset_and_noise(streams):
     assert np.abs(dp.mean(axis=0)).max() < 3e-5
     assert 0.75e-4 < dp.std() < 1.25e-4
     assert 0.75e-3 < dw.std() < 1.25e-3
+
+
+def planned_poses(tmp_path: Path) -> tuple[Path, np.ndarray]:
+    """A POSES.csv written by `poe-calibrate plan` for the nominal 6-DoF model."""
+    import subprocess
+
+    out = tmp_path / "poses.csv"
+    proc = subprocess.run([script("poe-calibrate"), "plan",
+                           str(CONFIG / "paper_6dof" / "nominal.yaml"), "--count", "6",
+                           "--candidates", "200", "--output", str(out)],
+                          capture_output=True, text=True, timeout=GUARD)
+    assert proc.returncode == 0, proc.stderr
+    return out, np.loadtxt(out, delimiter=",", skiprows=1)
+
+
+def test_trajectory_follows_planned_poses_in_order(tmp_path):
+    from poe_calibration.io.poses_csv import read_poses_csv
+
+    path, rows = planned_poses(tmp_path)
+    planned = read_poses_csv(path, TRUTH.joint_names)
+    assert np.array_equal(planned, rows)
+    traj = Trajectory(TRUTH, seed=0, dwell=0.5, move_time=0.3, planned=planned)
+    for k in range(8):  # in file order, then from the first again
+        assert np.array_equal(traj.theta_at(k * 0.8 + 0.25), rows[k % len(rows)])
+    assert np.allclose(traj.theta_at(0.8 - 1e-9), rows[1], atol=1e-6)
+
+
+def test_planned_poses_live_and_a_bad_file_refused(tmp_path):
+    """sim_robot -p poses:=POSES.csv dwells at the planned rows in order (the joint
+    states it publishes); a POSES.csv of other joints ends it with exit 2, naming
+    the parameter and the file."""
+    path, rows = planned_poses(tmp_path)
+    env = ros_environment(DOMAIN_ID, tmp_path / "ros_log")
+    client = RosClient("test_sim_planned", DOMAIN_ID)
+    joints: list[JointState] = []
+    client.node.create_subscription(JointState, "/joint_states", joints.append, 1000)
+    sim = NodeProcess([script("sim_robot"), "--ros-args",
+                       "-p", f"model:={CONFIG / 'paper_6dof' / 'strict.yaml'}",
+                       "-p", f"poses:={path}", "-p", "joint_rate:=200.0",
+                       "-p", "dwell:=0.3", "-p", "move_time:=0.1"], env, tmp_path / "sim.log")
+    try:
+        def dwells() -> list[np.ndarray]:
+            seen: list[np.ndarray] = []
+            for msg in list(joints):
+                pos = np.array(msg.position)
+                if any(np.array_equal(pos, r) for r in rows) and not (
+                        seen and np.array_equal(seen[-1], pos)):
+                    seen.append(pos)
+            return seen
+
+        assert client.spin_until(lambda: len(dwells()) >= 4, GUARD), sim.output()
+        seen = dwells()
+        start = next(i for i, r in enumerate(rows) if np.array_equal(r, seen[0]))
+        for k, pos in enumerate(seen):
+            assert np.array_equal(pos, rows[(start + k) % len(rows)])
+    finally:
+        client.close()
+        sim.stop()
+    bad = tmp_path / "bad.csv"
+    bad.write_text("a,b\n0,0\n")
+    sim = NodeProcess([script("sim_robot"), "--ros-args",
+                       "-p", f"model:={CONFIG / 'paper_6dof' / 'strict.yaml'}",
+                       "-p", f"poses:={bad}"], env, tmp_path / "bad.log")
+    try:
+        assert sim.wait(timeout=GUARD) == 2
+        assert "parameter 'poses'" in sim.output() and str(bad) in sim.output()
+    finally:
+        sim.stop()
+        shm_clean()

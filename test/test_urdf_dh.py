@@ -379,3 +379,25 @@ def test_model_to_dh_refuses_helical_and_ratios() -> None:
     unit = replace(model, joints=tuple(replace(j, ratio=1.0) for j in model.joints))
     with pytest.raises(ModelError, match="joint 'joint_4': a helical joint has no DH form"):
         model_to_dh(unit)
+
+
+def test_urdf_generated_without_template() -> None:
+    """urdf_from_model: a joint per twist, the tool as the tip link, the model's FK
+    (urdf_forward, the URDF's own product of origins and motions); helical joints
+    refused by name."""
+    from poe_calibration.io.urdf import urdf_from_model
+
+    model = load_model(ROOT / "config" / "paper_6dof" / "strict.yaml")
+    text = urdf_from_model(model)
+    theta = random_theta(model, 100, np.random.default_rng(3))
+    g = urdf_forward(text, "base_link", "tool0", theta)
+    expect = Chain.from_model(model).forward(theta)
+    assert np.abs(g[:, :3, 3] * 1e3 - expect[:, :3, 3]).max() < 1e-9
+    assert np.abs(g[:, :3, :3] - expect[:, :3, :3]).max() < 1e-12
+    back = model_from_urdf(text, "base_link", "tool0", length_unit="mm")
+    assert back.joint_names == model.joint_names
+    assert np.allclose([j.limits for j in back.joints], [j.limits for j in model.joints],
+                       rtol=0, atol=1e-15)
+    scara = load_model(ROOT / "config" / "paper_scara" / "strict.yaml")
+    with pytest.raises(ModelError, match="joint_4 are helical"):
+        urdf_from_model(scara)

@@ -1,8 +1,11 @@
 """`poe-calibrate convert IN OUT`: models between MODEL.yaml, URDF and DH/MDH tables.
 
 The input and output kinds come from the file names (`.urdf`, `.yaml` of a model or a
-DH table); a URDF needs `--base-link` and `--tip-link`, and writing a URDF needs the
-original URDF as `--template` (its joint origins and axes are rewritten). Writing DH is
+DH table); reading a URDF needs `--base-link` and `--tip-link`. A URDF is written either
+by rewriting the original URDF given as `--template` (its joint origins and axes; base
+and tip link named), or, without one, generated from the model: a link per joint, a
+joint per twist, the tool as the tip link (`--base-link`, `--tip-link`, default
+base_link and tool0). Writing DH is
 exact when the model keeps the joint relations a DH chain assumes (e.g. after a
 constrained calibration); the FK of the written file is checked against the model.
 """
@@ -21,7 +24,7 @@ from poe_calibration.core.model import Model, random_theta
 from poe_calibration.errors import ModelError
 from poe_calibration.io.dh import dh_from_dict, model_to_dh, save_dh
 from poe_calibration.io.model_yaml import model_from_dict, save_model
-from poe_calibration.io.urdf import model_from_urdf, model_to_urdf, urdf_forward
+from poe_calibration.io.urdf import model_from_urdf, model_to_urdf, urdf_forward, urdf_from_model
 
 FK_TOLERANCE_M = 1e-9
 
@@ -33,9 +36,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("output", help="MODEL.yaml, .urdf, or a DH.yaml (with --to dh|mdh)")
     p.add_argument("--to", choices=("model", "urdf", "dh", "mdh"),
                    help="output kind (default: from the output's suffix; .yaml = model)")
-    p.add_argument("--base-link", help="URDF: the chain's base link")
-    p.add_argument("--tip-link", help="URDF: the chain's tip (tool) link")
-    p.add_argument("--template", help="writing a URDF: the URDF to rewrite")
+    p.add_argument("--base-link", help="URDF: the chain's base link (required to read a URDF "
+                                       "or rewrite a template; generated URDF: base_link)")
+    p.add_argument("--tip-link", help="URDF: the chain's tip (tool) link (required to read a "
+                                      "URDF or rewrite a template; generated URDF: tool0)")
+    p.add_argument("--template", help="writing a URDF: the URDF to rewrite (default: generate "
+                                      "one from the model)")
     p.add_argument("--length-unit", choices=("m", "mm"), default=None,
                    help="reading a URDF: the model's length unit (default m)")
     p.set_defaults(run=run)
@@ -72,15 +78,20 @@ def run(args: argparse.Namespace) -> int:
     if kind == "model":
         save_model(out, model, header=f"Converted from {src}.")
     elif kind == "urdf":
-        if not (args.template and args.base_link and args.tip_link):
-            raise ModelError("writing a URDF needs --template, --base-link and --tip-link")
-        text = model_to_urdf(model, Path(args.template), args.base_link, args.tip_link)
+        if args.template:
+            if not (args.base_link and args.tip_link):
+                raise ModelError("rewriting a --template URDF needs --base-link and "
+                                 "--tip-link (the chain's links in the template)")
+            base, tip = args.base_link, args.tip_link
+            text = model_to_urdf(model, Path(args.template), base, tip)
+        else:
+            base, tip = args.base_link or "base_link", args.tip_link or "tool0"
+            text = urdf_from_model(model, base, tip)
         out.write_text(text)
         scale = model.metres_per_unit
         prismatic = np.array([j.type == "prismatic" for j in model.joints])
         _check(model, lambda th: _in_model_units(urdf_forward(
-            text, args.base_link, args.tip_link, np.where(prismatic, th * scale, th)), scale),
-            "URDF")
+            text, base, tip, np.where(prismatic, th * scale, th)), scale), "URDF")
     else:
         table = model_to_dh(model, kind)
         _check(model, table.forward, f"{kind.upper()} table")

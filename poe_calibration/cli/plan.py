@@ -3,17 +3,17 @@
 Draws candidate joint vectors within the model's joint limits, picks ``--count`` of
 them by the observability criterion (``core.planning``) and writes them as a CSV with
 the model's joint names as header (rad for revolute joints, the model's length unit for
-prismatic ones). It prints the criterion of the plan next to that of as many random
-candidates.
+prismatic ones; ``io.poses_csv``). ``sim_robot`` follows such a file (``-p
+poses:=POSES.csv``); on a robot, drive it to the rows in order and let the calibration
+node capture a sample at each dwell. It prints the criterion of the plan next to that
+of as many random candidates.
 """
 
 from __future__ import annotations
 
 import argparse
-import csv
 import sys
 from pathlib import Path
-from typing import TextIO
 
 import numpy as np
 
@@ -26,6 +26,7 @@ from poe_calibration.core.planning import (
     pose_jacobians,
 )
 from poe_calibration.io.model_yaml import load_model
+from poe_calibration.io.poses_csv import write_poses_csv
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -46,12 +47,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(run=run)
 
 
-def _write(names: tuple[str, ...], theta: np.ndarray, stream: TextIO) -> None:
-    writer = csv.writer(stream, lineterminator="\n")
-    writer.writerow(names)
-    writer.writerows([[f"{v:.12g}" for v in row] for row in theta])
-
-
 def run(args: argparse.Namespace) -> int:
     model = load_model(args.model)
     rng = np.random.default_rng(args.seed)
@@ -62,10 +57,10 @@ def run(args: argparse.Namespace) -> int:
     r_logdet, r_o1 = criterion_value(jac_rnd, "D"), criterion_value(jac_rnd, "O1")
     if args.output:
         with Path(args.output).open("w", newline="") as fh:
-            _write(model.joint_names, plan.theta, fh)
+            write_poses_csv(fh, model.joint_names, plan.theta)
         report = sys.stdout
     else:
-        _write(model.joint_names, plan.theta, sys.stdout)
+        write_poses_csv(sys.stdout, model.joint_names, plan.theta)
         report = sys.stderr
     p = jac_rnd.shape[2]
     print(f"{plan.method} basis, {p} parameters: {args.count} of {len(cand)} candidates by "

@@ -17,16 +17,24 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                                    "the four-point error on noise-free verification poses.")
     p.add_argument("--nominal", required=True, help="nominal MODEL.yaml")
     p.add_argument("--truth", required=True, help="true MODEL.yaml")
-    p.add_argument("--trials", type=int, default=100)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--trials", type=int, default=100, metavar="N",
+                   help="Monte Carlo trials (default 100)")
+    p.add_argument("--seed", type=int, default=0,
+                   help="trial t draws its poses and noise from the seed (SEED, t) (default 0)")
     p.add_argument("--methods", default=",".join(METHODS),
-                   help="comma-separated, from free,constrained,projection")
-    p.add_argument("--weighting", choices=WEIGHTINGS, default="whiten")
-    p.add_argument("--calibration-poses", type=int, default=100)
-    p.add_argument("--verification-poses", type=int, default=500)
+                   help="comma-separated, from free,constrained,projection (default: all)")
+    p.add_argument("--weighting", choices=WEIGHTINGS, default="whiten",
+                   help="whiten each sample by the measurement noise (default) or none")
+    p.add_argument("--calibration-poses", type=int, default=100, metavar="N",
+                   help="noisy calibration poses a trial (default 100)")
+    p.add_argument("--verification-poses", type=int, default=500, metavar="N",
+                   help="noise-free verification poses a trial (default 500)")
     p.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
     p.add_argument("--json", metavar="OUT", help="write the per-trial errors and percentiles")
     p.add_argument("--plot", metavar="OUT.png", help="histograms like the paper's Figs. 4, 6")
+    p.add_argument("--samples-out", metavar="SAMPLES.csv",
+                   help="also write trial 0's calibration samples (the true robot measured "
+                        "with the nominal model's noise), for `calibrate`")
     p.set_defaults(run=run)
 
 
@@ -48,6 +56,14 @@ def run(args: argparse.Namespace) -> int:
                                   f"nominal's {nominal.joint_names}")
     setup = Setup(nominal, truth, methods, args.weighting, args.calibration_poses,
                   args.verification_poses)
+    if args.samples_out:
+        from poe_calibration.core.simulate import trial_samples
+        from poe_calibration.io.samples_csv import write_samples_csv
+
+        samples = trial_samples(setup, args.seed, 0)
+        write_samples_csv(args.samples_out, samples, nominal.length_unit)
+        print(f"wrote {args.samples_out} ({len(samples)} samples of trial 0, "
+              f"{nominal.length_unit})")
     bar = Progress("trials")
     study = monte_carlo(setup, args.trials, args.seed, args.workers, progress=bar)
     bar.close()

@@ -103,11 +103,16 @@ def simulated_samples(setup: Setup, rng: np.random.Generator) -> Samples:
                    measure(setup.truth, theta, sigma_p, sigma_o, rng))
 
 
+def trial_samples(setup: Setup, seed: int, trial: int) -> Samples:
+    """The calibration samples trial ``trial`` of a study seeded ``seed`` fits."""
+    return simulated_samples(setup, np.random.default_rng([seed, trial]))
+
+
 @single_blas_thread
 def run_trial(setup: Setup, seed: int, trial: int) -> Array:
     """(1 + methods, 2): per-trial (max, mean) verification error, nominal first."""
     rng = np.random.default_rng([seed, trial])
-    samples = simulated_samples(setup, rng)
+    samples = simulated_samples(setup, rng)  # = trial_samples(setup, seed, trial)
     theta_v = random_theta(setup.nominal, setup.verification_poses, rng)
     sigma_p, sigma_o = setup.sigmas()
     out = np.full((1 + len(setup.methods), 2), np.nan)

@@ -16,6 +16,10 @@ origin), and its ``<axis>`` is the calibrated direction in that frame. Each
 are). The tool goes into the first fixed joint after the last moving joint; if there is
 none, the tip frame must lie on the last axis. Only ``<origin>`` and ``<axis>`` of the
 chain's joints change (never ``<calibration>``); comments and everything else stay.
+
+Without a URDF to rewrite (:func:`urdf_from_model`), a minimal one is generated: a link
+per joint, a joint per twist (named as the model's joints, limits from the model), the
+tool as a fixed joint to the tip link; it is then written as above.
 """
 
 from __future__ import annotations
@@ -310,6 +314,54 @@ def model_to_urdf(model: Model, template_text: str | Path, base_link: str,
         else:
             frame = frame @ cj.origin
     return prolog + ET.tostring(root, encoding="unicode") + "\n"
+
+
+def urdf_skeleton(model: Model, base_link: str = "base_link",
+                  tip_link: str = "tool0") -> str:
+    """A minimal URDF of ``model``'s joint chain, to be moved by :func:`model_to_urdf`.
+
+    Links ``base_link``, ``<joint>_link`` per joint and ``tip_link``; a revolute or
+    prismatic joint per twist (joint frames at the base, moved onto the axes when
+    written), the model's limits (revolute joints without limits are ``continuous``; a
+    prismatic joint needs limits in a URDF, so an unlimited one gets ±1e3 m); and a fixed
+    joint ``<tip_link>_joint`` that carries the tool. ModelError for helical joints.
+    """
+    helical = [j.name for j in model.joints if j.type == "helical"]
+    if helical:
+        raise ModelError(f"joints {', '.join(helical)} are helical: a URDF has no screw "
+                         "joints; convert to DH or keep the MODEL.yaml")
+    robot = ET.Element("robot", name=model.name)
+    links = [base_link, *(f"{j.name}_link" for j in model.joints), tip_link]
+    for link in links:
+        ET.SubElement(robot, "link", name=link)
+    for k, joint in enumerate(model.joints):
+        kind = joint.type if joint.limits or joint.type == "prismatic" else "continuous"
+        el = ET.SubElement(robot, "joint", name=joint.name, type=kind)
+        ET.SubElement(el, "parent", link=links[k])
+        ET.SubElement(el, "child", link=links[k + 1])
+        ET.SubElement(el, "origin", xyz="0 0 0", rpy="0 0 0")
+        ET.SubElement(el, "axis", xyz="0 0 1")
+        if kind != "continuous":
+            scale = model.metres_per_unit if joint.type == "prismatic" else 1.0
+            lo, hi = (np.asarray(joint.limits, dtype=float) * scale if joint.limits
+                      else (-1e3, 1e3))
+            ET.SubElement(el, "limit", lower=f"{lo:.17g}", upper=f"{hi:.17g}",
+                          effort="0", velocity="0")
+    tool = ET.SubElement(robot, "joint", name=f"{tip_link}_joint", type="fixed")
+    ET.SubElement(tool, "parent", link=links[-2])
+    ET.SubElement(tool, "child", link=tip_link)
+    ET.SubElement(tool, "origin", xyz="0 0 0", rpy="0 0 0")
+    ET.indent(robot)
+    return '<?xml version="1.0"?>\n' + ET.tostring(robot, encoding="unicode") + "\n"
+
+
+def urdf_from_model(model: Model, base_link: str = "base_link",
+                    tip_link: str = "tool0") -> str:
+    """A URDF whose forward kinematics base_link → tip_link equal ``model``'s (eq. 1),
+    generated from the model alone (:func:`urdf_skeleton` written by
+    :func:`model_to_urdf`)."""
+    return model_to_urdf(model, urdf_skeleton(model, base_link, tip_link), base_link,
+                         tip_link)
 
 
 def urdf_forward(text_or_path: str | Path, base_link: str, tip_link: str,

@@ -12,6 +12,10 @@ With ``mode: targets`` the tracker is a laser tracker following one retro-reflec
 a time: instead of poses it publishes ``geometry_msgs/PointStamped`` on ``point_topic``
 (at ``pose_rate``) of the true model's targets in turn, target k mod K from the start of
 dwell k through the move after it, ``header.frame_id`` = the target's name.
+
+With ``poses`` (a POSES.csv of ``poe-calibrate plan``) the robot dwells at those poses
+in the file's order instead of random ones, starting over after the last: the planned
+session as the calibration node would see it.
 """
 
 from __future__ import annotations
@@ -37,6 +41,7 @@ from poe_calibration.core.model import Model, random_theta
 from poe_calibration.core.simulate import tracker_noise
 from poe_calibration.errors import ConfigError, PoeCalibrationError
 from poe_calibration.io.model_yaml import load_model
+from poe_calibration.io.poses_csv import read_poses_csv
 from poe_calibration.ros.conversions import (
     joint_state_msg,
     point_stamped_msg,
@@ -64,6 +69,8 @@ PARAMETERS: dict[str, tuple[Any, int, str]] = {
     "move_time": (1.0, _DBL, "Time of each move between poses (s)."),
     "seed": (0, _INT, "Seed of the poses and the noise."),
     "time_offset": (0.0, _DBL, "Seconds added to the tracker stamps (a clock offset)."),
+    "poses": ("", _STR, "POSES.csv (poe-calibrate plan) to dwell at in order, then again "
+                        "from the first; empty: random poses within the joint limits."),
     "mode": ("poses", _STR, "poses: PoseStamped of the tool; targets: PointStamped of the "
                             "model's targets, one per dwell in turn."),
     "point_topic": ("/tracker/point", _STR, "geometry_msgs/PointStamped topic (mode "
@@ -77,13 +84,15 @@ class Trajectory:
     """Dwell at random poses, move between them: a pure function of time.
 
     Pose k is held on [k·T, k·T + dwell) with T = dwell + move_time, then blended to
-    pose k+1 with s = (1 - cos(π u)) / 2, u the fraction of the move done.
+    pose k+1 with s = (1 - cos(π u)) / 2, u the fraction of the move done. The poses are
+    drawn from ``seed``, or with ``planned`` (m, n) are its rows in turn.
     """
 
     model: Model
     seed: int
     dwell: float
     move_time: float
+    planned: Array | None = None
 
     def __post_init__(self) -> None:
         self._rng = np.random.default_rng(self.seed)
@@ -96,6 +105,8 @@ class Trajectory:
 
     def target(self, k: int) -> Array:
         """The k-th dwell pose (joint coordinates in model units)."""
+        if self.planned is not None:
+            return self.planned[k % len(self.planned)]
         while len(self._targets) <= k:
             self._targets.append(random_theta(self.model, 1, self._rng)[0])
         return self._targets[k]
@@ -156,8 +167,15 @@ class SimRobot(Node):
                               f"({values['model']} has none)")
         self.time_offset = float(values["time_offset"])
         seed = int(values["seed"])
+        planned = None
+        if values["poses"]:
+            try:
+                planned = read_poses_csv(resolve_file(values["poses"], "poses"),
+                                         self.model.joint_names)
+            except PoeCalibrationError as exc:
+                raise ConfigError(f"parameter 'poses': {exc}") from exc
         self.trajectory = Trajectory(self.model, seed, _positive(values, "dwell"),
-                                     _positive(values, "move_time", zero=True))
+                                     _positive(values, "move_time", zero=True), planned)
         self._noise = np.random.default_rng([seed, 1])
         self._chain = Chain.from_model(self.model)
         self._scale = self.model.metres_per_unit
