@@ -20,8 +20,8 @@ MSG_FILES   := $(shell find $(MSG_PKG) -type f 2>/dev/null)
 MIN_CMAKE   := 3.22
 JOBS        ?= 2
 
-# Test isolation (see ../shared/notes/ros2-jazzy-wheels.md): each pytest process
-# (each xdist worker) locks its own domain at or after ROS_DOMAIN_ID (test/ros_domain.py).
+# Test isolation: each pytest process (each xdist worker) locks its own domain at or
+# after ROS_DOMAIN_ID (test/ros_domain.py).
 ROS_DOMAIN_ID ?= 42
 PYTEST_ARGS ?=
 # pytest-xdist workers (the DDS tests mostly wait on the nodes: more than the cores)
@@ -178,8 +178,11 @@ test-colcon: setup
 lint: setup
 	$(VENV)/bin/ruff check $(RUFF_PATHS)
 
+# DEMO_OUTPUT=DIR keeps the demo's session there (default: a new folder under $TMPDIR,
+# kept and printed)
+DEMO_OUTPUT ?=
 demo: setup
-	AMENT_PREFIX_PATH=$(VENV) $(PY) -m poe_calibration.demo
+	AMENT_PREFIX_PATH=$(VENV) $(PY) -m poe_calibration.demo $(if $(DEMO_OUTPUT),--output $(DEMO_OUTPUT))
 
 bench: setup
 	AMENT_PREFIX_PATH=$(VENV) $(PY) benchmarks/run.py

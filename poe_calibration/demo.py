@@ -6,7 +6,9 @@ discovering on loopback only in a private ROS domain; waits for the samples, cal
 ``~/identify``, and prints the paper's four-point error of the nominal and of the
 calibrated model (the RESULT.yaml the node wrote) against the truth on fresh
 verification poses, and the calibrated twists. Everything is stopped at the end
-(SIGINT, then SIGKILL of each process group).
+(SIGINT, then SIGKILL of each process group). The work folder (``--output``, default a
+new ``poe_calibration_demo.*`` folder in the temporary directory) is kept: the sample
+log, RESULT.yaml and the nodes' logs, and its path is printed.
 """
 
 from __future__ import annotations
@@ -83,7 +85,8 @@ def run(samples: int, domain_id: int, workdir: Path) -> int:
             if latest and latest[-1].samples != shown:
                 status = latest[-1]
                 shown = status.samples
-                print(f"  {time.monotonic() - t0:5.1f} s  samples {status.samples:3d}/{samples}"
+                print(f"  {time.monotonic() - t0:5.1f} s  samples {status.samples:3d} "
+                      f"(identify at {samples})"
                       f"  rank {status.rank}/{status.expected_rank}  poorly excited: "
                       f"{', '.join(status.poorly_excited_joints) or 'none'}", flush=True)
                 if shown >= samples:
@@ -140,13 +143,14 @@ def _stop(proc: subprocess.Popen[bytes], grace: float = 5.0) -> None:
 
 def report(nominal: Model, truth: Model, calibrated: Model) -> None:
     """Four-point errors before/after on fresh poses, and the calibrated twists."""
+    from poe_calibration.io.format import four_point_table
+
     theta = random_theta(truth, 500, np.random.default_rng(2024))
     unit = truth.length_unit
-    print(f"\nfour-point error against the truth on 500 fresh verification poses ({unit}):")
-    print(f"  {'model':<12}{'max':>12}{'mean':>12}")
-    for label, model in (("nominal", nominal), ("calibrated", calibrated)):
-        err = model_error(model, truth, theta)
-        print(f"  {label:<12}{err.max():12.4f}{err.mean():12.4f}")
+    print("\nfour-point error against the truth on 500 fresh verification poses:")
+    errors = {label: model_error(model, truth, theta)
+              for label, model in (("nominal", nominal), ("calibrated", calibrated))}
+    print(four_point_table({k: (e.max(), e.mean()) for k, e in errors.items()}, unit))
     print(f"\ncalibrated twists [v ({unit}); ω] and difference to the truth:")
     for joint, true_joint in zip(calibrated.joints, truth.joints, strict=True):
         v, w = joint.twist[:3], joint.twist[3:]
@@ -163,14 +167,22 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--domain-id", type=int,
                         default=int(os.environ.get("POE_DEMO_DOMAIN_ID", DEFAULT_DOMAIN_ID)),
                         help="private ROS_DOMAIN_ID (0-101)")
+    parser.add_argument("--output", type=Path, metavar="DIR",
+                        help="work folder to keep (created; default: a new "
+                             "poe_calibration_demo.* folder in the temporary directory)")
     args = parser.parse_args(argv)
-    with tempfile.TemporaryDirectory(prefix="poe_calibration_demo.") as tmp:
-        code = run(args.samples, args.domain_id, Path(tmp))
-        if code:
-            for log in sorted(Path(tmp).glob("*.log")):
-                lines = log.read_text(errors="replace").splitlines()[-15:]
-                print(f"--- last lines of {log.name}:", *lines, sep="\n", file=sys.stderr)
-        return code
+    if args.output:
+        args.output.mkdir(parents=True, exist_ok=True)
+        work = args.output.resolve()
+    else:
+        work = Path(tempfile.mkdtemp(prefix="poe_calibration_demo."))
+    code = run(args.samples, args.domain_id, work)
+    if code:
+        for log in sorted(work.glob("*.log")):
+            lines = log.read_text(errors="replace").splitlines()[-15:]
+            print(f"--- last lines of {log.name}:", *lines, sep="\n", file=sys.stderr)
+    print(f"kept {work}: session/samples.csv, session/RESULT.yaml, the nodes' logs")
+    return code
 
 
 if __name__ == "__main__":

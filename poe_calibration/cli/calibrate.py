@@ -49,22 +49,22 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         "them (free vs constrained test)")
     p.add_argument("--output", metavar="RESULT.yaml",
                    help="where to write the result (default: SAMPLES.result.yaml)")
+    p.add_argument("--json", action="store_true",
+                   help="print the fit and its residuals as JSON (the keys of replay --json)")
     p.set_defaults(run=run)
 
 
 def summary(result: Result) -> str:
     """A few lines a person reads after a calibration."""
-    u = result.model.length_unit
-    b, a = result.before, result.after
+    from poe_calibration.io.format import residual_table
+
     lines = [
         f"{result.method} / {result.weighting}: {result.samples_used} samples, rank "
         f"{result.rank} of {result.parameters} parameters, {result.iterations} iterations "
         f"({result.reason})",
-        f"  position residual RMS {b.rms_position:.6g} -> {a.rms_position:.6g} {u} "
-        f"(max {a.max_position:.6g})"]
-    if a.rms_orientation == a.rms_orientation:  # not measured for target positions
-        lines.append(f"  orientation residual RMS {b.rms_orientation:.6g} -> "
-                     f"{a.rms_orientation:.6g} rad")
+        "  residuals on the calibration samples:",
+        residual_table({"nominal": result.before, "calibrated": result.after},
+                       result.model.length_unit, indent="    ")]
     if result.noise is not None:
         lines.append("  " + noise_summary(result))
     if result.check_targets:
@@ -77,11 +77,13 @@ def summary(result: Result) -> str:
 
 def noise_summary(result: Result) -> str:
     """One line: the noise the fit was whitened with and how it came about."""
+    from poe_calibration.io.format import number
+
     est, u = result.noise, result.model.length_unit
     assert est is not None
     nz = est.noise
     if nz.position.ndim == 2 and result.model.targets:
-        pos = ", ".join(f"{t.name} {p:.4g}" for t, p in zip(
+        pos = ", ".join(f"{t.name} {number(p)}" for t, p in zip(
             result.model.targets, np.sqrt(np.mean(nz.position ** 2, axis=1)), strict=True))
         what = f"position {pos} {u}"
     else:
@@ -89,13 +91,15 @@ def noise_summary(result: Result) -> str:
     how = (f"estimated in {est.refits} fits{'' if est.converged else ' (NOT settled)'}"
            if est.mode == "auto" else "as stated")
     return (f"noise ({est.mode}, {nz.frame} frame, {est.frame_choice}): {what}; {how}; "
-            f"chi-square {est.chi2:.4g} for {est.dof} degrees of freedom"
+            f"chi-square {number(est.chi2)} for {est.dof} degrees of freedom"
             + (f"; {est.note}" if est.note else ""))
 
 
 def _axes(x: np.ndarray) -> str:
+    from poe_calibration.io.format import number
+
     x = np.ravel(x)
-    return f"{x[0]:.4g}" if np.allclose(x, x[0]) else "[" + ", ".join(f"{v:.4g}" for v in x) + "]"
+    return number(x[0]) if np.allclose(x, x[0]) else "[" + ", ".join(map(number, x)) + "]"
 
 
 
@@ -134,6 +138,13 @@ def run(args: argparse.Namespace) -> int:
     if args.uncertainty:
         extra["uncertainty"] = uncertainty_report(model, samples, result, opt)
     save_result(out, result, source=str(args.samples), extra=extra)
+    if args.json:
+        from poe_calibration.cli.common import write_json
+        from poe_calibration.io.format import summary_dict
+
+        write_json(summary_dict(result, output=str(out), extra={
+            "outliers": extra["outliers"]}), None)
+        return 0
     print(summary(result))
     for o in outliers:
         print(f"  dropped sample {o.index + 1}: {o.reason}")
@@ -145,13 +156,15 @@ def frames_summary(frames: FramesEstimate, unit: str) -> str:
     """How far the estimated frames moved the nominal model."""
     from scipy.spatial.transform import Rotation
 
-    angle = float(np.degrees(Rotation.from_matrix(frames.base[:3, :3]).magnitude()))
+    from poe_calibration.io.format import angle, length, number
+
+    turn = float(np.degrees(Rotation.from_matrix(frames.base[:3, :3]).magnitude()))
     b, a = frames.before, frames.after
-    text = (f"frames: instrument<-base moved {np.linalg.norm(frames.base[:3, 3]):.6g} {unit} "
-            f"and {angle:.3f} deg; position residual RMS {b.rms_position:.6g} -> "
-            f"{a.rms_position:.6g} {unit}")
+    text = (f"frames: instrument<-base moved {length(np.linalg.norm(frames.base[:3, 3]), unit)}"
+            f" and {number(turn)} deg; position residual RMS "
+            f"{length(b.rms_position, unit)} -> {length(a.rms_position, unit)}")
     if a.rms_orientation == a.rms_orientation:
-        text += f", orientation {b.rms_orientation:.4g} -> {a.rms_orientation:.4g} rad"
+        text += f", orientation {angle(b.rms_orientation)} -> {angle(a.rms_orientation)}"
     return text
 
 
@@ -168,8 +181,10 @@ def uncertainty_report(model: Model, samples: Samples, result: Result,
     acc = predicted_accuracy(model, samples, result, grid)
     unit = model.length_unit
     print(f"  {cov.sentence()}")
+    from poe_calibration.io.format import length
+
     print(f"  predicted tool-position accuracy over 500 workspace poses (1 sigma): median "
-          f"{np.median(acc):.4g}, max {acc.max():.4g} {unit}")
+          f"{length(np.median(acc), unit)}, max {length(acc.max(), unit)}")
     out: dict[str, object] = {"s2": cov.s2, "dof": cov.dof,
                               "predicted_position_std": {"median": float(np.median(acc)),
                                                          "max": float(acc.max()),

@@ -19,12 +19,15 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                                    "for target positions the target error, per target.")
     p.add_argument("model", help="MODEL.yaml or RESULT.yaml")
     p.add_argument("samples", help="SAMPLES.csv (held out from calibration)")
-    p.add_argument("--json", action="store_true", help="print JSON")
+    p.add_argument("--json", action="store_true",
+                   help="print JSON (unit, samples, residuals as calibrate/replay --json, "
+                        "and the errors)")
     p.set_defaults(run=run)
 
 
 def run(args: argparse.Namespace) -> int:
     from poe_calibration.core.metrics import evaluate
+    from poe_calibration.io.format import length, residual_table, residuals_dict
     from poe_calibration.io.model_yaml import load_model
     from poe_calibration.io.samples_csv import read_samples_csv
 
@@ -33,21 +36,21 @@ def run(args: argparse.Namespace) -> int:
                                target_names=[t.name for t in model.targets])
     ev = evaluate(model, samples)
     if args.json:
-        write_json(ev.to_dict() | {"unit": model.length_unit}, None)
+        write_json(ev.to_dict() | {"unit": model.length_unit,
+                                   "residuals": {"model": residuals_dict(ev)}}, None)
         return 0
     u = model.length_unit
+    what = "target error" if samples.position_only else "four-point error"
+    print(f"{ev.samples} samples: {what} max {length(ev.max_error, u)}, mean "
+          f"{length(ev.mean_error, u)}")
+    print("  residuals on these samples:")
+    print(residual_table({model.name: ev}, u, indent="    "))
     if samples.position_only:
-        print(f"{ev.samples} samples: target error max {ev.max_error:.6g} {u}, mean "
-              f"{ev.mean_error:.6g} {u}, RMS {ev.rms_position:.6g} {u}")
         checks = _check_targets(model)
         for name, t in ev.targets.items():
             print(f"  {name}{' (check target)' if name in checks else ''}: {t.samples} "
-                  f"samples, RMS {t.rms_error:.6g} {u}, mean {t.mean_error:.6g} {u}, max "
-                  f"{t.max_error:.6g} {u}")
-    else:
-        print(f"{ev.samples} samples: four-point error max {ev.max_error:.6g} {u}, mean "
-              f"{ev.mean_error:.6g} {u}; RMS position {ev.rms_position:.6g} {u}, orientation "
-              f"{ev.rms_orientation:.6g} rad")
+                  f"samples, RMS {length(t.rms_error, u)}, mean {length(t.mean_error, u)}, "
+                  f"max {length(t.max_error, u)}")
     return 0
 
 

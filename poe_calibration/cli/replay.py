@@ -12,7 +12,7 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
-from typing import Any
+from typing import Any, TextIO
 
 from poe_calibration.cli.common import add_fit_arguments, fit_options
 from poe_calibration.cli.main import COMMANDS
@@ -61,6 +61,9 @@ def add_parser(subparsers: Any) -> None:
     parser.add_argument("--samples-out", type=Path, help="write the captured samples CSV here")
     parser.add_argument("--report", type=Path, metavar="DIR",
                         help="write an HTML report (DIR/index.html)")
+    parser.add_argument("--json", action="store_true",
+                        help="print the fit and its residuals as JSON on stdout (the keys of "
+                             "calibrate --json, plus the replay); the text goes to stderr")
     clock = parser.add_mutually_exclusive_group()
     clock.add_argument("--estimate-time-offset", action="store_true",
                        help="estimate a constant tracker-vs-robot clock offset and apply it")
@@ -86,7 +89,8 @@ def run(args: argparse.Namespace) -> int:
                          estimate_offset=args.estimate_time_offset,
                          max_offset=args.max_offset_search, progress=sys.stderr,
                          point_target=args.point_target)
-    _print_replay(outcome)
+    text = sys.stderr if args.json else sys.stdout
+    _print_replay(outcome, text)
     samples = outcome.samples
     if not len(samples):
         raise InsufficientDataError(f"no sample captured from {outcome.info.path}: "
@@ -94,25 +98,33 @@ def run(args: argparse.Namespace) -> int:
     if args.samples_out and samples.position_only:
         write_points_csv(args.samples_out, samples, model.length_unit,
                          [t.name for t in model.targets])
-        print(f"wrote {args.samples_out} ({len(samples)} samples)")
+        print(f"wrote {args.samples_out} ({len(samples)} samples)", file=text)
     elif args.samples_out:
         write_samples_csv(args.samples_out, samples, model.length_unit)
-        print(f"wrote {args.samples_out} ({len(samples)} samples)")
+        print(f"wrote {args.samples_out} ({len(samples)} samples)", file=text)
     weak = poorly_excited(samples, model)
     if weak:
         print(f"warning: poorly excited joints: {', '.join(weak)}", file=sys.stderr)
     options = fit_options(args)
     result = identify(model, samples, options)
-    _print_result(result, model)
+    _print_result(result, model, text)
     if args.output:
         save_result(args.output, result, source=str(args.bag),
                     extra={"replay": replay_section(outcome)})
-        print(f"wrote {args.output}")
+        print(f"wrote {args.output}", file=text)
     if args.report:
+        from poe_calibration.core.holdout import hold_out
         from poe_calibration.io.report import write_report  # matplotlib only when asked
 
-        page = write_report(args.report, model, result, outcome, options=options)
-        print(f"wrote {page}")
+        page = write_report(args.report, model, result, outcome,
+                            held_out=hold_out(model, samples, options))
+        print(f"wrote {page}", file=text)
+    if args.json:
+        from poe_calibration.cli.common import write_json
+        from poe_calibration.io.format import summary_dict
+
+        write_json(summary_dict(result, output=str(args.output) if args.output else None,
+                                extra={"replay": replay_section(outcome)}), None)
     return 0
 
 
@@ -145,33 +157,35 @@ def _no_sample_reason(outcome: ReplayOutcome) -> str:
     return "the robot never stood still for a window (see --window and the tolerances)"
 
 
-def _print_replay(outcome: ReplayOutcome) -> None:
+def _print_replay(outcome: ReplayOutcome, text: TextIO) -> None:
     stats, info = outcome.stats, outcome.info
     rate = stats.messages / stats.elapsed if stats.elapsed > 0 else float("nan")
     print(f"bag {info.path}: {stats.joint_messages} joint states ({outcome.joint_topic}), "
           f"{stats.pose_messages} poses ({outcome.pose_topic}), {stats.bag_duration:.1f} s; "
-          f"replayed in {stats.elapsed:.2f} s ({rate / 1e3:.1f}k msg/s)")
+          f"replayed in {stats.elapsed:.2f} s ({rate / 1e3:.1f}k msg/s)", file=text)
     rejected = ", ".join(f"{k} {v}" for k, v in stats.rejected.items() if v) or "none"
     print(f"session: {stats.captured} samples from {stats.dwells} dwells; "
           f"dwells without a sample: {len(stats.missed_dwells)}; rejected messages: "
-          f"{rejected}" + (f"; clock jumps: {stats.time_jumps}" if stats.time_jumps else ""))
+          f"{rejected}" + (f"; clock jumps: {stats.time_jumps}" if stats.time_jumps else ""),
+          file=text)
     for miss in stats.missed_dwells[:5]:
-        print(f"  no sample at t={miss.start - info.start_ns * 1e-9:.2f} s: {miss.reason}")
+        print(f"  no sample at t={miss.start - info.start_ns * 1e-9:.2f} s: {miss.reason}",
+              file=text)
     if stats.time_offset_estimated:
         print(f"clock offset: {stats.time_offset * 1e3:+.2f} ms estimated "
-              "(added to pose stamps)")
+              "(added to pose stamps)", file=text)
     elif stats.time_offset:
-        print(f"clock offset: {stats.time_offset * 1e3:+.2f} ms given")
+        print(f"clock offset: {stats.time_offset * 1e3:+.2f} ms given", file=text)
 
 
-def _print_result(result: Any, model: Any) -> None:
-    unit = model.length_unit
+def _print_result(result: Any, model: Any, text: TextIO) -> None:
+    from poe_calibration.io.format import residual_table
+
     print(f"identify ({result.method}, {result.weighting}): {result.samples_used} samples, "
           f"{result.parameters} parameters, rank {result.rank} "
           f"(4r+2t+6 and ratios/pitches: {identifiable_dimension(model)}), "
           f"{'converged' if result.converged else 'NOT converged'} ({result.reason}) "
-          f"after {result.iterations} iterations")
-    print(f"  residuals        rms pos {unit:>3}  max pos {unit:>3}  rms rot rad  max rot rad")
-    for label, stats in (("nominal", result.before), ("calibrated", result.after)):
-        print(f"  {label:<14} {stats.rms_position:11.4f}  {stats.max_position:11.4f}  "
-              f"{stats.rms_orientation:11.2e}  {stats.max_orientation:11.2e}")
+          f"after {result.iterations} iterations", file=text)
+    print("  residuals on the captured samples:", file=text)
+    print(residual_table({"nominal": result.before, "calibrated": result.after},
+                         model.length_unit, indent="    "), file=text)

@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from poe_calibration.core import se3
 from poe_calibration.core.identify import ResidualStats
 from poe_calibration.core.kinematics import Chain
 from poe_calibration.core.model import Model
@@ -73,12 +74,23 @@ class Evaluation:
     rms_position: float
     rms_orientation: float
     targets: dict[str, TargetErrors] = field(default_factory=dict)
+    max_position: float = float("nan")  # largest position residual (model units)
+    max_orientation: float = float("nan")  # largest orientation residual (rad)
 
     def to_dict(self) -> dict[str, object]:
         out: dict[str, object] = {k: v for k, v in self.__dict__.items() if k != "targets"}
         if self.targets:
             out["targets"] = {name: dict(t.__dict__) for name, t in self.targets.items()}
         return out
+
+
+def sample_errors(model: Model, samples: Samples) -> tuple[Array, Array]:
+    """Per sample: the position error |p_meas - p| (model units) and the angle of the
+    rotation between measured and predicted orientation (rad, ``se3.rotation_angle``)."""
+    g = Chain.from_model(model).forward(samples.theta)
+    dp = np.linalg.norm(samples.poses[:, :3, 3] - g[:, :3, 3], axis=1)
+    rel = np.swapaxes(g[:, :3, :3], 1, 2) @ samples.poses[:, :3, :3]
+    return dp, se3.rotation_angle(rel)
 
 
 def evaluate(model: Model, samples: Samples) -> Evaluation:
@@ -92,9 +104,11 @@ def evaluate(model: Model, samples: Samples) -> Evaluation:
         per = {t.name: TargetErrors.of(err[samples.markers == i])
                for i, t in enumerate(model.targets) if np.any(samples.markers == i)}
         return Evaluation(len(samples), float(err.max()), float(err.mean()),
-                          float(np.sqrt(np.mean(err**2))), float("nan"), per)
+                          float(np.sqrt(np.mean(err**2))), float("nan"), per,
+                          max_position=float(err.max()))
     g = chain.forward(samples.theta)
     err = four_point_error(g, samples.poses, arm_of(model))
     stats = ResidualStats.of(samples.poses, g)
     return Evaluation(len(samples), float(err.max()), float(err.mean()), stats.rms_position,
-                      stats.rms_orientation)
+                      stats.rms_orientation, max_position=stats.max_position,
+                      max_orientation=stats.max_orientation)

@@ -4,10 +4,9 @@
 embedded as base64 (matplotlib, Agg backend), no external files. It shows
 
 * the fit: position and orientation residuals of every sample, nominal and calibrated;
-* a held-out check: the result in RESULT.yaml is identified on *all* captured samples
-  (what the node would compute); for the report a second identification, with the same
-  options, leaves out every 5th captured sample (indices 4, 9, 14, ...) and the
-  histogram shows the nominal and that calibration's errors on the left-out samples;
+* a held-out check, when the caller gives one (``core.holdout.hold_out``): the result in
+  RESULT.yaml is identified on *all* captured samples (what the node would compute); a
+  second identification without every k-th sample is scored on those left out;
 * each joint's correction: axis tilt (angle between nominal and calibrated axis, deg),
   axis shift (distance between the two axis lines, model units; revolute and helical
   joints), ratio and pitch changes, and the tool frame's change;
@@ -15,6 +14,11 @@ embedded as base64 (matplotlib, Agg backend), no external files. It shows
   model, the numerical rank against the parameter count and 4r + 2t + 6;
 * the session: messages rejected by reason, dwells that gave no sample and why, clock
   jumps and the clock offset (estimated or given).
+
+The report computes nothing of its own: errors come from ``core.metrics`` and the
+held-out identification from the caller; numbers are written by ``io.format`` (the
+style of the command line). The page is ``PAGE`` (a ``string.Template``), each section
+a small function.
 """
 
 from __future__ import annotations
@@ -25,6 +29,7 @@ import html
 import io
 import math
 from pathlib import Path
+from string import Template
 from typing import Any
 
 import matplotlib
@@ -35,14 +40,21 @@ import numpy as np
 from matplotlib.ticker import MaxNLocator
 from numpy.typing import NDArray
 
-from poe_calibration.core.identify import Options, Result, identify
-from poe_calibration.core.kinematics import Chain
+from poe_calibration.core import se3
+from poe_calibration.core.holdout import HeldOut
+from poe_calibration.core.identify import Result
+from poe_calibration.core.metrics import sample_errors
 from poe_calibration.core.model import Model, counts, identifiable_dimension
-from poe_calibration.core.samples import Samples
-from poe_calibration.errors import PoeCalibrationError
+from poe_calibration.io.format import angle, length, number
 from poe_calibration.session.replay import ReplayOutcome
 
-HOLD_OUT_EVERY = 5  # every 5th captured sample is held out for the report's check
+PAGE = Template("""<!DOCTYPE html>
+<html><head><meta charset='utf-8'><title>$title</title><style>$css</style></head>
+<body>
+<h1>$title</h1>
+$sections
+</body></html>
+""")
 _CSS = """
 body { font-family: system-ui, sans-serif; margin: 2em auto; max-width: 1000px;
        color: #222; line-height: 1.4; }
@@ -62,18 +74,6 @@ def _png(fig: Any) -> str:
     plt.close(fig)
     return ("<img alt='figure' src='data:image/png;base64,"
             + base64.b64encode(buf.getvalue()).decode() + "'>")
-
-
-def _residuals(model_or_chain: Model | Chain,
-               samples: Samples) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Per-sample position (model units) and orientation (rad) errors."""
-    chain = (model_or_chain if isinstance(model_or_chain, Chain)
-             else Chain.from_model(model_or_chain))
-    g = chain.forward(samples.theta)
-    dp = np.linalg.norm(samples.poses[:, :3, 3] - g[:, :3, 3], axis=1)
-    rel = np.einsum("mji,mjk->mik", g[:, :3, :3], samples.poses[:, :3, :3])
-    angle = np.arccos(np.clip((np.trace(rel, axis1=1, axis2=2) - 1) / 2, -1, 1))
-    return dp, angle
 
 
 def _table(header: list[str], rows: list[list[Any]], left: int = 1) -> str:
@@ -115,7 +115,9 @@ def joint_corrections(nominal: Model, calibrated: Model) -> list[dict[str, Any]]
         prismatic = a.type == "prismatic"
         da, pa = _axis_line(np.asarray(a.twist, dtype=float), prismatic)
         db, pb = _axis_line(np.asarray(b.twist, dtype=float), prismatic)
-        tilt = math.degrees(math.acos(min(1.0, abs(float(da @ db)))))
+        # atan2 of |sin| and |cos|: exact for the small tilts a calibration finds
+        tilt = math.degrees(math.atan2(float(np.linalg.norm(np.cross(da, db))),
+                                       abs(float(da @ db))))
         shift = None if pa is None or pb is None else _line_distance(pa, da, pb, db)
         rows.append({"joint": a.name, "type": a.type, "tilt_deg": tilt, "shift": shift,
                      "ratio_nominal": a.ratio, "ratio_change": b.ratio - a.ratio,
@@ -126,9 +128,7 @@ def joint_corrections(nominal: Model, calibrated: Model) -> list[dict[str, Any]]
 def _tool_change(nominal: Model, calibrated: Model) -> tuple[float, float]:
     ta, tb = np.asarray(nominal.tool), np.asarray(calibrated.tool)
     shift = float(np.linalg.norm(tb[:3, 3] - ta[:3, 3]))
-    rel = ta[:3, :3].T @ tb[:3, :3]
-    angle = math.degrees(math.acos(max(-1.0, min(1.0, (np.trace(rel) - 1) / 2))))
-    return shift, angle
+    return shift, math.degrees(float(se3.rotation_angle(ta[:3, :3].T @ tb[:3, :3])))
 
 
 # -- figures ------------------------------------------------------------------------------
@@ -216,26 +216,146 @@ def _fig_singular(sv: NDArray[np.float64], rank: int) -> str:
 
 # -- page ---------------------------------------------------------------------------------
 
-
-def _fmt(value: float | None, digits: int = 4) -> str:
-    if value is None:
-        return "-"
-    return f"{value:.{digits}g}"
+Errors = tuple[NDArray[np.float64], NDArray[np.float64]]
 
 
-def _held_out(model: Model, samples: Samples,
-              options: Options) -> tuple[NDArray[np.bool_], Result | None, str]:
-    held = np.arange(len(samples)) % HOLD_OUT_EVERY == HOLD_OUT_EVERY - 1
-    if not held.any():
-        return held, None, "too few samples to hold any out"
-    try:
-        return held, identify(model, samples.subset(~held), options), ""
-    except PoeCalibrationError as exc:
-        return held, None, f"the identification without the held-out samples failed: {exc}"
+def _opt(value: float | None, digits: int = 3) -> str:
+    return "-" if value is None else number(value, digits)
+
+
+def _residual_rows(rows: dict[str, Errors], unit: str) -> list[list[str]]:
+    """RMS and max of per-sample position and orientation errors, one row a model."""
+    return [[label, length(float(np.sqrt(np.mean(e[0] ** 2))), unit),
+             length(float(e[0].max()), unit), angle(float(np.sqrt(np.mean(e[1] ** 2)))),
+             angle(float(e[1].max()))] for label, e in rows.items()]
+
+
+RESIDUAL_HEADER = ["", "RMS position", "max position", "RMS orientation", "max orientation"]
+
+
+def _intro(model: Model, result: Result, outcome: ReplayOutcome) -> str:
+    stats, info = outcome.stats, outcome.info
+    created = _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
+    return (
+        f"<p class='note'>Bag <code>{html.escape(str(info.path))}</code> "
+        f"({stats.joint_messages} joint states on <code>{html.escape(outcome.joint_topic)}"
+        f"</code>, {stats.pose_messages} poses on <code>{html.escape(outcome.pose_topic)}"
+        f"</code>, {number(stats.bag_duration)} s). Model <code>{html.escape(model.name)}"
+        f"</code>, lengths in {model.length_unit}. Method {result.method}, weighting "
+        f"{result.weighting}. Written {created}.</p>")
+
+
+def _summary(result: Result, outcome: ReplayOutcome) -> str:
+    stats, unit = outcome.stats, result.model.length_unit
+    rows = [[label, length(s.rms_position, unit), length(s.max_position, unit),
+             angle(s.rms_orientation), angle(s.max_orientation)]
+            for label, s in (("nominal", result.before), ("calibrated", result.after))]
+    parts = ["<h2>Summary</h2>", _table(RESIDUAL_HEADER, rows),
+             f"<p>{result.samples_used} samples, {result.parameters} parameters, rank "
+             f"{result.rank}; {'converged' if result.converged else '<b>not converged</b>'} "
+             f"({html.escape(result.reason)}) after {result.iterations} iterations.</p>"]
+    if stats.time_offset_estimated:
+        parts.append(f"<p>Clock offset (tracker to robot clock, added to pose stamps): "
+                     f"<b>{number(stats.time_offset * 1e3, 4)} ms</b>, estimated from the two "
+                     "streams' motion.</p>")
+    elif stats.time_offset:
+        parts.append(f"<p>Clock offset (given): {number(stats.time_offset * 1e3, 4)} ms.</p>")
+    else:
+        parts.append("<p class='note'>Clock offset: none applied (not estimated; "
+                     "<code>--estimate-time-offset</code> estimates it).</p>")
+    return "\n".join(parts)
+
+
+def _held_out_section(model: Model, outcome: ReplayOutcome, held: HeldOut | None) -> str:
+    samples, unit = outcome.samples, model.length_unit
+    parts = ["<h2>Held-out check</h2>"]
+    if held is None:
+        return parts[0] + "<p class='note'>No held-out check was asked for.</p>"
+    k = held.every
+    parts.append(
+        f"<p>RESULT.yaml is identified on all {len(samples)} captured samples. For this "
+        f"check a second identification with the same options leaves out every "
+        f"{k}th captured sample ({int(held.mask.sum())} samples: indices "
+        f"{k - 1}, {2 * k - 1}, ...); the errors below are on those "
+        "left-out samples, which that calibration never saw.</p>")
+    if held.result is None:
+        return "\n".join(parts) + f"<p class='warn'>No held-out check: " \
+            f"{html.escape(held.note)}.</p>"
+    left_out = samples.subset(held.mask)
+    nominal_err = sample_errors(model, left_out)
+    cal_err = sample_errors(held.result.model, left_out)
+    parts.append(_fig_histogram(nominal_err, cal_err, unit))
+    parts.append(_table(["held-out samples", *RESIDUAL_HEADER[1:]], _residual_rows(
+        {"nominal": nominal_err, "calibrated without them": cal_err}, unit)))
+    return "\n".join(parts)
+
+
+def _corrections(model: Model, result: Result) -> str:
+    unit = model.length_unit
+    rows = joint_corrections(model, result.model)
+    tool_shift, tool_angle = _tool_change(model, result.model)
+    return "\n".join([
+        "<h2>Joint corrections</h2>",
+        "<p class='note'>Tilt: angle between the nominal and the calibrated joint axis. "
+        "Shift: distance between the two axis lines (revolute and helical joints; a "
+        "prismatic joint's axis is a direction only). Ratio: reduction ratio (motion = "
+        "ratio x reported coordinate). Pitch: screw pitch of a helical joint (length per "
+        "radian). All in the measurement frame.</p>",
+        _table(["joint", "type", "axis tilt (deg)", f"axis shift ({unit})", "ratio (nominal)",
+                "ratio change", f"pitch change ({unit}/rad)"],
+               [[r["joint"], r["type"], _opt(r["tilt_deg"]), _opt(r["shift"]),
+                 _opt(r["ratio_nominal"], 6), _opt(r["ratio_change"]), _opt(r["pitch_change"])]
+                for r in rows], left=2),
+        f"<p>Tool frame: moved by {length(tool_shift, unit)}, rotated by "
+        f"{number(tool_angle)} deg.</p>",
+        _fig_corrections(rows, unit)])
+
+
+def _identifiability(model: Model, result: Result) -> str:
+    r, t = counts(model)
+    dim, base = identifiable_dimension(model), 4 * r + 2 * t + 6
+    full = (" (full)." if result.rank == result.parameters
+            else " <span class='warn'>(rank-deficient)</span>.")
+    return "\n".join([
+        "<h2>Identifiability</h2>",
+        f"<p>{r} revolute-like and {t} prismatic joints: 4r + 2t + 6 = {base}"
+        + (f", plus {dim - base} calibrated ratios and pitches = {dim}" if dim > base else "")
+        + f". The {result.method} method's basis has {result.parameters} parameters; the "
+        f"Jacobian's numerical rank is <b>{result.rank}</b>{full}</p>",
+        _fig_singular(np.asarray(result.singular_values), result.rank)])
+
+
+def _session(outcome: ReplayOutcome) -> str:
+    stats, cfg, info = outcome.stats, outcome.config, outcome.info
+    parts = [
+        "<h2>Samples and rejections</h2>",
+        f"<p>{stats.captured} samples captured at {stats.dwells} dwells (stretches where "
+        f"every joint stayed within joint_still_tol for a window). Session settings: "
+        f"window {number(cfg.window)} s, joint_still_tol {number(cfg.joint_still_tol)}, "
+        f"pose_still_tol_position {length(cfg.pose_still_tol_position, 'm')}, "
+        f"pose_still_tol_orientation {angle(cfg.pose_still_tol_orientation)}, "
+        f"max_time_offset {number(cfg.max_time_offset)} s.</p>"]
+    rejected = [[reason, count] for reason, count in stats.rejected.items() if count]
+    parts.append(("<p>Messages rejected by the session:</p>" + _table(["reason", "messages"],
+                                                                      rejected))
+                 if rejected else "<p>No message was rejected by the session.</p>")
+    if stats.time_jumps:
+        parts.append(f"<p class='warn'>{stats.time_jumps} clock jump(s) back: the session's "
+                     "stream buffers were cleared.</p>")
+    if stats.missed_dwells:
+        t0 = info.start_ns * 1e-9
+        parts.append(f"<p class='warn'>{len(stats.missed_dwells)} dwell(s) gave no sample "
+                     "(not still, or the streams did not cover a common window):</p>")
+        parts.append(_table(["start (s into bag)", "length (s)", "reason"],
+                            [[f"{m.start - t0:.2f}", f"{m.end - m.start:.2f}", m.reason]
+                             for m in stats.missed_dwells[:200]], left=0))
+    else:
+        parts.append("<p>Every dwell gave a sample.</p>")
+    return "\n".join(parts)
 
 
 def write_report(directory: str | Path, model: Model, result: Result,
-                 outcome: ReplayOutcome, *, options: Options | None = None,
+                 outcome: ReplayOutcome, *, held_out: HeldOut | None = None,
                  title: str = "") -> Path:
     """Write ``directory/index.html`` (created if needed); returns its path.
 
@@ -244,141 +364,22 @@ def write_report(directory: str | Path, model: Model, result: Result,
         model: the nominal model.
         result: the identification on all captured samples.
         outcome: the replay that captured them.
-        options: the identification options (for the held-out check).
+        held_out: the held-out check to show (``core.holdout.hold_out``), if any.
         title: page title (default: model and bag names).
     """
-    opts = options or Options(method=result.method, weighting=result.weighting)  # type: ignore[arg-type]
-    samples, stats, info = outcome.samples, outcome.stats, outcome.info
-    unit = model.length_unit
+    samples = outcome.samples
     out = Path(directory)
     out.mkdir(parents=True, exist_ok=True)
-    before = _residuals(model, samples)
-    after = _residuals(result.model, samples)
-    held, held_result, held_note = _held_out(model, samples, opts)
-    parts: list[str] = []
-    page_title = title or f"Calibration of {model.name} from {info.path.name}"
-    parts.append(f"<h1>{html.escape(page_title)}</h1>")
-    created = _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
-    parts.append(
-        f"<p class='note'>Bag <code>{html.escape(str(info.path))}</code> "
-        f"({stats.joint_messages} joint states on <code>{html.escape(outcome.joint_topic)}"
-        f"</code>, {stats.pose_messages} poses on <code>{html.escape(outcome.pose_topic)}"
-        f"</code>, {stats.bag_duration:.1f} s). Model <code>{html.escape(model.name)}</code>"
-        f", lengths in {unit}. Method {result.method}, weighting {result.weighting}. "
-        f"Written {created}.</p>")
-
-    # summary
-    parts.append("<h2>Summary</h2>")
-    parts.append(_table(
-        ["", f"RMS position ({unit})", f"max position ({unit})", "RMS orientation (rad)",
-         "max orientation (rad)"],
-        [[label, _fmt(s.rms_position), _fmt(s.max_position), _fmt(s.rms_orientation),
-          _fmt(s.max_orientation)] for label, s in (("nominal", result.before),
-                                                    ("calibrated", result.after))]))
-    parts.append(
-        f"<p>{result.samples_used} samples, {result.parameters} parameters, rank "
-        f"{result.rank}; {'converged' if result.converged else '<b>not converged</b>'} "
-        f"({html.escape(result.reason)}) after {result.iterations} iterations.</p>")
-    if stats.time_offset_estimated:
-        parts.append(f"<p>Clock offset (tracker to robot clock, added to pose stamps): "
-                     f"<b>{stats.time_offset * 1e3:+.3f} ms</b>, estimated from the two "
-                     "streams' motion.</p>")
-    elif stats.time_offset:
-        parts.append(f"<p>Clock offset (given): {stats.time_offset * 1e3:+.3f} ms.</p>")
-    else:
-        parts.append("<p class='note'>Clock offset: none applied (not estimated; "
-                     "<code>--estimate-time-offset</code> estimates it).</p>")
-
-    # residuals per sample
-    parts.append("<h2>Residuals per sample</h2>")
-    parts.append(_fig_residuals(before, after, unit, held))
-
-    # held-out check
-    parts.append("<h2>Held-out check</h2>")
-    parts.append(
-        f"<p>RESULT.yaml is identified on all {len(samples)} captured samples. For this "
-        f"check a second identification with the same options leaves out every "
-        f"{HOLD_OUT_EVERY}th captured sample ({int(held.sum())} samples: indices "
-        f"{HOLD_OUT_EVERY - 1}, {2 * HOLD_OUT_EVERY - 1}, ...); the errors below are on those "
-        "left-out samples, which that calibration never saw.</p>")
-    if held_result is not None:
-        held_samples = samples.subset(held)
-        nominal_err = _residuals(model, held_samples)
-        cal_err = _residuals(held_result.model, held_samples)
-        parts.append(_fig_histogram(nominal_err, cal_err, unit))
-        parts.append(_table(
-            ["held-out samples", f"RMS position ({unit})", f"max position ({unit})",
-             "RMS orientation (rad)", "max orientation (rad)"],
-            [[label, _fmt(float(np.sqrt(np.mean(e[0] ** 2)))), _fmt(float(e[0].max())),
-              _fmt(float(np.sqrt(np.mean(e[1] ** 2)))), _fmt(float(e[1].max()))]
-             for label, e in (("nominal", nominal_err), ("calibrated without them", cal_err))]))
-    else:
-        parts.append(f"<p class='warn'>No held-out check: {html.escape(held_note)}.</p>")
-
-    # joint corrections
-    rows = joint_corrections(model, result.model)
-    parts.append("<h2>Joint corrections</h2>")
-    parts.append(
-        "<p class='note'>Tilt: angle between the nominal and the calibrated joint axis. "
-        "Shift: distance between the two axis lines (revolute and helical joints; a "
-        "prismatic joint's axis is a direction only). Ratio: reduction ratio (motion = "
-        "ratio x reported coordinate). Pitch: screw pitch of a helical joint (length per "
-        "radian). All in the measurement frame.</p>")
-    parts.append(_table(
-        ["joint", "type", "axis tilt (deg)", f"axis shift ({unit})", "ratio (nominal)",
-         "ratio change", f"pitch change ({unit}/rad)"],
-        [[r["joint"], r["type"], _fmt(r["tilt_deg"]), _fmt(r["shift"]),
-          _fmt(r["ratio_nominal"], 6), _fmt(r["ratio_change"]), _fmt(r["pitch_change"])]
-         for r in rows], left=2))
-    tool_shift, tool_angle = _tool_change(model, result.model)
-    parts.append(f"<p>Tool frame: moved by {tool_shift:.4g} {unit}, rotated by "
-                 f"{tool_angle:.4g} deg.</p>")
-    parts.append(_fig_corrections(rows, unit))
-
-    # identifiability
-    r, t = counts(model)
-    dim = identifiable_dimension(model)
-    parts.append("<h2>Identifiability</h2>")
-    extra = dim - (4 * r + 2 * t + 6)
-    parts.append(
-        f"<p>{r} revolute-like and {t} prismatic joints: 4r + 2t + 6 = {4 * r + 2 * t + 6}"
-        + (f", plus {extra} calibrated ratios and pitches = {dim}" if extra else "")
-        + f". The {result.method} method's basis has {result.parameters} parameters; the "
-        f"Jacobian's numerical rank is <b>{result.rank}</b>"
-        + (" (full)." if result.rank == result.parameters else
-           " <span class='warn'>(rank-deficient)</span>.") + "</p>")
-    parts.append(_fig_singular(np.asarray(result.singular_values), result.rank))
-
-    # session
-    parts.append("<h2>Samples and rejections</h2>")
-    parts.append(
-        f"<p>{stats.captured} samples captured at {stats.dwells} dwells (stretches where "
-        f"every joint stayed within joint_still_tol for a window). Session settings: "
-        f"window {outcome.config.window} s, joint_still_tol {outcome.config.joint_still_tol}"
-        f", pose_still_tol_position {outcome.config.pose_still_tol_position} m, "
-        f"pose_still_tol_orientation {outcome.config.pose_still_tol_orientation} rad, "
-        f"max_time_offset {outcome.config.max_time_offset} s.</p>")
-    rejected = [[reason, count] for reason, count in stats.rejected.items() if count]
-    if rejected:
-        parts.append("<p>Messages rejected by the session:</p>")
-        parts.append(_table(["reason", "messages"], rejected))
-    else:
-        parts.append("<p>No message was rejected by the session.</p>")
-    if stats.time_jumps:
-        parts.append(f"<p class='warn'>{stats.time_jumps} clock jump(s) back: the session's "
-                     "stream buffers were cleared.</p>")
-    if stats.missed_dwells:
-        parts.append(f"<p class='warn'>{len(stats.missed_dwells)} dwell(s) gave no sample "
-                     "(not still, or the streams did not cover a common window):</p>")
-        t0 = info.start_ns * 1e-9
-        parts.append(_table(["start (s into bag)", "length (s)", "reason"],
-                            [[f"{m.start - t0:.2f}", f"{m.end - m.start:.2f}", m.reason]
-                             for m in stats.missed_dwells[:200]], left=0))
-    else:
-        parts.append("<p>Every dwell gave a sample.</p>")
+    mask = held_out.mask if held_out is not None else np.zeros(len(samples), dtype=bool)
+    sections = [
+        _intro(model, result, outcome), _summary(result, outcome),
+        "<h2>Residuals per sample</h2>",
+        _fig_residuals(sample_errors(model, samples), sample_errors(result.model, samples),
+                       model.length_unit, mask),
+        _held_out_section(model, outcome, held_out), _corrections(model, result),
+        _identifiability(model, result), _session(outcome)]
+    page_title = title or f"Calibration of {model.name} from {outcome.info.path.name}"
     page = out / "index.html"
-    page.write_text(
-        "<!DOCTYPE html><html><head><meta charset='utf-8'><title>"
-        + html.escape(page_title) + "</title><style>" + _CSS + "</style></head><body>"
-        + "\n".join(parts) + "</body></html>\n", encoding="utf-8")
+    page.write_text(PAGE.substitute(title=html.escape(page_title), css=_CSS,
+                                    sections="\n".join(sections)), encoding="utf-8")
     return page

@@ -1,0 +1,107 @@
+"""One style for the errors every front end prints: `calibrate`, `evaluate`, `replay`,
+the demo and the HTML report.
+
+Numbers have a fixed count of significant digits (``SIGNIFICANT``), never a fixed
+count of decimals, so an error in metres reads ``7.40e-06 m`` rather than ``0.0000``
+and one in millimetres ``0.00740 mm``; a length always carries the model's unit, an
+angle ``rad``. The same quantities go to ``--json`` under the same keys
+(:func:`residuals_dict`, :func:`summary_dict`).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any, Protocol
+
+SIGNIFICANT = 3
+# plain decimals in this range, scientific notation outside it
+_PLAIN = (1e-3, 1e6)
+RESIDUAL_KEYS = ("rms_position", "max_position", "rms_orientation", "max_orientation")
+
+
+class Residuals(Protocol):
+    """What :class:`poe_calibration.core.identify.ResidualStats` holds."""
+
+    rms_position: float
+    max_position: float
+    rms_orientation: float
+    max_orientation: float
+
+
+def number(x: float, digits: int = SIGNIFICANT) -> str:
+    """``x`` to ``digits`` significant digits: 259 → ``259``, 0.0074 → ``0.00740``,
+    7.4e-6 → ``7.40e-06``; ``nan`` and ``inf`` as such."""
+    x = float(x)
+    if not math.isfinite(x):
+        return str(x)
+    if x == 0.0:
+        return "0"
+    if _PLAIN[0] <= abs(x) < _PLAIN[1]:
+        decimals = max(0, digits - 1 - math.floor(math.log10(abs(x))))
+        return f"{x:.{decimals}f}"
+    return f"{x:.{digits - 1}e}"
+
+
+def length(x: float, unit: str, digits: int = SIGNIFICANT) -> str:
+    """A length with its unit (the model's: ``mm`` or ``m``)."""
+    return f"{number(x, digits)} {unit}"
+
+
+def angle(x: float, digits: int = SIGNIFICANT) -> str:
+    """An angle in rad; ``-`` where none was measured (target positions: NaN)."""
+    return "-" if math.isnan(float(x)) else f"{number(x, digits)} rad"
+
+
+def residuals_dict(stats: Residuals) -> dict[str, float]:
+    """The JSON form of residual statistics (model units, rad)."""
+    return {key: float(getattr(stats, key)) for key in RESIDUAL_KEYS}
+
+
+def error_table(rows: Mapping[str, Mapping[str, float]], units: Mapping[str, str],
+                indent: str = "  ") -> str:
+    """Aligned rows ``label: value unit ...``; ``units`` gives each column's unit (a
+    length unit or ``rad``) and, by its keys, the columns and their order."""
+    columns = list(units)
+    cells = {label: [angle(values[c]) if units[c] == "rad" else length(values[c], units[c])
+                     for c in columns] for label, values in rows.items()}
+    heads = [c.replace("_", " ") for c in columns]
+    widths = [max(len(h), *(len(cells[r][i]) for r in rows)) for i, h in enumerate(heads)]
+    label_w = max(len("model"), *(len(r) for r in rows))
+    lines = [indent + f"{'model':<{label_w}}  " + "  ".join(
+        f"{h:>{w}}" for h, w in zip(heads, widths, strict=True))]
+    for label in rows:
+        lines.append(indent + f"{label:<{label_w}}  " + "  ".join(
+            f"{c:>{w}}" for c, w in zip(cells[label], widths, strict=True)))
+    return "\n".join(lines)
+
+
+def residual_table(rows: Mapping[str, Residuals], unit: str, indent: str = "  ") -> str:
+    """Residuals of models against samples, one row each (e.g. nominal, calibrated)."""
+    units = {"rms_position": unit, "max_position": unit, "rms_orientation": "rad",
+             "max_orientation": "rad"}
+    if all(math.isnan(float(v.rms_orientation)) for v in rows.values()):
+        units = {k: u for k, u in units.items() if u != "rad"}  # target positions
+    return error_table({k: residuals_dict(v) for k, v in rows.items()}, units, indent)
+
+
+def summary_dict(result: Any, *, output: str | None = None,
+                 extra: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """The ``--json`` of `calibrate` and `replay`: the fit and its residuals before
+    (``nominal``) and after (``calibrated``), in the model's unit."""
+    out: dict[str, Any] = {
+        "unit": result.model.length_unit, "samples": int(result.samples_used),
+        "method": result.method, "weighting": result.weighting,
+        "rank": int(result.rank), "parameters": int(result.parameters),
+        "iterations": int(result.iterations), "converged": bool(result.converged),
+        "residuals": {"nominal": residuals_dict(result.before),
+                      "calibrated": residuals_dict(result.after)},
+        "output": output}
+    return out | dict(extra or {})
+
+
+def four_point_table(rows: Mapping[str, Sequence[float]], unit: str,
+                     indent: str = "  ") -> str:
+    """The paper's four-point error, (max, mean) a row."""
+    return error_table({k: {"max": float(v[0]), "mean": float(v[1])} for k, v in rows.items()},
+                       {"max": unit, "mean": unit}, indent)
