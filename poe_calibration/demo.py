@@ -163,10 +163,12 @@ def report(nominal: Model, truth: Model, calibrated: Model) -> None:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``python -m poe_calibration.demo``."""
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--samples", type=int, default=45, help="samples to collect")
+    parser.add_argument("--samples", type=int, default=45,
+                        help="samples to collect before identifying (default 45)")
     parser.add_argument("--domain-id", type=int,
                         default=int(os.environ.get("POE_DEMO_DOMAIN_ID", DEFAULT_DOMAIN_ID)),
-                        help="private ROS_DOMAIN_ID (0-101)")
+                        help="private ROS_DOMAIN_ID, 0-101 (default: $POE_DEMO_DOMAIN_ID, else "
+                             f"{DEFAULT_DOMAIN_ID})")
     parser.add_argument("--output", type=Path, metavar="DIR",
                         help="work folder to keep (created; default: a new "
                              "poe_calibration_demo.* folder in the temporary directory)")

@@ -35,7 +35,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="drop samples the fit does not explain (chi-square test, Bonferroni) "
                         "and refit; they are listed in the result")
     p.add_argument("--alpha", type=float, default=0.01,
-                   help="false-alarm rate of the outlier test over all samples (0.01)")
+                   help="false-alarm rate of the outlier test over all samples (default 0.01)")
     p.add_argument("--max-rejected", type=float, default=MAX_FRACTION, metavar="FRACTION",
                    help="with --reject-outliers, fail instead of dropping more than this "
                         f"fraction of the samples (default {MAX_FRACTION:g})")

@@ -17,8 +17,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--samples", type=int, default=100,
                    help="random samples within the joint limits (default 100)")
     p.add_argument("--strategy", choices=("random", "paper"), default="random",
-                   help="random poses, or the 2n samples of eq. (16)")
-    p.add_argument("--seed", type=int, default=0)
+                   help="random poses (default), or the 2n samples of eq. (16)")
+    p.add_argument("--seed", type=int, default=0,
+                   help="seed of the random poses (default 0)")
     p.add_argument("--rank-tolerance", type=float, default=RANK_TOLERANCE, metavar="TOL",
                    help="singular values (unit-norm columns) above TOL times the largest count "
                         f"in the rank (default {RANK_TOLERANCE:g})")

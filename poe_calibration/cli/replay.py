@@ -27,17 +27,17 @@ from poe_calibration.session import SessionConfig
 from poe_calibration.session.replay import ReplayOutcome
 
 _STILLNESS = (
-    ("window", "S", "stillness window: a sample averages the last S seconds (0.5)"),
-    ("joint_still_tol", "RAD", "largest joint spread over the window (1e-4 rad or m)"),
+    ("window", "S", "stillness window: a sample averages the last S seconds"),
+    ("joint_still_tol", "RAD", "largest joint spread over the window, rad or m"),
     ("pose_still_tol_position", "M",
      "largest tool position spread over the window, m (default: from the model's "
      "sigma_position, about 10 sigma; see SessionConfig.for_model)"),
     ("pose_still_tol_orientation", "RAD",
      "largest tool orientation spread over the window, rad (default: from the model's "
      "sigma_orientation, about 10 sigma)"),
-    ("max_time_offset", "S", "how far apart joint and pose data may be in a window (0.05)"),
-    ("max_gap", "S", "longest hole between messages of one stream in a window (0.1)"),
-    ("eval_period", "S", "stillness is evaluated at most once per S of stream time (0.01)"),
+    ("max_time_offset", "S", "how far apart joint and pose data may be in a window"),
+    ("max_gap", "S", "longest hole between messages of one stream in a window"),
+    ("eval_period", "S", "stillness is evaluated at most once per S of stream time"),
 )
 
 
@@ -45,15 +45,15 @@ def add_parser(subparsers: Any) -> None:
     """Register the ``replay`` command."""
     parser = subparsers.add_parser(
         "replay", help=COMMANDS["replay"],
-        description=__doc__.splitlines()[0],
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+        description=__doc__.splitlines()[0])
     parser.add_argument("bag", type=Path, help="rosbag2 folder (with metadata.yaml) or .mcap")
     parser.add_argument("model", type=Path, help="nominal MODEL.yaml")
     parser.add_argument("--joint-topic", default=DEFAULT_JOINT_TOPIC,
-                        help="sensor_msgs/msg/JointState topic")
+                        help=f"sensor_msgs/msg/JointState topic (default {DEFAULT_JOINT_TOPIC})")
     parser.add_argument("--pose-topic", default=DEFAULT_POSE_TOPIC,
                         help="tracker topic: geometry_msgs/msg/PoseStamped, or PointStamped "
-                             "of the model's targets (named by frame_id)")
+                             "of the model's targets (named by frame_id) (default "
+                             f"{DEFAULT_POSE_TOPIC})")
     parser.add_argument("--point-target", metavar="NAME",
                         help="points: the target of points whose frame_id names none")
     add_fit_arguments(parser)
@@ -70,9 +70,11 @@ def add_parser(subparsers: Any) -> None:
     clock.add_argument("--time-offset", type=float, metavar="S",
                        help="seconds added to pose stamps (tracker clock to robot clock)")
     parser.add_argument("--max-offset-search", type=float, default=0.5, metavar="S",
-                        help="largest |offset| searched by --estimate-time-offset")
+                        help="largest |offset| searched by --estimate-time-offset (default 0.5)")
     still = parser.add_argument_group("stillness and matching (SI units)")
     for name, metavar, text in _STILLNESS:
+        if "default" not in text:  # the session's own default, stated once
+            text += f" (default {SessionConfig.__dataclass_fields__[name].default:g})"
         still.add_argument(f"--{name.replace('_', '-')}", dest=name, type=float,
                            metavar=metavar, help=text)
     parser.set_defaults(run=run)
