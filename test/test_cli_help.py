@@ -5,12 +5,17 @@ ArgumentDefaultsHelpFormatter)."""
 from __future__ import annotations
 
 import argparse
+import shutil
 import subprocess
+import sys
+from pathlib import Path
 
 import pytest
 
 from poe_calibration.cli.main import COMMANDS, build_parser
 
+# the console script of this interpreter's install, not whatever PATH holds
+EXE = shutil.which("poe-calibrate", path=str(Path(sys.executable).parent)) or "poe-calibrate"
 
 def subparsers() -> dict[str, argparse.ArgumentParser]:
     parser = build_parser()
@@ -50,7 +55,7 @@ def test_every_option_has_help_and_one_default(command: str) -> None:
 @pytest.mark.parametrize("command", list(COMMANDS))
 def test_help_output_states_each_default_once(command: str) -> None:
     """The rendered --help, as the user sees it, of the console script."""
-    proc = subprocess.run(["poe-calibrate", command, "--help"], capture_output=True,
+    proc = subprocess.run([EXE, command, "--help"], capture_output=True,
                           text=True, timeout=60)
     assert proc.returncode == 0, proc.stderr
     blocks, current = [], ""

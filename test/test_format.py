@@ -5,7 +5,9 @@ from __future__ import annotations
 
 import json
 import re
+import shutil
 import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -20,6 +22,8 @@ from poe_calibration.io.format import (
 )
 from poe_calibration.io.samples_csv import read_samples_csv, write_samples_csv
 
+# the console script of this interpreter's install, not whatever PATH holds
+EXE = shutil.which("poe-calibrate", path=str(Path(sys.executable).parent)) or "poe-calibrate"
 ROOT = Path(__file__).resolve().parent.parent
 CONFIG = ROOT / "config" / "paper_6dof"
 BAG = ROOT / "bags" / "paper_6dof_session"
@@ -28,7 +32,7 @@ LONG_FLOAT = re.compile(r"\d\.\d{7,}")  # more digits than any formatted number 
 
 
 def cli(*args: object) -> subprocess.CompletedProcess[str]:
-    proc = subprocess.run(["poe-calibrate", *map(str, args)], capture_output=True,
+    proc = subprocess.run([EXE, *map(str, args)], capture_output=True,
                           text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
     return proc
@@ -99,7 +103,7 @@ def test_metres_print_no_zeros_and_json_keys_agree(tmp_path: Path) -> None:
 
 
 def test_replay_json_and_report_in_the_same_style(tmp_path: Path) -> None:
-    proc = subprocess.run(["poe-calibrate", "replay", str(BAG), str(NOMINAL), "--json",
+    proc = subprocess.run([EXE, "replay", str(BAG), str(NOMINAL), "--json",
                            "--report", str(tmp_path / "rep")], capture_output=True,
                           text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
