@@ -24,6 +24,7 @@ from poe_calibration._exports import lazy_exports
 
 if TYPE_CHECKING:
     from poe_calibration.core.frames import FramesEstimate, apply_frames, estimate_frames
+    from poe_calibration.core.holdout import HeldOut, hold_out
     from poe_calibration.core.identifiability import rank_of
     from poe_calibration.core.identify import Options, ResidualStats, Result, residual_stats
     from poe_calibration.core.kinematics import Chain
@@ -60,6 +61,7 @@ __all__ = [
     "Covariance",
     "Evaluation",
     "FramesEstimate",
+    "HeldOut",
     "Joint",
     "Measurement",
     "Model",
@@ -82,6 +84,7 @@ __all__ = [
     "evaluate",
     "find_outliers",
     "four_point_error",
+    "hold_out",
     "identifiable_dimension",
     "monte_carlo",
     "next_best_pose",
@@ -98,6 +101,7 @@ _EXPORTS = {
     "identifiability": ("rank_of",),
     "identify": ("Options", "ResidualStats", "Result", "residual_stats"),
     "kinematics": ("Chain",),
+    "holdout": ("HeldOut", "hold_out"),
     "metrics": ("Evaluation", "TargetErrors", "evaluate", "four_point_error"),
     "model": ("Constraint", "Joint", "Measurement", "Model", "Target",
               "identifiable_dimension"),

@@ -6,9 +6,11 @@ reading a model does not pay for it). Every reader names the file, line and fiel
 input (:mod:`poe_calibration.errors`); lengths in files are in the unit the file states.
 
 Modules: ``model_yaml`` (MODEL.yaml), ``urdf``, ``dh`` (DH / modified-DH tables),
-``samples_csv`` (samples and the durable session log), ``result`` (RESULT.yaml: the
-calibrated model and its ``calibration`` section), ``report`` (the HTML report),
-``plots``, ``bags`` (reading rosbag2 / MCAP bags), ``bag_writer`` (recording one).
+``samples_csv`` (samples and the durable session log), ``poses_csv`` (the planned poses
+of ``plan``), ``result`` (RESULT.yaml: the calibrated model and its ``calibration``
+section), ``report`` (the HTML report), ``format`` (how numbers and residuals are
+printed), ``plots``, ``bags`` (reading rosbag2 / MCAP bags), ``bag_writer`` (recording
+one).
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ if TYPE_CHECKING:
     from poe_calibration.io.bags import BagInfo, open_bag, replay_bag
     from poe_calibration.io.dh import DHTable, load_dh, model_from_dh, model_to_dh, save_dh
     from poe_calibration.io.model_yaml import load_model, model_from_dict, model_to_dict, save_model
+    from poe_calibration.io.poses_csv import read_poses_csv, write_poses_csv
     from poe_calibration.io.report import write_report
     from poe_calibration.io.result import calibration_section, save_result
     from poe_calibration.io.samples_csv import (
@@ -30,7 +33,7 @@ if TYPE_CHECKING:
         write_points_csv,
         write_samples_csv,
     )
-    from poe_calibration.io.urdf import model_from_urdf, model_to_urdf
+    from poe_calibration.io.urdf import model_from_urdf, model_to_urdf, urdf_from_model
 
 __all__ = [
     "BagInfo",
@@ -47,12 +50,15 @@ __all__ = [
     "model_to_dict",
     "model_to_urdf",
     "open_bag",
+    "read_poses_csv",
     "read_samples_csv",
     "replay_bag",
     "save_dh",
     "save_model",
     "save_result",
+    "urdf_from_model",
     "write_points_csv",
+    "write_poses_csv",
     "write_report",
     "write_samples_csv",
 ]
@@ -62,10 +68,11 @@ _EXPORTS = {
     "bags": ("BagInfo", "open_bag", "replay_bag"),
     "dh": ("DHTable", "load_dh", "model_from_dh", "model_to_dh", "save_dh"),
     "model_yaml": ("load_model", "model_from_dict", "model_to_dict", "save_model"),
+    "poses_csv": ("read_poses_csv", "write_poses_csv"),
     "report": ("write_report",),
     "result": ("calibration_section", "save_result"),
     "samples_csv": ("SampleLog", "read_samples_csv", "write_points_csv", "write_samples_csv"),
-    "urdf": ("model_from_urdf", "model_to_urdf"),
+    "urdf": ("model_from_urdf", "model_to_urdf", "urdf_from_model"),
 }
 
 if not TYPE_CHECKING:  # the checkers see the imports above
