@@ -24,6 +24,8 @@ from poe_calibration.session import (
     estimate_time_offset,
 )
 from poe_calibration.session.stillness import (
+    chi3_cdf,
+    normal_upper_tail,
     orientation_spread_tail,
     position_spread_tail,
     still_sigmas,
@@ -452,6 +454,51 @@ def test_for_model_takes_units_prismatic_joints_and_noise_from_the_model() -> No
     sample = collector.capture_now()
     np.testing.assert_allclose(sample.theta, [0.1, 0.2, 0.3, 50.0], rtol=1e-12)
     np.testing.assert_allclose(sample.pose[:3, 3], [400.0, 0.0, 300.0], rtol=1e-12)
+
+
+def scipy_tails(k: float, n: int) -> tuple[float, float]:
+    """The spread tails with scipy.special's ndtr and chndtr: the stillness module's
+    formulas as they were before it stopped importing scipy.special."""
+    from scipy.special import chndtr, ndtr
+
+    from poe_calibration.core.compat import trapezoid
+
+    x = np.linspace(-9.0, 9.0, 3601)
+    phi = np.exp(-0.5 * x**2) / np.sqrt(2.0 * np.pi)
+    s = np.linspace(0.0, 10.0, 2001)
+    chi3 = np.sqrt(2.0 / np.pi) * s**2 * np.exp(-0.5 * s**2)
+    position = n * trapezoid(phi * (ndtr(x + k) - ndtr(x)) ** (n - 1), x)
+    orientation = trapezoid(chi3 * chndtr(k * k, 3, s**2) ** (n - 1), s)
+    return 1.0 - min(1.0, position) ** 3, 1.0 - min(1.0, orientation)
+
+
+def test_stillness_tolerances_are_scipys_without_scipy() -> None:
+    """Φ, the noncentral chi_3 CDF, the spread tails and the tolerances of numpy and the
+    C library equal scipy.special's: the tolerances to 1e-7 relative at the default
+    false_motion of 1e-7 (the rounding of a tail computed as 1 - (1 - tail))."""
+    from scipy.special import chndtr, ndtr
+
+    x = np.linspace(-9.0, 9.0, 7201)
+    np.testing.assert_allclose(normal_upper_tail(-x), ndtr(x), rtol=8e-15, atol=0)
+    np.testing.assert_allclose(normal_upper_tail(x), ndtr(-x), rtol=8e-15, atol=0)
+    s = np.linspace(0.0, 10.0, 2001)
+    for k in (0.0, 0.5, 1.0, 3.0, 5.0, 9.0, 9.5, 12.0, 30.0):
+        np.testing.assert_allclose(chi3_cdf(k, s), chndtr(k * k, 3, s**2), rtol=0, atol=1e-14)
+    for n in (2, 25, 120, 1000):
+        for k in (3.0, 6.0, 9.0):
+            want = scipy_tails(k, n)
+            got = position_spread_tail(k, n), orientation_spread_tail(k, n)
+            np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-13)
+    for n, false_motion in ((2, 1e-7), (25, 1e-7), (120, 1e-7), (1000, 1e-7), (120, 1e-3),
+                            (120, 1e-10)):
+        k_pos, k_rot = still_sigmas(n, false_motion)
+        for k, which in ((k_pos, 0), (k_rot, 1)):  # bisection on scipy's tails
+            lo, hi = 0.0, 40.0
+            for _ in range(50):
+                mid = 0.5 * (lo + hi)
+                lo, hi = (mid, hi) if scipy_tails(mid, n)[which] > false_motion else (lo, mid)
+            # both round 1 - tail to ~1e-16: k agrees to about that over the tail
+            assert k == pytest.approx(hi, rel=max(1e-10, 1e-14 / false_motion))
 
 
 def test_spread_tails_match_monte_carlo() -> None:

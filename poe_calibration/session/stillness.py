@@ -35,6 +35,7 @@ motion above ``joint_still_tol``) is seen as motion.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from functools import lru_cache
 from typing import TYPE_CHECKING
@@ -52,38 +53,94 @@ _X = np.linspace(-9.0, 9.0, 3601)  # standard-normal grid for the range integral
 _PHI = np.exp(-0.5 * _X**2) / np.sqrt(2.0 * np.pi)
 _S = np.linspace(0.0, 10.0, 2001)  # chi_3 grid for the orientation integral
 _CHI3 = np.sqrt(2.0 / np.pi) * _S**2 * np.exp(-0.5 * _S**2)
+_SQRT_HALF = math.sqrt(0.5)
+
+
+def normal_upper_tail(x: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Q(x) = 1 - Φ(x) = ½ erfc(x / √2) of the standard normal, elementwise, with the C
+    library's erfc (``math.erfc``; numpy has none): the value of
+    ``scipy.special.ndtr(-x)`` to a few ulp in the bulk (the test compares them), without
+    importing scipy.special, which takes longer than the rest of a replay's start-up
+    (benchmarks/STARTUP.md)."""
+    erfc = math.erfc
+    return 0.5 * np.array([erfc(v) for v in (np.asarray(x, dtype=float) * _SQRT_HALF).tolist()])
+
+
+@lru_cache(maxsize=1)
+def _phi_x() -> NDArray[np.float64]:
+    """Φ on the range grid ``_X`` (computed once, at the first tolerance)."""
+    return normal_upper_tail(-_X)
 
 
 def position_spread_tail(k: float, n: int) -> float:
     """P(any of 3 coordinates' max - min over n N(0, 1) samples > k)."""
-    from scipy.special import ndtr  # scipy.special: loaded when the tolerances are derived
-
     if n < 2:
         return 0.0
-    inside = n * trapezoid(_PHI * (ndtr(_X + k) - ndtr(_X)) ** (n - 1), _X)
+    inside = n * trapezoid(_PHI * (normal_upper_tail(-(_X + k)) - _phi_x()) ** (n - 1), _X)
     return float(1.0 - min(1.0, inside) ** 3)
+
+
+def chi3_cdf(k: float, s: NDArray[np.float64]) -> NDArray[np.float64]:
+    """P(|z + μ| <= k) for z ~ N(0, I3) and |μ| = s (…,): the noncentral chi distribution
+    with 3 degrees of freedom, in closed form,
+    ``1 - Q(k - s) - Q(k + s) - (φ(k - s) - φ(k + s)) / s`` (``1 - 2 Q(k) - 2 k φ(k)`` at
+    s = 0): ``scipy.special.chndtr(k**2, 3, s**2)`` to about 1e-15 (the test compares
+    them)."""
+    s = np.asarray(s, dtype=float)
+    positive = s > 0
+    density = np.exp(-0.5 * (k - s) ** 2) - np.exp(-0.5 * (k + s) ** 2)
+    ratio = np.divide(density, s, out=np.full(s.shape, 2.0 * k * math.exp(-0.5 * k * k)),
+                      where=positive) / math.sqrt(2.0 * math.pi)
+    return 1.0 - (normal_upper_tail(k - s) + normal_upper_tail(k + s) + ratio)
 
 
 def orientation_spread_tail(k: float, n: int) -> float:
     """P(max_i |n_i - n_last| > k) for n rotation vectors N(0, I3) (small angles)."""
-    from scipy.special import chndtr
-
     if n < 2:
         return 0.0
-    inside = trapezoid(_CHI3 * chndtr(k * k, 3, _S**2) ** (n - 1), _S)
+    inside = trapezoid(_CHI3 * chi3_cdf(k, _S) ** (n - 1), _S)
     return float(1.0 - min(1.0, inside))
 
 
 @lru_cache(maxsize=64)
 def _solve(which: str, n: int, false_motion: float) -> float:
+    """The k in [0, 40] where the tail falls to ``false_motion``: regula falsi, Illinois
+    variant (an end kept twice has its value halved), on sqrt(-log false_motion) -
+    sqrt(-log tail), bisecting while the upper end's tail is 0. A Gaussian-like tail has
+    -log tail close to k²/2, so that difference is nearly linear in k, and about 9 tail
+    evaluations reach k to 1e-10 relative, below the tails' rounding (bisection took 50).
+    The tails decrease in k, from 1 at k = 0."""
     tail = position_spread_tail if which == "position" else orientation_spread_tail
-    lo, hi = 0.0, 40.0
-    for _ in range(50):  # bisection: the tails decrease in k
-        mid = 0.5 * (lo + hi)
-        if tail(mid, n) > false_motion:
-            lo = mid
+    target = math.sqrt(-math.log(false_motion))
+
+    def f(k: float) -> float:
+        t = tail(k, n)
+        return target - math.sqrt(max(-math.log(t), 0.0)) if t > 0.0 else -math.inf
+
+    lo, hi, f_lo, f_hi = 0.0, 40.0, target, -math.inf
+    kept = 0  # +1: lo moved last, -1: hi moved last
+    for _ in range(200):
+        if hi - lo <= 1e-10 * hi:
+            break
+        if math.isinf(f_hi):
+            mid = 0.5 * (lo + hi)
         else:
-            hi = mid
+            mid = hi - f_hi * (hi - lo) / (f_hi - f_lo)
+            if not lo < mid < hi:
+                mid = 0.5 * (lo + hi)
+        f_mid = f(mid)
+        if f_mid == 0.0:
+            return mid
+        if f_mid > 0.0:
+            lo, f_lo = mid, f_mid
+            if kept == 1:
+                f_hi *= 0.5
+            kept = 1
+        else:
+            hi, f_hi = mid, f_mid
+            if kept == -1:
+                f_lo *= 0.5
+            kept = -1
     return hi
 
 
