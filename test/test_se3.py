@@ -151,3 +151,25 @@ def test_trapezoid_of_every_numpy_is_the_trapezoidal_rule() -> None:
     numpy_major = int(np.__version__.split(".")[0])
     assert compat.trapezoid is (np.trapezoid if numpy_major >= 2 else np.trapz)
 
+
+
+@pytest.mark.parametrize("spread", [2e-4, 0.3])
+def test_quaternion_mean_is_scipys_rotation_mean(spread: float) -> None:
+    """The collector's mean orientation of a still window: scipy's chordal L2 mean, to
+    rounding (bit for bit on the SciPy the tests ran with), and the minimiser of the
+    chordal loss Σ ‖R_i − M‖²."""
+    rng = np.random.default_rng(8)
+    for trial in range(40):
+        base = Rotation.random(random_state=trial)
+        rot = Rotation.from_rotvec(rng.normal(0.0, spread, (50, 3))) * base
+        quats = rot.as_quat() * rng.choice([-1.0, 1.0], size=(50, 1))  # either sign
+        quats *= 1.0 + rng.normal(0.0, 1e-9, size=(50, 1))  # off unit norm, as on the wire
+        ref = Rotation.from_quat(quats).mean()
+        got = se3.quaternion_mean(quats)
+        sign = np.sign(got @ ref.as_quat())
+        np.testing.assert_allclose(sign * got, ref.as_quat(), rtol=0, atol=4.5e-16)
+        mean = se3.rotation_from_quaternion(got, normalise=False)
+        np.testing.assert_allclose(mean, ref.as_matrix(), rtol=0, atol=4.5e-16)
+        loss = ((rot.as_matrix() - mean) ** 2).sum()
+        nudged = Rotation.from_rotvec(rng.normal(0.0, 1e-3, (20, 3))) * Rotation.from_matrix(mean)
+        assert all(((rot.as_matrix() - m) ** 2).sum() > loss for m in nudged.as_matrix())

@@ -89,12 +89,13 @@ def test_calibrate_loads_no_scipy(tmp_path: Path) -> None:
     assert "scipy.stats" in modules
 
 
-def test_replay_loads_no_plotting_and_no_signal_processing() -> None:
+def test_replay_loads_no_scipy_and_no_plotting() -> None:
+    """The stillness tolerances and the mean orientation of a capture are numpy's
+    (test_session, test_se3 compare them with scipy's), the free fit too."""
     modules, out = loaded_by("replay", BAG, NOMINAL)
     assert "samples from" in out
-    assert {"rosbags.highlevel", "scipy.spatial", "scipy.special"} <= modules  # it uses
-    assert heavy_in(modules, ("matplotlib", "scipy.stats", "scipy.optimize", "scipy.signal",
-                              "scipy.ndimage", "mcap.writer", "rclpy")) == []
+    assert {"rosbags.highlevel", "numpy", "yaml"} <= modules  # what it does use
+    assert heavy_in(modules, ("matplotlib", "scipy", "mcap.writer", "rclpy")) == []
 
 
 def test_the_full_parser_still_builds_every_command() -> None:

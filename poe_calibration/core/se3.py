@@ -205,18 +205,22 @@ def ad(xi: ArrayLike) -> Array:
     return (xi @ _AD).reshape(*xi.shape[:-1], 6, 6)
 
 
-def rotation_from_quaternion(q: ArrayLike) -> Array:
-    """Rotation matrices (…, 3, 3) of quaternions (…, 4, scalar last, normalised here).
+def rotation_from_quaternion(q: ArrayLike, *, normalise: bool = True) -> Array:
+    """Rotation matrices (…, 3, 3) of quaternions (…, 4, scalar last), normalised here
+    unless ``normalise`` is False (quaternions of unit norm to rounding, e.g. of
+    :func:`quaternion_mean`, used as they are).
 
-    The formulas of ``scipy.spatial.transform.Rotation.from_quat(q).as_matrix()``, to
-    the last bit, without importing scipy.spatial: that import alone takes longer than
+    The formulas of ``scipy.spatial.transform.Rotation.from_quat(q).as_matrix()`` (with
+    ``normalise=False``: of a Rotation's own quaternion, as ``Rotation.mean()`` keeps it),
+    to the last bit, without importing scipy.spatial: that import alone takes longer than
     the rest of reading a model or a samples file (benchmarks/STARTUP.md)."""
     q = np.asarray(q, dtype=float)
     x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    norm = np.sqrt(((x * x + y * y) + z * z) + w * w)
-    if np.any(norm == 0):
-        raise ValueError("Found zero norm quaternions in `quat`.")
-    x, y, z, w = x / norm, y / norm, z / norm, w / norm
+    if normalise:
+        norm = np.sqrt(((x * x + y * y) + z * z) + w * w)
+        if np.any(norm == 0):
+            raise ValueError("Found zero norm quaternions in `quat`.")
+        x, y, z, w = x / norm, y / norm, z / norm, w / norm
     x2, y2, z2, w2 = x * x, y * y, z * z, w * w
     xy, zw, xz, yw, yz, xw = x * y, z * w, x * z, y * w, y * z, x * w
     out = np.stack([x2 - y2 - z2 + w2, 2 * (xy - zw), 2 * (xz + yw),
@@ -268,6 +272,22 @@ def quaternion_from_rotation(rot: ArrayLike, canonical: bool = True) -> Array:
         flip = (w < 0) | ((w == 0) & ((x < 0) | ((x == 0) & ((y < 0) | ((y == 0) & (z < 0))))))
         q[flip] *= -1
     return q
+
+
+def quaternion_mean(q: ArrayLike) -> Array:
+    """The chordal L2 mean of orientations given as quaternions (m, 4, scalar last, either
+    sign, normalised here): the unit quaternion (4,) of the rotation M minimising
+    Σ ‖R(q_i) − M‖²_F (Hartley et al., "Rotation Averaging", 2013), the eigenvector of the
+    largest eigenvalue of Σ q_i q_iᵀ (Markley's method; its sign is arbitrary), of unit
+    norm to rounding as ``eigh`` gives it.
+
+    What ``Rotation.from_quat(q).mean().as_quat()`` computes, without importing
+    scipy.spatial (benchmarks/STARTUP.md); its matrix is
+    ``rotation_from_quaternion(mean, normalise=False)`` (the test compares both)."""
+    q = np.asarray(q, dtype=float)
+    q = q / np.sqrt(dot(q, q))[..., None]
+    _, vectors = np.linalg.eigh(q.T @ q)
+    return vectors[:, -1]
 
 
 def from_pose(position: ArrayLike, quaternion_xyzw: ArrayLike) -> Array:

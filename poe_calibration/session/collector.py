@@ -20,11 +20,11 @@ Matching and capture rule
   needed).
 * Auto capture (evaluated at most once per ``eval_period`` of stream time while armed, per
   ``motion_check_period`` while disarmed; windows known to be moving skipped): when still and
-  armed, take ONE sample: the mean joints and the mean pose (mean position, ``Rotation.mean``)
-  over W, stamped at the midpoint of the two streams' overlapping data; then disarm. The
-  collector re-arms when it sees motion, or, if a data gap hid the motion, when the still
-  data's newest values differ from the last sample by more than a tolerance. A long dwell
-  gives one sample.
+  armed, take ONE sample: the mean joints and the mean pose (mean position, chordal mean
+  orientation ``se3.quaternion_mean``) over W, stamped at the midpoint of the two streams'
+  overlapping data; then disarm. The collector re-arms when it sees motion, or, if a data
+  gap hid the motion, when the still data's newest values differ from the last sample by
+  more than a tolerance. A long dwell gives one sample.
 * Capture on demand (:meth:`SampleCollector.capture_now`): the latest common window, if
   both streams cover it and are still, and the sample is of the pose reported now: neither
   stream's newest stamp is more than a window from the other's (a stream that stopped is
@@ -53,7 +53,11 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from poe_calibration.core.se3 import quaternion_angle
+from poe_calibration.core.se3 import (
+    quaternion_angle,
+    quaternion_mean,
+    rotation_from_quaternion,
+)
 from poe_calibration.errors import InsufficientDataError, SampleError
 from poe_calibration.session.config import SessionConfig
 from poe_calibration.session.stillness import (
@@ -163,10 +167,6 @@ class SampleCollector:
                  on_sample: Callable[[CapturedSample], None] | None = None,
                  on_clock_jump: Callable[[str], None] | None = None,
                  targets: Sequence[str] | None = None) -> None:
-        # scipy.spatial (for the mean orientation of a capture) is loaded here, before
-        # the streams start: its import holds the interpreter for a fraction of a second
-        import scipy.spatial.transform  # noqa: F401
-
         self.joint_names = tuple(joint_names)
         self.targets = None if targets is None else tuple(targets)
         if self.targets is not None and (not self.targets
@@ -605,8 +605,6 @@ class SampleCollector:
 
     def _capture(self, joints: _WindowStats, poses: _WindowStats) -> CapturedSample:
         """Average both windows into a sample, disarm and remember it."""
-        from scipy.spatial.transform import Rotation  # scipy.spatial: loaded at the first capture
-
         theta_si = joints.values.mean(axis=0)
         position_si = poses.values[:, :3].mean(axis=0)
         pose = np.eye(4)
@@ -615,9 +613,8 @@ class SampleCollector:
         if self.points:
             marker = int(poses.values[-1, 3])  # a still window holds one target
         else:
-            rotation = Rotation.from_quat(poses.values[:, 3:]).mean()
-            pose[:3, :3] = rotation.as_matrix()
-            quat = rotation.as_quat()
+            quat = quaternion_mean(poses.values[:, 3:])
+            pose[:3, :3] = rotation_from_quaternion(quat, normalise=False)
         pose[:3, 3] = position_si / self.config.length_scale
         start = max(joints.stamps[0], poses.stamps[0])
         end = min(joints.stamps[-1], poses.stamps[-1])
