@@ -156,8 +156,8 @@ def test_trapezoid_of_every_numpy_is_the_trapezoidal_rule() -> None:
 @pytest.mark.parametrize("spread", [2e-4, 0.3])
 def test_quaternion_mean_is_scipys_rotation_mean(spread: float) -> None:
     """The collector's mean orientation of a still window: scipy's chordal L2 mean, to
-    rounding (bit for bit on the SciPy the tests ran with), and the minimiser of the
-    chordal loss Σ ‖R_i − M‖²."""
+    rounding (bit for bit with SciPy 1.17; 1.11 rounds its quaternions otherwise, 1e-15),
+    and the minimiser of the chordal loss Σ ‖R_i − M‖²."""
     rng = np.random.default_rng(8)
     for trial in range(40):
         base = Rotation.random(random_state=trial)
@@ -167,9 +167,9 @@ def test_quaternion_mean_is_scipys_rotation_mean(spread: float) -> None:
         ref = Rotation.from_quat(quats).mean()
         got = se3.quaternion_mean(quats)
         sign = np.sign(got @ ref.as_quat())
-        np.testing.assert_allclose(sign * got, ref.as_quat(), rtol=0, atol=4.5e-16)
+        np.testing.assert_allclose(sign * got, ref.as_quat(), rtol=0, atol=2e-15)
         mean = se3.rotation_from_quaternion(got, normalise=False)
-        np.testing.assert_allclose(mean, ref.as_matrix(), rtol=0, atol=4.5e-16)
+        np.testing.assert_allclose(mean, ref.as_matrix(), rtol=0, atol=2e-15)
         loss = ((rot.as_matrix() - mean) ** 2).sum()
         nudged = Rotation.from_rotvec(rng.normal(0.0, 1e-3, (20, 3))) * Rotation.from_matrix(mean)
         assert all(((rot.as_matrix() - m) ** 2).sum() > loss for m in nudged.as_matrix())

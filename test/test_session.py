@@ -474,8 +474,10 @@ def scipy_tails(k: float, n: int) -> tuple[float, float]:
 
 def test_stillness_tolerances_are_scipys_without_scipy() -> None:
     """Φ, the noncentral chi_3 CDF, the spread tails and the tolerances of numpy and the
-    C library equal scipy.special's: the tolerances to 1e-7 relative at the default
-    false_motion of 1e-7 (the rounding of a tail computed as 1 - (1 - tail))."""
+    C library equal scipy.special's, to their rounding: a tail is 1 - ∫ CDF^(n - 1), so
+    it carries n - 1 times the CDFs' difference, and the tolerance that over the tail
+    (1e-6 relative at most at the default false_motion of 1e-7, with SciPy 1.11's chndtr;
+    2e-8 with newer ones)."""
     from scipy.special import chndtr, ndtr
 
     x = np.linspace(-9.0, 9.0, 7201)
@@ -483,12 +485,14 @@ def test_stillness_tolerances_are_scipys_without_scipy() -> None:
     np.testing.assert_allclose(normal_upper_tail(x), ndtr(-x), rtol=8e-15, atol=0)
     s = np.linspace(0.0, 10.0, 2001)
     for k in (0.0, 0.5, 1.0, 3.0, 5.0, 9.0, 9.5, 12.0, 30.0):
-        np.testing.assert_allclose(chi3_cdf(k, s), chndtr(k * k, 3, s**2), rtol=0, atol=1e-14)
+        # SciPy 1.11's chndtr (cdflib) is within 5e-14 of the closed form, newer ones 2e-15
+        np.testing.assert_allclose(chi3_cdf(k, s), chndtr(k * k, 3, s**2), rtol=0, atol=1e-13)
     for n in (2, 25, 120, 1000):
         for k in (3.0, 6.0, 9.0):
             want = scipy_tails(k, n)
             got = position_spread_tail(k, n), orientation_spread_tail(k, n)
-            np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-13)
+            # the CDFs' difference, raised to the power n - 1
+            np.testing.assert_allclose(got, want, rtol=1e-9, atol=(n - 1) * 1e-13)
     for n, false_motion in ((2, 1e-7), (25, 1e-7), (120, 1e-7), (1000, 1e-7), (120, 1e-3),
                             (120, 1e-10)):
         k_pos, k_rot = still_sigmas(n, false_motion)
@@ -497,8 +501,8 @@ def test_stillness_tolerances_are_scipys_without_scipy() -> None:
             for _ in range(50):
                 mid = 0.5 * (lo + hi)
                 lo, hi = (mid, hi) if scipy_tails(mid, n)[which] > false_motion else (lo, mid)
-            # both round 1 - tail to ~1e-16: k agrees to about that over the tail
-            assert k == pytest.approx(hi, rel=max(1e-10, 1e-14 / false_motion))
+            # the tails agree to (n - 1) x the CDFs' difference; k to that over the tail
+            assert k == pytest.approx(hi, rel=max(1e-10, (n - 1) * 1e-15 / false_motion))
 
 
 def test_spread_tails_match_monte_carlo() -> None:
