@@ -13,10 +13,10 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from poe_calibration.core.errors import PoeCalibrationError
 from poe_calibration.core.identify import Options, Result, identify
 from poe_calibration.core.model import Model
 from poe_calibration.core.samples import Samples
-from poe_calibration.errors import PoeCalibrationError
 
 HOLD_OUT_EVERY = 5  # samples 4, 9, 14, ... are held out
 
