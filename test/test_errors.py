@@ -28,6 +28,7 @@ from poe_calibration.errors import (
 from poe_calibration.io.bags import open_bag
 from poe_calibration.io.dh import load_dh
 from poe_calibration.io.model_yaml import load_model
+from poe_calibration.io.poses_csv import read_poses_csv
 from poe_calibration.io.samples_csv import read_samples_csv, write_samples_csv
 from poe_calibration.io.urdf import model_from_urdf
 from poe_calibration.session import SessionConfig
@@ -121,6 +122,17 @@ def test_a_sample_row_that_is_not_a_number_keeps_the_value_error(tmp_path: Path)
                  SampleError)
     assert f"{path}:{row + 1}" in str(err) and "'1.2.3'" in str(err)
     assert isinstance(err.__cause__, ValueError)
+
+
+def test_a_pose_row_names_its_file_line_and_keeps_the_value_error(tmp_path: Path) -> None:
+    names = load_model(NOMINAL).joint_names
+    path = tmp_path / "POSES.csv"
+    # line 1 a comment, line 2 blank: the bad row is line 5 of the file
+    path.write_text("# planned\n\n" + ",".join(names) + "\n" + ",".join(["0.1"] * 6)
+                    + "\n" + ",".join(["0.1"] * 5 + ["x"]) + "\n")
+    with pytest.raises(SampleError, match=r"POSES\.csv: line 5: expected numbers") as info:
+        read_poses_csv(path, names)
+    assert isinstance(info.value.__cause__, ValueError)
 
 
 def test_a_corrupt_bag_keeps_the_reader_error(tmp_path: Path) -> None:

@@ -35,13 +35,15 @@ def read_poses_csv(path: str | Path, joint_names: Sequence[str]) -> Array:
     and column for a missing joint, a bad number or an empty file."""
     src = str(path)
     try:
-        lines = [line for line in Path(path).read_text().splitlines()
-                 if line.strip() and not line.lstrip().startswith("#")]
+        text = Path(path).read_text()
     except OSError as exc:
         raise SampleError(f"{src}: cannot read: {exc.strerror}") from exc
+    # (file line number, text) of the lines that are neither blank nor comments
+    lines = [(number, line) for number, line in enumerate(text.splitlines(), start=1)
+             if line.strip() and not line.lstrip().startswith("#")]
     if not lines:
         raise SampleError(f"{src}: empty; expected a header of joint names and pose rows")
-    header = [c.strip() for c in lines[0].split(",")]
+    header = [c.strip() for c in lines[0][1].split(",")]
     missing = [n for n in joint_names if n not in header]
     extra = [c for c in header if c not in joint_names]
     if missing or extra:
@@ -50,15 +52,15 @@ def read_poses_csv(path: str | Path, joint_names: Sequence[str]) -> Array:
                           + (f"; unknown {extra}" if extra else ""))
     order = [header.index(n) for n in joint_names]
     rows = []
-    for number, line in enumerate(lines[1:], start=2):
+    for number, line in lines[1:]:
         fields = line.split(",")
         if len(fields) != len(header):
             raise SampleError(f"{src}: line {number}: {len(fields)} fields, expected "
                               f"{len(header)}")
         try:
             values = [float(fields[i]) for i in order]
-        except ValueError:
-            raise SampleError(f"{src}: line {number}: expected numbers, got {line!r}") from None
+        except ValueError as err:
+            raise SampleError(f"{src}: line {number}: expected numbers, got {line!r}") from err
         if not np.all(np.isfinite(values)):
             raise SampleError(f"{src}: line {number}: not finite: {line!r}")
         rows.append(values)
