@@ -41,6 +41,10 @@
     # If set, also record the raw streams received into this new rosbag2 MCAP bag folder;
     # closed on shutdown, readable by `poe-calibrate replay`.
     record_bag: ""
+    # POSES.csv of `poe-calibrate plan` (path or package:// URL): ~/status's next_pose is
+    # then its row k once k samples are held, in order, instead of the next best pose;
+    # empty when every row is done. Empty: the next best pose.
+    planned_poses: ""
 
     # --- Can change while the node runs (`ros2 param set`; checked, refused with a reason) ---
     # Identification method: free | constrained | projection.

@@ -89,6 +89,8 @@ def _clean_shm():
     ((f"model:={NOMINAL}", "point_topic:=/tracker/point"), "'point_topic'", "no targets"),
     ((f"model:={NOMINAL}", "point_target:=T0"), "'point_target'", "'point_topic'"),
     ((f"model:={NOMINAL}", "next_pose_candidates:=-1"), "'next_pose_candidates'", ">= 0"),
+    ((f"model:={NOMINAL}", "planned_poses:=/nonexistent/poses.csv"), "'planned_poses'",
+     "/nonexistent/poses.csv"),
 ])
 def test_bad_parameter_exits_2_naming_it(tmp_path, params, named, says):
     code, out = run(tmp_path, "calibration_node", f"sample_log:={tmp_path / 's.csv'}", *params)

@@ -93,6 +93,8 @@ class CalibrationNode(Node):
         self.progress = Progress(self.model, self.session.samples(0, 0))
         self.progress.plan(self.settings.next_pose_candidates, self.settings.next_pose_seed,
                            self.settings.method)
+        if self.settings.planned_poses is not None:
+            self.progress.follow(params.read_plan(self.settings.planned_poses, self.model))
         self._wire()
         self.add_on_set_parameters_callback(self._check_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)

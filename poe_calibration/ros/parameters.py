@@ -28,6 +28,8 @@ from typing import TYPE_CHECKING, Any
 from poe_calibration.errors import ConfigError, PoeCalibrationError
 
 if TYPE_CHECKING:
+    import numpy as np
+    from numpy.typing import NDArray
     from rcl_interfaces.msg import ParameterDescriptor
     from rclpy.node import Node
 
@@ -109,6 +111,10 @@ PARAMETERS: dict[str, Spec] = {
     "record_bag": Spec("", "If set, also record the raw streams received into this new "
                            "rosbag2 MCAP bag folder; closed on shutdown, readable by "
                            "`poe-calibrate replay`.", _FIXED),
+    "planned_poses": Spec("", "POSES.csv of `poe-calibrate plan` (path or package:// URL): "
+                              "~/status's next_pose is then its row k once k samples are "
+                              "held, in order, instead of the next best pose; empty when "
+                              "every row is done. Empty: the next best pose.", _FIXED),
     # -- identification: read at every ~/identify ------------------------------------------
     "method": Spec("free", "Identification method: free | constrained | projection.",
                    expects="one of " + ", ".join(METHODS)),
@@ -208,6 +214,7 @@ class Settings:
     next_pose_candidates: int
     next_pose_seed: int
     next_pose_period: float
+    planned_poses: Path | None  # POSES.csv to follow in ~/status, None: next best pose
 
 
 def declare(node: Node) -> dict[str, Any]:
@@ -335,7 +342,19 @@ def validate(values: dict[str, Any]) -> Settings:
         estimate_frames=values["estimate_frames"], auto_identify=values["auto_identify"],
         status_period=values["status_period"],
         next_pose_candidates=values["next_pose_candidates"],
-        next_pose_seed=values["next_pose_seed"], next_pose_period=values["next_pose_period"])
+        next_pose_seed=values["next_pose_seed"], next_pose_period=values["next_pose_period"],
+        planned_poses=resolve_file(values["planned_poses"], "planned_poses")
+        if values["planned_poses"] else None)
+
+
+def read_plan(path: Path, model: Model) -> NDArray[np.float64]:
+    """The poses (m, n; model units) of the POSES.csv ``planned_poses`` names."""
+    from poe_calibration.io.poses_csv import read_poses_csv
+
+    try:
+        return read_poses_csv(path, model.joint_names)
+    except PoeCalibrationError as exc:
+        raise ConfigError(f"parameter 'planned_poses': {exc}") from exc
 
 
 def _check_model_source(values: dict[str, Any]) -> None:

@@ -4,7 +4,8 @@
   full-pose data set, eq. (47)), and how many more samples ~/identify needs;
 - the joints the samples barely moved;
 - the next best pose to measure: the D-optimal candidate of a fixed seeded set within
-  the joint limits (:class:`poe_calibration.core.planning.NextBestPose`).
+  the joint limits (:class:`poe_calibration.core.planning.NextBestPose`), or, following a
+  plan (:meth:`Progress.follow`), the planned pose after the samples already held.
 """
 
 from __future__ import annotations
@@ -46,6 +47,7 @@ class Progress:
         self._plan_generation = 0
         self._plan_due = 0.0
         self.next_pose: tuple[list[float], float, int] = ([], 0.0, 0)
+        self.planned: np.ndarray | None = None  # (m, n) SI poses to follow, in order
 
     def columns(self, method: str) -> int:
         """Columns of the error basis of ``method`` (the rank a full data set gives)."""
@@ -113,11 +115,29 @@ class Progress:
             self._plan_generation = -1  # take every sample of the current set
         return self.planner
 
+    def follow(self, theta: np.ndarray) -> None:
+        """Report the rows of ``theta`` (m, n; model units, a POSES.csv of ``plan``) as the
+        next pose in order, row k once k samples are held (gain NaN: not computed), in
+        place of the next best pose; none once every row is done."""
+        self.planned = theta * self._si_scale()
+        self.next_pose = ([float(x) for x in self.planned[0]], float("nan"), 0)
+
+    def _si_scale(self) -> np.ndarray:
+        """Per joint: metres per model length unit for prismatic joints, else 1 (rad)."""
+        return np.array([self.model.metres_per_unit if j.type == "prismatic" else 1.0
+                         for j in self.model.joints])
+
     def update_next_pose(self, snapshot: Snapshot, period: float) -> None:
-        """Bring the next best pose up to date, at most every ``period`` s and at most
-        ``PLAN_CHUNK`` new samples a call (a resumed log of many samples is taken over
-        several calls). ``snapshot(start, stop)`` copies the samples under the caller's
-        lock."""
+        """Bring the next pose up to date: the planned row after the samples held, or
+        the next best pose at most every ``period`` s and at most ``PLAN_CHUNK`` new
+        samples a call (a resumed log of many samples is taken over several calls).
+        ``snapshot(start, stop)`` copies the samples under the caller's lock."""
+        if self.planned is not None:
+            have = snapshot(0, 0)[1]
+            row = ([float(x) for x in self.planned[have]] if have < len(self.planned)
+                   else [])
+            self.next_pose = (row, float("nan"), have)
+            return
         now = time.monotonic()
         if now < self._plan_due:
             return
@@ -133,8 +153,6 @@ class Progress:
         if planner.samples < have:
             return  # still catching up; the rest on the next calls
         index, gain = planner.best()
-        theta = planner.candidates[index] * np.array(
-            [self.model.metres_per_unit if j.type == "prismatic" else 1.0
-             for j in self.model.joints])  # SI
+        theta = planner.candidates[index] * self._si_scale()
         self.next_pose = ([float(x) for x in theta], gain, planner.samples)
         self._plan_due = now + period
