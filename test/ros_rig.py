@@ -377,8 +377,7 @@ def publish_dwell(joint_pub: Any, pose_pub: Any, truth: Model, theta: Array, sta
     rng = rng or np.random.default_rng(0)
     chain = Chain.from_model(truth)
     g = tool_pose_si(chain, truth, theta)
-    si = np.array([truth.metres_per_unit if j.type == "prismatic" else 1.0
-                   for j in truth.joints])
+    si = truth.joint_si_scale
     names = truth.joint_names
     count = max(round(duration * rate), 2)
     t0 = time.monotonic()
@@ -407,8 +406,7 @@ def publish_point_dwell(joint_pub: Any, point_pub: Any, truth: Model, theta: Arr
     rng = rng or np.random.default_rng(0)
     chain = Chain.from_model(truth)
     x = target_point_si(chain, truth, theta, marker)
-    si = np.array([truth.metres_per_unit if j.type == "prismatic" else 1.0
-                   for j in truth.joints])
+    si = truth.joint_si_scale
     frame = truth.targets[marker].name if frame_id is None else frame_id
     stamp = start
     for i in range(max(round(duration * rate), 2)):

@@ -139,3 +139,14 @@ def test_a_change_of_length_unit_keeps_the_noise_frame_and_axes() -> None:
     assert metres.sigma_position == pytest.approx(5e-5, rel=1e-15)
     model = replace(paper("6dof", "nominal"), measurement=mm)
     assert model_in_metres(model).measurement == metres
+
+
+def test_joint_si_scale_converts_only_prismatic_coordinates() -> None:
+    # the SCARA file is in mm: its prismatic joint moves in mm, the others in rad
+    scara = paper("scara", "nominal")
+    types = [j.type for j in scara.joints]
+    assert scara.length_unit == "mm" and "prismatic" in types
+    want = [1e-3 if t == "prismatic" else 1.0 for t in types]
+    np.testing.assert_array_equal(scara.joint_si_scale, want)
+    metres = replace(scara, length_unit="m")
+    assert metres.joint_si_scale.tolist() == [1.0] * scara.n

@@ -136,6 +136,13 @@ class Model:
     def metres_per_unit(self) -> float:
         return LENGTH_UNITS[self.length_unit]
 
+    @property
+    def joint_si_scale(self) -> NDArray[np.float64]:
+        """(n,) SI per model unit of each joint coordinate θ: metres per length unit for
+        prismatic joints, 1 for revolute and helical ones (rad on both sides)."""
+        return np.array([self.metres_per_unit if j.type == "prismatic" else 1.0
+                         for j in self.joints])
+
     def index(self, name: str, *, where: str = "") -> int:
         """Position of joint ``name``; a ModelError naming ``where`` if absent."""
         try:

@@ -338,7 +338,7 @@ def urdf_skeleton(model: Model, base_link: str = "base_link",
     links = [base_link, *(f"{j.name}_link" for j in model.joints), tip_link]
     for link in links:
         ET.SubElement(robot, "link", name=link)
-    for k, joint in enumerate(model.joints):
+    for k, (joint, scale) in enumerate(zip(model.joints, model.joint_si_scale, strict=True)):
         kind = joint.type if joint.limits or joint.type == "prismatic" else "continuous"
         el = ET.SubElement(robot, "joint", name=joint.name, type=kind)
         ET.SubElement(el, "parent", link=links[k])
@@ -346,7 +346,6 @@ def urdf_skeleton(model: Model, base_link: str = "base_link",
         ET.SubElement(el, "origin", xyz="0 0 0", rpy="0 0 0")
         ET.SubElement(el, "axis", xyz="0 0 1")
         if kind != "continuous":
-            scale = model.metres_per_unit if joint.type == "prismatic" else 1.0
             lo, hi = (np.asarray(joint.limits, dtype=float) * scale if joint.limits
                       else (-1e3, 1e3))
             ET.SubElement(el, "limit", lower=f"{lo:.17g}", upper=f"{hi:.17g}",

@@ -75,7 +75,8 @@ def point_fields(msg: PointStamped) -> tuple[float, tuple[float, float, float], 
 
 # -- outgoing streams (simulator, tests) -----------------------------------------------
 
-def joint_state_msg(stamp: float, names: Sequence[str], positions: Sequence[float]) -> JointState:
+def joint_state_msg(stamp: float, names: Sequence[str],
+                    positions: Sequence[float] | Array) -> JointState:
     """A JointState with positions in SI (rad, m)."""
     msg = JointState()
     msg.header.stamp = seconds_to_stamp(stamp)

@@ -179,8 +179,7 @@ class SimRobot(Node):
         self._noise = np.random.default_rng([seed, 1])
         self._chain = Chain.from_model(self.model)
         self._scale = self.model.metres_per_unit
-        self._si = np.array([self._scale if j.type == "prismatic" else 1.0
-                             for j in self.model.joints])
+        self._si = self.model.joint_si_scale
         self._names = list(self.model.joint_names)
         self.joint_pub = self.create_publisher(JointState, values["joint_state_topic"], 10)
         if self.mode == "targets":

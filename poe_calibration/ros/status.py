@@ -119,13 +119,8 @@ class Progress:
         """Report the rows of ``theta`` (m, n; model units, a POSES.csv of ``plan``) as the
         next pose in order, row k once k samples are held (gain NaN: not computed), in
         place of the next best pose; none once every row is done."""
-        self.planned = theta * self._si_scale()
+        self.planned = theta * self.model.joint_si_scale
         self.next_pose = ([float(x) for x in self.planned[0]], float("nan"), 0)
-
-    def _si_scale(self) -> np.ndarray:
-        """Per joint: metres per model length unit for prismatic joints, else 1 (rad)."""
-        return np.array([self.model.metres_per_unit if j.type == "prismatic" else 1.0
-                         for j in self.model.joints])
 
     def update_next_pose(self, snapshot: Snapshot, period: float) -> None:
         """Bring the next pose up to date: the planned row after the samples held, or
@@ -153,6 +148,6 @@ class Progress:
         if planner.samples < have:
             return  # still catching up; the rest on the next calls
         index, gain = planner.best()
-        theta = planner.candidates[index] * self._si_scale()
+        theta = planner.candidates[index] * self.model.joint_si_scale
         self.next_pose = ([float(x) for x in theta], gain, planner.samples)
         self._plan_due = now + period
