@@ -22,19 +22,21 @@ by its residual alone; the Jacobian is formed only when the fit goes on from it.
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 from numpy.typing import NDArray
 
 from poe_calibration.core import bases, check_targets, sanity
+from poe_calibration.core import compliance as compliance_model
 from poe_calibration.core import noise as noise_model
 from poe_calibration.core.blas import single_blas_thread
 from poe_calibration.core.constraints import Relations, check_nominal, project, violation
-from poe_calibration.core.errors import ModelError
+from poe_calibration.core.errors import ConfigError, ModelError
 from poe_calibration.core.kinematics import Chain
 from poe_calibration.core.model import Model
 from poe_calibration.core.problem import (
+    Linearisation,
     Point,
     Problem,
     ResidualStats,
@@ -46,6 +48,9 @@ from poe_calibration.core.problem import (
     stated_noise,
 )
 from poe_calibration.core.samples import Samples
+
+if TYPE_CHECKING:
+    from poe_calibration.core.selection import Selection
 from poe_calibration.core.solver import (
     METHOD_FTOL,
     RANK_TOLERANCE,
@@ -80,7 +85,12 @@ class Options:
     ``measurement.noise_frame``, and where that is not stated either ``auto`` picks
     the more likely of the two for full poses (``measurement`` otherwise); ``auto``
     asks for that choice explicitly. ``check_scale``: refuse samples whose units or
-    frame cannot be the model's (``core.sanity``).
+    frame cannot be the model's (``core.sanity``). ``compliance``: the joint-compliance
+    term under gravity (``core.compliance``): ``off`` fits the geometry alone, ``on``
+    adds the term (the model's, else unit masses placed from the geometry), ``auto``
+    keeps it only when a nested test and a k-fold held-out comparison both favour it
+    (``core.selection``); None takes the model file's mode, else ``off``. ``gravity``:
+    the gravity direction in the measurement frame (default the model's, else −z).
     """
 
     method: Method = "free"
@@ -94,6 +104,8 @@ class Options:
     noise: str = "auto"
     noise_frame: str | None = None
     check_scale: bool = True
+    compliance: str | None = None
+    gravity: tuple[float, float, float] | None = None
 
 
 @dataclass(frozen=True)
@@ -121,6 +133,7 @@ class Result:
     check_targets: tuple[str, ...] = ()  # targets carried through, never measured
     rank_threshold: float = float("nan")  # singular values above it count in ``rank``
     position_only: bool = False  # fitted to target positions (3 rows a sample)
+    compliance: Selection | None = None  # how the compliance term was chosen (auto)
 
 
 def _check_targets(model: Model, samples: Samples) -> None:
@@ -146,6 +159,9 @@ def _check_options(opt: Options) -> None:
     if opt.noise not in noise_model.NOISE_MODES:
         raise ModelError(f"unknown noise {opt.noise!r}; expected one of "
                          f"{', '.join(noise_model.NOISE_MODES)}")
+    if opt.compliance is not None and opt.compliance not in compliance_model.MODES:
+        raise ConfigError(f"unknown compliance {opt.compliance!r}; expected one of "
+                           f"{', '.join(compliance_model.MODES)}")
     if opt.noise_frame is not None and opt.noise_frame not in NOISE_FRAME_CHOICES:
         raise ModelError(f"unknown noise frame {opt.noise_frame!r}; expected one of "
                          f"{', '.join(NOISE_FRAME_CHOICES)}")
@@ -175,6 +191,12 @@ def identify(model: Model, samples: Samples, options: Options | None = None,
     if samples.joint_names != model.joint_names:
         raise ModelError(f"samples have joints {samples.joint_names}, the model "
                          f"{model.joint_names}")
+    mode = opt.compliance or model.compliance_mode or "off"
+    if mode == "auto":
+        from poe_calibration.core.selection import choose_compliance
+
+        return choose_compliance(model, samples, opt, weights, noise)
+    model = with_compliance(model, samples, mode, opt.gravity)
     _check_targets(model, samples)
     if samples.position_only and np.unique(samples.target_index).size < len(model.targets):
         return _with_check_targets(model, samples, opt, weights, start, noise)
@@ -207,6 +229,38 @@ def identify(model: Model, samples: Samples, options: Options | None = None,
         result, est = _other_frame(fit, samples, result, est, last[0])
     return replace(result, noise=est, sigma_position=est.noise.sigma_position,
                    sigma_orientation=est.noise.sigma_orientation, iterations=iterations[0])
+
+
+def _with_sigma(comp: compliance_model.Compliance,
+                state: Linearisation) -> compliance_model.Compliance:
+    """The coefficients with their standard deviations: the last c diagonal entries of
+    (JᵀJ)⁻¹ of the whitened Jacobian at the solution (the noise is the estimated one,
+    so no variance factor is applied)."""
+    jtj = state.normal_equations()[0]
+    cov = np.linalg.pinv(jtj)[-comp.size:, -comp.size:]
+    return comp.with_coefficients(comp.coefficients, np.sqrt(np.clip(np.diag(cov), 0, None)))
+
+
+def with_compliance(model: Model, samples: Samples, mode: str,
+                    gravity: tuple[float, float, float] | None = None) -> Model:
+    """The model to fit: without a compliance term (``off``), or with the model's term
+    (else unit masses from the geometry, ``on``) cut to the terms these samples can tell
+    from joint offsets (``compliance.active``); gravity given here replaces the term's."""
+    if mode == "off":
+        return replace(model, compliance=None)
+    comp = model.compliance
+    if comp is None:
+        comp = compliance_model.from_geometry(
+            model, None if gravity is None else np.asarray(gravity, dtype=float))
+    elif gravity is not None:
+        comp = replace(comp, gravity=compliance_model.unit_gravity(gravity), _memo=[])
+    comp, _ = compliance_model.active(comp, samples.theta)
+    if not comp.size:
+        raise ConfigError("compliance on: no joint of this model carries a gravity torque "
+                           "that varies over the samples (every loaded axis is parallel "
+                           "to gravity, or the gravity direction is wrong)",
+                           source="compliance")
+    return replace(model, compliance=comp)
 
 
 def _other_frame(fit: noise_model.Fit[Result], samples: Samples, result: Result,
@@ -312,9 +366,11 @@ def _fit(model: Model, samples: Samples, opt: Options, noise: noise_model.Noise,
     else:
         after = problem.stats(run.point)
     rank, threshold = numerical_rank(sv)
+    if chain.compliance is not None and chain.compliance.size:
+        chain = replace(chain, compliance=_with_sigma(chain.compliance, run.state))
     return Result(
         model=model.with_chain(chain), method=opt.method, weighting=opt.weighting,
-        samples_used=len(samples), parameters=basis.size,
+        samples_used=len(samples), parameters=run.state.size,
         rank=rank, iterations=iterations + run.iterations,
         converged=run.converged, reason=run.reason, before=before,
         after=after,

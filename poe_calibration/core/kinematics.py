@@ -23,6 +23,7 @@ from numpy.typing import NDArray
 from poe_calibration.core import se3
 
 if TYPE_CHECKING:
+    from poe_calibration.core.compliance import Compliance
     from poe_calibration.core.model import Model
 
 Array = NDArray[np.float64]
@@ -35,7 +36,8 @@ class Chain:
 
     ``twists`` (n, 6) are the factor twists (a decomposed helical joint's rotational
     part ξ'); ``screw_of[j]`` is the factor index carrying joint j's screw translation
-    (−1 if none) and ``pitch[j]`` its pitch h.
+    (−1 if none) and ``pitch[j]`` its pitch h. ``compliance``: the joint-space term
+    θ_eff = θ + δθ(θ) under gravity (``core.compliance``), None for a geometric model.
     """
 
     twists: Array
@@ -45,6 +47,7 @@ class Chain:
     screw_of: NDArray[np.int_]
     prismatic: NDArray[np.bool_]
     targets: Array = field(default_factory=lambda: np.zeros((0, 3)))  # (K, 3) tool frame
+    compliance: Compliance | None = None
 
     @staticmethod
     def from_model(model: Model) -> Chain:
@@ -62,15 +65,24 @@ class Chain:
                      pitch=pitch, screw_of=screw_of,
                      prismatic=np.array([j.type == "prismatic" for j in model.joints]),
                      targets=np.array([t.position for t in model.targets],
-                                      dtype=float).reshape(-1, 3))
+                                      dtype=float).reshape(-1, 3),
+                     compliance=model.compliance)
 
     @property
     def n(self) -> int:
         return int(self.twists.shape[0])
 
+    def effective(self, theta: Array) -> Array:
+        """The deflected joint values θ + δθ(θ) (m, n); θ itself for a geometric chain."""
+        theta = np.asarray(theta, dtype=float)
+        if self.compliance is None or not self.compliance.size:
+            return theta
+        return theta + self.compliance.deflection(theta)
+
     def coordinates(self, theta: Array) -> Array:
-        """Factor coordinates q (m, n): rⱼθⱼ, plus h·rⱼθⱼ on a screw axis (eq. 46)."""
-        q = np.asarray(theta, dtype=float) * self.ratios
+        """Factor coordinates q (m, n): rⱼθⱼ of the deflected joints, plus h·rⱼθⱼ on a
+        screw axis (eq. 46)."""
+        q = self.effective(np.atleast_2d(theta)) * self.ratios
         for j in np.flatnonzero(self.screw_of >= 0):
             q[:, self.screw_of[j]] += self.pitch[j] * q[:, j]
         return q
@@ -156,7 +168,8 @@ class Chain:
         return _product(e.reshape(*e.shape[:2], 4, 4))
 
     def updated(self, eta: Array, eta_tool: Array, offsets: Array,
-                d_ratio: Array, d_pitch: Array, d_targets: Array | None = None) -> Chain:
+                d_ratio: Array, d_pitch: Array, d_targets: Array | None = None,
+                d_compliance: Array | None = None) -> Chain:
         """Apply an identification step exactly.
 
         Adjoint errors: ξₖ ← Ad_{exp(δηₖ)} ξₖ and Γ ← exp(δη_Γ) Γ. A joint offset δqₖ is
@@ -181,10 +194,13 @@ class Chain:
         tool = exps[-1] @ tool
         targets = self.targets if d_targets is None or not d_targets.size else (
             self.targets + d_targets)
+        comp = self.compliance
+        if comp is not None and d_compliance is not None and d_compliance.size:
+            comp = comp.with_coefficients(comp.coefficients + d_compliance)
         # the constructor, not dataclasses.replace: this runs at every trial step
         return Chain(twists, tool, self.ratios + d_ratio if d_ratio.any() else self.ratios,
                      self.pitch + d_pitch if d_pitch.any() else self.pitch, self.screw_of,
-                     self.prismatic, targets)
+                     self.prismatic, targets, comp)
 
     def points(self, theta: Array, markers: NDArray[np.int_],
                coefficients: Array | None = None) -> tuple[Array, Array]:

@@ -22,6 +22,7 @@ from numpy.typing import NDArray
 from poe_calibration.core.errors import ModelError
 
 if TYPE_CHECKING:
+    from poe_calibration.core.compliance import Compliance
     from poe_calibration.core.kinematics import Chain
 
 Array = NDArray[np.float64]
@@ -123,6 +124,9 @@ class Model:
     measurement: Measurement | None = None
     targets: tuple[Target, ...] = ()  # tool-frame points for position-only measurement
     extra: dict[str, object] = field(default_factory=dict)  # kept verbatim in files
+    # joint compliance under gravity (core.compliance): None for a geometric model
+    compliance: Compliance | None = None
+    compliance_mode: str | None = None  # the model file's auto/off/on, if it states one
 
     @property
     def joint_names(self) -> tuple[str, ...]:
@@ -167,7 +171,8 @@ class Model:
             joints.append(replace(joint, twist=twist, ratio=float(chain.ratios[k])))
         targets = tuple(replace(t, position=chain.targets[i].copy())
                         for i, t in enumerate(self.targets))
-        return replace(self, joints=tuple(joints), tool=chain.tool.copy(), targets=targets)
+        return replace(self, joints=tuple(joints), tool=chain.tool.copy(), targets=targets,
+                       compliance=chain.compliance)
 
 
 def direction(twist: Array, prismatic: bool) -> Array:

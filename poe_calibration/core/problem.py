@@ -89,6 +89,34 @@ class Linearisation:
     # in the coordinates of its tangent space, ``basis`` = B_f N
     tangent: bases.Tangent | None = None
 
+    @property
+    def extra(self) -> int:
+        """Columns after the basis's: the compliance coefficients (``core.compliance``)."""
+        return self.jacobian.shape[1] - (self.basis.size if self.tangent is None
+                                         else self.tangent.null.shape[0])
+
+    @property
+    def size(self) -> int:
+        """Parameters stepped in: the basis's and the compliance coefficients."""
+        return self.basis.size + self.extra
+
+    @property
+    def geometric_gram(self) -> Array:
+        """JᵀJ of the basis columns alone: the retraction's metric."""
+        p = self.jacobian.shape[1] - self.extra
+        return self.gram[0][:p, :p]
+
+    def _null(self) -> Array:
+        """N extended by the identity on the compliance columns (they have no relations)."""
+        assert self.tangent is not None
+        null, c = self.tangent.null, self.extra
+        if not c:
+            return null
+        out = np.zeros((null.shape[0] + c, null.shape[1] + c))
+        out[:null.shape[0], :null.shape[1]] = null
+        out[null.shape[0]:, null.shape[1]:] = np.eye(c)
+        return out
+
     @cached_property
     def gram(self) -> tuple[Array, Array]:
         """JᵀJ and Jᵀr of ``jacobian``; (A B_f)ᵀ(A B_f) is the retraction's metric."""
@@ -100,14 +128,14 @@ class Linearisation:
         jtj, jtr = self.gram
         if self.tangent is None:
             return jtj, jtr
-        null = self.tangent.null
+        null = self._null()
         return null.T @ jtj @ null, null.T @ jtr
 
     def basis_jacobian(self) -> Array:
         """The whitened Jacobian (dm, p) in the coordinates of ``basis``: ``jacobian``,
         times N for the constrained method (the redundancy numbers of the noise
         estimation need it; the fit itself uses only ``normal_equations``)."""
-        return self.jacobian if self.tangent is None else self.jacobian @ self.tangent.null
+        return self.jacobian if self.tangent is None else self.jacobian @ self._null()
 
     @property
     def chain(self) -> Chain:
@@ -147,7 +175,7 @@ class Problem:
         self.relation_rank: int | None = None  # independent relations (on them)
         self._free_terms: jacobian.BasisTerms | None = None  # prepared with the free basis
         # the factors' functions of θ: fixed unless a ratio or pitch is identified
-        self._coefficients: tuple[Array, Array, Array] | None = None
+        self._coefficients: tuple[Array, Array, Array | None, Array] | None = None
 
     def for_method(self, method: str) -> Problem:
         """The same whitened samples for another method (the constrained fit's free
@@ -166,10 +194,12 @@ class Problem:
         """``Chain.coefficients`` of the samples, kept while the chain's ratios and
         pitches (all they depend on) stay those they were computed with."""
         kept = self._coefficients
-        if kept is None or not (_same(kept[0], chain.ratios) and _same(kept[1], chain.pitch)):
-            kept = self._coefficients = (chain.ratios, chain.pitch,
+        beta = None if chain.compliance is None else chain.compliance.coefficients
+        if kept is None or not (_same(kept[0], chain.ratios) and _same(kept[1], chain.pitch)
+                                and _same_or_none(kept[2], beta)):
+            kept = self._coefficients = (chain.ratios, chain.pitch, beta,
                                          chain.coefficients(self.theta))
-        return kept[2]
+        return kept[3]
 
     def free_basis(self, chain: Chain) -> bases.ErrorBasis:
         """The free basis, kept from an earlier chain while it still complements the
@@ -208,7 +238,7 @@ class Problem:
         points = intersection_points(chain, self.rel)
         tangent = bases.Tangent.at(chain, self.rel, near.basis.matrix, points,
                                    self.relation_rank)
-        out, points = retract(chain, self.rel, tangent, near.gram[0], points)
+        out, points = retract(chain, self.rel, tangent, near.geometric_gram, points)
         self._centres = (out, points)
         return out
 
@@ -221,7 +251,7 @@ class Problem:
         """After a step: restore the relations (constrained), or project onto them
         (the paper's projection method); the free method leaves the chain as it is."""
         if self.method == "constrained" and state.tangent is not None:
-            out, points = retract(chain, self.rel, state.tangent, state.gram[0],
+            out, points = retract(chain, self.rel, state.tangent, state.geometric_gram,
                                   self.centres(state.chain))
             self._centres = (out, points)
             return out
@@ -269,22 +299,31 @@ class Problem:
         return Linearisation(point, tangent.basis(), self.jacobian_in(point, free), tangent)
 
     def jacobian_in(self, point: Point, basis: bases.ErrorBasis) -> Array:
-        """The whitened Jacobian (dm, p) at ``point`` in ``basis``."""
+        """The whitened Jacobian (dm, p + c) at ``point`` in ``basis``, then the c
+        compliance coefficients of the chain's term (none for a geometric chain)."""
         chain = point.chain
         cols = basis.matrix
         terms: jacobian.BasisTerms | Array = cols
         if basis is self._free and self._free_terms is not None:  # prepared with it
             terms = self._free_terms
+        weights = jacobian.compliance_weights(chain, self.theta)
         if self.markers is None:  # whitened in the product itself
             rows = jacobian.jacobian_times(chain, self.theta, terms, self.coefficients(chain),
-                                           left=self.white)
+                                           left=self.white, joint_weights=weights)
         else:
-            rows = jacobian.jacobian_times(chain, self.theta, terms, self.coefficients(chain))
+            rows = jacobian.jacobian_times(chain, self.theta, terms, self.coefficients(chain),
+                                           joint_weights=weights)
+            if weights is not None:  # the compliance columns move no target
+                cols = np.hstack([cols, np.zeros((cols.shape[0], weights.shape[2]))])
             rows = self._apply(jacobian.point_jacobian(rows, point.poses, chain,
                                                        self.markers, cols)[0])
-        return rows.reshape(-1, cols.shape[1])
+        return rows.reshape(-1, rows.shape[2])
 
 
+
+
+def _same_or_none(a: Array | None, b: Array | None) -> bool:
+    return a is b or (a is not None and b is not None and _same(a, b))
 
 
 def _same(a: Array, b: Array) -> bool:
@@ -333,8 +372,11 @@ def sample_residuals(model: Model, samples: Samples, weighting: str = "whiten",
 
 
 def take_step(chain: Chain, basis: Array, x: Array) -> Chain:
+    """The chain moved by step ``x``: the basis coordinates first, then the compliance
+    coefficients (any entries after the basis's columns)."""
     lay = jacobian.Layout.of(chain)
-    return chain.updated(*lay.split(basis @ x))
+    p = basis.shape[1]
+    return chain.updated(*lay.split(basis @ x[:p]), d_compliance=x[p:])
 
 
 

@@ -130,7 +130,7 @@ def levenberg_marquardt(problem: Problem, chain: Chain, opt: Options, samples: S
     """Minimise the whitened spatial error from ``chain`` in the problem's method."""
     start = problem.evaluate(chain)
     state = problem.linearise(start)
-    p = state.basis.size
+    p = state.size
     if problem.rows * len(samples) < p:
         need = needed_samples(p, problem.rows)
         raise InsufficientDataError(

@@ -1,0 +1,169 @@
+"""The compliance term chosen by the data: kept only when it is worth its coefficients.
+
+``compliance: auto`` fits the geometric model and the model with the joint-compliance
+term (``core.compliance``) on the same samples, then keeps the term only when both
+
+- a nested F-test of the geometric against the compliant fit, on residuals whitened
+  with the same noise (the geometric fit's), rejects "no compliance" at ``LEVEL``:
+  F = ((χ²₀ − χ²₁)/c) / (χ²₁/(N − p − c)) for c coefficients, N whitened rows and p
+  geometric parameters; and
+- a k-fold held-out comparison (``FOLDS`` folds of a fixed permutation, both models
+  refitted on each training part with that noise) gives the compliant model the lower
+  mean squared whitened error on the samples it never saw.
+
+On purely geometric data the test alone would keep the term at a rate ``LEVEL``; the
+held-out check must agree as well (``benchmarks/COMPLIANCE.md`` measures the rate).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+from numpy.typing import NDArray
+
+from poe_calibration.core import noise as noise_model
+from poe_calibration.core.errors import ConfigError, InsufficientDataError
+from poe_calibration.core.identify import Options, Result, identify, with_compliance
+from poe_calibration.core.model import Model
+from poe_calibration.core.problem import sample_residuals
+from poe_calibration.core.samples import Samples
+
+Array = NDArray[np.float64]
+LEVEL = 0.01  # the nested test's significance level
+FOLDS = 5
+SEED = 0  # of the fold permutation: the same samples always give the same folds
+
+
+@dataclass(frozen=True)
+class Selection:
+    """What ``auto`` decided about the compliance term, and why."""
+
+    kept: bool
+    reason: str
+    terms: tuple[str, ...] = ()  # the candidate coefficients (joint<-masses)
+    statistic: float = float("nan")  # F
+    p_value: float = float("nan")
+    dof: tuple[int, int] = (0, 0)
+    level: float = LEVEL
+    folds: int = 0
+    held_out: tuple[float, float] = (float("nan"), float("nan"))  # mean χ² a row: geo, comp
+    held_out_position: tuple[float, float] = (float("nan"), float("nan"))  # mean |δp|
+
+    def as_dict(self) -> dict[str, object]:
+        """Plain values for RESULT.yaml and --json (NaN as None)."""
+        def num(x: float) -> float | None:
+            return None if not math.isfinite(x) else float(x)
+
+        return {"mode": "auto", "kept": self.kept, "reason": self.reason,
+                "candidate_terms": list(self.terms),
+                "test": {"kind": "F", "statistic": num(self.statistic),
+                         "p_value": num(self.p_value), "dof": list(self.dof),
+                         "level": self.level},
+                "k_fold": {"folds": self.folds,
+                           "held_out_chi2_per_row": {"geometric": num(self.held_out[0]),
+                                                     "compliant": num(self.held_out[1])},
+                           "held_out_mean_position_error": {
+                               "geometric": num(self.held_out_position[0]),
+                               "compliant": num(self.held_out_position[1])}}}
+
+
+def f_test_p(statistic: float, d1: int, d2: int) -> float:
+    """P(F(d1, d2) > statistic): the regularised incomplete beta function."""
+    from scipy.special import betainc  # only here: the auto choice needs it
+
+    if not statistic > 0:
+        return 1.0
+    return float(betainc(d2 / 2, d1 / 2, d2 / (d2 + d1 * statistic)))
+
+
+def _chi2(model: Model, samples: Samples, noise: noise_model.Noise,
+          weights: Array | None) -> Array:
+    rho2 = sample_residuals(model, samples, noise=noise) ** 2
+    return rho2 if weights is None else rho2 * weights
+
+
+def _position_errors(model: Model, samples: Samples) -> Array:
+    from poe_calibration.core.kinematics import Chain
+
+    chain = Chain.from_model(model)
+    if samples.position_only:
+        x = chain.points(samples.theta, samples.target_index)[0]
+        return np.linalg.norm(samples.positions - x, axis=1)
+    return np.linalg.norm(samples.poses[:, :3, 3] - chain.forward(samples.theta)[:, :3, 3],
+                          axis=1)
+
+
+def _subset(samples: Samples, idx: NDArray[np.int_]) -> Samples:
+    return replace(samples, theta=samples.theta[idx], poses=samples.poses[idx],
+                   stamps=samples.stamps[idx],
+                   markers=None if samples.markers is None else samples.markers[idx],
+                   covariance=None if samples.covariance is None else samples.covariance[idx])
+
+
+def k_fold(geometric: Model, compliant: Model, samples: Samples, opt: Options,
+           noise: noise_model.Noise, folds: int = FOLDS) -> tuple[Array, Array]:
+    """Held-out (mean χ² a row, mean position error) of each model refitted on the
+    other folds: rows [geometric, compliant]."""
+    order = np.random.default_rng(SEED).permutation(len(samples))
+    fixed = replace(opt, noise="fixed", compliance="on")
+    chi = np.zeros((2, folds))
+    pos = np.zeros((2, folds))
+    rows = 3 if samples.position_only else 6
+    for f in range(folds):
+        test, train = order[f::folds], np.setdiff1d(order, order[f::folds])
+        for k, (model, mode) in enumerate(((geometric, "off"), (compliant, "on"))):
+            fit = identify(model, _subset(samples, train), replace(fixed, compliance=mode),
+                           noise=noise)
+            held = _subset(samples, test)
+            chi[k, f] = float(np.mean(_chi2(fit.model, held, noise, None))) / rows
+            pos[k, f] = float(np.mean(_position_errors(fit.model, held)))
+    return chi.mean(axis=1), pos.mean(axis=1)
+
+
+def choose_compliance(model: Model, samples: Samples, opt: Options,
+                      weights: Array | None = None,
+                      noise: noise_model.Noise | None = None) -> Result:
+    """The geometric fit, or the compliant one where the data favour it (module doc);
+    the result's ``compliance`` says which and why."""
+    geo = identify(model, samples, replace(opt, compliance="off"), weights, noise=noise)
+    try:
+        candidate = with_compliance(model, samples, "on", opt.gravity)
+    except ConfigError as err:
+        return replace(geo, compliance=Selection(False, f"no candidate term: {err}"))
+    comp_terms = candidate.compliance
+    assert comp_terms is not None
+    labels = tuple(comp_terms.labels(model.joint_names))
+    nz = geo.noise.noise if geo.noise is not None else None
+    comp = identify(candidate, samples, replace(opt, compliance="on"), weights, noise=nz)
+    if nz is None:  # unwhitened fits: the test needs a noise; the stated one
+        from poe_calibration.core.problem import stated_noise
+
+        nz = stated_noise(model, samples, opt.sigma_position, opt.sigma_orientation)
+    c = comp_terms.size
+    rows = (3 if samples.position_only else 6) * len(samples)
+    d2 = rows - comp.parameters
+    chi0 = float(np.sum(_chi2(geo.model, samples, nz, weights)))
+    chi1 = float(np.sum(_chi2(comp.model, samples, nz, weights)))
+    stat = ((chi0 - chi1) / c) / (chi1 / d2) if d2 > 0 and chi1 > 0 else float("nan")
+    p = f_test_p(stat, c, d2) if math.isfinite(stat) else 1.0
+    base = Selection(False, "", labels, stat, p, (c, d2))
+    if not p < LEVEL:
+        return replace(geo, compliance=replace(base, reason=(
+            f"not kept: the nested F-test does not favour the term (F = {stat:.4g}, "
+            f"p = {p:.3g} >= {LEVEL:g})")))
+    try:
+        held, held_pos = k_fold(model, candidate, samples, opt, nz)
+    except InsufficientDataError as err:
+        return replace(geo, compliance=replace(base, reason=(
+            f"not kept: too few samples for the {FOLDS}-fold held-out check ({err})")))
+    chosen = replace(base, folds=FOLDS, held_out=(float(held[0]), float(held[1])),
+                     held_out_position=(float(held_pos[0]), float(held_pos[1])))
+    if not held[1] < held[0]:
+        return replace(geo, compliance=replace(chosen, reason=(
+            f"not kept: F = {stat:.4g}, p = {p:.3g}, but the held-out error is not lower "
+            f"with it (chi-square a row {held[1]:.4g} vs {held[0]:.4g})")))
+    return replace(comp, compliance=replace(chosen, kept=True, reason=(
+        f"kept: F = {stat:.4g}, p = {p:.3g} < {LEVEL:g}, and the held-out chi-square a "
+        f"row falls from {held[0]:.4g} to {held[1]:.4g} ({FOLDS}-fold)")))
