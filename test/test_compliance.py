@@ -1,0 +1,210 @@
+"""Joint compliance under gravity: regressors, Jacobian columns, recovery, the auto choice.
+
+Truths: the gravity torque of a point mass worked out by hand for the paper's 6-DoF
+robot, finite differences of the forward kinematics, and a simulated compliant robot
+(the paper's "strict" geometry with known coefficients) whose coefficients and
+verification error the fit must recover.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from poe_calibration.core import compliance as cm
+from poe_calibration.core import jacobian, se3
+from poe_calibration.core.errors import ConfigError
+from poe_calibration.core.identify import Options, identify
+from poe_calibration.core.kinematics import Chain
+from poe_calibration.core.model import Model, Target, random_theta
+from poe_calibration.core.samples import Samples
+from poe_calibration.core.simulate import measure, measure_points
+from poe_calibration.io.model_yaml import load_model
+
+CONFIG = Path(__file__).resolve().parents[1] / "config"
+BETA = np.array([2e-4, 1.5e-4, 1e-4])  # rad/m: about 0.2 mm at the tool
+
+
+@pytest.fixture(scope="module")
+def nominal() -> Model:
+    return load_model(CONFIG / "paper_6dof" / "nominal.yaml")
+
+
+@pytest.fixture(scope="module")
+def truth(nominal: Model) -> Model:
+    strict = load_model(CONFIG / "paper_6dof" / "strict.yaml")
+    return replace(strict, compliance=cm.from_geometry(nominal).with_coefficients(BETA))
+
+
+def _samples(model: Model, count: int, seed: int) -> Samples:
+    rng = np.random.default_rng(seed)
+    theta = random_theta(model, count, rng)
+    return Samples(model.joint_names, theta, measure(model, theta, 0.02, 0.0002, rng))
+
+
+def _verification(model: Model, truth: Model, seed: int = 99) -> float:
+    theta = random_theta(truth, 300, np.random.default_rng(seed))
+    a = Chain.from_model(model).forward(theta)[:, :3, 3]
+    b = Chain.from_model(truth).forward(theta)[:, :3, 3]
+    return float(np.mean(np.linalg.norm(a - b, axis=1)))
+
+
+def test_geometric_terms_of_a_six_axis_arm(nominal: Model) -> None:
+    comp = cm.from_geometry(nominal)
+    assert comp.labels(nominal.joint_names) == [
+        "joint_2<-wrist", "joint_3<-wrist", "joint_2<-elbow"]
+    np.testing.assert_allclose(comp.masses[0].position, [800, 0, 1170])  # wrist centre
+    np.testing.assert_allclose(comp.gravity, [0, 0, -1])
+
+
+def test_gravity_torque_by_hand(nominal: Model) -> None:
+    """With joint 1 at zero the arm moves in the x-z plane: a unit weight at the wrist
+    loads joint 2 (axis y through x = 150, z = 450 mm) with its horizontal lever
+    cos θ₂ · 650 + sin θ₂ · 720 mm (the wrist at x = 800, z = 1170 at zero)."""
+    comp = cm.from_geometry(nominal)
+    theta = np.zeros((5, 6))
+    theta[:, 1] = np.linspace(-1.0, 1.0, 5)
+    phi = comp.regressors(theta)
+    lever = np.cos(theta[:, 1]) * 650 + np.sin(theta[:, 1]) * 720
+    np.testing.assert_allclose(phi[:, 0], lever * 1e-3, rtol=1e-12)
+    # the elbow (joint 3's axis, x = 150, z = 1020 at zero) about joint 2: 0·cos + 570·sin
+    np.testing.assert_allclose(phi[:, 2], np.sin(theta[:, 1]) * 570e-3, atol=1e-15)
+
+
+def test_vertical_arm_has_no_term() -> None:
+    scara = load_model(CONFIG / "paper_scara" / "nominal.yaml")
+    theta = random_theta(scara, 30, np.random.default_rng(0))
+    kept, _ = cm.active(cm.from_geometry(scara), theta)
+    assert kept.size == 0
+    samples = Samples(scara.joint_names, theta, measure(scara, theta, 0.02, 2e-4,
+                                                         np.random.default_rng(1)))
+    with pytest.raises(ConfigError, match="gravity torque"):
+        identify(scara, samples, Options(compliance="on"))
+    auto = identify(scara, samples, Options(compliance="auto"))
+    assert auto.compliance is not None and not auto.compliance.kept
+    assert auto.model.compliance is None
+
+
+def _fd_twist(chain: Chain, theta: np.ndarray, c: int, h: float = 1e-7) -> np.ndarray:
+    comp = chain.compliance
+    assert comp is not None
+    step = np.zeros(comp.size)
+    step[c] = h
+    up = replace(chain, compliance=comp.with_coefficients(comp.coefficients + step))
+    down = replace(chain, compliance=comp.with_coefficients(comp.coefficients - step))
+    return se3.log(up.forward(theta) @ se3.inverse(down.forward(theta))) / (2 * h)
+
+
+def test_jacobian_columns_match_finite_differences(truth: Model) -> None:
+    chain = Chain.from_model(truth)
+    theta = random_theta(truth, 7, np.random.default_rng(3))
+    weights = jacobian.compliance_weights(chain, theta)
+    assert weights is not None
+    cols = jacobian.jacobian_times(chain, theta, np.zeros((jacobian.Layout.of(chain).size, 0)),
+                                   joint_weights=weights)
+    assert cols.shape == (7, 6, 3)
+    for c in range(3):
+        fd = _fd_twist(chain, theta, c)
+        np.testing.assert_allclose(cols[:, :, c], fd, atol=1e-6 * np.abs(fd).max())
+
+
+def test_point_columns_match_finite_differences(truth: Model) -> None:
+    model = replace(truth, targets=(Target("a", np.array([10.0, 20.0, 30.0])),
+                                    Target("b", np.array([-40.0, 5.0, 60.0]))))
+    chain = Chain.from_model(model)
+    theta = random_theta(model, 6, np.random.default_rng(4))
+    markers = np.arange(6) % 2
+    weights = jacobian.compliance_weights(chain, theta)
+    lay = jacobian.Layout.of(chain)
+    a = jacobian.jacobian_times(chain, theta, np.zeros((lay.size, 0)), joint_weights=weights)
+    g = chain.forward(theta)
+    rows, _ = jacobian.point_jacobian(a, g, chain, markers, np.zeros((lay.size, 3)))
+    comp = chain.compliance
+    assert comp is not None
+    for c in range(3):
+        step = np.zeros(3)
+        step[c] = 1e-7
+        up = replace(chain, compliance=comp.with_coefficients(comp.coefficients + step))
+        down = replace(chain, compliance=comp.with_coefficients(comp.coefficients - step))
+        fd = (up.points(theta, markers)[0] - down.points(theta, markers)[0]) / 2e-7
+        np.testing.assert_allclose(rows[:, :, c], fd, atol=1e-6 * np.abs(fd).max())
+
+
+@pytest.mark.parametrize("method", ["free", "constrained", "projection"])
+def test_coefficients_recovered_within_sigma(nominal: Model, truth: Model, method: str) -> None:
+    samples = _samples(truth, 100, seed=11)
+    on = identify(nominal, samples, Options(method=method, compliance="on"))
+    off = identify(nominal, samples, Options(method=method, compliance="off"))
+    comp = on.model.compliance
+    assert comp is not None and comp.sigma is not None
+    assert on.parameters == off.parameters + 3
+    z = (comp.coefficients - BETA) / comp.sigma
+    assert np.all(np.abs(z) < 3.5), z
+    assert np.all(comp.sigma[:2] < 0.5 * BETA[:2])  # the wrist terms significant
+    with_term, without = _verification(on.model, truth), _verification(off.model, truth)
+    # mm: the noise level of a 0.02 mm tracker (the paper's projection method loses a
+    # little accuracy against the other two, with or without the term)
+    assert with_term < (0.03 if method == "projection" else 0.02)
+    assert without > 4 * with_term
+
+
+def test_target_points_recover_the_term(nominal: Model, truth: Model) -> None:
+    targets = (Target("a", np.array([50.0, 0.0, 100.0])), Target("b", np.array([0, 60.0, 80])),
+               Target("c", np.array([-50.0, -30.0, 90.0])))
+    truth_t = replace(truth, targets=targets)
+    nominal_t = replace(nominal, targets=targets)
+    rng = np.random.default_rng(21)
+    theta = random_theta(truth_t, 150, rng)
+    x, markers = measure_points(truth_t, theta, 0.02, rng)
+    poses = np.tile(np.eye(4), (len(theta), 1, 1))
+    poses[:, :3, 3] = x
+    samples = Samples(truth_t.joint_names, theta, poses, markers=markers)
+    on = identify(nominal_t, samples, Options(compliance="on"))
+    comp = on.model.compliance
+    assert comp is not None and comp.sigma is not None
+    assert np.all(np.abs((comp.coefficients - BETA) / comp.sigma) < 3.5)
+
+
+def test_auto_keeps_the_term_on_compliant_data(nominal: Model, truth: Model) -> None:
+    result = identify(nominal, _samples(truth, 100, seed=5), Options(compliance="auto"))
+    sel = result.compliance
+    assert sel is not None and sel.kept, sel
+    assert sel.p_value < 1e-6 and sel.held_out[1] < sel.held_out[0]
+    assert result.model.compliance is not None
+
+
+def test_auto_drops_the_term_on_geometric_data(nominal: Model) -> None:
+    strict = load_model(CONFIG / "paper_6dof" / "strict.yaml")
+    samples = _samples(strict, 100, seed=6)
+    auto = identify(nominal, samples, Options(compliance="auto"))
+    off = identify(nominal, samples, Options(compliance="off"))
+    assert auto.compliance is not None and not auto.compliance.kept
+    assert auto.model.compliance is None
+    assert auto.after == off.after  # the very geometric fit
+
+
+def test_known_masses_give_stiffness(nominal: Model) -> None:
+    """Link masses (kg) and a payload: one stiffness a loaded joint, K = 1/β."""
+    links = [cm.PointMass("upper_arm", 1, np.array([150.0, 0.0, 735.0]), 40.0),
+             cm.PointMass("forearm", 2, np.array([500.0, 0.0, 1170.0]), 25.0),
+             cm.PointMass("payload", 5, np.array([1000.0, 0.0, 1170.0]), 20.0)]
+    comp = cm.from_masses(nominal, links)
+    assert comp.labels(nominal.joint_names)[:2] == [
+        "joint_2<-upper_arm+forearm+payload", "joint_3<-forearm+payload"]
+    stiffness = np.array([2e6, 1e6] + [5e5] * (comp.size - 2))  # N·m/rad
+    strict = load_model(CONFIG / "paper_6dof" / "strict.yaml")
+    truth = replace(strict, compliance=comp.with_coefficients(1 / stiffness))
+    on = identify(replace(nominal, compliance=comp), _samples(truth, 120, seed=8),
+                  Options(compliance="on"))
+    fit = on.model.compliance
+    assert fit is not None and fit.sigma is not None and fit.source == "masses"
+    k = fit.stiffness()
+    sigma_k = fit.sigma / fit.coefficients ** 2  # first order: σ_K = σ_β / β²
+    true_k = {t.joint: stiffness[i] for i, t in enumerate(comp.terms)}
+    assert [t.joint for t in fit.terms][:2] == [1, 2]
+    for i, term in enumerate(fit.terms):
+        assert abs(k[i] - true_k[term.joint]) < 3.5 * sigma_k[i], (term, k[i], sigma_k[i])
+    assert sigma_k[0] < 0.1 * k[0] and sigma_k[1] < 0.1 * k[1]
