@@ -5,10 +5,14 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
+from poe_calibration.core.compliance import MODES as COMPLIANCE_MODES
 from poe_calibration.core.identify import METHODS, NOISE_FRAME_CHOICES, WEIGHTINGS, Options
 from poe_calibration.core.noise import NOISE_MODES
+
+if TYPE_CHECKING:
+    from poe_calibration.core.model import Model
 
 
 def sigma(text: str) -> float | tuple[float, ...]:
@@ -22,6 +26,18 @@ def sigma(text: str) -> float | tuple[float, ...]:
         raise argparse.ArgumentTypeError(f"expected one positive number or three (x,y,z), "
                                          f"got {text!r}")
     return values[0] if len(values) == 1 else values
+
+
+def vector3(text: str) -> tuple[float, float, float]:
+    """A direction on the command line: X,Y,Z."""
+    try:
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(f"expected X,Y,Z, got {text!r}") from err
+    if len(values) != 3 or not any(values):
+        raise argparse.ArgumentTypeError(f"expected three numbers X,Y,Z, not all zero, got "
+                                         f"{text!r}")
+    return values[0], values[1], values[2]
 
 
 def add_fit_arguments(parser: argparse.ArgumentParser) -> None:
@@ -46,16 +62,28 @@ def add_fit_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--sigma-orientation", type=sigma, metavar="S",
                         help="orientation noise, rad, one number or three (default: the model "
                              "file's, else 0.0002)")
+    parser.add_argument("--compliance", choices=COMPLIANCE_MODES, default=None,
+                        help="joint compliance under gravity: auto keeps the term only when a "
+                             "nested F-test and a 5-fold held-out comparison both favour it; "
+                             "on always fits it, off never (default: the model file's "
+                             "compliance.mode, else auto)")
+    parser.add_argument("--gravity", type=vector3, metavar="X,Y,Z", default=None,
+                        help="the gravity direction in the measurement frame for the compliance "
+                             "term (default: the model file's compliance.gravity, else 0,0,-1: "
+                             "a levelled tracker)")
     parser.add_argument("--no-scale-check", dest="check_scale", action="store_false",
                         help="do not refuse samples whose scale (units) or frame cannot be the "
                              "model's")
 
 
-def fit_options(args: argparse.Namespace) -> Options:
+def fit_options(args: argparse.Namespace, model: Model | None = None) -> Options:
+    """The fit's options; the compliance mode is the flag's, else the model file's,
+    else ``auto``."""
+    mode = args.compliance or (model.compliance_mode if model is not None else None) or "auto"
     return Options(method=args.method, weighting=args.weighting,
                    sigma_position=args.sigma_position, sigma_orientation=args.sigma_orientation,
                    noise=args.noise, noise_frame=args.noise_frame,
-                   check_scale=args.check_scale)
+                   check_scale=args.check_scale, compliance=mode, gravity=args.gravity)
 
 
 def write_json(data: Any, target: str | None) -> None:

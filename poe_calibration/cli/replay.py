@@ -107,7 +107,7 @@ def run(args: argparse.Namespace) -> int:
     weak = poorly_excited(samples, model)
     if weak:
         print(f"warning: poorly excited joints: {', '.join(weak)}", file=sys.stderr)
-    options = fit_options(args)
+    options = fit_options(args, model)
     result = identify(model, samples, options)
     _print_result(result, model, text)
     if args.output:

@@ -25,6 +25,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="comma-separated, from free,constrained,projection (default: all)")
     p.add_argument("--weighting", choices=WEIGHTINGS, default="whiten",
                    help="whiten each sample by the measurement noise (default) or none")
+    p.add_argument("--compliance", choices=("off", "on", "auto"), default="off",
+                   help="fit the joint-compliance term under gravity in each trial: off "
+                        "(default, the paper's geometric model), on, or auto (kept when the "
+                        "data favour it); a truth with a compliance section sags under gravity")
     p.add_argument("--calibration-poses", type=int, default=100, metavar="N",
                    help="noisy calibration poses a trial (default 100)")
     p.add_argument("--verification-poses", type=int, default=500, metavar="N",
@@ -55,7 +59,7 @@ def run(args: argparse.Namespace) -> int:
         raise ModelError(f"{args.truth}: joints {truth.joint_names} differ from the "
                          f"nominal's {nominal.joint_names}")
     setup = Setup(nominal, truth, methods, args.weighting, args.calibration_poses,
-                  args.verification_poses)
+                  args.verification_poses, compliance=args.compliance)
     if args.samples_out:
         from poe_calibration.core.simulate import trial_samples
         from poe_calibration.io.samples_csv import write_samples_csv

@@ -46,6 +46,7 @@ class Setup:
     sigma_position: float | None = None  # model units; default: the nominal's measurement
     sigma_orientation: float | None = None
     noise: str = "fixed"  # the paper whitens with the known noise; "auto" estimates it
+    compliance: str = "off"  # the paper's model is geometric; on/auto add the gravity term
 
     def sigmas(self) -> tuple[float, float]:
         meas = self.nominal.default_measurement()
@@ -130,7 +131,8 @@ def run_trial(setup: Setup, seed: int, trial: int) -> Array:
         try:
             res = identify(setup.nominal, samples, Options(
                 method=method, weighting=setup.weighting, sigma_position=sigma_p,
-                sigma_orientation=sigma_o, noise=setup.noise), start=free)
+                sigma_orientation=sigma_o, noise=setup.noise, compliance=setup.compliance),
+                start=free if setup.compliance == "off" else None)
         except PoeCalibrationError:
             continue
         if method == "free":

@@ -101,8 +101,24 @@ def summary_dict(result: Any, *, output: str | None = None,
         "iterations": int(result.iterations), "converged": bool(result.converged),
         "residuals": {"nominal": residuals_dict(result.before),
                       "calibrated": residuals_dict(result.after)},
+        "compliance": _compliance_dict(result),
         "output": output}
     return out | dict(extra or {})
+
+
+def _compliance_dict(result: Any) -> dict[str, Any]:
+    """The compliance decision and the coefficients (with σ), for --json."""
+    from poe_calibration.io.result import compliance_summary
+
+    out = compliance_summary(result)
+    comp = result.model.compliance
+    if comp is not None:
+        names = comp.labels(result.model.joint_names)
+        sig = comp.sigma if comp.sigma is not None else [float("nan")] * comp.size
+        out = out | {"unit": comp.unit, "coefficients": {
+            n: {"value": float(b), "sigma": None if s != s else float(s)}
+            for n, b, s in zip(names, comp.coefficients, sig, strict=True)}}
+    return out
 
 
 def four_point_table(rows: Mapping[str, Sequence[float]], unit: str,

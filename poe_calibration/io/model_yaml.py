@@ -52,7 +52,7 @@ from poe_calibration.errors import ModelError
 
 AXIS_TOLERANCE = 1e-4  # |ω| (or |v| of a prismatic joint) may differ from 1 by this
 _KNOWN_KEYS = {"name", "units", "joints", "tool", "calibrate", "constraints", "measurement",
-               "targets", "calibration", "description"}
+               "targets", "calibration", "description", "compliance"}
 
 
 class _Fields:
@@ -261,11 +261,14 @@ def model_from_dict(raw: Any, source: str = "<model>") -> Model:
                      f"{', '.join(names)}, got {ratios!r}")
     measurement = _measurement(f, raw.get("measurement"))
     extra = {k: raw[k] for k in ("description", "calibration") if k in raw}
-    return Model(name=str(raw.get("name", Path(source).stem)), joints=joints,
-                 tool=_tool(f, raw["tool"]), length_unit=unit,
-                 constraints=_constraints(f, raw.get("constraints"), names),
-                 calibrate_ratios=frozenset(ratios), measurement=measurement,
-                 targets=_targets(f, raw.get("targets")), extra=extra)
+    model = Model(name=str(raw.get("name", Path(source).stem)), joints=joints,
+                  tool=_tool(f, raw["tool"]), length_unit=unit,
+                  constraints=_constraints(f, raw.get("constraints"), names),
+                  calibrate_ratios=frozenset(ratios), measurement=measurement,
+                  targets=_targets(f, raw.get("targets")), extra=extra)
+    from poe_calibration.io.compliance_yaml import read_compliance
+
+    return read_compliance(raw.get("compliance"), model, source)
 
 
 def load_model(path: str | Path) -> Model:
@@ -324,6 +327,11 @@ def model_to_dict(model: Model, calibration: dict[str, Any] | None = None) -> di
     if model.targets:
         out["targets"] = [{"name": t.name, "position": _floats(t.position)}
                           for t in model.targets]
+    from poe_calibration.io.compliance_yaml import compliance_to_dict
+
+    section = compliance_to_dict(model)
+    if section is not None:
+        out["compliance"] = section
     if calibration is not None:
         out["calibration"] = calibration
     return out

@@ -42,6 +42,7 @@ def calibration_section(result: Result, *, source: str = "",
         },
         "date": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
     }
+    section["compliance"] = compliance_summary(result)
     if result.check_targets:
         section["check_targets"] = {
             "targets": list(result.check_targets),
@@ -52,6 +53,17 @@ def calibration_section(result: Result, *, source: str = "",
     if extra:
         section |= extra
     return section
+
+
+def compliance_summary(result: Result) -> dict[str, Any]:
+    """What was decided about the compliance term: auto's test and held-out errors, or
+    the mode asked for; the term itself is the model's ``compliance`` section."""
+    if result.compliance is not None:
+        return result.compliance.as_dict()
+    comp = result.model.compliance
+    if comp is None:
+        return {"mode": "off", "kept": False}
+    return {"mode": "on", "kept": True}
 
 
 def _noise(result: Result) -> dict[str, Any]:
