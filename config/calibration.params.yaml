@@ -59,6 +59,10 @@
     # (a wrist camera seeing a fixed board) | auto (the likelier); empty: the model's
     # measurement.noise_frame, else auto.
     noise_frame: ""
+    # Joint compliance under gravity: auto (kept when a nested F-test and a 5-fold
+    # held-out check both favour it) | off | on; empty: the model file's compliance.mode,
+    # else auto.
+    compliance: ""
     # Position noise for the weighting (m); 0: the model's. Range [0, 1].
     sigma_position: 0.0
     # Orientation noise for the weighting (rad); 0: the model's. Range [0, pi].

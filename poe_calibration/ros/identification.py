@@ -67,11 +67,16 @@ def start_model(model: Model, samples: Samples, opt: Options, estimate: bool,
 
 def identify_samples(model: Model, samples: Samples, method: str, settings: Settings,
                      result_path: Path, source: str,
-                     info: Callable[[str], None]) -> Outcome:
-    """Identify ``model`` from ``samples`` and write ``result_path`` on success."""
+                     info: Callable[[str], None], compliance: str = "") -> Outcome:
+    """Identify ``model`` from ``samples`` and write ``result_path`` on success; the
+    compliance mode is ``compliance``, else the node's, else the model file's, else auto."""
+    from dataclasses import replace
+
     from poe_calibration.core.identify import identify
 
-    opt = options(method, settings, model.metres_per_unit)
+    opt = replace(options(method, settings, model.metres_per_unit),
+                  compliance=compliance or settings.compliance or model.compliance_mode
+                  or "auto")
     started = time.monotonic()
     try:
         result = identify(start_model(model, samples, opt, settings.estimate_frames, info),
@@ -81,6 +86,8 @@ def identify_samples(model: Model, samples: Samples, method: str, settings: Sett
     except PoeCalibrationError as exc:
         return Outcome(False, f"identification failed: {exc}")
     text = summary(result, model.metres_per_unit, time.monotonic() - started)
+    if result.compliance is not None:
+        info(f"compliance (auto): {result.compliance.reason}")
     if not result.converged:
         return Outcome(False, f"did not converge ({result.reason}): {text}", result)
     try:

@@ -333,7 +333,8 @@ class CalibrationNode(Node):
 
     def _on_identify(self, request: Identify.Request,
                      response: Identify.Response) -> Identify.Response:
-        response.success, response.message, model = self.identify(request.method)
+        response.success, response.message, model = self.identify(request.method,
+                                                                  request.compliance)
         if model is not None:
             response.model = model
         return response
@@ -344,11 +345,13 @@ class CalibrationNode(Node):
             return
         self.get_logger().warning(f"auto_identify: {message}")
 
-    def identify(self, method: str) -> tuple[bool, str, CalibratedModel | None]:
+    def identify(self, method: str,
+                 compliance: str = "") -> tuple[bool, str, CalibratedModel | None]:
         """Identify from the samples buffered now; (success, message, model message).
 
         Success publishes the model on ``~/calibrated_model`` (latched) and writes
-        RESULT.yaml beside the sample log. ``method`` empty: the node's parameter.
+        RESULT.yaml beside the sample log. ``method``, ``compliance`` empty: the node's
+        parameters.
         """
         s = self.settings
         method = method or s.method
@@ -366,7 +369,7 @@ class CalibrationNode(Node):
         try:
             outcome = identify_samples(self.model, samples, method, s, self.result_path,
                                        str(self.log.path if self.log else ""),
-                                       self.get_logger().info)
+                                       self.get_logger().info, compliance)
         finally:
             self._identifying = False
         msg = None if outcome.result is None else model_to_msg(

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from poe_calibration.core.compliance import MODES as COMPLIANCE_MODES
 from poe_calibration.errors import ConfigError, PoeCalibrationError
 
 if TYPE_CHECKING:
@@ -129,6 +130,10 @@ PARAMETERS: dict[str, Spec] = {
                             "auto (the likelier); empty: the model's measurement.noise_frame, "
                             "else auto.",
                         expects="empty or one of " + ", ".join(NOISE_FRAMES)),
+    "compliance": Spec("", "Joint compliance under gravity: auto (kept when a nested F-test "
+                           "and a 5-fold held-out check both favour it) | off | on; empty: "
+                           "the model file's compliance.mode, else auto.",
+                       expects="empty or one of auto, off, on"),
     "sigma_position": Spec(0.0, "Position noise for the weighting (m); 0: the model's.",
                            range=(0.0, 1.0), expects=">= 0 m (0: the model's noise)"),
     "sigma_orientation": Spec(0.0, "Orientation noise for the weighting (rad); 0: the "
@@ -203,6 +208,7 @@ class Settings:
     weighting: Weighting
     noise: str
     noise_frame: str  # "" : the model's, else chosen by likelihood
+    compliance: str  # "" : the model's mode, else auto
     session: dict[str, Any]  # SessionConfig.for_model overrides (None: the model's)
     time_offset: float
     sigma_position: float
@@ -304,7 +310,8 @@ def validate(values: dict[str, Any]) -> Settings:
     """
     _check_model_source(values)
     for name, allowed in (("method", METHODS), ("weighting", WEIGHTINGS),
-                          ("noise", NOISE_MODES), ("noise_frame", ("", *NOISE_FRAMES))):
+                          ("noise", NOISE_MODES), ("noise_frame", ("", *NOISE_FRAMES)),
+                          ("compliance", ("", *COMPLIANCE_MODES))):
         if values[name] not in allowed:
             raise ConfigError(f"parameter '{name}' must be one of {', '.join(allowed)}, got "
                               f"{values[name]!r}")
@@ -336,7 +343,7 @@ def validate(values: dict[str, Any]) -> Settings:
         record_bag=resolve_file(values["record_bag"], "record_bag")
         if values["record_bag"] else None,
         method=values["method"], weighting=values["weighting"], noise=values["noise"],
-        noise_frame=values["noise_frame"], session=session,
+        noise_frame=values["noise_frame"], compliance=values["compliance"], session=session,
         time_offset=values["time_offset"], sigma_position=values["sigma_position"],
         sigma_orientation=values["sigma_orientation"], min_samples=values["min_samples"],
         estimate_frames=values["estimate_frames"], auto_identify=values["auto_identify"],
