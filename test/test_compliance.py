@@ -208,3 +208,61 @@ def test_known_masses_give_stiffness(nominal: Model) -> None:
     for i, term in enumerate(fit.terms):
         assert abs(k[i] - true_k[term.joint]) < 3.5 * sigma_k[i], (term, k[i], sigma_k[i])
     assert sigma_k[0] < 0.1 * k[0] and sigma_k[1] < 0.1 * k[1]
+
+
+def test_identifiability_counts_the_terms(nominal: Model) -> None:
+    from poe_calibration.core.identifiability import study
+
+    theta = random_theta(nominal, 60, np.random.default_rng(2))
+    report = study(nominal, theta)
+    assert report.compliance_rank == 3 and len(report.compliance_terms) == 3
+    assert "3 of 3 coefficients identifiable" in report.text()
+    scara = load_model(CONFIG / "paper_scara" / "nominal.yaml")
+    flat = study(scara, random_theta(scara, 40, np.random.default_rng(2)))
+    assert flat.compliance_rank == 0 and not flat.compliance_terms
+
+
+def test_result_file_reproduces_the_predictions(nominal: Model, truth: Model,
+                                                tmp_path: Path) -> None:
+    """RESULT.yaml's compliance section is self-contained: the model read back predicts
+    the same tool poses as the fitted one, deflection included."""
+    from poe_calibration.io.result import save_result
+
+    result = identify(nominal, _samples(truth, 100, seed=12), Options(compliance="on"))
+    save_result(tmp_path / "r.yaml", result)
+    back = load_model(tmp_path / "r.yaml")
+    assert back.compliance is not None and back.compliance.sigma is not None
+    theta = random_theta(nominal, 50, np.random.default_rng(7))
+    np.testing.assert_allclose(Chain.from_model(back).forward(theta),
+                               Chain.from_model(result.model).forward(theta), atol=1e-9)
+    geometric = replace(back, compliance=None)
+    moved = Chain.from_model(back).forward(theta)[:, :3, 3] - Chain.from_model(
+        geometric).forward(theta)[:, :3, 3]
+    assert np.abs(moved).max() > 0.05  # mm: the term is really applied
+
+
+def test_cli_keeps_the_term_and_says_why(tmp_path: Path) -> None:
+    import json
+    import subprocess
+    import sys
+
+    cli = [sys.executable, "-m", "poe_calibration.cli.main"]
+    nominal, compliant = CONFIG / "paper_6dof" / "nominal.yaml", CONFIG / "paper_6dof" / (
+        "compliant.yaml")
+    samples = tmp_path / "s.csv"
+    subprocess.run([*cli, "simulate", "--nominal", str(nominal), "--truth", str(compliant),
+                    "--trials", "1", "--workers", "1", "--methods", "free",
+                    "--samples-out", str(samples)], check=True, capture_output=True)
+    out = subprocess.run([*cli, "calibrate", str(nominal), str(samples), "--json",
+                          "--output", str(tmp_path / "r.yaml")], check=True,
+                         capture_output=True, text=True)
+    data = json.loads(out.stdout)
+    assert data["compliance"]["kept"] is True and data["compliance"]["mode"] == "auto"
+    assert data["compliance"]["test"]["p_value"] < 1e-6
+    assert set(data["compliance"]["coefficients"]) == {
+        "joint_2<-wrist", "joint_3<-wrist", "joint_2<-elbow"}
+    off = subprocess.run([*cli, "calibrate", str(nominal), str(samples), "--compliance",
+                          "off", "--output", str(tmp_path / "off.yaml")], check=True,
+                         capture_output=True, text=True)
+    assert "compliance" not in off.stdout
+    assert load_model(tmp_path / "off.yaml").compliance is None

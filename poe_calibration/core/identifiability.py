@@ -96,6 +96,8 @@ class Report:
     singular_values: list[float]
     tolerance: float = RANK_TOLERANCE  # singular values above it × the largest count
     rank_singular_values: list[float] = field(default_factory=list)  # of A_r, unit columns
+    compliance_terms: list[str] = field(default_factory=list)  # candidates (core.compliance)
+    compliance_rank: int = 0  # how many of them the samples identify beside the geometry
 
     def to_dict(self) -> dict[str, Any]:
         return dict(self.__dict__)
@@ -146,6 +148,14 @@ class Report:
             lines.append(f"  constrained basis: rank {self.constrained_rank} of "
                          f"{self.constrained_size} (the declared relations remove "
                          f"{self.free_basis_size - self.constrained_size})")
+        if self.compliance_terms:
+            lines.append(f"  joint compliance under gravity: {self.compliance_rank} of "
+                         f"{len(self.compliance_terms)} coefficients identifiable beside the "
+                         f"geometry ({', '.join(self.compliance_terms)}); "
+                         f"{self.free_basis_rank + self.compliance_rank} parameters in all")
+        else:
+            lines.append("  joint compliance under gravity: no joint carries a varying "
+                         "gravity torque (every loaded axis parallel to gravity)")
         sv = np.array(self.singular_values)
         lines.append(f"  singular values (unit columns, free basis): largest {sv[0]:.3g}, "
                      f"smallest {sv[-1]:.3g}, condition {sv[0] / max(sv[-1], 1e-300):.3g}")
@@ -186,6 +196,7 @@ def study(model: Model, theta: Array, *, points: bool = False,
     if model.constraints:
         j_c, b_c = linearised(model, samples, "constrained", "none")
         c_rank, c_size = numerical_rank(j_c, tol)[0], b_c.size
+    comp_names, comp_rank = _compliance_rank(model, samples, rank_free, tol)
     r, t = counts(model)
     return Report(model=model.name, samples=len(theta), revolute=r, prismatic=t,
                   ratios=len(model.calibrate_ratios), pitches=len(pitch_joints(model)),
@@ -195,7 +206,25 @@ def study(model: Model, theta: Array, *, points: bool = False,
                   offset_dependence=dep, free_basis_rank=rank_free,
                   free_basis_size=b_free.size, constrained_rank=c_rank,
                   constrained_size=c_size, singular_values=[float(x) for x in sv],
-                  tolerance=tol, rank_singular_values=[float(x) for x in sv_r])
+                  tolerance=tol, rank_singular_values=[float(x) for x in sv_r],
+                  compliance_terms=comp_names, compliance_rank=comp_rank)
+
+
+def _compliance_rank(model: Model, samples: Samples, rank_free: int,
+                     tol: float) -> tuple[list[str], int]:
+    """The candidate compliance coefficients (``core.compliance``) and how many of them
+    raise the rank of the free Jacobian: those identifiable beside the geometry."""
+    from poe_calibration.core.errors import ConfigError
+    from poe_calibration.core.identify import with_compliance
+
+    try:
+        comp_model = with_compliance(model, samples, "on")
+    except ConfigError:
+        return [], 0
+    assert comp_model.compliance is not None
+    j, _ = linearised(comp_model, samples, "free", "none")
+    return (comp_model.compliance.labels(model.joint_names),
+            numerical_rank(j, tol)[0] - rank_free)
 
 
 def _point_study(model: Model, chain: Chain, theta: Array, a_full: Array, g: Array,
