@@ -51,6 +51,7 @@ SOURCES: tuple[str, ...] = ("masses", "geometry")
 STANDARD_GRAVITY = 9.80665  # m/s²
 DEFAULT_GRAVITY = (0.0, 0.0, -1.0)  # −z of the measurement frame (a levelled tracker)
 PARALLEL_TOLERANCE = 0.05  # |ĝ × ω| below it (3°): the axis is parallel to gravity
+MEMO = 4  # sample sets whose regressors a term keeps
 MIN_VARIATION = 1e-6  # a regressor's spread below this fraction of the largest: dropped
 
 
@@ -115,23 +116,27 @@ class Compliance:
                        _memo=self._memo)
 
     def regressors(self, theta: Array) -> Array:
-        """φ (m, c) at joint values ``theta`` (m, n); the last sample set's are kept,
-        since a fit asks for the same ones at every step."""
+        """φ (m, c) at joint values ``theta`` (m, n); those of the last few sample sets
+        are kept, since a fit asks for the same ones at every step."""
         theta = np.atleast_2d(np.asarray(theta, dtype=float))
         for kept, phi in self._memo:
-            if kept is theta or (kept.shape == theta.shape and np.array_equal(kept, theta)):
+            if kept is theta:
+                return phi
+        for kept, phi in self._memo:
+            if kept.shape == theta.shape and np.array_equal(kept, theta):
                 return phi
         phi = gravity_torques(self, theta)
-        self._memo[:] = [(theta, phi)]
+        self._memo[:] = [(theta, phi), *self._memo[:MEMO - 1]]
         return phi
 
     def deflection(self, theta: Array) -> Array:
         """δθ (m, n): each term's β φ added to its joint."""
         theta = np.atleast_2d(np.asarray(theta, dtype=float))
-        out = np.zeros_like(theta)
-        if self.size:
-            np.add.at(out.T, self.joints, (self.regressors(theta) * self.coefficients).T)
-        return out
+        if not self.size:
+            return np.zeros_like(theta)
+        select = np.zeros((self.size, theta.shape[1]))
+        select[np.arange(self.size), self.joints] = self.coefficients
+        return self.regressors(theta) @ select
 
     def stiffness(self) -> Array:
         """K = 1/β (N·m/rad) of a ``masses`` term (inf where β = 0)."""
@@ -141,12 +146,16 @@ class Compliance:
 
 def _cumulative(reference: Array, ratios: Array, theta: Array) -> Array:
     """C₀ = I, C_k = C_{k−1} exp(ξ̂_k r_k θ_k) of the nominal chain (n+1, m, 4, 4)."""
+    from poe_calibration.core.kinematics import Chain
+
     m, n = theta.shape
+    prismatic = np.linalg.norm(reference[:, 3:], axis=1) < 0.5
+    chain = Chain(reference, np.eye(4), ratios, np.zeros(n), np.full(n, -1), prismatic)
+    factors = chain.factors(chain.coefficients(theta))
     out = np.empty((n + 1, m, 4, 4))
     out[0] = np.eye(4)
-    q = theta * ratios
     for k in range(n):
-        out[k + 1] = out[k] @ se3.exp(reference[k] * q[:, k, None])
+        np.matmul(out[k], factors[k], out=out[k + 1])
     return out
 
 
@@ -301,5 +310,6 @@ def active(comp: Compliance, theta: Array) -> tuple[Compliance, list[str]]:
         keep.append(k)
     kept = replace(comp, terms=tuple(comp.terms[k] for k in keep),
                    coefficients=comp.coefficients[keep],
-                   sigma=None if comp.sigma is None else comp.sigma[keep], _memo=[])
+                   sigma=None if comp.sigma is None else comp.sigma[keep],
+                   _memo=[(np.atleast_2d(np.asarray(theta, dtype=float)), phi[:, keep])])
     return kept, why

@@ -100,12 +100,13 @@ class BasisTerms:
                           rows(lay.ratio(0)), rows(lay.pitch(0)))
 
 
+JointWeights = tuple[NDArray[np.int_], Array]  # (factors, W (m, factors, c))
 CHUNK = 1024  # samples per block: the stacked Adjoints of a block stay in cache
 
 
 def jacobian_times(chain: Chain, theta: Array, basis: Array | BasisTerms,
                    coefficients: Array | None = None, left: Array | None = None,
-                   joint_weights: Array | None = None) -> Array:
+                   joint_weights: JointWeights | None = None) -> Array:
     """A B (m, 6, p) for a basis B (Layout.size, p), or its prepared BasisTerms.
 
     A is a sum over the cumulative products: A B = Σⱼ Ad_{Cⱼ} Mⱼ with constant
@@ -115,44 +116,47 @@ def jacobian_times(chain: Chain, theta: Array, basis: Array | BasisTerms,
     ``coefficients``: the chain's ``Chain.coefficients(theta)``, if already known.
     ``left`` (m, 6, 6): per-sample maps applied in front, W A B (the whitening), folded
     into the first of the cumulative Adjoints at no cost.
-    ``joint_weights`` (m, n, c): c more columns Σₖ lₖ Wₖ after the p of the basis, the
-    lines lₖ = Ad_{Cₖ₋₁} ξₖ of the factor coordinates weighted per sample (the
-    compliance coefficients: ∂qₖ/∂β, ``compliance_weights``)."""
+    ``joint_weights`` (factors k, W (m, len(k), c)): c more columns Σₖ lₖ Wₖ after the p
+    of the basis, the lines lₖ = Ad_{Cₖ₋₁} ξₖ of those factor coordinates weighted per
+    sample (the compliance coefficients: ∂qₖ/∂β, ``compliance_weights``)."""
     theta = np.atleast_2d(np.asarray(theta, dtype=float))
     terms = basis if isinstance(basis, BasisTerms) else BasisTerms.of(basis, Layout.of(chain))
     if coefficients is None:
         coefficients = chain.coefficients(theta)
     if theta.shape[0] <= CHUNK:
         return _jacobian_block(chain, theta, terms, coefficients, left, joint_weights)
-    extra = 0 if joint_weights is None else joint_weights.shape[2]
+    extra = 0 if joint_weights is None else joint_weights[1].shape[2]
     out = np.empty((theta.shape[0], 6, terms.stacked.shape[1] + extra))
     for i in range(0, theta.shape[0], CHUNK):
         out[i:i + CHUNK] = _jacobian_block(
             chain, theta[i:i + CHUNK], terms, coefficients[:, i:i + CHUNK],
             None if left is None else left[i:i + CHUNK],
-            None if joint_weights is None else joint_weights[i:i + CHUNK])
+            None if joint_weights is None else (joint_weights[0],
+                                                joint_weights[1][i:i + CHUNK]))
     return out
 
 
-def compliance_weights(chain: Chain, theta: Array) -> Array | None:
-    """∂q/∂β (m, n, c) of the chain's compliance term: rₖ φ on the deflected joint's
-    coordinate, plus h rₖ φ on its screw axis (eq. 46); None without a term."""
+def compliance_weights(chain: Chain, theta: Array) -> JointWeights | None:
+    """∂q/∂β of the chain's compliance term on the factors it moves: rₖ φ on the
+    deflected joint's coordinate, plus h rₖ φ on its screw axis (eq. 46); (factors k,
+    W (m, len(k), c)), None without a term."""
     comp = chain.compliance
     if comp is None or not comp.size:
         return None
     theta = np.atleast_2d(theta)
     phi = comp.regressors(theta)
-    out = np.zeros((theta.shape[0], chain.n, comp.size))
+    rows = chain.deflected_rows
+    out = np.zeros((theta.shape[0], rows.size, comp.size))
     for c, j in enumerate(comp.joints):
-        out[:, j, c] = chain.ratios[j] * phi[:, c]
+        out[:, np.searchsorted(rows, j), c] = chain.ratios[j] * phi[:, c]
         s = chain.screw_of[j]
         if s >= 0:
-            out[:, s, c] += chain.pitch[j] * chain.ratios[j] * phi[:, c]
-    return out
+            out[:, np.searchsorted(rows, s), c] += chain.pitch[j] * chain.ratios[j] * phi[:, c]
+    return rows, out
 
 
 def _jacobian_block(chain: Chain, theta: Array, terms: BasisTerms, coefficients: Array,
-                    left: Array | None, joint_weights: Array | None = None) -> Array:
+                    left: Array | None, joint_weights: JointWeights | None = None) -> Array:
     n, m = chain.n, theta.shape[0]
     ads = chain.cumulative_adjoints(theta, coefficients, left)
     consts = terms.stacked
@@ -161,14 +165,14 @@ def _jacobian_block(chain: Chain, theta: Array, terms: BasisTerms, coefficients:
         consts[:6 * n] += (chain.twists[:, :, None] * terms.offsets[:, None]).reshape(6 * n, -1)
     # Ad_{C₀} … Ad_{Cₙ} side by side (6m, 6(n+1)) times the stacked Mⱼ: one product
     out = (ads.reshape(6 * m, 6 * (n + 1)) @ consts).reshape(m, 6, -1)
-    if terms.ratios is None and terms.pitches is None and joint_weights is None:
+    if joint_weights is not None:  # the lines of the deflected factors only
+        rows, weights = joint_weights
+        moved = np.einsum("mikj,kj->mik", ads[:, :, rows], chain.twists[rows])
+        out = np.concatenate([out, moved @ weights], axis=2)
+    if terms.ratios is None and terms.pitches is None:
         return out
     # lines lₖ = Ad_{Cₖ₋₁} ξₖ (m, 6, n); ratio and pitch columns of eqs. (35), (44)-(46)
     lines = np.einsum("mikj,kj->mik", ads[:, :, :n], chain.twists)
-    if joint_weights is not None:
-        out = np.concatenate([out, lines @ joint_weights], axis=2)
-    if terms.ratios is None and terms.pitches is None:
-        return out
     p = terms.stacked.shape[1]
     theta = chain.effective(theta)
     cols = theta[:, None, :] * lines

@@ -121,13 +121,27 @@ class Chain:
         np.matmul(out[:, 1:3], at[:, None], out=out[:, 4:6])
         return out.reshape(self.n, 6, 36)
 
-    def coefficients(self, theta: Array) -> Array:
+    def coefficients(self, theta: Array, undeflected: Array | None = None) -> Array:
         """The functions of the factor coordinates q that the factors are linear in,
         [1, sin q, 1 − cos q, q, q sin q, q (1 − cos q)] (n, m, 6). They depend on the
-        chain only through its ratios and pitches, so callers may keep them."""
-        qt = self.coordinates(np.atleast_2d(theta)).T[..., None]  # (n, m, 1)
-        s, c1 = np.sin(qt), 1.0 - np.cos(qt)
-        return np.concatenate([np.ones_like(qt), s, c1, qt, qt * s, qt * c1], axis=2)
+        chain only through its ratios, pitches and compliance coefficients, so callers
+        may keep them. ``undeflected``: those of the same ratios and pitches without the
+        compliance term, of which only the deflected joints' rows are recomputed."""
+        if undeflected is not None and self.compliance is not None and self.compliance.size:
+            rows = self.deflected_rows
+            out = undeflected.copy()
+            out[rows] = _series(self.coordinates(np.atleast_2d(theta))[:, rows].T[..., None])
+            return out
+        return _series(self.coordinates(np.atleast_2d(theta)).T[..., None])
+
+    @cached_property
+    def deflected_rows(self) -> NDArray[np.int_]:
+        """Factors whose coordinate the compliance term moves: its joints and their
+        screw axes (eq. 46)."""
+        assert self.compliance is not None
+        joints = np.unique(self.compliance.joints)
+        screws = self.screw_of[joints]
+        return np.union1d(joints, screws[screws >= 0])
 
     def factors(self, coefficients: Array) -> Array:
         """exp(ξ̂ₖ qₖ) (n, m, 4, 4) for every factor and sample, from ``coefficients``:
@@ -209,6 +223,12 @@ class Chain:
         g = self.forward(theta, coefficients)
         t = self.targets[markers]
         return np.einsum("mij,mj->mi", g[:, :3, :3], t) + g[:, :3, 3], g
+
+
+def _series(qt: Array) -> Array:
+    """[1, sin q, 1 − cos q, q, q sin q, q (1 − cos q)] along a last axis of q (…, 1)."""
+    s, c1 = np.sin(qt), 1.0 - np.cos(qt)
+    return np.concatenate([np.ones_like(qt), s, c1, qt, qt * s, qt * c1], axis=2)
 
 
 def _product(e: Array) -> Array:

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import copy
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import cached_property
 
 import numpy as np
@@ -175,7 +175,9 @@ class Problem:
         self.relation_rank: int | None = None  # independent relations (on them)
         self._free_terms: jacobian.BasisTerms | None = None  # prepared with the free basis
         # the factors' functions of θ: fixed unless a ratio or pitch is identified
-        self._coefficients: tuple[Array, Array, Array | None, Array] | None = None
+        self._coefficients: tuple[Array, Array, Array] | None = None
+        self._deflected: tuple[Array, Array] | None = None  # (β, coefficients) with them
+        self._weights: tuple[Array, Array, Array, jacobian.JointWeights] | None = None
 
     def for_method(self, method: str) -> Problem:
         """The same whitened samples for another method (the constrained fit's free
@@ -194,11 +196,31 @@ class Problem:
         """``Chain.coefficients`` of the samples, kept while the chain's ratios and
         pitches (all they depend on) stay those they were computed with."""
         kept = self._coefficients
-        beta = None if chain.compliance is None else chain.compliance.coefficients
+        if kept is None or not (_same(kept[0], chain.ratios) and _same(kept[1], chain.pitch)):
+            plain = replace(chain, compliance=None) if chain.compliance is not None else chain
+            kept = self._coefficients = (chain.ratios, chain.pitch,
+                                         plain.coefficients(self.theta))
+            self._deflected = None
+        if chain.compliance is None or not chain.compliance.size:
+            return kept[2]
+        beta, deflected = chain.compliance.coefficients, self._deflected
+        if deflected is None or not _same(deflected[0], beta):
+            deflected = self._deflected = (beta, chain.coefficients(self.theta, kept[2]))
+        return deflected[1]
+
+    def compliance_weights(self, chain: Chain) -> jacobian.JointWeights | None:
+        """``jacobian.compliance_weights`` of the samples, kept while the chain's ratios
+        and pitches and its term's regressors (all they depend on) stay the same."""
+        comp = chain.compliance
+        if comp is None or not comp.size:
+            return None
+        kept = self._weights
         if kept is None or not (_same(kept[0], chain.ratios) and _same(kept[1], chain.pitch)
-                                and _same_or_none(kept[2], beta)):
-            kept = self._coefficients = (chain.ratios, chain.pitch, beta,
-                                         chain.coefficients(self.theta))
+                                and kept[2] is comp.regressors(self.theta)):
+            weights = jacobian.compliance_weights(chain, self.theta)
+            assert weights is not None
+            kept = self._weights = (chain.ratios, chain.pitch, comp.regressors(self.theta),
+                                    weights)
         return kept[3]
 
     def free_basis(self, chain: Chain) -> bases.ErrorBasis:
@@ -306,7 +328,7 @@ class Problem:
         terms: jacobian.BasisTerms | Array = cols
         if basis is self._free and self._free_terms is not None:  # prepared with it
             terms = self._free_terms
-        weights = jacobian.compliance_weights(chain, self.theta)
+        weights = self.compliance_weights(chain)
         if self.markers is None:  # whitened in the product itself
             rows = jacobian.jacobian_times(chain, self.theta, terms, self.coefficients(chain),
                                            left=self.white, joint_weights=weights)
@@ -314,16 +336,12 @@ class Problem:
             rows = jacobian.jacobian_times(chain, self.theta, terms, self.coefficients(chain),
                                            joint_weights=weights)
             if weights is not None:  # the compliance columns move no target
-                cols = np.hstack([cols, np.zeros((cols.shape[0], weights.shape[2]))])
+                cols = np.hstack([cols, np.zeros((cols.shape[0], weights[1].shape[2]))])
             rows = self._apply(jacobian.point_jacobian(rows, point.poses, chain,
                                                        self.markers, cols)[0])
         return rows.reshape(-1, rows.shape[2])
 
 
-
-
-def _same_or_none(a: Array | None, b: Array | None) -> bool:
-    return a is b or (a is not None and b is not None and _same(a, b))
 
 
 def _same(a: Array, b: Array) -> bool:

@@ -95,13 +95,6 @@ def _position_errors(model: Model, samples: Samples) -> Array:
                           axis=1)
 
 
-def _subset(samples: Samples, idx: NDArray[np.int_]) -> Samples:
-    return replace(samples, theta=samples.theta[idx], poses=samples.poses[idx],
-                   stamps=samples.stamps[idx],
-                   markers=None if samples.markers is None else samples.markers[idx],
-                   covariance=None if samples.covariance is None else samples.covariance[idx])
-
-
 def k_fold(geometric: Model, compliant: Model, samples: Samples, opt: Options,
            noise: noise_model.Noise, folds: int = FOLDS) -> tuple[Array, Array]:
     """Held-out (mean χ² a row, mean position error) of each model refitted on the
@@ -114,9 +107,9 @@ def k_fold(geometric: Model, compliant: Model, samples: Samples, opt: Options,
     for f in range(folds):
         test, train = order[f::folds], np.setdiff1d(order, order[f::folds])
         for k, (model, mode) in enumerate(((geometric, "off"), (compliant, "on"))):
-            fit = identify(model, _subset(samples, train), replace(fixed, compliance=mode),
+            fit = identify(model, samples.subset(train), replace(fixed, compliance=mode),
                            noise=noise)
-            held = _subset(samples, test)
+            held = samples.subset(test)
             chi[k, f] = float(np.mean(_chi2(fit.model, held, noise, None))) / rows
             pos[k, f] = float(np.mean(_position_errors(fit.model, held)))
     return chi.mean(axis=1), pos.mean(axis=1)

@@ -1,0 +1,141 @@
+"""Joint compliance under gravity on simulated arms: false positives, power, speed.
+
+- False positives: the paper's 6-DoF "strict" robot (purely geometric) measured at 100
+  random poses with tracker noise (0.02 mm, 0.0002 rad), one seed a trial; how often
+  ``compliance: auto`` keeps the term (it must not, in at least 99 % of seeds), and how
+  often the F-test alone would have.
+- Power and accuracy: the same with config/paper_6dof/compliant.yaml (the strict
+  geometry sagging under gravity on joints 2 and 3): how often auto keeps the term, the
+  mean tool-position error against the truth on 300 verification poses with auto and
+  with ``--compliance off``, and the coverage of the coefficients' 2σ intervals.
+- Speed: one identification from 100 poses, free method, noise auto; the fit with the
+  term against the geometric fit (target at most 1.3x) and the auto choice with its
+  5-fold check (target at most 20x), median of repeated calls in one process.
+
+Run: .venv/bin/python benchmarks/compliance.py [--seeds 200] [--output benchmarks/COMPLIANCE.md]
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from poe_calibration.core.identify import Options, identify
+from poe_calibration.core.kinematics import Chain
+from poe_calibration.core.model import Model, random_theta
+from poe_calibration.core.samples import Samples
+from poe_calibration.core.selection import LEVEL
+from poe_calibration.core.simulate import measure
+from poe_calibration.io.model_yaml import load_model
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIG = ROOT / "config" / "paper_6dof"
+
+
+def samples_of(truth: Model, count: int, seed: int) -> Samples:
+    rng = np.random.default_rng([seed, 7])
+    theta = random_theta(truth, count, rng)
+    return Samples(truth.joint_names, theta, measure(truth, theta, 0.02, 0.0002, rng))
+
+
+def verification(model: Model, truth: Model, seed: int) -> float:
+    theta = random_theta(truth, 300, np.random.default_rng([seed, 8]))
+    a = Chain.from_model(model).forward(theta)[:, :3, 3]
+    b = Chain.from_model(truth).forward(theta)[:, :3, 3]
+    return float(np.mean(np.linalg.norm(a - b, axis=1)))
+
+
+def false_positives(nominal: Model, truth: Model, seeds: int) -> list[str]:
+    kept = f_only = 0
+    for seed in range(seeds):
+        sel = identify(nominal, samples_of(truth, 100, seed), Options(compliance="auto")
+                       ).compliance
+        assert sel is not None
+        kept += sel.kept
+        f_only += sel.p_value < LEVEL
+    return [f"- geometric truth, {seeds} seeds: auto kept the term in **{kept}** "
+            f"({100 * kept / seeds:.2f} %); the F-test alone at {LEVEL:g} would have in "
+            f"{f_only} ({100 * f_only / seeds:.2f} %). Where it is not kept, auto returns the "
+            "very geometric fit, so its held-out error equals --compliance off's."]
+
+
+def power(nominal: Model, truth: Model, seeds: int) -> list[str]:
+    kept, err_auto, err_off, inside, total = 0, [], [], 0, 0
+    beta = truth.compliance.coefficients if truth.compliance is not None else np.zeros(0)
+    for seed in range(seeds):
+        samples = samples_of(truth, 100, seed)
+        auto = identify(nominal, samples, Options(compliance="auto"))
+        off = identify(nominal, samples, Options(compliance="off"))
+        assert auto.compliance is not None
+        kept += auto.compliance.kept
+        err_auto.append(verification(auto.model, truth, seed))
+        err_off.append(verification(off.model, truth, seed))
+        comp = auto.model.compliance
+        if comp is not None and comp.sigma is not None and comp.size == beta.size:
+            inside += int(np.sum(np.abs(comp.coefficients - beta) < 2 * comp.sigma))
+            total += beta.size
+    return [f"- compliant truth, {seeds} seeds: auto kept the term in **{kept}** "
+            f"({100 * kept / seeds:.0f} %).",
+            f"- mean tool-position error against the truth on 300 verification poses "
+            f"(median over seeds): auto **{np.median(err_auto):.4f} mm**, --compliance off "
+            f"{np.median(err_off):.4f} mm ({np.median(err_off) / np.median(err_auto):.1f}x).",
+            f"- coefficients inside their 2σ interval: {inside} of {total} "
+            f"({100 * inside / max(total, 1):.1f} %; 95 % expected)."]
+
+
+def _median_time(call: object, repeats: int) -> float:
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        call()  # type: ignore[operator]
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times))
+
+
+def speed(nominal: Model, truth: Model, repeats: int) -> list[str]:
+    samples = samples_of(truth, 100, 0)
+    times = {}
+    for mode in ("off", "on", "auto"):
+        opt = Options(compliance=mode)
+        identify(nominal, samples, opt)  # warm
+        times[mode] = _median_time(lambda opt=opt: identify(nominal, samples, opt), repeats)
+    return ["| fit (100 poses, free, noise auto) | median | against off | target |",
+            "|---|---|---|---|",
+            f"| --compliance off | {times['off'] * 1e3:.1f} ms | 1 | |",
+            f"| --compliance on | {times['on'] * 1e3:.1f} ms | "
+            f"{times['on'] / times['off']:.2f}x | <= 1.3x |",
+            f"| --compliance auto (F-test, 5-fold) | {times['auto'] * 1e3:.1f} ms | "
+            f"{times['auto'] / times['off']:.1f}x | <= 20x |"]
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", type=int, default=200)
+    parser.add_argument("--repeats", type=int, default=15)
+    parser.add_argument("--output", type=Path, default=None)
+    args = parser.parse_args(argv)
+    nominal = load_model(CONFIG / "nominal.yaml")
+    strict, compliant = load_model(CONFIG / "strict.yaml"), load_model(CONFIG / "compliant.yaml")
+    lines = ["# Joint compliance under gravity: simulated checks", "",
+             (__doc__ or "").split("\n\n", 1)[1].rsplit("Run:", 1)[0].strip(), "",
+             f"Machine: {platform.machine()} {platform.system()}, Python "
+             f"{sys.version.split()[0]}, numpy {np.__version__}; date "
+             f"{time.strftime('%Y-%m-%d')}. Rerun: `.venv/bin/python benchmarks/compliance.py "
+             f"--seeds {args.seeds} --output benchmarks/COMPLIANCE.md`.", "",
+             "## False positives", "", *false_positives(nominal, strict, args.seeds), "",
+             "## Power and accuracy", "", *power(nominal, compliant, max(args.seeds // 4, 10)),
+             "", "## Speed", "", *speed(nominal, strict, args.repeats), ""]
+    text = "\n".join(lines)
+    if args.output:
+        args.output.write_text(text)
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
