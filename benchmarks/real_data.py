@@ -473,14 +473,39 @@ def report(problems: list[Problem]) -> str:
     return "\n".join(lines)
 
 
+def report_compliance(problems: list[Problem]) -> str:
+    """Held-out errors with and without the joint-compliance term (core.compliance), the
+    default noise, each fold, and what ``auto`` decided in each."""
+    lines = ["| data set | compliance | " + HEADER[0].split("| model | ", 1)[1],
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    decisions = []
+    for p in problems:
+        for mode in ("off", "on", "auto"):
+            opt = dataclasses.replace(DEFAULT, compliance=mode)
+            try:
+                e = cross_validated(p, opt)
+            except PoeCalibrationError as err:
+                lines.append(f"| {p.name} | {mode} | {err} |")
+                continue
+            lines.append(f"| {p.name} | {mode} " + _row("", e)[len("|  "):])
+        for fold in range(4):
+            r = run(p, dataclasses.replace(DEFAULT, compliance="auto"), fold)["result"]
+            sel = r.compliance  # type: ignore[attr-defined]
+            decisions.append(f"- {p.name}, fold {fold}: {sel.reason if sel else '-'}")
+    return "\n".join([*lines, "", *decisions])
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--datasets", type=Path, default=DATASETS)
+    parser.add_argument("--compliance", action="store_true",
+                        help="only the table with and without the joint-compliance term")
     args = parser.parse_args(argv)
     if not args.datasets.is_dir():
         print(f"datasets folder {args.datasets} not found", file=sys.stderr)
         return 2
-    print(report([positioner(args.datasets), franka(args.datasets)]))
+    problems = [positioner(args.datasets), franka(args.datasets)]
+    print(report_compliance(problems) if args.compliance else report(problems))
     return 0
 
 
