@@ -84,7 +84,7 @@ def power(nominal: Model, truth: Model, seeds: int) -> list[str]:
             f"- mean tool-position error against the truth on 300 verification poses "
             f"(median over seeds): auto **{np.median(err_auto):.4f} mm**, --compliance off "
             f"{np.median(err_off):.4f} mm ({np.median(err_off) / np.median(err_auto):.1f}x).",
-            f"- coefficients inside their 2σ interval: {inside} of {total} "
+            f"- coefficients inside their 2-sigma interval: {inside} of {total} "
             f"({100 * inside / max(total, 1):.1f} %; 95 % expected)."]
 
 
