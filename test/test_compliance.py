@@ -266,3 +266,15 @@ def test_cli_keeps_the_term_and_says_why(tmp_path: Path) -> None:
                          capture_output=True, text=True)
     assert "compliance" not in off.stdout
     assert load_model(tmp_path / "off.yaml").compliance is None
+
+
+@pytest.mark.parametrize("d1", [1, 2, 3, 7])
+@pytest.mark.parametrize("d2", [1, 5, 40, 567, 20000])
+def test_f_test_p_value_equals_scipy(d1: int, d2: int) -> None:
+    from scipy.stats import f
+
+    from poe_calibration.core.selection import f_test_p
+
+    for stat in (1e-3, 0.3, 1.0, 2.5, 12.0, 250.0):
+        np.testing.assert_allclose(f_test_p(stat, d1, d2), f.sf(stat, d1, d2), rtol=1e-9,
+                                   atol=1e-300)

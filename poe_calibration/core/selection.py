@@ -70,12 +70,46 @@ class Selection:
 
 
 def f_test_p(statistic: float, d1: int, d2: int) -> float:
-    """P(F(d1, d2) > statistic): the regularised incomplete beta function."""
-    from scipy.special import betainc  # only here: the auto choice needs it
-
+    """P(F(d1, d2) > statistic) = I_x(d2/2, d1/2) at x = d2/(d2 + d1 F), the regularised
+    incomplete beta function. Computed here rather than by scipy.special.betainc: a
+    plain ``calibrate`` loads no scipy (benchmarks/STARTUP.md); the tests compare the
+    two."""
     if not statistic > 0:
         return 1.0
-    return float(betainc(d2 / 2, d1 / 2, d2 / (d2 + d1 * statistic)))
+    return regularised_beta(d2 / (d2 + d1 * statistic), d2 / 2, d1 / 2)
+
+
+def regularised_beta(x: float, a: float, b: float) -> float:
+    """I_x(a, b) by its continued fraction (modified Lentz), taken on the side where
+    it converges fast (x below (a + 1)/(a + b + 2)), else by I_x(a, b) = 1 − I_{1−x}(b, a)."""
+    if x <= 0.0:
+        return 0.0
+    if x >= 1.0:
+        return 1.0
+    if x > (a + 1) / (a + b + 2):
+        return 1.0 - regularised_beta(1.0 - x, b, a)
+    log_front = (math.lgamma(a + b) - math.lgamma(a) - math.lgamma(b) + a * math.log(x)
+                 + b * math.log1p(-x))
+    return math.exp(log_front) / a * _beta_fraction(x, a, b)
+
+
+def _beta_fraction(x: float, a: float, b: float, tiny: float = 1e-300) -> float:
+    """1/(1 + d₁/(1 + d₂/(1 + …))) with d₂ₖ₊₁ = −(a+k)(a+b+k)x/((a+2k)(a+2k+1)) and
+    d₂ₖ = k(b−k)x/((a+2k−1)(a+2k)), evaluated by the modified Lentz method."""
+    c, d = 1.0, 1.0 - (a + b) * x / (a + 1)
+    d = 1.0 / (d if abs(d) > tiny else tiny)
+    out = d
+    for k in range(1, 10_000):
+        for num in (k * (b - k) * x / ((a + 2 * k - 1) * (a + 2 * k)),
+                    -(a + k) * (a + b + k) * x / ((a + 2 * k) * (a + 2 * k + 1))):
+            d = 1.0 + num * d
+            d = 1.0 / (d if abs(d) > tiny else tiny)
+            c = 1.0 + num / c
+            c = c if abs(c) > tiny else tiny
+            out *= c * d
+        if abs(c * d - 1.0) < 1e-15:
+            break
+    return out
 
 
 def _chi2(model: Model, samples: Samples, noise: noise_model.Noise,
