@@ -278,3 +278,19 @@ def test_f_test_p_value_equals_scipy(d1: int, d2: int) -> None:
     for stat in (1e-3, 0.3, 1.0, 2.5, 12.0, 250.0):
         np.testing.assert_allclose(f_test_p(stat, d1, d2), f.sf(stat, d1, d2), rtol=1e-9,
                                    atol=1e-300)
+
+
+def test_calibrated_model_message_carries_the_term(nominal: Model, truth: Model) -> None:
+    """CalibratedModel's compliance fields, SI: the model read back from the message
+    predicts the fitted model's tool positions (m against mm), deflection included."""
+    from poe_calibration.ros.conversions import model_to_msg, msg_to_model
+
+    result = identify(nominal, _samples(truth, 100, seed=13), Options(compliance="auto"))
+    msg = model_to_msg(result.model, result)
+    assert msg.compliance_source == "geometry" and len(msg.compliance_coefficients) == 3
+    assert msg.compliance_decision.startswith("kept")
+    back = msg_to_model(msg, nominal)
+    theta = random_theta(nominal, 40, np.random.default_rng(9))
+    np.testing.assert_allclose(Chain.from_model(back).forward(theta)[:, :3, 3] * 1e3,
+                               Chain.from_model(result.model).forward(theta)[:, :3, 3],
+                               atol=1e-8)

@@ -138,6 +138,16 @@ class Compliance:
         select[np.arange(self.size), self.joints] = self.coefficients
         return self.regressors(theta) @ select
 
+    def in_metres(self) -> Compliance:
+        """The same term with every length in m (the positions of the masses and the
+        reference twists' v of revolute joints); the coefficients are unit-free of it."""
+        scale = self.metres_per_unit
+        ref = self.reference.copy()
+        ref[np.linalg.norm(ref[:, 3:], axis=1) > 0.5, :3] *= scale
+        return replace(self, reference=ref, metres_per_unit=1.0, _memo=[],
+                       masses=tuple(replace(m, position=m.position * scale)
+                                    for m in self.masses))
+
     def stiffness(self) -> Array:
         """K = 1/β (N·m/rad) of a ``masses`` term (inf where β = 0)."""
         with np.errstate(divide="ignore"):

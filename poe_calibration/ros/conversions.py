@@ -27,6 +27,7 @@ from poe_calibration.core import se3
 from poe_calibration.core.model import Joint, Model, Target
 
 if TYPE_CHECKING:
+    from poe_calibration.core.compliance import Compliance
     from poe_calibration.core.identify import Result
 
 Array = NDArray[np.float64]
@@ -153,7 +154,11 @@ def model_to_msg(model: Model, result: Result | None = None, *, frame_id: str = 
                          z=float(t.position[2] * scale)) for t in model.targets]
     msg.reduction_ratios = [float(j.ratio) for j in model.joints]
     msg.pitches = [float(j.pitch * scale) for j in model.joints]
+    if model.compliance is not None:
+        _compliance_to_msg(model.compliance.in_metres(), msg)
     if result is not None:
+        if result.compliance is not None:
+            msg.compliance_decision = result.compliance.reason
         msg.method = result.method
         msg.weighting = result.weighting
         msg.samples_used = int(result.samples_used)
@@ -163,6 +168,50 @@ def model_to_msg(model: Model, result: Result | None = None, *, frame_id: str = 
         msg.rms_position = float(result.after.rms_position * scale)
         msg.rms_orientation = float(result.after.rms_orientation)
     return msg
+
+
+def _compliance_to_msg(comp: Compliance, msg: CalibratedModel) -> None:
+    """The compliance fields of ``msg`` from a term in metres."""
+    msg.compliance_source = comp.source
+    msg.compliance_gravity = _vector3(comp.gravity)
+    msg.compliance_mass_names = [m.name for m in comp.masses]
+    msg.compliance_mass_links = [int(m.link) for m in comp.masses]
+    msg.compliance_mass_positions = [Point(x=float(m.position[0]), y=float(m.position[1]),
+                                           z=float(m.position[2])) for m in comp.masses]
+    msg.compliance_masses = [float(m.mass) for m in comp.masses]
+    msg.compliance_term_joints = [int(t.joint) for t in comp.terms]
+    msg.compliance_term_masses = ["+".join(comp.masses[i].name for i in t.masses)
+                                  for t in comp.terms]
+    msg.compliance_coefficients = [float(b) for b in comp.coefficients]
+    msg.compliance_sigmas = ([float("nan")] * comp.size if comp.sigma is None
+                             else [float(s) for s in comp.sigma])
+    msg.compliance_reference_twists = [Twist(linear=_vector3(t[:3]), angular=_vector3(t[3:]))
+                                       for t in comp.reference]
+
+
+def compliance_from_msg(msg: CalibratedModel, ratios: Array) -> Compliance | None:
+    """The term of a CalibratedModel (lengths in m), None when it has none."""
+    from poe_calibration.core.compliance import Compliance, PointMass, Term
+
+    if not msg.compliance_source:
+        return None
+    names = list(msg.compliance_mass_names)
+    masses = tuple(PointMass(n, int(k), np.array([p.x, p.y, p.z]), float(m)) for n, k, p, m
+                   in zip(names, msg.compliance_mass_links, msg.compliance_mass_positions,
+                          msg.compliance_masses, strict=True))
+    terms = tuple(Term(int(j), tuple(names.index(x) for x in s.split("+")))
+                  for j, s in zip(msg.compliance_term_joints, msg.compliance_term_masses,
+                                  strict=True))
+    sigma = np.array(msg.compliance_sigmas, dtype=float)
+    g = msg.compliance_gravity
+    return Compliance(source="masses" if msg.compliance_source == "masses" else "geometry",
+                      gravity=np.array([g.x, g.y, g.z]), masses=masses, terms=terms,
+                      reference=np.array([[t.linear.x, t.linear.y, t.linear.z, t.angular.x,
+                                           t.angular.y, t.angular.z]
+                                          for t in msg.compliance_reference_twists]),
+                      ratios=np.asarray(ratios, dtype=float), metres_per_unit=1.0,
+                      coefficients=np.array(msg.compliance_coefficients, dtype=float),
+                      sigma=None if np.all(np.isnan(sigma)) else sigma)
 
 
 def msg_to_model(msg: CalibratedModel, template: Model) -> Model:
@@ -189,7 +238,8 @@ def msg_to_model(msg: CalibratedModel, template: Model) -> Model:
     return Model(name=template.name, joints=tuple(joints), tool=pose_to_matrix(msg.tool),
                  length_unit="m", constraints=template.constraints,
                  calibrate_ratios=template.calibrate_ratios,
-                 measurement=measurement.scaled(scale), targets=targets)
+                 measurement=measurement.scaled(scale), targets=targets,
+                 compliance=compliance_from_msg(msg, np.array(msg.reduction_ratios)))
 
 
 def model_in_metres(model: Model) -> Model:
@@ -211,4 +261,5 @@ def model_in_metres(model: Model) -> Model:
                  measurement=meas.scaled(scale),
                  extra=dict(model.extra),
                  targets=tuple(replace(t, position=np.asarray(t.position) * scale)
-                               for t in model.targets))
+                               for t in model.targets),
+                 compliance=None if model.compliance is None else model.compliance.in_metres())

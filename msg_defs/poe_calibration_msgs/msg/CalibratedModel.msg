@@ -54,3 +54,37 @@ float64 rms_position
 
 # RMS orientation residual over the samples used (rad; NaN for target points).
 float64 rms_orientation
+
+# Joint compliance under gravity (all empty for a geometric model). A reading q
+# deflects joint i to theta_i = q_i + sum over the terms k of joint i of
+# compliance_coefficients[k] * tau_k(q), where tau_k is the gravity torque about joint
+# i's axis of the term's point masses, evaluated in the chain of
+# compliance_reference_twists at the readings q: a mass m at zero-configuration
+# position c0, moved by joints up to compliance_mass_links, gives
+# m * ((g x omega_i) . (c(q) - a_i(q))) with g the unit gravity direction, omega_i and
+# a_i joint i's axis direction and a point on it (lever arms in m; m in kg times
+# 9.80665 m/s^2 for source "masses", 1 for unit masses of source "geometry").
+# Source of the point masses: "geometry" (unit masses placed from the geometry) or
+# "masses" (the links' own, kg); empty: no compliance term.
+string compliance_source
+# Unit gravity direction in the measurement frame.
+geometry_msgs/Vector3 compliance_gravity
+# The point masses: name, index of the last joint that moves it (0-based), position at
+# the zero configuration in the measurement frame (m) and mass (kg; 1 for geometry).
+string[] compliance_mass_names
+uint32[] compliance_mass_links
+geometry_msgs/Point[] compliance_mass_positions
+float64[] compliance_masses
+# The terms: the joint deflected (0-based index) and the masses loading it
+# (names joined by "+").
+uint32[] compliance_term_joints
+string[] compliance_term_masses
+# Each term's coefficient (rad/m for geometry; rad/(N m) for masses, the inverse of
+# the joint's stiffness) and its standard deviation (NaN when not estimated).
+float64[] compliance_coefficients
+float64[] compliance_sigmas
+# The nominal twists the torques are evaluated with (SI, as twists above).
+geometry_msgs/Twist[] compliance_reference_twists
+# What the identification decided about the term, and why (auto: the F-test and the
+# held-out errors).
+string compliance_decision
