@@ -294,3 +294,29 @@ def test_calibrated_model_message_carries_the_term(nominal: Model, truth: Model)
     np.testing.assert_allclose(Chain.from_model(back).forward(theta)[:, :3, 3] * 1e3,
                                Chain.from_model(result.model).forward(theta)[:, :3, 3],
                                atol=1e-8)
+
+
+def test_convert_writes_the_term_beside_a_urdf(nominal: Model, truth: Model,
+                                               tmp_path: Path) -> None:
+    import subprocess
+    import sys
+
+    from poe_calibration.io.result import save_result
+    from poe_calibration.io.urdf import urdf_forward
+
+    result = identify(nominal, _samples(truth, 100, seed=14), Options(compliance="on"))
+    save_result(tmp_path / "r.yaml", result)
+    out = subprocess.run([sys.executable, "-m", "poe_calibration.cli.main", "convert",
+                          str(tmp_path / "r.yaml"), str(tmp_path / "robot.urdf")],
+                         check=True, capture_output=True, text=True).stdout
+    assert "URDF cannot express joint compliance" in out
+    beside = tmp_path / "robot.compliance.yaml"
+    import yaml
+
+    section = yaml.safe_load(beside.read_text())["compliance"]
+    np.testing.assert_allclose([t["coefficient"] for t in section["terms"]],
+                               result.model.compliance.coefficients)
+    theta = random_theta(nominal, 20, np.random.default_rng(1))
+    geometric = Chain.from_model(replace(result.model, compliance=None)).forward(theta)
+    urdf = urdf_forward((tmp_path / "robot.urdf").read_text(), "base_link", "tool0", theta)
+    np.testing.assert_allclose(urdf[:, :3, 3] * 1e3, geometric[:, :3, 3], atol=1e-6)

@@ -13,6 +13,7 @@ constrained calibration); the FK of the written file is checked against the mode
 from __future__ import annotations
 
 import argparse
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -75,6 +76,10 @@ def run(args: argparse.Namespace) -> int:
     src, out = Path(args.input), Path(args.output)
     model = _read(src, args)
     kind = args.to or ("urdf" if out.suffix == ".urdf" else "model")
+    beside = None
+    if kind != "model" and model.compliance is not None:
+        beside = _write_compliance(model, out)
+        model = replace(model, compliance=None)
     if kind == "model":
         save_model(out, model, header=f"Converted from {src}.")
     elif kind == "urdf":
@@ -98,7 +103,28 @@ def run(args: argparse.Namespace) -> int:
         save_dh(out, table)
     print(f"wrote {out} ({kind}, {model.n} joints, lengths in "
           f"{'m' if kind == 'urdf' else model.length_unit})")
+    if beside is not None:
+        print(f"note: {kind.upper()} cannot express joint compliance: {out} holds the "
+              f"geometric part, the compliance term is in {beside}")
     return 0
+
+
+def _write_compliance(model: Model, out: Path) -> Path:
+    """The model's compliance section beside a URDF or DH file that cannot hold it:
+    OUT.compliance.yaml, with the joint names and units it refers to."""
+    import yaml
+
+    from poe_calibration.io.compliance_yaml import compliance_to_dict
+
+    path = out.with_name(out.stem + ".compliance.yaml")
+    body = {"model": model.name, "joints": list(model.joint_names),
+            "units": {"length": model.length_unit, "angle": "rad"},
+            "compliance": compliance_to_dict(model)}
+    path.write_text(f"# Joint compliance under gravity of {model.name}, beside {out.name}, "
+                    f"which holds the geometric part.\n# Lengths in {model.length_unit}; "
+                    "format: poe_calibration/io/compliance_yaml.py.\n"
+                    + yaml.safe_dump(body, sort_keys=False, default_flow_style=None, width=100))
+    return path
 
 
 def _in_model_units(g: np.ndarray, metres_per_unit: float) -> np.ndarray:
