@@ -320,3 +320,20 @@ def test_convert_writes_the_term_beside_a_urdf(nominal: Model, truth: Model,
     geometric = Chain.from_model(replace(result.model, compliance=None)).forward(theta)
     urdf = urdf_forward((tmp_path / "robot.urdf").read_text(), "base_link", "tool0", theta)
     np.testing.assert_allclose(urdf[:, :3, 3] * 1e3, geometric[:, :3, 3], atol=1e-6)
+
+
+def test_replay_report_shows_the_term(tmp_path: Path) -> None:
+    """The bag replay fits the term when asked, prints the coefficients and draws each
+    joint's deflection in the HTML report."""
+    import subprocess
+    import sys
+
+    bag = Path(__file__).resolve().parents[1] / "bags" / "paper_6dof_session"
+    out = subprocess.run([sys.executable, "-m", "poe_calibration.cli.main", "replay", str(bag),
+                          str(CONFIG / "paper_6dof" / "nominal.yaml"), "--compliance", "on",
+                          "--report", str(tmp_path / "report")], check=True,
+                         capture_output=True, text=True).stdout
+    assert "joint_2<-wrist:" in out
+    page = (tmp_path / "report" / "index.html").read_text()
+    assert "<h2>Joint compliance under gravity</h2>" in page
+    assert "joint_3&lt;-wrist" in page and page.count("data:image/png") >= 2

@@ -72,29 +72,10 @@ def summary(result: Result) -> str:
                      "carried with the rigid part of the measured targets' change")
     if result.method != "free":
         lines.append(f"  relations kept to {result.constraint_violation:.2g}")
+    from poe_calibration.io.format import compliance_lines
+
     lines += compliance_lines(result)
     return "\n".join(lines)
-
-
-def compliance_lines(result: Result) -> list[str]:
-    """The compliance decision (auto) and each coefficient with its σ."""
-    from poe_calibration.io.format import number
-
-    out = []
-    if result.compliance is not None:
-        out.append(f"  compliance (auto): {result.compliance.reason}")
-    comp = result.model.compliance
-    if comp is not None:
-        sig = comp.sigma if comp.sigma is not None else np.full(comp.size, np.nan)
-        for name, b, s in zip(comp.labels(result.model.joint_names), comp.coefficients, sig,
-                              strict=True):
-            text = f"    {name}: {number(b)} +- {number(s)} {comp.unit}"
-            if comp.source == "masses" and b > 0:
-                lo, hi = 1 / (b + 1.96 * s), (1 / (b - 1.96 * s) if b > 1.96 * s else np.inf)
-                text += (f" (stiffness {number(1 / b)} N m/rad, 95 % interval "
-                         f"{number(lo)} .. {number(hi)})")
-            out.append(text)
-    return out
 
 
 def noise_summary(result: Result) -> str:

@@ -106,6 +106,25 @@ def summary_dict(result: Any, *, output: str | None = None,
     return out | dict(extra or {})
 
 
+def compliance_lines(result: Any) -> list[str]:
+    """The compliance decision (auto) and each coefficient with its σ."""
+    out = []
+    if result.compliance is not None:
+        out.append(f"  compliance (auto): {result.compliance.reason}")
+    comp = result.model.compliance
+    if comp is not None:
+        sig = comp.sigma if comp.sigma is not None else [math.nan] * comp.size
+        for name, b, s in zip(comp.labels(result.model.joint_names), comp.coefficients, sig,
+                              strict=True):
+            text = f"    {name}: {number(b)} +- {number(s)} {comp.unit}"
+            if comp.source == "masses" and b > 0:
+                lo, hi = 1 / (b + 1.96 * s), (1 / (b - 1.96 * s) if b > 1.96 * s else math.inf)
+                text += (f" (stiffness {number(1 / b)} N m/rad, 95 % interval "
+                         f"{number(lo)} .. {number(hi)})")
+            out.append(text)
+    return out
+
+
 def _compliance_dict(result: Any) -> dict[str, Any]:
     """The compliance decision and the coefficients (with σ), for --json."""
     from poe_calibration.io.result import compliance_summary

@@ -290,6 +290,38 @@ def _held_out_section(model: Model, outcome: ReplayOutcome, held: HeldOut | None
     return "\n".join(parts)
 
 
+def _compliance_section(result: Result, theta: NDArray[np.float64]) -> str:
+    """What was decided about the joint-compliance term and, when kept, each joint's
+    deflection over the captured samples (``core.compliance``)."""
+    sel, comp = result.compliance, result.model.compliance
+    text = ("auto: " + sel.reason) if sel is not None else (
+        "on: the term was fitted" if comp is not None else "off: geometric model only")
+    parts = ["<h2>Joint compliance under gravity</h2>", f"<p>{html.escape(text)}</p>"]
+    if comp is None:
+        return "\n".join(parts)
+    names = result.model.joint_names
+    sigma = comp.sigma if comp.sigma is not None else np.full(comp.size, np.nan)
+    rows = "".join(f"<tr><td>{html.escape(label)}</td><td>{number(b)}</td><td>{number(s)}"
+                   f"</td><td>{html.escape(comp.unit)}</td></tr>"
+                   for label, b, s in zip(comp.labels(names), comp.coefficients, sigma,
+                                          strict=True))
+    parts.append("<table><tr><th>term</th><th>coefficient</th><th>sigma</th><th>unit</th>"
+                 f"</tr>{rows}</table>")
+    deflection = comp.deflection(theta)
+    joints = sorted(set(comp.joints.tolist()))
+    fig, ax = plt.subplots(figsize=(9, 3.2))
+    for j in joints:
+        ax.plot(np.arange(len(theta)), deflection[:, j] * 1e3, "o-", ms=3, lw=0.8,
+                label=names[j])
+    ax.set_xlabel("captured sample")
+    ax.set_ylabel("deflection (mrad)")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.suptitle("Joint deflection under gravity at each captured sample", fontsize=11)
+    parts.append(_png(fig))
+    return "\n".join(parts)
+
+
 def _corrections(model: Model, result: Result) -> str:
     unit = model.length_unit
     rows = joint_corrections(model, result.model)
@@ -377,6 +409,7 @@ def write_report(directory: str | Path, model: Model, result: Result,
         _fig_residuals(sample_errors(model, samples), sample_errors(result.model, samples),
                        model.length_unit, mask),
         _held_out_section(model, outcome, held_out), _corrections(model, result),
+        _compliance_section(result, samples.theta),
         _identifiability(model, result), _session(outcome)]
     page_title = title or f"Calibration of {model.name} from {outcome.info.path.name}"
     page = out / "index.html"
