@@ -337,3 +337,29 @@ def test_replay_report_shows_the_term(tmp_path: Path) -> None:
     page = (tmp_path / "report" / "index.html").read_text()
     assert "<h2>Joint compliance under gravity</h2>" in page
     assert "joint_3&lt;-wrist" in page and page.count("data:image/png") >= 2
+
+
+def test_plan_determines_the_compliance_coefficients(nominal: Model) -> None:
+    """The plan's information includes the candidate terms' columns: planned poses
+    determine them better than as many random ones (D-optimal over all 33)."""
+    from poe_calibration.core.planning import (
+        candidates_within_limits,
+        criterion_value,
+        plan_poses,
+        pose_jacobians,
+        with_candidate_compliance,
+    )
+
+    rng = np.random.default_rng(0)
+    cand = candidates_within_limits(nominal, 600, rng)
+    model = with_candidate_compliance(nominal, cand)
+    assert model.compliance is not None and model.compliance.size == 3
+    plan = plan_poses(model, cand, 40, seed=0)
+    planned = pose_jacobians(model, plan.theta)
+    assert planned.shape[2] == 33
+    random = pose_jacobians(model, cand[rng.choice(len(cand), 40, replace=False)])
+    assert criterion_value(planned) > criterion_value(random)
+    info = np.einsum("cip,ciq->pq", planned, planned)
+    sigma_planned = np.sqrt(np.diag(np.linalg.inv(info)))[-3:]
+    info_r = np.einsum("cip,ciq->pq", random, random)
+    assert np.all(np.isfinite(sigma_planned)) and np.all(np.diag(np.linalg.inv(info_r)) > 0)

@@ -124,5 +124,8 @@ def test_plan_command_writes_joint_csv(tmp_path, capsys) -> None:
     lo = np.array([j.limits[0] for j in nominal.joints])
     hi = np.array([j.limits[1] for j in nominal.joints])
     assert np.all((theta >= lo) & (theta <= hi))
-    assert main(["plan", model, "--count", "2"]) == 2  # too few for 30 parameters
+    assert main(["plan", model, "--count", "2", "--compliance", "off"]) == 2  # 30 parameters
     assert "plan at least 5" in capsys.readouterr().err
+    # with the three candidate compliance coefficients (the default): 33, 6 poses
+    assert main(["plan", model, "--count", "2"]) == 2
+    assert "plan at least 6" in capsys.readouterr().err

@@ -24,6 +24,7 @@ from poe_calibration.core.planning import (
     criterion_value,
     plan_poses,
     pose_jacobians,
+    with_candidate_compliance,
 )
 from poe_calibration.io.model_yaml import load_model
 from poe_calibration.io.poses_csv import write_poses_csv
@@ -41,6 +42,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         "over sqrt(m) (the same choice for a fixed count)")
     p.add_argument("--method", choices=("free", "constrained"), default="free",
                    help="error basis the poses should determine (default free)")
+    p.add_argument("--compliance", choices=("on", "off"), default="on",
+                   help="on (default): the poses should also determine the joint-compliance "
+                        "coefficients a calibration may fit (calibrate's default is auto); "
+                        "off: the geometry only")
     p.add_argument("--seed", type=int, default=0, help="candidate sampling seed (default 0)")
     p.add_argument("--output", metavar="POSES.csv",
                    help="where to write the joint values (default: stdout, report on stderr)")
@@ -51,6 +56,8 @@ def run(args: argparse.Namespace) -> int:
     model = load_model(args.model)
     rng = np.random.default_rng(args.seed)
     cand = candidates_within_limits(model, args.candidates, rng)
+    if args.compliance == "on":
+        model = with_candidate_compliance(model, cand)
     plan = plan_poses(model, cand, args.count, args.criterion, args.method, seed=args.seed)
     rnd = rng.choice(len(cand), min(args.count, len(cand)), replace=False)
     jac_rnd = pose_jacobians(model, cand[rnd], args.method)
@@ -63,7 +70,9 @@ def run(args: argparse.Namespace) -> int:
         write_poses_csv(sys.stdout, model.joint_names, plan.theta)
         report = sys.stderr
     p = jac_rnd.shape[2]
-    print(f"{plan.method} basis, {p} parameters: {args.count} of {len(cand)} candidates by "
+    terms = 0 if model.compliance is None else model.compliance.size
+    print(f"{plan.method} basis, {p} parameters ({terms} of them compliance coefficients): "
+          f"{args.count} of {len(cand)} candidates by "
           f"{args.criterion} ({plan.exchanges} exchanges)", file=report)
     print(f"  planned: log det(JᵀJ) {plan.log_det:.4g}, O1 {plan.o1:.4g}", file=report)
     print(f"  random:  log det(JᵀJ) {r_logdet:.4g}, O1 {r_o1:.4g}", file=report)

@@ -65,8 +65,23 @@ def pose_jacobians(model: Model, theta: Array, method: str = "free") -> Array:
     positions the model predicts (the poses are not measured yet)."""
     theta = _check_theta(model, theta, "joint vectors")
     g = Chain.from_model(model).forward(theta)
-    jac, basis = linearised(model, Samples(model.joint_names, theta, g), method, "whiten")
-    return jac.reshape(len(theta), 6, basis.size)
+    jac, _ = linearised(model, Samples(model.joint_names, theta, g), method, "whiten")
+    return jac.reshape(len(theta), 6, -1)  # the basis, then any compliance coefficients
+
+
+def with_candidate_compliance(model: Model, theta: Array) -> Model:
+    """``model`` with the compliance term a fit of samples at ``theta`` would try
+    (``core.compliance``, unit masses from the geometry unless the model has its own),
+    so that a plan also determines its coefficients; the model itself where no joint
+    carries a varying gravity torque."""
+    from poe_calibration.core.errors import ConfigError
+    from poe_calibration.core.identify import with_compliance
+
+    g = Chain.from_model(model).forward(theta)
+    try:
+        return with_compliance(model, Samples(model.joint_names, theta, g), "on")
+    except ConfigError:
+        return model
 
 
 def _logdet(info: Array) -> float:
