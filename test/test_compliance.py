@@ -363,3 +363,41 @@ def test_plan_determines_the_compliance_coefficients(nominal: Model) -> None:
     sigma_planned = np.sqrt(np.diag(np.linalg.inv(info)))[-3:]
     info_r = np.einsum("cip,ciq->pq", random, random)
     assert np.all(np.isfinite(sigma_planned)) and np.all(np.diag(np.linalg.inv(info_r)) > 0)
+
+
+ARM_URDF = """<robot name="arm">
+  <link name="base"/>
+  <link name="upper"><inertial><origin xyz="0.5 0 0"/><mass value="10"/></inertial></link>
+  <link name="fore"><inertial><origin xyz="0.4 0 0"/><mass value="5"/></inertial></link>
+  <link name="tip"/>
+  <joint name="shoulder" type="revolute"><parent link="base"/><child link="upper"/>
+    <axis xyz="0 1 0"/><limit lower="-1" upper="1" effort="1" velocity="1"/></joint>
+  <joint name="elbow" type="revolute"><parent link="upper"/><child link="fore"/>
+    <origin xyz="1 0 0"/><axis xyz="0 1 0"/><limit lower="-1" upper="1" effort="1" velocity="1"/>
+  </joint>
+  <joint name="flange" type="fixed"><parent link="fore"/><child link="tip"/>
+    <origin xyz="0.8 0 0"/></joint>
+</robot>"""
+
+
+def test_urdf_inertials_give_link_masses(tmp_path: Path) -> None:
+    """<inertial> masses and centres of mass load each joint with m g times its
+    horizontal lever: 10 kg at 0.5 m and 5 kg at 1.4 m about the shoulder, 5 kg at
+    0.4 m about the elbow (in the arm's plane, gravity −z)."""
+    from poe_calibration.io.model_yaml import save_model
+    from poe_calibration.io.urdf import model_from_urdf
+
+    model = model_from_urdf(ARM_URDF, "base", "tip", length_unit="mm")
+    comp = model.compliance
+    assert comp is not None and comp.source == "masses"
+    assert comp.labels(model.joint_names) == ["shoulder<-upper+fore", "elbow<-fore"]
+    theta = np.array([[0.0, 0.0], [0.3, 0.0], [0.0, -0.7], [0.4, 0.5]])
+    phi = comp.regressors(theta)
+    g = 9.80665
+    c1, c12 = np.cos(theta[:, 0]), np.cos(theta[:, 0] + theta[:, 1])
+    np.testing.assert_allclose(phi[:, 0], g * (10 * 0.5 * c1 + 5 * (c1 + 0.4 * c12)))
+    np.testing.assert_allclose(phi[:, 1], g * 5 * 0.4 * c12)
+    save_model(tmp_path / "arm.yaml", model)
+    back = load_model(tmp_path / "arm.yaml").compliance
+    assert back is not None
+    np.testing.assert_allclose(back.regressors(theta), phi)

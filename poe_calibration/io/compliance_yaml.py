@@ -33,6 +33,7 @@ from poe_calibration.core.errors import ModelError
 from poe_calibration.core.model import Model
 
 _KEYS = {"mode", "source", "gravity", "masses", "payload", "terms", "coefficient_unit",
+         "stiffness_unit",
          "reference_twists", "note", "selection"}
 
 

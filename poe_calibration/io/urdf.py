@@ -33,6 +33,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from poe_calibration.core import se3
+from poe_calibration.core.compliance import PointMass
 from poe_calibration.core.model import LENGTH_UNITS, Joint, JointType, Model
 from poe_calibration.errors import ModelError
 
@@ -197,9 +198,16 @@ def model_from_urdf(text_or_path: str | Path, base_link: str, tip_link: str, *,
     root, src, _ = _parse(text_or_path, source)
     scale = 1.0 / LENGTH_UNITS[length_unit]
     frame = np.eye(4)
-    joints = []
+    joints: list[Joint] = []
+    masses: list[PointMass] = []
+    links = {el.get("name"): el for el in root.findall("link")}
     for cj in _chain(root, base_link, tip_link, src):
         frame = frame @ cj.origin
+        if joints or cj.type != "fixed":  # the child link moves with the joints so far
+            mass = _inertial(links.get(_child(cj)), frame, scale, len(joints) - (
+                cj.type == "fixed"), src)
+            if mass is not None:
+                masses.append(mass)
         if cj.type == "fixed":
             continue
         rot, pos = frame[:3, :3], frame[:3, 3] * scale
@@ -212,9 +220,40 @@ def model_from_urdf(text_or_path: str | Path, base_link: str, tip_link: str, *,
                             limits=_limits(cj.element, cj.type, scale, cj.name, src)))
     tool = frame.copy()
     tool[:3, 3] *= scale
-    return Model(name=name or root.get("name") or "urdf", joints=tuple(joints), tool=tool,
-                 length_unit=length_unit, extra={"description": f"from URDF {src}: "
-                                                 f"{base_link} -> {tip_link}"})
+    model = Model(name=name or root.get("name") or "urdf", joints=tuple(joints), tool=tool,
+                  length_unit=length_unit, extra={"description": f"from URDF {src}: "
+                                                  f"{base_link} -> {tip_link}"})
+    if not masses:
+        return model
+    from dataclasses import replace
+
+    from poe_calibration.core.compliance import from_masses
+
+    return replace(model, compliance=from_masses(model, masses))
+
+
+def _child(cj: _ChainJoint) -> str | None:
+    child = cj.element.find("child")
+    return None if child is None else child.get("link")
+
+
+def _inertial(link: ET.Element | None, frame: Array, scale: float, joint: int,
+              src: str) -> PointMass | None:
+    """The link's ``<inertial>`` mass (kg) and centre of mass at the zero configuration
+    (base frame, model unit), moved by joints 0…``joint``; None without one."""
+    el = None if link is None else link.find("inertial")
+    if el is None or joint < 0:
+        return None
+    name = str(link.get("name")) if link is not None else "?"
+    mass_el = el.find("mass")
+    mass = _floats(None if mass_el is None else mass_el.get("value"), 1, (0.0,),
+                   f"link {name!r} <inertial><mass value>", src)[0]
+    if mass <= 0:
+        return None
+    origin = el.find("origin")
+    xyz = _floats(None if origin is None else origin.get("xyz"), 3, (0, 0, 0),
+                  f"link {name!r} <inertial><origin xyz>", src)
+    return PointMass(name, joint, (frame[:3, :3] @ xyz + frame[:3, 3]) * scale, float(mass))
 
 
 def _fmt(values: Array) -> str:
