@@ -401,3 +401,24 @@ def test_urdf_inertials_give_link_masses(tmp_path: Path) -> None:
     back = load_model(tmp_path / "arm.yaml").compliance
     assert back is not None
     np.testing.assert_allclose(back.regressors(theta), phi)
+
+
+def test_detected_relations_are_the_papers(nominal: Model) -> None:
+    """The relations between consecutive joints the paper declares for its robots are
+    exactly those their nominal tables satisfy; removed, calibrate offers them."""
+    import subprocess
+    import sys
+
+    from poe_calibration.core.detect import detect_relations, undeclared
+
+    scara = load_model(CONFIG / "paper_scara" / "nominal.yaml")
+    for model in (nominal, scara):
+        found = {(c.kind, frozenset(c.joints)) for c in detect_relations(model)}
+        assert found == {(c.kind, frozenset(c.joints)) for c in model.constraints}
+        assert undeclared(model) == ()
+    bare = replace(nominal, constraints=())
+    assert len(undeclared(bare)) == 6
+    strict = load_model(CONFIG / "paper_6dof" / "strict.yaml")  # moved onto them exactly
+    assert detect_relations(strict) == detect_relations(nominal)
+    relax = load_model(CONFIG / "paper_6dof" / "relax.yaml")  # breaks them by design
+    assert len(detect_relations(relax)) < 6

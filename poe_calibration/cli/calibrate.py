@@ -140,6 +140,9 @@ def run(args: argparse.Namespace) -> int:
                            "note": "nominal model moved to X g(theta) Y before identifying"}
     if args.uncertainty:
         extra["uncertainty"] = uncertainty_report(model, samples, result, opt)
+    offered = relations_note(model)
+    if offered:
+        extra["undeclared_relations"] = offered
     save_result(out, result, source=str(args.samples), extra=extra)
     if args.json:
         from poe_calibration.cli.common import write_json
@@ -149,10 +152,22 @@ def run(args: argparse.Namespace) -> int:
             "outliers": extra["outliers"]}), None)
         return 0
     print(summary(result))
+    if offered:
+        print(f"  the nominal model satisfies relations it does not declare: "
+              f"{'; '.join(offered)} (declare them under constraints: to keep them with "
+              f"--method constrained)")
     for o in outliers:
         print(f"  dropped sample {o.index + 1}: {o.reason}")
     print(f"  wrote {out}")
     return 0
+
+
+def relations_note(model: Model) -> list[str]:
+    """The relations the nominal satisfies exactly but does not declare
+    (``core.detect``), as text: offered, never assumed."""
+    from poe_calibration.core.detect import undeclared
+
+    return [f"{c.kind} {', '.join(c.joints)}" for c in undeclared(model)]
 
 
 def frames_summary(frames: FramesEstimate, unit: str) -> str:
