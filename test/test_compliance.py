@@ -403,7 +403,7 @@ def test_urdf_inertials_give_link_masses(tmp_path: Path) -> None:
     np.testing.assert_allclose(back.regressors(theta), phi)
 
 
-def test_detected_relations_are_the_papers(nominal: Model) -> None:
+def test_detected_relations_are_the_papers(nominal: Model, tmp_path: Path) -> None:
     """The relations between consecutive joints the paper declares for its robots are
     exactly those their nominal tables satisfy; removed, calibrate offers them."""
     import subprocess
@@ -418,6 +418,17 @@ def test_detected_relations_are_the_papers(nominal: Model) -> None:
         assert undeclared(model) == ()
     bare = replace(nominal, constraints=())
     assert len(undeclared(bare)) == 6
+    from poe_calibration.io.model_yaml import save_model
+
+    save_model(tmp_path / "bare.yaml", bare)
+    out = subprocess.run([sys.executable, "-m", "poe_calibration.cli.main", "calibrate",
+                          str(tmp_path / "bare.yaml"),
+                          str(CONFIG / "paper_6dof" / "samples_example.csv"), "--output",
+                          str(tmp_path / "r.yaml"), "--compliance", "off"], check=True,
+                         capture_output=True, text=True).stdout
+    assert "satisfies relations it does not declare: perpendicular joint_1, joint_2" in out
+    assert len(load_model(tmp_path / "r.yaml").extra["calibration"][
+        "undeclared_relations"]) == 6  # type: ignore[index]
     strict = load_model(CONFIG / "paper_6dof" / "strict.yaml")  # moved onto them exactly
     assert detect_relations(strict) == detect_relations(nominal)
     relax = load_model(CONFIG / "paper_6dof" / "relax.yaml")  # breaks them by design
