@@ -35,6 +35,7 @@ from poe_calibration.core.constraints import Relations, check_nominal, project, 
 from poe_calibration.core.errors import ConfigError, ModelError
 from poe_calibration.core.kinematics import Chain
 from poe_calibration.core.model import Model
+from poe_calibration.core.prior import Prior
 from poe_calibration.core.problem import (
     Linearisation,
     Point,
@@ -91,6 +92,8 @@ class Options:
     keeps it only when a nested test and a k-fold held-out comparison both favour it
     (``core.selection``); None takes the model file's mode, else ``off``. ``gravity``:
     the gravity direction in the measurement frame (default the model's, else −z).
+    ``prior``: tolerances (model length unit, rad) of how far the robot may be from the
+    nominal model: the regularised (MAP) fit of ``core.prior``; None: none.
     """
 
     method: Method = "free"
@@ -106,6 +109,7 @@ class Options:
     check_scale: bool = True
     compliance: str | None = None
     gravity: tuple[float, float, float] | None = None
+    prior: tuple[float, float] | None = None  # MAP: (length tolerance, angle tolerance)
 
 
 @dataclass(frozen=True)
@@ -343,7 +347,8 @@ def _fit(model: Model, samples: Samples, opt: Options, noise: noise_model.Noise,
     nominal = chain  # the residuals "before" are the nominal model's (on the relations)
     masks = ratio_pitch_masks(model)
     iterations = 0
-    problem = Problem(samples, opt.weighting, noise, opt.method, rel, masks, weights)
+    prior = None if opt.prior is None else Prior.of(nominal, *opt.prior)
+    problem = Problem(samples, opt.weighting, noise, opt.method, rel, masks, weights, prior)
     first = None  # the first point evaluated
     if opt.method == "constrained" and not rel.empty:
         problem.relation_rank = bases.relation_count(nominal, rel)

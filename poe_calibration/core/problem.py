@@ -23,6 +23,7 @@ from poe_calibration.core.blas import single_blas_thread
 from poe_calibration.core.constraints import Relations, intersection_points, project
 from poe_calibration.core.kinematics import Chain
 from poe_calibration.core.model import Model, pitch_joints
+from poe_calibration.core.prior import Prior
 from poe_calibration.core.retraction import retract
 from poe_calibration.core.samples import Samples
 
@@ -72,10 +73,12 @@ class Point:
     error: Array  # the same unwhitened (m, d): spatial errors or position errors
     poses: Array  # the model's tool poses (m, 4, 4)
     positions: Array | None  # the model's target positions (m, 3), position-only data
+    prior: Array | None = None  # the prior's whitened rows (``core.prior``), MAP fits
 
     @cached_property
     def cost(self) -> float:
-        return float(self.residual @ self.residual)
+        data = float(self.residual @ self.residual)
+        return data if self.prior is None else data + float(self.prior @ self.prior)
 
 
 @dataclass(frozen=True)
@@ -88,6 +91,7 @@ class Linearisation:
     # constrained method: the relations linearised in the free basis; the step is taken
     # in the coordinates of its tangent space, ``basis`` = B_f N
     tangent: bases.Tangent | None = None
+    prior: Array | None = None  # (k, p + c) the prior's rows in the Jacobian's columns
 
     @property
     def extra(self) -> int:
@@ -119,8 +123,13 @@ class Linearisation:
 
     @cached_property
     def gram(self) -> tuple[Array, Array]:
-        """JᵀJ and Jᵀr of ``jacobian``; (A B_f)ᵀ(A B_f) is the retraction's metric."""
-        return self.jacobian.T @ self.jacobian, self.jacobian.T @ self.residual
+        """JᵀJ and Jᵀr of ``jacobian`` (and of the prior's rows, MAP); (A B_f)ᵀ(A B_f)
+        is the retraction's metric."""
+        jtj, jtr = self.jacobian.T @ self.jacobian, self.jacobian.T @ self.residual
+        if self.prior is not None and self.point.prior is not None:
+            jtj = jtj + self.prior.T @ self.prior
+            jtr = jtr + self.prior.T @ self.point.prior
+        return jtj, jtr
 
     def normal_equations(self) -> tuple[Array, Array]:
         """JᵀJ and Jᵀr in the coordinates of ``basis``: NᵀJᵀJN and NᵀJᵀr for the
@@ -156,8 +165,9 @@ class Problem:
 
     def __init__(self, samples: Samples, weighting: str, noise: noise_model.Noise,
                  method: str, rel: Relations, masks: tuple[NDArray[np.bool_], ...],
-                 weights: Array | None = None):
+                 weights: Array | None = None, prior: Prior | None = None):
         self.theta = samples.theta
+        self.prior = prior
         self.poses = samples.poses
         # g_meas⁻¹ of the spatial error (eq. 5)
         self.inverse = None if samples.position_only else se3.inverse(samples.poses)
@@ -291,7 +301,8 @@ class Problem:
             x = np.einsum("mij,mj->mi", g[:, :3, :3], chain.targets[self.markers]) + g[:, :3, 3]
             err = self.poses[:, :3, 3] - x
         y = err if self.white is None else np.einsum("mij,mj->mi", self.white, err)
-        return Point(chain, y.reshape(-1), err, g, x)
+        prior = None if self.prior is None else self.prior.residual(chain)
+        return Point(chain, y.reshape(-1), err, g, x, prior)
 
     def stats(self, point: Point) -> ResidualStats:
         """Residual statistics at ``point``, from its unwhitened errors: |ω| of the
@@ -312,13 +323,16 @@ class Problem:
         tangent space the step is taken in (no basis is composed per iteration)."""
         chain = point.chain
         free = self.free_basis(chain)
+        jac = self.jacobian_in(point, free)
+        prior = None if self.prior is None else self.prior.jacobian(
+            chain, free.matrix, jac.shape[1] - free.size)
         if self.method != "constrained" or self.rel.empty:
-            return Linearisation(point, free, self.jacobian_in(point, free))
+            return Linearisation(point, free, jac, prior=prior)
         tangent = bases.Tangent.at(chain, self.rel, free.matrix, self.centres(chain),
                                    self.relation_rank)
         if self.relation_rank is None:
             self.relation_rank = tangent.rank
-        return Linearisation(point, tangent.basis(), self.jacobian_in(point, free), tangent)
+        return Linearisation(point, tangent.basis(), jac, tangent, prior)
 
     def jacobian_in(self, point: Point, basis: bases.ErrorBasis) -> Array:
         """The whitened Jacobian (dm, p + c) at ``point`` in ``basis``, then the c

@@ -1,0 +1,98 @@
+"""The prior on the errors (MAP fit): its Jacobian rows, its limits, its use.
+
+Truths: central differences of the prior residual along steps of the free basis, the
+free fit as the limit of a wide prior, the nominal model as the limit of a tight one,
+and a simulated robot close to its nominal where few samples overfit the free fit.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from poe_calibration.core import bases
+from poe_calibration.core.identify import Options, identify
+from poe_calibration.core.kinematics import Chain
+from poe_calibration.core.model import Model, random_theta
+from poe_calibration.core.prior import Prior
+from poe_calibration.core.problem import take_step
+from poe_calibration.core.samples import Samples
+from poe_calibration.core.simulate import measure
+from poe_calibration.io.model_yaml import load_model
+
+CONFIG = Path(__file__).resolve().parents[1] / "config" / "paper_6dof"
+NOMINAL = load_model(CONFIG / "nominal.yaml")
+STRICT = load_model(CONFIG / "strict.yaml")
+
+
+def _samples(truth: Model, count: int, seed: int, sigma: float = 0.02) -> Samples:
+    rng = np.random.default_rng(seed)
+    theta = random_theta(truth, count, rng)
+    return Samples(truth.joint_names, theta, measure(truth, theta, sigma, sigma * 0.01, rng))
+
+
+def _near_nominal(scale: float, seed: int = 0) -> Model:
+    """The nominal with every twist and the tool moved by small Adjoint errors (about
+    ``scale`` mm and mrad)."""
+    rng = np.random.default_rng(seed)
+    chain = Chain.from_model(NOMINAL)
+    n = chain.n
+    eta = rng.normal(0, 1, (n, 6)) * np.r_[np.full(3, scale), np.full(3, scale * 1e-3)]
+    tool = rng.normal(0, 1, 6) * np.r_[np.full(3, scale), np.full(3, scale * 1e-3)]
+    return NOMINAL.with_chain(chain.updated(eta, tool, np.zeros(n), np.zeros(n), np.zeros(n)))
+
+
+def test_prior_rows_match_finite_differences() -> None:
+    chain = Chain.from_model(STRICT)
+    prior = Prior.of(Chain.from_model(NOMINAL), 1.0, 1e-3)
+    free = bases.free_basis(chain, np.zeros(6, bool), np.zeros(6, bool)).matrix
+    rows = prior.jacobian(chain, free)
+    rng = np.random.default_rng(2)
+    for _ in range(3):
+        x = rng.normal(size=free.shape[1]) * 1e-6
+        up = prior.residual(take_step(chain, free, x))
+        down = prior.residual(take_step(chain, free, -x))
+        np.testing.assert_allclose((down - up) / 2, rows @ x, atol=1e-9, rtol=1e-5)
+
+
+def test_wide_prior_is_the_free_fit_and_tight_one_the_nominal() -> None:
+    truth = _near_nominal(2.0)
+    samples = _samples(truth, 30, 4)
+    free = identify(NOMINAL, samples, Options(compliance="off"))
+    wide = identify(NOMINAL, samples, Options(compliance="off", prior=(1e4, 10.0)))
+    theta = random_theta(NOMINAL, 50, np.random.default_rng(1))
+
+    def tool(model: Model) -> np.ndarray:
+        return Chain.from_model(model).forward(theta)[:, :3, 3]
+
+    np.testing.assert_allclose(tool(wide.model), tool(free.model), atol=1e-4)
+    tight = identify(NOMINAL, samples, Options(compliance="off", prior=(1e-6, 1e-9)))
+    np.testing.assert_allclose(tool(tight.model), tool(NOMINAL), atol=1e-3)
+    twists = np.array([j.twist for j in tight.model.joints])
+    assert np.abs(twists - np.array([j.twist for j in NOMINAL.joints])).max() < 1e-3
+
+
+def test_prior_helps_where_few_samples_overfit() -> None:
+    """A robot about 0.5 mm / 0.5 mrad from its nominal, measured at 8 poses by a noisy
+    instrument (0.2 mm): the free fit (30 parameters, 48 rows) fits the noise; the prior
+    at the tolerance the errors were drawn with does better on poses it never saw, in
+    most seeds."""
+    better = 0
+    for seed in range(6):
+        truth = _near_nominal(0.5, seed)
+        samples = _samples(truth, 8, 10 + seed, sigma=0.2)
+        theta = random_theta(NOMINAL, 200, np.random.default_rng(seed))
+        true_p = Chain.from_model(truth).forward(theta)[:, :3, 3]
+
+        def err(model: Model) -> float:
+            p = Chain.from_model(model).forward(theta)[:, :3, 3]
+            return float(np.mean(np.linalg.norm(p - true_p, axis=1)))
+
+        fixed = Options(compliance="off", noise="fixed", sigma_position=0.2,
+                        sigma_orientation=0.002)
+        free = identify(NOMINAL, samples, fixed)
+        prior = identify(NOMINAL, samples, replace(fixed, prior=(1.0, 1e-3)))
+        better += err(prior.model) < err(free.model)
+    assert better >= 5
