@@ -86,7 +86,7 @@ def test_prior_helps_where_few_samples_overfit() -> None:
         theta = random_theta(NOMINAL, 200, np.random.default_rng(seed))
         true_p = Chain.from_model(truth).forward(theta)[:, :3, 3]
 
-        def err(model: Model) -> float:
+        def err(model: Model, theta: np.ndarray = theta, true_p: np.ndarray = true_p) -> float:
             p = Chain.from_model(model).forward(theta)[:, :3, 3]
             return float(np.mean(np.linalg.norm(p - true_p, axis=1)))
 
