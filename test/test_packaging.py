@@ -143,7 +143,7 @@ def test_the_node_names_the_core_methods_weightings_and_noise() -> None:
     from poe_calibration.core import identify, noise
     from poe_calibration.ros import parameters
 
-    assert parameters.METHODS == identify.METHODS
+    assert parameters.METHODS == identify.METHOD_CHOICES
     assert parameters.WEIGHTINGS == identify.WEIGHTINGS
     assert parameters.NOISE_MODES == noise.NOISE_MODES
     assert parameters.NOISE_FRAMES == identify.NOISE_FRAME_CHOICES

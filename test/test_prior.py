@@ -96,3 +96,41 @@ def test_prior_helps_where_few_samples_overfit() -> None:
         prior = identify(NOMINAL, samples, replace(fixed, prior=(1.0, 1e-3)))
         better += err(prior.model) < err(free.model)
     assert better >= 5
+
+
+def test_method_auto_chooses_by_held_out_error() -> None:
+    """auto compares free, constrained and three prior scales on the same folds and
+    keeps the lowest held-out error; a nominal without declared relations gets the
+    detected ones as its constrained candidate, listed."""
+    from poe_calibration.core.method_choice import candidates
+
+    samples = _samples(STRICT, 40, 21)
+    result = identify(NOMINAL, samples, Options(method="auto", compliance="off"))
+    choice = result.method_choice
+    assert choice is not None and len(choice.table) == 5
+    chi = [row[1] for row in choice.table]
+    assert choice.chosen == choice.table[int(np.argmin(chi))][0]
+    assert result.method == ("constrained" if choice.chosen.startswith("constrained")
+                             else "free")
+    bare = replace(NOMINAL, constraints=())
+    labels = [label for label, _, _ in candidates(bare, Options())]
+    assert labels[1].startswith("constrained (detected: perpendicular joint_1,joint_2")
+    assert labels[2:] == ["prior 0.3 mm, 0.3 mrad", "prior 1 mm, 1 mrad", "prior 3 mm, 3 mrad"]
+
+
+def test_calibrate_defaults_to_auto_and_reports_the_table(tmp_path: Path) -> None:
+    import json
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-m", "poe_calibration.cli.main", "calibrate",
+                          str(CONFIG / "nominal.yaml"), str(CONFIG / "samples_example.csv"),
+                          "--json", "--output", str(tmp_path / "r.yaml")], check=True,
+                         capture_output=True, text=True).stdout
+    data = json.loads(out)
+    table = data["method_choice"]["candidates"]
+    assert table[0]["fit"] == "free" and len(table) == 5
+    best = min(table, key=lambda row: row["held_out_chi2_per_row"])
+    assert data["method_choice"]["chosen"] == best["fit"]
+    section = load_model(tmp_path / "r.yaml").extra["calibration"]
+    assert section["method_choice"]["chosen"] == best["fit"]  # type: ignore[index]

@@ -72,9 +72,9 @@ def summary(result: Result) -> str:
                      "carried with the rigid part of the measured targets' change")
     if result.method != "free":
         lines.append(f"  relations kept to {result.constraint_violation:.2g}")
-    from poe_calibration.io.format import compliance_lines
+    from poe_calibration.io.format import compliance_lines, method_lines
 
-    lines += compliance_lines(result)
+    lines += method_lines(result, result.model.length_unit) + compliance_lines(result)
     return "\n".join(lines)
 
 

@@ -8,7 +8,12 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from poe_calibration.core.compliance import MODES as COMPLIANCE_MODES
-from poe_calibration.core.identify import METHODS, NOISE_FRAME_CHOICES, WEIGHTINGS, Options
+from poe_calibration.core.identify import (
+    METHOD_CHOICES,
+    NOISE_FRAME_CHOICES,
+    WEIGHTINGS,
+    Options,
+)
 from poe_calibration.core.noise import NOISE_MODES
 
 if TYPE_CHECKING:
@@ -40,10 +45,31 @@ def vector3(text: str) -> tuple[float, float, float]:
     return values[0], values[1], values[2]
 
 
+def prior_tolerances(text: str) -> tuple[float, float]:
+    """LENGTH,ANGLE on the command line: both positive."""
+    try:
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(f"expected LENGTH,ANGLE, got {text!r}") from err
+    if len(values) != 2 or not all(0 < v < float("inf") for v in values):
+        raise argparse.ArgumentTypeError(f"expected two positive numbers LENGTH,ANGLE, got "
+                                         f"{text!r}")
+    return values[0], values[1]
+
+
 def add_fit_arguments(parser: argparse.ArgumentParser) -> None:
     """--method, --weighting, the measurement noise used for whitening and the checks."""
-    parser.add_argument("--method", choices=METHODS, default="free",
-                        help="free (default), constrained or projection (section III)")
+    parser.add_argument("--method", choices=METHOD_CHOICES, default="auto",
+                        help="auto (default): free, constrained with the declared (else the "
+                             "detected) relations, or the prior (--prior), whichever has the "
+                             "lowest 5-fold held-out error, with the table it chose from; or "
+                             "free, constrained, projection (section III)")
+    parser.add_argument("--prior", type=prior_tolerances, metavar="LENGTH,ANGLE",
+                        default=None,
+                        help="a prior on the errors (regularised fit toward the nominal): "
+                             "how far the robot may be from it, model length unit and rad; "
+                             "with --method auto the scale is chosen by held-out error "
+                             "(default 1 mm, 0.001 rad), else the prior is applied as given")
     parser.add_argument("--weighting", choices=WEIGHTINGS, default="whiten",
                         help="whiten each sample by its measurement noise (default) or none")
     parser.add_argument("--noise", choices=NOISE_MODES, default="auto",
@@ -83,7 +109,8 @@ def fit_options(args: argparse.Namespace, model: Model | None = None) -> Options
     return Options(method=args.method, weighting=args.weighting,
                    sigma_position=args.sigma_position, sigma_orientation=args.sigma_orientation,
                    noise=args.noise, noise_frame=args.noise_frame,
-                   check_scale=args.check_scale, compliance=mode, gravity=args.gravity)
+                   check_scale=args.check_scale, compliance=mode, gravity=args.gravity,
+                   prior=args.prior)
 
 
 def write_json(data: Any, target: str | None) -> None:

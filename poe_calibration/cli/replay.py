@@ -181,7 +181,7 @@ def _print_replay(outcome: ReplayOutcome, text: TextIO) -> None:
 
 
 def _print_result(result: Any, model: Any, text: TextIO) -> None:
-    from poe_calibration.io.format import compliance_lines, residual_table
+    from poe_calibration.io.format import compliance_lines, method_lines, residual_table
 
     print(f"identify ({result.method}, {result.weighting}): {result.samples_used} samples, "
           f"{result.parameters} parameters, rank {result.rank} "
@@ -191,5 +191,5 @@ def _print_result(result: Any, model: Any, text: TextIO) -> None:
     print("  residuals on the captured samples:", file=text)
     print(residual_table({"nominal": result.before, "calibrated": result.after},
                          model.length_unit, indent="    "), file=text)
-    for line in compliance_lines(result):
+    for line in method_lines(result, model.length_unit) + compliance_lines(result):
         print(line, file=text)

@@ -51,6 +51,7 @@ from poe_calibration.core.problem import (
 from poe_calibration.core.samples import Samples
 
 if TYPE_CHECKING:
+    from poe_calibration.core.method_choice import MethodChoice
     from poe_calibration.core.selection import Selection
 from poe_calibration.core.solver import (
     METHOD_FTOL,
@@ -68,9 +69,10 @@ __all__ = ["METHODS", "METHOD_FTOL", "NOISE_FRAME_CHOICES", "RANK_TOLERANCE", "W
            "ratio_pitch_masks", "residual_stats", "sample_residuals", "stated_noise"]
 
 Array = NDArray[np.float64]
-Method = Literal["free", "constrained", "projection"]
+Method = Literal["free", "constrained", "projection", "auto"]
 Weighting = Literal["whiten", "none"]
 METHODS: tuple[str, ...] = ("free", "constrained", "projection")
+METHOD_CHOICES: tuple[str, ...] = (*METHODS, "auto")  # auto: core.method_choice
 WEIGHTINGS: tuple[str, ...] = ("whiten", "none")
 NOISE_FRAME_CHOICES: tuple[str, ...] = (*noise_model.NOISE_FRAMES, "auto")
 
@@ -138,6 +140,7 @@ class Result:
     rank_threshold: float = float("nan")  # singular values above it count in ``rank``
     position_only: bool = False  # fitted to target positions (3 rows a sample)
     compliance: Selection | None = None  # how the compliance term was chosen (auto)
+    method_choice: MethodChoice | None = None  # what method auto compared and chose
 
 
 def _check_targets(model: Model, samples: Samples) -> None:
@@ -156,8 +159,9 @@ def _check_targets(model: Model, samples: Samples) -> None:
 
 
 def _check_options(opt: Options) -> None:
-    if opt.method not in METHODS:
-        raise ModelError(f"unknown method {opt.method!r}; expected one of {', '.join(METHODS)}")
+    if opt.method not in METHOD_CHOICES:
+        raise ConfigError(f"unknown method {opt.method!r}; expected one of "
+                          f"{', '.join(METHOD_CHOICES)}")
     if opt.weighting not in WEIGHTINGS:
         raise ModelError(f"unknown weighting {opt.weighting!r}; expected whiten or none")
     if opt.noise not in noise_model.NOISE_MODES:
@@ -195,6 +199,10 @@ def identify(model: Model, samples: Samples, options: Options | None = None,
     if samples.joint_names != model.joint_names:
         raise ModelError(f"samples have joints {samples.joint_names}, the model "
                          f"{model.joint_names}")
+    if opt.method == "auto":
+        from poe_calibration.core.method_choice import choose_method
+
+        return choose_method(model, samples, opt, weights, noise)
     mode = opt.compliance or model.compliance_mode or "off"
     if mode == "auto":
         from poe_calibration.core.selection import choose_compliance

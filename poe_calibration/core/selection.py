@@ -129,21 +129,20 @@ def _position_errors(model: Model, samples: Samples) -> Array:
                           axis=1)
 
 
-def k_fold(geometric: Model, compliant: Model, samples: Samples, opt: Options,
-           noise: noise_model.Noise, folds: int = FOLDS) -> tuple[Array, Array]:
-    """Held-out (mean χ² a row, mean position error) of each model refitted on the
-    other folds: rows [geometric, compliant]."""
+def k_fold(fits: list[tuple[Model, Options]], samples: Samples, noise: noise_model.Noise,
+           folds: int = FOLDS) -> tuple[Array, Array]:
+    """Held-out (mean χ² a row, mean position error) of each (model, options) refitted
+    on the other folds with ``noise`` fixed, one entry a fit."""
     order = np.random.default_rng(SEED).permutation(len(samples))
-    fixed = replace(opt, noise="fixed", compliance="on")
-    chi = np.zeros((2, folds))
-    pos = np.zeros((2, folds))
+    chi = np.zeros((len(fits), folds))
+    pos = np.zeros((len(fits), folds))
     rows = 3 if samples.position_only else 6
     for f in range(folds):
         test, train = order[f::folds], np.setdiff1d(order, order[f::folds])
-        for k, (model, mode) in enumerate(((geometric, "off"), (compliant, "on"))):
-            fit = identify(model, samples.subset(train), replace(fixed, compliance=mode),
+        held = samples.subset(test)
+        for k, (model, opt) in enumerate(fits):
+            fit = identify(model, samples.subset(train), replace(opt, noise="fixed"),
                            noise=noise)
-            held = samples.subset(test)
             chi[k, f] = float(np.mean(_chi2(fit.model, held, noise, None))) / rows
             pos[k, f] = float(np.mean(_position_errors(fit.model, held)))
     return chi.mean(axis=1), pos.mean(axis=1)
@@ -181,7 +180,8 @@ def choose_compliance(model: Model, samples: Samples, opt: Options,
             f"not kept: the nested F-test does not favour the term (F = {stat:.4g}, "
             f"p = {p:.3g} >= {LEVEL:g})")))
     try:
-        held, held_pos = k_fold(model, candidate, samples, opt, nz)
+        held, held_pos = k_fold([(model, replace(opt, compliance="off")),
+                                 (candidate, replace(opt, compliance="on"))], samples, nz)
     except InsufficientDataError as err:
         return replace(geo, compliance=replace(base, reason=(
             f"not kept: too few samples for the {FOLDS}-fold held-out check ({err})")))

@@ -102,8 +102,23 @@ def summary_dict(result: Any, *, output: str | None = None,
         "residuals": {"nominal": residuals_dict(result.before),
                       "calibrated": residuals_dict(result.after)},
         "compliance": _compliance_dict(result),
+        "method_choice": (None if result.method_choice is None
+                          else result.method_choice.as_dict()),
         "output": output}
     return out | dict(extra or {})
+
+
+def method_lines(result: Any, unit: str) -> list[str]:
+    """What ``--method auto`` compared (held-out errors) and chose."""
+    choice = result.method_choice
+    if choice is None:
+        return []
+    out = [f"  method (auto): {choice.reason}"]
+    for label, chi, pos in choice.table:
+        mark = "*" if label == choice.chosen else " "
+        out.append(f"   {mark} {label}: held-out chi-square a row {number(chi)}, mean "
+                   f"position error {number(pos)} {unit}")
+    return out
 
 
 def compliance_lines(result: Any) -> list[str]:

@@ -43,6 +43,8 @@ def calibration_section(result: Result, *, source: str = "",
         "date": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
     }
     section["compliance"] = compliance_summary(result)
+    if result.method_choice is not None:
+        section["method_choice"] = result.method_choice.as_dict()
     if result.check_targets:
         section["check_targets"] = {
             "targets": list(result.check_targets),

@@ -86,6 +86,8 @@ def identify_samples(model: Model, samples: Samples, method: str, settings: Sett
     except PoeCalibrationError as exc:
         return Outcome(False, f"identification failed: {exc}")
     text = summary(result, model.metres_per_unit, time.monotonic() - started)
+    if result.method_choice is not None:
+        info(f"method (auto): {result.method_choice.reason}")
     if result.compliance is not None:
         info(f"compliance (auto): {result.compliance.reason}")
     if not result.converged:

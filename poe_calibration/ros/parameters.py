@@ -41,7 +41,7 @@ if TYPE_CHECKING:
 # Kept here rather than imported from core.identify so that declaring the parameters does
 # not load the fit (and scipy.linalg) before the node is up; test_packaging checks
 # that they agree.
-METHODS = ("free", "constrained", "projection")
+METHODS = ("free", "constrained", "projection", "auto")
 WEIGHTINGS = ("whiten", "none")
 NOISE_MODES = ("auto", "fixed")
 NOISE_FRAMES = ("measurement", "tool", "auto")
@@ -117,7 +117,9 @@ PARAMETERS: dict[str, Spec] = {
                               "held, in order, instead of the next best pose; empty when "
                               "every row is done. Empty: the next best pose.", _FIXED),
     # -- identification: read at every ~/identify ------------------------------------------
-    "method": Spec("free", "Identification method: free | constrained | projection.",
+    "method": Spec("auto", "Identification method: auto (free, constrained with the declared "
+                           "or detected relations, or the prior, chosen by 5-fold held-out "
+                           "error) | free | constrained | projection.",
                    expects="one of " + ", ".join(METHODS)),
     "weighting": Spec("whiten", "Residual weighting: whiten | none.",
                       expects="one of " + ", ".join(WEIGHTINGS)),

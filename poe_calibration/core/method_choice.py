@@ -1,0 +1,108 @@
+"""``method: auto``: the model's size chosen by held-out data.
+
+Few samples overfit a complete model; many make the relations and priors irrelevant.
+``auto`` fits, on the same samples and with the same compliance decision
+(``core.selection``, taken first on the free fit), each of
+
+- the free method;
+- the constrained method with the declared relations, else with the relations the
+  nominal satisfies (``core.detect``, listed in the table as detected);
+- the free method with the prior of ``core.prior`` at 0.3, 1 and 3 times the stated
+  tolerances (default 1 mm and 1 mrad);
+
+and keeps the one with the lowest mean squared whitened error on held-out folds
+(``selection.k_fold``, the noise of the free fit), then refits it on every sample.
+The table it chose from is in the result (``method_choice``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+from numpy.typing import NDArray
+
+from poe_calibration.core import noise as noise_model
+from poe_calibration.core.detect import detect_relations
+from poe_calibration.core.errors import InsufficientDataError
+from poe_calibration.core.identify import Options, Result, identify
+from poe_calibration.core.model import Model
+from poe_calibration.core.prior import DEFAULT_TOLERANCE_M, DEFAULT_TOLERANCE_RAD
+from poe_calibration.core.samples import Samples
+from poe_calibration.core.selection import FOLDS, k_fold
+
+Array = NDArray[np.float64]
+PRIOR_SCALES = (0.3, 1.0, 3.0)
+
+
+@dataclass(frozen=True)
+class MethodChoice:
+    """What ``auto`` compared and chose: (label, held-out χ² a row, held-out mean
+    position error in the model unit) a candidate."""
+
+    chosen: str
+    table: tuple[tuple[str, float, float], ...]
+    reason: str
+
+    def as_dict(self) -> dict[str, object]:
+        def num(x: float) -> float | None:
+            return float(x) if math.isfinite(x) else None
+
+        return {"chosen": self.chosen, "reason": self.reason, "folds": FOLDS,
+                "candidates": [{"fit": label, "held_out_chi2_per_row": num(chi),
+                                "held_out_mean_position_error": num(pos)}
+                               for label, chi, pos in self.table]}
+
+
+def candidates(model: Model, opt: Options) -> list[tuple[str, Model, Options]]:
+    """The fits ``auto`` compares (module doc), each as (label, model, options)."""
+    free = replace(opt, method="free", prior=None)
+    out = [("free", model, free)]
+    if model.constraints:
+        out.append(("constrained (declared relations)", model,
+                    replace(free, method="constrained")))
+    else:
+        found = detect_relations(model)
+        if found:
+            listed = "; ".join(f"{c.kind} {','.join(c.joints)}" for c in found)
+            out.append((f"constrained (detected: {listed})", replace(model, constraints=found),
+                        replace(free, method="constrained")))
+    length, angle = opt.prior or (DEFAULT_TOLERANCE_M / model.metres_per_unit,
+                                  DEFAULT_TOLERANCE_RAD)
+    unit = model.length_unit
+    for k in PRIOR_SCALES:
+        out.append((f"prior {k * length:.3g} {unit}, {k * angle * 1e3:.3g} mrad", model,
+                    replace(free, prior=(k * length, k * angle))))
+    return out
+
+
+def choose_method(model: Model, samples: Samples, opt: Options,
+                  weights: Array | None = None,
+                  noise: noise_model.Noise | None = None) -> Result:
+    """The candidate with the lowest held-out error, refitted on every sample."""
+    base = identify(model, samples, replace(opt, method="free", prior=None), weights,
+                    noise=noise)
+    mode = "on" if base.model.compliance is not None else "off"
+    nz = base.noise.noise if base.noise is not None else noise
+    if nz is None:
+        from poe_calibration.core.problem import stated_noise
+
+        nz = stated_noise(model, samples, opt.sigma_position, opt.sigma_orientation)
+    fits = [(label, m, replace(o, compliance=mode)) for label, m, o in candidates(model, opt)]
+    try:
+        chi, pos = k_fold([(m, o) for _, m, o in fits], samples, nz)
+    except InsufficientDataError as err:
+        return replace(base, method_choice=MethodChoice(
+            "free", (), f"free: too few samples for the {FOLDS}-fold comparison ({err})"))
+    table = tuple((label, float(c), float(p)) for (label, _, _), c, p in
+                  zip(fits, chi, pos, strict=True))
+    best = int(np.argmin(chi))
+    label, chosen_model, chosen = fits[best]
+    result = base if best == 0 else identify(chosen_model, samples, chosen, weights,
+                                             noise=nz)
+    reason = (f"{label}: the lowest held-out chi-square a row ({chi[best]:.4g}; free "
+              f"{chi[0]:.4g}) over {FOLDS} folds")
+    return replace(result, method_choice=MethodChoice(label, table, reason),
+                   compliance=base.compliance if result.compliance is None else
+                   result.compliance)
