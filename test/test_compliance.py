@@ -433,3 +433,18 @@ def test_detected_relations_are_the_papers(nominal: Model, tmp_path: Path) -> No
     assert detect_relations(strict) == detect_relations(nominal)
     relax = load_model(CONFIG / "paper_6dof" / "relax.yaml")  # breaks them by design
     assert len(detect_relations(relax)) < 6
+
+
+def test_gravity_of_the_base_frame_with_estimated_frames(nominal: Model) -> None:
+    """A nominal in the robot's base frame moved onto estimated frames takes its
+    compliance candidate along: gravity −z of the base frame, turned into the
+    measurement frame, and the same torques at every pose."""
+    from poe_calibration.core.frames import apply_frames
+
+    x = se3.exp(np.array([100.0, -50.0, 20.0, 0.3, -0.2, 0.5]))
+    moved = apply_frames(nominal, (x, np.eye(4)))
+    assert moved.compliance is not None
+    np.testing.assert_allclose(moved.compliance.gravity, x[:3, :3] @ [0, 0, -1])
+    theta = random_theta(nominal, 20, np.random.default_rng(3))
+    np.testing.assert_allclose(moved.compliance.regressors(theta),
+                               cm.from_geometry(nominal).regressors(theta), atol=1e-12)

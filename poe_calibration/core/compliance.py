@@ -148,6 +148,16 @@ class Compliance:
                        masses=tuple(replace(m, position=m.position * scale)
                                     for m in self.masses))
 
+    def moved(self, x: Array) -> Compliance:
+        """The term of a model moved by X into another frame (g ← X g, ξ ← Ad_X ξ):
+        the masses' positions, the reference twists and the gravity direction with it,
+        so that gravity stated in the robot's base frame stays that."""
+        rot, shift = x[:3, :3], x[:3, 3]
+        return replace(self, gravity=rot @ self.gravity, _memo=[],
+                       reference=self.reference @ se3.adjoint(x).T,
+                       masses=tuple(replace(m, position=rot @ m.position + shift)
+                                    for m in self.masses))
+
     def stiffness(self) -> Array:
         """K = 1/β (N·m/rad) of a ``masses`` term (inf where β = 0)."""
         with np.errstate(divide="ignore"):

@@ -40,6 +40,7 @@ from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
 from poe_calibration.core import sanity, se3
+from poe_calibration.core.compliance import from_geometry
 from poe_calibration.core.check_targets import rigid_change
 from poe_calibration.core.errors import InsufficientDataError, ModelError
 from poe_calibration.core.identify import ResidualStats
@@ -228,12 +229,16 @@ def _polish_points(model: Model, samples: Samples,
 
 
 def apply_frames(model: Model, est: FramesEstimate | tuple[Array, Array]) -> Model:
-    """The model with g_new(θ) = X · g(θ) · Y: ξₖ ← Ad_X ξₖ, tool ← X · tool · Y (and
+    """The model with g_new(θ) = X · g(θ) · Y: ξₖ ← Ad_X ξₖ, tool ← X · tool · Y, the
+    compliance term moved with them (a geometric candidate with gravity along −z of the
+    base frame where the model has none; ``core.compliance``) (and
     the targets' positions the estimate found, for target positions)."""
     x, y = (est.base, est.tool) if isinstance(est, FramesEstimate) else est
     ad_x = se3.adjoint(x)
     joints = tuple(replace(j, twist=ad_x @ j.twist) for j in model.joints)
-    out = replace(model, joints=joints, tool=x @ model.tool @ y)
+    # the compliance candidate is placed in the base frame, where −z is gravity by default
+    comp = model.compliance if model.compliance is not None else from_geometry(model)
+    out = replace(model, joints=joints, tool=x @ model.tool @ y, compliance=comp.moved(x))
     if isinstance(est, FramesEstimate) and est.targets is not None:
         out = replace(out, targets=tuple(replace(t, position=est.targets[i].copy())
                                          for i, t in enumerate(model.targets)))
