@@ -40,8 +40,8 @@ from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
 from poe_calibration.core import sanity, se3
-from poe_calibration.core.compliance import from_geometry
 from poe_calibration.core.check_targets import rigid_change
+from poe_calibration.core.compliance import from_geometry
 from poe_calibration.core.errors import InsufficientDataError, ModelError
 from poe_calibration.core.identify import ResidualStats
 from poe_calibration.core.kinematics import Chain
