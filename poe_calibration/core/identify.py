@@ -40,14 +40,13 @@ from poe_calibration.core.problem import (
     Linearisation,
     Point,
     Problem,
-    ResidualStats,
     Sigma,
     linearised,
     ratio_pitch_masks,
-    residual_stats,
     sample_residuals,
     stated_noise,
 )
+from poe_calibration.core.residuals import ResidualStats, residual_stats
 from poe_calibration.core.samples import Samples
 
 if TYPE_CHECKING:

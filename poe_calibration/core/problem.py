@@ -10,7 +10,6 @@ at one chain and :class:`Linearisation` the Jacobian there. The solver
 from __future__ import annotations
 
 import copy
-import math
 from dataclasses import dataclass, replace
 from functools import cached_property
 
@@ -24,35 +23,12 @@ from poe_calibration.core.constraints import Relations, intersection_points, pro
 from poe_calibration.core.kinematics import Chain
 from poe_calibration.core.model import Model, pitch_joints
 from poe_calibration.core.prior import Prior
+from poe_calibration.core.residuals import ResidualStats
 from poe_calibration.core.retraction import retract
 from poe_calibration.core.samples import Samples
 
 Array = NDArray[np.float64]
 Sigma = float | tuple[float, ...] | None
-
-
-@dataclass(frozen=True)
-class ResidualStats:
-    """Position and orientation residuals of a model against samples (model units)."""
-
-    rms_position: float
-    rms_orientation: float
-    max_position: float
-    max_orientation: float
-
-    @staticmethod
-    def of(measured: Array, model_poses: Array) -> ResidualStats:
-        d = measured[:, :3, 3] - model_poses[:, :3, 3]
-        rot = np.swapaxes(model_poses[:, :3, :3], 1, 2) @ measured[:, :3, :3]
-        return ResidualStats.of_squares(se3.dot(d, d), se3.rotation_angle(rot) ** 2)
-
-    @staticmethod
-    def of_squares(position: Array, orientation: Array | None) -> ResidualStats:
-        """From squared position and orientation errors per sample (m,); orientation
-        NaN when None (target positions)."""
-        a2 = np.full(1, np.nan) if orientation is None else orientation
-        return ResidualStats(math.sqrt(position.mean()), math.sqrt(a2.mean()),
-                             math.sqrt(position.max()), math.sqrt(a2.max()))
 
 
 
@@ -409,14 +385,3 @@ def take_step(chain: Chain, basis: Array, x: Array) -> Chain:
     lay = jacobian.Layout.of(chain)
     p = basis.shape[1]
     return chain.updated(*lay.split(basis @ x[:p]), d_compliance=x[p:])
-
-
-
-def residual_stats(chain: Chain, samples: Samples) -> ResidualStats:
-    """Residuals of a chain on samples; orientation is NaN for target positions."""
-    if not samples.position_only:
-        return ResidualStats.of(samples.poses, chain.forward(samples.theta))
-    x = chain.points(samples.theta, samples.target_index)[0]
-    d = samples.positions - x
-    return ResidualStats.of_squares(se3.dot(d, d), None)
-
