@@ -13,7 +13,7 @@ from poe_calibration.core.metrics import model_error
 from poe_calibration.core.model import random_theta
 from poe_calibration.core.samples import Samples
 from poe_calibration.core.simulate import Setup, simulated_samples
-from poe_calibration.errors import InsufficientDataError, ModelError
+from poe_calibration.errors import ConfigError, InsufficientDataError, ModelError
 
 
 def exact_samples(truth, m: int, seed: int) -> Samples:
@@ -96,8 +96,11 @@ def test_too_few_samples_say_how_many_more() -> None:
 def test_bad_options_are_refused() -> None:
     nominal = paper("6dof", "nominal")
     samples = exact_samples(nominal, 10, 0)
-    with pytest.raises(ModelError, match="unknown method"):
+    with pytest.raises(ConfigError, match="unknown method 'magic'; expected one of free, "
+                       "constrained, projection, auto"):
         identify(nominal, samples, Options(method="magic"))  # type: ignore[arg-type]
+    with pytest.raises(ConfigError, match="unknown compliance 'sometimes'"):
+        identify(nominal, samples, Options(compliance="sometimes"))
 
 
 def test_whitened_jacobian_is_the_whitening_matrices_times_the_jacobian() -> None:
