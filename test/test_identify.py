@@ -13,7 +13,7 @@ from poe_calibration.core.metrics import model_error
 from poe_calibration.core.model import random_theta
 from poe_calibration.core.samples import Samples
 from poe_calibration.core.simulate import Setup, simulated_samples
-from poe_calibration.errors import ConfigError, InsufficientDataError, ModelError
+from poe_calibration.errors import ConfigError, InsufficientDataError
 
 
 def exact_samples(truth, m: int, seed: int) -> Samples:
