@@ -8,7 +8,13 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from poe_calibration.cli.common import add_fit_arguments, fit_options
+from poe_calibration.cli.common import (
+    add_fit_arguments,
+    check_samples,
+    fit_options,
+    load_model_argument,
+    report_warnings,
+)
 from poe_calibration.cli.main import COMMANDS
 from poe_calibration.core.robust import LOSSES, MAX_FRACTION
 
@@ -26,7 +32,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                                    "names), then x,y,z,qx,qy,qz,qw of the measured tool pose "
                                    "(or marker,x,y,z of a target), in the model's units, and "
                                    "optionally the noise covariance columns cov_<a>_<b>.")
-    p.add_argument("model", help="nominal MODEL.yaml")
+    p.add_argument("model", help="nominal MODEL.yaml (or a DH.yaml table)")
     p.add_argument("samples", help="SAMPLES.csv")
     add_fit_arguments(p)
     p.add_argument("--loss", choices=LOSSES, default="linear",
@@ -48,7 +54,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         "the workspace and, with relations declared, whether the data support "
                         "them (free vs constrained test)")
     p.add_argument("--output", metavar="RESULT.yaml",
-                   help="where to write the result (default: SAMPLES.result.yaml)")
+                   help="where to write the result (default: SAMPLES.result.yaml, the "
+                        "samples file's name in the working directory)")
     p.add_argument("--json", action="store_true",
                    help="print the fit and its residuals as JSON (the keys of replay --json)")
     p.set_defaults(run=run)
@@ -104,14 +111,15 @@ def _axes(x: np.ndarray) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    from poe_calibration.core.diagnosis import fit_warnings
     from poe_calibration.core.robust import fit_without_outliers, robust_identify
-    from poe_calibration.io.model_yaml import load_model
     from poe_calibration.io.result import save_result
     from poe_calibration.io.samples_csv import read_samples_csv
 
-    model = load_model(args.model)
+    model = load_model_argument(args.model)
     samples = read_samples_csv(args.samples, model.joint_names, length_unit=model.length_unit,
                                target_names=[t.name for t in model.targets])
+    check_samples(args, model, samples, frames=not args.estimate_frames)
     opt = fit_options(args)
     frames = None
     if args.estimate_frames:
@@ -128,10 +136,14 @@ def run(args: argparse.Namespace) -> int:
                                                 max_fraction=args.max_rejected)
     else:
         result = robust_identify(model, samples, opt, args.loss)
-    out = Path(args.output) if args.output else Path(args.samples).with_suffix(".result.yaml")
+    out = (Path(args.output) if args.output else
+           Path(Path(args.samples).with_suffix(".result.yaml").name))
+    warnings = fit_warnings(model, samples, result, opt)
+    report_warnings(warnings, "calibrate")
     extra: dict[str, object] = {
         "loss": args.loss,
-        "outliers": [{"row": o.index + 1, "reason": o.reason} for o in outliers]}
+        "outliers": [{"row": o.index + 1, "reason": o.reason} for o in outliers],
+        "warnings": warnings}
     if frames is not None:
         extra["frames"] = {"base": frames.base.tolist(), "tool": frames.tool.tolist(),
                            "note": "nominal model moved to X g(theta) Y before identifying"}
@@ -143,7 +155,7 @@ def run(args: argparse.Namespace) -> int:
         from poe_calibration.io.format import summary_dict
 
         write_json(summary_dict(result, output=str(out), extra={
-            "outliers": extra["outliers"]}), None)
+            "outliers": extra["outliers"], "warnings": warnings}), None)
         return 0
     print(summary(result))
     for o in outliers:

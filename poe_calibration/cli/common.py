@@ -4,11 +4,17 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
+import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from poe_calibration.core.identify import METHODS, NOISE_FRAME_CHOICES, WEIGHTINGS, Options
 from poe_calibration.core.noise import NOISE_MODES
+
+if TYPE_CHECKING:
+    from poe_calibration.core.model import Model
+    from poe_calibration.core.samples import Samples
 
 
 def sigma(text: str) -> float | tuple[float, ...]:
@@ -47,8 +53,15 @@ def add_fit_arguments(parser: argparse.ArgumentParser) -> None:
                         help="orientation noise, rad, one number or three (default: the model "
                              "file's, else 0.0002)")
     parser.add_argument("--no-scale-check", dest="check_scale", action="store_false",
-                        help="do not refuse samples whose scale (units) or frame cannot be the "
-                             "model's")
+                        help="do not refuse samples whose scale (units), frame or joint "
+                             "values (degrees for rad) cannot be the model's")
+    parser.add_argument("--no-orientation-check", dest="check_orientation",
+                        action="store_false",
+                        help="do not refuse orientations whose quaternion order is evidently "
+                             "swapped (w,x,y,z under an x,y,z,w header)")
+    parser.add_argument("--allow-few-samples", action="store_true",
+                        help="fit fewer samples than give twice as many equations as "
+                             "parameters (and 2 per joint): the fit cannot check itself")
 
 
 def fit_options(args: argparse.Namespace) -> Options:
@@ -58,10 +71,67 @@ def fit_options(args: argparse.Namespace) -> Options:
                    check_scale=args.check_scale)
 
 
+def load_model_argument(path: str | Path) -> Model:
+    """The MODEL.yaml (or RESULT.yaml) a command was given; a DH.yaml table (the
+    format of ``io.dh``, with ``convention: dh|mdh``) is read as its POE model. A URDF
+    names no chain of its own (it needs a base and a tip link): ModelError saying to
+    convert it first."""
+    import yaml
+
+    from poe_calibration.core.errors import ModelError
+    from poe_calibration.io.dh import dh_from_dict
+    from poe_calibration.io.model_yaml import load_model
+
+    path = Path(path)
+    if path.suffix.lower() in (".urdf", ".xacro", ".xml"):
+        raise ModelError("a URDF is not a model file here: run `poe-calibrate convert "
+                         f"{path} MODEL.yaml --base-link BASE --tip-link TIP` first and "
+                         "give MODEL.yaml", source=str(path))
+    model = None
+    try:
+        raw = yaml.safe_load(path.read_text())
+    except (OSError, yaml.YAMLError):
+        raw = None  # load_model says what is wrong with the file
+    if isinstance(raw, dict) and "convention" in raw:
+        model = dh_from_dict(raw, str(path)).to_model()
+    return model if model is not None else load_model(path)
+
+
+def check_samples(args: argparse.Namespace, model: Model, samples: Samples, *,
+                  count: bool = True, frames: bool = True) -> None:
+    """The checks of ``core.sanity.check_samples`` with the command line's switches
+    (``count``: the sample count too, for a fit; ``frames``: the frame check, off when
+    the frames are estimated first)."""
+    from poe_calibration.core import sanity
+
+    sanity.check_samples(model, samples, sigma_orientation=getattr(args, "sigma_orientation",
+                                                                   None),
+                         scale=getattr(args, "check_scale", True), frames=frames,
+                         orientation=getattr(args, "check_orientation", True),
+                         count=count and not getattr(args, "allow_few_samples", False))
+
+
+def report_warnings(warnings: list[str], command: str) -> None:
+    """Each warning on stderr, one line, prefixed as the errors are."""
+    for text in warnings:
+        print(f"poe-calibrate {command}: warning: {text}", file=sys.stderr)
+
+
 def write_json(data: Any, target: str | None) -> None:
     """JSON to a file, or to stdout for ``-``/None."""
-    text = json.dumps(data, indent=2)
+    text = json.dumps(_null_nan(data), indent=2, allow_nan=False)
     if target is None or target == "-":
         print(text)
     else:
         Path(target).write_text(text + "\n")
+
+
+def _null_nan(data: Any) -> Any:
+    """``data`` with NaN and infinities as None: JSON has no NaN (``null`` instead)."""
+    if isinstance(data, float):
+        return data if math.isfinite(data) else None
+    if isinstance(data, dict):
+        return {k: _null_nan(v) for k, v in data.items()}
+    if isinstance(data, list | tuple):
+        return [_null_nan(v) for v in data]
+    return data

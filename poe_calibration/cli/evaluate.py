@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from typing import TYPE_CHECKING
 
-from poe_calibration.cli.common import write_json
+from poe_calibration.cli.common import check_samples, load_model_argument, write_json
 from poe_calibration.cli.main import COMMANDS
 
 if TYPE_CHECKING:
@@ -17,34 +17,43 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                        description="The paper's four-point error (tool points 0 and 100 mm "
                                    "along each axis, in the model's unit) and residual RMS; "
                                    "for target positions the target error, per target.")
-    p.add_argument("model", help="MODEL.yaml or RESULT.yaml")
+    p.add_argument("model", help="MODEL.yaml or RESULT.yaml (or a DH.yaml table)")
     p.add_argument("samples", help="SAMPLES.csv (held out from calibration)")
     p.add_argument("--json", action="store_true",
                    help="print JSON (unit, samples, residuals as calibrate/replay --json, "
                         "and the errors)")
+    p.add_argument("--no-scale-check", dest="check_scale", action="store_false",
+                   help="do not refuse samples whose scale (units), frame or joint values "
+                        "(degrees for rad) cannot be the model's")
+    p.add_argument("--no-orientation-check", dest="check_orientation", action="store_false",
+                   help="do not refuse orientations whose quaternion order is evidently "
+                        "swapped (w,x,y,z under an x,y,z,w header)")
     p.set_defaults(run=run)
 
 
 def run(args: argparse.Namespace) -> int:
     from poe_calibration.core.metrics import evaluate
     from poe_calibration.io.format import length, residual_table, residuals_dict
-    from poe_calibration.io.model_yaml import load_model
     from poe_calibration.io.samples_csv import read_samples_csv
 
-    model = load_model(args.model)
+    model = load_model_argument(args.model)
     samples = read_samples_csv(args.samples, model.joint_names, length_unit=model.length_unit,
                                target_names=[t.name for t in model.targets])
+    # the checks calibrate makes, but for the count (a few held-out samples are fine)
+    check_samples(args, model, samples, count=False)
     ev = evaluate(model, samples)
+    calibrated = isinstance(model.extra.get("calibration"), dict)
+    label = "calibrated" if calibrated else "nominal"
     if args.json:
-        write_json(ev.to_dict() | {"unit": model.length_unit,
+        write_json(ev.to_dict() | {"unit": model.length_unit, "model": label,
                                    "residuals": {"model": residuals_dict(ev)}}, None)
         return 0
     u = model.length_unit
     what = "target error" if samples.position_only else "four-point error"
-    print(f"{ev.samples} samples: {what} max {length(ev.max_error, u)}, mean "
-          f"{length(ev.mean_error, u)}")
+    print(f"{model.name} ({label}), {ev.samples} samples: {what} max "
+          f"{length(ev.max_error, u)}, mean {length(ev.mean_error, u)}")
     print("  residuals on these samples:")
-    print(residual_table({model.name: ev}, u, indent="    "))
+    print(residual_table({label: ev}, u, indent="    "))
     if samples.position_only:
         checks = _check_targets(model)
         for name, t in ev.targets.items():

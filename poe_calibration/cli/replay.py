@@ -14,13 +14,19 @@ import sys
 from pathlib import Path
 from typing import Any, TextIO
 
-from poe_calibration.cli.common import add_fit_arguments, fit_options
+from poe_calibration.cli.common import (
+    add_fit_arguments,
+    check_samples,
+    fit_options,
+    load_model_argument,
+    report_warnings,
+)
 from poe_calibration.cli.main import COMMANDS
+from poe_calibration.core.diagnosis import fit_warnings
 from poe_calibration.core.identify import identify, poorly_excited
 from poe_calibration.core.model import identifiable_dimension
 from poe_calibration.errors import InsufficientDataError
 from poe_calibration.io.bags import DEFAULT_JOINT_TOPIC, DEFAULT_POSE_TOPIC, replay_bag
-from poe_calibration.io.model_yaml import load_model
 from poe_calibration.io.result import save_result
 from poe_calibration.io.samples_csv import write_points_csv, write_samples_csv
 from poe_calibration.session import SessionConfig
@@ -82,7 +88,7 @@ def add_parser(subparsers: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Replay, identify, write; returns the exit code."""
-    model = load_model(args.model)
+    model = load_model_argument(args.model)
     config = SessionConfig.for_model(model, **{name: getattr(args, name)
                                           for name, _, _ in _STILLNESS})
     outcome = replay_bag(args.bag, model, joint_topic=args.joint_topic,
@@ -107,12 +113,15 @@ def run(args: argparse.Namespace) -> int:
     weak = poorly_excited(samples, model)
     if weak:
         print(f"warning: poorly excited joints: {', '.join(weak)}", file=sys.stderr)
+    check_samples(args, model, samples)
     options = fit_options(args)
     result = identify(model, samples, options)
     _print_result(result, model, text)
+    warnings = fit_warnings(model, samples, result, options)
+    report_warnings(warnings, "replay")
     if args.output:
         save_result(args.output, result, source=str(args.bag),
-                    extra={"replay": replay_section(outcome)})
+                    extra={"replay": replay_section(outcome), "warnings": warnings})
         print(f"wrote {args.output}", file=text)
     if args.report:
         from poe_calibration.core.holdout import hold_out
@@ -126,7 +135,8 @@ def run(args: argparse.Namespace) -> int:
         from poe_calibration.io.format import summary_dict
 
         write_json(summary_dict(result, output=str(args.output) if args.output else None,
-                                extra={"replay": replay_section(outcome)}), None)
+                                extra={"replay": replay_section(outcome),
+                                       "warnings": warnings}), None)
     return 0
 
 
