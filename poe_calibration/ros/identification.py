@@ -69,10 +69,18 @@ def identify_samples(model: Model, samples: Samples, method: str, settings: Sett
                      result_path: Path, source: str,
                      info: Callable[[str], None]) -> Outcome:
     """Identify ``model`` from ``samples`` and write ``result_path`` on success."""
+    from poe_calibration.core import sanity
+    from poe_calibration.core.diagnosis import fit_warnings
     from poe_calibration.core.identify import identify
 
     opt = options(method, settings, model.metres_per_unit)
     started = time.monotonic()
+    if settings.check_samples:  # the count is the node's own (min_samples, checked first)
+        try:
+            sanity.check_samples(model, samples, sigma_orientation=opt.sigma_orientation,
+                                 count=False, frames=not settings.estimate_frames)
+        except PoeCalibrationError as exc:
+            return Outcome(False, f"refused: {exc} (node: check_samples:=false)")
     try:
         result = identify(start_model(model, samples, opt, settings.estimate_frames, info),
                           samples, opt)
@@ -80,11 +88,13 @@ def identify_samples(model: Model, samples: Samples, method: str, settings: Sett
         return Outcome(False, f"{exc} ({max(exc.needed - exc.have, 1)} more samples needed)")
     except PoeCalibrationError as exc:
         return Outcome(False, f"identification failed: {exc}")
+    warnings = fit_warnings(model, samples, result, opt)
     text = summary(result, model.metres_per_unit, time.monotonic() - started)
+    text += "".join(f"; warning: {w}" for w in warnings)
     if not result.converged:
         return Outcome(False, f"did not converge ({result.reason}): {text}", result)
     try:
-        write_result(result_path, result, source)
+        write_result(result_path, result, source, warnings)
     except OSError as exc:
         return Outcome(False, f"identified but {result_path} not written: {exc}", result)
     return Outcome(True, f"{text}; written to {result_path}", result)
@@ -100,10 +110,12 @@ def summary(result: Result, metres_per_unit: float, seconds: float) -> str:
             f"{result.after.rms_orientation:.3g} rad, {seconds:.2f} s")
 
 
-def write_result(path: Path, result: Result, source: str) -> None:
-    """RESULT.yaml, written to a temporary name and renamed (readers never see half)."""
+def write_result(path: Path, result: Result, source: str,
+                 warnings: list[str] | None = None) -> None:
+    """RESULT.yaml, written to a temporary name and renamed (readers never see half);
+    ``warnings`` (core.diagnosis) go into its calibration section."""
     from poe_calibration.io.result import save_result
 
     tmp = path.with_name(f".{path.name}.tmp")
-    save_result(tmp, result, source=source)
+    save_result(tmp, result, source=source, extra={"warnings": list(warnings or [])})
     os.replace(tmp, path)

@@ -359,8 +359,13 @@ class CalibrationNode(Node):
             samples = self.session.samples()
         need = self.progress.min_samples(method, s.min_samples)
         if len(samples) < need:
-            return False, (f"too few samples: have {len(samples)}, need at least {need} "
-                           f"({need - len(samples)} more)"), None
+            text = (f"too few samples: have {len(samples)}, need at least {need} "
+                    f"({need - len(samples)} more)" + ("" if s.min_samples else (
+                        ": twice as many equations as parameters and 2 per joint, so the "
+                        "fit can estimate the noise and check itself (a positive "
+                        "min_samples overrides)")))
+            self.get_logger().warning(f"~/identify refused: {text}")
+            return False, text, None
         self._identifying = True
         self._last_message = f"identifying from {len(samples)} samples ({method})"
         try:
@@ -376,6 +381,8 @@ class CalibrationNode(Node):
             self.model_pub.publish(msg)
             self._last_message = outcome.message
             self.get_logger().info(outcome.message)
+        else:
+            self.get_logger().warning(f"~/identify: {outcome.message}")
         return outcome.success, outcome.message, msg
 
     # -- status (the executor's timer) --------------------------------------------------

@@ -134,8 +134,13 @@ PARAMETERS: dict[str, Spec] = {
     "sigma_orientation": Spec(0.0, "Orientation noise for the weighting (rad); 0: the "
                                    "model's.", range=(0.0, math.pi),
                               expects=">= 0 rad (0: the model's noise)"),
-    "min_samples": Spec(0, "Fewest samples ~/identify accepts; 0: max(ceil(p/6), 2n).",
+    "min_samples": Spec(0, "Fewest samples ~/identify accepts; 0: twice as many equations "
+                           "as parameters and 2 per joint, max(ceil(2p/6), 2n) (a fit that "
+                           "can check itself); a positive value overrides that.",
                         range=(0, 10_000_000), expects=">= 0 (0: from the parameter count)"),
+    "check_samples": Spec(True, "Refuse, at ~/identify, samples whose units, frame, joint "
+                                "values (degrees for rad) or quaternion order cannot be the "
+                                "model's (core.sanity); false lets them through."),
     "estimate_frames": Spec(False, "Before identifying, estimate the tracker<-base and tool "
                                    "transforms in closed form (AX = YB; full poses only): "
                                    "for a nominal model in the robot's base frame."),
@@ -208,6 +213,7 @@ class Settings:
     sigma_position: float
     sigma_orientation: float
     min_samples: int
+    check_samples: bool
     estimate_frames: bool
     auto_identify: int
     status_period: float
@@ -339,7 +345,8 @@ def validate(values: dict[str, Any]) -> Settings:
         noise_frame=values["noise_frame"], session=session,
         time_offset=values["time_offset"], sigma_position=values["sigma_position"],
         sigma_orientation=values["sigma_orientation"], min_samples=values["min_samples"],
-        estimate_frames=values["estimate_frames"], auto_identify=values["auto_identify"],
+        check_samples=values["check_samples"], estimate_frames=values["estimate_frames"],
+        auto_identify=values["auto_identify"],
         status_period=values["status_period"],
         next_pose_candidates=values["next_pose_candidates"],
         next_pose_seed=values["next_pose_seed"], next_pose_period=values["next_pose_period"],

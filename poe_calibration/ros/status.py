@@ -58,14 +58,14 @@ class Progress:
         return self._columns[method]
 
     def min_samples(self, method: str, least: int = 0) -> int:
-        """Fewest samples ~/identify accepts: ``least`` if set, else enough rows for the
-        unknowns (6 a pose, 3 a point) and at least two per joint."""
+        """Fewest samples ~/identify accepts: ``least`` if set, else the fewest a fit can
+        check itself with (``core.sanity.minimum_samples``: twice as many equations as
+        unknowns, 6 a pose and 3 a point, and at least two per joint)."""
         if least > 0:
             return least
-        from poe_calibration.core.identify import needed_samples
+        from poe_calibration.core.sanity import minimum_samples
 
-        return max(needed_samples(self.columns(method), 3 if self.points else 6),
-                   2 * self.model.n)
+        return minimum_samples(self.columns(method), 3 if self.points else 6, self.model.n)
 
     def rank(self, samples: Samples, generation: int, method: str) -> int:
         """Rank of the buffered set, cheap: a full rank never drops while samples are only
