@@ -56,6 +56,8 @@ class Covariance:
         method, weighting: of the fit.
         model: the fitted model the linearisation is taken at.
         sigma_position, sigma_orientation: the noise J was whitened with.
+        position_only: fitted to target positions: the basis is the twists and the
+            3K target coordinates (no tool columns).
     """
 
     matrix: Array
@@ -69,6 +71,7 @@ class Covariance:
     model: Model
     sigma_position: float
     sigma_orientation: float
+    position_only: bool = False
 
     @property
     def parameters(self) -> int:
@@ -147,16 +150,30 @@ def covariance(model: Model, samples: Samples, result: Result, *,
               else (meas.sigma_position, meas.sigma_orientation))
     return Covariance(matrix=s2 * inv, unscaled=inv, s2=s2, chi2=chi2, dof=dof,
                       rank=int(keep.sum()), method=result.method, weighting=result.weighting,
-                      model=fitted, sigma_position=sp, sigma_orientation=so)
+                      model=fitted, sigma_position=sp, sigma_orientation=so,
+                      position_only=samples.position_only)
 
 
 def position_jacobian(cov: Covariance, theta: Array, points: Array | None = None) -> Array:
     """J_p (g, k, 3, p): first-order change of tool-frame ``points`` (k, 3) at joints
     ``theta`` (g, n) per parameter of the fit's basis: [I, −p̂] A(θ) B.
 
-    ``points`` default to the tool origin (k = 1).
+    ``points`` default to the tool origin (k = 1). A fit to target positions
+    (``cov.position_only``) determines its K targets, not a tool frame: J_p is then that
+    of the targets (k = K), in the fit's own basis (twists and 3K target coordinates),
+    and ``points`` must be None.
     """
     theta = np.atleast_2d(np.asarray(theta, dtype=float))
+    if cov.position_only:
+        if points is not None:
+            raise ModelError("a fit to target positions determines its targets, not tool "
+                             "points: leave points out (the targets' accuracy is given)")
+        k = len(cov.model.targets)
+        rows = np.repeat(theta, k, axis=0)
+        grid = Samples.of_points(cov.model.joint_names, rows, np.zeros((len(rows), 3)),
+                                 np.tile(np.arange(k), len(theta)))
+        a, _ = linearised(cov.model, grid, cov.method, "none")
+        return a.reshape(len(theta), k, 3, -1)
     pts = np.zeros((1, 3)) if points is None else np.atleast_2d(np.asarray(points, float))
     g = Chain.from_model(cov.model).forward(theta)
     # the unwhitened spatial Jacobian in the same basis (basis depends only on the chain)
@@ -187,13 +204,14 @@ def predicted_accuracy(model: Model, samples: Samples, result: Result, theta_gri
     propagated through J_p = [I, −p̂] A(θ) B (first order).
 
     Returns (g,) for the tool origin, or (g, k) for tool-frame ``points`` (k, 3); see
-    :func:`predicted_four_point` for the four points of the paper's metric.
+    :func:`predicted_four_point` for the four points of the paper's metric. For a fit
+    to target positions, (g, K): each target's position (``position_jacobian``).
     """
     cov = covariance(model, samples, result, sigma_position=sigma_position,
                      sigma_orientation=sigma_orientation)
     c = point_covariance(cov, theta_grid, points, use_s2=use_s2)
     std = np.sqrt(np.clip(np.trace(c, axis1=2, axis2=3), 0.0, None))
-    return std[:, 0] if points is None else std
+    return std[:, 0] if points is None and not cov.position_only else std
 
 
 def predicted_four_point(model: Model, samples: Samples, result: Result, theta_grid: Array,
