@@ -583,8 +583,8 @@ def _levenberg_marquardt(problem: _Problem, chain: Chain, opt: Options, samples:
                 if trial.cost <= state.cost:
                     break
                 step /= 2
-                if step < 0.1:  # a fixed point of step-and-project: it can do no better
-                    run.reason, run.converged = "projection reached a fixed point", True
+                if step < 0.1:  # step-and-project can do no better from here
+                    run.reason, run.converged = _projection_stop(problem, state, h, g)
                     return run
                 continue
             if trial.cost <= state.cost and gain > 0:
@@ -632,6 +632,26 @@ def _take_last_step(problem: _Problem, state: _Linearisation, step: Array, run: 
     if trial.cost <= state.cost + tolerance:
         run.point = trial
         run.history.append(trial.cost)
+
+
+def _projection_stop(problem: _Problem, state: _Linearisation, h: Array,
+                     g: Array) -> tuple[str, bool]:
+    """Why the projection method stopped where no shortened projected step fits better,
+    and whether that is convergence.
+
+    It is when the point is the method's fixed point: the free Gauss-Newton step from
+    it would lower χ² only by what projecting onto k relations costs when they hold,
+    about χ²(k) (k + 6·sqrt(2k) allowed). A larger free gain means the projection keeps
+    undoing a step worth far more (seen on target positions, whose target coordinates
+    the projection of the twists does not follow): not converged, said so."""
+    free_gain = float(g @ _solve_damped(h, g))
+    k = bases.relation_count(state.chain, problem.rel) if not problem.rel.empty else 0
+    allowed = k + 6 * math.sqrt(2 * k)
+    if free_gain <= allowed:
+        return "projection reached a fixed point", True
+    return (f"projection stalled: no projected step fits better, but the free step would "
+            f"still lower chi-square by {free_gain:.4g} (about {k} for the {k} relations "
+            "alone): not the optimum on the relations; use the constrained method"), False
 
 
 def _check_options(opt: Options) -> None:
