@@ -195,7 +195,8 @@ def uncertainty_report(model: Model, samples: Samples, result: Result,
     print(f"  {cov.sentence()}")
     from poe_calibration.io.format import length
 
-    print(f"  predicted tool-position accuracy over 500 workspace poses (1 sigma): median "
+    what = "target-position" if samples.position_only else "tool-position"
+    print(f"  predicted {what} accuracy over 500 workspace poses (1 sigma): median "
           f"{length(np.median(acc), unit)}, max {length(acc.max(), unit)}")
     out: dict[str, object] = {"s2": cov.s2, "dof": cov.dof,
                               "predicted_position_std": {"median": float(np.median(acc)),

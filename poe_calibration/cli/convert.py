@@ -24,7 +24,13 @@ from poe_calibration.core.model import Model, random_theta
 from poe_calibration.errors import ModelError
 from poe_calibration.io.dh import dh_from_dict, model_to_dh, save_dh
 from poe_calibration.io.model_yaml import model_from_dict, save_model
-from poe_calibration.io.urdf import model_from_urdf, model_to_urdf, urdf_forward, urdf_from_model
+from poe_calibration.io.urdf import (
+    missing_rate_limits,
+    model_from_urdf,
+    model_to_urdf,
+    urdf_forward,
+    urdf_from_model,
+)
 
 FK_TOLERANCE_M = 1e-9
 
@@ -87,15 +93,29 @@ def run(args: argparse.Namespace) -> int:
         else:
             base, tip = args.base_link or "base_link", args.tip_link or "tool0"
             text = urdf_from_model(model, base, tip)
+            missing = missing_rate_limits(model)
+            if missing:
+                from poe_calibration.cli.common import report_warnings
+
+                report_warnings([
+                    f"the model knows no velocity/effort limits of {', '.join(missing)} "
+                    "(joint_limits in MODEL.yaml, kept from a URDF it was read from): the "
+                    "URDF says 0 for them; give --template with the robot's URDF, or add "
+                    "joint_limits: {JOINT: {velocity: V, effort: E}} (SI) to the model"],
+                    "convert")
         out.write_text(text)
         scale = model.metres_per_unit
         prismatic = np.array([j.type == "prismatic" for j in model.joints])
         _check(model, lambda th: _in_model_units(urdf_forward(
             text, base, tip, np.where(prismatic, th * scale, th)), scale), "URDF")
     else:
+        from poe_calibration.cli.common import report_warnings
+        from poe_calibration.core.diagnosis import dh_warnings
+
         table = model_to_dh(model, kind)
         _check(model, table.forward, f"{kind.upper()} table")
         save_dh(out, table)
+        report_warnings(dh_warnings(model, table.rows, kind), "convert")
     print(f"wrote {out} ({kind}, {model.n} joints, lengths in "
           f"{'m' if kind == 'urdf' else model.length_unit})")
     return 0

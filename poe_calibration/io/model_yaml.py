@@ -260,7 +260,7 @@ def model_from_dict(raw: Any, source: str = "<model>") -> Model:
         raise f.fail("calibrate.ratios", f"expected 'all' or a list of joint names from "
                      f"{', '.join(names)}, got {ratios!r}")
     measurement = _measurement(f, raw.get("measurement"))
-    extra = {k: raw[k] for k in ("description", "calibration") if k in raw}
+    extra = {k: raw[k] for k in ("description", "calibration", "joint_limits") if k in raw}
     return Model(name=str(raw.get("name", Path(source).stem)), joints=joints,
                  tool=_tool(f, raw["tool"]), length_unit=unit,
                  constraints=_constraints(f, raw.get("constraints"), names),
@@ -306,6 +306,8 @@ def model_to_dict(model: Model, calibration: dict[str, Any] | None = None) -> di
         out["description"] = model.extra["description"]
     out |= {"units": {"length": model.length_unit, "angle": "rad"}, "joints": joints,
             "tool": {"pose": {"position": _floats(pos), "quaternion": _floats(quat)}}}
+    if "joint_limits" in model.extra:  # a URDF's velocity and effort limits, kept
+        out["joint_limits"] = model.extra["joint_limits"]
     if model.calibrate_ratios:
         out["calibrate"] = {"ratios": [n for n in model.joint_names
                                        if n in model.calibrate_ratios]}

@@ -212,9 +212,31 @@ def model_from_urdf(text_or_path: str | Path, base_link: str, tip_link: str, *,
                             limits=_limits(cj.element, cj.type, scale, cj.name, src)))
     tool = frame.copy()
     tool[:3, 3] *= scale
+    extra: dict[str, object] = {"description": f"from URDF {src}: {base_link} -> {tip_link}"}
+    rates = _rate_limits(_chain(root, base_link, tip_link, src))
+    if rates:
+        extra["joint_limits"] = rates
     return Model(name=name or root.get("name") or "urdf", joints=tuple(joints), tool=tool,
-                 length_unit=length_unit, extra={"description": f"from URDF {src}: "
-                                                 f"{base_link} -> {tip_link}"})
+                 length_unit=length_unit, extra=extra)
+
+
+def _rate_limits(chain: list[_ChainJoint]) -> dict[str, dict[str, float]]:
+    """The velocity and effort limits (SI, as in the URDF) of the chain's moving joints
+    that state them: kept in the model (``joint_limits``) for the URDF written back."""
+    out: dict[str, dict[str, float]] = {}
+    for cj in chain:
+        lim = cj.element.find("limit")
+        if cj.type == "fixed" or lim is None:
+            continue
+        values = {}
+        for key in ("velocity", "effort"):
+            try:
+                values[key] = float(lim.get(key, ""))
+            except ValueError:
+                continue
+        if values:
+            out[cj.name] = values
+    return out
 
 
 def _fmt(values: Array) -> str:
@@ -320,6 +342,28 @@ def model_to_urdf(model: Model, template_text: str | Path, base_link: str,
     return prolog + ET.tostring(root, encoding="unicode") + "\n"
 
 
+def rate_limits(model: Model) -> dict[str, dict[str, float]]:
+    """The model's velocity and effort limits by joint (``joint_limits`` of MODEL.yaml,
+    SI: rad/s or m/s, N·m or N), as read from a URDF; empty where none are known."""
+    raw = model.extra.get("joint_limits")
+    if not isinstance(raw, dict):
+        return {}
+    out: dict[str, dict[str, float]] = {}
+    for name, values in raw.items():
+        if isinstance(values, dict):
+            out[str(name)] = {k: float(v) for k, v in values.items()
+                              if k in ("velocity", "effort") and isinstance(v, int | float)}
+    return out
+
+
+def missing_rate_limits(model: Model) -> list[str]:
+    """Joints a generated URDF limits (not continuous) whose velocity or effort limit
+    the model does not know."""
+    rates = rate_limits(model)
+    return [j.name for j in model.joints if (j.limits or j.type == "prismatic")
+            and not {"velocity", "effort"} <= set(rates.get(j.name, {}))]
+
+
 def urdf_skeleton(model: Model, base_link: str = "base_link",
                   tip_link: str = "tool0") -> str:
     """A minimal URDF of ``model``'s joint chain, to be moved by :func:`model_to_urdf`.
@@ -327,7 +371,9 @@ def urdf_skeleton(model: Model, base_link: str = "base_link",
     Links ``base_link``, ``<joint>_link`` per joint and ``tip_link``; a revolute or
     prismatic joint per twist (joint frames at the base, moved onto the axes when
     written), the model's limits (revolute joints without limits are ``continuous``; a
-    prismatic joint needs limits in a URDF, so an unlimited one gets ±1e3 m); and a fixed
+    prismatic joint needs limits in a URDF, so an unlimited one gets ±1e3 m) with its
+    velocity and effort limits (``rate_limits``; 0 where the model knows none, which
+    a motion planner reads as "cannot move": :func:`missing_rate_limits`); and a fixed
     joint ``<tip_link>_joint`` that carries the tool. ModelError for helical joints.
     """
     helical = [j.name for j in model.joints if j.type == "helical"]
@@ -336,6 +382,7 @@ def urdf_skeleton(model: Model, base_link: str = "base_link",
                          "joints; convert to DH or keep the MODEL.yaml")
     robot = ET.Element("robot", name=model.name)
     links = [base_link, *(f"{j.name}_link" for j in model.joints), tip_link]
+    rates = rate_limits(model)
     for link in links:
         ET.SubElement(robot, "link", name=link)
     for k, (joint, scale) in enumerate(zip(model.joints, model.joint_si_scale, strict=True)):
@@ -348,8 +395,10 @@ def urdf_skeleton(model: Model, base_link: str = "base_link",
         if kind != "continuous":
             lo, hi = (np.asarray(joint.limits, dtype=float) * scale if joint.limits
                       else (-1e3, 1e3))
+            rate = rates.get(joint.name, {})
             ET.SubElement(el, "limit", lower=f"{lo:.17g}", upper=f"{hi:.17g}",
-                          effort="0", velocity="0")
+                          effort=f"{rate.get('effort', 0.0):.17g}",
+                          velocity=f"{rate.get('velocity', 0.0):.17g}")
     tool = ET.SubElement(robot, "joint", name=f"{tip_link}_joint", type="fixed")
     ET.SubElement(tool, "parent", link=links[-2])
     ET.SubElement(tool, "child", link=tip_link)
