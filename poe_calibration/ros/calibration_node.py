@@ -19,7 +19,18 @@ BUILD_HINT = (
 
 
 def main(args: list[str] | None = None) -> int:
-    """Run the node; exit code 2 on a bad parameter, a bad file or missing interfaces."""
+    """Run the node; exit code 2 on a bad parameter, a bad file or missing interfaces;
+    ``-h``/``--help`` prints the parameters and exits 0."""
+    from poe_calibration.ros.runner import help_text, wants_help
+
+    if wants_help(args):
+        from poe_calibration.ros.parameters import PARAMETERS
+
+        print(help_text("calibration_node", "The calibration node: captures a sample at "
+                        "every still dwell of joint states and tracker, identifies on "
+                        "~/identify, publishes ~/calibrated_model.",
+                        [(n, s.default, s.description) for n, s in PARAMETERS.items()]))
+        return 0
     try:
         try:
             import poe_calibration_msgs.msg

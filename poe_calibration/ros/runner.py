@@ -11,7 +11,10 @@ line naming it.
 from __future__ import annotations
 
 import signal
-from collections.abc import Callable
+import sys
+import textwrap
+from collections.abc import Callable, Iterable, Sequence
+from typing import Any
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -57,6 +60,29 @@ def run(make_node: Callable[[], Node], name: str, args: list[str] | None = None)
         ignore_further_signals()
         rclpy.try_shutdown()
     return code
+
+
+def wants_help(args: Sequence[str] | None) -> bool:
+    """Whether the command line (``sys.argv[1:]`` when None) asks for ``-h``/``--help``
+    before any ``--ros-args`` (which rclpy parses and would refuse the node for)."""
+    argv = list(sys.argv[1:] if args is None else args)
+    head = argv[:argv.index("--ros-args")] if "--ros-args" in argv else argv
+    return "-h" in head or "--help" in head
+
+
+def help_text(program: str, summary: str,
+              parameters: Iterable[tuple[str, Any, str]]) -> str:
+    """``--help`` of a node: how to pass parameters, then each one with its default."""
+    lines = [f"usage: {program} [--ros-args -p NAME:=VALUE ...]", "", summary, "",
+             "parameters (-p NAME:=VALUE; default in brackets):"]
+    for name, default, text in parameters:
+        shown = repr(default) if isinstance(default, str) else str(default).lower() \
+            if isinstance(default, bool) else f"{default:g}" if isinstance(default, float) \
+            else str(default)
+        lines.append(f"  {name} [{shown}]")
+        lines.extend(textwrap.wrap(text, 84, initial_indent="      ",
+                                   subsequent_indent="      "))
+    return "\n".join(lines)
 
 
 def ignore_further_signals() -> None:

@@ -48,7 +48,7 @@ from poe_calibration.ros.conversions import (
     pose_stamped_msg,
 )
 from poe_calibration.ros.parameters import resolve_file
-from poe_calibration.ros.runner import run
+from poe_calibration.ros.runner import help_text, run, wants_help
 
 Array = NDArray[np.float64]
 NODE_NAME = "sim_robot"
@@ -277,7 +277,13 @@ def _next_tick(tick: int, period: float, now: float) -> int:
 
 
 def main(args: list[str] | None = None) -> int:
-    """Console script ``sim_robot``; exit code 2 on a bad parameter."""
+    """Console script ``sim_robot``; exit code 2 on a bad parameter; ``-h``/``--help``
+    prints the parameters and exits 0."""
+    if wants_help(args):
+        print(help_text("sim_robot", "A simulated robot and tracker (joint states, tool "
+                        "poses or target points, with noise) for demos, tests and benchmarks.",
+                        [(n, d, t) for n, (d, _, t) in PARAMETERS.items()]))
+        return 0
     return run(SimRobot, NODE_NAME, args)
 
 
