@@ -23,6 +23,8 @@ A model file (lengths in ``units.length``: m or mm; angles in rad)::
       noise_frame: measurement         # measurement (tracker) | tool (wrist camera)
     targets:                           # laser-tracker reflectors, tool frame (optional)
       - {name: T1, position: [0, 0, 50]}
+    joint_limits:                      # optional, SI: rad/s or m/s, N m or N (kept from
+      joint_1: {velocity: 3.14, effort: 150}  # a URDF, written back into one)
 
 A RESULT.yaml is the same plus a ``calibration`` section; it loads as a model.
 """
@@ -52,7 +54,7 @@ from poe_calibration.errors import ModelError
 
 AXIS_TOLERANCE = 1e-4  # |ω| (or |v| of a prismatic joint) may differ from 1 by this
 _KNOWN_KEYS = {"name", "units", "joints", "tool", "calibrate", "constraints", "measurement",
-               "targets", "calibration", "description"}
+               "targets", "calibration", "description", "joint_limits"}
 
 
 class _Fields:
@@ -260,12 +262,34 @@ def model_from_dict(raw: Any, source: str = "<model>") -> Model:
         raise f.fail("calibrate.ratios", f"expected 'all' or a list of joint names from "
                      f"{', '.join(names)}, got {ratios!r}")
     measurement = _measurement(f, raw.get("measurement"))
-    extra = {k: raw[k] for k in ("description", "calibration", "joint_limits") if k in raw}
+    extra = {k: raw[k] for k in ("description", "calibration") if k in raw}
+    if "joint_limits" in raw:
+        extra["joint_limits"] = _rate_limits(f, raw["joint_limits"], names)
     return Model(name=str(raw.get("name", Path(source).stem)), joints=joints,
                  tool=_tool(f, raw["tool"]), length_unit=unit,
                  constraints=_constraints(f, raw.get("constraints"), names),
                  calibrate_ratios=frozenset(ratios), measurement=measurement,
                  targets=_targets(f, raw.get("targets")), extra=extra)
+
+
+def _rate_limits(f: _Fields, raw: Any, names: tuple[str, ...]) -> dict[str, dict[str, float]]:
+    """``joint_limits``: per joint name, positive ``velocity`` and ``effort`` (SI)."""
+    table = f.mapping(raw, "joint_limits")
+    out: dict[str, dict[str, float]] = {}
+    for name, values in table.items():
+        if name not in names:
+            raise f.fail(f"joint_limits.{name}", f"not a joint of the model "
+                         f"({', '.join(names)})")
+        values = f.mapping(values, f"joint_limits.{name}")
+        entry = {}
+        for key, value in values.items():
+            if key not in ("velocity", "effort") or isinstance(value, bool) or not isinstance(
+                    value, int | float) or not value > 0:
+                raise f.fail(f"joint_limits.{name}.{key}", "expected velocity or effort, a "
+                             f"positive number (SI), got {key}: {value!r}")
+            entry[key] = float(value)
+        out[str(name)] = entry
+    return out
 
 
 def load_model(path: str | Path) -> Model:
