@@ -453,3 +453,52 @@ def test_real_data_pass_every_check_without_an_override() -> None:
             sanity.check_samples(start, train)
             res = identify(start, train, real.DEFAULT)
             assert fit_warnings(start, train, res, real.DEFAULT) == [], name
+
+
+# --------------------------------------------------------------------------- the replay
+
+
+def _mistaken_bag(mb, path: Path, model, spec, mistake: str) -> None:
+    """A UR5e session bag (bags/make_bags.py) as a mistaken recorder would write it:
+    ``degrees``: joint positions in degrees; ``wxyz``: the tracker's quaternion with
+    w, x, y, z in its x, y, z, w fields; ``none``: as it should be."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+
+    store = mb.TYPESTORE
+    writer = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP)
+    with writer:
+        conns = {spec.joint_topic: writer.add_connection(spec.joint_topic, mb.JOINT_STATE,
+                                                         typestore=store),
+                 spec.pose_topic: writer.add_connection(spec.pose_topic, mb.POSE_STAMPED,
+                                                        typestore=store)}
+        for msg in mb.simulate(model, spec):
+            data = msg.data
+            if mistake == "degrees" and msg.msgtype == mb.JOINT_STATE:
+                m = store.deserialize_cdr(data, msg.msgtype)
+                m.position = np.degrees(m.position)
+                data = bytes(store.serialize_cdr(m, msg.msgtype))
+            elif mistake == "wxyz" and msg.msgtype == mb.POSE_STAMPED:
+                m = store.deserialize_cdr(data, msg.msgtype)
+                q = m.pose.orientation
+                q.x, q.y, q.z, q.w = q.w, q.x, q.y, q.z
+                data = bytes(store.serialize_cdr(m, msg.msgtype))
+            writer.write(conns[msg.topic], msg.log_time_ns, data)
+
+
+@pytest.mark.parametrize("mistake", ["degrees", "wxyz", "none"])
+def test_replay_refuses_what_calibrate_refuses(mb, robot, tmp_path: Path,
+                                               mistake: str) -> None:
+    bag = tmp_path / f"ur5e_{mistake}"
+    _mistaken_bag(mb, bag, robot["truth"], mb.SimSpec(dwells=30, seed=12, dwell=0.8,
+                                                      move=0.5), mistake)
+    out = tmp_path / "result.yaml"
+    args = ("replay", bag, robot["model"], "--output", out)
+    if mistake == "none":
+        proc = run_cli(*args)
+        assert proc.returncode == 0 and "warning" not in proc.stderr, proc.stderr
+        assert "session: 30 samples" in proc.stdout
+        assert yaml.safe_load(out.read_text())["calibration"]["warnings"] == []
+        assert tool_error(load_model(out), robot["truth"]) < 0.05
+        return
+    refused(console(*args), "degrees?" if mistake == "degrees" else "w,x,y,z?")
+    assert not out.exists()
