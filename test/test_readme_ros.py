@@ -36,12 +36,23 @@ DOMAIN_ID = domain_id()
 
 
 def ros_block() -> list[str]:
+    """The README's ROS block: ``export`` lines, then ``ros2`` commands."""
     blocks = code_blocks(section(README.read_text(), SECTION))
-    return next(b for b in blocks if all(c.startswith("ros2 ") for c in b))
+    return next(b for b in blocks if any(c.startswith("ros2 ") for c in b)
+                and all(c.startswith(("ros2 ", "export ")) for c in b))
+
+
+def ros_commands() -> tuple[str, list[str]]:
+    """The block's exports (one line of shell) and its ros2 commands."""
+    block = ros_block()
+    return ("\n".join(c for c in block if c.startswith("export ")),
+            [c for c in block if c.startswith("ros2 ")])
 
 
 def test_ros_block_parsed() -> None:
-    block = ros_block()
+    exports, block = ros_commands()
+    # what ros2 needs to find the package is set before ros2 is used
+    assert ros_block()[0] == exports == "export AMENT_PREFIX_PATH=$VIRTUAL_ENV"
     assert [c.split()[:3] for c in block] == [
         ["ros2", "run", "poe_calibration"], ["ros2", "run", "poe_calibration"],
         ["ros2", "service", "call"]]
@@ -55,17 +66,21 @@ def test_plan_to_session_as_written(tmp_path: Path) -> None:
     (work / ".venv").symlink_to(Path(sys.prefix))
     env = ros_environment(DOMAIN_ID, work / "ros_log") | {"ROS_HOME": str(work / "ros_home")}
     env.pop("VIRTUAL_ENV", None)
+    env.pop("AMENT_PREFIX_PATH", None)  # the README's block sets it
     plan = next(c for b in code_blocks(section(README.read_text(), SECTION)) for c in b
                 if c.startswith("poe-calibrate plan"))
 
+    exports, _ = ros_commands()
+
     def bash(command: str) -> list[str]:
-        return ["bash", "-c", f"set -euo pipefail\n. .venv/bin/activate\n{command}"]
+        return ["bash", "-c", f"set -euo pipefail\n. .venv/bin/activate\n{exports}\n"
+                f"{command}"]
 
     proc = subprocess.run(bash(plan), cwd=work, env=env, capture_output=True, text=True,
                           timeout=GUARD)
     assert proc.returncode == 0, proc.stderr
     planned = np.loadtxt(work / "poses.csv", delimiter=",", skiprows=1)
-    node_cmd, sim_cmd, identify = ros_block()
+    node_cmd, sim_cmd, identify = ros_commands()[1]
     procs = [NodeProcess(bash("exec " + node_cmd), env, work / "node.log", cwd=work)]
     try:
         procs.append(NodeProcess(bash("exec " + sim_cmd), env, work / "sim.log", cwd=work))

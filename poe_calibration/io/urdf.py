@@ -231,9 +231,11 @@ def _rate_limits(chain: list[_ChainJoint]) -> dict[str, dict[str, float]]:
         values = {}
         for key in ("velocity", "effort"):
             try:
-                values[key] = float(lim.get(key, ""))
+                value = float(lim.get(key, ""))
             except ValueError:
                 continue
+            if value > 0:  # 0 (as a URDF without them says) is no limit known
+                values[key] = value
         if values:
             out[cj.name] = values
     return out
