@@ -63,8 +63,13 @@
     sigma_position: 0.0
     # Orientation noise for the weighting (rad); 0: the model's. Range [0, pi].
     sigma_orientation: 0.0
-    # Fewest samples ~/identify accepts; 0: max(ceil(p/6), 2n). Range [0, 10000000].
+    # Fewest samples ~/identify accepts; 0: twice as many equations as parameters and 2
+    # per joint, max(ceil(2p/6), 2n) (a fit that can check itself); a positive value
+    # overrides that. Range [0, 10000000].
     min_samples: 0
+    # Refuse, at ~/identify, samples whose units, frame, joint values (degrees for rad) or
+    # quaternion order cannot be the model's (core.sanity); false lets them through.
+    check_samples: true
     # Before identifying, estimate the tracker<-base and tool transforms in closed form (AX
     # = YB; full poses only): for a nominal model in the robot's base frame.
     estimate_frames: false

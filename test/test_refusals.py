@@ -113,7 +113,7 @@ def test_swapped_quaternions_are_told_apart_from_a_wrong_frame(robot) -> None:
 
 def test_too_few_samples_name_the_minimum_and_why(robot) -> None:
     few = robot["calib"].subset(slice(0, 5))
-    with pytest.raises(InsufficientDataError, match="at least 12 samples") as info:
+    with pytest.raises(InsufficientDataError, match="need at least 12 samples") as info:
         sanity.check_sample_count(robot["nominal"], few)
     assert info.value.needed == 12 and info.value.have == 5
     assert "0 degrees of freedom" in str(info.value)
@@ -155,7 +155,7 @@ def test_calibrate_refuses_too_few_samples_unless_allowed(robot, tmp_path: Path)
     csv = tmp_path / "five.csv"
     write_samples_csv(csv, robot["calib"].subset(slice(0, 5)), "mm")
     refused(console("calibrate", robot["model"], csv, "--output", tmp_path / "r.yaml"),
-            "at least 12 samples", "--allow-few-samples")
+            "need at least 12 samples", "--allow-few-samples")
     proc = run_cli("calibrate", robot["model"], csv, "--output", tmp_path / "r.yaml",
                    "--allow-few-samples", "--noise", "fixed")
     assert proc.returncode == 0, proc.stderr

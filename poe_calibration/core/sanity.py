@@ -224,8 +224,8 @@ def check_sample_count(model: Model, samples: Samples, parameters: int | None = 
         return
     raise InsufficientDataError(
         f"{m} samples are too few to fit {p} parameters and check the fit: {m} x {rows} = "
-        f"{m * rows} equations leave {m * rows - p} degrees of freedom; at least {need} "
-        f"samples are needed ({need - m} more: twice as many equations as parameters, "
+        f"{m * rows} equations leave {m * rows - p} degrees of freedom; need at least "
+        f"{need} samples ({need - m} more: twice as many equations as parameters, "
         f"so the residuals can estimate the noise and test the fit, and 2 per joint); "
         + FEW_OFF, needed=need, have=m)
 
