@@ -502,3 +502,27 @@ def test_replay_refuses_what_calibrate_refuses(mb, robot, tmp_path: Path,
         return
     refused(console(*args), "degrees?" if mistake == "degrees" else "w,x,y,z?")
     assert not out.exists()
+
+
+@pytest.mark.parametrize("name", ["calibration_node", "sim_robot"])
+def test_node_help_prints_the_parameters(name: str) -> None:
+    """``--help`` on a node's console script lists its parameters with their defaults
+    (it used to start the node, which refused for want of a model)."""
+    if name == "calibration_node":
+        from poe_calibration.ros.parameters import PARAMETERS
+
+        names = list(PARAMETERS)
+    else:
+        from poe_calibration.ros.sim_robot import PARAMETERS as SIM
+
+        names = list(SIM)
+    exe = shutil.which(name, path=str(Path(sys.executable).parent)) or name
+    proc = subprocess.run([exe, "--help"], capture_output=True, text=True, timeout=60,
+                          env=os.environ | {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"})
+    assert proc.returncode == 0, proc.stderr
+    assert "FATAL" not in proc.stdout + proc.stderr
+    assert proc.stdout.startswith(f"usage: {name} [--ros-args -p NAME:=VALUE ...]")
+    listed = [line.split()[0] for line in proc.stdout.splitlines()
+              if line.startswith("  ") and not line.startswith("   ")]
+    assert listed == names
+    assert "  model ['']" in proc.stdout
