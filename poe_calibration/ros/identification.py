@@ -38,14 +38,16 @@ class Outcome:
 
 
 def options(method: str, settings: Settings, metres_per_unit: float) -> Options:
-    """The fit's options from the node's parameters (noise in SI to the model's unit)."""
+    """The fit's options from the node's parameters (noise in SI to the model's unit;
+    ``check_samples`` false turns the fit's own scale check off too)."""
     from poe_calibration.core.identify import Options
 
     # the node checks a method against METHODS before asking (Options checks it again)
     return Options(method=cast("Method", method), weighting=settings.weighting,
                    noise=settings.noise, noise_frame=settings.noise_frame or None,
                    sigma_position=settings.sigma_position / metres_per_unit or None,
-                   sigma_orientation=settings.sigma_orientation or None)
+                   sigma_orientation=settings.sigma_orientation or None,
+                   check_scale=settings.check_samples)
 
 
 def start_model(model: Model, samples: Samples, opt: Options, estimate: bool,
