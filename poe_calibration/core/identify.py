@@ -641,12 +641,15 @@ def _projection_stop(problem: _Problem, state: _Linearisation, h: Array,
 
     It is when the point is the method's fixed point: the free Gauss-Newton step from
     it would lower χ² only by what projecting onto k relations costs when they hold,
-    about χ²(k) (k + 6·sqrt(2k) allowed). A larger free gain means the projection keeps
-    undoing a step worth far more (seen on target positions, whose target coordinates
-    the projection of the twists does not follow): not converged, said so."""
+    about χ²(k) (k + 6·sqrt(2k) allowed, in units of the cost per degree of freedom
+    where that exceeds 1: noise stated too small). A larger free gain means the
+    projection keeps undoing a step worth far more (seen on target positions, whose
+    target coordinates the projection of the twists does not follow): not converged,
+    said so."""
     free_gain = float(g @ _solve_damped(h, g))
     k = bases.relation_count(state.chain, problem.rel) if not problem.rel.empty else 0
-    allowed = k + 6 * math.sqrt(2 * k)
+    dof = max(state.residual.size - g.size, 1)
+    allowed = (k + 6 * math.sqrt(2 * k)) * max(1.0, state.cost / dof)
     if free_gain <= allowed:
         return "projection reached a fixed point", True
     return (f"projection stalled: no projected step fits better, but the free step would "
