@@ -119,6 +119,13 @@ def test_too_few_samples_name_the_minimum_and_why(robot) -> None:
     assert "0 degrees of freedom" in str(info.value)
     # target positions: 4r + 2t + 3K = 24 + 9 unknowns, 3 equations a sample
     assert sanity.minimum_samples(33, 3, 6) == 22
+    # a target no sample sees is a check target, not fitted: 24 + 6 unknowns, 20 samples
+    model = ur5e.nominal(targets=3)
+    seen_two = ur5e.points(model, ur5e.truth(model), 40, 1)
+    seen_two = seen_two.subset(seen_two.target_index < 2)
+    sanity.check_sample_count(model, seen_two.subset(slice(0, 20)))
+    with pytest.raises(InsufficientDataError, match="need at least 20 samples"):
+        sanity.check_sample_count(model, seen_two.subset(slice(0, 19)))
 
 
 # ------------------------------------------------------------------------------ the CLI

@@ -214,10 +214,13 @@ def minimum_samples(parameters: int, rows: int, joints: int) -> int:
 
 def check_sample_count(model: Model, samples: Samples, parameters: int | None = None) -> None:
     """Raise InsufficientDataError below :func:`minimum_samples` (``parameters``:
-    the fit's unknowns, default the free basis, 4r + 2t + 6 or 4r + 2t + 3K)."""
+    the fit's unknowns, default the free basis, 4r + 2t + 6 or 4r + 2t + 3K for the K
+    targets some sample sees)."""
     rows = 3 if samples.position_only else 6
     p = parameters if parameters is not None else identifiable_dimension(
         model, points=samples.position_only)
+    if parameters is None and samples.position_only:  # check targets are not fitted
+        p -= 3 * (len(model.targets) - np.unique(samples.target_index).size)
     need = minimum_samples(p, rows, model.n)
     m = len(samples)
     if m >= need:
