@@ -164,9 +164,12 @@ def test_calibrate_refuses_too_few_samples_unless_allowed(robot, tmp_path: Path)
     refused(console("calibrate", robot["model"], csv, "--output", tmp_path / "r.yaml"),
             "need at least 12 samples", "--allow-few-samples")
     proc = run_cli("calibrate", robot["model"], csv, "--output", tmp_path / "r.yaml",
-                   "--allow-few-samples", "--noise", "fixed")
+                   "--allow-few-samples", "--noise", "fixed", "--uncertainty")
     assert proc.returncode == 0, proc.stderr
-    assert (tmp_path / "r.yaml").exists()
+    # no degrees of freedom are left for a covariance: said, and the result written
+    assert "warning: no uncertainty:" in proc.stderr and "no degrees of freedom" in proc.stderr
+    saved = yaml.safe_load((tmp_path / "r.yaml").read_text())["calibration"]
+    assert "uncertainty" not in saved and "no uncertainty" in saved["warnings"][-1]
 
 
 def test_evaluate_makes_the_unit_checks_calibrate_makes(robot, tmp_path: Path) -> None:

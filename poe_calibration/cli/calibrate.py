@@ -147,8 +147,14 @@ def run(args: argparse.Namespace) -> int:
     if frames is not None:
         extra["frames"] = {"base": frames.base.tolist(), "tool": frames.tool.tolist(),
                            "note": "nominal model moved to X g(theta) Y before identifying"}
-    if args.uncertainty:
-        extra["uncertainty"] = uncertainty_report(model, samples, result, opt)
+    if args.uncertainty:  # the result is written even when this cannot be computed
+        from poe_calibration.errors import PoeCalibrationError
+
+        try:
+            extra["uncertainty"] = uncertainty_report(model, samples, result, opt)
+        except PoeCalibrationError as exc:
+            warnings.append(f"no uncertainty: {exc}")
+            report_warnings(warnings[-1:], "calibrate")
     save_result(out, result, source=str(args.samples), extra=extra)
     if args.json:
         from poe_calibration.cli.common import write_json
