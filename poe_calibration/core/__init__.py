@@ -11,7 +11,8 @@ Modules: ``model`` (the POE model: joints' twists, tool, targets, eq. (1)),
 ``kinematics`` (the forward kinematics ``Chain``), ``samples``, ``identify`` (the
 Adjoint-error fit, section III), ``bases`` and ``jacobian`` (error basis, eq. (17)),
 ``constraints``, ``noise``, ``metrics``, ``frames``, ``planning``, ``robust``,
-``uncertainty``, ``identifiability``, ``simulate``; ``errors`` (the error hierarchy,
+``uncertainty``, ``identifiability``, ``simulate``, ``sanity`` (checks of the samples
+before a fit), ``diagnosis`` (warnings after it); ``errors`` (the error hierarchy,
 re-exported by :mod:`poe_calibration.errors`), ``blas`` (the BLAS thread limit) and
 ``compat`` (numpy/scipy version differences, in one place).
 """
@@ -23,6 +24,7 @@ from typing import TYPE_CHECKING
 from poe_calibration._exports import lazy_exports
 
 if TYPE_CHECKING:
+    from poe_calibration.core.diagnosis import fit_warnings
     from poe_calibration.core.frames import FramesEstimate, apply_frames, estimate_frames
     from poe_calibration.core.holdout import HeldOut, hold_out
     from poe_calibration.core.identifiability import rank_of
@@ -46,6 +48,7 @@ if TYPE_CHECKING:
     from poe_calibration.core.planning import NextBestPose, Plan, next_best_pose, select_poses
     from poe_calibration.core.robust import Outlier, find_outliers, robust_identify
     from poe_calibration.core.samples import Samples
+    from poe_calibration.core.sanity import check_samples
     from poe_calibration.core.simulate import Setup, monte_carlo, simulated_samples
     from poe_calibration.core.uncertainty import (
         Covariance,
@@ -78,11 +81,13 @@ __all__ = [
     "Target",
     "TargetErrors",
     "apply_frames",
+    "check_samples",
     "compare_methods",
     "covariance",
     "estimate_frames",
     "evaluate",
     "find_outliers",
+    "fit_warnings",
     "four_point_error",
     "hold_out",
     "identifiable_dimension",
@@ -97,6 +102,7 @@ __all__ = [
 ]
 
 _EXPORTS = {
+    "diagnosis": ("fit_warnings",),
     "frames": ("FramesEstimate", "apply_frames", "estimate_frames"),
     "identifiability": ("rank_of",),
     "identify": ("Options", "ResidualStats", "Result", "residual_stats"),
@@ -109,6 +115,7 @@ _EXPORTS = {
     "planning": ("NextBestPose", "Plan", "next_best_pose", "select_poses"),
     "robust": ("Outlier", "find_outliers", "robust_identify"),
     "samples": ("Samples",),
+    "sanity": ("check_samples",),
     "simulate": ("Setup", "monte_carlo", "simulated_samples"),
     "uncertainty": ("Covariance", "ModelChoice", "compare_methods", "covariance",
                     "predicted_accuracy"),
