@@ -193,7 +193,8 @@ def test_misuse_ends_in_a_clear_error(session_csv, tmp_path: Path) -> None:
     model, points, _ = _tracker_files(far, offset=(40_000.0, 30_000.0, 0.0))  # 50 m datum
     assert_clean_error(cli("calibrate", str(model), str(points)),
                        "in another frame than the model", "--estimate-frames")
-    proc = cli("calibrate", str(model), str(points), "--estimate-frames")
+    proc = cli("calibrate", str(model), str(points), "--estimate-frames", "--output",
+               str(far / "r.yaml"))
     assert proc.returncode == 0, proc.stderr
     model, points, _ = _tracker_files(tmp_path, sigma=0.2)
     assert_clean_error(cli("calibrate", str(model), str(points), "--estimate-frames",
