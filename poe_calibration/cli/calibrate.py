@@ -8,7 +8,13 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from poe_calibration.cli.common import add_fit_arguments, fit_options
+from poe_calibration.cli.common import (
+    add_fit_arguments,
+    check_samples,
+    fit_options,
+    load_model_argument,
+    report_warnings,
+)
 from poe_calibration.cli.main import COMMANDS
 from poe_calibration.core.robust import LOSSES, MAX_FRACTION
 
@@ -26,7 +32,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                                    "names), then x,y,z,qx,qy,qz,qw of the measured tool pose "
                                    "(or marker,x,y,z of a target), in the model's units, and "
                                    "optionally the noise covariance columns cov_<a>_<b>.")
-    p.add_argument("model", help="nominal MODEL.yaml")
+    p.add_argument("model", help="nominal MODEL.yaml (or a DH.yaml table)")
     p.add_argument("samples", help="SAMPLES.csv")
     add_fit_arguments(p)
     p.add_argument("--loss", choices=LOSSES, default="linear",
@@ -48,7 +54,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         "the workspace and, with relations declared, whether the data support "
                         "them (free vs constrained test)")
     p.add_argument("--output", metavar="RESULT.yaml",
-                   help="where to write the result (default: SAMPLES.result.yaml)")
+                   help="where to write the result (default: SAMPLES.result.yaml, the "
+                        "samples file's name in the working directory)")
     p.add_argument("--json", action="store_true",
                    help="print the fit and its residuals as JSON (the keys of replay --json)")
     p.set_defaults(run=run)
@@ -107,14 +114,15 @@ def _axes(x: np.ndarray) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    from poe_calibration.core.diagnosis import fit_warnings
     from poe_calibration.core.robust import fit_without_outliers, robust_identify
-    from poe_calibration.io.model_yaml import load_model
     from poe_calibration.io.result import save_result
     from poe_calibration.io.samples_csv import read_samples_csv
 
-    model = load_model(args.model)
+    model = load_model_argument(args.model)
     samples = read_samples_csv(args.samples, model.joint_names, length_unit=model.length_unit,
                                target_names=[t.name for t in model.targets])
+    check_samples(args, model, samples, frames=not args.estimate_frames)
     opt = fit_options(args, model)
     frames = None
     if args.estimate_frames:
@@ -131,15 +139,25 @@ def run(args: argparse.Namespace) -> int:
                                                 max_fraction=args.max_rejected)
     else:
         result = robust_identify(model, samples, opt, args.loss)
-    out = Path(args.output) if args.output else Path(args.samples).with_suffix(".result.yaml")
+    out = (Path(args.output) if args.output else
+           Path(Path(args.samples).with_suffix(".result.yaml").name))
+    warnings = fit_warnings(model, samples, result, opt)
+    report_warnings(warnings, "calibrate")
     extra: dict[str, object] = {
         "loss": args.loss,
-        "outliers": [{"row": o.index + 1, "reason": o.reason} for o in outliers]}
+        "outliers": [{"row": o.index + 1, "reason": o.reason} for o in outliers],
+        "warnings": warnings}
     if frames is not None:
         extra["frames"] = {"base": frames.base.tolist(), "tool": frames.tool.tolist(),
                            "note": "nominal model moved to X g(theta) Y before identifying"}
-    if args.uncertainty:
-        extra["uncertainty"] = uncertainty_report(model, samples, result, opt)
+    if args.uncertainty:  # the result is written even when this cannot be computed
+        from poe_calibration.errors import PoeCalibrationError
+
+        try:
+            extra["uncertainty"] = uncertainty_report(model, samples, result, opt)
+        except PoeCalibrationError as exc:
+            warnings.append(f"no uncertainty: {exc}")
+            report_warnings(warnings[-1:], "calibrate")
     offered = relations_note(model)
     if offered:
         extra["undeclared_relations"] = offered
@@ -149,7 +167,7 @@ def run(args: argparse.Namespace) -> int:
         from poe_calibration.io.format import summary_dict
 
         write_json(summary_dict(result, output=str(out), extra={
-            "outliers": extra["outliers"]}), None)
+            "outliers": extra["outliers"], "warnings": warnings}), None)
         return 0
     print(summary(result))
     if offered:
@@ -201,7 +219,8 @@ def uncertainty_report(model: Model, samples: Samples, result: Result,
     print(f"  {cov.sentence()}")
     from poe_calibration.io.format import length
 
-    print(f"  predicted tool-position accuracy over 500 workspace poses (1 sigma): median "
+    what = "target-position" if samples.position_only else "tool-position"
+    print(f"  predicted {what} accuracy over 500 workspace poses (1 sigma): median "
           f"{length(np.median(acc), unit)}, max {length(acc.max(), unit)}")
     out: dict[str, object] = {"s2": cov.s2, "dof": cov.dof,
                               "predicted_position_std": {"median": float(np.median(acc)),

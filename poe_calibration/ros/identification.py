@@ -38,14 +38,16 @@ class Outcome:
 
 
 def options(method: str, settings: Settings, metres_per_unit: float) -> Options:
-    """The fit's options from the node's parameters (noise in SI to the model's unit)."""
+    """The fit's options from the node's parameters (noise in SI to the model's unit;
+    ``check_samples`` false turns the fit's own scale check off too)."""
     from poe_calibration.core.identify import Options
 
     # the node checks a method against METHODS before asking (Options checks it again)
     return Options(method=cast("Method", method), weighting=settings.weighting,
                    noise=settings.noise, noise_frame=settings.noise_frame or None,
                    sigma_position=settings.sigma_position / metres_per_unit or None,
-                   sigma_orientation=settings.sigma_orientation or None)
+                   sigma_orientation=settings.sigma_orientation or None,
+                   check_scale=settings.check_samples)
 
 
 def start_model(model: Model, samples: Samples, opt: Options, estimate: bool,
@@ -72,12 +74,20 @@ def identify_samples(model: Model, samples: Samples, method: str, settings: Sett
     compliance mode is ``compliance``, else the node's, else the model file's, else auto."""
     from dataclasses import replace
 
+    from poe_calibration.core import sanity
+    from poe_calibration.core.diagnosis import fit_warnings
     from poe_calibration.core.identify import identify
 
     opt = replace(options(method, settings, model.metres_per_unit),
                   compliance=compliance or settings.compliance or model.compliance_mode
                   or "auto")
     started = time.monotonic()
+    if settings.check_samples:  # the count is the node's own (min_samples, checked first)
+        try:
+            sanity.check_samples(model, samples, sigma_orientation=opt.sigma_orientation,
+                                 count=False, frames=not settings.estimate_frames)
+        except PoeCalibrationError as exc:
+            return Outcome(False, f"refused: {exc} (node: check_samples:=false)")
     try:
         result = identify(start_model(model, samples, opt, settings.estimate_frames, info),
                           samples, opt)
@@ -85,15 +95,17 @@ def identify_samples(model: Model, samples: Samples, method: str, settings: Sett
         return Outcome(False, f"{exc} ({max(exc.needed - exc.have, 1)} more samples needed)")
     except PoeCalibrationError as exc:
         return Outcome(False, f"identification failed: {exc}")
+    warnings = fit_warnings(model, samples, result, opt)
     text = summary(result, model.metres_per_unit, time.monotonic() - started)
     if result.method_choice is not None:
         info(f"method (auto): {result.method_choice.reason}")
     if result.compliance is not None:
         info(f"compliance (auto): {result.compliance.reason}")
+    text += "".join(f"; warning: {w}" for w in warnings)
     if not result.converged:
         return Outcome(False, f"did not converge ({result.reason}): {text}", result)
     try:
-        write_result(result_path, result, source)
+        write_result(result_path, result, source, warnings)
     except OSError as exc:
         return Outcome(False, f"identified but {result_path} not written: {exc}", result)
     return Outcome(True, f"{text}; written to {result_path}", result)
@@ -109,10 +121,12 @@ def summary(result: Result, metres_per_unit: float, seconds: float) -> str:
             f"{result.after.rms_orientation:.3g} rad, {seconds:.2f} s")
 
 
-def write_result(path: Path, result: Result, source: str) -> None:
-    """RESULT.yaml, written to a temporary name and renamed (readers never see half)."""
+def write_result(path: Path, result: Result, source: str,
+                 warnings: list[str] | None = None) -> None:
+    """RESULT.yaml, written to a temporary name and renamed (readers never see half);
+    ``warnings`` (core.diagnosis) go into its calibration section."""
     from poe_calibration.io.result import save_result
 
     tmp = path.with_name(f".{path.name}.tmp")
-    save_result(tmp, result, source=source)
+    save_result(tmp, result, source=source, extra={"warnings": list(warnings or [])})
     os.replace(tmp, path)
