@@ -162,7 +162,12 @@ def choose_compliance(model: Model, samples: Samples, opt: Options,
     assert comp_terms is not None
     labels = tuple(comp_terms.labels(model.joint_names))
     nz = geo.noise.noise if geo.noise is not None else None
-    comp = identify(candidate, samples, replace(opt, compliance="on"), weights, noise=nz)
+    try:
+        comp = identify(candidate, samples, replace(opt, compliance="on"), weights, noise=nz)
+    except InsufficientDataError as err:
+        return replace(geo, compliance=Selection(False, f"not kept: too few samples to fit "
+                                                        f"the term beside the geometry ({err})",
+                                                 labels))
     if nz is None:  # unwhitened fits: the test needs a noise; the stated one
         from poe_calibration.core.problem import stated_noise
 
