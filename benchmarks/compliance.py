@@ -8,9 +8,10 @@
   geometry sagging under gravity on joints 2 and 3): how often auto keeps the term, the
   mean tool-position error against the truth on 300 verification poses with auto and
   with ``--compliance off``, and the coverage of the coefficients' 2σ intervals.
-- Speed: one identification from 100 poses, free method, noise auto; the fit with the
-  term against the geometric fit (target at most 1.3x) and the auto choice with its
-  5-fold check (target at most 20x), median of repeated calls in one process.
+- Speed: one identification from 100 poses, noise auto; the fit with the term against
+  the geometric fit (target at most 1.3x) and the defaults, compliance and method auto
+  with their 5-fold checks, on sagging data (target at most 20x), medians of repeated
+  calls in one process, the rows interleaved.
 
 Run: .venv/bin/python benchmarks/compliance.py [--seeds 200] [--output benchmarks/COMPLIANCE.md]
 """
@@ -97,20 +98,32 @@ def _median_time(call: object, repeats: int) -> float:
     return float(np.median(times))
 
 
-def speed(nominal: Model, truth: Model, repeats: int) -> list[str]:
-    samples = samples_of(truth, 100, 0)
-    times = {}
-    for mode in ("off", "on", "auto"):
-        opt = Options(compliance=mode)
+def speed(nominal: Model, strict: Model, compliant: Model, repeats: int) -> list[str]:
+    """Median times, interleaved so that a slow spell of the machine hits every row."""
+    geometric, sagging = samples_of(strict, 100, 0), samples_of(compliant, 100, 0)
+    rows = [("--compliance off --method free", geometric, Options(compliance="off")),
+            ("--compliance on --method free", geometric, Options(compliance="on")),
+            ("--compliance auto --method free, geometric data", geometric,
+             Options(compliance="auto")),
+            ("--compliance auto --method free, sagging data", sagging,
+             Options(compliance="auto")),
+            ("--compliance auto --method auto (the defaults), sagging data", sagging,
+             Options(compliance="auto", method="auto"))]
+    times: list[list[float]] = [[] for _ in rows]
+    for _, samples, opt in rows:
         identify(nominal, samples, opt)  # warm
-        times[mode] = _median_time(lambda opt=opt: identify(nominal, samples, opt), repeats)
-    return ["| fit (100 poses, free, noise auto) | median | against off | target |",
-            "|---|---|---|---|",
-            f"| --compliance off | {times['off'] * 1e3:.1f} ms | 1 | |",
-            f"| --compliance on | {times['on'] * 1e3:.1f} ms | "
-            f"{times['on'] / times['off']:.2f}x | <= 1.3x |",
-            f"| --compliance auto (F-test, 5-fold) | {times['auto'] * 1e3:.1f} ms | "
-            f"{times['auto'] / times['off']:.1f}x | <= 20x |"]
+    for _ in range(repeats):
+        for k, (_, samples, opt) in enumerate(rows):
+            t0 = time.perf_counter()
+            identify(nominal, samples, opt)
+            times[k].append(time.perf_counter() - t0)
+    median = [float(np.median(t)) for t in times]
+    targets = ["", "<= 1.3x", "", "", "<= 20x"]
+    out = ["| fit (100 poses, noise auto) | median | against the first | target |",
+           "|---|---|---|---|"]
+    out += [f"| {label} | {m * 1e3:.1f} ms | {m / median[0]:.2f}x | {t} |"
+            for (label, _, _), m, t in zip(rows, median, targets, strict=True)]
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -129,7 +142,7 @@ def main(argv: list[str] | None = None) -> int:
              f"--seeds {args.seeds} --output benchmarks/COMPLIANCE.md`.", "",
              "## False positives", "", *false_positives(nominal, strict, args.seeds), "",
              "## Power and accuracy", "", *power(nominal, compliant, max(args.seeds // 4, 10)),
-             "", "## Speed", "", *speed(nominal, strict, args.repeats), ""]
+             "", "## Speed", "", *speed(nominal, strict, compliant, args.repeats), ""]
     text = "\n".join(lines)
     if args.output:
         args.output.write_text(text)
