@@ -47,8 +47,10 @@
     planned_poses: ""
 
     # --- Can change while the node runs (`ros2 param set`; checked, refused with a reason) ---
-    # Identification method: free | constrained | projection.
-    method: free
+    # Identification method: auto (free, constrained with the declared or detected
+    # relations, or the prior, chosen by 5-fold held-out error) | free | constrained |
+    # projection.
+    method: auto
     # Residual weighting: whiten | none.
     weighting: whiten
     # Measurement noise: auto (estimated from the residuals by variance components and

@@ -110,7 +110,7 @@ def test_bad_values_are_refused_with_the_reason(rig) -> None:
     assert "'max_time_offset' must be in [0, window=0.1)" in crossed.reason
     assert not choice.successful and "free, constrained, projection" in choice.reason
     assert not fixed.successful and "read-only" in fixed.reason
-    assert get_param(rig, "window") == 0.1 and get_param(rig, "method") == "free"
+    assert get_param(rig, "window") == 0.1 and get_param(rig, "method") == "auto"
     assert rig.process.alive()
 
 

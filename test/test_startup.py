@@ -80,7 +80,9 @@ def test_calibrate_loads_no_scipy(tmp_path: Path) -> None:
     write_samples_csv(tmp_path / "s.csv", samples, "mm")
     modules, out = loaded_by("calibrate", NOMINAL, str(tmp_path / "s.csv"), "--output",
                              str(tmp_path / "r.yaml"))
-    assert "rank 30 of 30" in out and (tmp_path / "r.yaml").exists()
+    # the defaults (method and compliance auto) on geometric data of a robot with its
+    # relations declared: the constrained basis, 21 parameters
+    assert "rank 21 of 21" in out and "method (auto)" in out and (tmp_path / "r.yaml").exists()
     assert {"numpy", "yaml", "threadpoolctl"} <= modules  # what it does use
     assert heavy_in(modules, (*HEAVY, "scipy")) == []
     # the options that need more load it then, and only then

@@ -44,8 +44,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="error basis the poses should determine (default free)")
     p.add_argument("--compliance", choices=("on", "off"), default="on",
                    help="on (default): the poses should also determine the joint-compliance "
-                        "coefficients a calibration may fit (calibrate's default is auto); "
-                        "off: the geometry only")
+                        "coefficients that calibrate fits when the data favour them; off: "
+                        "the geometry only")
     p.add_argument("--seed", type=int, default=0, help="candidate sampling seed (default 0)")
     p.add_argument("--output", metavar="POSES.csv",
                    help="where to write the joint values (default: stdout, report on stderr)")
