@@ -18,6 +18,7 @@
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
+  <exec_depend>std_msgs</exec_depend>
   <exec_depend>poe_calibration_msgs</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
   <!-- launch/calibration.launch.py, launch/demo.launch.py -->
@@ -40,6 +41,7 @@
   <!-- the test suite: pytest; the tests read recorded bags with mcap / mcap_ros2 -->
   <test_depend>python3-pytest</test_depend>
   <test_depend>mcap-ros2-support</test_depend>
+  <test_depend>rosgraph_msgs</test_depend>
   <!-- the tests that drive the installed node with the ros2 command (skipped without it) -->
   <test_depend>ros2cli</test_depend>
   <test_depend>ros2interface</test_depend>

@@ -8,7 +8,7 @@
 # Units: SI (m, rad, s) as on every ROS interface. A name the node does not know is
 # refused at start (exit 2), so a misspelt parameter never goes unnoticed.
 # test_packaging.py checks that this file lists exactly the node's parameters and defaults.
-/poe_calibration:
+/**/poe_calibration:
   ros__parameters:
     # --- Fixed for the node's life (read_only: `ros2 param set` refuses them) ---
     # Nominal MODEL.yaml (or a .urdf): an absolute path, a path relative to the working
@@ -17,14 +17,23 @@
     # The robot's URDF as XML text (the usual ROS parameter) or a path / package:// URL of a
     # .urdf file; used when model is empty; needs base_link and tip_link.
     robot_description: ""
+    # Take the URDF from this latched std_msgs/String topic (transient local, as
+    # robot_state_publisher publishes it; relative names are in the node's namespace),
+    # e.g. robot_description; waited for at start; used when model and robot_description
+    # are empty. Empty: off.
+    robot_description_topic: ""
+    # How long to wait at start for the robot_description_topic message (s).
+    robot_description_timeout: 30.0
     # URDF: the chain's base link (model from a URDF).
     base_link: ""
     # URDF: the chain's tip (tool) link (model from a URDF).
     tip_link: ""
-    # sensor_msgs/JointState topic.
-    joint_state_topic: /joint_states
-    # geometry_msgs/PoseStamped topic of the tool pose in the tracker frame (m).
-    pose_topic: /tracker/pose
+    # sensor_msgs/JointState topic; relative, so in the node's namespace and remapped
+    # with -r joint_states:=<topic>.
+    joint_state_topic: joint_states
+    # geometry_msgs/PoseStamped topic of the tool pose in the tracker frame (m); relative,
+    # remapped with -r tracker/pose:=<topic>.
+    pose_topic: tracker/pose
     # geometry_msgs/PointStamped topic of target points (m; the target named in
     # header.frame_id): point mode instead of poses. Empty: off. pose_topic must then be
     # left at its default or empty.

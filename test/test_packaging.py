@@ -30,7 +30,7 @@ ROSDISTRO = ROOT.parent / "shared" / "ros2-tools" / "src" / "rosdistro"
 KEY_MODULES = {
     "python3-numpy": "numpy", "python3-scipy": "scipy", "python3-yaml": "yaml",
     "python3-matplotlib": "matplotlib", "python3-rosbags-pip": "rosbags",
-    "python3-pytest": "pytest", "mcap-ros2-support": "mcap_ros2",
+    "python3-pytest": "pytest", "mcap-ros2-support": "mcap_ros2", "rosgraph_msgs": "rosgraph_msgs",
 }
 OPTIONAL = {"threadpoolctl"}  # no rosdep key: an accelerator the core uses when present
 
@@ -73,7 +73,7 @@ def test_test_depends_are_used_by_the_tests() -> None:
 
 def test_params_file_lists_every_parameter_with_its_default() -> None:
     text = yaml.safe_load((ROOT / "config" / "calibration.params.yaml").read_text())
-    values = text["/poe_calibration"]["ros__parameters"]
+    values = text["/**/poe_calibration"]["ros__parameters"]  # any namespace
     assert list(values) == list(PARAMETERS)  # the same names, in the table's order
     for name, spec in PARAMETERS.items():
         assert values[name] == spec.default and type(values[name]) is type(spec.default), name

@@ -122,16 +122,18 @@ class BagRecorder:
             self._counts[topic] += 1
             self._last_ns = max(self._last_ns, stamp)
 
-    def record(self, topic: str, data: bytes) -> int:
+    def record(self, topic: str, data: bytes, now_ns: int | None = None) -> int:
         """Append one message received now; returns the log time used (ns).
 
-        The log time is the wall clock (``time.time_ns``) kept strictly increasing over
-        the calls, so the bag's log-time order is exactly the order of the calls: a
-        replay (which reads in log-time order) then feeds a session the messages in the
-        order the recorder's caller handled them.
+        The log time is ``now_ns`` (the receiving node's clock, so a node under
+        ``use_sim_time`` records sim time), else the wall clock (``time.time_ns``), kept
+        strictly increasing over the calls, so the bag's log-time order is exactly the
+        order of the calls: a replay (which reads in log-time order) then feeds a session
+        the messages in the order the recorder's caller handled them.
         """
         with self._lock:  # re-entrant: write() takes it again
-            stamp = max(time.time_ns(), self._last_ns + 1)
+            now = time.time_ns() if now_ns is None else now_ns
+            stamp = max(now, self._last_ns + 1)
             self.write(topic, stamp, data)
         return stamp
 

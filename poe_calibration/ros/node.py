@@ -8,12 +8,16 @@ are SI (REP 103); lengths are converted to the model's unit at the edge
 
 Threads (a lock guards the session between them):
 
-- the executor (single-threaded: rclpy Jazzy's multi-threaded executor can deliver
-  callbacks seconds late under load) runs ``~/capture``, ``~/reset``, the parameter
-  services and the status timer;
-- the stream pump drains the two stream subscriptions in batches (:mod:`.pump`);
+- the executor (single-threaded) runs ``~/capture``, ``~/reset``, the parameter services
+  and the status timer;
+- the stream pump drains the two stream subscriptions in batches (:mod:`.pump`, the one
+  module that uses rclpy internals, and why: no supported executor keeps up at 1 kHz
+  within 1.5x of its CPU, ``benchmarks/NODE.md``);
 - the identify worker answers ``~/identify`` and runs ``auto_identify``, so a long
   identification never delays the streams or ``~/capture``.
+
+Every time the node takes (receive times, stamps) comes from the node's clock, so
+``use_sim_time`` holds throughout.
 """
 
 from __future__ import annotations
@@ -21,16 +25,19 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Callable, Sequence
+from dataclasses import replace
 from typing import TYPE_CHECKING, Any
 
 from geometry_msgs.msg import PointStamped, PoseStamped
 from poe_calibration_msgs.msg import CalibratedModel, CalibrationStatus
 from poe_calibration_msgs.srv import Identify
 from rcl_interfaces.msg import SetParametersResult
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
 from sensor_msgs.msg import JointState
+from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from poe_calibration.errors import BagError, ConfigError, PoeCalibrationError
@@ -43,7 +50,7 @@ from poe_calibration.ros.conversions import (
     pose_fields,
 )
 from poe_calibration.ros.identification import identify_samples
-from poe_calibration.ros.pump import PolledGroup, ServiceWorker, StreamPump, recording
+from poe_calibration.ros.pump import ServiceWorker, StreamPump, group, recording
 from poe_calibration.ros.status import Progress
 from poe_calibration.session import REJECTION_REASONS, CalibrationSession
 
@@ -64,9 +71,10 @@ class CalibrationNode(Node):
     """Streams → session → samples → identification → CalibratedModel."""
 
     def __init__(self, **kwargs: Any) -> None:
-        super().__init__(NODE_NAME, **kwargs)
+        super().__init__(NODE_NAME, **(params.NODE_OPTIONS | kwargs))
         self._lock = threading.Lock()
         self._identifying = False
+        self._identify_lock = threading.Lock()  # one identification at a time
         self._last_message = "starting"
         self._frame_id = ""
         self._generation = 0  # sample sets: ~/reset starts the next
@@ -74,6 +82,9 @@ class CalibrationNode(Node):
         self.recorder: BagRecorder | None = None
         self.log: SampleLog | None = None
         self.settings = params.validate(params.declare(self))
+        if self.settings.model_path is None and not self.settings.robot_description:
+            self.settings = replace(self.settings,
+                                    robot_description=self._wait_for_description())
         self.model = params.load_nominal(self.settings)
         self._scale = self.model.metres_per_unit
         self.targets = params.target_names(self.settings, self.model)
@@ -99,6 +110,37 @@ class CalibrationNode(Node):
         self.add_on_set_parameters_callback(self._check_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
         self._announce(config)
+
+    def _wait_for_description(self) -> str:
+        """The URDF of the latched ``robot_description_topic`` (robot_state_publisher's
+        QoS: reliable, transient local), waited for up to ``robot_description_timeout``
+        s on an executor of its own before the node is spun."""
+        s = self.settings
+        received: list[str] = []
+        latched = QoSProfile(depth=1, reliability=QoSReliabilityPolicy.RELIABLE,
+                             durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
+        def take(msg: String) -> None:
+            received.append(msg.data)
+
+        sub = self.create_subscription(String, s.robot_description_topic, take, latched)
+        topic = sub.topic_name
+        executor = SingleThreadedExecutor(context=self.context)
+        executor.add_node(self)
+        try:
+            self.get_logger().info(f"waiting for the robot description on {topic}")
+            # a timeout, not a stamp: the steady clock (sim time may not run yet)
+            deadline = time.monotonic() + s.robot_description_timeout
+            while not received and time.monotonic() < deadline:
+                executor.spin_once(timeout_sec=0.1)
+        finally:
+            executor.remove_node(self)
+            executor.shutdown(timeout_sec=0.5)
+            self.destroy_subscription(sub)
+        if not received:
+            raise ConfigError(f"parameter 'robot_description_topic': no message on {topic} "
+                              f"within {s.robot_description_timeout:g} s (is "
+                              "robot_state_publisher running, in this namespace?)")
+        return received[-1]
 
     def _open_log(self) -> SampleLog:
         """The session's sample log; without ``resume`` an old one is archived first."""
@@ -153,24 +195,25 @@ class CalibrationNode(Node):
                                 durability=QoSDurabilityPolicy.VOLATILE)
         latched = QoSProfile(depth=1, reliability=QoSReliabilityPolicy.RELIABLE,
                              durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
-        polled = PolledGroup()
+        streams = group()
         self.pump = StreamPump(STREAM_POLL_S, self.get_logger())
         measured = ((PointStamped, s.point_topic, self._on_point) if self.targets is not None
                     else (PoseStamped, s.pose_topic, self._on_pose))
         for msg_type, topic, handler in ((JointState, s.joint_state_topic, self._on_joint_state),
                                          measured):
-            sub = self.create_subscription(msg_type, topic, handler, stream_qos,
-                                           callback_group=polled,
-                                           raw=self.recorder is not None)
             callback: Callable[[Any], None] = handler
             if self.recorder is not None:
-                self.recorder.add_topic(sub.topic_name, msg_type_name(msg_type))
-                callback = recording(self.recorder, sub.topic_name, msg_type, handler)
+                name = self.resolve_topic_name(topic)
+                self.recorder.add_topic(name, msg_type_name(msg_type))
+                callback = recording(self.recorder, name, msg_type, self._now_ns, handler)
+            sub = self.create_subscription(msg_type, topic, callback, stream_qos,
+                                           callback_group=streams,
+                                           raw=self.recorder is not None)
             self.pump.add(sub, callback)
         self.create_service(Trigger, "~/capture", self._on_capture)
         self.create_service(Trigger, "~/reset", self._on_reset)
         identify = self.create_service(Identify, "~/identify", self._on_identify,
-                                       callback_group=polled)
+                                       callback_group=group())
         self.worker = ServiceWorker(identify, self._on_identify, SERVICE_POLL_S,
                                     self.get_logger())
         self.model_pub = self.create_publisher(CalibratedModel, "~/calibrated_model", latched)
@@ -258,8 +301,9 @@ class CalibrationNode(Node):
     def _feed(self, stream: str, received_ns: int | None, receive: Callable[..., str | None],
               stamp: Any, *fields: Any) -> None:
         """``receive(sec, nanosec, received_ns, *fields)`` under the lock; a message taken
-        without a recorder was received now (the wall clock, as the recorder's log time)."""
-        received = time.time_ns() if received_ns is None else received_ns
+        without a recorder was received now (the node's clock, as the recorder's log
+        time)."""
+        received = self._now_ns() if received_ns is None else received_ns
         try:
             with self._lock:
                 reason = receive(stamp.sec, stamp.nanosec, received, *fields)
@@ -270,6 +314,10 @@ class CalibrationNode(Node):
             return
         if reason is not None:
             self._reject(stream, reason)
+
+    def _now_ns(self) -> int:
+        """Now on the node's clock (ns): ROS time, sim time under ``use_sim_time``."""
+        return self.get_clock().now().nanoseconds
 
     def _on_clock_jump(self, stream: str) -> None:
         self._last_message = f"{stream} stamps jumped back in time: buffered streams cleared"
@@ -361,14 +409,15 @@ class CalibrationNode(Node):
         if len(samples) < need:
             return False, (f"too few samples: have {len(samples)}, need at least {need} "
                            f"({need - len(samples)} more)"), None
-        self._identifying = True
-        self._last_message = f"identifying from {len(samples)} samples ({method})"
-        try:
-            outcome = identify_samples(self.model, samples, method, s, self.result_path,
-                                       str(self.log.path if self.log else ""),
-                                       self.get_logger().info)
-        finally:
-            self._identifying = False
+        with self._identify_lock:
+            self._identifying = True
+            self._last_message = f"identifying from {len(samples)} samples ({method})"
+            try:
+                outcome = identify_samples(self.model, samples, method, s, self.result_path,
+                                           str(self.log.path if self.log else ""),
+                                           self.get_logger().info)
+            finally:
+                self._identifying = False
         msg = None if outcome.result is None else model_to_msg(
             outcome.result.model, outcome.result, frame_id=self._frame_id,
             stamp=self.get_clock().now().to_msg())

@@ -20,7 +20,6 @@ import difflib
 import math
 import os
 import re
-from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -44,7 +43,7 @@ METHODS = ("free", "constrained", "projection")
 WEIGHTINGS = ("whiten", "none")
 NOISE_MODES = ("auto", "fixed")
 NOISE_FRAMES = ("measurement", "tool", "auto")
-DEFAULT_POSE_TOPIC = "/tracker/pose"
+DEFAULT_POSE_TOPIC = "tracker/pose"
 PACKAGE_URL = "package://"
 SESSIONS_FOLDER = "poe_calibration"  # under $ROS_HOME
 
@@ -90,11 +89,24 @@ PARAMETERS: dict[str, Spec] = {
     "robot_description": Spec("", "The robot's URDF as XML text (the usual ROS parameter) "
                                   "or a path / package:// URL of a .urdf file; used when "
                                   "model is empty; needs base_link and tip_link.", _FIXED),
+    "robot_description_topic": Spec("", "Take the URDF from this latched std_msgs/String "
+                                        "topic (transient local, as robot_state_publisher "
+                                        "publishes it; relative names are in the node's "
+                                        "namespace), e.g. robot_description; waited for at "
+                                        "start; used when model and robot_description are "
+                                        "empty. Empty: off.", _FIXED),
+    "robot_description_timeout": Spec(30.0, "How long to wait at start for the "
+                                            "robot_description_topic message (s).", _FIXED,
+                                      range=(0.1, 3600.0),
+                                      expects="a positive number of seconds"),
     "base_link": Spec("", "URDF: the chain's base link (model from a URDF).", _FIXED),
     "tip_link": Spec("", "URDF: the chain's tip (tool) link (model from a URDF).", _FIXED),
-    "joint_state_topic": Spec("/joint_states", "sensor_msgs/JointState topic.", _FIXED),
+    "joint_state_topic": Spec("joint_states", "sensor_msgs/JointState topic; relative, so "
+                                              "in the node's namespace and remapped with -r "
+                                              "joint_states:=<topic>.", _FIXED),
     "pose_topic": Spec(DEFAULT_POSE_TOPIC, "geometry_msgs/PoseStamped topic of the tool "
-                                           "pose in the tracker frame (m).", _FIXED),
+                                           "pose in the tracker frame (m); relative, "
+                                           "remapped with -r tracker/pose:=<topic>.", _FIXED),
     "point_topic": Spec("", "geometry_msgs/PointStamped topic of target points (m; the "
                             "target named in header.frame_id): point mode instead of poses. "
                             "Empty: off. pose_topic must then be left at its default or "
@@ -189,6 +201,8 @@ class Settings:
 
     model_path: Path | None
     robot_description: str | Path  # URDF text, or the file it names
+    robot_description_topic: str  # "" : off; else the URDF comes from this topic
+    robot_description_timeout: float
     base_link: str
     tip_link: str
     joint_state_topic: str
@@ -217,8 +231,23 @@ class Settings:
     planned_poses: Path | None  # POSES.csv to follow in ~/status, None: next best pose
 
 
+# Parameters every rclpy node declares itself (the time source, the type description
+# service): given ones are not unknown.
+RCLPY_PARAMETERS = frozenset({"use_sim_time", "start_type_description_service"})
+NODE_OPTIONS = {"automatically_declare_parameters_from_overrides": True}
+"""Keyword arguments of the node's ``Node.__init__``: rclpy declares every override
+(``-p``, ``--params-file``, launch, ``parameter_overrides``) on its own, so that
+:func:`declare` sees them through the public API and can refuse unknown names."""
+
+
 def declare(node: Node) -> dict[str, Any]:
     """Declare every parameter on ``node``; the values it was given (or the defaults).
+
+    ``node`` was created with :data:`NODE_OPTIONS`: each override is then already
+    declared, untyped and without a descriptor. Ours are declared again here with their
+    descriptor (``undeclare_parameter`` then ``declare_parameter``, which takes the
+    override's value); what remains (:func:`unknown_overrides`) names no parameter of
+    the node.
 
     Raises:
         ConfigError: a value of the wrong type or out of range, or an override naming no
@@ -228,6 +257,8 @@ def declare(node: Node) -> dict[str, Any]:
 
     values: dict[str, Any] = {}
     for name, spec in PARAMETERS.items():
+        if node.has_parameter(name):  # given: declared from the overrides, untyped
+            node.undeclare_parameter(name)
         try:
             values[name] = node.declare_parameter(name, spec.default,
                                                   spec.descriptor(name)).value
@@ -246,11 +277,12 @@ def declare(node: Node) -> dict[str, Any]:
 def unknown_overrides(node: Node) -> list[str]:
     """Names given to the node (``-p``, ``--params-file``, launch) that it never declared.
 
-    rclpy (with ``allow_undeclared_parameters=False``, the default) ignores them silently;
-    the overrides are those of the node's context arguments and constructor.
+    rclpy declared every override (:data:`NODE_OPTIONS`), so they are the node's
+    parameters that are neither in :data:`PARAMETERS` nor rclpy's own.
     """
-    given: Iterable[str] = getattr(node, "_parameter_overrides", {})  # rclpy keeps no public copy
-    return sorted(name for name in given if not node.has_parameter(name))
+    declared = node.get_parameters_by_prefix("")
+    return sorted(name for name in declared
+                  if name not in PARAMETERS and name not in RCLPY_PARAMETERS)
 
 
 def _unknown_text(name: str) -> str:
@@ -325,6 +357,8 @@ def validate(values: dict[str, Any]) -> Settings:
         model_path=resolve_file(values["model"], "model") if values["model"] else None,
         robot_description=(description if "<" in description or not description
                            else resolve_file(description, "robot_description")),
+        robot_description_topic=values["robot_description_topic"],
+        robot_description_timeout=values["robot_description_timeout"],
         base_link=values["base_link"], tip_link=values["tip_link"],
         joint_state_topic=values["joint_state_topic"],
         pose_topic="" if values["point_topic"] else values["pose_topic"],
@@ -358,12 +392,13 @@ def read_plan(path: Path, model: Model) -> NDArray[np.float64]:
 
 
 def _check_model_source(values: dict[str, Any]) -> None:
-    if not values["model"] and not values["robot_description"]:
+    described = bool(values["robot_description"] or values["robot_description_topic"])
+    if not values["model"] and not described:
         raise ConfigError("parameter 'model' is required: the nominal MODEL.yaml (--ros-args "
                           "-p model:=path/to/MODEL.yaml, or package://<pkg>/<path>), or give "
-                          "the URDF as robot_description with base_link and tip_link")
-    urdf = (bool(values["robot_description"]) and not values["model"]) or str(
-        values["model"]).endswith(".urdf")
+                          "the URDF as robot_description (or robot_description_topic) with "
+                          "base_link and tip_link")
+    urdf = (described and not values["model"]) or str(values["model"]).endswith(".urdf")
     if urdf and not (values["base_link"] and values["tip_link"]):
         raise ConfigError("parameters 'base_link' and 'tip_link' are required to take the "
                           "model from a URDF")

@@ -1,4 +1,19 @@
-"""Subscriptions and a service that the node serves from its own threads, not the executor.
+"""The one place that reaches into rclpy internals: streams and ``~/identify`` served from
+the node's own threads, not the executor.
+
+Why: rclpy's supported executors were measured at the node's load (1 kHz JointState +
+250 Hz PoseStamped, ``benchmarks/NODE.md``) and none comes within 1.5x of this pump's
+CPU: the single- and multi-threaded executors take about 1.9x and drop most joint
+states, and Jazzy's ``rclpy.experimental.EventsExecutor`` never returned from
+``spin()`` there. So this module, and only this one, takes messages and requests
+through the entities' handles (``handle.take_message``, ``handle.service_take_request``)
+and uses a callback group the executor never runs. ``test_rclpy_public`` names it as the
+single allowed place.
+
+The internals are used only on the rclpy versions they were checked on
+(:data:`TESTED_RCLPY`, Jazzy); on any other (or an unknown) version :data:`POLLING` is
+False, and the same entities are ordinary callbacks in callback groups of their own,
+run by the executor (supported everywhere, at the executor's cost).
 
 - :class:`StreamPump` drains the two stream subscriptions in batches every few ms. rclpy's
   executor costs a fraction of a millisecond of Python per message; at 1 kHz JointState
@@ -9,18 +24,20 @@
   one thread: a long identification never delays the streams, ``~/capture``, the status
   timer or the parameter services, which stay on a single-threaded executor.
 
-Both take entities of a :class:`PolledGroup`, a callback group the executor never runs,
-so every entity still belongs to the one node and shows in ``ros2 node info``.
+Both take entities of :func:`group` (a :class:`PolledGroup` when polling), so every
+entity still belongs to the one node and shows in ``ros2 node info``.
 """
 
 from __future__ import annotations
 
 import queue
+import re
 import threading
 from collections.abc import Callable
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from rclpy.callback_groups import CallbackGroup
+from rclpy.callback_groups import CallbackGroup, MutuallyExclusiveCallbackGroup
 from rclpy.exceptions import InvalidHandle
 from rclpy.serialization import deserialize_message
 from rclpy.service import Service
@@ -30,6 +47,45 @@ if TYPE_CHECKING:
     from poe_calibration.io.bag_writer import BagRecorder
 
 WARN_THROTTLE_S = 2.0
+TESTED_RCLPY = (7,)  # major versions the internals were checked on: 7 = Jazzy
+
+
+def rclpy_version() -> str:
+    """rclpy's version: its package.xml in the ament index, else its wheel's metadata;
+    empty when neither says."""
+    try:
+        from ament_index_python.packages import get_package_share_directory
+
+        text = (Path(get_package_share_directory("rclpy")) / "package.xml").read_text()
+        found = re.search(r"<version>\s*([^<\s]+)\s*</version>", text)
+        if found:
+            return found.group(1)
+    except (LookupError, OSError, ValueError):
+        pass
+    from importlib import metadata
+
+    for dist in ("ros-jazzy-rclpy", "ros-rclpy", "rclpy"):
+        try:
+            return metadata.version(dist)
+        except metadata.PackageNotFoundError:
+            continue
+    return ""
+
+
+def _polling(version: str) -> bool:
+    major = version.split(".", 1)[0]
+    return major.isdigit() and int(major) in TESTED_RCLPY
+
+
+POLLING = _polling(rclpy_version())
+"""Whether the streams and ``~/identify`` are taken by the pump threads (this rclpy was
+checked) or run by the executor."""
+
+
+def group() -> CallbackGroup:
+    """The callback group for an entity the pump or worker serves: one the executor
+    never runs when :data:`POLLING`, else an ordinary one of its own."""
+    return PolledGroup() if POLLING else MutuallyExclusiveCallbackGroup()
 
 
 class PolledGroup(CallbackGroup):
@@ -61,8 +117,11 @@ class StreamPump:
         self._subs.append((sub, handler))
 
     def drain(self) -> int:
-        """Take and handle every queued message now; returns how many."""
+        """Take and handle every queued message now; returns how many (0 when the
+        executor delivers them: not :data:`POLLING`)."""
         count = 0
+        if not POLLING:
+            return count
         with self._lock:
             for sub, handler in self._subs:
                 with sub.handle:
@@ -75,7 +134,8 @@ class StreamPump:
         return count
 
     def start(self) -> None:
-        self._thread.start()
+        if POLLING:
+            self._thread.start()
 
     def stop(self) -> None:
         """Stop and join the pump thread. No timeout: the node closes the sample log and
@@ -123,6 +183,8 @@ class ServiceWorker:
             self._thread.join(timeout=timeout)
 
     def _answer(self) -> None:
+        if not POLLING:  # the executor answers
+            return
         srv = self.service
         # a generated service class: rclpy's SrvType protocol declares no Request/Response
         srv_type: Any = srv.srv_type
@@ -153,12 +215,13 @@ class ServiceWorker:
                                   throttle_duration_sec=WARN_THROTTLE_S)
 
 
-def recording(recorder: BagRecorder, topic: str, msg_type: Any,
+def recording(recorder: BagRecorder, topic: str, msg_type: Any, now_ns: Callable[[], int],
               handler: Callable[[Any, int], None]) -> Callable[[bytes], None]:
-    """A raw-subscription handler: record the CDR bytes as received, then hand the
-    deserialised message and its log time (the receive time, ns) to ``handler`` (the
-    bytes are never re-serialised), so a replay of the bag sees the same times."""
+    """A raw-subscription handler: record the CDR bytes as received at ``now_ns()`` (the
+    node's clock), then hand the deserialised message and that log time (ns) to
+    ``handler`` (the bytes are never re-serialised), so a replay of the bag sees the same
+    times."""
     def handle(raw: bytes) -> None:
-        received_ns = recorder.record(topic, raw)
+        received_ns = recorder.record(topic, raw, now_ns())
         handler(deserialize_message(raw, msg_type), received_ns)
     return handle

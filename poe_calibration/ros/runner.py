@@ -6,6 +6,11 @@ the node a second SIGINT of its own while it is tearing down, so further signals
 ignored from the first one on: teardown runs to its end, the exit code is 0 and no
 traceback is printed. A bad parameter or file ends the process with code 2 and one
 line naming it.
+
+The executor is rclpy's, one of :data:`EXECUTORS`; the nodes run on
+:data:`DEFAULT_EXECUTOR`, single-threaded (the calibration node serves its streams and
+``~/identify`` from threads of its own, :mod:`.pump`). ``benchmarks/NODE.md`` measures
+the others at the calibration node's stream rates.
 """
 
 from __future__ import annotations
@@ -14,7 +19,13 @@ import signal
 from collections.abc import Callable
 
 import rclpy
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.context import Context
+from rclpy.executors import (
+    Executor,
+    ExternalShutdownException,
+    MultiThreadedExecutor,
+    SingleThreadedExecutor,
+)
 from rclpy.node import Node
 
 from poe_calibration.errors import ConfigError
@@ -23,8 +34,30 @@ EXIT_OK = 0
 EXIT_BAD_CONFIG = 2
 
 
-def run(make_node: Callable[[], Node], name: str, args: list[str] | None = None) -> int:
-    """Run the node ``make_node()`` builds on a single-threaded executor until shutdown.
+def _events(context: Context | None = None) -> Executor:
+    from rclpy.experimental import EventsExecutor
+
+    return EventsExecutor(context=context)
+
+
+def _multi(context: Context | None = None) -> Executor:
+    return MultiThreadedExecutor(num_threads=2, context=context)
+
+
+EXECUTORS: dict[str, Callable[..., Executor]] = {
+    "single": SingleThreadedExecutor,
+    "multi": _multi,  # two threads: the streams beside a running ~/identify
+    # rclpy.experimental.EventsExecutor: on the Jazzy wheels measured (rclpy 7.1.5) its
+    # spin() never returned, not even for a timer and a subscription (benchmarks/NODE.md)
+    "events": _events,
+}
+DEFAULT_EXECUTOR = "single"
+
+
+def run(make_node: Callable[[], Node], name: str, args: list[str] | None = None,
+        executor: str = DEFAULT_EXECUTOR) -> int:
+    """Run the node ``make_node()`` builds on the executor ``executor`` (a key of
+    :data:`EXECUTORS`) until shutdown.
 
     A node with threads of its own has ``start()`` (called once it is on the executor)
     and ``stop()`` (called before it is destroyed, also after a failed start).
@@ -36,16 +69,16 @@ def run(make_node: Callable[[], Node], name: str, args: list[str] | None = None)
     code = EXIT_OK
     try:
         rclpy.init(args=args)
-        executor = SingleThreadedExecutor()
+        spinner = EXECUTORS[executor]()
         try:
             node = make_node()
-            executor.add_node(node)
+            spinner.add_node(node)
             _start(node)
-            executor.spin()
+            spinner.spin()
         finally:
             ignore_further_signals()
+            spinner.shutdown(timeout_sec=0.5)
             _stop(node)
-            executor.shutdown(timeout_sec=0.5)
             if node is not None:
                 node.destroy_node()
     except ConfigError as exc:

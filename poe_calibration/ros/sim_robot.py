@@ -58,8 +58,10 @@ _STR, _DBL, _INT = (ParameterType.PARAMETER_STRING, ParameterType.PARAMETER_DOUB
 PARAMETERS: dict[str, tuple[Any, int, str]] = {
     "model": ("", _STR, "The true robot's MODEL.yaml: a path, or package://<pkg>/<path> "
                         "(required)."),
-    "joint_state_topic": ("/joint_states", _STR, "sensor_msgs/JointState topic."),
-    "pose_topic": ("/tracker/pose", _STR, "geometry_msgs/PoseStamped topic of the tool."),
+    "joint_state_topic": ("joint_states", _STR, "sensor_msgs/JointState topic (relative: "
+                                                "in the node's namespace, remapped with -r)."),
+    "pose_topic": ("tracker/pose", _STR, "geometry_msgs/PoseStamped topic of the tool "
+                                         "(relative)."),
     "frame_id": ("tracker", _STR, "frame_id of the tracker poses (the measurement frame)."),
     "joint_rate": (100.0, _DBL, "JointState rate (Hz)."),
     "pose_rate": (50.0, _DBL, "PoseStamped rate (Hz)."),
@@ -73,7 +75,7 @@ PARAMETERS: dict[str, tuple[Any, int, str]] = {
                         "from the first; empty: random poses within the joint limits."),
     "mode": ("poses", _STR, "poses: PoseStamped of the tool; targets: PointStamped of the "
                             "model's targets, one per dwell in turn."),
-    "point_topic": ("/tracker/point", _STR, "geometry_msgs/PointStamped topic (mode "
+    "point_topic": ("tracker/point", _STR, "geometry_msgs/PointStamped topic (mode "
                                             "targets)."),
 }
 MODES = ("poses", "targets")
