@@ -50,3 +50,64 @@ def test_demo_launch_identifies_and_ctrl_c_ends_it_cleanly(tmp_path: Path) -> No
     assert out.count("process has finished cleanly") == 2, out[-3000:]
     # launch escalates to SIGTERM when a process ignores SIGINT for its sigterm_timeout
     assert "SIGTERM" not in out and "SIGKILL" not in out, out[-3000:]
+
+
+TWO_ROBOTS = '''
+from pathlib import Path
+
+from ament_index_python.packages import get_package_share_directory
+from launch import LaunchDescription
+from launch.actions import GroupAction, IncludeLaunchDescription
+from launch.launch_description_sources import PythonLaunchDescriptionSource
+from launch_ros.actions import PushRosNamespace
+
+DEMO = str(Path(get_package_share_directory("poe_calibration")) / "launch" / "demo.launch.py")
+
+
+def robot(name):
+    return GroupAction([PushRosNamespace(name), IncludeLaunchDescription(
+        PythonLaunchDescriptionSource(DEMO),
+        launch_arguments={"session_name": name, "auto_identify": "12"}.items())])
+
+
+def generate_launch_description():
+    return LaunchDescription([robot("robot_a"), robot("robot_b")])
+'''
+
+
+def test_two_robots_calibrated_side_by_side_under_two_namespaces(tmp_path: Path) -> None:
+    """The demo (calibration_node + sim_robot) launched twice in one graph, each under
+    its own PushRosNamespace: each node calibrates from its own robot's streams only,
+    and nothing is published at the root names."""
+    env = ros_environment(domain_id(), tmp_path / "ros_log") | {"ROS_HOME": str(tmp_path)}
+    launch_file = tmp_path / "two_robots.launch.py"
+    launch_file.write_text(TWO_ROBOTS)
+    with open(tmp_path / "launch.log", "wb") as log:
+        launch = subprocess.Popen([ROS2, "launch", str(launch_file)], env=env, cwd=tmp_path,
+                                  stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+    ros2 = Ros2(env, tmp_path)
+    try:
+        for name in ("robot_a", "robot_b"):
+            model = ros2.echo_once(f"/{name}/poe_calibration/calibrated_model", guard=240)
+            assert model["samples_used"] >= 12 and model["rank"] == 30, (name, model)
+            assert model["rms_position"] < 1e-4, (name, model)
+            assert (tmp_path / "poe_calibration" / name / "RESULT.yaml").is_file()
+        topics = ros2("topic", "list", "--no-daemon", "--spin-time", "3").stdout.split()
+        for name in ("robot_a", "robot_b"):
+            assert f"/{name}/joint_states" in topics and f"/{name}/tracker/pose" in topics
+            info = ros2("topic", "info", "--no-daemon", "--spin-time", "3",
+                        f"/{name}/joint_states").stdout
+            assert "Publisher count: 1" in info and "Subscription count: 1" in info, info
+        assert "/joint_states" not in topics and "/tracker/pose" not in topics, topics
+    finally:
+        os.killpg(launch.pid, signal.SIGINT)  # Ctrl-C
+        try:
+            code = launch.wait(timeout=60)
+        except subprocess.TimeoutExpired:
+            os.killpg(launch.pid, signal.SIGKILL)
+            code = None
+        shm_clean()
+    out = (tmp_path / "launch.log").read_text(errors="replace")
+    assert code == 0, out[-3000:]
+    assert "Traceback" not in out, out[-3000:]
+    assert out.count("process has finished cleanly") == 4, out[-3000:]
