@@ -17,9 +17,11 @@ from launch.launch_context import LaunchContext
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
+from poe_calibration.ros.parameters import METHODS
+
 ARGUMENTS = {
     "model": "nominal MODEL.yaml or .urdf (path, or package://<pkg>/<path>)",
-    "method": "identification method: free | constrained | projection",
+    "method": "identification method: " + " | ".join(METHODS),
     "joint_state_topic": "sensor_msgs/JointState topic",
     "pose_topic": "geometry_msgs/PoseStamped topic of the tool pose (m)",
     "point_topic": "geometry_msgs/PointStamped topic of target points: point mode",

@@ -20,11 +20,15 @@ import difflib
 import math
 import os
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from poe_calibration.core.identify import METHODS, WEIGHTINGS
+from poe_calibration.core.identify import NOISE_FRAME_CHOICES as NOISE_FRAMES
+from poe_calibration.core.noise import NOISE_MODES
 from poe_calibration.errors import ConfigError, PoeCalibrationError
+from poe_calibration.session.config import SessionConfig
 
 if TYPE_CHECKING:
     import numpy as np
@@ -34,15 +38,11 @@ if TYPE_CHECKING:
 
     from poe_calibration.core.identify import Weighting
     from poe_calibration.core.model import Model
-    from poe_calibration.session import SessionConfig
 
-# Kept here rather than imported from core.identify so that declaring the parameters does
-# not load the fit (and scipy.linalg) before the node is up; test_packaging checks
-# that they agree.
-METHODS = ("free", "constrained", "projection")
-WEIGHTINGS = ("whiten", "none")
-NOISE_MODES = ("auto", "fixed")
-NOISE_FRAMES = ("measurement", "tool", "auto")
+# The choices are the fit's own (importing core.identify loads numpy, not scipy); the
+# session's defaults are SessionConfig's field defaults.
+SESSION_DEFAULTS = {f.name: f.default for f in fields(SessionConfig)}
+_S = SESSION_DEFAULTS
 DEFAULT_POSE_TOPIC = "tracker/pose"
 PACKAGE_URL = "package://"
 SESSIONS_FOLDER = "poe_calibration"  # under $ROS_HOME
@@ -128,9 +128,9 @@ PARAMETERS: dict[str, Spec] = {
                               "held, in order, instead of the next best pose; empty when "
                               "every row is done. Empty: the next best pose.", _FIXED),
     # -- identification: read at every ~/identify ------------------------------------------
-    "method": Spec("free", "Identification method: free | constrained | projection.",
+    "method": Spec(METHODS[0], f"Identification method: {' | '.join(METHODS)}.",
                    expects="one of " + ", ".join(METHODS)),
-    "weighting": Spec("whiten", "Residual weighting: whiten | none.",
+    "weighting": Spec(WEIGHTINGS[0], f"Residual weighting: {' | '.join(WEIGHTINGS)}.",
                       expects="one of " + ", ".join(WEIGHTINGS)),
     "noise": Spec("auto", "Measurement noise: auto (estimated from the residuals by "
                           "variance components and refitted, reported in RESULT.yaml) | "
@@ -156,12 +156,13 @@ PARAMETERS: dict[str, Spec] = {
                              "RESULT.yaml); 0: only on ~/identify.",
                           range=(0, 1_000_000), expects=">= 0 (0: off)"),
     # -- capture: the session's stillness and matching rule --------------------------------
-    "auto_capture": Spec(True, "Capture a sample automatically at every still dwell."),
-    "window": Spec(0.5, "Stillness window (s); a sample averages it.", range=(0.1, 60.0),
-                   expects="a positive number of seconds"),
-    "joint_still_tol": Spec(1e-4, "Largest joint spread over the window to be still (rad, "
-                                  "or m).", range=(1e-12, 1.0),
-                            expects="a positive spread (rad, or m)"),
+    "auto_capture": Spec(_S["auto_capture"], "Capture a sample automatically at every "
+                                             "still dwell."),
+    "window": Spec(_S["window"], "Stillness window (s); a sample averages it.",
+                   range=(0.1, 60.0), expects="a positive number of seconds"),
+    "joint_still_tol": Spec(_S["joint_still_tol"], "Largest joint spread over the window to "
+                                                   "be still (rad, or m).",
+                            range=(1e-12, 1.0), expects="a positive spread (rad, or m)"),
     "pose_still_tol_position": Spec(0.0, "Largest tool position spread over the window (m); "
                                          "0: from the model's measurement noise.",
                                     range=(0.0, 1.0), expects=">= 0 m (0: from the noise)"),
@@ -169,10 +170,10 @@ PARAMETERS: dict[str, Spec] = {
                                             "(rad); 0: from the model's noise.",
                                        range=(0.0, math.pi),
                                        expects=">= 0 rad (0: from the noise)"),
-    "max_time_offset": Spec(0.05, "How far apart joint and pose data may be in a window "
-                                  "(s); below window.", range=(0.0, 60.0),
-                            expects=">= 0 s and below window"),
-    "max_gap": Spec(0.1, "Longest hole in a stream inside the window (s).",
+    "max_time_offset": Spec(_S["max_time_offset"], "How far apart joint and pose data may "
+                                                   "be in a window (s); below window.",
+                            range=(0.0, 60.0), expects=">= 0 s and below window"),
+    "max_gap": Spec(_S["max_gap"], "Longest hole in a stream inside the window (s).",
                     range=(1e-3, 60.0), expects="a positive number of seconds"),
     "time_offset": Spec(0.0, "Seconds added to tracker stamps to put them on the joint "
                              "clock.", expects="a finite number of seconds"),
@@ -422,8 +423,6 @@ def _check_topics(values: dict[str, Any]) -> None:
 def session_config(model: Model, settings: Settings) -> SessionConfig:
     """The session's stillness and matching settings for ``model`` (the one rule of
     ``SessionConfig.for_model``, shared with the replay)."""
-    from poe_calibration.session import SessionConfig
-
     try:
         return SessionConfig.for_model(model, **settings.session)
     except PoeCalibrationError as exc:
