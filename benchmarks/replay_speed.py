@@ -1,6 +1,6 @@
 """Replay speed: a 100k-message bag through ``replay_bag`` vs rosbags decoding alone.
 
-Targets (issue 4): replay >= 50k messages/s and >= 0.5 x the rate at which rosbags alone
+Targets: replay >= 50k messages/s and >= 0.5 x the rate at which rosbags alone
 (AnyReader + ``deserialize_cdr`` of every message) decodes the same bag, measured in
 the same run. The bag is simulated (bags/make_bags.py, the paper's 6-DoF robot) into a
 temporary folder. Besides the full replay, the table splits the cost into reading and

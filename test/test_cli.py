@@ -158,7 +158,7 @@ def _tracker_files(folder: Path, sigma: float = 0.02,
 
 def test_laser_tracker_with_check_target_as_documented(tmp_path: Path) -> None:
     """`calibrate MODEL SAMPLES --estimate-frames` with no noise flags, then `evaluate`
-    on held-out samples of every target, the check target included (issue 12)."""
+    on held-out samples of every target, the check target included."""
     model, calib, held = _tracker_files(tmp_path)
     out = tmp_path / "result.yaml"
     proc = cli("calibrate", str(model), str(calib), "--estimate-frames", "--output", str(out))
@@ -176,7 +176,8 @@ def test_laser_tracker_with_check_target_as_documented(tmp_path: Path) -> None:
 
 
 def test_misuse_ends_in_a_clear_error(session_csv, tmp_path: Path) -> None:
-    """Every misuse of issue 12 exits 2 with the cause named, never a wrong model."""
+    """Every misuse of the noise and check options exits 2 with the cause named, never a
+    wrong model."""
     calib, _ = session_csv
     samples = read_samples_csv(calib, paper("6dof", "nominal").joint_names)
     poses = samples.poses.copy()

@@ -115,7 +115,7 @@ def _targets(model: Model, shift: float = 0.0) -> Model:
 def test_point_frames_converge_from_a_base_frame_nominal(paper: tuple) -> None:
     """A laser tracker 2 m and 40° away from the robot's base, the nominal model in the
     base frame: the registration of the measured to the predicted target positions,
-    then identification, reach the tracker's noise (issue 12, item 4)."""
+    then identification, reach the tracker's noise."""
     from poe_calibration.core.metrics import evaluate
     from poe_calibration.core.simulate import measure_points
 

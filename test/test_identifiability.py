@@ -101,7 +101,7 @@ def test_a_rounded_half_pi_urdf_is_full_rank_not_above_nor_deficient() -> None:
     by 1e-11, which made a column of pure round-off; scaled to unit norm it read as a
     31st direction, "rank 31 of 42 (DEFICIENT)" with a maximum of 30. The relative
     tolerance leaves such columns out; a rank above the maximum is an artefact, with
-    its gap in the singular values, never a deficiency (issue 12, item 7)."""
+    its gap in the singular values, never a deficiency."""
     from poe_calibration.io.urdf import model_from_urdf
 
     model = model_from_urdf(UR5_URDF, "base_link", "tool0")

@@ -1,4 +1,4 @@
-"""Measurement noise (issue 12): whitening in the frame where the noise lives, variance
+"""Measurement noise: whitening in the frame where the noise lives, variance
 components estimated from the residuals, per-sample covariances from SAMPLES.csv.
 
 The truth is a simulated robot with noise drawn in a known frame: a tracker's

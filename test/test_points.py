@@ -1,4 +1,4 @@
-"""Position-only measurement: laser-tracker targets on the tool (issue 5, item 1)."""
+"""Position-only measurement: laser-tracker targets on the tool."""
 
 from __future__ import annotations
 
@@ -105,8 +105,8 @@ def test_files_round_trip_and_bad_markers(tmp_path: Path) -> None:
 def test_check_targets_are_carried_with_the_rigid_change(tmp_path: Path) -> None:
     """A reflector never measured (CHECK) is carried through the fit with the rigid part
     of the measured targets' change: where the true robot puts it is predicted to the
-    tracker's noise, while left at its nominal tool-frame position it is millimetres off
-    (issue 12, item 5). Tool and targets of the truth differ from the nominal by a
+    tracker's noise, while left at its nominal tool-frame position it is millimetres off.
+    Tool and targets of the truth differ from the nominal by a
     rigid motion (the targets' plate is machined, the tool mounting is not known)."""
     from poe_calibration.core import se3
     from poe_calibration.core.check_targets import rigid_change

@@ -1,5 +1,5 @@
 """Replay of a laser-tracker bag: JointState + PointStamped of the tool's targets, written
-with rosbags' own Writer; the replay identifies kinematics and targets (issue 5)."""
+with rosbags' own Writer; the replay identifies kinematics and targets."""
 
 from __future__ import annotations
 

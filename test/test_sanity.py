@@ -1,4 +1,4 @@
-"""Unit and frame sanity before fitting (issue 12, item 6): a planted m-vs-mm mistake or
+"""Unit and frame sanity before fitting: a planted m-vs-mm mistake or
 samples in another frame are refused with the likely cause named, not fitted."""
 
 from __future__ import annotations

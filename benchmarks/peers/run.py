@@ -243,7 +243,7 @@ def targets(records: list[dict]) -> list[str]:
     for robot, n, tool in groups:
         if tool != "ours":
             peers_of.setdefault((robot, n), []).append(tool)
-    lines = ["## Targets of issue 6", "",
+    lines = ["## Targets", "",
              f"\"Equal\" accuracy = within {EQUAL_REL:.0%} (relative) of the best peer; "
              "all comparisons use medians over the same seeds.", "",
              "**1. Accuracy equal or better than the best peer on every data set.**", ""]
