@@ -109,11 +109,16 @@ def test_ros2_run_remaps_the_relative_stream_topics(tmp_path: Path) -> None:
         assert client.spin_until(lambda: statuses and statuses[-1].joint_states > 0, GUARD,
                                  each=lambda: other.publish(msg)), node.output()
         assert default.get_subscription_count() == 0
+        assert client.spin_until(lambda: _settled(statuses), GUARD)  # /other all counted
         counted = statuses[-1].joint_states
         for _ in range(20):
             default.publish(msg)
-        client.spin_for(1.0)
+        seen = len(statuses)
+        assert client.spin_until(lambda: len(statuses) >= seen + 5, GUARD)
         assert statuses[-1].joint_states == counted  # nothing taken from /joint_states
+        for _ in range(5):
+            other.publish(msg)
+        assert client.spin_until(lambda: statuses[-1].joint_states > counted, GUARD)
     finally:
         client.close()
         code = node.stop()
@@ -166,3 +171,8 @@ def test_no_robot_description_message_is_a_configuration_error(tmp_path: Path) -
         node.stop()
     assert code == 2, node.output()
     assert "no message on /robot_description within 1 s" in node.output()
+
+
+def _settled(statuses: list[CalibrationStatus]) -> bool:
+    """The last three ~/status messages count the same joint states: none in flight."""
+    return len(statuses) >= 3 and len({m.joint_states for m in statuses[-3:]}) == 1
