@@ -133,6 +133,8 @@ class Progress:
                    else [])
             self.next_pose = (row, float("nan"), have)
             return
+        # a CPU budget, not a time the node reports: the steady clock, so the next pose
+        # is still computed while sim time is paused (stamps come from the node's clock)
         now = time.monotonic()
         if now < self._plan_due:
             return
