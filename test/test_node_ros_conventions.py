@@ -10,12 +10,14 @@ what the test itself publishes: the topic it publishes on, the sim time it sets 
 from __future__ import annotations
 
 import os
+import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 from geometry_msgs.msg import PoseStamped
 from poe_calibration_msgs.msg import CalibrationStatus
+from poe_calibration_msgs.srv import Identify
 from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
 from ros_domain import domain_id
 from ros_rig import (
@@ -176,3 +178,36 @@ def test_no_robot_description_message_is_a_configuration_error(tmp_path: Path) -
 def _settled(statuses: list[CalibrationStatus]) -> bool:
     """The last three ~/status messages count the same joint states: none in flight."""
     return len(statuses) >= 3 and len({m.joint_states for m in statuses[-3:]}) == 1
+
+
+def test_without_the_pump_the_executor_serves_streams_and_identify(tmp_path: Path) -> None:
+    """On an rclpy version the pump was not checked on (``pump.POLLING`` False) the same
+    entities are ordinary callbacks: the streams are counted and ``~/identify`` answers."""
+    serve = ("import sys; from poe_calibration.ros import pump; pump.POLLING = False; "
+             "from poe_calibration.ros.node import NODE_NAME, CalibrationNode; "
+             "from poe_calibration.ros.runner import run; "
+             "sys.exit(run(CalibrationNode, NODE_NAME, sys.argv))")
+    env = ros_environment(DOMAIN_ID, tmp_path / "ros_log")
+    node = NodeProcess([sys.executable, "-c", serve, "--ros-args",
+                        "-p", f"model:={CONFIG / 'nominal.yaml'}",
+                        "-p", f"sample_log:={tmp_path / 'samples.csv'}",
+                        "-p", "status_period:=0.2"], env, tmp_path / "node.log", cwd=tmp_path)
+    client = RosClient("no_pump_client", DOMAIN_ID)
+    try:
+        truth = load_model(CONFIG / "strict.yaml")
+        statuses: list[CalibrationStatus] = []
+        client.node.create_subscription(CalibrationStatus, "/poe_calibration/status",
+                                        statuses.append, 10)
+        joints = client.node.create_publisher(JointState, "/joint_states", 10)
+        msg = joint_state_msg(1.0, truth.joint_names, np.zeros(truth.n))
+        assert client.spin_until(lambda: statuses and statuses[-1].joint_states > 0, GUARD,
+                                 each=lambda: joints.publish(msg)), node.output()
+        response = client.call(Identify, "/poe_calibration/identify", Identify.Request(),
+                               timeout=GUARD)
+        assert response is not None, node.output()
+        assert not response.success and "too few samples: have 0" in response.message
+    finally:
+        client.close()
+        code = node.stop()
+        shm_clean()
+    assert code == 0, node.output()[-3000:]
