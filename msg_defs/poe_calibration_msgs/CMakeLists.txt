@@ -5,6 +5,7 @@ find_package(ament_cmake REQUIRED)
 find_package(rosidl_default_generators REQUIRED)
 find_package(std_msgs REQUIRED)
 find_package(geometry_msgs REQUIRED)
+find_package(action_msgs REQUIRED)
 
 # The ROS 2 Jazzy pip wheels export `<pkg>__rosidl_generator_py` targets whose
 # INTERFACE_INCLUDE_DIRECTORIES name the wheel build machine's Python
@@ -28,7 +29,8 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/CalibratedModel.msg"
   "msg/CalibrationStatus.msg"
   "srv/Identify.srv"
-  DEPENDENCIES std_msgs geometry_msgs
+  "action/RunPlan.action"
+  DEPENDENCIES std_msgs geometry_msgs action_msgs
 )
 
 poe_filter_opt_python_includes()

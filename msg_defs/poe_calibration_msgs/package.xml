@@ -3,7 +3,7 @@
 <package format="3">
   <name>poe_calibration_msgs</name>
   <version>0.1.0</version>
-  <description>Messages and services of poe_calibration: the calibrated POE model, the calibration status and the Identify service.</description>
+  <description>Messages and services of poe_calibration: the calibrated POE model, the calibration status, the Identify service and the RunPlan action.</description>
   <maintainer email="maintainer@example.com">poe_calibration maintainers</maintainer>
   <license>Apache-2.0</license>
 
@@ -12,6 +12,7 @@
 
   <depend>std_msgs</depend>
   <depend>geometry_msgs</depend>
+  <depend>action_msgs</depend>
 
   <exec_depend>rosidl_default_runtime</exec_depend>
 
