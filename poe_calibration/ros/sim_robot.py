@@ -16,6 +16,12 @@ dwell k through the move after it, ``header.frame_id`` = the target's name.
 With ``poses`` (a POSES.csv of ``poe-calibrate plan``) the robot dwells at those poses
 in the file's order instead of random ones, starting over after the last: the planned
 session as the calibration node would see it.
+
+With ``motion: trajectory`` the robot instead holds still (at zero, or the nearest
+joint limit) until driven: it serves ``control_msgs/action/FollowJointTrajectory`` at
+``trajectory_action`` as ros2_control's joint_trajectory_controller does
+(:mod:`.trajectory_server`), publishing its joint states and the tracker's view of the
+true robot while it moves.
 """
 
 from __future__ import annotations
@@ -49,6 +55,7 @@ from poe_calibration.ros.conversions import (
 )
 from poe_calibration.ros.parameters import resolve_file
 from poe_calibration.ros.runner import run
+from poe_calibration.ros.trajectory_server import DEFAULT_ACTION, Follower, TrajectoryServer
 
 Array = NDArray[np.float64]
 NODE_NAME = "sim_robot"
@@ -75,8 +82,15 @@ PARAMETERS: dict[str, tuple[Any, int, str]] = {
                             "model's targets, one per dwell in turn."),
     "point_topic": ("/tracker/point", _STR, "geometry_msgs/PointStamped topic (mode "
                                             "targets)."),
+    "motion": ("dwell", _STR, "dwell: dwell at poses by itself (random, or poses); "
+                              "trajectory: hold still and follow FollowJointTrajectory goals."),
+    "trajectory_action": (DEFAULT_ACTION, _STR, "FollowJointTrajectory action served with "
+                                                "motion trajectory."),
+    "stop_error": (0.0, _DBL, "motion trajectory: every joint stops this far (rad, or m) "
+                              "beyond each goal's end (a goal tolerance check to fail)."),
 }
 MODES = ("poses", "targets")
+MOTIONS = ("dwell", "trajectory")
 
 
 @dataclass
@@ -189,6 +203,26 @@ class SimRobot(Node):
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="publisher", daemon=True)
         self.published = [0, 0]
+        self._start = time.monotonic()
+        self._stamp0 = self.get_clock().now().nanoseconds
+        self.follower: Follower | None = None
+        self.trajectory_server: TrajectoryServer | None = None
+        if values["motion"] not in MOTIONS:
+            raise ConfigError(f"parameter 'motion' must be one of {', '.join(MOTIONS)}, got "
+                              f"{values['motion']!r}")
+        if values["motion"] == "trajectory":
+            self._drive(values)
+
+    def _drive(self, values: dict[str, Any]) -> None:
+        """motion trajectory: hold at zero (clipped into the limits) and serve goals."""
+        lo = np.array([j.limits[0] if j.limits else -np.inf for j in self.model.joints])
+        hi = np.array([j.limits[1] if j.limits else np.inf for j in self.model.joints])
+        hold = np.clip(np.zeros(self.model.n), lo, hi) * self._si
+        self.follower = Follower(hold, float(values["stop_error"]))
+        self.trajectory_server = TrajectoryServer(
+            self, values["trajectory_action"], self.model, self.follower,
+            now=lambda: time.monotonic() - self._start,
+            stamp_to_time=lambda ns: (ns - self._stamp0) * 1e-9)
 
     def start(self) -> None:
         """Start publishing."""
@@ -238,8 +272,7 @@ class SimRobot(Node):
         late the thread runs on a busy machine. A short delay is caught up tick by tick;
         a long one skips whole ticks (:func:`_next_tick`), as a dropped cycle would.
         """
-        start = time.monotonic()
-        stamp0 = self.get_clock().now().nanoseconds
+        start, stamp0 = self._start, self._stamp0
         periods = (1.0 / self.joint_rate, 1.0 / self.pose_rate)
         ticks = [0, 0]
         while not self._stop.is_set():
@@ -251,7 +284,7 @@ class SimRobot(Node):
                 continue
             t = due[stream]
             stamp = (stamp0 + round(t * 1e9)) * 1e-9
-            theta = self.trajectory.theta_at(t)
+            theta = self._theta_at(t, stream == 0)
             try:
                 if stream == 0:
                     self.joint_pub.publish(joint_state_msg(stamp, self._names, theta * self._si))
@@ -264,6 +297,16 @@ class SimRobot(Node):
                 raise
             self.published[stream] += 1
             ticks[stream] = _next_tick(ticks[stream], periods[stream], now)
+
+
+    def _theta_at(self, t: float, joint_tick: bool) -> Array:
+        """The true joint coordinates (model units) at ``t``: dwelling, or driven (a
+        joint tick also advances the trajectory goal)."""
+        if self.follower is None or self.trajectory_server is None:
+            return self.trajectory.theta_at(t)
+        if joint_tick:
+            self.trajectory_server.tick(t)
+        return self.follower.at(t) / self._si
 
 
 CATCH_UP_S = 0.1  # behind by less than this: catch up tick by tick; more: skip ahead

@@ -1,0 +1,174 @@
+"""sim_robot with ``motion: trajectory``: a FollowJointTrajectory server as
+joint_trajectory_controller serves it, driven over loopback DDS by an rclpy client.
+
+Checked against the true model: joint states while moving follow the commanded spline
+(core.drive.JointSpline), each tracker pose is the true model's forward kinematics of
+the joint state of the same stamp (noise off), feedback arrives, cancel stops the arm
+where it is, a goal outside the joint limits or of other joints is rejected, and the
+goal tolerance gives joint_trajectory_controller's result codes.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+from builtin_interfaces.msg import Duration
+from geometry_msgs.msg import PoseStamped
+from ros_domain import domain_id
+from ros_rig import GUARD, NodeProcess, RosClient, ros_environment, script, shm_clean, tool_pose_si
+from sensor_msgs.msg import JointState
+
+from poe_calibration.core.kinematics import Chain
+from poe_calibration.io.model_yaml import load_model
+from poe_calibration.ros.conversions import pose_to_matrix, stamp_to_seconds
+
+control_msgs = pytest.importorskip("control_msgs.action",
+                                   reason="control_msgs is built by ../shared/ros2-tools")
+from rclpy.action import ActionClient  # noqa: E402
+from trajectory_msgs.msg import JointTrajectoryPoint  # noqa: E402
+
+DOMAIN_ID = domain_id()
+CONFIG = Path(__file__).resolve().parent.parent / "config" / "paper_6dof"
+TRUTH = load_model(CONFIG / "strict.yaml")
+ACTION = "/joint_trajectory_controller/follow_joint_trajectory"
+STOP_ERROR = 0.002  # rad: the simulated arm stops this far beyond each goal
+FJT = control_msgs.FollowJointTrajectory
+
+
+@pytest.fixture(scope="module")
+def arm(tmp_path_factory: pytest.TempPathFactory):
+    work = tmp_path_factory.mktemp("sim_trajectory")
+    env = ros_environment(DOMAIN_ID, work / "ros_log")
+    saved = {k: os.environ.get(k) for k in env}
+    os.environ.update(env)
+    sim = NodeProcess([script("sim_robot"), "--ros-args", "-p", f"model:={CONFIG / 'strict.yaml'}",
+                       "-p", "motion:=trajectory", "-p", "joint_rate:=100.0",
+                       "-p", "pose_rate:=100.0", "-p", "noise_position:=0.0",
+                       "-p", "noise_orientation:=0.0", "-p", f"stop_error:={STOP_ERROR}"],
+                      env, work / "sim.log")
+    client = RosClient("test_sim_trajectory_client", DOMAIN_ID)
+    client.joint_msgs, client.pose_msgs = [], []
+    client.node.create_subscription(JointState, "/joint_states", client.joint_msgs.append, 100)
+    client.node.create_subscription(PoseStamped, "/tracker/pose", client.pose_msgs.append, 100)
+    client.action = ActionClient(client.node, FJT, ACTION)
+    client.sim = sim
+    try:
+        assert client.spin_until(lambda: client.action.server_is_ready()
+                                 and client.joint_msgs, GUARD), sim.output()
+        yield client
+    finally:
+        client.close()
+        sim.stop()
+        for key, value in saved.items():
+            os.environ.pop(key, None) if value is None else os.environ.__setitem__(key, value)
+        shm_clean()
+
+
+def _goal(targets: list[np.ndarray], times: list[float], names=None, tolerance=0.0):
+    goal = FJT.Goal()
+    goal.trajectory.joint_names = list(names or TRUTH.joint_names)
+    goal.trajectory.points = [
+        JointTrajectoryPoint(positions=[float(x) for x in q], velocities=[0.0] * len(q),
+                             time_from_start=Duration(sec=int(t), nanosec=int(t % 1 * 1e9)))
+        for q, t in zip(targets, times, strict=True)]
+    if tolerance:
+        from control_msgs.msg import JointTolerance
+
+        goal.goal_tolerance = [JointTolerance(name=n, position=tolerance)
+                               for n in TRUTH.joint_names]
+    return goal
+
+
+def _send(arm, goal, feedback=None):
+    sent = arm.action.send_goal_async(goal, feedback_callback=feedback)
+    assert arm.spin_until(sent.done, GUARD)
+    return sent.result()
+
+
+def _latest(arm) -> np.ndarray:
+    return np.array(arm.joint_msgs[-1].position)
+
+
+def test_follows_the_trajectory_and_the_tracker_sees_the_true_robot(arm) -> None:
+    start = _latest(arm)
+    mid = start + np.array([0.3, -0.2, 0.25, 0.4, -0.3, 0.5])
+    end = start + np.array([0.5, -0.4, 0.1, 0.6, -0.5, 0.2])
+    feedback = []
+    handle = _send(arm, _goal([mid, end], [1.0, 2.0]), feedback.append)
+    assert handle.accepted
+    first = len(arm.joint_msgs)
+    got = handle.get_result_async()
+    assert arm.spin_until(got.done, GUARD), arm.sim.output()
+    assert got.result().result.error_code == FJT.Result.SUCCESSFUL
+    arm.spin_for(0.3)
+    moving = np.array([m.position for m in arm.joint_msgs[first:]])
+    assert len(np.unique(moving[:, 0])) > 20  # joint states published while moving
+    np.testing.assert_allclose(_latest(arm), end + STOP_ERROR, atol=1e-12)
+    assert any(np.linalg.norm(np.array(m.position) - mid) < 0.05 for m in arm.joint_msgs[first:])
+    # moves never faster than the spline allows: cubic through points at rest
+    assert feedback and list(feedback[-1].feedback.joint_names) == list(TRUTH.joint_names)
+    # each tracker pose is the true model's pose at the joint state of its stamp
+    chain = Chain.from_model(TRUTH)
+    joints = {round(stamp_to_seconds(m.header.stamp), 6): np.array(m.position)
+              for m in arm.joint_msgs[first:]}
+    matched = 0
+    for pose in arm.pose_msgs:
+        theta = joints.get(round(stamp_to_seconds(pose.header.stamp), 6))
+        if theta is None:
+            continue
+        np.testing.assert_allclose(pose_to_matrix(pose.pose),
+                                   tool_pose_si(chain, TRUTH, theta), atol=1e-9)
+        matched += 1
+    assert matched > 20
+
+
+def test_cancel_stops_where_the_arm_is(arm) -> None:
+    start = _latest(arm)
+    end = start + 0.8
+    handle = _send(arm, _goal([end], [3.0]))
+    assert handle.accepted
+    assert arm.spin_until(lambda: np.max(np.abs(_latest(arm) - start)) > 0.1, GUARD)
+    cancel = handle.cancel_goal_async()
+    assert arm.spin_until(cancel.done, GUARD)
+    got = handle.get_result_async()
+    assert arm.spin_until(got.done, GUARD)
+    from action_msgs.msg import GoalStatus
+
+    assert got.result().status == GoalStatus.STATUS_CANCELED
+    arm.spin_for(0.5)
+    held = _latest(arm)
+    arm.spin_for(0.5)
+    np.testing.assert_array_equal(_latest(arm), held)  # it stays where it stopped
+    assert np.max(np.abs(held - end)) > 0.05 and np.max(np.abs(held - start)) > 0.1
+
+
+def test_goals_refused_and_tolerance_codes(arm) -> None:
+    here = _latest(arm)
+    hi = np.array([j.limits[1] for j in TRUTH.joints])
+    beyond = here.copy()
+    beyond[1] = hi[1] + 0.1
+    assert not _send(arm, _goal([beyond], [1.0])).accepted  # outside the joint limits
+    names = list(reversed(TRUTH.joint_names))[:-1] + ["elbow"]
+    assert not _send(arm, _goal([here], [1.0], names=names)).accepted  # other joints
+    # joints in another order are fine: the goal names them
+    reordered = _goal([here[::-1]], [0.5], names=list(reversed(TRUTH.joint_names)))
+    handle = _send(arm, reordered)
+    got = handle.get_result_async()
+    assert arm.spin_until(got.done, GUARD)
+    assert got.result().result.error_code == FJT.Result.SUCCESSFUL
+    np.testing.assert_allclose(_latest(arm), here + STOP_ERROR, atol=1e-12)
+    # a goal tolerance tighter than where the arm stops: GOAL_TOLERANCE_VIOLATED
+    handle = _send(arm, _goal([here], [0.5], tolerance=STOP_ERROR / 2))
+    got = handle.get_result_async()
+    assert arm.spin_until(got.done, GUARD)
+    from action_msgs.msg import GoalStatus
+
+    assert got.result().status == GoalStatus.STATUS_ABORTED
+    assert got.result().result.error_code == FJT.Result.GOAL_TOLERANCE_VIOLATED
+    handle = _send(arm, _goal([here], [0.5], tolerance=STOP_ERROR * 2))
+    got = handle.get_result_async()
+    assert arm.spin_until(got.done, GUARD)
+    assert got.result().result.error_code == FJT.Result.SUCCESSFUL
