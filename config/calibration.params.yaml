@@ -92,6 +92,18 @@
     # Target assumed for a point whose frame_id is not a model target name (empty: such
     # points are rejected); point mode.
     point_target: ""
+    # control_msgs/action/FollowJointTrajectory server ~/run_plan sends the poses to.
+    trajectory_action: /joint_trajectory_controller/follow_joint_trajectory
+    # ~/run_plan: the fastest joint's peak speed of each move (rad/s, or m/s). Range
+    # [1e-06, 100].
+    max_joint_speed: 0.5
+    # ~/run_plan: shortest move duration (s). Range [0, 3600].
+    min_move_time: 0.5
+    # ~/run_plan: a pose is skipped when no still capture came within this time after the
+    # move (s). Range [0.1, 3600].
+    capture_timeout: 10.0
+    # ~/run_plan: a stream silent this long pauses the run (s). Range [0.01, 60].
+    stale_timeout: 0.5
     # Period of ~/status (s). Range [0.01, 3600].
     status_period: 1.0
     # Candidates (random within the joint limits) for the next best pose in ~/status; 0:

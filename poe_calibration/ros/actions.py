@@ -11,6 +11,7 @@ once and the executor never polls while it waits.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 from rclpy.node import Node
@@ -23,6 +24,15 @@ def thread_future(node: Node) -> Future:
     future = Future(executor=node.executor)
     future.add_done_callback(_wake)
     return future
+
+
+def on_executor(node: Node, call: Callable[..., Any], *args: Any) -> Future:
+    """Run ``call(*args)`` on ``node``'s executor thread; its future holds the return.
+
+    rclpy's ActionClient is not thread-safe: a goal (or cancel, or result) request sent
+    from another thread can be answered before it is registered, and the answer is then
+    dropped. Sending it from the executor's own thread leaves no such window."""
+    return node.executor.create_task(call, *args)
 
 
 def _wake(_future: Any) -> None:

@@ -23,6 +23,7 @@ import time
 from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Any
 
+import numpy as np
 from geometry_msgs.msg import PointStamped, PoseStamped
 from poe_calibration_msgs.msg import CalibratedModel, CalibrationStatus
 from poe_calibration_msgs.srv import Identify
@@ -58,6 +59,7 @@ WARN_THROTTLE_S = 2.0
 STREAM_POLL_S = 0.005  # pump period: at 1 kHz about 5 messages a batch (queue depth 100)
 STREAM_DEPTH = 100
 SERVICE_POLL_S = 0.02  # how often the identify worker looks for a request
+SAME_POSE = 1e-3  # rad (or m): a sample this close to an excluded pose is left out
 
 
 class CalibrationNode(Node):
@@ -69,6 +71,7 @@ class CalibrationNode(Node):
         self._identifying = False
         self._last_message = "starting"
         self._frame_id = ""
+        self.last_outcome: Any = None  # the newest identification's Outcome
         self._generation = 0  # sample sets: ~/reset starts the next
         self._auto_due = 0  # auto_identify when the buffer holds this many samples
         self.recorder: BagRecorder | None = None
@@ -176,6 +179,16 @@ class CalibrationNode(Node):
         self.model_pub = self.create_publisher(CalibratedModel, "~/calibrated_model", latched)
         self.status_pub = self.create_publisher(CalibrationStatus, "~/status", 10)
         self.status_timer = self.create_timer(s.status_period, self.publish_status)
+        self.plan_runner = self._plan_runner()
+
+    def _plan_runner(self) -> Any:
+        """~/run_plan (:mod:`.run_plan`); None, said once, without control_msgs."""
+        try:
+            from poe_calibration.ros.run_plan import PlanRunner
+        except ImportError as exc:
+            self.get_logger().warning(f"~/run_plan not served: {exc}")
+            return None
+        return PlanRunner(self)
 
     def start(self) -> None:
         """Start the stream pump and the identify worker (the executor spins the rest)."""
@@ -344,11 +357,14 @@ class CalibrationNode(Node):
             return
         self.get_logger().warning(f"auto_identify: {message}")
 
-    def identify(self, method: str) -> tuple[bool, str, CalibratedModel | None]:
+    def identify(self, method: str, exclude: Any = None
+                 ) -> tuple[bool, str, CalibratedModel | None]:
         """Identify from the samples buffered now; (success, message, model message).
 
         Success publishes the model on ``~/calibrated_model`` (latched) and writes
         RESULT.yaml beside the sample log. ``method`` empty: the node's parameter.
+        ``exclude`` (k, n; model units): samples at these joint poses are left out
+        (``~/run_plan``'s verification poses). ``last_outcome`` keeps the outcome.
         """
         s = self.settings
         method = method or s.method
@@ -357,6 +373,9 @@ class CalibrationNode(Node):
                            f"{', '.join(params.METHODS)} (or empty for the node's parameter)"), None
         with self._lock:
             samples = self.session.samples()
+        if exclude is not None and len(exclude) and len(samples):
+            near = np.max(np.abs(samples.theta[:, None, :] - exclude[None]), axis=2)
+            samples = samples.subset(~np.any(near < SAME_POSE, axis=1))
         need = self.progress.min_samples(method, s.min_samples)
         if len(samples) < need:
             return False, (f"too few samples: have {len(samples)}, need at least {need} "
@@ -369,6 +388,7 @@ class CalibrationNode(Node):
                                        self.get_logger().info)
         finally:
             self._identifying = False
+        self.last_outcome = outcome
         msg = None if outcome.result is None else model_to_msg(
             outcome.result.model, outcome.result, frame_id=self._frame_id,
             stamp=self.get_clock().now().to_msg())

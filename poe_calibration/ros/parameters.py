@@ -167,6 +167,20 @@ PARAMETERS: dict[str, Spec] = {
     "point_target": Spec("", "Target assumed for a point whose frame_id is not a model "
                              "target name (empty: such points are rejected); point mode.",
                          expects="a target name of the model"),
+    # -- driving the plan (~/run_plan): read at each goal -----------------------------------
+    "trajectory_action": Spec("/joint_trajectory_controller/follow_joint_trajectory",
+                              "control_msgs/action/FollowJointTrajectory server ~/run_plan "
+                              "sends the poses to.", _FIXED),
+    "max_joint_speed": Spec(0.5, "~/run_plan: the fastest joint's peak speed of each move "
+                                 "(rad/s, or m/s).", range=(1e-6, 100.0),
+                            expects="a positive speed (rad/s, or m/s)"),
+    "min_move_time": Spec(0.5, "~/run_plan: shortest move duration (s).", range=(0.0, 3600.0),
+                          expects=">= 0 s"),
+    "capture_timeout": Spec(10.0, "~/run_plan: a pose is skipped when no still capture "
+                                  "came within this time after the move (s).",
+                            range=(0.1, 3600.0), expects="a positive number of seconds"),
+    "stale_timeout": Spec(0.5, "~/run_plan: a stream silent this long pauses the run (s).",
+                          range=(0.01, 60.0), expects="a positive number of seconds"),
     # -- status ----------------------------------------------------------------------------
     "status_period": Spec(1.0, "Period of ~/status (s).", range=(0.01, 3600.0),
                           expects="a positive number of seconds"),

@@ -1,0 +1,165 @@
+"""A whole driven session: ``~/run_plan`` of calibration_node drives sim_robot's
+FollowJointTrajectory server through 40 planned and 10 verification poses of the
+paper's 6-DoF robot, with the real ``ros2 action`` tools.
+
+The truth is the simulated true robot (config/paper_6dof/strict.yaml): the verification
+error of the calibrated model is compared with the true model's own error on the same
+measured verification poses (the oracle: the tracker noise alone). A cancel halfway
+(``ros2 service call`` of the action's cancel service with an empty goal id: cancel
+every goal; Jazzy's ``ros2 action send_goal`` cannot cancel on Ctrl-C, its context is
+shut down first) must lose no sample, and a second goal resumes with the poses not yet
+held.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from ros_domain import domain_id
+from ros_rig import GUARD, ROS2, NodeProcess, Ros2, RosClient, ros_environment, script, shm_clean
+
+from poe_calibration.core.metrics import evaluate
+from poe_calibration.io.model_yaml import load_model
+from poe_calibration.io.poses_csv import read_poses_csv
+from poe_calibration.io.samples_csv import read_samples_csv
+
+pytestmark = pytest.mark.skipif(
+    not os.access(ROS2, os.X_OK),
+    reason="the ros2 command is not installed: make setup installs it from "
+           "../shared/ros2-tools/install.sh, which is absent here")
+
+DOMAIN_ID = domain_id()
+CONFIG = Path(__file__).resolve().parent.parent / "config" / "paper_6dof"
+TRUTH = load_model(CONFIG / "strict.yaml")
+NOMINAL = load_model(CONFIG / "nominal.yaml")
+POSES = CONFIG / "poses_50.csv"
+PLAN = read_poses_csv(POSES, TRUTH.joint_names)
+ACTION = "/poe_calibration/run_plan"
+TYPE = "poe_calibration_msgs/action/RunPlan"
+GOAL = f"{{poses_file: '{POSES}', verification_count: 10, identify: true}}"
+
+
+@pytest.fixture(scope="module")
+def rig(tmp_path_factory: pytest.TempPathFactory):
+    """sim_robot (driven) and calibration_node, and a client that counts samples."""
+    work = tmp_path_factory.mktemp("run_plan")
+    env = ros_environment(DOMAIN_ID, work / "ros_log")
+    saved = {k: os.environ.get(k) for k in env}
+    os.environ.update(env)
+    sim = NodeProcess([script("sim_robot"), "--ros-args", "-p", f"model:={CONFIG / 'strict.yaml'}",
+                       "-p", "motion:=trajectory", "-p", "joint_rate:=200.0",
+                       "-p", "pose_rate:=100.0", "-p", "noise_position:=2e-05",
+                       "-p", "noise_orientation:=0.0002"], env, work / "sim.log")
+    node = NodeProcess([script("calibration_node"), "--ros-args",
+                        "-p", f"model:={CONFIG / 'nominal.yaml'}",
+                        "-p", f"sample_log:={work / 'session' / 'samples.csv'}",
+                        "-p", "window:=0.25", "-p", "sigma_position:=2e-05",
+                        "-p", "sigma_orientation:=0.0002", "-p", "max_joint_speed:=3.0",
+                        "-p", "min_move_time:=0.3", "-p", "status_period:=0.2"],
+                       env, work / "node.log")
+    client = RosClient("test_run_plan_client", DOMAIN_ID)
+    from poe_calibration_msgs.msg import CalibrationStatus
+
+    client.node.create_subscription(CalibrationStatus, "/poe_calibration/status",
+                                    client.statuses.append, 10)
+    client.ros2 = Ros2(env, work)
+    client.work = work
+    client.processes = (sim, node)
+    try:
+        assert client.spin_until(lambda: client.statuses and client.statuses[-1].poses > 0,
+                                 GUARD), node.output() + sim.output()
+        yield client
+    finally:
+        client.close()
+        for proc in (node, sim):
+            proc.stop()
+        for key, value in saved.items():
+            os.environ.pop(key, None) if value is None else os.environ.__setitem__(key, value)
+        shm_clean()
+
+
+def test_action_list_and_info(rig) -> None:
+    listed = rig.ros2.until(("action", "list", "-t"), lambda o: ACTION in o)
+    assert f"{ACTION} [{TYPE}]" in listed, listed
+    assert ("/joint_trajectory_controller/follow_joint_trajectory "
+            "[control_msgs/action/FollowJointTrajectory]") in listed, listed
+    info = rig.ros2.until(("action", "info", ACTION), lambda o: "/poe_calibration" in o)
+    assert "Action servers: 1" in info and "/poe_calibration" in info, info
+    jtc = rig.ros2("action", "info", "/joint_trajectory_controller/follow_joint_trajectory")
+    clients, servers = jtc.stdout.split("Action servers:")
+    assert "/poe_calibration" in clients and "/sim_robot" in servers, jtc.stdout
+
+
+def _samples(rig) -> int:
+    return rig.statuses[-1].samples if rig.statuses else 0
+
+
+def _planned(samples) -> np.ndarray:
+    """(samples, 50): which sample measured which planned pose."""
+    return np.max(np.abs(samples.theta[:, None, :] - PLAN[None]), axis=2) < 1e-3
+
+
+def _result(out: str) -> dict:
+    """The Result block that ``ros2 action send_goal`` prints, as a dict."""
+    assert "Result:" in out, out
+    block = out.split("Result:", 1)[1].split("Goal finished with status:")[0]
+    # its first line comes indented: a flat message, every line at the left margin
+    return yaml.safe_load("\n".join(line.strip() for line in block.splitlines()))
+
+
+def test_driven_session_cancel_resume_and_verification(rig) -> None:
+    first = rig.ros2.start("action", "send_goal", "--feedback", ACTION, TYPE, GOAL)
+    # cancel halfway through the calibration poses
+    assert rig.spin_until(lambda: _samples(rig) >= 20, 300), rig.processes[1].output()
+    cancel = rig.ros2("service", "call", f"{ACTION}/_action/cancel_goal",
+                      "action_msgs/srv/CancelGoal", "{}")
+    assert cancel.returncode == 0 and "goals_canceling" in cancel.stdout, cancel
+    out, _ = first.communicate(timeout=GUARD)
+    assert "state: moving" in out and "state: captured" in out, out
+    assert "Goal finished with status: CANCELED" in out, out
+    assert "canceled: every sample is kept" in out, out
+    at_cancel = _samples(rig)
+    rig.spin_for(2.0)
+    kept = _samples(rig)
+    assert kept >= at_cancel >= 20
+    logged = read_samples_csv(rig.work / "session" / "samples.csv", TRUTH.joint_names)
+    assert len(logged) == kept  # every sample captured is in the log
+    # the arm also holds still before the first move and where the cancel stopped it:
+    # those samples are measurements too, but of no planned pose
+    planned = _planned(logged).any(axis=1).sum()
+    assert kept - 2 <= planned <= kept
+
+    # the second goal resumes with the poses not held yet
+    run = rig.ros2("action", "send_goal", "--feedback", ACTION, TYPE, GOAL, timeout=600)
+    out = run.stdout
+    assert "SUCCEEDED" in out, out + run.stderr + rig.processes[1].output()[-3000:]
+    result = _result(out)
+    assert result["success"], result
+    counts = [int(x) for x in re.findall(r"pose_count: (\d+)", out)]
+    assert counts and counts[0] == 50 - planned, (planned, counts[:3])
+    # every pose of the plan captured or skipped, with a reason
+    assert planned + result["captured"] + result["skipped"] == 50, result
+    assert len(result["skipped_reasons"]) == result["skipped"]
+    assert all(result["skipped_reasons"]), result
+    assert result["verification_samples"] + result["skipped"] >= 10, result
+
+    # the truth: the true robot's own error on the measured verification poses
+    held = read_samples_csv(rig.work / "session" / "samples.csv", TRUTH.joint_names)
+    assert len(held) == result["samples"]
+    near = _planned(held)
+    assert near.any(axis=0).sum() == 50 - result["skipped"]  # each pose captured once
+    assert (near.sum(axis=0) <= 1).all()
+    verify = [int((k + 0.5) * 5) for k in range(10)]
+    ver = held.subset(near[:, verify].any(axis=1))
+    oracle = evaluate(TRUTH, ver).rms_position * TRUTH.metres_per_unit
+    nominal = evaluate(NOMINAL, ver).rms_position * TRUTH.metres_per_unit
+    after = result["verification_rms_position_after"]
+    assert result["verification_rms_position_before"] == pytest.approx(nominal, rel=1e-6)
+    assert after < 1.5 * oracle + 5e-6, (after, oracle)
+    assert nominal > 20 * after, (nominal, after)
+    assert result["calibration_rms_position_after"] < 1.5 * oracle + 5e-6, result
