@@ -18,6 +18,11 @@
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
+  <exec_depend>control_msgs</exec_depend>
+  <exec_depend>trajectory_msgs</exec_depend>
+  <exec_depend>visualization_msgs</exec_depend>
+  <exec_depend>tf2_msgs</exec_depend>
+  <exec_depend>std_msgs</exec_depend>
   <exec_depend>poe_calibration_msgs</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
   <!-- launch/calibration.launch.py, launch/demo.launch.py -->

@@ -1,11 +1,14 @@
 """A live calibration over ROS 2 on the local host (``python -m poe_calibration.demo``).
 
 Starts ``calibration_node`` (nominal: the paper's 6-DoF model) and ``sim_robot``
-(truth: the strict 6-DoF model, tracker noise 0.02 mm / 0.0002 rad) as subprocesses,
-discovering on loopback only in a private ROS domain; waits for the samples, calls
-``~/identify``, and prints the paper's four-point error of the nominal and of the
-calibrated model (the RESULT.yaml the node wrote) against the truth on fresh
-verification poses, and the calibrated twists. Everything is stopped at the end
+(truth: the strict 6-DoF model, tracker noise 0.02 mm / 0.0002 rad, driven through its
+FollowJointTrajectory server) as subprocesses, discovering on loopback only in a private
+ROS domain; sends the node's ``~/run_plan`` goal for the 50 planned poses of
+config/paper_6dof/poses_50.csv, 10 of them held out for verification, prints a line per
+pose captured or skipped, the RMS errors before/after on the calibration samples and
+on the verification poses, then the paper's four-point error of the nominal and of the
+calibrated model (the RESULT.yaml the node wrote) against the truth on 500 fresh poses,
+and the calibrated twists. Everything is stopped at the end
 (SIGINT, then SIGKILL of each process group). The work folder (``--output``, default a
 new ``poe_calibration_demo.*`` folder in the temporary directory) is kept: the sample
 log, RESULT.yaml and the nodes' logs, and its path is printed.
@@ -22,6 +25,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -30,6 +34,8 @@ from poe_calibration.core.model import Model, random_theta
 from poe_calibration.io.model_yaml import load_model
 
 DEFAULT_DOMAIN_ID = 89
+MAX_JOINT_SPEED = 3.0  # rad/s: the simulated arm's moves (a real arm: far slower)
+RUN_GUARD_S = 600.0  # the whole driven session, a hang guard
 CONFIG = Path(__file__).resolve().parent.parent / "config" / "paper_6dof"
 
 
@@ -41,11 +47,11 @@ def _config_dir() -> Path:
     return Path(get_package_share_directory("poe_calibration")) / "config" / "paper_6dof"
 
 
-def run(samples: int, domain_id: int, workdir: Path) -> int:
+def run(verification: int, domain_id: int, workdir: Path) -> int:
     """The demo; returns the exit code."""
     import rclpy
-    from poe_calibration_msgs.msg import CalibrationStatus
-    from poe_calibration_msgs.srv import Identify
+    from poe_calibration_msgs.action import RunPlan
+    from rclpy.action import ActionClient
     from rclpy.executors import SingleThreadedExecutor
 
     config = _config_dir()
@@ -56,12 +62,13 @@ def run(samples: int, domain_id: int, workdir: Path) -> int:
     node_cmd = [*_module("calibration_node"), "--ros-args",
                 "-p", f"model:={config / 'nominal.yaml'}",
                 "-p", f"sample_log:={session / 'samples.csv'}", "-p", "resume:=false",
+                "-p", f"planned_poses:={config / 'poses_50.csv'}",
                 "-p", "window:=0.25",  # pose tolerances: from the model's noise
-                "-p", "sigma_position:=2e-05", "-p", "sigma_orientation:=0.0002"]
+                "-p", "sigma_position:=2e-05", "-p", "sigma_orientation:=0.0002",
+                "-p", f"max_joint_speed:={MAX_JOINT_SPEED}", "-p", "min_move_time:=0.3"]
     sim_cmd = [*_module("sim_robot"), "--ros-args", "-p", f"model:={config / 'strict.yaml'}",
-               "-p", "joint_rate:=200.0", "-p", "pose_rate:=100.0", "-p", "dwell:=0.4",
-               "-p", "move_time:=0.2", "-p", "seed:=7", "-p", "noise_position:=2e-05",
-               "-p", "noise_orientation:=0.0002"]
+               "-p", "motion:=trajectory", "-p", "joint_rate:=200.0", "-p", "pose_rate:=100.0",
+               "-p", "noise_position:=2e-05", "-p", "noise_orientation:=0.0002"]
     print(f"ROS_DOMAIN_ID={domain_id}, loopback only; work folder {workdir}")
     procs = [_start(node_cmd, workdir / "calibration_node.log"),
              _start(sim_cmd, workdir / "sim_robot.log")]
@@ -70,41 +77,32 @@ def run(samples: int, domain_id: int, workdir: Path) -> int:
     node = rclpy.create_node("poe_calibration_demo", context=context)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
-    latest: list[CalibrationStatus] = []
-    node.create_subscription(CalibrationStatus, "/poe_calibration/status", latest.append, 10)
-    client = node.create_client(Identify, "/poe_calibration/identify")
+    client = ActionClient(node, RunPlan, "/poe_calibration/run_plan")
     t0 = time.monotonic()
     try:
-        shown = -1
-        while time.monotonic() - t0 < 120:
+        if not _alive(procs) or not client.wait_for_server(timeout_sec=30.0):
+            print("error: ~/run_plan not available", file=sys.stderr)
+            return 1
+        print(f"driving the 50 poses of {config / 'poses_50.csv'} ({verification} held out "
+              f"for verification) at up to {MAX_JOINT_SPEED:g} rad/s:")
+        goal = RunPlan.Goal(poses_file="", verification_count=verification, identify=True)
+        sent = client.send_goal_async(goal, feedback_callback=lambda fb: _show(fb, t0))
+        executor.spin_until_future_complete(sent, timeout_sec=30.0)
+        handle = sent.result()
+        if handle is None or not handle.accepted:
+            print("error: the run_plan goal was not accepted", file=sys.stderr)
+            return 1
+        got = handle.get_result_async()
+        while not got.done() and time.monotonic() - t0 < RUN_GUARD_S and _alive(procs):
             executor.spin_once(timeout_sec=0.1)
-            for proc, name in zip(procs, ("calibration_node", "sim_robot"), strict=True):
-                if proc.poll() is not None:
-                    print(f"error: {name} exited with {proc.returncode}", file=sys.stderr)
-                    return 1
-            if latest and latest[-1].samples != shown:
-                status = latest[-1]
-                shown = status.samples
-                print(f"  {time.monotonic() - t0:5.1f} s  samples {status.samples:3d} "
-                      f"(identify at {samples})"
-                      f"  rank {status.rank}/{status.expected_rank}  poorly excited: "
-                      f"{', '.join(status.poorly_excited_joints) or 'none'}", flush=True)
-                if shown >= samples:
-                    break
-        else:
-            print("error: not enough samples within 120 s", file=sys.stderr)
+        if not got.done():
+            print("error: the driven session did not end", file=sys.stderr)
             return 1
-        if not client.wait_for_service(timeout_sec=5.0):
-            print("error: ~/identify not available", file=sys.stderr)
+        result = got.result().result
+        print(f"\nrun_plan: {result.message}")
+        if not result.success:
             return 1
-        future = client.call_async(Identify.Request())
-        executor.spin_until_future_complete(future, timeout_sec=30.0)
-        response = future.result()
-        if response is None or not response.success:
-            print(f"error: identification failed: {response and response.message}",
-                  file=sys.stderr)
-            return 1
-        print(f"identified: {response.message}")
+        _errors(result)
     finally:
         for proc in reversed(procs):
             _stop(proc)
@@ -115,6 +113,33 @@ def run(samples: int, domain_id: int, workdir: Path) -> int:
            load_model(session / "RESULT.yaml"))
     print(f"done in {time.monotonic() - t0:.1f} s")
     return 0
+
+
+def _alive(procs: list[subprocess.Popen[bytes]]) -> bool:
+    for proc, name in zip(procs, ("calibration_node", "sim_robot"), strict=True):
+        if proc.poll() is not None:
+            print(f"error: {name} exited with {proc.returncode}", file=sys.stderr)
+            return False
+    return True
+
+
+def _show(message: Any, t0: float) -> None:
+    """One line per pose captured or skipped, and every pause."""
+    fb = message.feedback
+    if fb.state.endswith("captured") or "skipped" in fb.state or "paused" in fb.state:
+        print(f"  {time.monotonic() - t0:5.1f} s  pose {fb.pose_index:2d}  "
+              f"({fb.pose_count} to drive)  samples {fb.samples:3d}  {fb.state}", flush=True)
+
+
+def _errors(result: Any) -> None:
+    """The RMS errors of the result: calibration samples and verification poses."""
+    print("\nRMS error on the measured samples (m, rad), nominal -> calibrated:")
+    for name, count in (("calibration", result.samples - result.verification_samples),
+                        ("verification", result.verification_samples)):
+        pos = [getattr(result, f"{name}_rms_position_{w}") for w in ("before", "after")]
+        ori = [getattr(result, f"{name}_rms_orientation_{w}") for w in ("before", "after")]
+        print(f"  {name:12s} ({count:2d} samples): position {pos[0]:.3e} -> {pos[1]:.3e} m, "
+              f"orientation {ori[0]:.3e} -> {ori[1]:.3e} rad")
 
 
 def _module(node: str) -> list[str]:
@@ -163,8 +188,9 @@ def report(nominal: Model, truth: Model, calibrated: Model) -> None:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``python -m poe_calibration.demo``."""
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--samples", type=int, default=45,
-                        help="samples to collect before identifying (default 45)")
+    parser.add_argument("--verification", type=int, default=10,
+                        help="of the 50 planned poses, how many to hold out and measure "
+                             "after the identification (default 10)")
     parser.add_argument("--domain-id", type=int,
                         default=int(os.environ.get("POE_DEMO_DOMAIN_ID", DEFAULT_DOMAIN_ID)),
                         help="private ROS_DOMAIN_ID, 0-101 (default: $POE_DEMO_DOMAIN_ID, else "
@@ -178,7 +204,7 @@ def main(argv: list[str] | None = None) -> int:
         work = args.output.resolve()
     else:
         work = Path(tempfile.mkdtemp(prefix="poe_calibration_demo."))
-    code = run(args.samples, args.domain_id, work)
+    code = run(args.verification, args.domain_id, work)
     if code:
         for log in sorted(work.glob("*.log")):
             lines = log.read_text(errors="replace").splitlines()[-15:]

@@ -91,7 +91,7 @@ def test_setup_installs_launch_files_and_the_params_file(monkeypatch) -> None:
     runpy.run_path(str(ROOT / "setup.py"))
     files = dict(given["data_files"])
     assert sorted(files["share/poe_calibration/launch"]) == [
-        "launch/calibration.launch.py", "launch/demo.launch.py"]
+        "launch/calibration.launch.py", "launch/demo.launch.py", "launch/session.launch.py"]
     assert "config/calibration.params.yaml" in files["share/poe_calibration/config"]
     scripts = given["entry_points"]["console_scripts"]
     assert {s.split(" = ")[0] for s in scripts} == {"poe-calibrate", "calibration_node",

@@ -175,7 +175,7 @@ class PlanRunner:
         nominal, calibrated = self.node.model, outcome.result.model
         self._errors(result, "calibration", nominal, calibrated, fit)
         if len(verify):
-            self._visit(run, plan, todo_ver, state="verifying")
+            self._visit(run, plan, todo_ver, phase="verifying: ")
             _, held_out = self._split_samples(verifying)
             if len(held_out):
                 self._errors(result, "verification", nominal, calibrated, held_out)
@@ -222,7 +222,7 @@ class PlanRunner:
                 newest[hits[-1]] = True
         return held.subset(~near.any(axis=1)), held.subset(newest)
 
-    def _visit(self, run: _Run, plan: Array, rows: list[int], state: str = "") -> None:
+    def _visit(self, run: _Run, plan: Array, rows: list[int], phase: str = "") -> None:
         """Drive to each of ``rows`` in a short-travel order and capture there."""
         if not rows:
             return
@@ -230,7 +230,7 @@ class PlanRunner:
         order = order_by_travel(plan[rows] * si, self._here())
         for k in order:
             run.index = rows[k]
-            self._pose(run, plan[rows[k]] * si, state)
+            self._pose(run, plan[rows[k]] * si, phase)
 
     def _here(self) -> Array | None:
         """The newest joint positions (SI), None before the first joint state."""
@@ -238,34 +238,34 @@ class PlanRunner:
             joints = self.node.session.collector.buffers[0]
             return joints.latest().copy() if len(joints) else None
 
-    def _pose(self, run: _Run, target: Array, state: str) -> None:
+    def _pose(self, run: _Run, target: Array, phase: str) -> None:
         """One pose: move there, wait for its sample (or skip it, with the reason)."""
         bad = outside_limits(self.node.model, target)
         if bad:
-            self._skip(run, f"outside the joint limits of {', '.join(bad)}")
+            self._skip(run, f"outside the joint limits of {', '.join(bad)}", phase)
             return
         self._healthy(run)
         here = self._here()
         duration = move_time(target if here is None else here, target,
                              self._param("max_joint_speed"), self._param("min_move_time"))
         before = self._samples_held()
-        self._feedback(run, state or "moving")
+        self._feedback(run, phase + "moving")
         error = self._move(run, target, duration)
         if error:
-            self._skip(run, error)
+            self._skip(run, error, phase)
             return
-        self._feedback(run, state or "settling")
+        self._feedback(run, phase + "settling")
         reason = self._settle(run, before)
         if reason:
-            self._skip(run, reason)
+            self._skip(run, reason, phase)
             return
         run.captured += 1
-        self._feedback(run, state or "captured")
+        self._feedback(run, phase + "captured")
 
-    def _skip(self, run: _Run, reason: str) -> None:
+    def _skip(self, run: _Run, reason: str, phase: str) -> None:
         run.skipped.append((run.index, reason))
         self.node.get_logger().warning(f"run_plan: pose {run.index} skipped: {reason}")
-        self._feedback(run, f"skipped: {reason}")
+        self._feedback(run, f"{phase}skipped: {reason}")
 
     def _feedback(self, run: _Run, state: str) -> None:
         fb = RunPlan.Feedback(pose_index=run.index, pose_count=run.count,
