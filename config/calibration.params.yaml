@@ -104,6 +104,15 @@
     capture_timeout: 10.0
     # ~/run_plan: a stream silent this long pauses the run (s). Range [0.01, 60].
     stale_timeout: 0.5
+    # Frame of ~/markers and parent of the calibrated base on /tf_static; empty: the
+    # received poses' frame_id (else tracker).
+    measurement_frame: ""
+    # Child frame of the calibrated measurement -> base transform on /tf_static.
+    base_frame: base_link
+    # Parent frame of the calibrated tool correction on /tf_static (the nominal tool frame).
+    flange_frame: tool0
+    # Child frame of the calibrated tool correction on /tf_static.
+    tool_frame: tool0_calibrated
     # Period of ~/status (s). Range [0.01, 3600].
     status_period: 1.0
     # Candidates (random within the joint limits) for the next best pose in ~/status; 0:

@@ -163,3 +163,55 @@ def test_driven_session_cancel_resume_and_verification(rig) -> None:
     assert after < 1.5 * oracle + 5e-6, (after, oracle)
     assert nominal > 20 * after, (nominal, after)
     assert result["calibration_rms_position_after"] < 1.5 * oracle + 5e-6, result
+
+
+def _xyz(p: dict) -> np.ndarray:
+    return np.array([p["x"], p["y"], p["z"]])
+
+
+def test_markers_and_tf_static_show_the_calibration(rig) -> None:
+    """After the session: ~/markers and /tf_static, echoed by ``ros2 topic echo``
+    (latched: a late subscriber gets them), against the true model."""
+    held = read_samples_csv(rig.work / "session" / "samples.csv", TRUTH.joint_names)
+    if not (rig.work / "session" / "RESULT.yaml").is_file():
+        pytest.skip("needs the driven session of the test before")
+    markers = rig.ros2.echo_once("/poe_calibration/markers")["markers"]
+    by_ns = {}
+    for m in markers:
+        by_ns.setdefault(m["ns"], []).append(m)
+    assert {"measured", "nominal", "calibrated", "errors", "axes_nominal",
+            "axes_calibrated"} <= set(by_ns), sorted(by_ns)
+    assert all(m["header"]["frame_id"] == "tracker" for m in markers if m["ns"])
+    measured = np.array([_xyz(p) for p in by_ns["measured"][0]["points"]])
+    calibrated = np.array([_xyz(p) for p in by_ns["calibrated"][0]["points"]])
+    nominal = np.array([_xyz(p) for p in by_ns["nominal"][0]["points"]])
+    assert len(measured) == len(held)
+    np.testing.assert_allclose(measured, held.poses[:, :3, 3] * TRUTH.metres_per_unit,
+                               atol=1e-9)
+    assert np.max(np.linalg.norm(calibrated - measured, axis=1)) < 1e-4  # m
+    assert np.median(np.linalg.norm(nominal - measured, axis=1)) > 1e-2
+    lines = by_ns["errors"][0]
+    assert len(lines["points"]) == 2 * len(held) == len(lines["colors"])
+    # the calibrated joint axes point along the true robot's
+    for arrow, joint in zip(sorted(by_ns["axes_calibrated"], key=lambda m: m["id"]),
+                            TRUTH.joints, strict=True):
+        a, b = (_xyz(p) for p in arrow["points"])
+        direction = (b - a) / np.linalg.norm(b - a)
+        assert np.degrees(np.arccos(min(1.0, direction @ joint.twist[3:]))) < 0.01
+    # /tf_static: the frames X, Y of g(θ) ≈ X g_nom(θ) Y, as the true robot has them
+    tf = rig.ros2.echo_once("/tf_static")["transforms"]
+    frames = {(t["header"]["frame_id"], t["child_frame_id"]): t["transform"] for t in tf}
+    assert set(frames) == {("tracker", "base_link"), ("tool0", "tool0_calibrated")}, frames
+    from poe_calibration.core import se3
+    from poe_calibration.core.frames import closed_form
+    from poe_calibration.core.kinematics import Chain
+
+    true_x, true_y = closed_form(Chain.from_model(NOMINAL).forward(held.theta),
+                                 Chain.from_model(TRUTH).forward(held.theta))
+    for key, truth in ((("tracker", "base_link"), true_x), (("tool0", "tool0_calibrated"), true_y)):
+        t = frames[key]
+        r = t["rotation"]
+        rot = se3.rotation_from_quaternion([r["x"], r["y"], r["z"], r["w"]])
+        assert se3.rotation_angle(rot.T @ truth[:3, :3]) < 1e-4, key
+        np.testing.assert_allclose(_xyz(t["translation"]),
+                                   truth[:3, 3] * TRUTH.metres_per_unit, atol=5e-5)

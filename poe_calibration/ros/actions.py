@@ -32,7 +32,10 @@ def on_executor(node: Node, call: Callable[..., Any], *args: Any) -> Future:
     rclpy's ActionClient is not thread-safe: a goal (or cancel, or result) request sent
     from another thread can be answered before it is registered, and the answer is then
     dropped. Sending it from the executor's own thread leaves no such window."""
-    return node.executor.create_task(call, *args)
+    executor = node.executor
+    if executor is None:
+        raise RuntimeError(f"node {node.get_name()} is on no executor")
+    return executor.create_task(call, *args)
 
 
 def _wake(_future: Any) -> None:

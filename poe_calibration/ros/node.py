@@ -180,6 +180,16 @@ class CalibrationNode(Node):
         self.status_pub = self.create_publisher(CalibrationStatus, "~/status", 10)
         self.status_timer = self.create_timer(s.status_period, self.publish_status)
         self.plan_runner = self._plan_runner()
+        self.view = self._session_view()
+
+    def _session_view(self) -> Any:
+        """~/markers and /tf_static (:mod:`.markers`); None, said once, without tf2_msgs."""
+        try:
+            from poe_calibration.ros.markers import SessionView
+        except ImportError as exc:
+            self.get_logger().warning(f"~/markers and /tf_static not published: {exc}")
+            return None
+        return SessionView(self)
 
     def _plan_runner(self) -> Any:
         """~/run_plan (:mod:`.run_plan`); None, said once, without control_msgs."""

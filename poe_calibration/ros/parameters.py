@@ -181,6 +181,16 @@ PARAMETERS: dict[str, Spec] = {
                             range=(0.1, 3600.0), expects="a positive number of seconds"),
     "stale_timeout": Spec(0.5, "~/run_plan: a stream silent this long pauses the run (s).",
                           range=(0.01, 60.0), expects="a positive number of seconds"),
+    # -- RViz: ~/markers and /tf_static ------------------------------------------------------
+    "measurement_frame": Spec("", "Frame of ~/markers and parent of the calibrated base on "
+                                  "/tf_static; empty: the received poses' frame_id (else "
+                                  "tracker)."),
+    "base_frame": Spec("base_link", "Child frame of the calibrated measurement -> base "
+                                    "transform on /tf_static."),
+    "flange_frame": Spec("tool0", "Parent frame of the calibrated tool correction on "
+                                  "/tf_static (the nominal tool frame)."),
+    "tool_frame": Spec("tool0_calibrated", "Child frame of the calibrated tool correction "
+                                           "on /tf_static."),
     # -- status ----------------------------------------------------------------------------
     "status_period": Spec(1.0, "Period of ~/status (s).", range=(0.01, 3600.0),
                           expects="a positive number of seconds"),
