@@ -215,3 +215,41 @@ def test_markers_and_tf_static_show_the_calibration(rig) -> None:
         assert se3.rotation_angle(rot.T @ truth[:3, :3]) < 1e-4, key
         np.testing.assert_allclose(_xyz(t["translation"]),
                                    truth[:3, 3] * TRUTH.metres_per_unit, atol=5e-5)
+
+
+def test_a_lost_tracker_pauses_the_run_instead_of_capturing(rig) -> None:
+    """The tracker goes silent (sim_robot's tracker_on, set with ``ros2 param set``)
+    while the run drives: it pauses with the reason, captures nothing meanwhile, and
+    goes on once the tracker is back."""
+    from poe_calibration_msgs.action import RunPlan
+    from rclpy.action import ActionClient
+
+    from poe_calibration.core.model import random_theta
+    from poe_calibration.io.poses_csv import write_poses_csv
+
+    poses = rig.work / "pause.csv"
+    with poses.open("w") as stream:
+        write_poses_csv(stream, TRUTH.joint_names,
+                        random_theta(TRUTH, 3, np.random.default_rng(77)))
+    client = ActionClient(rig.node, RunPlan, ACTION)
+    assert client.wait_for_server(timeout_sec=GUARD)
+    states: list[str] = []
+    sent = client.send_goal_async(RunPlan.Goal(poses_file=str(poses), identify=False),
+                                  feedback_callback=lambda m: states.append(m.feedback.state))
+    assert rig.spin_until(sent.done, GUARD) and sent.result().accepted
+    assert rig.spin_until(lambda: "moving" in states, GUARD), states
+    off = rig.ros2("param", "set", "/sim_robot", "tracker_on", "false")
+    assert "Set parameter successful" in off.stdout, off
+    assert rig.spin_until(lambda: any(s.startswith("paused: no tracker") for s in states),
+                          GUARD), states
+    paused_at = _samples(rig)
+    rig.spin_for(3.0)
+    assert _samples(rig) == paused_at  # nothing captured while the tracker is silent
+    assert states[-1].startswith("paused: no tracker"), states[-5:]
+    on = rig.ros2("param", "set", "/sim_robot", "tracker_on", "true")
+    assert "Set parameter successful" in on.stdout, on
+    got = sent.result().get_result_async()
+    assert rig.spin_until(got.done, 120), states[-5:]
+    result = got.result().result
+    assert result.success and result.captured == 3 and result.skipped == 0, result
+    assert states.count("captured") == 3

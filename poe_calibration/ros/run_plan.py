@@ -165,6 +165,7 @@ class PlanRunner:
         fit, _ = self._split_samples(verifying)
         result.message = f"{run.captured} poses captured, {len(run.skipped)} skipped"
         if not goal.identify:
+            result.success = True
             return "succeed"
         self._feedback(run, "identifying")
         success, message, _ = self.node.identify("", exclude=verifying)

@@ -86,6 +86,9 @@ PARAMETERS: dict[str, tuple[Any, int, str]] = {
                               "trajectory: hold still and follow FollowJointTrajectory goals."),
     "trajectory_action": (DEFAULT_ACTION, _STR, "FollowJointTrajectory action served with "
                                                 "motion trajectory."),
+    "tracker_on": (True, ParameterType.PARAMETER_BOOL, "Whether the tracker publishes "
+                                                        "(false: a lost line of sight; "
+                                                        "settable at run time)."),
     "stop_error": (0.0, _DBL, "motion trajectory: every joint stops this far (rad, or m) "
                               "beyond each goal's end (a goal tolerance check to fail)."),
 }
@@ -203,6 +206,8 @@ class SimRobot(Node):
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="publisher", daemon=True)
         self.published = [0, 0]
+        self.tracker_on = bool(values["tracker_on"])
+        self.add_post_set_parameters_callback(self._on_set)
         self._start = time.monotonic()
         self._stamp0 = self.get_clock().now().nanoseconds
         self.follower: Follower | None = None
@@ -212,6 +217,12 @@ class SimRobot(Node):
                               f"{values['motion']!r}")
         if values["motion"] == "trajectory":
             self._drive(values)
+
+    def _on_set(self, changes: list[Any]) -> None:
+        """tracker_on takes effect at once (the others are read at start)."""
+        for p in changes:
+            if p.name == "tracker_on":
+                self.tracker_on = bool(p.value)
 
     def _drive(self, values: dict[str, Any]) -> None:
         """motion trajectory: hold at zero (clipped into the limits) and serve goals."""
@@ -288,7 +299,7 @@ class SimRobot(Node):
             try:
                 if stream == 0:
                     self.joint_pub.publish(joint_state_msg(stamp, self._names, theta * self._si))
-                else:
+                elif self.tracker_on:
                     self.pose_pub.publish(self._measurement(stamp + self.time_offset, t,
                                                             theta))
             except Exception:  # context shut down under us: stop quietly
