@@ -1,0 +1,67 @@
+"""``ros2 launch poe_calibration session.launch.py``: node and driven simulated robot
+come up together, ``ros2 action send_goal`` drives a short plan through them, and
+Ctrl-C ends the launch and both nodes with exit code 0."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+from ros_domain import domain_id
+from ros_rig import ROS2, Ros2, ros_environment, shm_clean
+
+from poe_calibration.core.model import random_theta
+from poe_calibration.io.model_yaml import load_model
+from poe_calibration.io.poses_csv import write_poses_csv
+from poe_calibration.io.samples_csv import read_samples_csv
+
+pytestmark = pytest.mark.skipif(
+    not os.access(ROS2, os.X_OK),
+    reason="the ros2 command is not installed: make setup installs it from "
+           "../shared/ros2-tools/install.sh, which is absent here")
+
+TRUTH = load_model(Path(__file__).resolve().parent.parent / "config" / "paper_6dof" /
+                   "strict.yaml")
+
+
+def test_session_launch_drives_a_plan(tmp_path: Path) -> None:
+    env = ros_environment(domain_id(), tmp_path / "ros_log") | {"ROS_HOME": str(tmp_path)}
+    plan = random_theta(TRUTH, 3, np.random.default_rng(9))
+    poses = tmp_path / "poses.csv"
+    with poses.open("w") as stream:
+        write_poses_csv(stream, TRUTH.joint_names, plan)
+    with open(tmp_path / "launch.log", "wb") as log:
+        launch = subprocess.Popen([ROS2, "launch", "poe_calibration", "session.launch.py",
+                                   f"planned_poses:={poses}", "session_name:=launched"],
+                                  env=env, cwd=tmp_path, stdout=log,
+                                  stderr=subprocess.STDOUT, start_new_session=True)
+    ros2 = Ros2(env, tmp_path)
+    try:
+        listed = ros2.until(("action", "list"), lambda o: "/poe_calibration/run_plan" in o
+                            and "follow_joint_trajectory" in o)
+        assert "/joint_trajectory_controller/follow_joint_trajectory" in listed, listed
+        run = ros2("action", "send_goal", "--feedback", "/poe_calibration/run_plan",
+                   "poe_calibration_msgs/action/RunPlan",
+                   "{poses_file: '', verification_count: 0, identify: false}", timeout=300)
+        assert "Goal finished with status: SUCCEEDED" in run.stdout, run.stdout + run.stderr
+        assert run.stdout.count("state: captured") == 3, run.stdout
+    finally:
+        os.killpg(launch.pid, signal.SIGINT)  # Ctrl-C
+        try:
+            code = launch.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            os.killpg(launch.pid, signal.SIGKILL)
+            code = None
+        shm_clean()
+    out = (tmp_path / "launch.log").read_text(errors="replace")
+    assert code == 0, out[-3000:]
+    assert "Traceback" not in out, out[-3000:]
+    assert out.count("process has finished cleanly") == 2, out[-3000:]
+    held = read_samples_csv(tmp_path / "poe_calibration" / "launched" / "samples.csv",
+                            TRUTH.joint_names)
+    near = np.max(np.abs(held.theta[:, None, :] - plan[None]), axis=2) < 1e-3
+    assert near.any(axis=0).all()  # each planned pose measured, at the planned joints
