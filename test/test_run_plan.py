@@ -238,6 +238,9 @@ def test_a_lost_tracker_pauses_the_run_instead_of_capturing(rig) -> None:
                                   feedback_callback=lambda m: states.append(m.feedback.state))
     assert rig.spin_until(sent.done, GUARD) and sent.result().accepted
     assert rig.spin_until(lambda: "moving" in states, GUARD), states
+    second = client.send_goal_async(RunPlan.Goal(poses_file=str(poses)))
+    assert rig.spin_until(second.done, GUARD)
+    assert not second.result().accepted  # one run at a time
     off = rig.ros2("param", "set", "/sim_robot", "tracker_on", "false")
     assert "Set parameter successful" in off.stdout, off
     assert rig.spin_until(lambda: any(s.startswith("paused: no tracker") for s in states),

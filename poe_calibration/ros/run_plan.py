@@ -83,7 +83,7 @@ class PlanRunner:
 
     def __init__(self, node: CalibrationNode) -> None:
         self.node = node
-        self._busy = threading.Lock()
+        self._busy = threading.Lock()  # taken when a goal is accepted, until its result
         self.trajectory_action = node.get_parameter("trajectory_action").value
         self.client = ActionClient(node, FollowJointTrajectory, self.trajectory_action)
         self.server = ActionServer(node, RunPlan, "~/run_plan", execute_callback=self._execute,
@@ -96,7 +96,8 @@ class PlanRunner:
     # -- the executor ----------------------------------------------------------------------
 
     def _on_goal(self, goal: Any) -> GoalResponse:
-        if self._busy.locked():
+        """One run at a time: a goal while another runs is rejected."""
+        if not self._busy.acquire(blocking=False):
             self.node.get_logger().warning("run_plan goal rejected: a run is in progress")
             return GoalResponse.REJECT
         return GoalResponse.ACCEPT
@@ -119,7 +120,7 @@ class PlanRunner:
                 for when in ("before", "after"):
                     setattr(result, f"{name}_rms_{what}_{when}", math.nan)
         run = _Run(handle)
-        with self._busy:
+        try:
             try:
                 outcome = self._drive(run, handle.request, result)
             except Canceled:
@@ -130,6 +131,8 @@ class PlanRunner:
             except Exception as exc:  # a bug: end the goal rather than leave it hanging
                 self.node.get_logger().error(f"run_plan failed: {exc!r}")
                 outcome, result.message = "abort", f"run_plan failed: {exc!r}"
+        finally:
+            self._busy.release()
         result.samples = self._samples_held()
         result.captured, result.skipped = run.captured, len(run.skipped)
         result.skipped_indices = [i for i, _ in run.skipped]
