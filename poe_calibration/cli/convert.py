@@ -8,6 +8,8 @@ joint per twist, the tool as the tip link (`--base-link`, `--tip-link`, default
 base_link and tool0). Writing DH is
 exact when the model keeps the joint relations a DH chain assumes (e.g. after a
 constrained calibration); the FK of the written file is checked against the model.
+``--to joint-origins`` writes the joints of that same URDF (template or generated) as a
+YAML of origins (xyz, rpy) and axes that a xacro can load (:mod:`.io.robot_kinematics`).
 """
 
 from __future__ import annotations
@@ -34,7 +36,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                        description=__doc__.splitlines()[0])
     p.add_argument("input", help="MODEL.yaml / RESULT.yaml, a URDF, or a DH.yaml")
     p.add_argument("output", help="MODEL.yaml, .urdf, or a DH.yaml (with --to dh|mdh)")
-    p.add_argument("--to", choices=("model", "urdf", "dh", "mdh"),
+    p.add_argument("--to", choices=("model", "urdf", "dh", "mdh", "joint-origins"),
                    help="output kind (default: from the output's suffix; .yaml = model)")
     p.add_argument("--base-link", help="URDF: the chain's base link (required to read a URDF "
                                        "or rewrite a template; generated URDF: base_link)")
@@ -77,7 +79,7 @@ def run(args: argparse.Namespace) -> int:
     kind = args.to or ("urdf" if out.suffix == ".urdf" else "model")
     if kind == "model":
         save_model(out, model, header=f"Converted from {src}.")
-    elif kind == "urdf":
+    elif kind in ("urdf", "joint-origins"):
         if args.template:
             if not (args.base_link and args.tip_link):
                 raise ModelError("rewriting a --template URDF needs --base-link and "
@@ -87,17 +89,22 @@ def run(args: argparse.Namespace) -> int:
         else:
             base, tip = args.base_link or "base_link", args.tip_link or "tool0"
             text = urdf_from_model(model, base, tip)
-        out.write_text(text)
+        if kind == "urdf":
+            out.write_text(text)
         scale = model.metres_per_unit
         prismatic = np.array([j.type == "prismatic" for j in model.joints])
         _check(model, lambda th: _in_model_units(urdf_forward(
             text, base, tip, np.where(prismatic, th * scale, th)), scale), "URDF")
+        if kind == "joint-origins":  # the same URDF's joints (io.robot_kinematics)
+            from poe_calibration.io.robot_kinematics import save_joint_origins
+
+            save_joint_origins(out, model, text, base, tip)
     else:
         table = model_to_dh(model, kind)
         _check(model, table.forward, f"{kind.upper()} table")
         save_dh(out, table)
     print(f"wrote {out} ({kind}, {model.n} joints, lengths in "
-          f"{'m' if kind == 'urdf' else model.length_unit})")
+          f"{'m' if kind in ('urdf', 'joint-origins') else model.length_unit})")
     return 0
 
 
