@@ -92,8 +92,16 @@ def _latest(arm) -> np.ndarray:
     return np.array(arm.joint_msgs[-1].position)
 
 
+def _after(arm, count: int = 10) -> np.ndarray:
+    """The joints once ``count`` more joint states arrived (published after what was
+    received so far: the topics are not ordered against the action's result)."""
+    want = len(arm.joint_msgs) + count
+    assert arm.spin_until(lambda: len(arm.joint_msgs) >= want, GUARD), arm.sim.output()
+    return _latest(arm)
+
+
 def test_follows_the_trajectory_and_the_tracker_sees_the_true_robot(arm) -> None:
-    start = _latest(arm)
+    start = _after(arm)
     mid = start + np.array([0.3, -0.2, 0.25, 0.4, -0.3, 0.5])
     end = start + np.array([0.5, -0.4, 0.1, 0.6, -0.5, 0.2])
     feedback = []
@@ -103,10 +111,9 @@ def test_follows_the_trajectory_and_the_tracker_sees_the_true_robot(arm) -> None
     got = handle.get_result_async()
     assert arm.spin_until(got.done, GUARD), arm.sim.output()
     assert got.result().result.error_code == FJT.Result.SUCCESSFUL
-    arm.spin_for(0.3)
+    np.testing.assert_allclose(_after(arm), end + STOP_ERROR, atol=1e-12)
     moving = np.array([m.position for m in arm.joint_msgs[first:]])
     assert len(np.unique(moving[:, 0])) > 20  # joint states published while moving
-    np.testing.assert_allclose(_latest(arm), end + STOP_ERROR, atol=1e-12)
     assert any(np.linalg.norm(np.array(m.position) - mid) < 0.05 for m in arm.joint_msgs[first:])
     # moves never faster than the spline allows: cubic through points at rest
     assert feedback and list(feedback[-1].feedback.joint_names) == list(TRUTH.joint_names)
@@ -126,7 +133,7 @@ def test_follows_the_trajectory_and_the_tracker_sees_the_true_robot(arm) -> None
 
 
 def test_cancel_stops_where_the_arm_is(arm) -> None:
-    start = _latest(arm)
+    start = _after(arm)
     end = start + 0.8
     handle = _send(arm, _goal([end], [3.0]))
     assert handle.accepted
@@ -138,20 +145,18 @@ def test_cancel_stops_where_the_arm_is(arm) -> None:
     from action_msgs.msg import GoalStatus
 
     assert got.result().status == GoalStatus.STATUS_CANCELED
-    arm.spin_for(0.5)
-    held = _latest(arm)
-    arm.spin_for(0.5)
-    np.testing.assert_array_equal(_latest(arm), held)  # it stays where it stopped
+    held = _after(arm, 20)
+    np.testing.assert_array_equal(_after(arm, 20), held)  # it stays where it stopped
     assert np.max(np.abs(held - end)) > 0.05 and np.max(np.abs(held - start)) > 0.1
 
 
 def test_goals_refused_and_tolerance_codes(arm) -> None:
-    here = _latest(arm)
+    here = _after(arm)
     hi = np.array([j.limits[1] for j in TRUTH.joints])
     beyond = here.copy()
     beyond[1] = hi[1] + 0.1
     assert not _send(arm, _goal([beyond], [1.0])).accepted  # outside the joint limits
-    names = list(reversed(TRUTH.joint_names))[:-1] + ["elbow"]
+    names = [*list(reversed(TRUTH.joint_names))[:-1], "elbow"]
     assert not _send(arm, _goal([here], [1.0], names=names)).accepted  # other joints
     # joints in another order are fine: the goal names them
     reordered = _goal([here[::-1]], [0.5], names=list(reversed(TRUTH.joint_names)))
@@ -159,7 +164,7 @@ def test_goals_refused_and_tolerance_codes(arm) -> None:
     got = handle.get_result_async()
     assert arm.spin_until(got.done, GUARD)
     assert got.result().result.error_code == FJT.Result.SUCCESSFUL
-    np.testing.assert_allclose(_latest(arm), here + STOP_ERROR, atol=1e-12)
+    np.testing.assert_allclose(_after(arm), here + STOP_ERROR, atol=1e-12)
     # a goal tolerance tighter than where the arm stops: GOAL_TOLERANCE_VIOLATED
     handle = _send(arm, _goal([here], [0.5], tolerance=STOP_ERROR / 2))
     got = handle.get_result_async()

@@ -59,7 +59,9 @@ WARN_THROTTLE_S = 2.0
 STREAM_POLL_S = 0.005  # pump period: at 1 kHz about 5 messages a batch (queue depth 100)
 STREAM_DEPTH = 100
 SERVICE_POLL_S = 0.02  # how often the identify worker looks for a request
-SAME_POSE = 1e-3  # rad (or m): a sample this close to an excluded pose is left out
+# rad (or m): a sample this close to an excluded pose is left out; well above where an
+# arm stops short of a trajectory goal, well below the spacing of planned poses
+SAME_POSE = 1e-2
 
 
 class CalibrationNode(Node):

@@ -75,6 +75,7 @@ class _Run:
     index: int = 0  # the pose being driven (row of the file)
     captured: int = 0
     skipped: list[tuple[int, str]] = field(default_factory=list)
+    sample_of: dict[int, int] = field(default_factory=dict)  # row -> its sample's index
     trajectory: Any = None  # the FollowJointTrajectory goal handle in flight
 
 
@@ -165,7 +166,7 @@ class PlanRunner:
                                       f"{self.trajectory_action}")
         self._visit(run, plan, todo_cal)
         verifying = plan[verify]
-        fit, _ = self._split_samples(verifying)
+        fit, _ = self._split_samples(run, plan, verify)
         result.message = f"{run.captured} poses captured, {len(run.skipped)} skipped"
         if not goal.identify:
             result.success = True
@@ -180,7 +181,7 @@ class PlanRunner:
         self._errors(result, "calibration", nominal, calibrated, fit)
         if len(verify):
             self._visit(run, plan, todo_ver, phase="verifying: ")
-            _, held_out = self._split_samples(verifying)
+            _, held_out = self._split_samples(run, plan, verify)
             if len(held_out):
                 self._errors(result, "verification", nominal, calibrated, held_out)
             result.verification_samples = len(held_out)
@@ -212,19 +213,23 @@ class PlanRunner:
         return [i for i in rows
                 if not np.any(np.max(np.abs(theta - plan[i]), axis=1) < SAME_POSE)]
 
-    def _split_samples(self, verifying: Array) -> tuple[Samples, Samples]:
-        """(the samples of no verification pose, the newest sample of each verification
-        pose measured)."""
+    def _split_samples(self, run: _Run, plan: Array,
+                       verify: list[int]) -> tuple[Samples, Samples]:
+        """(the samples of no verification pose, one sample of each verification pose
+        measured): the sample this run captured there, else the newest within
+        :data:`SAME_POSE` of it (an earlier run's)."""
         held = self._held()
-        if not len(verifying) or not len(held):
-            return held, held.subset(np.zeros(len(held), dtype=bool))
-        near = np.max(np.abs(held.theta[:, None, :] - verifying[None]), axis=2) < SAME_POSE
-        newest = np.zeros(len(held), dtype=bool)
-        for j in range(len(verifying)):
+        mask = np.zeros(len(held), dtype=bool)
+        if not len(verify) or not len(held):
+            return held, held.subset(mask)
+        near = np.max(np.abs(held.theta[:, None, :] - plan[verify][None]), axis=2) < SAME_POSE
+        chosen = np.zeros(len(held), dtype=bool)
+        for j, row in enumerate(verify):
             hits = np.flatnonzero(near[:, j])
-            if len(hits):
-                newest[hits[-1]] = True
-        return held.subset(~near.any(axis=1)), held.subset(newest)
+            index = run.sample_of.get(row, hits[-1] if len(hits) else -1)
+            if 0 <= index < len(held):
+                chosen[index] = True
+        return held.subset(~(near.any(axis=1) | chosen)), held.subset(chosen)
 
     def _visit(self, run: _Run, plan: Array, rows: list[int], phase: str = "") -> None:
         """Drive to each of ``rows`` in a short-travel order and capture there."""
@@ -263,6 +268,7 @@ class PlanRunner:
         if reason:
             self._skip(run, reason, phase)
             return
+        run.sample_of[run.index] = self._samples_held() - 1
         run.captured += 1
         self._feedback(run, phase + "captured")
 
