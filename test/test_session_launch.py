@@ -1,12 +1,14 @@
 """``ros2 launch poe_calibration session.launch.py``: node and driven simulated robot
 come up together, ``ros2 action send_goal`` drives a short plan through them, and
-Ctrl-C ends the launch and both nodes with exit code 0."""
+Ctrl-C in the middle of a second run ends the launch and both nodes with exit code 0
+(the samples captured so far stay in the log)."""
 
 from __future__ import annotations
 
 import os
 import signal
 import subprocess
+import time
 from pathlib import Path
 
 import numpy as np
@@ -49,6 +51,22 @@ def test_session_launch_drives_a_plan(tmp_path: Path) -> None:
                    "{poses_file: '', verification_count: 0, identify: false}", timeout=300)
         assert "Goal finished with status: SUCCEEDED" in run.stdout, run.stdout + run.stderr
         assert run.stdout.count("state: captured") == 3, run.stdout
+        # Ctrl-C in the middle of a run ends it too: a second plan, stopped once it
+        # captured its first sample
+        log = tmp_path / "poe_calibration" / "launched" / "samples.csv"
+        before = len(read_samples_csv(log, TRUTH.joint_names))
+        more = tmp_path / "more.csv"
+        with more.open("w") as stream:
+            write_poses_csv(stream, TRUTH.joint_names,
+                            random_theta(TRUTH, 5, np.random.default_rng(10)))
+        second = ros2.start("action", "send_goal", "/poe_calibration/run_plan",
+                            "poe_calibration_msgs/action/RunPlan",
+                            f"{{poses_file: '{more}', identify: false}}")
+        deadline = time.monotonic() + 120
+        while (len(read_samples_csv(log, TRUTH.joint_names)) <= before
+               and time.monotonic() < deadline):
+            time.sleep(0.2)
+        assert len(read_samples_csv(log, TRUTH.joint_names)) > before
     finally:
         os.killpg(launch.pid, signal.SIGINT)  # Ctrl-C
         try:
@@ -57,9 +75,12 @@ def test_session_launch_drives_a_plan(tmp_path: Path) -> None:
             os.killpg(launch.pid, signal.SIGKILL)
             code = None
         shm_clean()
+    if "second" in locals():
+        second.kill()
+        second.communicate()
     out = (tmp_path / "launch.log").read_text(errors="replace")
     assert code == 0, out[-3000:]
-    assert "Traceback" not in out, out[-3000:]
+    assert "Traceback" not in out and "ERROR" not in out, out[-3000:]
     assert out.count("process has finished cleanly") == 2, out[-3000:]
     held = read_samples_csv(tmp_path / "poe_calibration" / "launched" / "samples.csv",
                             TRUTH.joint_names)

@@ -209,6 +209,8 @@ class CalibrationNode(Node):
 
     def stop(self) -> None:
         """Stop the threads, then close the sample log and the bag."""
+        if getattr(self, "plan_runner", None) is not None:
+            self.plan_runner.stop()
         self.pump.stop()
         self.worker.stop()
         if self.log is not None:

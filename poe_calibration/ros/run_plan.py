@@ -35,6 +35,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+import rclpy
 from control_msgs.action import FollowJointTrajectory
 from numpy.typing import NDArray
 from poe_calibration_msgs.action import RunPlan
@@ -85,6 +86,8 @@ class PlanRunner:
     def __init__(self, node: CalibrationNode) -> None:
         self.node = node
         self._busy = threading.Lock()  # taken when a goal is accepted, until its result
+        self._stopping = threading.Event()
+        self._thread_of: threading.Thread | None = None
         self.trajectory_action = node.get_parameter("trajectory_action").value
         self.client = ActionClient(node, FollowJointTrajectory, self.trajectory_action)
         self.server = ActionServer(node, RunPlan, "~/run_plan", execute_callback=self._execute,
@@ -105,8 +108,9 @@ class PlanRunner:
 
     async def _execute(self, handle: ServerGoalHandle) -> Any:
         done = thread_future(self.node)
-        threading.Thread(target=self._thread, args=(handle, done), name="plan",
-                         daemon=True).start()
+        self._thread_of = threading.Thread(target=self._thread, args=(handle, done),
+                                           name="plan", daemon=True)
+        self._thread_of.start()
         outcome, result = await done
         {"succeed": handle.succeed, "abort": handle.abort,
          "canceled": handle.canceled}[outcome]()
@@ -280,11 +284,24 @@ class PlanRunner:
     def _feedback(self, run: _Run, state: str) -> None:
         fb = RunPlan.Feedback(pose_index=run.index, pose_count=run.count,
                               samples=self._samples_held(), state=state)
-        run.handle.publish_feedback(fb)
+        try:
+            run.handle.publish_feedback(fb)
+        except Exception:
+            if not rclpy.ok(context=self.node.context):  # Ctrl-C: the context is gone
+                raise Canceled from None
+            raise
 
     def _check_cancel(self, run: _Run) -> None:
-        if run.handle.is_cancel_requested:
+        if run.handle.is_cancel_requested or self._stopping.is_set():
             raise Canceled
+
+    def stop(self, timeout: float = 2.0) -> None:
+        """The node is shutting down: end a run as canceled (its samples are kept) and
+        wait up to ``timeout`` s for the plan thread."""
+        self._stopping.set()
+        thread = self._thread_of
+        if thread is not None and thread.is_alive():
+            thread.join(timeout=timeout)
 
     # -- the streams: pause while one is silent ----------------------------------------------
 
