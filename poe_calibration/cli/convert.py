@@ -9,7 +9,8 @@ base_link and tool0). Writing DH is
 exact when the model keeps the joint relations a DH chain assumes (e.g. after a
 constrained calibration); the FK of the written file is checked against the model.
 ``--to joint-origins`` writes the joints of that same URDF (template or generated) as a
-YAML of origins (xyz, rpy) and axes that a xacro can load (:mod:`.io.robot_kinematics`).
+YAML of origins (xyz, rpy) and axes that a xacro can load; ``--to ur`` the kinematics
+file ur_description reads (:mod:`.io.robot_kinematics`).
 """
 
 from __future__ import annotations
@@ -36,7 +37,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                        description=__doc__.splitlines()[0])
     p.add_argument("input", help="MODEL.yaml / RESULT.yaml, a URDF, or a DH.yaml")
     p.add_argument("output", help="MODEL.yaml, .urdf, or a DH.yaml (with --to dh|mdh)")
-    p.add_argument("--to", choices=("model", "urdf", "dh", "mdh", "joint-origins"),
+    p.add_argument("--to", choices=("model", "urdf", "dh", "mdh", "joint-origins", "ur"),
                    help="output kind (default: from the output's suffix; .yaml = model)")
     p.add_argument("--base-link", help="URDF: the chain's base link (required to read a URDF "
                                        "or rewrite a template; generated URDF: base_link)")
@@ -79,6 +80,10 @@ def run(args: argparse.Namespace) -> int:
     kind = args.to or ("urdf" if out.suffix == ".urdf" else "model")
     if kind == "model":
         save_model(out, model, header=f"Converted from {src}.")
+    elif kind == "ur":  # ur_description's kinematics_params_file (io.robot_kinematics)
+        from poe_calibration.io.robot_kinematics import save_ur_kinematics
+
+        save_ur_kinematics(out, model)
     elif kind in ("urdf", "joint-origins"):
         if args.template:
             if not (args.base_link and args.tip_link):
@@ -104,7 +109,7 @@ def run(args: argparse.Namespace) -> int:
         _check(model, table.forward, f"{kind.upper()} table")
         save_dh(out, table)
     print(f"wrote {out} ({kind}, {model.n} joints, lengths in "
-          f"{'m' if kind in ('urdf', 'joint-origins') else model.length_unit})")
+          f"{'m' if kind in ('urdf', 'joint-origins', 'ur') else model.length_unit})")
     return 0
 
 
