@@ -8,6 +8,9 @@ joint per twist, the tool as the tip link (`--base-link`, `--tip-link`, default
 base_link and tool0). Writing DH is
 exact when the model keeps the joint relations a DH chain assumes (e.g. after a
 constrained calibration); the FK of the written file is checked against the model.
+``--to joint-origins`` writes the joints of that same URDF (template or generated) as a
+YAML of origins (xyz, rpy) and axes that a xacro can load; ``--to ur`` the kinematics
+file ur_description reads (:mod:`.io.robot_kinematics`).
 """
 
 from __future__ import annotations
@@ -41,7 +44,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                        description=__doc__.splitlines()[0])
     p.add_argument("input", help="MODEL.yaml / RESULT.yaml, a URDF, or a DH.yaml")
     p.add_argument("output", help="MODEL.yaml, .urdf, or a DH.yaml (with --to dh|mdh)")
-    p.add_argument("--to", choices=("model", "urdf", "dh", "mdh"),
+    p.add_argument("--to", choices=("model", "urdf", "dh", "mdh", "joint-origins", "ur"),
                    help="output kind (default: from the output's suffix; .yaml = model)")
     p.add_argument("--base-link", help="URDF: the chain's base link (required to read a URDF "
                                        "or rewrite a template; generated URDF: base_link)")
@@ -88,7 +91,11 @@ def run(args: argparse.Namespace) -> int:
         model = replace(model, compliance=None)
     if kind == "model":
         save_model(out, model, header=f"Converted from {src}.")
-    elif kind == "urdf":
+    elif kind == "ur":  # ur_description's kinematics_params_file (io.robot_kinematics)
+        from poe_calibration.io.robot_kinematics import save_ur_kinematics
+
+        save_ur_kinematics(out, model)
+    elif kind in ("urdf", "joint-origins"):
         if args.template:
             if not (args.base_link and args.tip_link):
                 raise ModelError("rewriting a --template URDF needs --base-link and "
@@ -108,11 +115,16 @@ def run(args: argparse.Namespace) -> int:
                     "URDF says 0 for them; give --template with the robot's URDF, or add "
                     "joint_limits: {JOINT: {velocity: V, effort: E}} (SI) to the model"],
                     "convert")
-        out.write_text(text)
+        if kind == "urdf":
+            out.write_text(text)
         scale = model.metres_per_unit
         prismatic = np.array([j.type == "prismatic" for j in model.joints])
         _check(model, lambda th: _in_model_units(urdf_forward(
             text, base, tip, np.where(prismatic, th * scale, th)), scale), "URDF")
+        if kind == "joint-origins":  # the same URDF's joints (io.robot_kinematics)
+            from poe_calibration.io.robot_kinematics import save_joint_origins
+
+            save_joint_origins(out, model, text, base, tip)
     else:
         from poe_calibration.cli.common import report_warnings
         from poe_calibration.core.diagnosis import dh_warnings
@@ -122,7 +134,7 @@ def run(args: argparse.Namespace) -> int:
         save_dh(out, table)
         report_warnings(dh_warnings(model, table.rows, kind), "convert")
     print(f"wrote {out} ({kind}, {model.n} joints, lengths in "
-          f"{'m' if kind == 'urdf' else model.length_unit})")
+          f"{'m' if kind in ('urdf', 'joint-origins', 'ur') else model.length_unit})")
     if beside is not None:
         print(f"note: {kind.upper()} cannot express joint compliance: {out} holds the "
               f"geometric part, the compliance term is in {beside}")
