@@ -119,7 +119,7 @@ def test_param_list_get_describe_dump(rig) -> None:
     dumped = yaml.safe_load(rig.ros2.param("dump", "/poe_calibration"))
     values = dumped["/poe_calibration"]["ros__parameters"]
     assert values["model"] == NOMINAL_URL and values["window"] == WINDOW
-    assert values["auto_capture"] is False and values["method"] == "free"
+    assert values["auto_capture"] is False and values["method"] == "auto"
     assert rig.process.alive()
 
 

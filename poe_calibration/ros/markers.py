@@ -114,13 +114,13 @@ class SessionView:
         outcome = self.node.last_outcome
         calibrated = (outcome.result.model if outcome is not None and outcome.success
                       and outcome.result is not None else None)
-        with self.node._lock:
+        with self.node.buffer_lock:
             count = len(self.node.session.buffer)
         key = (count, id(calibrated))
         if key == self._shown:
             return
         self._shown = key
-        with self.node._lock:
+        with self.node.buffer_lock:
             samples = self.node.session.samples()
         self.markers_pub.publish(self.markers(samples, calibrated))
         if calibrated is not None and len(samples):

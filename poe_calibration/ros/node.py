@@ -77,6 +77,8 @@ class CalibrationNode(Node):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **(params.NODE_OPTIONS | kwargs))
         self._lock = threading.Lock()
+        # the session's lock, for the run and the markers that read its samples
+        self.buffer_lock = self._lock
         self._identifying = False
         self._identify_lock = threading.Lock()  # one identification at a time
         self._last_message = "starting"

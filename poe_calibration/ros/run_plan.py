@@ -71,7 +71,7 @@ class Canceled(Exception):
 
 @dataclass
 class _Run:
-    handle: ServerGoalHandle
+    goal_handle: ServerGoalHandle
     count: int = 0  # poses this run drives
     index: int = 0  # the pose being driven (row of the file)
     captured: int = 0
@@ -143,7 +143,11 @@ class PlanRunner:
         result.skipped_indices = [i for i, _ in run.skipped]
         result.skipped_reasons = [r for _, r in run.skipped]
         self.node.get_logger().info(f"run_plan: {result.message}")
-        done.set_result((outcome, result))
+        try:
+            done.set_result((outcome, result))
+        except (AttributeError, RuntimeError):  # shutting down: no executor to end the goal
+            if not self._stopping.is_set():
+                raise
 
     def _plan(self, goal: Any) -> Array:
         """The goal's poses (m, n; model units)."""
@@ -202,11 +206,11 @@ class PlanRunner:
     # -- poses ------------------------------------------------------------------------------
 
     def _held(self) -> Samples:
-        with self.node._lock:
+        with self.node.buffer_lock:
             return self.node.session.samples()
 
     def _samples_held(self) -> int:
-        with self.node._lock:
+        with self.node.buffer_lock:
             return len(self.node.session.buffer)
 
     def _not_held(self, plan: Array, rows: list[int]) -> list[int]:
@@ -247,7 +251,7 @@ class PlanRunner:
 
     def _here(self) -> Array | None:
         """The newest joint positions (SI), None before the first joint state."""
-        with self.node._lock:
+        with self.node.buffer_lock:
             joints = self.node.session.collector.buffers[0]
             return joints.latest().copy() if len(joints) else None
 
@@ -285,17 +289,17 @@ class PlanRunner:
         fb = RunPlan.Feedback(pose_index=run.index, pose_count=run.count,
                               samples=self._samples_held(), state=state)
         try:
-            run.handle.publish_feedback(fb)
+            run.goal_handle.publish_feedback(fb)
         except Exception:
             if not rclpy.ok(context=self.node.context):  # Ctrl-C: the context is gone
                 raise Canceled from None
             raise
 
     def _check_cancel(self, run: _Run) -> None:
-        if run.handle.is_cancel_requested or self._stopping.is_set():
+        if run.goal_handle.is_cancel_requested or self._stopping.is_set():
             raise Canceled
 
-    def stop(self, timeout: float = 2.0) -> None:
+    def stop(self, timeout: float = 10.0) -> None:
         """The node is shutting down: end a run as canceled (its samples are kept) and
         wait up to ``timeout`` s for the plan thread."""
         self._stopping.set()
@@ -384,7 +388,7 @@ class PlanRunner:
                 self._feedback(run, f"paused: {reason}")
                 self._healthy(run)
                 deadline = time.monotonic() + timeout
-        with self.node._lock:
+        with self.node.buffer_lock:
             collector = self.node.session.collector
             why = collector.why_not_captured(collector.last_joint_stamp)
         return f"no still capture within {timeout:g} s ({why})"
@@ -392,7 +396,12 @@ class PlanRunner:
     def _stop_arm(self, run: _Run) -> None:
         """Cancel the trajectory goal in flight (the arm stops where it is)."""
         if run.trajectory is not None:
-            on_executor(self.node, run.trajectory.cancel_goal_async)
+            try:
+                on_executor(self.node, run.trajectory.cancel_goal_async)
+            except (AttributeError, RuntimeError):  # shutting down: the executor is gone
+                self.node.get_logger().warning(
+                    "shutting down with a trajectory goal in flight: the arm finishes "
+                    "its last move to a planned pose (within the joint limits)")
             run.trajectory = None
 
     # -- the errors ---------------------------------------------------------------------------

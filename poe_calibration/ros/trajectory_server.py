@@ -94,7 +94,7 @@ class Follower:
 
 @dataclass
 class _Goal:
-    handle: ServerGoalHandle
+    goal_handle: ServerGoalHandle
     future: Future
     spline: JointSpline
     t0: float
@@ -203,13 +203,13 @@ class TrajectoryServer:
             goal = self._active
             if goal is None or goal.ended:
                 return
-            if goal.handle.is_cancel_requested:
+            if goal.goal_handle.is_cancel_requested:
                 self.follower.stop(t)
                 self._end(goal, "canceled", Result.SUCCESSFUL, "canceled: holding position")
                 return
         if t >= goal.next_feedback:
             goal.next_feedback = t + 1.0 / FEEDBACK_HZ
-            goal.handle.publish_feedback(self._feedback(t))
+            goal.goal_handle.publish_feedback(self._feedback(t))
         end = goal.t0 + goal.spline.duration
         if t < end:
             return
