@@ -129,7 +129,9 @@ def test_calibrate_defaults_to_auto_and_reports_the_table(tmp_path: Path) -> Non
                          capture_output=True, text=True).stdout
     data = json.loads(out)
     table = data["method_choice"]["candidates"]
-    assert table[0]["fit"] == "free" and len(table) == 5
+    # 100 poses, 600 equations for 30 parameters: the data outweigh any prior, which is
+    # not compared; free against the declared relations
+    assert [row["fit"] for row in table] == ["free", "constrained (declared relations)"]
     best = min(table, key=lambda row: row["held_out_chi2_per_row"])
     assert data["method_choice"]["chosen"] == best["fit"]
     section = load_model(tmp_path / "r.yaml").extra["calibration"]

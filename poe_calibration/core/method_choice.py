@@ -8,7 +8,10 @@ Few samples overfit a complete model; many make the relations and priors irrelev
 - the constrained method with the declared relations, else with the relations the
   nominal satisfies (``core.detect``, listed in the table as detected);
 - the free method with the prior of ``core.prior`` at 0.3, 1 and 3 times the stated
-  tolerances (default 1 mm and 1 mrad);
+  tolerances (default 1 mm and 1 mrad), where the samples give fewer than
+  ``PRIOR_REDUNDANCY`` equations a parameter (or a prior was asked for): beyond that
+  they determine each parameter far more finely than any tolerance a prior states, and
+  the prior fits are the free one;
 
 and keeps the one with the lowest mean squared whitened error on held-out folds
 (``selection.k_fold``, the noise of the free fit), then refits it on every sample.
@@ -34,6 +37,7 @@ from poe_calibration.core.selection import FOLDS, k_fold
 
 Array = NDArray[np.float64]
 PRIOR_SCALES = (0.3, 1.0, 3.0)
+PRIOR_REDUNDANCY = 10  # equations a parameter from which the prior is not compared
 
 
 @dataclass(frozen=True)
@@ -55,8 +59,10 @@ class MethodChoice:
                                for label, chi, pos in self.table]}
 
 
-def candidates(model: Model, opt: Options) -> list[tuple[str, Model, Options]]:
-    """The fits ``auto`` compares (module doc), each as (label, model, options)."""
+def candidates(model: Model, opt: Options,
+               redundancy: float = 0.0) -> list[tuple[str, Model, Options]]:
+    """The fits ``auto`` compares (module doc), each as (label, model, options);
+    ``redundancy``: equations a parameter of the free fit."""
     free = replace(opt, method="free", prior=None)
     out = [("free", model, free)]
     if model.constraints:
@@ -68,6 +74,8 @@ def candidates(model: Model, opt: Options) -> list[tuple[str, Model, Options]]:
             listed = "; ".join(f"{c.kind} {','.join(c.joints)}" for c in found)
             out.append((f"constrained (detected: {listed})", replace(model, constraints=found),
                         replace(free, method="constrained")))
+    if opt.prior is None and redundancy >= PRIOR_REDUNDANCY:
+        return out
     length, angle = opt.prior or (DEFAULT_TOLERANCE_M / model.metres_per_unit,
                                   DEFAULT_TOLERANCE_RAD)
     unit = model.length_unit
@@ -89,7 +97,9 @@ def choose_method(model: Model, samples: Samples, opt: Options,
         from poe_calibration.core.problem import stated_noise
 
         nz = stated_noise(model, samples, opt.sigma_position, opt.sigma_orientation)
-    fits = [(label, m, replace(o, compliance=mode)) for label, m, o in candidates(model, opt)]
+    rows = (3 if samples.position_only else 6) * len(samples)
+    fits = [(label, m, replace(o, compliance=mode))
+            for label, m, o in candidates(model, opt, rows / max(base.parameters, 1))]
     try:
         chi, pos = k_fold([(m, o) for _, m, o in fits], samples, nz)
     except InsufficientDataError as err:
