@@ -22,7 +22,7 @@ from poe_calibration.core.model import random_theta
 from poe_calibration.core.samples import Samples
 from poe_calibration.core.simulate import measure
 from poe_calibration.io.model_yaml import load_model
-from poe_calibration.io.samples_csv import SampleLog
+from poe_calibration.io.sample_log import SampleLog
 
 DOMAIN_ID = domain_id()
 CONFIG = Path(__file__).resolve().parent.parent / "config" / "paper_6dof"

@@ -23,7 +23,7 @@ from poe_calibration.core.kinematics import Chain
 from poe_calibration.core.model import random_theta
 from poe_calibration.core.samples import Samples
 from poe_calibration.io.model_yaml import load_model, save_model
-from poe_calibration.io.samples_csv import SampleLog
+from poe_calibration.io.sample_log import SampleLog
 
 DOMAIN_ID = domain_id()  # this process's own (ros_domain.py)
 NOMINAL = ur5e.nominal()

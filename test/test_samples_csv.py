@@ -14,7 +14,8 @@ from scipy.spatial.transform import Rotation
 
 from poe_calibration.core.samples import Samples
 from poe_calibration.errors import SampleError
-from poe_calibration.io.samples_csv import SampleLog, read_samples_csv, write_samples_csv
+from poe_calibration.io.sample_log import SampleLog
+from poe_calibration.io.samples_csv import read_samples_csv, write_samples_csv
 
 NAMES = ("shoulder", "elbow", "wrist")
 HEADER = "shoulder,elbow,wrist,x,y,z,qx,qy,qz,qw"
@@ -185,7 +186,7 @@ def test_log_survives_sigkill(tmp_path: Path) -> None:
     script = textwrap.dedent(f"""
         import os, signal
         import numpy as np
-        from poe_calibration.io.samples_csv import SampleLog
+        from poe_calibration.io.sample_log import SampleLog
         log = SampleLog({str(path)!r}, {NAMES!r}, "mm")
         for i in range({rows}):
             pose = np.eye(4)

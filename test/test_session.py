@@ -13,7 +13,8 @@ from scipy.spatial.transform import Rotation
 
 from poe_calibration.core.model import Joint, Measurement, Model
 from poe_calibration.errors import InsufficientDataError, SampleError
-from poe_calibration.io.samples_csv import SampleLog, read_samples_csv
+from poe_calibration.io.sample_log import SampleLog
+from poe_calibration.io.samples_csv import read_samples_csv
 from poe_calibration.session import (
     CalibrationSession,
     CapturedSample,

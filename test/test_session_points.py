@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from poe_calibration.errors import SampleError
-from poe_calibration.io.samples_csv import SampleLog, read_samples_csv
+from poe_calibration.io.sample_log import SampleLog
+from poe_calibration.io.samples_csv import read_samples_csv
 from poe_calibration.session import CalibrationSession, SampleCollector, SessionConfig
 
 NAMES = ("j1", "j2")

@@ -5,12 +5,12 @@ What users import from here (``from poe_calibration.io import load_model``) is n
 reading a model does not pay for it). Every reader names the file, line and field of bad
 input (:mod:`poe_calibration.errors`); lengths in files are in the unit the file states.
 
-Modules: ``model_yaml`` (MODEL.yaml), ``urdf``, ``dh`` (DH / modified-DH tables),
-``samples_csv`` (samples and the durable session log), ``poses_csv`` (the planned poses
-of ``plan``), ``result`` (RESULT.yaml: the calibrated model and its ``calibration``
-section), ``report`` (the HTML report), ``format`` (how numbers and residuals are
-printed), ``plots``, ``bags`` (reading rosbag2 / MCAP bags), ``bag_writer`` (recording
-one).
+Modules: ``model_yaml`` (MODEL.yaml), ``urdf``, ``dh`` (DH.yaml files; the DH geometry
+is ``core.dh``), ``samples_csv`` (samples), ``sample_log`` (the durable session log),
+``poses_csv`` (the planned poses of ``plan``), ``result`` (RESULT.yaml: the calibrated
+model and its ``calibration`` section), ``report`` (the HTML report), ``format`` (how
+numbers and residuals are printed), ``plots``, ``bags`` (reading rosbag2 / MCAP bags),
+``bag_writer`` (recording one).
 """
 
 from __future__ import annotations
@@ -27,12 +27,8 @@ if TYPE_CHECKING:
     from poe_calibration.io.poses_csv import read_poses_csv, write_poses_csv
     from poe_calibration.io.report import write_report
     from poe_calibration.io.result import calibration_section, save_result
-    from poe_calibration.io.samples_csv import (
-        SampleLog,
-        read_samples_csv,
-        write_points_csv,
-        write_samples_csv,
-    )
+    from poe_calibration.io.sample_log import SampleLog
+    from poe_calibration.io.samples_csv import read_samples_csv, write_points_csv, write_samples_csv
     from poe_calibration.io.urdf import model_from_urdf, model_to_urdf, urdf_from_model
 
 __all__ = [
@@ -71,7 +67,8 @@ _EXPORTS = {
     "poses_csv": ("read_poses_csv", "write_poses_csv"),
     "report": ("write_report",),
     "result": ("calibration_section", "save_result"),
-    "samples_csv": ("SampleLog", "read_samples_csv", "write_points_csv", "write_samples_csv"),
+    "sample_log": ("SampleLog",),
+    "samples_csv": ("read_samples_csv", "write_points_csv", "write_samples_csv"),
     "urdf": ("model_from_urdf", "model_to_urdf", "urdf_from_model"),
 }
 

@@ -42,7 +42,7 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from poe_calibration.errors import BagError, ConfigError, PoeCalibrationError
-from poe_calibration.io.samples_csv import SampleLog
+from poe_calibration.io.sample_log import SampleLog
 from poe_calibration.ros import parameters as params
 from poe_calibration.ros.conversions import (
     model_to_msg,

@@ -14,7 +14,7 @@ from poe_calibration.session.collector import CapturedSample
 
 
 class SampleSink(Protocol):
-    """Where each captured sample is durably written (e.g. ``io.samples_csv.SampleLog``).
+    """Where each captured sample is durably written (e.g. ``io.sample_log.SampleLog``).
 
     The session layer sits below ``io``, so it only knows this interface.
     """

@@ -19,7 +19,7 @@ from poe_calibration.session.messages import message_stamp, point_target_of
 
 
 class SessionLog(SampleSink, Protocol):
-    """A resumable, rotatable durable log (``io.samples_csv.SampleLog`` is one)."""
+    """A resumable, rotatable durable log (``io.sample_log.SampleLog`` is one)."""
 
     def load(self) -> Samples:
         """The samples already in the log."""
