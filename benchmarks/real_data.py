@@ -41,6 +41,7 @@ from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
 from poe_calibration.core import se3
+from poe_calibration.core.dh import model_from_dh
 from poe_calibration.core.frames import apply_frames, estimate_frames
 from poe_calibration.core.identify import Options, Result, identify
 from poe_calibration.core.kinematics import Chain
@@ -49,7 +50,6 @@ from poe_calibration.core.model import Model, Target
 from poe_calibration.core.robust import fit_without_outliers
 from poe_calibration.core.samples import Samples
 from poe_calibration.errors import PoeCalibrationError
-from poe_calibration.io.dh import model_from_dh
 
 Array = NDArray[np.float64]
 ROOT = Path(__file__).resolve().parents[1]

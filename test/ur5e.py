@@ -15,10 +15,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from poe_calibration.core import se3
+from poe_calibration.core.dh import model_from_dh
 from poe_calibration.core.model import Measurement, Model, Target, random_theta
 from poe_calibration.core.samples import Samples
 from poe_calibration.core.simulate import measure, measure_points
-from poe_calibration.io.dh import model_from_dh
 from poe_calibration.io.model_yaml import save_model
 from poe_calibration.io.samples_csv import write_points_csv, write_samples_csv
 

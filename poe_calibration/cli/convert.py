@@ -23,10 +23,11 @@ import numpy as np
 import yaml
 
 from poe_calibration.cli.main import COMMANDS
+from poe_calibration.core.dh import model_to_dh
 from poe_calibration.core.kinematics import Chain
 from poe_calibration.core.model import Model, random_theta
 from poe_calibration.errors import ModelError
-from poe_calibration.io.dh import dh_from_dict, model_to_dh, save_dh
+from poe_calibration.io.dh import dh_from_dict, save_dh
 from poe_calibration.io.model_yaml import model_from_dict, save_model
 from poe_calibration.io.urdf import (
     missing_rate_limits,

@@ -11,10 +11,11 @@ Modules: ``model`` (the POE model: joints' twists, tool, targets, eq. (1)),
 ``kinematics`` (the forward kinematics ``Chain``), ``samples``, ``identify`` (the
 Adjoint-error fit, section III), ``bases`` and ``jacobian`` (error basis, eq. (17)),
 ``constraints``, ``noise``, ``metrics``, ``frames``, ``planning``, ``robust``,
-``uncertainty``, ``identifiability``, ``simulate``, ``sanity`` (checks of the samples
-before a fit), ``diagnosis`` (warnings after it); ``errors`` (the error hierarchy,
-re-exported by :mod:`poe_calibration.errors`), ``blas`` (the BLAS thread limit) and
-``compat`` (numpy/scipy version differences, in one place).
+``uncertainty``, ``identifiability``, ``simulate``, ``dh`` (DH / modified-DH tables ↔
+POE models), ``sanity`` (checks of the samples before a fit), ``diagnosis`` (warnings
+after it); ``errors`` (the error hierarchy, re-exported by
+:mod:`poe_calibration.errors`), ``blas`` (the BLAS thread limit) and ``compat``
+(numpy/scipy version differences, in one place).
 """
 
 from __future__ import annotations
