@@ -8,6 +8,7 @@ offline replay call it identically: each message's own fields go to one
 * :mod:`.messages`: a message's time (a zero stamp falls back to the receive time) and a
   target point's target (the frame_id rule);
 * :mod:`.collector`: stream matching, stillness and the capture rule, with
+  :mod:`.window` (coverage, stillness and the averaged sample of the common window),
   :mod:`.stillness` (the spreads, the reasons, the tolerances from the noise) and
   :mod:`.config` (the settings and their validation, :meth:`SessionConfig.for_model`);
 * :mod:`.session`: collector + sample buffer + durable log;
@@ -29,16 +30,13 @@ from poe_calibration._exports import lazy_exports
 if TYPE_CHECKING:
     from poe_calibration.session.buffer import SampleBuffer, SampleSink
     from poe_calibration.session.clock import estimate_time_offset
-    from poe_calibration.session.collector import (
-        REJECTION_REASONS,
-        CapturedSample,
-        SampleCollector,
-    )
+    from poe_calibration.session.collector import REJECTION_REASONS, SampleCollector
     from poe_calibration.session.config import SessionConfig, SettingError
     from poe_calibration.session.dwells import DwellMonitor, MissedDwell
     from poe_calibration.session.messages import message_stamp, point_target_of
     from poe_calibration.session.replay import ReplayOutcome, ReplayStats
     from poe_calibration.session.session import CalibrationSession, SessionLog, SessionStatus
+    from poe_calibration.session.window import CapturedSample
 
 __all__ = [
     "REJECTION_REASONS",
@@ -63,12 +61,13 @@ __all__ = [
 _EXPORTS = {
     "buffer": ("SampleBuffer", "SampleSink"),
     "clock": ("estimate_time_offset",),
-    "collector": ("REJECTION_REASONS", "CapturedSample", "SampleCollector"),
+    "collector": ("REJECTION_REASONS", "SampleCollector"),
     "config": ("SessionConfig", "SettingError"),
     "dwells": ("DwellMonitor", "MissedDwell"),
     "messages": ("message_stamp", "point_target_of"),
     "replay": ("ReplayOutcome", "ReplayStats"),
     "session": ("CalibrationSession", "SessionLog", "SessionStatus"),
+    "window": ("CapturedSample",),
 }
 
 if not TYPE_CHECKING:  # the checkers see the imports above

@@ -10,7 +10,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from poe_calibration.core.samples import Samples
 from poe_calibration.errors import SampleError
-from poe_calibration.session.collector import CapturedSample
+from poe_calibration.session.window import CapturedSample
 
 
 class SampleSink(Protocol):

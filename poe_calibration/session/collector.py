@@ -53,21 +53,22 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from poe_calibration.core.se3 import (
-    quaternion_angle,
-    quaternion_mean,
-    rotation_from_quaternion,
-)
 from poe_calibration.errors import InsufficientDataError, SampleError
 from poe_calibration.session.config import SessionConfig
-from poe_calibration.session.stillness import (
-    joint_reason,
-    joint_spreads,
-    orientation_spread,
-    position_spread,
-    tracker_reason,
-)
 from poe_calibration.session.stream import StreamBuffer
+from poe_calibration.session.window import (
+    CapturedSample,
+    LastCapture,
+    WindowStats,
+    average,
+    coverage,
+    differs_from_last,
+    joint_stats,
+    moved_since,
+    not_still_reason,
+    pose_stats,
+    uncovered,
+)
 
 NAN = "nan"
 MISSING_JOINT = "missing_joint"
@@ -85,51 +86,6 @@ REJECTION_REASONS: tuple[str, ...] = (NAN, MISSING_JOINT, NO_POSITIONS, LENGTH_M
 QUATERNION_TOLERANCE = 1e-3
 _JOINT_RATE_HINT = 1000.0  # Hz, initial buffer sizing only (buffers grow when needed)
 _POSE_RATE_HINT = 500.0
-
-
-@dataclass(frozen=True)
-class CapturedSample:
-    """One averaged calibration sample.
-
-    Attributes:
-        theta: (n,) mean joint coordinates in model order (rad; prismatic joints in the
-            model length unit).
-        pose: (4, 4) mean measured tool pose, translation in the model length unit (for a
-            target point: identity rotation, the mean point as translation).
-        stamp: capture time on the joint clock (s): midpoint of the averaged data.
-        joint_spread: largest joint spread over the window (SI: rad or m).
-        pose_spread: (position spread in m, orientation spread in rad) over the window.
-        n_joint_states: joint-state messages averaged.
-        n_poses: pose (or point) messages averaged.
-        marker: index of the target seen (target points only; None for poses).
-    """
-
-    theta: NDArray[np.float64]
-    pose: NDArray[np.float64]
-    stamp: float
-    joint_spread: float
-    pose_spread: tuple[float, float]
-    n_joint_states: int = 0
-    n_poses: int = 0
-    marker: int | None = None
-
-
-@dataclass
-class _WindowStats:
-    """Stillness of one stream over the common window."""
-
-    stamps: NDArray[np.float64]
-    values: NDArray[np.float64]
-    spreads: tuple[float, ...]
-    moving: bool
-
-
-@dataclass
-class _LastCapture:
-    theta_si: NDArray[np.float64]
-    position_si: NDArray[np.float64]
-    quat: NDArray[np.float64] | None
-    marker: int | None = None
 
 
 @dataclass
@@ -197,7 +153,7 @@ class SampleCollector:
                                    math.ceil(horizon * _POSE_RATE_HINT))
         self._pending: list[CapturedSample] = []
         self._next_eval = -math.inf
-        self._last_capture: _LastCapture | None = None
+        self._last_capture: LastCapture | None = None
         self._late = [0, 0]  # consecutive out-of-order stamps: joint states, poses
 
     @property
@@ -348,11 +304,13 @@ class SampleCollector:
         """
         t_end = self._common_end()
         self._check_lag()
-        joints, poses = self._joint_stats(t_end), self._pose_stats(t_end)
-        why_not = self._uncovered(joints, poses, t_end)
+        joints, poses = self._stats(t_end)
+        why_not = uncovered(self.config, self._tracker_name, joints, poses, t_end)
         if why_not:
             raise InsufficientDataError(why_not, source="capture_now")
-        reason = self._not_still_reason(joints, poses) or self._moved_since(t_end)
+        reason = (self._not_still_reason(joints, poses)
+                  or moved_since(self.config, self.joint_names, self.points, self._joints,
+                                 self._poses, self._time_offset, t_end))
         if reason:
             raise SampleError(f"not still: {reason}", source="capture_now")
         return self._capture(joints, poses)
@@ -363,8 +321,9 @@ class SampleCollector:
         ('' when the window is covered and still). For diagnosis (:mod:`.dwells`)."""
         if not (len(self._joints) and len(self._poses)):
             return "no buffered data of one stream (a clock jump cleared them?)"
-        joints, poses = self._joint_stats(t_end), self._pose_stats(t_end)
-        return self._uncovered(joints, poses, t_end) or self._not_still_reason(joints, poses)
+        joints, poses = self._stats(t_end)
+        return (uncovered(self.config, self._tracker_name, joints, poses, t_end)
+                or self._not_still_reason(joints, poses))
 
     def rearm(self) -> None:
         """Allow the next still window to be captured even without motion first."""
@@ -448,28 +407,13 @@ class SampleCollector:
     def _tracker_name(self) -> str:
         return "target-point" if self.points else "pose"
 
-    def _uncovered(self, joints: _WindowStats, poses: _WindowStats, t_end: float) -> str:
-        """Why the two windows are not covered ('' when both are)."""
-        for name, stats in (("joint-state", joints), (self._tracker_name, poses)):
-            why_not = self._coverage(stats.stamps, t_end)
-            if why_not:
-                return (f"{name} stream does not cover the last {self.config.window} s: "
-                        f"{why_not}")
-        return ""
+    def _stats(self, t_end: float) -> tuple[WindowStats, WindowStats]:
+        """Both streams' statistics over the window ending at ``t_end``."""
+        return (joint_stats(self.config, self._joints, t_end),
+                pose_stats(self.config, self._poses, t_end, self._time_offset, self.points))
 
-    def _moved_since(self, t_end: float) -> str:
-        """Why the streams are not still from the window's start through each one's newest
-        message ('' when they are): a sample must be of the pose reported now."""
-        start = t_end - self.config.window
-        _, joint_values = self._joints.window(start, self._joints.last_stamp)
-        reason = joint_reason(self.config, self.joint_names, joint_values)
-        if not reason:
-            _, values = self._poses.window(start - self._time_offset, self._poses.last_stamp)
-            several = self.points and bool(np.any(values[:, 3] != values[-1, 3]))
-            orientation = 0.0 if self.points else orientation_spread(values[:, 3:])
-            reason = tracker_reason(self.config, position_spread(values[:, :3]), orientation,
-                                    several_targets=several)
-        return f"{reason} (moved after the common window)" if reason else ""
+    def _not_still_reason(self, joints: WindowStats, poses: WindowStats) -> str:
+        return not_still_reason(self.config, self.joint_names, self.points, joints, poses)
 
     def evaluate(self) -> None:
         """One auto-capture step at the streams' common end, due or not (each message
@@ -500,19 +444,21 @@ class SampleCollector:
         """
         cfg = self.config
         self._counters.evaluations += 1
-        joints = self._joint_stats(t_end)
+        joints = joint_stats(cfg, self._joints, t_end)
         if joints.moving:
             self._moving(t_end, joints, cfg.joint_still_tol, None)
             return
-        poses = self._pose_stats(t_end, lazy=True)
+        poses = pose_stats(cfg, self._poses, t_end, self._time_offset, self.points,
+                           lazy=True)
         if poses.moving:
             self._moving(t_end, poses, cfg.pose_still_tol_position, 3)
             return
         self._next_eval = t_end + cfg.eval_period
-        if self._coverage(joints.stamps, t_end) or self._coverage(poses.stamps, t_end):
+        if coverage(cfg, joints.stamps, t_end) or coverage(cfg, poses.stamps, t_end):
             return
         self._next_eval = t_end + cfg.motion_check_period
-        if not (self.armed or self._differs_from_last(joints, poses)):
+        if not (self.armed
+                or differs_from_last(cfg, self._last_capture, self.points, joints, poses)):
             return
         sample = self._capture(joints, poses)
         if self.on_sample is not None:
@@ -520,7 +466,7 @@ class SampleCollector:
         else:
             self._pending.append(sample)
 
-    def _moving(self, t_end: float, stats: _WindowStats, tol: float,
+    def _moving(self, t_end: float, stats: WindowStats, tol: float,
                 columns: int | None) -> None:
         """Arm, and schedule the next evaluation after the windows known to be moving."""
         self.armed = True
@@ -535,95 +481,12 @@ class SampleCollector:
             next_eval = max(next_eval, float(stats.stamps[far[-1]]) + self.config.window)
         self._next_eval = next_eval
 
-    # -- window statistics --------------------------------------------------------------
-
-    def _coverage(self, stamps: NDArray[np.float64], t_end: float) -> str:
-        """Why ``stamps`` do not cover the window ending at ``t_end`` ('' if they do)."""
-        cfg = self.config
-        half = 0.5 * cfg.max_time_offset
-        if len(stamps) < 2:
-            return f"{len(stamps)} message(s) in the window"
-        if stamps[0] > t_end - cfg.window + half:
-            return f"data start {t_end - stamps[0]:.3g} s before the window end"
-        if stamps[-1] < t_end - half:
-            return f"data end {t_end - stamps[-1]:.3g} s before the window end"
-        gap = float(np.max(np.diff(stamps)))
-        if gap > cfg.max_gap:
-            return f"a {gap:.3g} s gap (max_gap {cfg.max_gap} s)"
-        return ""
-
-    def _joint_stats(self, t_end: float) -> _WindowStats:
-        stamps, values = self._joints.window(t_end - self.config.window, t_end)
-        spread = float(joint_spreads(values).max()) if len(stamps) else 0.0
-        return _WindowStats(stamps, values, (spread,), spread > self.config.joint_still_tol)
-
-    def _pose_stats(self, t_end: float, lazy: bool = False) -> _WindowStats:
-        """Pose window stats; ``lazy``: orientation not computed (nan) if position moved."""
-        cfg = self.config
-        offset = self._time_offset
-        stamps, values = self._poses.window(t_end - cfg.window - offset, t_end - offset)
-        if offset:
-            stamps = stamps + offset
-        position = orientation = 0.0
-        if len(stamps):
-            position = position_spread(values[:, :3])
-            if lazy and position > cfg.pose_still_tol_position:
-                return _WindowStats(stamps, values, (position, math.nan), True)
-            if self.points:  # (position spread, 1 if the window holds another target)
-                other = float(np.any(values[:, 3] != values[-1, 3]))
-                return _WindowStats(stamps, values, (position, other),
-                                    position > cfg.pose_still_tol_position or bool(other))
-            orientation = orientation_spread(values[:, 3:])
-        moving = (position > cfg.pose_still_tol_position
-                  or orientation > cfg.pose_still_tol_orientation)
-        return _WindowStats(stamps, values, (position, orientation), moving)
-
-    def _not_still_reason(self, joints: _WindowStats, poses: _WindowStats) -> str:
-        """Why the two windows are not still ('' when they are)."""
-        if joints.moving:
-            return joint_reason(self.config, self.joint_names, joints.values)
-        position, other = poses.spreads
-        if self.points:
-            return tracker_reason(self.config, position, several_targets=bool(other))
-        return tracker_reason(self.config, position, other)
-
-    def _differs_from_last(self, joints: _WindowStats, poses: _WindowStats) -> bool:
-        """Whether the still data is somewhere else than the last sample (motion unseen)."""
-        last = self._last_capture
-        if last is None:
-            return True
-        cfg = self.config
-        moved = bool(np.max(np.abs(joints.values[-1] - last.theta_si)) > cfg.joint_still_tol
-                     or np.max(np.abs(poses.values[-1, :3] - last.position_si))
-                     > cfg.pose_still_tol_position)
-        if self.points or last.quat is None:
-            return moved or int(poses.values[-1, 3]) != last.marker
-        angle = float(quaternion_angle(poses.values[-1, 3:], last.quat))
-        return moved or angle > cfg.pose_still_tol_orientation
-
     # -- capture ------------------------------------------------------------------------
 
-    def _capture(self, joints: _WindowStats, poses: _WindowStats) -> CapturedSample:
+    def _capture(self, joints: WindowStats, poses: WindowStats) -> CapturedSample:
         """Average both windows into a sample, disarm and remember it."""
-        theta_si = joints.values.mean(axis=0)
-        position_si = poses.values[:, :3].mean(axis=0)
-        pose = np.eye(4)
-        marker: int | None = None
-        quat: NDArray[np.float64] | None = None
-        if self.points:
-            marker = int(poses.values[-1, 3])  # a still window holds one target
-        else:
-            quat = quaternion_mean(poses.values[:, 3:])
-            pose[:3, :3] = rotation_from_quaternion(quat, normalise=False)
-        pose[:3, 3] = position_si / self.config.length_scale
-        start = max(joints.stamps[0], poses.stamps[0])
-        end = min(joints.stamps[-1], poses.stamps[-1])
-        sample = CapturedSample(theta=theta_si / self._joint_scale, pose=pose,
-                                stamp=0.5 * (start + end), joint_spread=joints.spreads[0],
-                                pose_spread=(poses.spreads[0], poses.spreads[1]),
-                                n_joint_states=len(joints.stamps), n_poses=len(poses.stamps),
-                                marker=marker)
-        self._last_capture = _LastCapture(theta_si, position_si, quat, marker)
+        sample, self._last_capture = average(self.config, self._joint_scale, self.points,
+                                             joints, poses)
         self.armed = False
         self._counters.samples += 1
         return sample

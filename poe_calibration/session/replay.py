@@ -34,11 +34,12 @@ from poe_calibration.core.samples import Samples
 from poe_calibration.errors import BagError
 from poe_calibration.progress import Progress
 from poe_calibration.session.clock import estimate_time_offset
-from poe_calibration.session.collector import MISSING_JOINT, OUT_OF_ORDER, CapturedSample
+from poe_calibration.session.collector import MISSING_JOINT, OUT_OF_ORDER
 from poe_calibration.session.config import SessionConfig
 from poe_calibration.session.dwells import DwellMonitor, MissedDwell
 from poe_calibration.session.messages import message_stamp
 from poe_calibration.session.session import CalibrationSession
+from poe_calibration.session.window import CapturedSample
 
 __all__ = ["RecordedMessage", "RecordedStreams", "RecordingInfo", "ReplayOutcome",
            "ReplayStats", "replay"]

@@ -13,9 +13,10 @@ from numpy.typing import ArrayLike, NDArray
 from poe_calibration.core.samples import Samples
 from poe_calibration.errors import SampleError
 from poe_calibration.session.buffer import SampleBuffer, SampleSink
-from poe_calibration.session.collector import CapturedSample, SampleCollector
+from poe_calibration.session.collector import SampleCollector
 from poe_calibration.session.config import SessionConfig
 from poe_calibration.session.messages import message_stamp, point_target_of
+from poe_calibration.session.window import CapturedSample
 
 
 class SessionLog(SampleSink, Protocol):
