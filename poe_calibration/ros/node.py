@@ -23,7 +23,6 @@ Every time the node takes (receive times, stamps) comes from the node's clock, s
 from __future__ import annotations
 
 import threading
-import time
 from collections.abc import Callable, Sequence
 from dataclasses import replace
 from typing import TYPE_CHECKING, Any
@@ -33,15 +32,13 @@ from geometry_msgs.msg import PointStamped, PoseStamped
 from poe_calibration_msgs.msg import CalibratedModel, CalibrationStatus
 from poe_calibration_msgs.srv import Identify
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
 from sensor_msgs.msg import JointState
-from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
-from poe_calibration.errors import BagError, ConfigError, PoeCalibrationError
+from poe_calibration.errors import ConfigError, PoeCalibrationError
 from poe_calibration.io.sample_log import SampleLog
 from poe_calibration.ros import parameters as params
 from poe_calibration.ros.conversions import (
@@ -52,6 +49,7 @@ from poe_calibration.ros.conversions import (
 )
 from poe_calibration.ros.identification import identify_samples
 from poe_calibration.ros.pump import ServiceWorker, StreamPump, group, recording
+from poe_calibration.ros.startup import open_log, open_recorder, wait_for_description
 from poe_calibration.ros.status import Progress
 from poe_calibration.session import REJECTION_REASONS, CalibrationSession
 
@@ -89,11 +87,11 @@ class CalibrationNode(Node):
         self.settings = params.validate(params.declare(self))
         if self.settings.model_path is None and not self.settings.robot_description:
             self.settings = replace(self.settings,
-                                    robot_description=self._wait_for_description())
+                                    robot_description=wait_for_description(self, self.settings))
         self.model = params.load_nominal(self.settings)
         self._scale = self.model.metres_per_unit
         self.targets = params.target_names(self.settings, self.model)
-        self.log = self._open_log()
+        self.log = open_log(self.settings, self.model, self.targets, self.get_logger().info)
         config = params.session_config(self.model, self.settings)
         try:
             self.session = CalibrationSession(self.model.joint_names, config, log=self.log,
@@ -105,7 +103,7 @@ class CalibrationNode(Node):
             raise ConfigError(f"parameter 'sample_log' ({self.log.path}): {exc}") from exc
         self.session.time_offset = self.settings.time_offset
         self.result_path = self.log.path.parent / RESULT_NAME
-        self.recorder = self._open_recorder()
+        self.recorder = open_recorder(self.settings)
         self.progress = Progress(self.model, self.session.samples(0, 0))
         self.progress.plan(self.settings.next_pose_candidates, self.settings.next_pose_seed,
                            self.settings.method)
@@ -115,64 +113,6 @@ class CalibrationNode(Node):
         self.add_on_set_parameters_callback(self._check_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
         self._announce(config)
-
-    def _wait_for_description(self) -> str:
-        """The URDF of the latched ``robot_description_topic`` (robot_state_publisher's
-        QoS: reliable, transient local), waited for up to ``robot_description_timeout``
-        s on an executor of its own before the node is spun."""
-        s = self.settings
-        received: list[str] = []
-        latched = QoSProfile(depth=1, reliability=QoSReliabilityPolicy.RELIABLE,
-                             durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
-        def take(msg: String) -> None:
-            received.append(msg.data)
-
-        sub = self.create_subscription(String, s.robot_description_topic, take, latched)
-        topic = sub.topic_name
-        executor = SingleThreadedExecutor(context=self.context)
-        executor.add_node(self)
-        try:
-            self.get_logger().info(f"waiting for the robot description on {topic}")
-            # a timeout, not a stamp: the steady clock (sim time may not run yet)
-            deadline = time.monotonic() + s.robot_description_timeout
-            while not received and time.monotonic() < deadline:
-                executor.spin_once(timeout_sec=0.1)
-        finally:
-            executor.remove_node(self)
-            executor.shutdown(timeout_sec=0.5)
-            self.destroy_subscription(sub)
-        if not received:
-            raise ConfigError(f"parameter 'robot_description_topic': no message on {topic} "
-                              f"within {s.robot_description_timeout:g} s (is "
-                              "robot_state_publisher running, in this namespace?)")
-        return received[-1]
-
-    def _open_log(self) -> SampleLog:
-        """The session's sample log; without ``resume`` an old one is archived first."""
-        s = self.settings
-        path = s.sample_log or params.session_folder(
-            s.session_name or self.model.name) / "samples.csv"
-        try:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            log = SampleLog(path, self.model.joint_names, self.model.length_unit,
-                            target_names=self.targets)
-            if not s.resume and len(log.load()):
-                archived = log.rotate()
-                self.get_logger().info(f"resume is false: the old log is kept as {archived}")
-        except (OSError, PoeCalibrationError) as exc:
-            raise ConfigError(f"parameter 'sample_log' ({path}): {exc}") from exc
-        return log
-
-    def _open_recorder(self) -> BagRecorder | None:
-        """The bag recorder of ``record_bag`` (None when unset); never overwrites a bag."""
-        if self.settings.record_bag is None:
-            return None
-        from poe_calibration.io.bag_writer import BagRecorder
-
-        try:
-            return BagRecorder(self.settings.record_bag)
-        except BagError as exc:
-            raise ConfigError(f"parameter 'record_bag': {exc}") from exc
 
     def _announce(self, config: Any) -> None:
         assert self.log is not None
