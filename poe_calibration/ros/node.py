@@ -49,7 +49,13 @@ from poe_calibration.ros.conversions import (
 )
 from poe_calibration.ros.identification import identify_samples
 from poe_calibration.ros.pump import ServiceWorker, StreamPump, group, recording
-from poe_calibration.ros.startup import open_log, open_recorder, wait_for_description
+from poe_calibration.ros.startup import (
+    load_nominal,
+    open_log,
+    open_recorder,
+    read_plan,
+    wait_for_description,
+)
 from poe_calibration.ros.status import Progress
 from poe_calibration.session import REJECTION_REASONS, CalibrationSession
 
@@ -88,7 +94,7 @@ class CalibrationNode(Node):
         if self.settings.model_path is None and not self.settings.robot_description:
             self.settings = replace(self.settings,
                                     robot_description=wait_for_description(self, self.settings))
-        self.model = params.load_nominal(self.settings)
+        self.model = load_nominal(self.settings)
         self._scale = self.model.metres_per_unit
         self.targets = params.target_names(self.settings, self.model)
         self.log = open_log(self.settings, self.model, self.targets, self.get_logger().info)
@@ -108,7 +114,7 @@ class CalibrationNode(Node):
         self.progress.plan(self.settings.next_pose_candidates, self.settings.next_pose_seed,
                            self.settings.method)
         if self.settings.planned_poses is not None:
-            self.progress.follow(params.read_plan(self.settings.planned_poses, self.model))
+            self.progress.follow(read_plan(self.settings.planned_poses, self.model))
         self._wire()
         self.add_on_set_parameters_callback(self._check_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)

@@ -33,8 +33,6 @@ from poe_calibration.errors import ConfigError, PoeCalibrationError
 from poe_calibration.session.config import SessionConfig
 
 if TYPE_CHECKING:
-    import numpy as np
-    from numpy.typing import NDArray
     from rcl_interfaces.msg import ParameterDescriptor
     from rclpy.node import Node
 
@@ -423,16 +421,6 @@ def validate(values: dict[str, Any]) -> Settings:
         if values["planned_poses"] else None)
 
 
-def read_plan(path: Path, model: Model) -> NDArray[np.float64]:
-    """The poses (m, n; model units) of the POSES.csv ``planned_poses`` names."""
-    from poe_calibration.io.poses_csv import read_poses_csv
-
-    try:
-        return read_poses_csv(path, model.joint_names)
-    except PoeCalibrationError as exc:
-        raise ConfigError(f"parameter 'planned_poses': {exc}") from exc
-
-
 def _check_model_source(values: dict[str, Any]) -> None:
     described = bool(values["robot_description"] or values["robot_description_topic"])
     if not values["model"] and not described:
@@ -482,22 +470,3 @@ def target_names(settings: Settings, model: Model) -> tuple[str, ...] | None:
         raise ConfigError(f"parameter 'point_target': {settings.point_target!r} is not a "
                           f"target of the model ({', '.join(names)})")
     return names
-
-
-def load_nominal(settings: Settings) -> Model:
-    """The nominal model: a MODEL.yaml, a URDF file, or the robot_description text."""
-    path = settings.model_path
-    name = "model" if path is not None else "robot_description"
-    try:
-        if path is not None and path.suffix != ".urdf":
-            from poe_calibration.io.model_yaml import load_model
-
-            return load_model(path)
-        from poe_calibration.io.urdf import model_from_urdf
-
-        source = path if path is not None else settings.robot_description
-        return model_from_urdf(source, settings.base_link, settings.tip_link,
-                               source=str(source) if isinstance(source, Path)
-                               else "robot_description")
-    except PoeCalibrationError as exc:
-        raise ConfigError(f"parameter '{name}': {exc}") from exc

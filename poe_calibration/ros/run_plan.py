@@ -147,7 +147,8 @@ class PlanRunner:
 
     def _plan(self, goal: Any) -> Array:
         """The goal's poses (m, n; model units)."""
-        from poe_calibration.ros.parameters import read_plan, resolve_file
+        from poe_calibration.ros.parameters import resolve_file
+        from poe_calibration.ros.startup import read_plan
 
         source = goal.poses_file or self._param("planned_poses")
         if not source:

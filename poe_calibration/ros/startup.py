@@ -1,5 +1,6 @@
 """What the calibration node opens before it spins: the robot description (waited for on
-its latched topic), the sample log and the bag recorder.
+its latched topic), the nominal model, the planned poses, the sample log and the bag
+recorder.
 
 Each refusal is a :class:`ConfigError` naming the parameter, as the node reports it.
 """
@@ -8,6 +9,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Sequence
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 from rclpy.executors import SingleThreadedExecutor
@@ -20,6 +22,9 @@ from poe_calibration.io.sample_log import SampleLog
 from poe_calibration.ros import parameters as params
 
 if TYPE_CHECKING:
+    import numpy as np
+    from numpy.typing import NDArray
+
     from poe_calibration.core.model import Model
     from poe_calibration.io.bag_writer import BagRecorder
     from poe_calibration.ros.parameters import Settings
@@ -83,3 +88,32 @@ def open_recorder(s: Settings) -> BagRecorder | None:
         return BagRecorder(s.record_bag)
     except BagError as exc:
         raise ConfigError(f"parameter 'record_bag': {exc}") from exc
+
+
+def read_plan(path: Path, model: Model) -> NDArray[np.float64]:
+    """The poses (m, n; model units) of the POSES.csv ``planned_poses`` names."""
+    from poe_calibration.io.poses_csv import read_poses_csv
+
+    try:
+        return read_poses_csv(path, model.joint_names)
+    except PoeCalibrationError as exc:
+        raise ConfigError(f"parameter 'planned_poses': {exc}") from exc
+
+
+def load_nominal(settings: Settings) -> Model:
+    """The nominal model: a MODEL.yaml, a URDF file, or the robot_description text."""
+    path = settings.model_path
+    name = "model" if path is not None else "robot_description"
+    try:
+        if path is not None and path.suffix != ".urdf":
+            from poe_calibration.io.model_yaml import load_model
+
+            return load_model(path)
+        from poe_calibration.io.urdf import model_from_urdf
+
+        source = path if path is not None else settings.robot_description
+        return model_from_urdf(source, settings.base_link, settings.tip_link,
+                               source=str(source) if isinstance(source, Path)
+                               else "robot_description")
+    except PoeCalibrationError as exc:
+        raise ConfigError(f"parameter '{name}': {exc}") from exc
