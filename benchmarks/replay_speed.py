@@ -31,11 +31,8 @@ sys.path.insert(0, str(ROOT))
 
 from rosbags.highlevel import AnyReader  # noqa: E402
 
-from poe_calibration.io.bags import (  # noqa: E402
-    JointStateDecoder,
-    PoseStampedDecoder,
-    replay_bag,
-)
+from poe_calibration.io.bags import replay_bag  # noqa: E402
+from poe_calibration.io.cdr import JointStateDecoder, PoseStampedDecoder  # noqa: E402
 from poe_calibration.io.model_yaml import load_model  # noqa: E402
 from poe_calibration.session import CalibrationSession, SessionConfig  # noqa: E402
 

@@ -15,13 +15,8 @@ from scipy.spatial.transform import Rotation
 
 from poe_calibration.errors import BagError
 from poe_calibration.io.bag_writer import BagRecorder
-from poe_calibration.io.bags import (
-    JOINT_STATE,
-    POSE_STAMPED,
-    JointStateDecoder,
-    PoseStampedDecoder,
-    replay_bag,
-)
+from poe_calibration.io.bags import JOINT_STATE, POSE_STAMPED, replay_bag
+from poe_calibration.io.cdr import JointStateDecoder, PoseStampedDecoder
 from poe_calibration.io.model_yaml import load_model
 from poe_calibration.session import SessionConfig
 

@@ -16,7 +16,8 @@ from poe_calibration.core.identify import identify
 from poe_calibration.core.kinematics import Chain
 from poe_calibration.core.model import Model, Target, random_theta
 from poe_calibration.errors import BagError
-from poe_calibration.io.bags import JOINT_STATE, POINT_STAMPED, PointStampedDecoder, replay_bag
+from poe_calibration.io.bags import JOINT_STATE, POINT_STAMPED, replay_bag
+from poe_calibration.io.cdr import PointStampedDecoder
 from poe_calibration.io.model_yaml import load_model
 
 TS = get_typestore(Stores.ROS2_JAZZY)

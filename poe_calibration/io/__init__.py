@@ -10,7 +10,7 @@ is ``core.dh``), ``samples_csv`` (samples), ``sample_log`` (the durable session 
 ``poses_csv`` (the planned poses of ``plan``), ``result`` (RESULT.yaml: the calibrated
 model and its ``calibration`` section), ``report`` (the HTML report), ``format`` (how
 numbers and residuals are printed), ``plots``, ``bags`` (reading rosbag2 / MCAP bags),
-``bag_writer`` (recording one).
+``cdr`` (the decoders of their messages), ``bag_writer`` (recording one).
 """
 
 from __future__ import annotations
