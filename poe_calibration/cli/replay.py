@@ -27,7 +27,7 @@ from poe_calibration.core.identify import identify, poorly_excited
 from poe_calibration.core.model import identifiable_dimension
 from poe_calibration.errors import InsufficientDataError
 from poe_calibration.io.bags import DEFAULT_JOINT_TOPIC, DEFAULT_POSE_TOPIC, replay_bag
-from poe_calibration.io.result import save_result
+from poe_calibration.io.result import replay_section, save_result
 from poe_calibration.io.samples_csv import write_points_csv, write_samples_csv
 from poe_calibration.session import SessionConfig
 from poe_calibration.session.replay import ReplayOutcome
@@ -138,23 +138,6 @@ def run(args: argparse.Namespace) -> int:
                                 extra={"replay": replay_section(outcome),
                                        "warnings": warnings}), None)
     return 0
-
-
-def replay_section(outcome: ReplayOutcome) -> dict[str, Any]:
-    """The ``replay`` entry of RESULT.yaml's calibration section."""
-    stats, cfg = outcome.stats, outcome.config
-    return {
-        "bag": str(outcome.info.path),
-        "joint_topic": outcome.joint_topic,
-        "pose_topic": outcome.pose_topic,
-        "messages": stats.messages,
-        "samples_captured": stats.captured,
-        "dwells_without_sample": len(stats.missed_dwells),
-        "rejected_messages": {k: v for k, v in stats.rejected.items() if v},
-        "time_offset": stats.time_offset,
-        "time_offset_estimated": stats.time_offset_estimated,
-        "session": {name: getattr(cfg, name) for name in cfg.__dataclass_fields__},
-    }
 
 
 def _no_sample_reason(outcome: ReplayOutcome) -> str:

@@ -9,13 +9,16 @@ from __future__ import annotations
 import datetime as _dt
 from dataclasses import replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from poe_calibration.core.identify import Result
 from poe_calibration.core.model import identifiable_dimension
 from poe_calibration.io.model_yaml import save_model
+
+if TYPE_CHECKING:
+    from poe_calibration.session.replay import ReplayOutcome
 
 
 def calibration_section(result: Result, *, source: str = "",
@@ -113,3 +116,20 @@ def save_result(path: str | Path, result: Result, *, source: str = "",
     """Write RESULT.yaml (a valid MODEL.yaml with a ``calibration`` section)."""
     save_model(path, result.model, calibration_section(result, source=source, extra=extra),
                header=f"Calibrated by poe_calibration ({result.method}, {result.weighting}).")
+
+
+def replay_section(outcome: ReplayOutcome) -> dict[str, Any]:
+    """The ``replay`` entry of RESULT.yaml's calibration section."""
+    stats, cfg = outcome.stats, outcome.config
+    return {
+        "bag": str(outcome.info.path),
+        "joint_topic": outcome.joint_topic,
+        "pose_topic": outcome.pose_topic,
+        "messages": stats.messages,
+        "samples_captured": stats.captured,
+        "dwells_without_sample": len(stats.missed_dwells),
+        "rejected_messages": {k: v for k, v in stats.rejected.items() if v},
+        "time_offset": stats.time_offset,
+        "time_offset_estimated": stats.time_offset_estimated,
+        "session": {name: getattr(cfg, name) for name in cfg.__dataclass_fields__},
+    }
