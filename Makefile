@@ -184,7 +184,7 @@ lint: setup
 # kept and printed)
 DEMO_OUTPUT ?=
 demo: setup
-	AMENT_PREFIX_PATH=$(VENV) $(PY) -m poe_calibration.demo $(if $(DEMO_OUTPUT),--output $(DEMO_OUTPUT))
+	AMENT_PREFIX_PATH=$(VENV) $(PY) -m poe_calibration.ros.demo $(if $(DEMO_OUTPUT),--output $(DEMO_OUTPUT))
 
 bench: setup
 	AMENT_PREFIX_PATH=$(VENV) $(PY) benchmarks/run.py

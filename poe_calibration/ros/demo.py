@@ -1,4 +1,4 @@
-"""A live calibration over ROS 2 on the local host (``python -m poe_calibration.demo``).
+"""A live calibration over ROS 2 on the local host (``python -m poe_calibration.ros.demo``).
 
 Starts ``calibration_node`` (nominal: the paper's 6-DoF model) and ``sim_robot``
 (truth: the strict 6-DoF model, tracker noise 0.02 mm / 0.0002 rad, driven through its
@@ -36,7 +36,7 @@ from poe_calibration.io.model_yaml import load_model
 DEFAULT_DOMAIN_ID = 89
 MAX_JOINT_SPEED = 3.0  # rad/s: the simulated arm's moves (a real arm: far slower)
 RUN_GUARD_S = 600.0  # the whole driven session, a hang guard
-CONFIG = Path(__file__).resolve().parent.parent / "config" / "paper_6dof"
+CONFIG = Path(__file__).resolve().parents[2] / "config" / "paper_6dof"
 
 
 def _config_dir() -> Path:
@@ -186,7 +186,7 @@ def report(nominal: Model, truth: Model, calibrated: Model) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of ``python -m poe_calibration.demo``."""
+    """Entry point of ``python -m poe_calibration.ros.demo``."""
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--verification", type=int, default=10,
                         help="of the 50 planned poses, how many to hold out and measure "
