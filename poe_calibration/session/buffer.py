@@ -10,11 +10,11 @@ from numpy.typing import ArrayLike, NDArray
 
 from poe_calibration.core.samples import Samples
 from poe_calibration.errors import SampleError
-from poe_calibration.session.collector import CapturedSample
+from poe_calibration.session.window import CapturedSample
 
 
 class SampleSink(Protocol):
-    """Where each captured sample is durably written (e.g. ``io.samples_csv.SampleLog``).
+    """Where each captured sample is durably written (e.g. ``io.sample_log.SampleLog``).
 
     The session layer sits below ``io``, so it only knows this interface.
     """
