@@ -92,7 +92,10 @@ def test_action_list_and_info(rig) -> None:
     assert f"{ACTION} [{TYPE}]" in listed, listed
     assert ("/joint_trajectory_controller/follow_joint_trajectory "
             "[control_msgs/action/FollowJointTrajectory]") in listed, listed
-    info = rig.ros2.until(("action", "info", ACTION), lambda o: "/poe_calibration" in o)
+    # the ros2 daemon may still list a node of this name that an earlier test in this
+    # domain ran, until its discovery lease ends: wait for the one server
+    info = rig.ros2.until(("action", "info", ACTION),
+                          lambda o: "/poe_calibration" in o and "Action servers: 1" in o)
     assert "Action servers: 1" in info and "/poe_calibration" in info, info
     jtc = rig.ros2("action", "info", "/joint_trajectory_controller/follow_joint_trajectory")
     clients, servers = jtc.stdout.split("Action servers:")
