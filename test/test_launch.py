@@ -96,8 +96,10 @@ def test_two_robots_calibrated_side_by_side_under_two_namespaces(tmp_path: Path)
         topics = ros2("topic", "list", "--no-daemon", "--spin-time", "3").stdout.split()
         for name in ("robot_a", "robot_b"):
             assert f"/{name}/joint_states" in topics and f"/{name}/tracker/pose" in topics
-            info = ros2("topic", "info", "--no-daemon", "--spin-time", "3",
-                        f"/{name}/joint_states").stdout
+            # a fresh ros2 process may need more than one spin to discover both ends
+            info = ros2.until(("topic", "info", "--no-daemon", "--spin-time", "3",
+                               f"/{name}/joint_states"),
+                              lambda o: "Publisher count: 1" in o and "Subscription count: 1" in o)
             assert "Publisher count: 1" in info and "Subscription count: 1" in info, info
         assert "/joint_states" not in topics and "/tracker/pose" not in topics, topics
     finally:
