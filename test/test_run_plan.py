@@ -92,8 +92,10 @@ def test_action_list_and_info(rig) -> None:
     assert f"{ACTION} [{TYPE}]" in listed, listed
     assert ("/joint_trajectory_controller/follow_joint_trajectory "
             "[control_msgs/action/FollowJointTrajectory]") in listed, listed
-    # the ros2 daemon may still list a node of this name that an earlier test in this
-    # domain ran, until its discovery lease ends: wait for the one server
+    # a ros2 daemon left by an earlier test in this domain can hold a stale graph (a
+    # node of this name it still lists, or none): start from a fresh one, then wait for
+    # the one server
+    rig.ros2("daemon", "stop")
     info = rig.ros2.until(("action", "info", ACTION),
                           lambda o: "/poe_calibration" in o and "Action servers: 1" in o)
     assert "Action servers: 1" in info and "/poe_calibration" in info, info
