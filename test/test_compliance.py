@@ -208,6 +208,9 @@ def test_known_masses_give_stiffness(nominal: Model) -> None:
     for i, term in enumerate(fit.terms):
         assert abs(k[i] - true_k[term.joint]) < 3.5 * sigma_k[i], (term, k[i], sigma_k[i])
     assert sigma_k[0] < 0.1 * k[0] and sigma_k[1] < 0.1 * k[1]
+    low, high = fit.stiffness_interval()
+    np.testing.assert_allclose(low, 1 / (fit.coefficients + 1.96 * fit.sigma))
+    assert np.all((low < k) & (k < high))
 
 
 def test_identifiability_counts_the_terms(nominal: Model) -> None:

@@ -158,6 +158,16 @@ class Compliance:
                        masses=tuple(replace(m, position=rot @ m.position + shift)
                                     for m in self.masses))
 
+    def stiffness_interval(self, z: float = 1.96) -> tuple[Array, Array]:
+        """(low, high) of K = 1/β from β ± zσ (95 % for z = 1.96): high is inf where the
+        interval of β reaches zero, both NaN where β ≤ 0 or σ is unknown."""
+        beta = self.coefficients
+        sigma = self.sigma if self.sigma is not None else np.full(self.size, np.nan)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            low = np.where(beta > 0, 1 / (beta + z * sigma), np.nan)
+            high = np.where(beta > z * sigma, 1 / (beta - z * sigma), np.inf)
+        return low, np.where(np.isnan(low), np.nan, high)
+
     def stiffness(self) -> Array:
         """K = 1/β (N·m/rad) of a ``masses`` term (inf where β = 0)."""
         with np.errstate(divide="ignore"):
@@ -216,10 +226,9 @@ def _revolute(model: Model) -> list[int]:
     return [k for k, j in enumerate(model.joints) if j.type != "prismatic"]
 
 
-def _loaded(model: Model, gravity: Array, point: Array, link: int) -> list[int]:
-    """Revolute joints up to ``link`` whose zero-configuration axis is not parallel to
-    gravity or that a proximal joint can tilt, and that a mass at ``point`` loads there
-    or elsewhere: every revolute joint whose axis does not pass through the point."""
+def _loaded(model: Model, point: Array, link: int) -> list[int]:
+    """Revolute joints up to ``link`` whose zero-configuration axis does not pass
+    through ``point``: those a mass there can load (gravity permitting)."""
     out = []
     for k in _revolute(model):
         if k > link:
@@ -271,7 +280,7 @@ def from_geometry(model: Model, gravity: Array | None = None) -> Compliance:
     n = model.n
     wrist = _wrist_centre(model)
     masses = [PointMass("wrist", n - 1, wrist)]
-    loaded = [k for k in _loaded(model, g, wrist, n - 1) if not _axis_gravity_free(model, g, k)]
+    loaded = [k for k in _loaded(model, wrist, n - 1) if not _axis_gravity_free(model, g, k)]
     terms = [Term(k, (0,)) for k in loaded]
     if len(loaded) >= 2:
         elbow_joint = loaded[1]

@@ -172,14 +172,12 @@ def compliance_to_dict(model: Model) -> dict[str, Any] | None:
                      "in kg times 9.80665 m/s^2 for source masses)")}
     if comp.source == "masses":
         with np.errstate(divide="ignore"):
-            sigma = comp.sigma if comp.sigma is not None else np.full(comp.size, np.nan)
-            for item, k, b, s in zip(out["terms"], comp.stiffness(), comp.coefficients,
-                                     sigma, strict=True):
+            low, high = comp.stiffness_interval()
+            for item, k, lo, hi in zip(out["terms"], comp.stiffness(), low, high, strict=True):
                 item["stiffness"] = float(k) if np.isfinite(k) else None
-                if np.isfinite(s) and b > 0:  # 95 %: β ± 1.96σ, inverted (K = 1/β)
-                    hi = 1 / (b - 1.96 * s) if b > 1.96 * s else None
-                    item["stiffness_interval_95"] = [float(1 / (b + 1.96 * s)),
-                                                     None if hi is None else float(hi)]
+                if np.isfinite(lo):  # 95 %: β ± 1.96σ, inverted (K = 1/β)
+                    item["stiffness_interval_95"] = [float(lo),
+                                                     float(hi) if np.isfinite(hi) else None]
         out["stiffness_unit"] = "N m/rad"
     return out
 

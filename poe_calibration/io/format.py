@@ -129,11 +129,11 @@ def compliance_lines(result: Any) -> list[str]:
     comp = result.model.compliance
     if comp is not None:
         sig = comp.sigma if comp.sigma is not None else [math.nan] * comp.size
-        for name, b, s in zip(comp.labels(result.model.joint_names), comp.coefficients, sig,
-                              strict=True):
+        low, high = comp.stiffness_interval()
+        for name, b, s, lo, hi in zip(comp.labels(result.model.joint_names), comp.coefficients,
+                                      sig, low, high, strict=True):
             text = f"    {name}: {number(b)} +- {number(s)} {comp.unit}"
             if comp.source == "masses" and b > 0:
-                lo, hi = 1 / (b + 1.96 * s), (1 / (b - 1.96 * s) if b > 1.96 * s else math.inf)
                 text += (f" (stiffness {number(1 / b)} N m/rad, 95 % interval "
                          f"{number(lo)} .. {number(hi)})")
             out.append(text)
