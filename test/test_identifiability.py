@@ -97,7 +97,7 @@ UR5_URDF = """<?xml version="1.0"?>
 
 
 def test_a_rounded_half_pi_urdf_is_full_rank_not_above_nor_deficient() -> None:
-    """The issue's UR5 (rpy 1.57079632679, a π/2 rounded to 1e-11): a joint axis tilts
+    """A UR5 URDF as users write it (rpy 1.57079632679, a π/2 rounded to 1e-11): a joint axis tilts
     by 1e-11, which made a column of pure round-off; scaled to unit norm it read as a
     31st direction, "rank 31 of 42 (DEFICIENT)" with a maximum of 30. The relative
     tolerance leaves such columns out; a rank above the maximum is an artefact, with

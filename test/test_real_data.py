@@ -84,7 +84,7 @@ def test_the_noise_is_estimated_in_the_frame_each_instrument_has() -> None:
 
 
 def test_wrist_camera_default_beats_every_hand_tuned_measurement_frame_setting() -> None:
-    """The issue's wrist-camera case on its fixed split: with no noise flags (noise
+    """The Franka wrist-camera set on its fixed split: with no noise flags (noise
     auto, frame by likelihood: tool) no fixed measurement-frame setting over a 17-point
     grid of sigma ratios is better in both held-out RMS position and orientation; the
     orientation is within 1 % of the grid's best (which costs 10 % in position), 1.36x

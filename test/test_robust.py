@@ -62,7 +62,8 @@ def test_robust_losses_resist_outliers_and_leave_clean_data_alone() -> None:
 
 def tracker_samples(seed: int, m: int = 108,
                     sigma: float = 0.02) -> tuple[Model, Model, Samples]:
-    """A laser tracker following 3 reflectors in turn (the issue's 108-sample case)."""
+    """A laser tracker following 3 reflectors in turn, one reflector a pose, 108 samples
+    by default (36 sightings of each)."""
     from dataclasses import replace
 
     from poe_calibration.core.model import Target
@@ -107,7 +108,7 @@ def test_position_only_outliers_drop_only_the_planted_ones() -> None:
 
 
 def test_rejecting_too_many_is_an_error_naming_the_cause() -> None:
-    """The issue's case: a tracker's 108 samples whitened with a stated sigma 10x too
+    """A tracker's 108 samples whitened with a stated sigma 10x too
     small would drop most of them; that is an error naming the cause, not a result."""
     nominal, _, samples = tracker_samples(14, sigma=0.2)
     fixed = Options(noise="fixed")  # the stated 0.02 mm against 0.2 mm of real noise

@@ -119,14 +119,16 @@ def _chi2(model: Model, samples: Samples, noise: noise_model.Noise,
 
 
 def _position_errors(model: Model, samples: Samples) -> Array:
+    """|δp| per sample (model units): of the tool (``metrics.sample_errors``) or of the
+    target seen."""
+    if not samples.position_only:
+        from poe_calibration.core.metrics import sample_errors
+
+        return sample_errors(model, samples)[0]
     from poe_calibration.core.kinematics import Chain
 
-    chain = Chain.from_model(model)
-    if samples.position_only:
-        x = chain.points(samples.theta, samples.target_index)[0]
-        return np.linalg.norm(samples.positions - x, axis=1)
-    return np.linalg.norm(samples.poses[:, :3, 3] - chain.forward(samples.theta)[:, :3, 3],
-                          axis=1)
+    x = Chain.from_model(model).points(samples.theta, samples.target_index)[0]
+    return np.linalg.norm(samples.positions - x, axis=1)
 
 
 def k_fold(fits: list[tuple[Model, Options]], samples: Samples, noise: noise_model.Noise,
