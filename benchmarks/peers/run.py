@@ -237,7 +237,8 @@ def real_table(records: list[dict]) -> list[str]:
 
 
 def targets(records: list[dict]) -> list[str]:
-    """The issue's targets, checked on the records (medians over seeds)."""
+    """The speed and accuracy targets against the peers, checked on the records
+    (medians over seeds)."""
     groups = _groups([r for r in records if "error" not in r])
     peers_of: dict = {}
     for robot, n, tool in groups:
