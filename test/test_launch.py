@@ -93,7 +93,10 @@ def test_two_robots_calibrated_side_by_side_under_two_namespaces(tmp_path: Path)
                 name, model)
             assert model["rms_position"] < 1e-4, (name, model)
             assert (tmp_path / "poe_calibration" / name / "RESULT.yaml").is_file()
-        topics = ros2("topic", "list", "--no-daemon", "--spin-time", "3").stdout.split()
+        wanted = [f"/{n}/{t}" for n in ("robot_a", "robot_b")
+                  for t in ("joint_states", "tracker/pose")]
+        topics = ros2.until(("topic", "list", "--no-daemon", "--spin-time", "3"),
+                            lambda o: all(t in o.split() for t in wanted)).split()
         for name in ("robot_a", "robot_b"):
             assert f"/{name}/joint_states" in topics and f"/{name}/tracker/pose" in topics
             # a fresh ros2 process may need more than one spin to discover both ends

@@ -83,4 +83,6 @@ def test_samples_are_captured_while_identify_runs(rig):
     assert response.success, response.message
     assert response.model.samples_used == BUFFERED  # the snapshot taken at the call
     assert captured_at < answered_at
-    assert rig.spin_until(lambda: not rig.statuses[-1].identifying, GUARD)
+    assert rig.spin_until(lambda: not rig.statuses[-1].identifying, GUARD), (
+        f"{len(rig.statuses)} statuses, the last: {rig.statuses[-1]}\n"
+        + rig.process.output())

@@ -99,9 +99,17 @@ def test_action_list_and_info(rig) -> None:
     info = rig.ros2.until(("action", "info", ACTION),
                           lambda o: "/poe_calibration" in o and "Action servers: 1" in o)
     assert "Action servers: 1" in info and "/poe_calibration" in info, info
-    jtc = rig.ros2("action", "info", "/joint_trajectory_controller/follow_joint_trajectory")
-    clients, servers = jtc.stdout.split("Action servers:")
-    assert "/poe_calibration" in clients and "/sim_robot" in servers, jtc.stdout
+    # the daemon learns each endpoint on its own: wait for the client side too
+    jtc = rig.ros2.until(("action", "info", "/joint_trajectory_controller/follow_joint_trajectory"),
+                         _client_and_server)
+    assert _client_and_server(jtc), jtc
+
+
+def _client_and_server(info: str) -> bool:
+    """Whether ``ros2 action info`` of the trajectory action lists our node as its
+    client and sim_robot as its server."""
+    clients, _, servers = info.partition("Action servers:")
+    return "/poe_calibration" in clients and "/sim_robot" in servers
 
 
 def _samples(rig) -> int:
