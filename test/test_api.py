@@ -48,12 +48,9 @@ def test_all_names_what_the_layer_exports_and_each_name_loads(layer: str) -> Non
     module = importlib.import_module(layer)
     names = module.__all__
     assert len(names) == len(set(names)) and names
-    # one list: __all__, the lazy table and the imports the type checkers see agree
-    table = {name: f"{layer}.{sub}" for sub, group in module._EXPORTS.items()
-             for name in group}
-    assert set(names) == set(table) == set(type_checking_imports(
-        Path(module.__file__))), layer
-    assert type_checking_imports(Path(module.__file__)) == table
+    # one list: the imports the type checkers see are __all__ and what loads lazily
+    table = type_checking_imports(Path(module.__file__))
+    assert names == sorted(table), layer
     submodules = {m.name for m in pkgutil.iter_modules(module.__path__)}
     # a name that is also a submodule's would be shadowed once the submodule is imported
     assert not set(names) & submodules

@@ -1,11 +1,12 @@
 """The calibration maths, pure numpy/scipy: models, kinematics, the fit, its analyses.
 
 What users import from here (``from poe_calibration.core import Model, Samples``) is
-named in ``__all__``; each name loads its module on first use. The rest of each module
-is internal. Two exceptions by name: the identification itself is
-``poe_calibration.core.identify.identify`` (the function has its module's name, which a
-package attribute cannot hold for both), and the SE(3) helpers are the module
-``poe_calibration.core.se3`` (exp, log, adjoint, ... of eqs. (1)-(5)).
+the ``if TYPE_CHECKING:`` block of imports below, which is also ``__all__``; each name
+loads its module on first use. The rest of each module is internal. Two exceptions by
+name: the identification itself is ``poe_calibration.core.identify.identify`` (the
+function has its module's name, which a package attribute cannot hold for both), and
+the SE(3) helpers are the module ``poe_calibration.core.se3`` (exp, log, adjoint, ...
+of eqs. (1)-(5)).
 
 Modules: ``model`` (the POE model: joints' twists, tool, targets, eq. (1)),
 ``kinematics`` (the forward kinematics ``Chain``), ``samples``, ``identify`` (the
@@ -25,102 +26,46 @@ from typing import TYPE_CHECKING
 from poe_calibration._exports import lazy_exports
 
 if TYPE_CHECKING:
-    from poe_calibration.core.diagnosis import fit_warnings
-    from poe_calibration.core.frames import FramesEstimate, apply_frames, estimate_frames
-    from poe_calibration.core.holdout import HeldOut, hold_out
-    from poe_calibration.core.identifiability import rank_of
-    from poe_calibration.core.identify import Options, ResidualStats, Result, residual_stats
-    from poe_calibration.core.kinematics import Chain
-    from poe_calibration.core.metrics import (
-        Evaluation,
-        TargetErrors,
-        evaluate,
-        four_point_error,
-    )
-    from poe_calibration.core.model import (
-        Constraint,
-        Joint,
-        Measurement,
-        Model,
-        Target,
-        identifiable_dimension,
-    )
-    from poe_calibration.core.noise import Noise
-    from poe_calibration.core.planning import NextBestPose, Plan, next_best_pose, select_poses
-    from poe_calibration.core.robust import Outlier, find_outliers, robust_identify
-    from poe_calibration.core.samples import Samples
-    from poe_calibration.core.sanity import check_samples
-    from poe_calibration.core.simulate import Setup, monte_carlo, simulated_samples
-    from poe_calibration.core.uncertainty import (
-        Covariance,
-        ModelChoice,
-        compare_methods,
-        covariance,
-        predicted_accuracy,
-    )
+    from poe_calibration.core.diagnosis import fit_warnings as fit_warnings
+    from poe_calibration.core.frames import FramesEstimate as FramesEstimate
+    from poe_calibration.core.frames import apply_frames as apply_frames
+    from poe_calibration.core.frames import estimate_frames as estimate_frames
+    from poe_calibration.core.holdout import HeldOut as HeldOut
+    from poe_calibration.core.holdout import hold_out as hold_out
+    from poe_calibration.core.identifiability import rank_of as rank_of
+    from poe_calibration.core.identify import Options as Options
+    from poe_calibration.core.identify import ResidualStats as ResidualStats
+    from poe_calibration.core.identify import Result as Result
+    from poe_calibration.core.identify import residual_stats as residual_stats
+    from poe_calibration.core.kinematics import Chain as Chain
+    from poe_calibration.core.metrics import Evaluation as Evaluation
+    from poe_calibration.core.metrics import TargetErrors as TargetErrors
+    from poe_calibration.core.metrics import evaluate as evaluate
+    from poe_calibration.core.metrics import four_point_error as four_point_error
+    from poe_calibration.core.model import Constraint as Constraint
+    from poe_calibration.core.model import Joint as Joint
+    from poe_calibration.core.model import Measurement as Measurement
+    from poe_calibration.core.model import Model as Model
+    from poe_calibration.core.model import Target as Target
+    from poe_calibration.core.model import identifiable_dimension as identifiable_dimension
+    from poe_calibration.core.noise import Noise as Noise
+    from poe_calibration.core.planning import NextBestPose as NextBestPose
+    from poe_calibration.core.planning import Plan as Plan
+    from poe_calibration.core.planning import next_best_pose as next_best_pose
+    from poe_calibration.core.planning import select_poses as select_poses
+    from poe_calibration.core.robust import Outlier as Outlier
+    from poe_calibration.core.robust import find_outliers as find_outliers
+    from poe_calibration.core.robust import robust_identify as robust_identify
+    from poe_calibration.core.samples import Samples as Samples
+    from poe_calibration.core.sanity import check_samples as check_samples
+    from poe_calibration.core.simulate import Setup as Setup
+    from poe_calibration.core.simulate import monte_carlo as monte_carlo
+    from poe_calibration.core.simulate import simulated_samples as simulated_samples
+    from poe_calibration.core.uncertainty import Covariance as Covariance
+    from poe_calibration.core.uncertainty import ModelChoice as ModelChoice
+    from poe_calibration.core.uncertainty import compare_methods as compare_methods
+    from poe_calibration.core.uncertainty import covariance as covariance
+    from poe_calibration.core.uncertainty import predicted_accuracy as predicted_accuracy
 
-__all__ = [
-    "Chain",
-    "Constraint",
-    "Covariance",
-    "Evaluation",
-    "FramesEstimate",
-    "HeldOut",
-    "Joint",
-    "Measurement",
-    "Model",
-    "ModelChoice",
-    "NextBestPose",
-    "Noise",
-    "Options",
-    "Outlier",
-    "Plan",
-    "ResidualStats",
-    "Result",
-    "Samples",
-    "Setup",
-    "Target",
-    "TargetErrors",
-    "apply_frames",
-    "check_samples",
-    "compare_methods",
-    "covariance",
-    "estimate_frames",
-    "evaluate",
-    "find_outliers",
-    "fit_warnings",
-    "four_point_error",
-    "hold_out",
-    "identifiable_dimension",
-    "monte_carlo",
-    "next_best_pose",
-    "predicted_accuracy",
-    "rank_of",
-    "residual_stats",
-    "robust_identify",
-    "select_poses",
-    "simulated_samples",
-]
-
-_EXPORTS = {
-    "diagnosis": ("fit_warnings",),
-    "frames": ("FramesEstimate", "apply_frames", "estimate_frames"),
-    "identifiability": ("rank_of",),
-    "identify": ("Options", "ResidualStats", "Result", "residual_stats"),
-    "kinematics": ("Chain",),
-    "holdout": ("HeldOut", "hold_out"),
-    "metrics": ("Evaluation", "TargetErrors", "evaluate", "four_point_error"),
-    "model": ("Constraint", "Joint", "Measurement", "Model", "Target",
-              "identifiable_dimension"),
-    "noise": ("Noise",),
-    "planning": ("NextBestPose", "Plan", "next_best_pose", "select_poses"),
-    "robust": ("Outlier", "find_outliers", "robust_identify"),
-    "samples": ("Samples",),
-    "sanity": ("check_samples",),
-    "simulate": ("Setup", "monte_carlo", "simulated_samples"),
-    "uncertainty": ("Covariance", "ModelChoice", "compare_methods", "covariance",
-                    "predicted_accuracy"),
-}
-
-if not TYPE_CHECKING:  # the checkers see the imports above
-    __getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
+if not TYPE_CHECKING:  # __all__ and the lazy loading: the imports above, read once
+    __getattr__, __dir__, __all__ = lazy_exports(__name__)

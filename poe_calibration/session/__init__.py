@@ -16,9 +16,9 @@ offline replay call it identically: each message's own fields go to one
   :mod:`.dwells` (dwells that gave no sample, and the collector's reason why);
 * :mod:`.clock`: the clock offset between two streams.
 
-What users import from here is named in ``__all__``; each name loads its module on first
-use. (The replay itself is ``poe_calibration.session.replay.replay``: the function has
-its module's name.)
+What users import from here is the ``if TYPE_CHECKING:`` block of imports below,
+which is also ``__all__``; each name loads its module on first use. (The replay itself
+is ``poe_calibration.session.replay.replay``: the function has its module's name.)
 """
 
 from __future__ import annotations
@@ -28,47 +28,23 @@ from typing import TYPE_CHECKING
 from poe_calibration._exports import lazy_exports
 
 if TYPE_CHECKING:
-    from poe_calibration.session.buffer import SampleBuffer, SampleSink
-    from poe_calibration.session.clock import estimate_time_offset
-    from poe_calibration.session.collector import REJECTION_REASONS, SampleCollector
-    from poe_calibration.session.config import SessionConfig, SettingError
-    from poe_calibration.session.dwells import DwellMonitor, MissedDwell
-    from poe_calibration.session.messages import message_stamp, point_target_of
-    from poe_calibration.session.replay import ReplayOutcome, ReplayStats
-    from poe_calibration.session.session import CalibrationSession, SessionLog, SessionStatus
-    from poe_calibration.session.window import CapturedSample
+    from poe_calibration.session.buffer import SampleBuffer as SampleBuffer
+    from poe_calibration.session.buffer import SampleSink as SampleSink
+    from poe_calibration.session.clock import estimate_time_offset as estimate_time_offset
+    from poe_calibration.session.collector import REJECTION_REASONS as REJECTION_REASONS
+    from poe_calibration.session.collector import SampleCollector as SampleCollector
+    from poe_calibration.session.config import SessionConfig as SessionConfig
+    from poe_calibration.session.config import SettingError as SettingError
+    from poe_calibration.session.dwells import DwellMonitor as DwellMonitor
+    from poe_calibration.session.dwells import MissedDwell as MissedDwell
+    from poe_calibration.session.messages import message_stamp as message_stamp
+    from poe_calibration.session.messages import point_target_of as point_target_of
+    from poe_calibration.session.replay import ReplayOutcome as ReplayOutcome
+    from poe_calibration.session.replay import ReplayStats as ReplayStats
+    from poe_calibration.session.session import CalibrationSession as CalibrationSession
+    from poe_calibration.session.session import SessionLog as SessionLog
+    from poe_calibration.session.session import SessionStatus as SessionStatus
+    from poe_calibration.session.window import CapturedSample as CapturedSample
 
-__all__ = [
-    "REJECTION_REASONS",
-    "CalibrationSession",
-    "CapturedSample",
-    "DwellMonitor",
-    "MissedDwell",
-    "ReplayOutcome",
-    "ReplayStats",
-    "SampleBuffer",
-    "SampleCollector",
-    "SampleSink",
-    "SessionConfig",
-    "SessionLog",
-    "SessionStatus",
-    "SettingError",
-    "estimate_time_offset",
-    "message_stamp",
-    "point_target_of",
-]
-
-_EXPORTS = {
-    "buffer": ("SampleBuffer", "SampleSink"),
-    "clock": ("estimate_time_offset",),
-    "collector": ("REJECTION_REASONS", "SampleCollector"),
-    "config": ("SessionConfig", "SettingError"),
-    "dwells": ("DwellMonitor", "MissedDwell"),
-    "messages": ("message_stamp", "point_target_of"),
-    "replay": ("ReplayOutcome", "ReplayStats"),
-    "session": ("CalibrationSession", "SessionLog", "SessionStatus"),
-    "window": ("CapturedSample",),
-}
-
-if not TYPE_CHECKING:  # the checkers see the imports above
-    __getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
+if not TYPE_CHECKING:  # __all__ and the lazy loading: the imports above, read once
+    __getattr__, __dir__, __all__ = lazy_exports(__name__)
