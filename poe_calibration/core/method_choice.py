@@ -100,8 +100,14 @@ def choose_method(model: Model, samples: Samples, opt: Options,
     rows = (3 if samples.position_only else 6) * len(samples)
     fits = [(label, m, replace(o, compliance=mode))
             for label, m, o in candidates(model, opt, rows / max(base.parameters, 1))]
+    # the refits start from the free fit on every sample (see choose_compliance): the
+    # constrained one goes from there to its relations as from the nominal (its warm
+    # start), while a prior fit keeps the nominal, the centre of its prior
+    starts = [m if o.prior is not None else replace(base.model, constraints=m.constraints)
+              for _, m, o in fits]
     try:
-        chi, pos = k_fold([(m, o) for _, m, o in fits], samples, nz)
+        chi, pos = k_fold([(s, o) for s, (_, _, o) in zip(starts, fits, strict=True)],
+                          samples, nz)
     except InsufficientDataError as err:
         return replace(base, method_choice=MethodChoice(
             "free", (), f"free: too few samples for the {FOLDS}-fold comparison ({err})"))

@@ -187,8 +187,11 @@ def choose_compliance(model: Model, samples: Samples, opt: Options,
             f"not kept: the nested F-test does not favour the term (F = {stat:.4g}, "
             f"p = {p:.3g} >= {LEVEL:g})")))
     try:
-        held, held_pos = k_fold([(model, replace(opt, compliance="off")),
-                                 (candidate, replace(opt, compliance="on"))], samples, nz)
+        # each fold refit starts from its fit on every sample: the same minimum of the
+        # fold's cost (the held-out errors compare predictions, not parameters) in
+        # a few steps instead of the steps from the nominal
+        held, held_pos = k_fold([(geo.model, replace(opt, compliance="off")),
+                                 (comp.model, replace(opt, compliance="on"))], samples, nz)
     except InsufficientDataError as err:
         return replace(geo, compliance=replace(base, reason=(
             f"not kept: too few samples for the {FOLDS}-fold held-out check ({err})")))
