@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from poe_calibration_msgs.srv import Identify
+from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
 from ros_domain import domain_id
 from ros_rig import (
     GUARD,
@@ -25,7 +26,8 @@ from poe_calibration.core.model import random_theta
 from poe_calibration.core.samples import Samples
 from poe_calibration.core.simulate import measure
 from poe_calibration.io.model_yaml import load_model
-from poe_calibration.io.samples_csv import write_samples_csv
+from poe_calibration.io.samples_csv import read_samples_csv, write_samples_csv
+from poe_calibration.ros.markers import MAX_SHOWN
 
 DOMAIN_ID = domain_id()  # this process's own (ros_domain.py)
 CONFIG = Path(__file__).resolve().parent.parent / "config" / "paper_6dof"
@@ -86,3 +88,30 @@ def test_samples_are_captured_while_identify_runs(rig):
     assert rig.spin_until(lambda: not rig.statuses[-1].identifying, GUARD), (
         f"{len(rig.statuses)} statuses, the last: {rig.statuses[-1]}\n"
         + rig.process.output())
+
+
+def test_markers_draw_an_even_spread_of_a_large_buffer(rig):
+    """~/markers of 40 000 samples draws MAX_SHOWN of them, the first and the newest
+    included, at the logged measured positions (m)."""
+    from visualization_msgs.msg import MarkerArray
+
+    latched = QoSProfile(depth=1, reliability=QoSReliabilityPolicy.RELIABLE,
+                         durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
+    arrays: list = []
+    rig.node.create_subscription(MarkerArray, "/poe_calibration/markers", arrays.append,
+                                 latched)
+    logged = read_samples_csv(rig.log, TRUTH.joint_names)
+    position = logged.poses[:, :3, 3] * TRUTH.metres_per_unit
+
+    def measured() -> list:
+        found = [m for a in arrays[-1:] for m in a.markers if m.ns == "measured"]
+        return found[0].points if found and len(found[0].points) == MAX_SHOWN else []
+
+    assert rig.spin_until(measured, GUARD), [len(a.markers) for a in arrays]
+    drawn = np.array([[p.x, p.y, p.z] for p in measured()])
+    assert len(logged) > MAX_SHOWN
+    np.testing.assert_allclose(drawn[0], position[0], atol=1e-9)
+    np.testing.assert_allclose(drawn[-1], position[-1], atol=1e-9)
+    # every drawn point is a logged sample's, spread over the whole buffer
+    nearest = np.argmin(np.linalg.norm(position[None] - drawn[:, None], axis=2), axis=1)
+    assert np.all(np.diff(nearest) > 0) and np.max(np.diff(nearest)) < 2 * len(logged) / MAX_SHOWN

@@ -20,7 +20,10 @@ measurement frame → ``base_frame`` transform X and the ``flange_frame`` →
 samples' joints (:func:`poe_calibration.core.frames.closed_form`, the AX = YB solver).
 
 Both are rebuilt on a timer of the executor (never on the stream thread) when the
-sample count or the calibrated model changed.
+sample count or the calibrated model changed. At most :data:`MAX_SHOWN` samples are
+drawn, evenly spread over the buffer (:func:`shown`): a resumed log of tens of thousands
+of samples would otherwise hold the executor (the status timer, ``~/capture``) for
+seconds per rebuild, for a picture RViz cannot show any better.
 """
 
 from __future__ import annotations
@@ -46,6 +49,7 @@ if TYPE_CHECKING:
 
 Array = NDArray[np.float64]
 PERIOD_S = 0.5
+MAX_SHOWN = 2000  # samples drawn
 AXIS_LENGTH = 0.15  # m
 POINT_SIZE = 0.01  # m
 COLOURS = {"measured": (0.1, 0.8, 0.1), "nominal": (0.6, 0.6, 0.6),
@@ -75,6 +79,15 @@ def predicted_positions(model: Model, samples: Samples) -> Array:
     else:
         x = chain.forward(samples.theta)[:, :3, 3]
     return x * model.metres_per_unit
+
+
+def shown(samples: Samples, most: int = MAX_SHOWN) -> Samples:
+    """At most ``most`` of ``samples``, evenly spread over them, the first and the
+    newest included (all of them when there are no more)."""
+    n = len(samples)
+    if n <= most:
+        return samples
+    return samples.subset(np.unique(np.linspace(0, n - 1, most).round().astype(int)))
 
 
 def measured_positions(samples: Samples, metres_per_unit: float) -> Array:
@@ -121,7 +134,7 @@ class SessionView:
             return
         self._shown = key
         with self.node.buffer_lock:
-            samples = self.node.session.samples()
+            samples = shown(self.node.session.samples())
         self.markers_pub.publish(self.markers(samples, calibrated))
         if calibrated is not None and len(samples):
             self.tf_pub.publish(self.frames(samples, calibrated))
