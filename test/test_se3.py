@@ -173,3 +173,54 @@ def test_quaternion_mean_is_scipys_rotation_mean(spread: float) -> None:
         loss = ((rot.as_matrix() - mean) ** 2).sum()
         nudged = Rotation.from_rotvec(rng.normal(0.0, 1e-3, (20, 3))) * Rotation.from_matrix(mean)
         assert all(((rot.as_matrix() - m) ** 2).sum() > loss for m in nudged.as_matrix())
+
+
+def random_axes(m: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """m axes: a unit direction, any point on the axis (far from its foot) and a pitch."""
+    w = RNG.normal(size=(m, 3))
+    w /= np.linalg.norm(w, axis=1, keepdims=True)
+    return w, RNG.normal(scale=500.0, size=(m, 3)), RNG.normal(scale=20.0, size=m)
+
+
+@pytest.mark.parametrize("kind", ["revolute", "helical"])
+def test_twist_axis_is_the_foot_of_the_normal_from_the_origin(kind: str) -> None:
+    w, q, h = random_axes(50)
+    scale = RNG.uniform(0.5, 2.0, size=(50, 1))  # a twist of any length, as ξθ is
+    v = -np.cross(w, q) + (h[:, None] * w if kind == "helical" else 0.0)  # eq. (44)
+    direction, point = se3.twist_axis(scale * np.hstack([v, w]), np.zeros(50, bool))
+    np.testing.assert_allclose(direction, w, atol=1e-15)
+    # on the axis: the point differs from q by a multiple of ω
+    np.testing.assert_allclose(np.cross(point - q, w), 0.0, atol=1e-10)
+    # the nearest to the origin: perpendicular to the axis, and no farther than any other
+    np.testing.assert_allclose(np.sum(point * w, axis=1), 0.0, atol=1e-10)
+    t = np.linspace(-1000.0, 1000.0, 2001)
+    others = point[:, None] + t[:, None] * w[:, None]
+    assert (np.linalg.norm(others, axis=2) >= np.linalg.norm(point, axis=1)[:, None]).all()
+
+
+def test_twist_axis_is_what_the_joint_motion_leaves_in_place() -> None:
+    # independent of the formula: exp(ξ̂θ) fixes the axis of a revolute joint and moves
+    # it along itself by hθ for a helical one
+    w, q, h = random_axes(20)
+    xi = np.hstack([-np.cross(w, q) + h[:, None] * w, w])
+    direction, point = se3.twist_axis(xi, np.zeros(20, bool))
+    g = se3.exp(0.7 * xi)
+    moved = np.einsum("mij,mj->mi", g[:, :3, :3], point) + g[:, :3, 3]
+    np.testing.assert_allclose(moved, point + 0.7 * h[:, None] * direction, atol=1e-9)
+
+
+def test_twist_axis_of_a_prismatic_joint_is_a_direction_only() -> None:
+    v = RNG.normal(size=(4, 3))
+    xi = np.hstack([v, np.zeros((4, 3))])
+    xi[1] = [3.0, -1.0, 2.0, 0.0, 0.0, 1.0]  # one revolute joint among them
+    prismatic = np.array([True, False, True, True])
+    with np.errstate(all="raise"):  # no 0/0 on the rows with ω = 0
+        direction, point = se3.twist_axis(xi, prismatic)
+    np.testing.assert_allclose(direction[prismatic],
+                               v[prismatic] / np.linalg.norm(v[prismatic], axis=1)[:, None])
+    assert np.isnan(point[prismatic]).all()
+    np.testing.assert_allclose(direction[1], [0.0, 0.0, 1.0])
+    np.testing.assert_allclose(point[1], [1.0, 3.0, 0.0])  # ω × v for ω = z, v = (3, −1, 2)
+    one_direction, one_point = se3.twist_axis(xi[0], True)  # one twist, no batch
+    np.testing.assert_allclose(one_direction, direction[0])
+    assert one_direction.shape == one_point.shape == (3,)

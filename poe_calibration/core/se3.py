@@ -80,6 +80,27 @@ def vee(m: ArrayLike) -> Array:
     return m.reshape(*m.shape[:-2], 16)[..., _VEE]
 
 
+def twist_axis(xi: ArrayLike, prismatic: ArrayLike) -> tuple[Array, Array]:
+    """The axes of joint twists ξ = [v; ω] (…, 6): unit directions (…, 3) and the axis
+    points nearest the origin (…, 3), NaN where ``prismatic`` (…,), whose axis is a
+    direction only.
+
+    A revolute joint about ω through q has ξ = [−ω × q; ω] and a helical one of pitch h
+    ξ = [−ω × q + hω; ω] (eq. 44), so ω × v / |ω|² = q − (q·ω̂) ω̂ for both: the pitch
+    term drops out of the cross product and what is left is the foot of the normal from
+    the origin, whichever point q of the axis the twist was built from. A prismatic
+    joint ξ = [v; 0] (eq. 44's ξ_t) moves along v. ω and v need not be unit."""
+    xi = np.asarray(xi, dtype=float)
+    prismatic = np.asarray(prismatic, dtype=bool)[..., None]
+    v, w = xi[..., :3], xi[..., 3:]
+    axis = np.where(prismatic, v, w)
+    norm = np.sqrt(dot(axis, axis))[..., None]
+    unit = axis / norm
+    # ω̂ × v / |ω| = ω × v / |ω|²; a prismatic row's |v| stands in for |ω| = 0 (no 0/0)
+    point = np.where(prismatic, np.nan, cross(unit, v) / norm)
+    return unit, point
+
+
 def _exp_coefficients(theta: Array) -> tuple[Array, Array]:
     """b = (1 − cos θ)/θ² = ½ (sin(θ/2) / (θ/2))² and c = (θ − sin θ)/θ³.
 
