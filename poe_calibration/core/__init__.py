@@ -12,7 +12,8 @@ Modules: ``model`` (the POE model: joints' twists, tool, targets, eq. (1)),
 Adjoint-error fit, section III), ``bases`` and ``jacobian`` (error basis, eq. (17)),
 ``constraints``, ``noise``, ``metrics``, ``frames``, ``planning``, ``robust``,
 ``uncertainty``, ``identifiability``, ``simulate``, ``dh`` (DH / modified-DH tables ↔
-POE models), ``sanity`` (checks of the samples before a fit), ``diagnosis`` (warnings
+POE models), ``compare`` (a calibrated model's axis and tool changes from its
+nominal), ``sanity`` (checks of the samples before a fit), ``diagnosis`` (warnings
 after it); ``errors`` (the error hierarchy, re-exported by
 :mod:`poe_calibration.errors`), ``blas`` (the BLAS thread limit) and ``compat``
 (numpy/scipy version differences, in one place).

@@ -9,16 +9,16 @@ embedded as base64 (matplotlib, Agg backend), no external files. It shows
   second identification without every k-th sample is scored on those left out;
 * each joint's correction: axis tilt (angle between nominal and calibrated axis, deg),
   axis shift (distance between the two axis lines, model units; revolute and helical
-  joints), ratio and pitch changes, and the tool frame's change;
+  joints), ratio and pitch changes, and the tool frame's change (``core.compare``);
 * identifiability: the singular values of the scaled, whitened Jacobian at the nominal
   model, the numerical rank against the parameter count and 4r + 2t + 6;
 * the session: messages rejected by reason, dwells that gave no sample and why, clock
   jumps and the clock offset (estimated or given).
 
-The report computes nothing of its own: errors come from ``core.metrics`` and the
-held-out identification from the caller; numbers are written by ``io.format`` (the
-style of the command line). The page is ``PAGE`` (a ``string.Template``), each section
-a small function.
+The report computes nothing of its own: errors come from ``core.metrics``, the
+corrections from ``core.compare`` and the held-out identification from the caller;
+numbers are written by ``io.format`` (the style of the command line). The page is
+``PAGE`` (a ``string.Template``), each section a small function.
 """
 
 from __future__ import annotations
@@ -40,7 +40,7 @@ import numpy as np
 from matplotlib.ticker import MaxNLocator
 from numpy.typing import NDArray
 
-from poe_calibration.core import se3
+from poe_calibration.core.compare import JointCorrection, joint_corrections, tool_change
 from poe_calibration.core.holdout import HeldOut
 from poe_calibration.core.identify import Result
 from poe_calibration.core.metrics import sample_errors
@@ -83,52 +83,6 @@ def _table(header: list[str], rows: list[list[Any]], left: int = 1) -> str:
                                     f"{html.escape(str(c))}</td>" for i, c in enumerate(row))
                    + "</tr>" for row in rows)
     return f"<table><tr>{head}</tr>{body}</table>"
-
-
-# -- joint corrections --------------------------------------------------------------------
-
-
-def _axis_line(twist: NDArray[np.float64], prismatic: bool) -> tuple[NDArray[np.float64],
-                                                                    NDArray[np.float64] | None]:
-    """(unit direction, point on the axis or None for a prismatic joint)."""
-    if prismatic:
-        v = twist[:3]
-        return v / np.linalg.norm(v), None
-    w = twist[3:]
-    w = w / np.linalg.norm(w)
-    return w, np.cross(w, twist[:3])  # the axis point nearest the origin (pitch drops out)
-
-
-def _line_distance(p1: NDArray[np.float64], d1: NDArray[np.float64], p2: NDArray[np.float64],
-                   d2: NDArray[np.float64]) -> float:
-    cross = np.cross(d1, d2)
-    norm = float(np.linalg.norm(cross))
-    if norm < 1e-9:
-        return float(np.linalg.norm(np.cross(p2 - p1, d1)))
-    return abs(float((p2 - p1) @ cross)) / norm
-
-
-def joint_corrections(nominal: Model, calibrated: Model) -> list[dict[str, Any]]:
-    """Per joint: axis tilt (deg), axis shift (model units), ratio and pitch changes."""
-    rows = []
-    for a, b in zip(nominal.joints, calibrated.joints, strict=True):
-        prismatic = a.type == "prismatic"
-        da, pa = _axis_line(np.asarray(a.twist, dtype=float), prismatic)
-        db, pb = _axis_line(np.asarray(b.twist, dtype=float), prismatic)
-        # atan2 of |sin| and |cos|: exact for the small tilts a calibration finds
-        tilt = math.degrees(math.atan2(float(np.linalg.norm(np.cross(da, db))),
-                                       abs(float(da @ db))))
-        shift = None if pa is None or pb is None else _line_distance(pa, da, pb, db)
-        rows.append({"joint": a.name, "type": a.type, "tilt_deg": tilt, "shift": shift,
-                     "ratio_nominal": a.ratio, "ratio_change": b.ratio - a.ratio,
-                     "pitch_change": (b.pitch - a.pitch) if a.type == "helical" else None})
-    return rows
-
-
-def _tool_change(nominal: Model, calibrated: Model) -> tuple[float, float]:
-    ta, tb = np.asarray(nominal.tool), np.asarray(calibrated.tool)
-    shift = float(np.linalg.norm(tb[:3, 3] - ta[:3, 3]))
-    return shift, math.degrees(float(se3.rotation_angle(ta[:3, :3].T @ tb[:3, :3])))
 
 
 # -- figures ------------------------------------------------------------------------------
@@ -178,12 +132,12 @@ def _fig_histogram(nominal: tuple[NDArray[np.float64], ...],
     return _png(fig)
 
 
-def _fig_corrections(rows: list[dict[str, Any]], unit: str) -> str:
+def _fig_corrections(rows: list[JointCorrection], unit: str) -> str:
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.0))
-    names = [r["joint"] for r in rows]
-    axes[0].bar(names, [r["tilt_deg"] for r in rows], color="tab:purple")
+    names = [r.joint for r in rows]
+    axes[0].bar(names, [r.tilt_deg for r in rows], color="tab:purple")
     axes[0].set_ylabel("axis tilt (deg)")
-    axes[1].bar(names, [r["shift"] if r["shift"] is not None else 0.0 for r in rows],
+    axes[1].bar(names, [r.shift if r.shift is not None else 0.0 for r in rows],
                 color="tab:green")
     axes[1].set_ylabel(f"axis shift ({unit})")
     for ax in axes:
@@ -325,7 +279,7 @@ def _compliance_section(result: Result, theta: NDArray[np.float64]) -> str:
 def _corrections(model: Model, result: Result) -> str:
     unit = model.length_unit
     rows = joint_corrections(model, result.model)
-    tool_shift, tool_angle = _tool_change(model, result.model)
+    tool_shift, tool_angle = tool_change(model, result.model)
     return "\n".join([
         "<h2>Joint corrections</h2>",
         "<p class='note'>Tilt: angle between the nominal and the calibrated joint axis. "
@@ -335,9 +289,8 @@ def _corrections(model: Model, result: Result) -> str:
         "radian). All in the measurement frame.</p>",
         _table(["joint", "type", "axis tilt (deg)", f"axis shift ({unit})", "ratio (nominal)",
                 "ratio change", f"pitch change ({unit}/rad)"],
-               [[r["joint"], r["type"], _opt(r["tilt_deg"]), _opt(r["shift"]),
-                 _opt(r["ratio_nominal"], 6), _opt(r["ratio_change"]), _opt(r["pitch_change"])]
-                for r in rows], left=2),
+               [[r.joint, r.type, _opt(r.tilt_deg), _opt(r.shift), _opt(r.ratio_nominal, 6),
+                 _opt(r.ratio_change), _opt(r.pitch_change)] for r in rows], left=2),
         f"<p>Tool frame: moved by {length(tool_shift, unit)}, rotated by "
         f"{number(tool_angle)} deg.</p>",
         _fig_corrections(rows, unit)])
