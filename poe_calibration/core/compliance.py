@@ -143,7 +143,7 @@ class Compliance:
         reference twists' v of revolute joints); the coefficients are unit-free of it."""
         scale = self.metres_per_unit
         ref = self.reference.copy()
-        ref[np.linalg.norm(ref[:, 3:], axis=1) > 0.5, :3] *= scale
+        ref[~_prismatic(ref), :3] *= scale
         return replace(self, reference=ref, metres_per_unit=1.0, _memo=[],
                        masses=tuple(replace(m, position=m.position * scale)
                                     for m in self.masses))
@@ -174,13 +174,18 @@ class Compliance:
             return 1.0 / self.coefficients
 
 
+def _prismatic(reference: Array) -> NDArray[np.bool_]:
+    """Which reference twists (n, 6) are prismatic: ω = 0 where revolute ones have |ω| = 1."""
+    return np.asarray(np.linalg.norm(reference[:, 3:], axis=1) < 0.5)
+
+
 def _cumulative(reference: Array, ratios: Array, theta: Array) -> Array:
     """C₀ = I, C_k = C_{k−1} exp(ξ̂_k r_k θ_k) of the nominal chain (n+1, m, 4, 4)."""
     from poe_calibration.core.kinematics import Chain
 
     m, n = theta.shape
-    prismatic = np.linalg.norm(reference[:, 3:], axis=1) < 0.5
-    chain = Chain(reference, np.eye(4), ratios, np.zeros(n), np.full(n, -1), prismatic)
+    chain = Chain(reference, np.eye(4), ratios, np.zeros(n), np.full(n, -1),
+                  _prismatic(reference))
     factors = chain.factors(chain.coefficients(theta))
     out = np.empty((n + 1, m, 4, 4))
     out[0] = np.eye(4)
@@ -193,8 +198,9 @@ def gravity_torques(comp: Compliance, theta: Array) -> Array:
     """φ (m, c): each term's gravity torque about its joint's axis in the nominal chain
     (N·m for ``masses``, m for unit masses of ``geometry``)."""
     c = _cumulative(comp.reference, comp.ratios, theta)
-    omega0, v0 = comp.reference[:, 3:], comp.reference[:, :3]
-    point0 = se3.cross(omega0, v0)  # a point on each (unit-ω) axis
+    omega0 = comp.reference[:, 3:]
+    # each axis point nearest the origin; NaN on prismatic rows, which carry no term
+    _, point0 = se3.twist_axis(comp.reference, _prismatic(comp.reference))
     scale = comp.metres_per_unit * (STANDARD_GRAVITY if comp.source == "masses" else 1.0)
     out = np.zeros((theta.shape[0], comp.size))
     for k, term in enumerate(comp.terms):
@@ -229,15 +235,12 @@ def _revolute(model: Model) -> list[int]:
 def _loaded(model: Model, point: Array, link: int) -> list[int]:
     """Revolute joints up to ``link`` whose zero-configuration axis does not pass
     through ``point``: those a mass there can load (gravity permitting)."""
-    out = []
-    for k in _revolute(model):
-        if k > link:
-            break
-        tw = model.joints[k].twist
-        omega, q = tw[3:], se3.cross(tw[3:], tw[:3])
-        if np.linalg.norm(se3.cross(omega, point - q)) > 1e-6 * _reach(model):
-            out.append(k)
-    return out
+    from poe_calibration.core.constraints import axis_misses
+    from poe_calibration.core.kinematics import Chain
+
+    joints = tuple(k for k in _revolute(model) if k <= link)
+    misses = axis_misses(Chain.from_model(model), joints, point)
+    return [k for k, miss in zip(joints, misses, strict=True) if miss > 1e-6 * _reach(model)]
 
 
 def _reach(model: Model) -> float:
@@ -247,7 +250,7 @@ def _reach(model: Model) -> float:
 def _wrist_centre(model: Model) -> Array:
     """The common point of the last three revolute axes where they nearly meet (a
     spherical wrist), else the tool frame's origin."""
-    from poe_calibration.core.constraints import common_point
+    from poe_calibration.core.constraints import axis_misses, common_point
     from poe_calibration.core.kinematics import Chain
 
     rev = _revolute(model)
@@ -255,10 +258,7 @@ def _wrist_centre(model: Model) -> Array:
         chain = Chain.from_model(model)
         last = tuple(rev[-3:])
         point = common_point(chain, last)
-        tw = chain.twists[list(last)]
-        q = se3.cross(tw[:, 3:], tw[:, :3])
-        miss = np.linalg.norm(se3.cross(tw[:, 3:], point - q), axis=1)
-        if float(miss.max()) < 1e-3 * _reach(model):
+        if float(axis_misses(chain, last, point).max()) < 1e-3 * _reach(model):
             return np.asarray(point, dtype=float)
     return np.asarray(model.tool[:3, 3], dtype=float)
 
@@ -284,8 +284,8 @@ def from_geometry(model: Model, gravity: Array | None = None) -> Compliance:
     terms = [Term(k, (0,)) for k in loaded]
     if len(loaded) >= 2:
         elbow_joint = loaded[1]
-        tw = model.joints[elbow_joint].twist
-        masses.append(PointMass("elbow", elbow_joint - 1, se3.cross(tw[3:], tw[:3])))
+        _, elbow = se3.twist_axis(model.joints[elbow_joint].twist, False)
+        masses.append(PointMass("elbow", elbow_joint - 1, elbow))
         terms.append(Term(loaded[0], (1,)))
     return _made(model, "geometry", g, tuple(masses), tuple(terms))
 

@@ -75,27 +75,35 @@ Relations.NONE = Relations((), (), ())
 
 
 def axis_points(chain: Chain) -> Array:
-    """A point on each axis (n, 3): ω × v for revolute factors, 0 for prismatic ones."""
-    pts = se3.cross(chain.twists[:, 3:], chain.twists[:, :3])
-    pts[chain.prismatic] = 0.0
-    return pts
+    """Each factor's axis point nearest the origin (n, 3) (``se3.twist_axis``); the
+    origin for prismatic factors, whose axis has no position, so that a rotation "about
+    their axis point" is one about the origin."""
+    _, points = se3.twist_axis(chain.twists, chain.prismatic)
+    return np.where(chain.prismatic[:, None], 0.0, points)
 
 
 def common_point(chain: Chain, members: tuple[int, ...]) -> Array:
-    """Least-squares point closest to the axes of ``members``."""
-    pts = axis_points(chain)
-    lhs = np.zeros((3, 3))
-    rhs = np.zeros(3)
-    for k in members:
-        w = chain.twists[k, 3:]
-        proj = np.eye(3) - np.outer(w, w)
-        lhs += proj
-        rhs += proj @ pts[k]
+    """Least-squares point closest to the axes of ``members`` (revolute or helical):
+    Σ (I − ω̂ω̂ᵀ) x = Σ (I − ω̂ω̂ᵀ) qₖ for their unit directions ω̂ and axis points qₖ."""
+    idx = list(members)
+    w, q = se3.twist_axis(chain.twists[idx], chain.prismatic[idx])
+    proj = np.eye(3) - w[:, :, None] * w[:, None, :]
+    lhs = proj.sum(axis=0)
+    rhs = np.einsum("kij,kj->i", proj, q)
     eig = np.linalg.eigvalsh(lhs)  # symmetric: cheaper than a condition number by SVD
     if eig[0] < 1e-8 * eig[-1]:
         raise ModelError("intersecting joints have parallel axes: their common point is "
                          "undefined")
     return np.linalg.solve(lhs, rhs)
+
+
+def axis_misses(chain: Chain, members: tuple[int, ...], point: Array) -> Array:
+    """How far ``point`` is from the axis of each of ``members`` (revolute or helical):
+    |ω̂ × (point − q)| for the unit direction ω̂ and axis point q of each."""
+    idx = list(members)
+    w, q = se3.twist_axis(chain.twists[idx], chain.prismatic[idx])
+    off = se3.cross(w, np.asarray(point, dtype=float) - q)
+    return np.sqrt(se3.dot(off, off))
 
 
 def _directions(chain: Chain) -> Array:
@@ -188,12 +196,9 @@ def check_nominal(model: Model, chain: Chain, rel: Relations) -> None:
                              f"are {np.degrees(off):.2f}° from parallel (tolerance "
                              f"{np.degrees(ANGLE_TOLERANCE):.1f}°)", source="constraints")
     tol = DISTANCE_TOLERANCE_M / model.metres_per_unit
-    pts = axis_points(chain)
     for members in rel.intersecting:
-        p = common_point(chain, members)
-        for k in members:
-            w = chain.twists[k, 3:]
-            miss = np.linalg.norm(se3.cross(p - pts[k], w))
+        misses = axis_misses(chain, members, common_point(chain, members))
+        for k, miss in zip(members, misses, strict=True):
             if miss > tol:
                 raise ModelError(
                     f"{', '.join(names[m] for m in members)} are declared intersecting but "

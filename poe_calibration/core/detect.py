@@ -19,8 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from poe_calibration.core import se3
-from poe_calibration.core.constraints import common_point
+from poe_calibration.core.constraints import axis_misses, common_point
 from poe_calibration.core.kinematics import Chain
 from poe_calibration.core.model import Constraint, Model
 
@@ -52,10 +51,7 @@ def _runs(flags: list[bool]) -> list[tuple[int, int]]:
 def _meets(chain: Chain, members: tuple[int, ...], tol: float) -> bool:
     if any(chain.prismatic[list(members)]):
         return False
-    tw = chain.twists[list(members)]
-    point = common_point(chain, members)
-    q = se3.cross(tw[:, 3:], tw[:, :3])
-    return float(np.linalg.norm(se3.cross(tw[:, 3:], point - q), axis=1).max()) <= tol
+    return float(axis_misses(chain, members, common_point(chain, members)).max()) <= tol
 
 
 def detect_relations(model: Model) -> tuple[Constraint, ...]:
