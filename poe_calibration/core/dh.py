@@ -292,18 +292,16 @@ def model_to_dh(model: Model, convention: str = "dh") -> DHTable:
     if convention not in CONVENTIONS:
         raise ModelError(f"convention: expected one of {', '.join(CONVENTIONS)}, got "
                          f"{convention!r}")
-    lines: list[tuple[Array | None, Array]] = []  # (a point on the axis or None, axis)
     for j in model.joints:
         if j.type == "helical":
             raise ModelError(f"joint {j.name!r}: a helical joint has no DH form")
         if j.ratio != 1.0:
             raise ModelError(f"joint {j.name!r}: a DH table cannot hold a reduction ratio "
                              f"({j.ratio!r})")
-        if j.type == "prismatic":
-            lines.append((None, _unit(j.twist[:3])))
-        else:
-            w = _unit(j.twist[3:])
-            lines.append((np.cross(w, j.twist[:3]), w))
+    prismatic = np.array([j.type == "prismatic" for j in model.joints])
+    directions, points = se3.twist_axis(np.array([j.twist for j in model.joints]), prismatic)
+    lines: list[tuple[Array | None, Array]] = [  # (a point on the axis or None, axis)
+        (None if prismatic[k] else points[k], directions[k]) for k in range(model.n)]
     n = model.n
     tool = np.array(model.tool, dtype=float)
 

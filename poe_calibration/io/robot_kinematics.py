@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from poe_calibration.core import se3
 from poe_calibration.core.model import Model
 from poe_calibration.io.urdf import _chain, _parse
 
@@ -110,10 +111,8 @@ def ur_joint_frames(model: Model) -> tuple[list[np.ndarray], np.ndarray]:
     tool[:3, 3] *= scale
     last = tool @ np.linalg.inv(flange)  # where wrist_3_link would be for this tool
     frames = [_rot(UR_BASE_RPY)]
-    for k, joint in enumerate(model.joints):
-        w = np.asarray(joint.twist[3:], dtype=float)
-        w = w / np.linalg.norm(w)
-        point = np.cross(w, np.asarray(joint.twist[:3], dtype=float)) * scale
+    axes, points = se3.twist_axis(np.array([j.twist for j in model.joints]), False)
+    for k, (w, point) in enumerate(zip(axes, points * scale, strict=True)):
         prev = last if k == 5 else frames[-1]
         origin = point + ((prev[:3, 3] - point) @ w) * w
         x = prev[:3, 0] - (prev[:3, 0] @ w) * w

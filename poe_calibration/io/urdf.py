@@ -342,16 +342,15 @@ def model_to_urdf(model: Model, template_text: str | Path, base_link: str,
     new: dict[str, Array] = {}
     for k, (cj, joint) in enumerate(zip(moving, model.joints, strict=True)):
         f = nominal[cj.name].copy()
+        axis, point = se3.twist_axis(joint.twist, joint.type == "prismatic")
         if joint.type == "prismatic":
-            axis = joint.twist[:3] / np.linalg.norm(joint.twist[:3])
             if k == len(moving) - 1 and not after:  # any frame fits a prismatic axis
                 f = tool.copy()
         else:
-            w = joint.twist[3:] / np.linalg.norm(joint.twist[3:])
-            point = np.cross(w, joint.twist[:3] * m_per_unit)  # the axis point nearest 0
-            f[:3, 3] = point + ((f[:3, 3] - point) @ w) * w
+            point = point * m_per_unit  # the axis point nearest the base origin
+            f[:3, 3] = point + ((f[:3, 3] - point) @ axis) * axis
             if k == len(moving) - 1 and not after:  # the tip frame must be the joint frame
-                off = tool[:3, 3] - point - ((tool[:3, 3] - point) @ w) * w
+                off = tool[:3, 3] - point - ((tool[:3, 3] - point) @ axis) * axis
                 if np.linalg.norm(off) > ON_AXIS_TOLERANCE * max(1.0, np.linalg.norm(point)):
                     raise ModelError(
                         f"tip_link {tip_link!r} is the child of moving joint {cj.name!r} and "
@@ -360,7 +359,6 @@ def model_to_urdf(model: Model, template_text: str | Path, base_link: str,
                         f"tip (e.g. a flange or tool0 link) so the tool can be written",
                         source=src)
                 f = tool.copy()
-            axis = w
         new[cj.name] = f
         _set_axis(cj.element, f[:3, :3].T @ axis)
 

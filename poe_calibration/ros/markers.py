@@ -86,9 +86,8 @@ def measured_positions(samples: Samples, metres_per_unit: float) -> Array:
 def joint_axes(model: Model) -> tuple[Array, Array]:
     """Each joint's axis at zero: (a point on it, m; its unit direction)."""
     chain = Chain.from_model(model)
-    points = axis_points(chain) * model.metres_per_unit
-    dirs = np.where(chain.prismatic[:, None], chain.twists[:, :3], chain.twists[:, 3:])
-    return points, dirs / np.linalg.norm(dirs, axis=1, keepdims=True)
+    dirs, _ = se3.twist_axis(chain.twists, chain.prismatic)
+    return axis_points(chain) * model.metres_per_unit, dirs
 
 
 class SessionView:
