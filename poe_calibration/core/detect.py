@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from poe_calibration.core import se3
 from poe_calibration.core.constraints import axis_misses, common_point
 from poe_calibration.core.kinematics import Chain
 from poe_calibration.core.model import Constraint, Model
@@ -33,7 +34,7 @@ def _reach(chain: Chain) -> float:
 
 
 def _directions(chain: Chain) -> np.ndarray:
-    return np.where(chain.prismatic[:, None], chain.twists[:, :3], chain.twists[:, 3:])
+    return se3.twist_axis(chain.twists, chain.prismatic)[0]
 
 
 def _runs(flags: list[bool]) -> list[tuple[int, int]]:

@@ -175,11 +175,6 @@ class Model:
                        compliance=chain.compliance)
 
 
-def direction(twist: Array, prismatic: bool) -> Array:
-    """A joint's axis direction: ω, or v for a prismatic joint."""
-    return twist[:3] if prismatic else twist[3:]
-
-
 def counts(model: Model) -> tuple[int, int]:
     """(r, t): revolute-like (revolute and helical) and prismatic joint counts."""
     t = sum(j.type == "prismatic" for j in model.joints)
