@@ -224,3 +224,40 @@ def test_twist_axis_of_a_prismatic_joint_is_a_direction_only() -> None:
     one_direction, one_point = se3.twist_axis(xi[0], True)  # one twist, no batch
     np.testing.assert_allclose(one_direction, direction[0])
     assert one_direction.shape == one_point.shape == (3,)
+
+
+def test_foot_on_axis_is_the_nearest_axis_point() -> None:
+    rng = np.random.default_rng(7)
+    unit = rng.normal(size=(20, 3))
+    unit /= np.linalg.norm(unit, axis=1, keepdims=True)
+    point, p = rng.normal(size=(20, 3)), rng.normal(size=(20, 3)) * 5
+    foot = se3.foot_on_axis(point, unit, p)
+    # on the axis, and the normal from p meets the axis there at a right angle
+    np.testing.assert_allclose(np.cross(foot - point, unit), 0, atol=1e-12)
+    np.testing.assert_allclose(np.einsum("ij,ij->i", p - foot, unit), 0, atol=1e-12)
+    # nearer to p than any other axis point
+    for s in (-1e-3, 1e-3):
+        assert np.all(np.linalg.norm(p - foot - s * unit, axis=1) > np.linalg.norm(p - foot,
+                                                                                  axis=1))
+
+
+def test_frame_on_axis_sits_on_the_axis_and_keeps_the_reference_x() -> None:
+    rng = np.random.default_rng(8)
+    for _ in range(20):
+        unit = rng.normal(size=3)
+        unit /= np.linalg.norm(unit)
+        point = rng.normal(size=3)
+        reference = se3.exp(rng.normal(size=6))
+        g = se3.frame_on_axis(unit, point, reference)
+        rot = g[:3, :3]
+        np.testing.assert_allclose(rot.T @ rot, np.eye(3), atol=1e-12)
+        assert np.linalg.det(rot) == pytest.approx(1.0)
+        np.testing.assert_allclose(rot[:, 2], unit, atol=1e-12)
+        np.testing.assert_allclose(g[:3, 3], se3.foot_on_axis(point, unit, reference[:3, 3]),
+                                   atol=1e-12)
+        # x: the reference x with its axis part removed, so it turns least
+        x = reference[:3, 0] - (reference[:3, 0] @ unit) * unit
+        np.testing.assert_allclose(rot[:, 0], x / np.linalg.norm(x), atol=1e-12)
+    # a reference x along the axis: its y stands in
+    g = se3.frame_on_axis(np.array([1.0, 0, 0]), np.zeros(3), np.eye(4))
+    np.testing.assert_allclose(g[:3, :3], [[0, 0, 1], [1, 0, 0], [0, 1, 0]], atol=1e-12)

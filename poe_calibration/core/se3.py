@@ -101,6 +101,30 @@ def twist_axis(xi: ArrayLike, prismatic: ArrayLike) -> tuple[Array, Array]:
     return unit, point
 
 
+def foot_on_axis(point: ArrayLike, unit: ArrayLike, p: ArrayLike) -> Array:
+    """The foot of the normal from ``p`` (…, 3) onto the axis through ``point`` along the
+    unit direction ``unit``: the axis point nearest ``p`` (where a joint frame is put
+    so that the frame moves least)."""
+    point, unit, p = (np.asarray(a, dtype=float) for a in (point, unit, p))
+    return point + dot(p - point, unit)[..., None] * unit
+
+
+def frame_on_axis(unit: ArrayLike, point: ArrayLike, reference: ArrayLike) -> Array:
+    """A frame (4, 4) with z along the axis (``unit`` through ``point``) at the axis point
+    nearest ``reference``'s origin, x ``reference``'s x made normal to the axis (its y
+    where x is along the axis): the joint frame nearest a given one, as URDF-style
+    kinematics files want one per joint."""
+    unit, reference = np.asarray(unit, dtype=float), np.asarray(reference, dtype=float)
+    x = reference[:3, 0] - dot(reference[:3, 0], unit) * unit
+    if np.linalg.norm(x) < 1e-6:
+        x = reference[:3, 1] - dot(reference[:3, 1], unit) * unit
+    x = x / np.linalg.norm(x)
+    g = np.eye(4)
+    g[:3, 0], g[:3, 1], g[:3, 2] = x, cross(unit, x), unit
+    g[:3, 3] = foot_on_axis(point, unit, reference[:3, 3])
+    return g
+
+
 def _exp_coefficients(theta: Array) -> tuple[Array, Array]:
     """b = (1 − cos θ)/θ² = ½ (sin(θ/2) / (θ/2))² and c = (θ − sin θ)/θ³.
 

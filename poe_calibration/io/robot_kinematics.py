@@ -113,15 +113,7 @@ def ur_joint_frames(model: Model) -> tuple[list[np.ndarray], np.ndarray]:
     frames = [_rot(UR_BASE_RPY)]
     axes, points = se3.twist_axis(np.array([j.twist for j in model.joints]), False)
     for k, (w, point) in enumerate(zip(axes, points * scale, strict=True)):
-        prev = last if k == 5 else frames[-1]
-        origin = point + ((prev[:3, 3] - point) @ w) * w
-        x = prev[:3, 0] - (prev[:3, 0] @ w) * w
-        if np.linalg.norm(x) < 1e-6:
-            x = prev[:3, 1] - (prev[:3, 1] @ w) * w
-        x = x / np.linalg.norm(x)
-        g = np.eye(4)
-        g[:3, 0], g[:3, 1], g[:3, 2], g[:3, 3] = x, np.cross(w, x), w, origin
-        frames.append(g)
+        frames.append(se3.frame_on_axis(w, point, last if k == 5 else frames[-1]))
     correction = np.linalg.inv(flange) @ np.linalg.inv(frames[-1]) @ last @ flange
     return frames, correction
 

@@ -348,9 +348,9 @@ def model_to_urdf(model: Model, template_text: str | Path, base_link: str,
                 f = tool.copy()
         else:
             point = point * m_per_unit  # the axis point nearest the base origin
-            f[:3, 3] = point + ((f[:3, 3] - point) @ axis) * axis
+            f[:3, 3] = se3.foot_on_axis(point, axis, f[:3, 3])
             if k == len(moving) - 1 and not after:  # the tip frame must be the joint frame
-                off = tool[:3, 3] - point - ((tool[:3, 3] - point) @ axis) * axis
+                off = tool[:3, 3] - se3.foot_on_axis(point, axis, tool[:3, 3])
                 if np.linalg.norm(off) > ON_AXIS_TOLERANCE * max(1.0, np.linalg.norm(point)):
                     raise ModelError(
                         f"tip_link {tip_link!r} is the child of moving joint {cj.name!r} and "
