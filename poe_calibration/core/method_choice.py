@@ -33,7 +33,7 @@ from poe_calibration.core.identify import Options, Result, identify
 from poe_calibration.core.model import Model
 from poe_calibration.core.prior import DEFAULT_TOLERANCE_M, DEFAULT_TOLERANCE_RAD
 from poe_calibration.core.samples import Samples
-from poe_calibration.core.selection import FOLDS, k_fold
+from poe_calibration.core.selection import FOLDS, fit_noise, k_fold
 
 Array = NDArray[np.float64]
 PRIOR_SCALES = (0.3, 1.0, 3.0)
@@ -92,11 +92,8 @@ def choose_method(model: Model, samples: Samples, opt: Options,
     base = identify(model, samples, replace(opt, method="free", prior=None), weights,
                     noise=noise)
     mode = "on" if base.model.compliance is not None else "off"
-    nz = base.noise.noise if base.noise is not None else noise
-    if nz is None:
-        from poe_calibration.core.problem import stated_noise
-
-        nz = stated_noise(model, samples, opt.sigma_position, opt.sigma_orientation)
+    nz = noise if base.noise is None and noise is not None else fit_noise(
+        base, model, samples, opt)
     rows = (3 if samples.position_only else 6) * len(samples)
     fits = [(label, m, replace(o, compliance=mode))
             for label, m, o in candidates(model, opt, rows / max(base.parameters, 1))]

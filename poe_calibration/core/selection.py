@@ -131,6 +131,17 @@ def _position_errors(model: Model, samples: Samples) -> Array:
     return np.linalg.norm(samples.positions - x, axis=1)
 
 
+def fit_noise(result: Result, model: Model, samples: Samples, opt: Options
+              ) -> noise_model.Noise:
+    """The noise ``result`` whitened with, or for an unwhitened fit the stated one: the
+    comparisons of held-out fits need a noise to weigh the rows with."""
+    if result.noise is not None:
+        return result.noise.noise
+    from poe_calibration.core.problem import stated_noise
+
+    return stated_noise(model, samples, opt.sigma_position, opt.sigma_orientation)
+
+
 def k_fold(fits: list[tuple[Model, Options]], samples: Samples, noise: noise_model.Noise,
            folds: int = FOLDS) -> tuple[Array, Array]:
     """Held-out (mean χ² a row, mean position error) of each (model, options) refitted
@@ -163,17 +174,14 @@ def choose_compliance(model: Model, samples: Samples, opt: Options,
     comp_terms = candidate.compliance
     assert comp_terms is not None
     labels = tuple(comp_terms.labels(model.joint_names))
-    nz = geo.noise.noise if geo.noise is not None else None
+    nz = geo.noise.noise if geo.noise is not None else None  # None: unwhitened fits
     try:
         comp = identify(candidate, samples, replace(opt, compliance="on"), weights, noise=nz)
     except InsufficientDataError as err:
         return replace(geo, compliance=Selection(False, f"not kept: too few samples to fit "
                                                         f"the term beside the geometry ({err})",
                                                  labels))
-    if nz is None:  # unwhitened fits: the test needs a noise; the stated one
-        from poe_calibration.core.problem import stated_noise
-
-        nz = stated_noise(model, samples, opt.sigma_position, opt.sigma_orientation)
+    nz = fit_noise(geo, model, samples, opt)
     c = comp_terms.size
     rows = (3 if samples.position_only else 6) * len(samples)
     d2 = rows - comp.parameters
