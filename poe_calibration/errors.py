@@ -1,17 +1,20 @@
 """The package's errors, for users: ``from poe_calibration.errors import ModelError``.
 
-The hierarchy (one base, :class:`PoeCalibrationError`) is defined in
-:mod:`poe_calibration.core.errors`, so the core imports nothing above it; this module
-re-exports it, with :class:`~poe_calibration.session.config.SettingError` of the session
-layer (loaded on first use).
+Each layer defines its own: the base and the core's classes in
+:mod:`poe_calibration.core.errors` (so the core imports nothing above it),
+:class:`~poe_calibration.session.errors.SettingError` and
+:class:`~poe_calibration.session.errors.RecordingError` in the session layer,
+:class:`~poe_calibration.io.errors.BagError` in the io layer. This module re-exports
+them all; the session's and the io layer's are loaded on first use (their modules import
+only the error modules below them: no numpy, no rosbags).
 """
 
 from __future__ import annotations
 
+import importlib
 from typing import TYPE_CHECKING, Any
 
 from poe_calibration.core.errors import (
-    BagError,
     ConfigError,
     IdentificationError,
     InsufficientDataError,
@@ -21,7 +24,8 @@ from poe_calibration.core.errors import (
 )
 
 if TYPE_CHECKING:
-    from poe_calibration.session.config import SettingError
+    from poe_calibration.io.errors import BagError
+    from poe_calibration.session.errors import RecordingError, SettingError
 
 __all__ = [
     "BagError",
@@ -30,17 +34,27 @@ __all__ = [
     "InsufficientDataError",
     "ModelError",
     "PoeCalibrationError",
+    "RecordingError",
     "SampleError",
     "SettingError",
 ]
 
+_LAYER_ERRORS = {  # name -> the module above the core that defines it
+    "BagError": "poe_calibration.io.errors",
+    "RecordingError": "poe_calibration.session.errors",
+    "SettingError": "poe_calibration.session.errors",
+}
 
-def _session_error(name: str) -> Any:
-    if name == "SettingError":  # the session layer's, imported only when asked for
-        from poe_calibration.session.config import SettingError
-        return SettingError
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+def _layer_error(name: str) -> Any:
+    """A session or io error, imported only when asked for."""
+    module = _LAYER_ERRORS.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value  # found directly from now on
+    return value
 
 
-if not TYPE_CHECKING:  # the checkers see the import above
-    __getattr__ = _session_error
+if not TYPE_CHECKING:  # the checkers see the imports above
+    __getattr__ = _layer_error

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 import xml.etree.ElementTree as ET
 from pathlib import Path
+from types import ModuleType
 
 import numpy as np
 import pytest
@@ -22,33 +24,58 @@ from poe_calibration.errors import (
     InsufficientDataError,
     ModelError,
     PoeCalibrationError,
+    RecordingError,
     SampleError,
     SettingError,
 )
-from poe_calibration.io.bags import open_bag
+from poe_calibration.io import errors as io_errors
+from poe_calibration.io.bags import BagStreams, open_bag, replay_bag
 from poe_calibration.io.dh import load_dh
 from poe_calibration.io.model_yaml import load_model
 from poe_calibration.io.poses_csv import read_poses_csv
 from poe_calibration.io.samples_csv import read_samples_csv, write_samples_csv
 from poe_calibration.io.urdf import model_from_urdf
 from poe_calibration.session import SessionConfig
+from poe_calibration.session import config as session_config
+from poe_calibration.session import errors as session_errors
+from poe_calibration.session.replay import replay
 
 NOMINAL = CONFIG / "paper_6dof" / "nominal.yaml"
 
 
 def test_every_error_is_a_poe_calibration_error() -> None:
     classes = [getattr(errors, name) for name in errors.__all__]
-    assert len(classes) == 8 and all(issubclass(c, PoeCalibrationError) for c in classes)
+    assert len(classes) == 9 and all(issubclass(c, PoeCalibrationError) for c in classes)
     assert issubclass(SettingError, ConfigError)
+    assert issubclass(BagError, RecordingError)  # a bag is a recording
     assert issubclass(InsufficientDataError, IdentificationError)
-    # one definition: the package root re-exports the core's classes
-    assert errors.ModelError is core_errors.ModelError
-    assert set(core_errors.__all__) == set(errors.__all__) - {"SettingError"}
     # the five kinds of bad input are five distinct branches
-    kinds = (ConfigError, ModelError, SampleError, BagError, IdentificationError)
+    kinds = (ConfigError, ModelError, SampleError, RecordingError, IdentificationError)
     assert all(not issubclass(a, b) for a in kinds for b in kinds if a is not b)
     with pytest.raises(AttributeError):
         errors.NoSuchError  # noqa: B018
+
+
+def test_each_layer_defines_its_own_errors_and_the_root_re_exports_them() -> None:
+    assert errors.ModelError is core_errors.ModelError
+    assert set(core_errors.__all__) == set(errors.__all__) - {
+        "SettingError", "RecordingError", "BagError"}
+    assert not hasattr(core_errors, "BagError")  # a bag is the io layer's
+    assert BagError is io_errors.BagError and io_errors.__all__ == ["BagError"]
+    assert SettingError is session_errors.SettingError is session_config.SettingError
+    assert RecordingError is session_errors.RecordingError
+    assert set(session_errors.__all__) == {"SettingError", "RecordingError"}
+
+
+def test_importing_the_errors_loads_neither_numpy_nor_rosbags() -> None:
+    code = ("import json, sys\n"
+            "from poe_calibration.errors import BagError, RecordingError, SettingError\n"
+            "print(json.dumps(sorted(sys.modules)))")
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=60, check=True)
+    modules = set(json.loads(run.stdout))
+    assert {"poe_calibration.io.errors", "poe_calibration.session.errors"} <= modules
+    assert not {m for m in modules if m.split(".")[0] in ("numpy", "scipy", "rosbags", "yaml")}
 
 
 def test_the_source_prefixes_the_message() -> None:
@@ -145,6 +172,22 @@ def test_a_corrupt_bag_keeps_the_reader_error(tmp_path: Path) -> None:
 
     err = raised(read, BagError)
     assert "broken.mcap" in str(err) and err.__cause__ is not None
+
+
+def test_what_the_replay_finds_in_a_bag_is_a_bag_error_naming_it(
+        mb: ModuleType, tmp_path: Path) -> None:
+    """The session's replay raises its own RecordingError; replay_bag raises it again as
+    a BagError with the same text, the session's error kept as the cause."""
+    model = load_model(NOMINAL)
+    bag = tmp_path / "nojoint"
+    mb.write_bag(bag, model, mb.SimSpec(dwells=3, drop_joints=("joint_5",)))
+    err = raised(lambda: replay_bag(bag, model), BagError)
+    assert str(err).startswith(f"{bag}: joint-state messages on /joint_states lack model "
+                               "joint(s) joint_5")
+    assert type(err.__cause__) is RecordingError and err.__cause__.message == err.message
+    streams = BagStreams(bag)
+    err = raised(lambda: replay(streams, model), RecordingError)
+    assert err.source == str(bag) and "joint_5" in err.message
 
 
 def test_a_bad_session_setting_is_a_config_error() -> None:

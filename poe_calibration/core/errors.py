@@ -6,15 +6,19 @@ traceback), the node logs, counts and drops the message. Where a lower-level err
 the cause (an ``OSError``, a YAML or XML parse error, a ``ValueError`` of ``float``) it
 is raised ``from`` it, so ``__cause__`` keeps it for a debugger or a log.
 
-The hierarchy lives here, in the core (pure Python, imported by every layer); the
-package root re-exports it as :mod:`poe_calibration.errors`::
+Each layer defines the errors of its own inputs: the base and the core's classes live
+here (pure Python, imported by every layer), the session's in
+:mod:`poe_calibration.session.errors`, the io layer's in :mod:`poe_calibration.io.errors`,
+each subclassing these; the package root re-exports them all as
+:mod:`poe_calibration.errors`::
 
     PoeCalibrationError
     ├── ConfigError            a setting: node parameter, option, session setting
-    │   └── SettingError       (poe_calibration.session) one SessionConfig field
+    │   └── SettingError       (session) one SessionConfig field
     ├── ModelError             a model file (YAML, URDF, DH) or model object
     ├── SampleError            a sample: CSV row, message or array entry
-    ├── BagError               a recorded bag
+    ├── RecordingError         (session) recorded streams the replay cannot use
+    │   └── BagError           (io) a recorded bag
     └── IdentificationError    an identification cannot be done as asked
         └── InsufficientDataError  too few or too poorly spread samples
 """
@@ -22,7 +26,6 @@ package root re-exports it as :mod:`poe_calibration.errors`::
 from __future__ import annotations
 
 __all__ = [
-    "BagError",
     "ConfigError",
     "IdentificationError",
     "InsufficientDataError",
@@ -36,11 +39,13 @@ class PoeCalibrationError(Exception):
     """Base of every error this package raises on purpose.
 
     Args:
-        message: what is wrong and what is expected.
+        message: what is wrong and what is expected (kept as :attr:`message`, so a layer
+            above can raise its own class with the same text).
         source: where (a file, ``file:line``, a field or a message); prefixes the text.
     """
 
     def __init__(self, message: str, *, source: str | None = None) -> None:
+        self.message = message
         self.source = source
         super().__init__(f"{source}: {message}" if source else message)
 
@@ -58,10 +63,6 @@ class ModelError(PoeCalibrationError):
 
 class SampleError(PoeCalibrationError):
     """A sample (file row, message or array entry) is malformed."""
-
-
-class BagError(PoeCalibrationError):
-    """A recorded bag cannot be read or lacks what the replay needs."""
 
 
 class IdentificationError(PoeCalibrationError):

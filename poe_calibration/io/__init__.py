@@ -10,7 +10,8 @@ is ``core.dh``), ``samples_csv`` (samples), ``sample_log`` (the durable session 
 ``poses_csv`` (the planned poses of ``plan``), ``result`` (RESULT.yaml: the calibrated
 model and its ``calibration`` section), ``report`` (the HTML report), ``format`` (how
 numbers and residuals are printed), ``plots``, ``bags`` (reading rosbag2 / MCAP bags),
-``cdr`` (the decoders of their messages), ``bag_writer`` (recording one).
+``cdr`` (the decoders of their messages), ``bag_writer`` (recording one), ``errors``
+(:class:`BagError`).
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ if TYPE_CHECKING:
     from poe_calibration.io.bag_writer import BagRecorder
     from poe_calibration.io.bags import BagInfo, open_bag, replay_bag
     from poe_calibration.io.dh import DHTable, load_dh, model_from_dh, model_to_dh, save_dh
+    from poe_calibration.io.errors import BagError
     from poe_calibration.io.model_yaml import load_model, model_from_dict, model_to_dict, save_model
     from poe_calibration.io.poses_csv import read_poses_csv, write_poses_csv
     from poe_calibration.io.report import write_report
@@ -32,6 +34,7 @@ if TYPE_CHECKING:
     from poe_calibration.io.urdf import model_from_urdf, model_to_urdf, urdf_from_model
 
 __all__ = [
+    "BagError",
     "BagInfo",
     "BagRecorder",
     "DHTable",
@@ -63,6 +66,7 @@ _EXPORTS = {
     "bag_writer": ("BagRecorder",),
     "bags": ("BagInfo", "open_bag", "replay_bag"),
     "dh": ("DHTable", "load_dh", "model_from_dh", "model_to_dh", "save_dh"),
+    "errors": ("BagError",),
     "model_yaml": ("load_model", "model_from_dict", "model_to_dict", "save_model"),
     "poses_csv": ("read_poses_csv", "write_poses_csv"),
     "report": ("write_report",),

@@ -39,7 +39,7 @@ from rosbags.rosbag2 import (
 )
 from rosbags.typesys import Stores, TypesysError, get_typestore
 
-from poe_calibration.errors import BagError
+from poe_calibration.io.errors import BagError
 
 LIBRARY = "poe_calibration BagRecorder (rosbags)"
 METADATA_VERSION: Final = 9

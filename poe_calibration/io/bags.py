@@ -15,7 +15,7 @@ the live node feeds what it receives; :func:`replay_bag` does both.
   it reads the fields the replay uses, where a generic deserialiser builds every message
   object); other encodings fall back to rosbags' ``deserialize_cdr``.
 
-Errors (all :class:`~poe_calibration.errors.BagError`, which the CLI turns into exit 2):
+Errors (all :class:`~poe_calibration.io.errors.BagError`, which the CLI turns into exit 2):
 a missing, truncated or corrupt file; a bag without one of the two topics (the message
 names the topics the bag has); a topic of the wrong message type; a malformed message
 (topic and log time named).
@@ -32,9 +32,9 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, TextIO
 
 from poe_calibration.core.model import Model
-from poe_calibration.errors import BagError
 from poe_calibration.io.cdr import JointStateDecoder, PointStampedDecoder, PoseOnlyDecoder
-from poe_calibration.session import CalibrationSession, SessionConfig
+from poe_calibration.io.errors import BagError
+from poe_calibration.session import CalibrationSession, RecordingError, SessionConfig
 from poe_calibration.session.replay import RecordedMessage, ReplayOutcome, replay
 
 __all__ = ["DEFAULT_JOINT_TOPIC", "DEFAULT_POSE_TOPIC", "JOINT_STATE", "POINT_STAMPED",
@@ -265,10 +265,17 @@ def replay_bag(path: str | Path, model: Model, *, joint_topic: str = DEFAULT_JOI
     target points).
 
     Raises:
-        BagError: unreadable bag, missing topic, wrong type, missing joint, bad message.
+        BagError: unreadable bag, missing topic, wrong type, missing joint, bad message
+            (what the replay finds in the streams, a session ``RecordingError``, is
+            raised as a BagError naming the bag, the cause kept).
         InsufficientDataError: the offset cannot be estimated (too little motion).
     """
-    return replay(BagStreams(path, joint_topic, pose_topic), model, config=config,
-                  time_offset=time_offset, estimate_offset=estimate_offset,
-                  max_offset=max_offset, progress=progress, session=session,
-                  point_target=point_target)
+    try:
+        return replay(BagStreams(path, joint_topic, pose_topic), model, config=config,
+                      time_offset=time_offset, estimate_offset=estimate_offset,
+                      max_offset=max_offset, progress=progress, session=session,
+                      point_target=point_target)
+    except BagError:
+        raise
+    except RecordingError as exc:
+        raise BagError(exc.message, source=exc.source or str(path)) from exc

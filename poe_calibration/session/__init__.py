@@ -14,7 +14,8 @@ offline replay call it identically: each message's own fields go to one
 * :mod:`.session`: collector + sample buffer + durable log;
 * :mod:`.replay`: recorded streams through a session (the bag replay's loop), with
   :mod:`.dwells` (dwells that gave no sample, and the collector's reason why);
-* :mod:`.clock`: the clock offset between two streams.
+* :mod:`.clock`: the clock offset between two streams;
+* :mod:`.errors`: the layer's errors (:class:`SettingError`, :class:`RecordingError`).
 
 What users import from here is named in ``__all__``; each name loads its module on first
 use. (The replay itself is ``poe_calibration.session.replay.replay``: the function has
@@ -31,8 +32,9 @@ if TYPE_CHECKING:
     from poe_calibration.session.buffer import SampleBuffer, SampleSink
     from poe_calibration.session.clock import estimate_time_offset
     from poe_calibration.session.collector import REJECTION_REASONS, SampleCollector
-    from poe_calibration.session.config import SessionConfig, SettingError
+    from poe_calibration.session.config import SessionConfig
     from poe_calibration.session.dwells import DwellMonitor, MissedDwell
+    from poe_calibration.session.errors import RecordingError, SettingError
     from poe_calibration.session.messages import message_stamp, point_target_of
     from poe_calibration.session.replay import ReplayOutcome, ReplayStats
     from poe_calibration.session.session import CalibrationSession, SessionLog, SessionStatus
@@ -44,6 +46,7 @@ __all__ = [
     "CapturedSample",
     "DwellMonitor",
     "MissedDwell",
+    "RecordingError",
     "ReplayOutcome",
     "ReplayStats",
     "SampleBuffer",
@@ -62,8 +65,9 @@ _EXPORTS = {
     "buffer": ("SampleBuffer", "SampleSink"),
     "clock": ("estimate_time_offset",),
     "collector": ("REJECTION_REASONS", "SampleCollector"),
-    "config": ("SessionConfig", "SettingError"),
+    "config": ("SessionConfig",),
     "dwells": ("DwellMonitor", "MissedDwell"),
+    "errors": ("RecordingError", "SettingError"),
     "messages": ("message_stamp", "point_target_of"),
     "replay": ("ReplayOutcome", "ReplayStats"),
     "session": ("CalibrationSession", "SessionLog", "SessionStatus"),

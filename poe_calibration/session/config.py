@@ -7,18 +7,12 @@ from dataclasses import dataclass, fields
 from typing import TYPE_CHECKING, Any
 
 from poe_calibration.core.errors import ConfigError
+from poe_calibration.session.errors import SettingError
 
 if TYPE_CHECKING:
     from poe_calibration.core.model import Model
 
-class SettingError(ConfigError):
-    """A session setting is out of range: :attr:`setting` names it (the node maps it to its
-    parameter of the same name, the CLI to its option)."""
-
-    def __init__(self, setting: str, message: str) -> None:
-        self.setting = setting
-        super().__init__(message, source=f"SessionConfig.{setting}")
-
+__all__ = ["DEFAULT_FALSE_MOTION", "DEFAULT_TRACKER_RATE", "SessionConfig", "SettingError"]
 
 DEFAULT_TRACKER_RATE = 1000.0  # Hz assumed by for_model (conservative: more readings)
 DEFAULT_FALSE_MOTION = 1e-7  # P(a still window is called moving) per evaluation

@@ -31,12 +31,12 @@ from numpy.typing import NDArray
 
 from poe_calibration.core.model import Model
 from poe_calibration.core.samples import Samples
-from poe_calibration.errors import BagError
 from poe_calibration.progress import Progress
 from poe_calibration.session.clock import estimate_time_offset
 from poe_calibration.session.collector import MISSING_JOINT, OUT_OF_ORDER
 from poe_calibration.session.config import SessionConfig
 from poe_calibration.session.dwells import DwellMonitor, MissedDwell
+from poe_calibration.session.errors import RecordingError
 from poe_calibration.session.messages import message_stamp
 from poe_calibration.session.session import CalibrationSession
 from poe_calibration.session.window import CapturedSample
@@ -145,8 +145,9 @@ def replay(streams: RecordedStreams, model: Model, *, config: SessionConfig | No
         point_target: for target points, the target of points whose frame_id names none.
 
     Raises:
-        BagError: the model has no targets for a point recording; joint states that
-            lack a model joint; a bad recording (from ``streams``).
+        RecordingError: the model has no targets for a point recording; joint states
+            that lack a model joint; a bad recording (from ``streams``: a bag's
+            :class:`~poe_calibration.io.errors.BagError`).
         SampleError: a ``point_target`` that is not a target of the model.
         InsufficientDataError: the offset cannot be estimated (too little motion).
     """
@@ -154,7 +155,7 @@ def replay(streams: RecordedStreams, model: Model, *, config: SessionConfig | No
     source = str(streams.info.path)
     targets = [t.name for t in model.targets] if streams.points else None
     if streams.points and not targets:
-        raise BagError(f"{streams.tracker_topic!r} holds target points (PointStamped) but "
+        raise RecordingError(f"{streams.tracker_topic!r} holds target points (PointStamped) but "
                        "the model has no targets section", source=source)
     prismatic = [j.name for j in model.joints if j.type == "prismatic"]
     sess = session or CalibrationSession(model.joint_names, cfg, prismatic_joints=prismatic,
@@ -195,7 +196,7 @@ def replay(streams: RecordedStreams, model: Model, *, config: SessionConfig | No
     stats.elapsed = time.perf_counter() - t0
     stats.bag_duration = max(0, streams.info.end_ns - streams.info.start_ns) * 1e-9
     if stats.joint_messages and not status.joint_states and status.rejected[MISSING_JOINT]:
-        raise BagError(f"no joint-state message on {streams.joint_topic} names every model "
+        raise RecordingError(f"no joint-state message on {streams.joint_topic} names every model "
                        f"joint (missing: "
                        f"{', '.join(_missing_joints(model, stats.unmatched_names))})",
                        source=source)
@@ -239,7 +240,7 @@ def _feed(streams: RecordedStreams, model: Model, sess: CalibrationSession,
                 missing_run += 1
                 stats.unmatched_names = tuple(what)
                 if missing_run >= MISSING_JOINT_LIMIT and not collector.accepted[0]:
-                    raise BagError(
+                    raise RecordingError(
                         f"joint-state messages on {streams.joint_topic} lack model joint(s) "
                         f"{', '.join(_missing_joints(model, what))} (they name "
                         f"{', '.join(what) or 'no joints'})", source=str(streams.info.path))
