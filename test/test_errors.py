@@ -15,7 +15,10 @@ import yaml
 from conftest import CONFIG, paper
 
 from poe_calibration import errors
+from poe_calibration.cli.main import main as cli_main
 from poe_calibration.core import errors as core_errors
+from poe_calibration.core.identify import Options, identify
+from poe_calibration.core.planning import candidates_within_limits, select_poses
 from poe_calibration.core.simulate import Setup, simulated_samples
 from poe_calibration.errors import (
     BagError,
@@ -35,7 +38,7 @@ from poe_calibration.io.model_yaml import load_model
 from poe_calibration.io.poses_csv import read_poses_csv
 from poe_calibration.io.samples_csv import read_samples_csv, write_samples_csv
 from poe_calibration.io.urdf import model_from_urdf
-from poe_calibration.session import SessionConfig
+from poe_calibration.session import CalibrationSession, SampleCollector, SessionConfig
 from poe_calibration.session import config as session_config
 from poe_calibration.session import errors as session_errors
 from poe_calibration.session.replay import replay
@@ -193,6 +196,68 @@ def test_what_the_replay_finds_in_a_bag_is_a_bag_error_naming_it(
 def test_a_bad_session_setting_is_a_config_error() -> None:
     err = raised(lambda: SessionConfig(window=-1.0), SettingError)
     assert isinstance(err, ConfigError) and err.setting == "window"
+
+
+# -- a bad option or setting value is a configuration error ---------------------------
+
+
+@pytest.mark.parametrize(("options", "named"), [
+    (Options(method="best"), "unknown method 'best'"),
+    (Options(weighting="equal"), "unknown weighting 'equal'"),
+    (Options(noise="guess"), "unknown noise 'guess'"),
+    (Options(noise_frame="camera"), "unknown noise frame 'camera'"),
+    (Options(compliance="maybe"), "unknown compliance 'maybe'"),
+    (Options(sigma_orientation=-1.0), "sigma_orientation must be one positive number"),
+    (Options(gravity=(0.0, 0.0, 0.0)), "gravity must be a non-zero 3-vector"),
+])
+def test_a_bad_fit_option_is_a_config_error_naming_it(options: Options, named: str) -> None:
+    nominal = paper("6dof", "nominal")
+    samples = simulated_samples(Setup(nominal, nominal, calibration_poses=8),
+                                np.random.default_rng(3))
+    err = raised(lambda: identify(nominal, samples, options), ConfigError)
+    assert named in str(err)
+
+
+def test_a_bad_session_or_planning_value_is_a_config_error() -> None:
+    model = load_model(NOMINAL)
+    err = raised(lambda: SessionConfig.for_model(model, false_motion=2.0), ConfigError)
+    assert err.source == "SessionConfig.for_model.false_motion"
+    err = raised(lambda: CalibrationSession(model.joint_names, targets=("T0",),
+                                            point_target="T9"), ConfigError)
+    assert err.source == "CalibrationSession.point_target" and "'T9'" in str(err)
+    err = raised(lambda: SampleCollector(model.joint_names, prismatic_joints=("slide",)),
+                 ConfigError)
+    assert "slide" in str(err)
+    cand = candidates_within_limits(model, 20, 1)
+    assert "unknown criterion 'A'" in str(raised(
+        lambda: select_poses(model, cand, 6, criterion="A"),  # type: ignore[arg-type]
+        ConfigError))
+    assert "at least 1, got 0" in str(raised(lambda: candidates_within_limits(model, 0),
+                                             ConfigError))
+
+
+@pytest.mark.parametrize(("argv", "named"), [
+    (["plan", str(NOMINAL), "--count", "50", "--candidates", "10"], "--count"),
+    (["plan", str(NOMINAL), "--count", "5", "--candidates", "0"], "--candidates"),
+])
+def test_the_cli_exits_2_naming_a_bad_option(argv: list[str], named: str,
+                                             capsys: pytest.CaptureFixture[str]) -> None:
+    assert cli_main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"poe-calibrate {argv[0]}: error: {named} ") and "Traceback" not in err
+
+
+def test_the_replay_names_a_point_target_the_model_lacks(
+        mb: ModuleType, tmp_path: Path) -> None:
+    bag = tmp_path / "poses"
+    mb.write_bag(bag, load_model(NOMINAL), mb.SimSpec(dwells=2))
+    run = subprocess.run([sys.executable, "-m", "poe_calibration.cli.main", "replay",
+                          str(bag), str(NOMINAL), "--point-target", "T9"],
+                         capture_output=True, text=True, timeout=120)
+    assert run.returncode == 2, run.stderr
+    assert run.stderr.startswith("poe-calibrate replay: error: --point-target 'T9' is not "
+                                 "a target of the model")
+    assert "Traceback" not in run.stderr
 
 
 def test_the_cli_prints_the_message_never_the_chain(tmp_path: Path) -> None:

@@ -24,7 +24,7 @@ from poe_calibration.core.metrics import model_error
 from poe_calibration.core.model import Measurement, Model, Target, random_theta
 from poe_calibration.core.samples import Samples
 from poe_calibration.core.simulate import camera_noise, tracker_noise
-from poe_calibration.errors import ModelError, SampleError
+from poe_calibration.errors import ConfigError, ModelError, SampleError
 from poe_calibration.io.model_yaml import load_model, model_from_dict, model_to_dict, save_model
 from poe_calibration.io.result import save_result
 from poe_calibration.io.samples_csv import (
@@ -175,19 +175,24 @@ def test_few_samples_and_noise_free_data() -> None:
 
 
 def test_bad_noise_options_are_refused() -> None:
+    """A bad option value is a configuration error; a bad noise of the model's own is
+    the model's."""
     nominal, truth = paper("6dof", "nominal"), paper("6dof", "strict")
     samples = noisy(truth, 40, 10, "measurement")
-    with pytest.raises(ModelError, match="unknown noise 'guess'"):
+    with pytest.raises(ConfigError, match="unknown noise 'guess'"):
         identify(nominal, samples, Options(noise="guess"))
-    with pytest.raises(ModelError, match="unknown noise frame 'camera'"):
+    with pytest.raises(ConfigError, match="unknown noise frame 'camera'"):
         identify(nominal, samples, Options(noise_frame="camera"))
-    with pytest.raises(ModelError, match="sigma_position must be one positive number or three"):
+    with pytest.raises(ConfigError, match="sigma_position must be one positive number or three"):
         identify(nominal, samples, Options(sigma_position=(0.1, 0.2)))
     points = Samples.of_points(nominal.joint_names, samples.theta, samples.positions,
                                np.zeros(len(samples), dtype=int))
     tracked = replace(nominal, targets=(Target("T0", np.zeros(3)),))
-    with pytest.raises(ModelError, match="noise frame 'tool' needs full poses"):
+    with pytest.raises(ConfigError, match="noise frame 'tool' needs full poses"):
         identify(tracked, points, Options(noise_frame="tool"))
+    unstated = replace(nominal, measurement=Measurement(-0.02, 2e-4))
+    with pytest.raises(ModelError, match=r"measurement\.sigma_position must be one positive"):
+        identify(unstated, samples, Options(noise="fixed"))
 
 
 def test_model_yaml_states_the_noise_frame_and_per_axis_sigmas(tmp_path: Path) -> None:

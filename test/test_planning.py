@@ -23,7 +23,7 @@ from poe_calibration.core.planning import (
 )
 from poe_calibration.core.samples import Samples
 from poe_calibration.core.simulate import measure
-from poe_calibration.errors import InsufficientDataError, ModelError, SampleError
+from poe_calibration.errors import ConfigError, InsufficientDataError, SampleError
 
 SIGMA_P, SIGMA_O = 0.02, 2e-4
 
@@ -101,9 +101,9 @@ def test_constrained_planning_and_bad_input() -> None:
     assert idx.shape == (5,)
     with pytest.raises(InsufficientDataError, match="plan at least 5"):
         select_poses(nominal, cand, 4)
-    with pytest.raises(ModelError, match="cannot choose 101"):
+    with pytest.raises(ConfigError, match="cannot choose 101"):
         select_poses(nominal, cand, 101)
-    with pytest.raises(ModelError, match="unknown criterion"):
+    with pytest.raises(ConfigError, match="unknown criterion"):
         select_poses(nominal, cand, 6, criterion="A")  # type: ignore[arg-type]
     with pytest.raises(SampleError, match=r"\(count, 6\)"):
         select_poses(nominal, cand[:, :5], 6)

@@ -11,7 +11,7 @@ import pytest
 
 from poe_calibration.core import se3
 from poe_calibration.core.kinematics import Chain
-from poe_calibration.errors import SampleError
+from poe_calibration.errors import ConfigError
 from poe_calibration.io.model_yaml import load_model
 from poe_calibration.session import CalibrationSession, SessionConfig
 
@@ -73,5 +73,5 @@ def test_the_dwell_it_stands_at_is_not_taken_twice(session) -> None:
 
 
 def test_the_model_scale_cannot_change(session) -> None:
-    with pytest.raises(SampleError, match="model"):
+    with pytest.raises(ConfigError, match="model"):
         session.reconfigure(dataclasses.replace(session.collector.config, length_scale=1.0))

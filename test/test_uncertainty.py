@@ -19,7 +19,7 @@ from poe_calibration.core.uncertainty import (
     predicted_accuracy,
     predicted_four_point,
 )
-from poe_calibration.errors import ModelError
+from poe_calibration.errors import ConfigError, ModelError
 
 SIGMA_P, SIGMA_O = 0.02, 2e-4  # the paper's noise, mm and rad
 
@@ -161,5 +161,7 @@ def test_compare_methods_needs_relations() -> None:
                                 np.random.default_rng(0))
     with pytest.raises(ModelError, match="no joint relations"):
         compare_methods(bare, samples)
-    with pytest.raises(ModelError, match="unknown test"):
+    with pytest.raises(ConfigError, match="unknown test"):
         compare_methods(nominal, samples, test="t")  # type: ignore[arg-type]
+    with pytest.raises(ConfigError, match=r"alpha must be in \(0, 1\), got 1.5"):
+        compare_methods(nominal, samples, alpha=1.5)

@@ -26,7 +26,7 @@ from poe_calibration.cli.main import COMMANDS
 from poe_calibration.core.dh import model_to_dh
 from poe_calibration.core.kinematics import Chain
 from poe_calibration.core.model import Model, random_theta
-from poe_calibration.errors import ModelError
+from poe_calibration.errors import ConfigError, ModelError
 from poe_calibration.io.dh import dh_from_dict, save_dh
 from poe_calibration.io.model_yaml import model_from_dict, save_model
 from poe_calibration.io.urdf import (
@@ -61,7 +61,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def _read(path: Path, args: argparse.Namespace) -> Model:
     if path.suffix == ".urdf":
         if not (args.base_link and args.tip_link):
-            raise ModelError("reading a URDF needs --base-link and --tip-link", source=str(path))
+            raise ConfigError("reading a URDF needs --base-link and --tip-link", source=str(path))
         return model_from_urdf(path, args.base_link, args.tip_link,
                                length_unit=args.length_unit or "m", source=str(path))
     try:
@@ -99,8 +99,8 @@ def run(args: argparse.Namespace) -> int:
     elif kind in ("urdf", "joint-origins"):
         if args.template:
             if not (args.base_link and args.tip_link):
-                raise ModelError("rewriting a --template URDF needs --base-link and "
-                                 "--tip-link (the chain's links in the template)")
+                raise ConfigError("rewriting a --template URDF needs --base-link and "
+                                  "--tip-link (the chain's links in the template)")
             base, tip = args.base_link, args.tip_link
             text = model_to_urdf(model, Path(args.template), base, tip)
         else:

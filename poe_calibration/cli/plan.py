@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from poe_calibration.cli.main import COMMANDS
+from poe_calibration.core.errors import ConfigError
 from poe_calibration.core.planning import (
     CRITERIA,
     candidates_within_limits,
@@ -53,6 +54,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.candidates < 1:
+        raise ConfigError(f"--candidates must be at least 1, got {args.candidates}")
+    if not 1 <= args.count <= args.candidates:
+        raise ConfigError(f"--count must be from 1 to --candidates ({args.candidates}), "
+                          f"got {args.count}")
     model = load_model(args.model)
     rng = np.random.default_rng(args.seed)
     cand = candidates_within_limits(model, args.candidates, rng)

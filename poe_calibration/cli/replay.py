@@ -25,7 +25,7 @@ from poe_calibration.cli.main import COMMANDS
 from poe_calibration.core.diagnosis import fit_warnings
 from poe_calibration.core.identify import identify, poorly_excited
 from poe_calibration.core.model import identifiable_dimension
-from poe_calibration.errors import InsufficientDataError
+from poe_calibration.errors import ConfigError, InsufficientDataError
 from poe_calibration.io.bags import DEFAULT_JOINT_TOPIC, DEFAULT_POSE_TOPIC, replay_bag
 from poe_calibration.io.result import replay_section, save_result
 from poe_calibration.io.samples_csv import write_points_csv, write_samples_csv
@@ -89,6 +89,10 @@ def add_parser(subparsers: Any) -> None:
 def run(args: argparse.Namespace) -> int:
     """Replay, identify, write; returns the exit code."""
     model = load_model_argument(args.model)
+    targets = [t.name for t in model.targets]
+    if args.point_target is not None and args.point_target not in targets:
+        raise ConfigError(f"--point-target {args.point_target!r} is not a target of the "
+                          f"model ({', '.join(targets) or 'it has none'})")
     config = SessionConfig.for_model(model, **{name: getattr(args, name)
                                           for name, _, _ in _STILLNESS})
     outcome = replay_bag(args.bag, model, joint_topic=args.joint_topic,

@@ -39,7 +39,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from poe_calibration.core import se3
-from poe_calibration.core.errors import ModelError
+from poe_calibration.core.errors import ConfigError
 
 if TYPE_CHECKING:
     from poe_calibration.core.model import Model
@@ -213,12 +213,13 @@ def gravity_torques(comp: Compliance, theta: Array) -> Array:
 
 def unit_gravity(gravity: Array | tuple[float, ...] | list[float] | None,
                  where: str = "gravity") -> Array:
-    """The unit gravity direction (default −z of the measurement frame)."""
+    """The unit gravity direction (default −z of the measurement frame); a bad one is a
+    :class:`ConfigError` (an option; the model file's reader names its field)."""
     g = np.asarray(DEFAULT_GRAVITY if gravity is None else gravity, dtype=float)
     norm = float(np.linalg.norm(g)) if g.shape == (3,) else 0.0
     if not np.isfinite(norm) or norm < 1e-9:
-        raise ModelError(f"{where} must be a non-zero 3-vector [x, y, z], got "
-                         f"{np.asarray(gravity).tolist()}", source=where)
+        raise ConfigError(f"{where} must be a non-zero 3-vector [x, y, z], got "
+                          f"{np.asarray(gravity).tolist()}", source=where)
     return g / norm
 
 

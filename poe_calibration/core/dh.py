@@ -42,7 +42,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from poe_calibration.core import se3
-from poe_calibration.core.errors import ModelError
+from poe_calibration.core.errors import ConfigError, ModelError
 from poe_calibration.core.model import LENGTH_UNITS, Joint, JointType, Model
 
 Array = NDArray[np.float64]
@@ -290,8 +290,8 @@ def model_to_dh(model: Model, convention: str = "dh") -> DHTable:
     joints are refused (a DH table has neither).
     """
     if convention not in CONVENTIONS:
-        raise ModelError(f"convention: expected one of {', '.join(CONVENTIONS)}, got "
-                         f"{convention!r}")
+        raise ConfigError(f"convention: expected one of {', '.join(CONVENTIONS)}, got "
+                          f"{convention!r}")
     lines: list[tuple[Array | None, Array]] = []  # (a point on the axis or None, axis)
     for j in model.joints:
         if j.type == "helical":

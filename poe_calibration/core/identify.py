@@ -158,20 +158,24 @@ def _check_targets(model: Model, samples: Samples) -> None:
 
 
 def _check_options(opt: Options) -> None:
+    """Every option value is one the fit knows, before any work: a bad one is a
+    :class:`ConfigError` naming the option (the CLI and the node exit 2 with it)."""
     if opt.method not in METHOD_CHOICES:
         raise ConfigError(f"unknown method {opt.method!r}; expected one of "
                           f"{', '.join(METHOD_CHOICES)}")
     if opt.weighting not in WEIGHTINGS:
-        raise ModelError(f"unknown weighting {opt.weighting!r}; expected whiten or none")
+        raise ConfigError(f"unknown weighting {opt.weighting!r}; expected whiten or none")
     if opt.noise not in noise_model.NOISE_MODES:
-        raise ModelError(f"unknown noise {opt.noise!r}; expected one of "
-                         f"{', '.join(noise_model.NOISE_MODES)}")
+        raise ConfigError(f"unknown noise {opt.noise!r}; expected one of "
+                          f"{', '.join(noise_model.NOISE_MODES)}")
     if opt.compliance is not None and opt.compliance not in compliance_model.MODES:
         raise ConfigError(f"unknown compliance {opt.compliance!r}; expected one of "
-                           f"{', '.join(compliance_model.MODES)}")
+                          f"{', '.join(compliance_model.MODES)}")
     if opt.noise_frame is not None and opt.noise_frame not in NOISE_FRAME_CHOICES:
-        raise ModelError(f"unknown noise frame {opt.noise_frame!r}; expected one of "
-                         f"{', '.join(NOISE_FRAME_CHOICES)}")
+        raise ConfigError(f"unknown noise frame {opt.noise_frame!r}; expected one of "
+                          f"{', '.join(NOISE_FRAME_CHOICES)}")
+    if opt.gravity is not None:  # checked here: compliance auto reads a failure as no term
+        compliance_model.unit_gravity(opt.gravity)
 
 
 @single_blas_thread

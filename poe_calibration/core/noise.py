@@ -40,7 +40,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from poe_calibration.core import se3
-from poe_calibration.core.errors import ModelError, SampleError
+from poe_calibration.core.errors import ConfigError, ModelError, PoeCalibrationError, SampleError
 from poe_calibration.core.model import Model
 from poe_calibration.core.samples import Samples
 
@@ -108,14 +108,17 @@ def _plain(x: Array) -> float | list[float]:
     return float(x[0]) if np.allclose(x, x[0], rtol=1e-12, atol=0) else [float(v) for v in x]
 
 
-def axes(value: float | tuple[float, ...] | Array, what: str) -> Array:
-    """A σ given as one number or one per axis, as (3,) positive numbers."""
+def axes(value: float | tuple[float, ...] | Array, what: str,
+         error: type[PoeCalibrationError] = ConfigError) -> Array:
+    """A σ given as one number or one per axis, as (3,) positive numbers; else ``error``
+    (a ConfigError for an option such as ``sigma_position``, a ModelError for the
+    model's own)."""
     a = np.asarray(value, dtype=float).reshape(-1)
     if a.size == 1:
         a = np.repeat(a, 3)
     if a.size != 3 or not np.all(np.isfinite(a)) or np.any(a <= 0):
-        raise ModelError(f"{what} must be one positive number or three (x, y, z), got "
-                         f"{np.asarray(value).tolist()}")
+        raise error(f"{what} must be one positive number or three (x, y, z), got "
+                    f"{np.asarray(value).tolist()}")
     return a
 
 
@@ -126,21 +129,23 @@ def initial(model: Model, samples: Samples, frame: str,
     paper's 0.02 mm, 0.0002 rad), in ``frame``; one row per target for target positions."""
     check_frame(frame, samples)
     meas = model.default_measurement()
-    pos = axes(meas.position_sigmas() if position is None else position, "sigma_position")
-    ori = axes(meas.orientation_sigmas() if orientation is None else orientation,
-               "sigma_orientation")
+    pos = (axes(position, "sigma_position") if position is not None else
+           axes(meas.position_sigmas(), "measurement.sigma_position", ModelError))
+    ori = (axes(orientation, "sigma_orientation") if orientation is not None else
+           axes(meas.orientation_sigmas(), "measurement.sigma_orientation", ModelError))
     if samples.position_only:
         pos = np.tile(pos, (max(len(model.targets), 1), 1))
     return Noise(frame, pos, ori)
 
 
 def check_frame(frame: str, samples: Samples) -> None:
+    """The noise frame (an option, else the model's) is one these samples can have."""
     if frame not in NOISE_FRAMES:
-        raise ModelError(f"unknown noise frame {frame!r}; expected one of "
-                         f"{', '.join(NOISE_FRAMES)}")
+        raise ConfigError(f"unknown noise frame {frame!r}; expected one of "
+                          f"{', '.join(NOISE_FRAMES)}")
     if frame == "tool" and samples.position_only:
-        raise ModelError("noise frame 'tool' needs full poses: a target position has no "
-                         "measured orientation to turn the noise with; use 'measurement'")
+        raise ConfigError("noise frame 'tool' needs full poses: a target position has no "
+                          "measured orientation to turn the noise with; use 'measurement'")
 
 
 def frame_map(samples: Samples, frame: str) -> Array:

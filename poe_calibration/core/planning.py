@@ -28,7 +28,12 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from poe_calibration.core.errors import InsufficientDataError, ModelError, SampleError
+from poe_calibration.core.errors import (
+    ConfigError,
+    InsufficientDataError,
+    ModelError,
+    SampleError,
+)
 from poe_calibration.core.identify import linearised
 from poe_calibration.core.kinematics import Chain
 from poe_calibration.core.model import Model, random_theta
@@ -45,7 +50,7 @@ def candidates_within_limits(model: Model, count: int,
     """``count`` random joint vectors (count, n), uniform within the joint limits
     (±π where a joint has none), the candidates of :func:`select_poses`."""
     if count < 1:
-        raise ModelError(f"the candidate count must be at least 1, got {count}")
+        raise ConfigError(f"the candidate count must be at least 1, got {count}")
     gen = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
     return random_theta(model, count, gen)
 
@@ -74,7 +79,6 @@ def with_candidate_compliance(model: Model, theta: Array) -> Model:
     (``core.compliance``, unit masses from the geometry unless the model has its own),
     so that a plan also determines its coefficients; the model itself where no joint
     carries a varying gravity torque."""
-    from poe_calibration.core.errors import ConfigError
     from poe_calibration.core.identify import with_compliance
 
     g = Chain.from_model(model).forward(theta)
@@ -93,7 +97,7 @@ def criterion_value(jac: Array, criterion: Criterion = "D") -> float:
     """log det(JᵀJ) ("D") or the O1 index ("O1") of stacked blocks ``jac`` (m, 6, p)
     (-inf / 0 when JᵀJ is singular)."""
     if criterion not in CRITERIA:
-        raise ModelError(f"unknown criterion {criterion!r}; expected D or O1")
+        raise ConfigError(f"unknown criterion {criterion!r}; expected D or O1")
     flat = jac.reshape(-1, jac.shape[-1])
     if criterion == "D":
         return _logdet(flat.T @ flat)
@@ -149,11 +153,11 @@ def plan_poses(model: Model, candidates: Array, count: int, criterion: Criterion
     criterion reported is that of the unregularised JᵀJ.
     """
     if criterion not in CRITERIA:
-        raise ModelError(f"unknown criterion {criterion!r}; expected D or O1")
+        raise ConfigError(f"unknown criterion {criterion!r}; expected D or O1")
     jac_all = pose_jacobians(model, candidates, method)
     c, _, p = jac_all.shape
     if not 1 <= count <= c:
-        raise ModelError(f"cannot choose {count} poses from {c} candidates")
+        raise ConfigError(f"cannot choose {count} poses from {c} candidates")
     if 6 * count < p:
         need = -(-p // 6)
         raise InsufficientDataError(

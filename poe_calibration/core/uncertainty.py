@@ -28,7 +28,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from poe_calibration.core import se3
-from poe_calibration.core.errors import InsufficientDataError, ModelError
+from poe_calibration.core.errors import ConfigError, InsufficientDataError, ModelError
 from poe_calibration.core.identify import Options, Result, identify, linearised
 from poe_calibration.core.kinematics import Chain
 from poe_calibration.core.metrics import arm_of, tool_points
@@ -287,9 +287,9 @@ def compare_methods(model: Model, samples: Samples, *, test: Test = "F", alpha: 
     from scipy import stats  # slow to import: only this test needs it
 
     if test not in ("F", "chi2"):
-        raise ModelError(f"unknown test {test!r}; expected F or chi2")
+        raise ConfigError(f"unknown test {test!r}; expected F or chi2")
     if not 0.0 < alpha < 1.0:
-        raise ModelError(f"alpha must be in (0, 1), got {alpha}")
+        raise ConfigError(f"alpha must be in (0, 1), got {alpha}")
     if not model.constraints:
         raise ModelError("the model declares no joint relations: the constrained fit is the "
                          "free one, there is nothing to compare")

@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from poe_calibration.core import compliance as cm
-from poe_calibration.core.errors import ModelError
+from poe_calibration.core.errors import ConfigError, ModelError
 from poe_calibration.core.model import Model
 
 _KEYS = {"mode", "source", "gravity", "masses", "payload", "terms", "coefficient_unit",
@@ -105,7 +105,7 @@ def read_compliance(raw: Any, model: Model, source: str) -> Model:
     try:
         gravity = cm.unit_gravity(None if raw.get("gravity") is None else
                                   _vector(source, raw["gravity"], "gravity", 3))
-    except ModelError as err:
+    except ConfigError as err:
         raise _fail(source, "gravity", str(err)) from err
     comp = _term(raw, model, gravity, source)
     return replace(model, compliance=comp, compliance_mode=mode)

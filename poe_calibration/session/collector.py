@@ -53,7 +53,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from poe_calibration.errors import InsufficientDataError, SampleError
+from poe_calibration.errors import ConfigError, InsufficientDataError, SampleError
 from poe_calibration.session.config import SessionConfig
 from poe_calibration.session.stream import StreamBuffer
 from poe_calibration.session.window import (
@@ -135,7 +135,8 @@ class SampleCollector:
         prismatic_joints = set(prismatic_joints) | set(self.config.prismatic_joints)
         unknown = prismatic_joints - set(self.joint_names)
         if unknown:
-            raise SampleError(f"prismatic joints {sorted(unknown)} are not model joints")
+            raise ConfigError(f"prismatic joints {sorted(unknown)} are not model joints",
+                              source="SampleCollector.prismatic_joints")
         self.on_sample = on_sample
         self.on_clock_jump = on_clock_jump
         self._time_offset = 0.0
@@ -341,7 +342,7 @@ class SampleCollector:
         """
         if (config.length_scale, config.prismatic_joints) != (
                 self.config.length_scale, self.config.prismatic_joints):
-            raise SampleError("length_scale and prismatic_joints are the model's: they "
+            raise ConfigError("length_scale and prismatic_joints are the model's: they "
                               "cannot change in a running session", source="reconfigure")
         switched_on = config.auto_capture and not self.config.auto_capture
         self.config = config

@@ -120,6 +120,7 @@ class SessionConfig:
 
         Raises:
             SettingError: an unknown or out-of-range setting (``setting`` names it).
+            ConfigError: a ``tracker_rate`` or ``false_motion`` out of range.
         """
         from poe_calibration.session.stillness import still_sigmas
 
@@ -130,6 +131,9 @@ class SessionConfig:
         if not (tracker_rate > 0 and math.isfinite(tracker_rate)):
             raise ConfigError(f"must be a positive finite rate, got {tracker_rate!r}",
                               source="SessionConfig.for_model.tracker_rate")
+        if not 0.0 < false_motion < 1.0:
+            raise ConfigError(f"must be a probability in (0, 1), got {false_motion!r}",
+                              source="SessionConfig.for_model.false_motion")
         window = cls(**given).window  # the given settings checked before they are used
         meas = model.default_measurement()
         k_position, k_orientation = still_sigmas(math.ceil(window * tracker_rate),

@@ -148,7 +148,7 @@ def replay(streams: RecordedStreams, model: Model, *, config: SessionConfig | No
         RecordingError: the model has no targets for a point recording; joint states
             that lack a model joint; a bad recording (from ``streams``: a bag's
             :class:`~poe_calibration.io.errors.BagError`).
-        SampleError: a ``point_target`` that is not a target of the model.
+        ConfigError: a ``point_target`` that is not a target of the model.
         InsufficientDataError: the offset cannot be estimated (too little motion).
     """
     cfg = config or SessionConfig.for_model(model)

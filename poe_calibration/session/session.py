@@ -11,7 +11,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from poe_calibration.core.samples import Samples
-from poe_calibration.errors import SampleError
+from poe_calibration.errors import ConfigError
 from poe_calibration.session.buffer import SampleBuffer, SampleSink
 from poe_calibration.session.collector import SampleCollector
 from poe_calibration.session.config import SessionConfig
@@ -67,7 +67,9 @@ class CalibrationSession:
             ``targets`` (None: such points are rejected as ``unknown_target``).
 
     Raises:
-        SampleError: bad joint or target names, or a ``point_target`` that is not a target.
+        SampleError: bad joint or target names.
+        ConfigError: a ``point_target`` that is not a target (a setting: the CLI's
+            ``--point-target``, the node's ``point_target``).
     """
 
     def __init__(self, joint_names: Sequence[str], config: SessionConfig | None = None, *,
@@ -77,7 +79,7 @@ class CalibrationSession:
                  targets: Sequence[str] | None = None,
                  point_target: str | None = None) -> None:
         if point_target and (targets is None or point_target not in targets):
-            raise SampleError(f"{point_target!r} is not a target of the model "
+            raise ConfigError(f"{point_target!r} is not a target of the model "
                               f"({', '.join(targets or ()) or 'no targets'})",
                               source="CalibrationSession.point_target")
         self.point_target = point_target or None
