@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 
 PACKAGE = Path(__file__).resolve().parent.parent / "poe_calibration"
-SHARED = {"errors", "progress", "_exports"}  # small modules any layer above core may use
+SHARED = {"errors", "_exports"}  # small modules any layer above core may use
 ALLOWED = {
     "core": {"core", "_exports"},
     "session": {"core", "session"} | SHARED,

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import io
 import shutil
 import subprocess
 import sys
@@ -14,16 +15,22 @@ import pytest
 import yaml
 from conftest import run_cli
 
+from poe_calibration.cli import progress as progress_module
+from poe_calibration.cli.main import main
+from poe_calibration.cli.progress import Progress
 from poe_calibration.core.identify import Options, identify
 from poe_calibration.core.metrics import model_error
 from poe_calibration.core.model import random_theta
+from poe_calibration.io.bags import replay_bag
 from poe_calibration.io.model_yaml import load_model
 from poe_calibration.io.samples_csv import read_samples_csv
+from poe_calibration.session.replay import PROGRESS_STRIDE
 
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPT = Path(sys.executable).parent / "poe-calibrate"
 BAGS = ROOT / "bags"
 UM = 1e-3  # a micrometre in mm
+NOMINAL_6DOF = ROOT / "config/paper_6dof/nominal.yaml"
 
 
 def cli(*args: str | Path) -> subprocess.CompletedProcess[str]:
@@ -154,3 +161,65 @@ def test_truncated_or_corrupt_file(tmp_path: Path, damage: str) -> None:
 def test_missing_bag() -> None:
     _check_error(cli(ROOT / "no_such_bag", ROOT / "config/paper_6dof/nominal.yaml"),
                  "no such file")
+
+
+# -- progress: a callback below the CLI, the terminal bar in it ----------------------------
+
+
+class Terminal(io.StringIO):
+    """A stream that says it is a terminal, so the progress bar draws on it."""
+
+    def isatty(self) -> bool:
+        return True
+
+
+@pytest.mark.parametrize("estimate_offset", [False, True])
+def test_the_replay_reports_its_progress_through_a_callback(estimate_offset: bool) -> None:
+    calls: list[tuple[int, int]] = []
+    out = replay_bag(BAGS / "paper_6dof_session", load_model(NOMINAL_6DOF),
+                     estimate_offset=estimate_offset,
+                     progress=lambda done, total: calls.append((done, total)))
+    done = [d for d, _ in calls]
+    total = out.stats.messages
+    assert total > 3 * PROGRESS_STRIDE and calls[0] == (0, total) and calls[-1] == (total, total)
+    assert done == sorted(done) and len(set(done)) == len(done)  # monotone, no repeats
+    assert done[1:-1] == list(range(PROGRESS_STRIDE, total, PROGRESS_STRIDE))
+    assert {t for _, t in calls} == {total}  # the bag's count is what it holds
+
+
+def test_the_progress_bar_starts_its_clock_at_zero_done(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    now = [100.0]
+    monkeypatch.setattr(progress_module.time, "perf_counter", lambda: now[0])
+    tty = Terminal()
+    bar = Progress("replay x", stream=tty, unit=" msgs")
+    now[0] += 30.0  # a first pass (the clock offset) before the counted one
+    bar(0, 10)
+    now[0] += 2.0
+    bar(5, 10)
+    now[0] += 2.0
+    bar(10, 10)
+    bar.close()
+    lines = tty.getvalue().split("\r")[1:]
+    assert lines[1].startswith("replay x [###############               ]  50.0% 5/10 msgs")
+    assert lines[1].endswith("   2.0 s (eta    2 s)")
+    assert lines[2] == ("replay x [##############################] 100.0% 10/10 msgs"
+                        "    4.0 s (eta    0 s)\n")
+    silent = io.StringIO()  # not a terminal: nothing drawn
+    quiet = Progress("replay x", stream=silent)
+    quiet(10, 10)
+    quiet.close()
+    assert silent.getvalue() == ""
+
+
+def test_the_replay_command_draws_its_bar_on_a_terminal(
+        monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
+    tty = Terminal()
+    monkeypatch.setattr(sys, "stderr", tty)
+    assert main(["replay", str(BAGS / "paper_6dof_session"), str(NOMINAL_6DOF),
+                 "--method", "free"]) == 0
+    drawn = tty.getvalue()
+    assert drawn.startswith("\rreplay paper_6dof_session [")
+    last = drawn.split("\r")[-1]
+    assert " 100.0% " in last and " msgs " in last and last.endswith("\n")
+    assert "60 samples from 60 dwells" in capsys.readouterr().out

@@ -22,6 +22,7 @@ from poe_calibration.cli.common import (
     report_warnings,
 )
 from poe_calibration.cli.main import COMMANDS
+from poe_calibration.cli.progress import Progress
 from poe_calibration.core.diagnosis import fit_warnings
 from poe_calibration.core.identify import identify, poorly_excited
 from poe_calibration.core.model import identifiable_dimension
@@ -95,12 +96,16 @@ def run(args: argparse.Namespace) -> int:
                           f"model ({', '.join(targets) or 'it has none'})")
     config = SessionConfig.for_model(model, **{name: getattr(args, name)
                                           for name, _, _ in _STILLNESS})
-    outcome = replay_bag(args.bag, model, joint_topic=args.joint_topic,
-                         pose_topic=args.pose_topic, config=config,
-                         time_offset=args.time_offset,
-                         estimate_offset=args.estimate_time_offset,
-                         max_offset=args.max_offset_search, progress=sys.stderr,
-                         point_target=args.point_target)
+    bar = Progress(f"replay {args.bag.name}", unit=" msgs")  # drawn on a terminal only
+    try:
+        outcome = replay_bag(args.bag, model, joint_topic=args.joint_topic,
+                             pose_topic=args.pose_topic, config=config,
+                             time_offset=args.time_offset,
+                             estimate_offset=args.estimate_time_offset,
+                             max_offset=args.max_offset_search, progress=bar,
+                             point_target=args.point_target)
+    finally:
+        bar.close()
     text = sys.stderr if args.json else sys.stdout
     _print_replay(outcome, text)
     samples = outcome.samples

@@ -43,9 +43,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from poe_calibration.cli.progress import Progress
     from poe_calibration.core.simulate import Setup, monte_carlo
     from poe_calibration.io.model_yaml import load_model
-    from poe_calibration.progress import Progress
 
     methods = tuple(m for m in args.methods.split(",") if m)
     bad = [m for m in methods if m not in METHODS]

@@ -29,13 +29,18 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from functools import cache
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, TextIO
+from typing import TYPE_CHECKING, Any
 
 from poe_calibration.core.model import Model
 from poe_calibration.io.cdr import JointStateDecoder, PointStampedDecoder, PoseOnlyDecoder
 from poe_calibration.io.errors import BagError
 from poe_calibration.session import CalibrationSession, RecordingError, SessionConfig
-from poe_calibration.session.replay import RecordedMessage, ReplayOutcome, replay
+from poe_calibration.session.replay import (
+    ProgressCallback,
+    RecordedMessage,
+    ReplayOutcome,
+    replay,
+)
 
 __all__ = ["DEFAULT_JOINT_TOPIC", "DEFAULT_POSE_TOPIC", "JOINT_STATE", "POINT_STAMPED",
            "POSE_STAMPED", "BagInfo", "BagStreams", "TopicSummary", "check_topics",
@@ -256,7 +261,7 @@ class BagStreams:
 def replay_bag(path: str | Path, model: Model, *, joint_topic: str = DEFAULT_JOINT_TOPIC,
                pose_topic: str = DEFAULT_POSE_TOPIC, config: SessionConfig | None = None,
                time_offset: float | None = None, estimate_offset: bool = False,
-               max_offset: float = 0.5, progress: TextIO | None = None,
+               max_offset: float = 0.5, progress: ProgressCallback | None = None,
                session: CalibrationSession | None = None,
                point_target: str | None = None) -> ReplayOutcome:
     """Replay a bag (a rosbag2 folder or a bare ``.mcap``) through a calibration session:

@@ -21,17 +21,16 @@ node recorded therefore captures the node's samples and counts its rejections.
 from __future__ import annotations
 
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Protocol, TextIO
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
 
 from poe_calibration.core.model import Model
 from poe_calibration.core.samples import Samples
-from poe_calibration.progress import Progress
 from poe_calibration.session.clock import estimate_time_offset
 from poe_calibration.session.collector import MISSING_JOINT, OUT_OF_ORDER
 from poe_calibration.session.config import SessionConfig
@@ -41,12 +40,16 @@ from poe_calibration.session.messages import message_stamp
 from poe_calibration.session.session import CalibrationSession
 from poe_calibration.session.window import CapturedSample
 
-__all__ = ["RecordedMessage", "RecordedStreams", "RecordingInfo", "ReplayOutcome",
-           "ReplayStats", "replay"]
+__all__ = ["ProgressCallback", "RecordedMessage", "RecordedStreams", "RecordingInfo",
+           "ReplayOutcome", "ReplayStats", "replay"]
 
 MISSING_JOINT_LIMIT = 100  # joint states lacking a model joint, none accepted: error
 OFFSET_ROWS = 100_000  # rows kept per stream for the clock-offset estimate (decimated)
 MONITOR_STRIDE = 4  # the dwell monitor looks at every 4th joint state
+PROGRESS_STRIDE = 1024  # messages between two progress reports
+
+ProgressCallback = Callable[[int, int], None]
+"""Called with ``(messages done, messages in all)`` as a replay goes."""
 
 RecordedMessage = tuple[bool, int, int, int, Any, Any]
 """One recorded message: ``(is_joint_state, log_ns, sec, nanosec, what, values)``, with
@@ -126,7 +129,7 @@ class ReplayOutcome:
 
 def replay(streams: RecordedStreams, model: Model, *, config: SessionConfig | None = None,
            time_offset: float | None = None, estimate_offset: bool = False,
-           max_offset: float = 0.5, progress: TextIO | None = None,
+           max_offset: float = 0.5, progress: ProgressCallback | None = None,
            session: CalibrationSession | None = None,
            point_target: str | None = None) -> ReplayOutcome:
     """Stream a recording's joint states and tracker readings through a session.
@@ -140,7 +143,10 @@ def replay(streams: RecordedStreams, model: Model, *, config: SessionConfig | No
         estimate_offset: estimate that offset from the two streams first (an extra pass)
             and use it.
         max_offset: the largest offset searched when estimating (s).
-        progress: where a progress bar goes if it is a terminal (default: stderr).
+        progress: called with ``(done, total)`` messages of the main pass: at its start
+            (0), every :data:`PROGRESS_STRIDE` messages and at its end (done == total);
+            the CLI draws its terminal bar with it. ``total`` is the recording's count,
+            raised to ``done`` if the recording holds more.
         session: a session to feed (default: a new one for ``model`` and ``config``).
         point_target: for target points, the target of points whose frame_id names none.
 
@@ -179,12 +185,7 @@ def replay(streams: RecordedStreams, model: Model, *, config: SessionConfig | No
         elif time_offset is not None:
             stats.time_offset = float(time_offset)
         sess.time_offset = stats.time_offset
-        bar = Progress(f"replay {streams.info.path.name}", streams.count(), progress,
-                       unit=" msgs")
-        try:
-            _feed(streams, model, sess, monitor, stats, bar)
-        finally:
-            bar.close()
+        _feed(streams, model, sess, monitor, stats, progress)
     finally:
         sess.on_sample = previous_hook
     monitor.finish()
@@ -210,7 +211,8 @@ def _missing_joints(model: Model, names: Sequence[str]) -> list[str]:
 
 
 def _feed(streams: RecordedStreams, model: Model, sess: CalibrationSession,
-          monitor: DwellMonitor, stats: ReplayStats, bar: Progress) -> None:
+          monitor: DwellMonitor, stats: ReplayStats,
+          progress: ProgressCallback | None) -> None:
     """The main pass: feed every message, in log-time order, as the node does."""
     receive_joint, receive_pose = sess.receive_joint_state, sess.receive_pose
     receive_point = sess.receive_point
@@ -221,10 +223,13 @@ def _feed(streams: RecordedStreams, model: Model, sess: CalibrationSession,
     stamps_before = sess.status().receive_time_stamps
     missing_run = 0
     n = n_joint = n_pose = 0
+    total = streams.count() if progress is not None else 0
+    if progress is not None:
+        progress(0, total)
     for is_joint, log_ns, sec, nsec, what, values in streams.messages():
         n += 1
-        if not n & 1023:
-            bar.update(n)
+        if progress is not None and not n % PROGRESS_STRIDE:
+            progress(n, max(total, n))
         if is_joint:
             n_joint += 1
             reason = receive_joint(sec, nsec, log_ns, what, values)
@@ -253,7 +258,8 @@ def _feed(streams: RecordedStreams, model: Model, sess: CalibrationSession,
             stats.time_jumps += collector.clock_jumps - jumps
             jumps = collector.clock_jumps
             monitor.reset()
-    bar.update(n)
+    if progress is not None:
+        progress(n, n)
     stats.messages, stats.joint_messages, stats.pose_messages = n, n_joint, n_pose
     stats.log_time_stamps = sess.status().receive_time_stamps - stamps_before
 

@@ -1,7 +1,9 @@
 """A one-line progress bar on stderr, drawn only when the stream is a terminal.
 
-Shared by the long-running commands (bag replay, Monte Carlo); redrawn at most ten
-times a second so it costs nothing in a hot loop.
+The terminal is the CLI's: the layers below report progress through a ``(done, total)``
+callback (``core.simulate.monte_carlo``, ``session.replay.replay``), and the long-running
+commands (``replay``, ``simulate``) pass a :class:`Progress` as that callback. It is
+redrawn at most ten times a second, so it costs nothing in a hot loop.
 """
 
 from __future__ import annotations
@@ -12,7 +14,11 @@ from typing import TextIO
 
 
 class Progress:
-    """``bar.update(done)`` (or ``bar(done, total)``) redraws; ``close()`` ends the line."""
+    """``bar(done, total)`` (or ``bar.update(done)``) redraws; ``close()`` ends the line.
+
+    A call with ``done == 0`` restarts the clock: work before it (a replay's clock-offset
+    pass) does not count in the elapsed time and the estimate of what is left.
+    """
 
     def __init__(self, label: str, total: int = 0, stream: TextIO | None = None,
                  unit: str = "") -> None:
@@ -25,6 +31,8 @@ class Progress:
 
     def __call__(self, done: int, total: int) -> None:
         self.total = total
+        if done == 0:
+            self._t0 = time.perf_counter()
         self.update(done)
 
     def update(self, done: int) -> None:
