@@ -56,11 +56,6 @@ def seconds_to_stamp(seconds: float) -> Time:
 
 # -- incoming streams ------------------------------------------------------------------
 
-def joint_state_fields(msg: JointState) -> tuple[float, Sequence[str], Sequence[float]]:
-    """(stamp s, names, positions rad or m) of a JointState, for the session."""
-    return stamp_to_seconds(msg.header.stamp), msg.name, msg.position
-
-
 def pose_fields(msg: PoseStamped) -> tuple[float, tuple[float, float, float],
                                           tuple[float, float, float, float]]:
     """(stamp s, position m, quaternion x, y, z, w) of a PoseStamped, for the session."""

@@ -226,7 +226,6 @@ PARAMETERS: dict[str, Spec] = {
     "next_pose_period": Spec(2.0, "Least time between next-pose updates (s).",
                              range=(0.01, 3600.0), expects="a positive number of seconds"),
 }
-READ_ONLY = frozenset(name for name, spec in PARAMETERS.items() if spec.read_only)
 _TYPE_NAMES = {bool: "a boolean (true/false)", int: "an integer", float: "a double (e.g. 1.0)",
                str: "a string"}
 

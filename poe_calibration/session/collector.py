@@ -144,7 +144,6 @@ class SampleCollector:
         self._counters = _Counters()
         self._joint_scale = np.array([self.config.length_scale if name in prismatic_joints
                                       else 1.0 for name in self.joint_names])
-        self._name_index = {name: i for i, name in enumerate(self.joint_names)}
         self._cached_names: tuple[str, ...] | None = None
         self._cached_index: NDArray[np.intp] | None = None
         horizon = 2 * self.config.window + self.config.max_time_offset + 0.1
