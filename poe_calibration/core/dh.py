@@ -42,7 +42,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from poe_calibration.core import se3
-from poe_calibration.core.errors import ModelError
+from poe_calibration.core.errors import ConfigError, ModelError
 from poe_calibration.core.model import LENGTH_UNITS, Joint, JointType, Model
 
 Array = NDArray[np.float64]
@@ -227,7 +227,7 @@ def _first_perp(z: Array, *candidates: Array) -> Array:
 
 
 def _project(point: Array, line_p: Array, line_z: Array) -> Array:
-    return line_p + ((point - line_p) @ line_z) * line_z
+    return se3.foot_on_axis(line_p, line_z, point)
 
 
 def _normal(p1: Array, z1: Array, p2: Array, z2: Array, ref: Array,
@@ -290,8 +290,8 @@ def model_to_dh(model: Model, convention: str = "dh") -> DHTable:
     joints are refused (a DH table has neither).
     """
     if convention not in CONVENTIONS:
-        raise ModelError(f"convention: expected one of {', '.join(CONVENTIONS)}, got "
-                         f"{convention!r}")
+        raise ConfigError(f"convention: expected one of {', '.join(CONVENTIONS)}, got "
+                          f"{convention!r}")
     for j in model.joints:
         if j.type == "helical":
             raise ModelError(f"joint {j.name!r}: a helical joint has no DH form")

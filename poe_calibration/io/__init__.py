@@ -30,6 +30,7 @@ if TYPE_CHECKING:
     from poe_calibration.io.dh import model_from_dh as model_from_dh
     from poe_calibration.io.dh import model_to_dh as model_to_dh
     from poe_calibration.io.dh import save_dh as save_dh
+    from poe_calibration.io.errors import BagError as BagError
     from poe_calibration.io.model_yaml import load_model as load_model
     from poe_calibration.io.model_yaml import model_from_dict as model_from_dict
     from poe_calibration.io.model_yaml import model_to_dict as model_to_dict

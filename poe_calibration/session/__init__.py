@@ -14,7 +14,8 @@ offline replay call it identically: each message's own fields go to one
 * :mod:`.session`: collector + sample buffer + durable log;
 * :mod:`.replay`: recorded streams through a session (the bag replay's loop), with
   :mod:`.dwells` (dwells that gave no sample, and the collector's reason why);
-* :mod:`.clock`: the clock offset between two streams.
+* :mod:`.clock`: the clock offset between two streams;
+* :mod:`.errors`: the layer's errors (:class:`SettingError`, :class:`RecordingError`).
 
 What users import from here is the ``if TYPE_CHECKING:`` block of imports below,
 which is also ``__all__``; each name loads its module on first use. (The replay itself
@@ -34,9 +35,10 @@ if TYPE_CHECKING:
     from poe_calibration.session.collector import REJECTION_REASONS as REJECTION_REASONS
     from poe_calibration.session.collector import SampleCollector as SampleCollector
     from poe_calibration.session.config import SessionConfig as SessionConfig
-    from poe_calibration.session.config import SettingError as SettingError
     from poe_calibration.session.dwells import DwellMonitor as DwellMonitor
     from poe_calibration.session.dwells import MissedDwell as MissedDwell
+    from poe_calibration.session.errors import RecordingError as RecordingError
+    from poe_calibration.session.errors import SettingError as SettingError
     from poe_calibration.session.messages import message_stamp as message_stamp
     from poe_calibration.session.messages import point_target_of as point_target_of
     from poe_calibration.session.replay import ReplayOutcome as ReplayOutcome

@@ -7,18 +7,12 @@ from dataclasses import dataclass, fields
 from typing import TYPE_CHECKING, Any
 
 from poe_calibration.core.errors import ConfigError
+from poe_calibration.session.errors import SettingError
 
 if TYPE_CHECKING:
     from poe_calibration.core.model import Model
 
-class SettingError(ConfigError):
-    """A session setting is out of range: :attr:`setting` names it (the node maps it to its
-    parameter of the same name, the CLI to its option)."""
-
-    def __init__(self, setting: str, message: str) -> None:
-        self.setting = setting
-        super().__init__(message, source=f"SessionConfig.{setting}")
-
+__all__ = ["DEFAULT_FALSE_MOTION", "DEFAULT_TRACKER_RATE", "SessionConfig", "SettingError"]
 
 DEFAULT_TRACKER_RATE = 1000.0  # Hz assumed by for_model (conservative: more readings)
 DEFAULT_FALSE_MOTION = 1e-7  # P(a still window is called moving) per evaluation
@@ -126,6 +120,7 @@ class SessionConfig:
 
         Raises:
             SettingError: an unknown or out-of-range setting (``setting`` names it).
+            ConfigError: a ``tracker_rate`` or ``false_motion`` out of range.
         """
         from poe_calibration.session.stillness import still_sigmas
 
@@ -136,6 +131,9 @@ class SessionConfig:
         if not (tracker_rate > 0 and math.isfinite(tracker_rate)):
             raise ConfigError(f"must be a positive finite rate, got {tracker_rate!r}",
                               source="SessionConfig.for_model.tracker_rate")
+        if not 0.0 < false_motion < 1.0:
+            raise ConfigError(f"must be a probability in (0, 1), got {false_motion!r}",
+                              source="SessionConfig.for_model.false_motion")
         window = cls(**given).window  # the given settings checked before they are used
         meas = model.default_measurement()
         k_position, k_orientation = still_sigmas(math.ceil(window * tracker_rate),
