@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import os
 import re
+import time
 from pathlib import Path
 
 import numpy as np
@@ -260,11 +261,17 @@ def test_a_lost_tracker_pauses_the_run_instead_of_capturing(rig) -> None:
     assert not second.result().accepted  # one run at a time
     off = rig.ros2("param", "set", "/sim_robot", "tracker_on", "false")
     assert "Set parameter successful" in off.stdout, off
+    silent_from = time.time()  # sim_robot publishes no pose after the set returned
     assert rig.spin_until(lambda: any(s.startswith("paused: no tracker") for s in states),
                           GUARD), states
+    # a dwell measured before the tracker went silent may still become a sample (and the
+    # status report it) just after the pause: let it land, then nothing more may come
+    rig.spin_for(1.0)
     paused_at = _samples(rig)
     rig.spin_for(3.0)
     assert _samples(rig) == paused_at  # nothing captured while the tracker is silent
+    logged = read_samples_csv(rig.work / "session" / "samples.csv", TRUTH.joint_names)
+    assert np.all(logged.stamps <= silent_from), logged.stamps[-3:] - silent_from
     assert states[-1].startswith("paused: no tracker"), states[-5:]
     on = rig.ros2("param", "set", "/sim_robot", "tracker_on", "true")
     assert "Set parameter successful" in on.stdout, on
