@@ -118,6 +118,28 @@ def test_method_auto_chooses_by_held_out_error() -> None:
     assert labels[2:] == ["prior 0.3 mm, 0.3 mrad", "prior 1 mm, 1 mrad", "prior 3 mm, 3 mrad"]
 
 
+def test_held_out_rows_do_not_depend_on_where_the_fold_refits_start() -> None:
+    """The k-fold refits start from the fits on every sample, and method auto takes the
+    free row from the compliance choice: both must give what refits from the nominal
+    give, fold by fold (the same minimum of each fold's cost)."""
+    from poe_calibration.core.selection import k_fold
+
+    compliant = load_model(CONFIG / "compliant.yaml")
+    samples = _samples(compliant, 60, 5)
+    result = identify(NOMINAL, samples, Options(method="auto", compliance="auto"))
+    sel, choice = result.compliance, result.method_choice
+    assert sel is not None and sel.kept and choice is not None
+    assert sel.held_out_noise is not None
+    on = Options(method="free", compliance="on")
+    # cold: the free fit with the term and the constrained one, both from the nominal
+    cold, cold_pos = k_fold([(NOMINAL, on), (NOMINAL, replace(on, method="constrained"))],
+                            samples, sel.held_out_noise)
+    assert choice.table[0][0] == "free" and choice.table[1][0].startswith("constrained")
+    np.testing.assert_allclose([row[1] for row in choice.table[:2]], cold, rtol=1e-6)
+    np.testing.assert_allclose([row[2] for row in choice.table[:2]], cold_pos, rtol=1e-6)
+    np.testing.assert_allclose(sel.held_out[1], cold[0], rtol=1e-6)
+
+
 def test_calibrate_defaults_to_auto_and_reports_the_table(tmp_path: Path) -> None:
     import json
     import subprocess

@@ -92,8 +92,15 @@ def choose_method(model: Model, samples: Samples, opt: Options,
     base = identify(model, samples, replace(opt, method="free", prior=None), weights,
                     noise=noise)
     mode = "on" if base.model.compliance is not None else "off"
-    nz = noise if base.noise is None and noise is not None else fit_noise(
-        base, model, samples, opt)
+    sel = base.compliance
+    # the compliance choice ran the same folds for the free fit it returned: with its
+    # noise, that row is already known
+    known = sel if sel is not None and sel.held_out_noise is not None else None
+    if known is not None and known.held_out_noise is not None:
+        nz = known.held_out_noise
+    else:
+        nz = noise if base.noise is None and noise is not None else fit_noise(
+            base, model, samples, opt)
     rows = (3 if samples.position_only else 6) * len(samples)
     fits = [(label, m, replace(o, compliance=mode))
             for label, m, o in candidates(model, opt, rows / max(base.parameters, 1))]
@@ -102,18 +109,23 @@ def choose_method(model: Model, samples: Samples, opt: Options,
     # start), while a prior fit keeps the nominal, the centre of its prior
     starts = [m if o.prior is not None else replace(base.model, constraints=m.constraints)
               for _, m, o in fits]
+    pending = list(zip(starts, fits, strict=True))[0 if known is None else 1:]
     try:
-        chi, pos = k_fold([(s, o) for s, (_, _, o) in zip(starts, fits, strict=True)],
-                          samples, nz)
+        chi, pos = k_fold([(start, o) for start, (_, _, o) in pending], samples, nz)
     except InsufficientDataError as err:
         return replace(base, method_choice=MethodChoice(
             "free", (), f"free: too few samples for the {FOLDS}-fold comparison ({err})"))
+    if known is not None:
+        chi = np.concatenate([[known.held_out[int(known.kept)]], chi])
+        pos = np.concatenate([[known.held_out_position[int(known.kept)]], pos])
     table = tuple((label, float(c), float(p)) for (label, _, _), c, p in
                   zip(fits, chi, pos, strict=True))
     best = int(np.argmin(chi))
     label, chosen_model, chosen = fits[best]
-    result = base if best == 0 else identify(chosen_model, samples, chosen, weights,
-                                             noise=nz)
+    # the base fit checked the samples' scale; a constrained refit starts from it
+    result = base if best == 0 else identify(
+        chosen_model, samples, replace(chosen, check_scale=False), weights,
+        start=base.model if chosen.method == "constrained" else None, noise=nz)
     reason = (f"{label}: the lowest held-out chi-square a row ({chi[best]:.4g}; free "
               f"{chi[0]:.4g}) over {FOLDS} folds")
     return replace(result, method_choice=MethodChoice(label, table, reason),

@@ -18,7 +18,7 @@ held-out check must agree as well (``benchmarks/COMPLIANCE.md`` measures the rat
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -50,6 +50,9 @@ class Selection:
     folds: int = 0
     held_out: tuple[float, float] = (float("nan"), float("nan"))  # mean χ² a row: geo, comp
     held_out_position: tuple[float, float] = (float("nan"), float("nan"))  # mean |δp|
+    # the noise the held-out errors are whitened with (the geometric fit's): a later
+    # comparison on the same folds with it can take the chosen fit's row from here
+    held_out_noise: noise_model.Noise | None = field(default=None, compare=False, repr=False)
 
     def as_dict(self) -> dict[str, object]:
         """Plain values for RESULT.yaml and --json (NaN as None)."""
@@ -154,8 +157,9 @@ def k_fold(fits: list[tuple[Model, Options]], samples: Samples, noise: noise_mod
         test, train = order[f::folds], np.setdiff1d(order, order[f::folds])
         held = samples.subset(test)
         for k, (model, opt) in enumerate(fits):
-            fit = identify(model, samples.subset(train), replace(opt, noise="fixed"),
-                           noise=noise)
+            # the samples' scale was checked on the whole set already
+            fit = identify(model, samples.subset(train),
+                           replace(opt, noise="fixed", check_scale=False), noise=noise)
             chi[k, f] = float(np.mean(_chi2(fit.model, held, noise, None))) / rows
             pos[k, f] = float(np.mean(_position_errors(fit.model, held)))
     return chi.mean(axis=1), pos.mean(axis=1)
@@ -176,7 +180,8 @@ def choose_compliance(model: Model, samples: Samples, opt: Options,
     labels = tuple(comp_terms.labels(model.joint_names))
     nz = geo.noise.noise if geo.noise is not None else None  # None: unwhitened fits
     try:
-        comp = identify(candidate, samples, replace(opt, compliance="on"), weights, noise=nz)
+        comp = identify(candidate, samples, replace(opt, compliance="on", check_scale=False),
+                        weights, noise=nz)  # the geometric fit checked the samples' scale
     except InsufficientDataError as err:
         return replace(geo, compliance=Selection(False, f"not kept: too few samples to fit "
                                                         f"the term beside the geometry ({err})",
@@ -204,7 +209,8 @@ def choose_compliance(model: Model, samples: Samples, opt: Options,
         return replace(geo, compliance=replace(base, reason=(
             f"not kept: too few samples for the {FOLDS}-fold held-out check ({err})")))
     chosen = replace(base, folds=FOLDS, held_out=(float(held[0]), float(held[1])),
-                     held_out_position=(float(held_pos[0]), float(held_pos[1])))
+                     held_out_position=(float(held_pos[0]), float(held_pos[1])),
+                     held_out_noise=nz)
     if not held[1] < held[0]:
         return replace(geo, compliance=replace(chosen, reason=(
             f"not kept: F = {stat:.4g}, p = {p:.3g}, but the held-out error is not lower "
