@@ -85,6 +85,20 @@ def candidates(model: Model, opt: Options,
     return out
 
 
+def _full_fit(model: Model, opt: Options, base: Result, samples: Samples,
+              weights: Array | None, noise: noise_model.Noise) -> Result | None:
+    """The candidate fitted on every sample where that is cheap from the free fit
+    ``base`` (the free candidate is ``base``; a constrained one starts from it, as its
+    warm start would); None for a prior fit, which starts from the nominal. The samples'
+    scale was checked by ``base``."""
+    if opt.prior is not None:
+        return None
+    if opt.method == "free":
+        return base
+    return identify(model, samples, replace(opt, check_scale=False), weights,
+                    start=base.model, noise=noise)
+
+
 def choose_method(model: Model, samples: Samples, opt: Options,
                   weights: Array | None = None,
                   noise: noise_model.Noise | None = None) -> Result:
@@ -104,17 +118,18 @@ def choose_method(model: Model, samples: Samples, opt: Options,
     rows = (3 if samples.position_only else 6) * len(samples)
     fits = [(label, m, replace(o, compliance=mode))
             for label, m, o in candidates(model, opt, rows / max(base.parameters, 1))]
-    # the refits start from the free fit on every sample (see choose_compliance): the
-    # constrained one goes from there to its relations as from the nominal (its warm
-    # start), while a prior fit keeps the nominal, the centre of its prior
-    starts = [m if o.prior is not None else replace(base.model, constraints=m.constraints)
-              for _, m, o in fits]
-    pending = list(zip(starts, fits, strict=True))[0 if known is None else 1:]
+    # every fit on all samples first: the fold refits start from it (the same minimum
+    # of each fold's cost in a few steps, see choose_compliance), a constrained one
+    # already on its relations; a prior fit keeps the nominal, the centre of its prior
     try:
-        chi, pos = k_fold([(start, o) for start, (_, _, o) in pending], samples, nz)
+        full = [_full_fit(m, o, base, samples, weights, nz) for _, m, o in fits]
+        starts = [(m, o) if f is None else (f.model, replace(o, warm_start=False))
+                  for (_, m, o), f in zip(fits, full, strict=True)]
+        chi, pos = k_fold(starts[0 if known is None else 1:], samples, nz)
     except InsufficientDataError as err:
         return replace(base, method_choice=MethodChoice(
-            "free", (), f"free: too few samples for the {FOLDS}-fold comparison ({err})"))
+            "free", (), f"free: the other candidates cannot be fitted and compared on "
+                        f"{FOLDS} folds of these samples ({err})"))
     if known is not None:
         chi = np.concatenate([[known.held_out[int(known.kept)]], chi])
         pos = np.concatenate([[known.held_out_position[int(known.kept)]], pos])
@@ -122,10 +137,8 @@ def choose_method(model: Model, samples: Samples, opt: Options,
                   zip(fits, chi, pos, strict=True))
     best = int(np.argmin(chi))
     label, chosen_model, chosen = fits[best]
-    # the base fit checked the samples' scale; a constrained refit starts from it
-    result = base if best == 0 else identify(
-        chosen_model, samples, replace(chosen, check_scale=False), weights,
-        start=base.model if chosen.method == "constrained" else None, noise=nz)
+    result = full[best] or identify(chosen_model, samples, replace(chosen, check_scale=False),
+                                    weights, noise=nz)
     reason = (f"{label}: the lowest held-out chi-square a row ({chi[best]:.4g}; free "
               f"{chi[0]:.4g}) over {FOLDS} folds")
     return replace(result, method_choice=MethodChoice(label, table, reason),
