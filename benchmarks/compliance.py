@@ -11,7 +11,9 @@
 - Speed: one identification from 100 poses, noise auto; the fit with the term against
   the geometric fit (target at most 1.3x) and the defaults, compliance and method auto
   with their 5-fold checks, on sagging data (target at most 20x), medians of repeated
-  calls in one process, the rows interleaved.
+  calls in one process, the rows interleaved; then the fit with the term against the
+  geometric one at 100, 300 and 1000 poses (its set-up is a fixed cost, its columns a
+  proportional one).
 
 Run: .venv/bin/python benchmarks/compliance.py [--seeds 200] [--output benchmarks/COMPLIANCE.md]
 """
@@ -123,6 +125,29 @@ def speed(nominal: Model, strict: Model, compliant: Model, repeats: int) -> list
            "|---|---|---|---|"]
     out += [f"| {label} | {m * 1e3:.1f} ms | {m / median[0]:.2f}x | {t} |"
             for (label, _, _), m, t in zip(rows, median, targets, strict=True)]
+    return [*out, "", *term_cost(nominal, strict, repeats)]
+
+
+def term_cost(nominal: Model, strict: Model, repeats: int) -> list[str]:
+    """The fit with the term against the geometric fit as the sample count grows: the
+    term's set-up (candidate masses, regressors, pruning) is a fixed cost, its columns
+    a proportional one."""
+    out = ["| poses | --compliance off | --compliance on | ratio | target |",
+           "|---|---|---|---|---|"]
+    for count in (100, 300, 1000):
+        samples = samples_of(strict, count, 0)
+        opts = (Options(compliance="off"), Options(compliance="on"))
+        for opt in opts:
+            identify(nominal, samples, opt)  # warm
+        times: list[list[float]] = [[], []]
+        for _ in range(repeats):
+            for k, opt in enumerate(opts):
+                t0 = time.perf_counter()
+                identify(nominal, samples, opt)
+                times[k].append(time.perf_counter() - t0)
+        off, on = (float(np.median(t)) for t in times)
+        out.append(f"| {count} | {off * 1e3:.1f} ms | {on * 1e3:.1f} ms | {on / off:.2f}x "
+                   f"| <= 1.3x |")
     return out
 
 
