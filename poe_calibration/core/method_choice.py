@@ -14,8 +14,10 @@ Few samples overfit a complete model; many make the relations and priors irrelev
   the prior fits are the free one;
 
 and keeps the one with the lowest mean squared whitened error on held-out folds
-(``selection.k_fold``, the noise of the free fit), then refits it on every sample.
-The table it chose from is in the result (``method_choice``).
+(``selection.k_fold``), then gives its fit on every sample. The rows are whitened with
+one noise: the geometric fit's where the compliance choice ran its folds (its row of
+the free fit is then taken from there: the same folds, the same fits), else the free
+fit's. The table it chose from is in the result (``method_choice``).
 """
 
 from __future__ import annotations
