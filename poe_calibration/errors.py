@@ -5,56 +5,26 @@ Each layer defines its own: the base and the core's classes in
 :class:`~poe_calibration.session.errors.SettingError` and
 :class:`~poe_calibration.session.errors.RecordingError` in the session layer,
 :class:`~poe_calibration.io.errors.BagError` in the io layer. This module re-exports
-them all; the session's and the io layer's are loaded on first use (their modules import
-only the error modules below them: no numpy, no rosbags).
+them all, each loaded on first use (the error modules import only the ones below them:
+no numpy, no rosbags), from its one list below (``poe_calibration._exports``).
 """
 
 from __future__ import annotations
 
-import importlib
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
-from poe_calibration.core.errors import (
-    ConfigError,
-    IdentificationError,
-    InsufficientDataError,
-    ModelError,
-    PoeCalibrationError,
-    SampleError,
-)
+from poe_calibration._exports import lazy_exports
 
 if TYPE_CHECKING:
-    from poe_calibration.io.errors import BagError
-    from poe_calibration.session.errors import RecordingError, SettingError
+    from poe_calibration.core.errors import ConfigError as ConfigError
+    from poe_calibration.core.errors import IdentificationError as IdentificationError
+    from poe_calibration.core.errors import InsufficientDataError as InsufficientDataError
+    from poe_calibration.core.errors import ModelError as ModelError
+    from poe_calibration.core.errors import PoeCalibrationError as PoeCalibrationError
+    from poe_calibration.core.errors import SampleError as SampleError
+    from poe_calibration.io.errors import BagError as BagError
+    from poe_calibration.session.errors import RecordingError as RecordingError
+    from poe_calibration.session.errors import SettingError as SettingError
 
-__all__ = [
-    "BagError",
-    "ConfigError",
-    "IdentificationError",
-    "InsufficientDataError",
-    "ModelError",
-    "PoeCalibrationError",
-    "RecordingError",
-    "SampleError",
-    "SettingError",
-]
-
-_LAYER_ERRORS = {  # name -> the module above the core that defines it
-    "BagError": "poe_calibration.io.errors",
-    "RecordingError": "poe_calibration.session.errors",
-    "SettingError": "poe_calibration.session.errors",
-}
-
-
-def _layer_error(name: str) -> Any:
-    """A session or io error, imported only when asked for."""
-    module = _LAYER_ERRORS.get(name)
-    if module is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(module), name)
-    globals()[name] = value  # found directly from now on
-    return value
-
-
-if not TYPE_CHECKING:  # the checkers see the imports above
-    __getattr__ = _layer_error
+if not TYPE_CHECKING:  # __all__ and the lazy loading: the imports above, read once
+    __getattr__, __dir__, __all__ = lazy_exports(__name__)
