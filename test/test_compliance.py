@@ -186,6 +186,34 @@ def test_auto_drops_the_term_on_geometric_data(nominal: Model) -> None:
     assert auto.after == off.after  # the very geometric fit
 
 
+def test_projection_takes_the_decision_of_the_free_fits(nominal: Model, truth: Model) -> None:
+    """A projected fit is no least-squares minimum, so the term is judged on the free
+    fits: kept on sagging data, dropped on geometric target points where the projection
+    stalls (which the test on projected fits took for compliance)."""
+    sag = identify(nominal, _samples(truth, 100, seed=5),
+                   Options(method="projection", compliance="auto"))
+    assert sag.compliance is not None and sag.compliance.kept
+    assert sag.compliance.reason.endswith("(decided on the free fits)")
+    assert sag.model.compliance is not None and sag.method == "projection"
+    layout = tuple(Target(f"T{i}", np.array([30.0 * i, -20.0 + 10 * i, 40.0 + 5 * i]))
+                   for i in range(3))
+    strict = load_model(CONFIG / "paper_6dof" / "strict.yaml")
+    geometric = replace(strict, targets=tuple(replace(t, position=t.position + 0.4)
+                                              for t in layout))
+    rng = np.random.default_rng(1)
+    theta = random_theta(geometric, 60, rng)
+    markers = np.arange(60) % 3
+    x = Chain.from_model(geometric).points(theta, markers)[0]
+    points = Samples.of_points(geometric.joint_names, theta,
+                               x + rng.normal(0, 0.02, x.shape), markers)
+    model = replace(nominal, targets=layout)
+    free = identify(model, points, Options(compliance="auto"))
+    proj = identify(model, points, Options(method="projection", compliance="auto"))
+    assert free.compliance is not None and proj.compliance is not None
+    assert proj.compliance.kept == free.compliance.kept is False
+    assert proj.model.compliance is None
+
+
 def test_known_masses_give_stiffness(nominal: Model) -> None:
     """Link masses (kg) and a payload: one stiffness a loaded joint, K = 1/β."""
     links = [cm.PointMass("upper_arm", 1, np.array([150.0, 0.0, 735.0]), 40.0),

@@ -169,7 +169,13 @@ def choose_compliance(model: Model, samples: Samples, opt: Options,
                       weights: Array | None = None,
                       noise: noise_model.Noise | None = None) -> Result:
     """The geometric fit, or the compliant one where the data favour it (module doc);
-    the result's ``compliance`` says which and why."""
+    the result's ``compliance`` says which and why.
+
+    For the projection method the choice is made on the free fits: its fit is a free
+    solution projected onto the relations, not a least-squares minimum, so the nested
+    test would credit the term with what a stalled projection leaves over."""
+    if opt.method == "projection":
+        return _by_free_fits(model, samples, opt, weights, noise)
     geo = identify(model, samples, replace(opt, compliance="off"), weights, noise=noise)
     try:
         candidate = with_compliance(model, samples, "on", opt.gravity)
@@ -218,3 +224,15 @@ def choose_compliance(model: Model, samples: Samples, opt: Options,
     return replace(comp, compliance=replace(chosen, kept=True, reason=(
         f"kept: F = {stat:.4g}, p = {p:.3g} < {LEVEL:g}, and the held-out chi-square a "
         f"row falls from {held[0]:.4g} to {held[1]:.4g} ({FOLDS}-fold)")))
+
+
+def _by_free_fits(model: Model, samples: Samples, opt: Options, weights: Array | None,
+                  noise: noise_model.Noise | None) -> Result:
+    """``opt``'s fit with the compliance decision of the free fits."""
+    decided = choose_compliance(model, samples, replace(opt, method="free"), weights, noise)
+    sel = decided.compliance
+    assert sel is not None
+    result = identify(model, samples, replace(opt, compliance="on" if sel.kept else "off"),
+                      weights, noise=noise)
+    return replace(result, compliance=replace(
+        sel, reason=f"{sel.reason} (decided on the free fits)"))
