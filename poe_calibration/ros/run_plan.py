@@ -343,7 +343,11 @@ class PlanRunner:
             positions=[float(x) for x in target], velocities=[0.0] * len(target),
             time_from_start=_duration(duration))]
         sent = self._call(self.client.send_goal_async, goal)
-        _wait_for(sent.done, SERVER_WAIT_S)  # not cancelable: the goal must be known
+        # a cancel waits for the goal to be known (to stop it); a shutdown does not: the
+        # server may be gone already (a launch stops every node at once)
+        _wait_for(sent.done, SERVER_WAIT_S, self._stopping)
+        if not sent.done():
+            self._check_cancel(run)
         handle = sent.result()
         if handle is None:
             return f"no answer to the trajectory goal within {SERVER_WAIT_S:g} s"
@@ -365,8 +369,10 @@ class PlanRunner:
         """``request(*args)`` (an ActionClient call) made on the executor thread; the
         future it returns."""
         task = on_executor(self.node, request, *args)
-        _wait_for(task.done, SERVER_WAIT_S)
+        _wait_for(task.done, SERVER_WAIT_S, self._stopping)
         if not task.done():
+            if self._stopping.is_set():  # the executor is shutting down
+                raise Canceled
             raise PoeCalibrationError("the node's executor did not run the request")
         return task.result()
 
@@ -420,9 +426,11 @@ class PlanRunner:
             setattr(result, f"{name}_rms_orientation_{when}", e.rms_orientation)
 
 
-def _wait_for(done: Any, timeout: float) -> None:
+def _wait_for(done: Any, timeout: float, stop: threading.Event) -> None:
+    """Wait until ``done()``, ``timeout`` s passed or ``stop`` is set (the node shuts
+    down: nothing the plan thread waits for may hold its exit)."""
     deadline = time.monotonic() + timeout
-    while not done() and time.monotonic() < deadline:
+    while not done() and time.monotonic() < deadline and not stop.is_set():
         time.sleep(POLL_S)
 
 
