@@ -226,10 +226,6 @@ def _first_perp(z: Array, *candidates: Array) -> Array:
     raise AssertionError(f"no direction perpendicular to {z}")  # unreachable for unit z
 
 
-def _project(point: Array, line_p: Array, line_z: Array) -> Array:
-    return se3.foot_on_axis(line_p, line_z, point)
-
-
 def _normal(p1: Array, z1: Array, p2: Array, z2: Array, ref: Array,
             x_ref: Array) -> tuple[Array, Array, Array]:
     """Common normal of lines (p1, z1) → (p2, z2): its feet on each and its unit x.
@@ -241,7 +237,7 @@ def _normal(p1: Array, z1: Array, p2: Array, z2: Array, ref: Array,
     s = np.linalg.norm(c)
     if s < PARALLEL_TOLERANCE:
         foot1 = ref
-        foot2 = _project(ref, p2, z2)
+        foot2 = se3.foot_on_axis(p2, z2, ref)
         gap = foot2 - foot1
         x = _first_perp(z1, *((gap,) if np.linalg.norm(gap) > 1e-12 else ()), x_ref)
         foot2 = foot1 + (gap @ x) * x if np.linalg.norm(gap) > 1e-12 else foot1
@@ -311,7 +307,7 @@ def model_to_dh(model: Model, convention: str = "dh") -> DHTable:
 
     # base frame: on axis 1 nearest the measurement origin, x from the measurement x
     p1, z1 = fix(0, np.zeros(3))
-    o0 = _project(np.zeros(3), p1, z1)
+    o0 = se3.foot_on_axis(p1, z1, np.zeros(3))
     x0 = _first_perp(z1)
     frames = [_frame(o0, z1, x0)]
     axes = [(p1, z1)]  # (point, direction) of each axis placed so far
@@ -326,10 +322,10 @@ def model_to_dh(model: Model, convention: str = "dh") -> DHTable:
             frames.append(_frame(foot_b, zb, x))
         # frame n: z along axis n, on it nearest the tool origin
         pa, za = axes[n - 1]
-        on = _project(tool[:3, 3], pa, za)
+        on = se3.foot_on_axis(pa, za, tool[:3, 3])
     else:
         # frame i (1..n−1): z along axis i, origin on it at the normal to axis i+1
-        foot = _project(o0, p1, z1)
+        foot = se3.foot_on_axis(p1, z1, o0)
         for i in range(n - 1):
             prev = frames[-1]
             pa, za = axes[i]
@@ -339,7 +335,7 @@ def model_to_dh(model: Model, convention: str = "dh") -> DHTable:
             frames.append(_frame(foot_a, za, x))
             foot = foot_b
         pa, za = axes[n - 1]
-        on = _project(tool[:3, 3], pa, za)
+        on = se3.foot_on_axis(pa, za, tool[:3, 3])
     prev_x = frames[-1][:3, 0]
     xn = _first_perp(za, tool[:3, 0], prev_x, tool[:3, 1])
     frames.append(_frame(on, za, xn))
