@@ -42,6 +42,7 @@ from poe_calibration.core import se3
 from poe_calibration.core.errors import ConfigError
 
 if TYPE_CHECKING:
+    from poe_calibration.core.kinematics import Chain
     from poe_calibration.core.model import Model
 
 Array = NDArray[np.float64]
@@ -233,14 +234,13 @@ def _revolute(model: Model) -> list[int]:
     return [k for k, j in enumerate(model.joints) if j.type != "prismatic"]
 
 
-def _loaded(model: Model, point: Array, link: int) -> list[int]:
+def _loaded(model: Model, chain: Chain, point: Array, link: int) -> list[int]:
     """Revolute joints up to ``link`` whose zero-configuration axis does not pass
     through ``point``: those a mass there can load (gravity permitting)."""
     from poe_calibration.core.constraints import axis_misses
-    from poe_calibration.core.kinematics import Chain
 
     joints = tuple(k for k in _revolute(model) if k <= link)
-    misses = axis_misses(Chain.from_model(model), joints, point)
+    misses = axis_misses(chain, joints, point)
     return [k for k, miss in zip(joints, misses, strict=True) if miss > 1e-6 * _reach(model)]
 
 
@@ -248,15 +248,13 @@ def _reach(model: Model) -> float:
     return float(max(np.linalg.norm(model.tool[:3, 3]), 1e-9))
 
 
-def _wrist_centre(model: Model) -> Array:
+def _wrist_centre(model: Model, chain: Chain) -> Array:
     """The common point of the last three revolute axes where they nearly meet (a
     spherical wrist), else the tool frame's origin."""
     from poe_calibration.core.constraints import axis_misses, common_point
-    from poe_calibration.core.kinematics import Chain
 
     rev = _revolute(model)
     if len(rev) >= 5:
-        chain = Chain.from_model(model)
         last = tuple(rev[-3:])
         point = common_point(chain, last)
         if float(axis_misses(chain, last, point).max()) < 1e-3 * _reach(model):
@@ -277,11 +275,15 @@ def from_geometry(model: Model, gravity: Array | None = None) -> Compliance:
     loading every revolute joint it can, and the elbow E, on the axis of the second
     loaded joint, loading the first (the shoulder). On a 6-axis arm with a vertical
     first joint this gives δθ₂ = β₁ τ₂(W) + β₃ τ₂(E), δθ₃ = β₂ τ₃(W)."""
+    from poe_calibration.core.kinematics import Chain
+
     g = unit_gravity(gravity)
     n = model.n
-    wrist = _wrist_centre(model)
+    chain = Chain.from_model(model)
+    wrist = _wrist_centre(model, chain)
     masses = [PointMass("wrist", n - 1, wrist)]
-    loaded = [k for k in _loaded(model, wrist, n - 1) if not _axis_gravity_free(model, g, k)]
+    loaded = [k for k in _loaded(model, chain, wrist, n - 1)
+              if not _axis_gravity_free(model, g, k)]
     terms = [Term(k, (0,)) for k in loaded]
     if len(loaded) >= 2:
         elbow_joint = loaded[1]
