@@ -40,7 +40,8 @@ def axis_tilt(d1: ArrayLike, d2: ArrayLike) -> Array:
     way each points: atan2(|d₁ × d₂|, |d₁·d₂|), exact for the small tilts a
     calibration finds (an arccos of the dot product loses them)."""
     d1, d2 = np.asarray(d1, dtype=float), np.asarray(d2, dtype=float)
-    sin = np.sqrt(se3.dot(se3.cross(d1, d2), se3.cross(d1, d2)))
+    normal = se3.cross(d1, d2)
+    sin = np.sqrt(se3.dot(normal, normal))
     return np.arctan2(sin, np.abs(se3.dot(d1, d2)))
 
 

@@ -108,15 +108,15 @@ def choose_method(model: Model, samples: Samples, opt: Options,
     base = identify(model, samples, replace(opt, method="free", prior=None), weights,
                     noise=noise)
     mode = "on" if base.model.compliance is not None else "off"
-    sel = base.compliance
     # the compliance choice ran the same folds for the free fit it returned: with its
     # noise, that row is already known
-    known = sel if sel is not None and sel.held_out_noise is not None else None
-    if known is not None and known.held_out_noise is not None:
-        nz = known.held_out_noise
-    else:
+    known = base.compliance
+    if known is None or known.held_out_noise is None:
+        known = None
         nz = noise if base.noise is None and noise is not None else fit_noise(
             base, model, samples, opt)
+    else:
+        nz = known.held_out_noise
     rows = (3 if samples.position_only else 6) * len(samples)
     fits = [(label, m, replace(o, compliance=mode))
             for label, m, o in candidates(model, opt, rows / max(base.parameters, 1))]

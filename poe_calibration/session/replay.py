@@ -161,8 +161,8 @@ def replay(streams: RecordedStreams, model: Model, *, config: SessionConfig | No
     source = str(streams.info.path)
     targets = [t.name for t in model.targets] if streams.points else None
     if streams.points and not targets:
-        raise RecordingError(f"{streams.tracker_topic!r} holds target points (PointStamped) but "
-                       "the model has no targets section", source=source)
+        raise RecordingError(f"{streams.tracker_topic!r} holds target points (PointStamped) "
+                             "but the model has no targets section", source=source)
     prismatic = [j.name for j in model.joints if j.type == "prismatic"]
     sess = session or CalibrationSession(model.joint_names, cfg, prismatic_joints=prismatic,
                                          targets=targets, point_target=point_target)
@@ -197,10 +197,10 @@ def replay(streams: RecordedStreams, model: Model, *, config: SessionConfig | No
     stats.elapsed = time.perf_counter() - t0
     stats.bag_duration = max(0, streams.info.end_ns - streams.info.start_ns) * 1e-9
     if stats.joint_messages and not status.joint_states and status.rejected[MISSING_JOINT]:
-        raise RecordingError(f"no joint-state message on {streams.joint_topic} names every model "
-                       f"joint (missing: "
-                       f"{', '.join(_missing_joints(model, stats.unmatched_names))})",
-                       source=source)
+        raise RecordingError(f"no joint-state message on {streams.joint_topic} names every "
+                             f"model joint (missing: "
+                             f"{', '.join(_missing_joints(model, stats.unmatched_names))})",
+                             source=source)
     return ReplayOutcome(sess.samples(), sess, cfg, streams.info, stats, streams.joint_topic,
                          streams.tracker_topic)
 
