@@ -43,8 +43,8 @@ ROOT = HERE.parent
 if str(ROOT) not in sys.path:  # run as a script from a checkout
     sys.path.insert(0, str(ROOT))
 
-from poe_calibration.core.kinematics import Chain  # noqa: E402
-from poe_calibration.core.model import Model  # noqa: E402
+from poe_calibration.core.model.kinematics import Chain  # noqa: E402
+from poe_calibration.core.model.model import Model  # noqa: E402
 from poe_calibration.io.model_yaml import load_model  # noqa: E402
 
 JOINT_STATE = "sensor_msgs/msg/JointState"

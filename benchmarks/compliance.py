@@ -28,12 +28,12 @@ from pathlib import Path
 
 import numpy as np
 
-from poe_calibration.core.identify import Options, identify
-from poe_calibration.core.kinematics import Chain
-from poe_calibration.core.model import Model, random_theta
-from poe_calibration.core.samples import Samples
-from poe_calibration.core.selection import LEVEL
-from poe_calibration.core.simulate import measure
+from poe_calibration.core.choice.selection import LEVEL
+from poe_calibration.core.fit.identify import Options, identify
+from poe_calibration.core.measurement.samples import Samples
+from poe_calibration.core.model.kinematics import Chain
+from poe_calibration.core.model.model import Model, random_theta
+from poe_calibration.core.planning.simulate import measure
 from poe_calibration.io.model_yaml import load_model
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -43,9 +43,9 @@ from poe_calibration_msgs.msg import CalibrationStatus
 from poe_calibration_msgs.srv import Identify
 from rclpy.parameter import Parameter
 
-from poe_calibration.core.model import random_theta
-from poe_calibration.core.samples import Samples
-from poe_calibration.core.simulate import measure
+from poe_calibration.core.measurement.samples import Samples
+from poe_calibration.core.model.model import random_theta
+from poe_calibration.core.planning.simulate import measure
 from poe_calibration.io.model_yaml import load_model
 from poe_calibration.io.samples_csv import write_samples_csv
 from poe_calibration.ros.sim_robot import SimRobot

@@ -2,7 +2,7 @@
 
 For each seed: 2000 candidate joint vectors uniform within the joint limits and 500
 held-out verification poses of the paper robot; for each pose count N, the N poses
-chosen by D-optimality (``core.planning.plan_poses``, greedy + exchange, at the
+chosen by D-optimality (``core.planning.poses.plan_poses``, greedy + exchange, at the
 nominal model) and N poses drawn at random from the same candidates are measured on
 the true robot with the paper's noise (0.02 mm, 0.0002 rad), the nominal model is
 identified from each, and the calibrated model is scored against the truth with the
@@ -27,17 +27,17 @@ from pathlib import Path
 import numpy as np
 import scipy
 
-from poe_calibration.core.identify import Options, identify
-from poe_calibration.core.metrics import model_error
-from poe_calibration.core.model import Model, random_theta
-from poe_calibration.core.planning import (
+from poe_calibration.core.analysis.metrics import model_error
+from poe_calibration.core.fit.identify import Options, identify
+from poe_calibration.core.measurement.samples import Samples
+from poe_calibration.core.model.model import Model, random_theta
+from poe_calibration.core.planning.poses import (
     candidates_within_limits,
     criterion_value,
     plan_poses,
     pose_jacobians,
 )
-from poe_calibration.core.samples import Samples
-from poe_calibration.core.simulate import measure, pool_context
+from poe_calibration.core.planning.simulate import measure, pool_context
 from poe_calibration.errors import PoeCalibrationError
 from poe_calibration.io.model_yaml import load_model
 
@@ -56,7 +56,7 @@ NOTES = [
     "that are poorly conditioned (a few near-degenerate directions dominate the max error).",
     "- The criterion is the parameter volume, not the workspace error the table scores; "
     "a criterion aimed at the metric (the predicted variance of the four points over the "
-    "workspace, from `core.uncertainty`, i.e. I- or G-optimality) is the natural next "
+    "workspace, from `core.analysis.uncertainty`, i.e. I- or G-optimality) is the natural next "
     "step. Planning happens at the nominal model (about 5 mm and 5° off the truth); the "
     "Jacobian there is close enough that the gain survives.",
     "- Medians over 10 seeds move by roughly ±10 % between neighbouring N; read the trend, "
@@ -133,7 +133,7 @@ def report(rows: list[dict], args: argparse.Namespace, elapsed: float) -> str:
         "0.0002 rad (the paper's, III.E); whitened identification.",
         f"- Per seed ({args.seeds} seeds): {args.candidates} candidates uniform within the "
         f"joint limits, {args.verification} held-out verification poses. Planned: "
-        "D-optimal choice (greedy + Fedorov exchange, `core.planning.plan_poses`) at the "
+        "D-optimal choice (greedy + Fedorov exchange, `core.planning.poses.plan_poses`) at the "
         "nominal model, in the method's error basis. Random: as many candidates drawn "
         "without replacement. Both measured with fresh noise and identified from the "
         "nominal model.",

@@ -11,7 +11,7 @@ and the datasets' README):
   camera. Nominal: the published modified-DH table, flange 0.107 m, camera-mount guess.
 
 Procedure, the same for both: a fixed split (every fourth sample, index % 4 == 3, held
-out); base and tool frames estimated on the training samples (core.frames: closed form,
+out); base and tool frames estimated on the training samples (core.measurement.frames: closed form,
 then polished with camera-level weights, 1 mm and 0.005 rad); free identification with
 each noise setting of SETTINGS, the default (noise estimated, frame by likelihood) among
 them; held-out errors of nominal+frames and of each calibrated model: mean/max position
@@ -40,15 +40,15 @@ import yaml
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
-from poe_calibration.core import se3
-from poe_calibration.core.dh import model_from_dh
-from poe_calibration.core.frames import apply_frames, estimate_frames
-from poe_calibration.core.identify import Options, Result, identify
-from poe_calibration.core.kinematics import Chain
-from poe_calibration.core.metrics import evaluate
-from poe_calibration.core.model import Model, Target
-from poe_calibration.core.robust import fit_without_outliers
-from poe_calibration.core.samples import Samples
+from poe_calibration.core.analysis.metrics import evaluate
+from poe_calibration.core.choice.robust import fit_without_outliers
+from poe_calibration.core.fit.identify import Options, Result, identify
+from poe_calibration.core.measurement.frames import apply_frames, estimate_frames
+from poe_calibration.core.measurement.samples import Samples
+from poe_calibration.core.model.dh import model_from_dh
+from poe_calibration.core.model.kinematics import Chain
+from poe_calibration.core.model.model import Model, Target
+from poe_calibration.core.spatial import se3
 from poe_calibration.errors import PoeCalibrationError
 
 Array = NDArray[np.float64]
@@ -274,10 +274,10 @@ def simulations(seeds: int = 10) -> list[str]:
     wrist camera (the real set's joints, its calibrated model as the truth, camera noise
     at the level estimated on it). Four-point error against the truth on held-out
     joints (target error for the tracker), mean over the noise draws."""
-    from poe_calibration.core.metrics import model_error
-    from poe_calibration.core.model import random_theta
-    from poe_calibration.core.noise import Noise
-    from poe_calibration.core.simulate import camera_noise, tracker_noise
+    from poe_calibration.core.analysis.metrics import model_error
+    from poe_calibration.core.measurement.noise import Noise
+    from poe_calibration.core.model.model import random_theta
+    from poe_calibration.core.planning.simulate import camera_noise, tracker_noise
     from poe_calibration.io.model_yaml import load_model
 
     config = Path(__file__).resolve().parents[1] / "config" / "paper_6dof"
@@ -351,8 +351,8 @@ def franka_like(seeds: int, root: Path = DATASETS) -> tuple[str, str]:
     """The Franka row of ``simulations``: truth = the set calibrated on all its samples
     (frames and default noise), camera noise of the level estimated on it, the real
     joints and split; errors in mm."""
-    from poe_calibration.core.metrics import model_error
-    from poe_calibration.core.simulate import camera_noise
+    from poe_calibration.core.analysis.metrics import model_error
+    from poe_calibration.core.planning.simulate import camera_noise
 
     problem = franka(root)
     truth = identify(start_model(problem, problem.samples), problem.samples).model
@@ -474,7 +474,7 @@ def report(problems: list[Problem]) -> str:
 
 
 def report_compliance(problems: list[Problem]) -> str:
-    """Held-out errors with and without the joint-compliance term (core.compliance), the
+    """Held-out errors with and without the joint-compliance term (core.model.compliance), the
     default noise, each fold, and what ``auto`` decided in each."""
     lines = ["| data set | compliance | " + HEADER[0].split("| model | ", 1)[1],
              "|---|---|---|---|---|---|---|---|---|---|"]

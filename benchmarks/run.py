@@ -27,8 +27,8 @@ import numpy as np
 import scipy
 
 from poe_calibration.core.blas import single_blas_thread
-from poe_calibration.core.identify import Options, identify
-from poe_calibration.core.simulate import Setup, monte_carlo, simulated_samples
+from poe_calibration.core.fit.identify import Options, identify
+from poe_calibration.core.planning.simulate import Setup, monte_carlo, simulated_samples
 from poe_calibration.io.model_yaml import load_model
 from poe_calibration.io.plots import error_histograms
 

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from poe_calibration.core.samples import Samples
+from poe_calibration.core.measurement.samples import Samples
 from poe_calibration.io.samples_csv import read_samples_csv, write_samples_csv
 
 NAMES = ("shoulder", "elbow", "wrist")

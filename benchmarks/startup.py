@@ -72,7 +72,7 @@ def commands(work: Path) -> dict[str, list[str]]:
 
 
 def write_samples(work: Path) -> None:
-    from poe_calibration.core.simulate import Setup, simulated_samples
+    from poe_calibration.core.planning.simulate import Setup, simulated_samples
     from poe_calibration.io.model_yaml import load_model
     from poe_calibration.io.samples_csv import write_samples_csv
 

@@ -11,7 +11,7 @@ How the tables become models:
   it uses the strict ratios, as the paper perturbs only the geometry.
 - strict rows break their own relations slightly through rounding (e.g. joints 1 and 2
   of the 6-DoF robot are 0.001° from perpendicular). The strict model is the table row
-  moved onto the relations by `core.constraints.project`: the minimum-norm rigid
+  moved onto the relations by `core.model.constraints.project`: the minimum-norm rigid
   motion of each axis (rotations about a point of the axis, translations weighted by
   the robot's reach) that satisfies every relation to machine precision. The tool and
   ratios are kept. The largest change is printed when this script runs.
@@ -28,9 +28,9 @@ from pathlib import Path
 
 import numpy as np
 
-from poe_calibration.core.constraints import Relations, project, violation
-from poe_calibration.core.kinematics import Chain
-from poe_calibration.core.model import Model
+from poe_calibration.core.model.constraints import Relations, project, violation
+from poe_calibration.core.model.kinematics import Chain
+from poe_calibration.core.model.model import Model
 from poe_calibration.io.model_yaml import model_from_dict, save_model
 
 HERE = Path(__file__).parent
@@ -143,9 +143,9 @@ COMPLIANCE = (2e-4, 1.5e-4, 1e-4)  # rad/m: joint_2<-wrist, joint_3<-wrist, join
 
 
 def _save_compliant(strict: Model, folder: Path) -> None:
-    """compliant.yaml: the strict geometry with gravity compliance (``core.compliance``,
+    """compliant.yaml: the strict geometry with gravity compliance (``core.model.compliance``,
     unit point masses placed from the nominal geometry), a truth for `simulate`."""
-    from poe_calibration.core.compliance import from_geometry
+    from poe_calibration.core.model.compliance import from_geometry
     from poe_calibration.io.model_yaml import load_model
 
     nominal = load_model(folder / "nominal.yaml")

@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 
 from poe_calibration.cli.main import main
-from poe_calibration.core import se3
-from poe_calibration.core.model import Joint, Model
+from poe_calibration.core.model.model import Joint, Model
+from poe_calibration.core.spatial import se3
 from poe_calibration.io.model_yaml import load_model
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -40,9 +40,9 @@ from rclpy.node import Node
 from rclpy.task import Future
 from sensor_msgs.msg import JointState
 
-from poe_calibration.core.kinematics import Chain
-from poe_calibration.core.model import Model
-from poe_calibration.core.simulate import tracker_noise
+from poe_calibration.core.model.kinematics import Chain
+from poe_calibration.core.model.model import Model
+from poe_calibration.core.planning.simulate import tracker_noise
 from poe_calibration.ros.conversions import (
     joint_state_msg,
     point_stamped_msg,

@@ -19,7 +19,7 @@ import pytest
 from conftest import ROOT
 
 import poe_calibration
-from poe_calibration.core.metrics import evaluate
+from poe_calibration.core.analysis.metrics import evaluate
 from poe_calibration.io.model_yaml import load_model
 from poe_calibration.io.samples_csv import read_samples_csv
 

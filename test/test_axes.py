@@ -1,4 +1,4 @@
-"""A chain's joint axes (core.constraints): axis points, the common point of axes and
+"""A chain's joint axes (core.model.constraints): axis points, the common point of axes and
 how far a point misses each, against axes built from known points and directions."""
 
 from __future__ import annotations
@@ -6,9 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from poe_calibration.core.constraints import axis_misses, axis_points, common_point
 from poe_calibration.core.errors import ModelError
-from poe_calibration.core.kinematics import Chain
+from poe_calibration.core.model.constraints import axis_misses, axis_points, common_point
+from poe_calibration.core.model.kinematics import Chain
 
 RNG = np.random.default_rng(5)
 

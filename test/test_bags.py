@@ -100,7 +100,7 @@ def _dwell_bag(path: Path, model, *, joint_topic: str, pose_topic: str,
     """A bag written directly with rosbags' Writer: still dwells at ``theta`` rows (1.2 s
     each, joints at 100 Hz with an extra joint first, poses at 50 Hz), 0.5 s moves
     between them. Returns the true tool poses (model units) of the dwells."""
-    from poe_calibration.core.kinematics import Chain
+    from poe_calibration.core.model.kinematics import Chain
 
     chain = Chain.from_model(model)
     truth = chain.forward(theta)

@@ -7,9 +7,9 @@ import pytest
 from conftest import paper, random_chain
 from scipy.linalg import null_space
 
-from poe_calibration.core import se3
-from poe_calibration.core.bases import free_basis, free_blocks, free_widths, still_complementary
-from poe_calibration.core.kinematics import Chain
+from poe_calibration.core.fit.bases import free_basis, free_blocks, free_widths, still_complementary
+from poe_calibration.core.model.kinematics import Chain
+from poe_calibration.core.spatial import se3
 
 
 def numeric_kernel(twist: np.ndarray, rng: np.random.Generator) -> np.ndarray:

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from conftest import CONFIG, paper, run_cli
 
-from poe_calibration.core.simulate import Setup, simulated_samples
+from poe_calibration.core.planning.simulate import Setup, simulated_samples
 from poe_calibration.io.samples_csv import read_samples_csv, write_samples_csv
 
 EXE = shutil.which("poe-calibrate", path=str(Path(sys.executable).parent)) or "poe-calibrate"
@@ -126,10 +126,10 @@ def _tracker_files(folder: Path, sigma: float = 0.02,
 
     from scipy.spatial.transform import Rotation
 
-    from poe_calibration.core.frames import apply_frames
-    from poe_calibration.core.model import Target, random_theta
-    from poe_calibration.core.samples import Samples
-    from poe_calibration.core.simulate import measure_points
+    from poe_calibration.core.measurement.frames import apply_frames
+    from poe_calibration.core.measurement.samples import Samples
+    from poe_calibration.core.model.model import Target, random_theta
+    from poe_calibration.core.planning.simulate import measure_points
     from poe_calibration.io.model_yaml import save_model
     from poe_calibration.io.samples_csv import write_points_csv
 

@@ -9,12 +9,12 @@ import numpy as np
 from conftest import CONFIG, paper
 from test_cli import assert_clean_error, cli
 
-from poe_calibration.core import se3
-from poe_calibration.core.kinematics import Chain
-from poe_calibration.core.metrics import model_error
-from poe_calibration.core.model import random_theta
-from poe_calibration.core.samples import Samples
-from poe_calibration.core.simulate import measure
+from poe_calibration.core.analysis.metrics import model_error
+from poe_calibration.core.measurement.samples import Samples
+from poe_calibration.core.model.kinematics import Chain
+from poe_calibration.core.model.model import random_theta
+from poe_calibration.core.planning.simulate import measure
+from poe_calibration.core.spatial import se3
 from poe_calibration.io.dh import load_dh
 from poe_calibration.io.model_yaml import load_model
 from poe_calibration.io.samples_csv import write_samples_csv

@@ -1,4 +1,4 @@
-"""core.compare: joint corrections and the tool's change against known perturbations."""
+"""core.analysis.compare: joint corrections and the tool's change against known perturbations."""
 
 from __future__ import annotations
 
@@ -8,13 +8,13 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from poe_calibration.core.compare import (
+from poe_calibration.core.analysis.compare import (
     axis_tilt,
     joint_corrections,
     line_distance,
     tool_change,
 )
-from poe_calibration.core.model import Joint, JointType, Model
+from poe_calibration.core.model.model import Joint, JointType, Model
 
 RNG = np.random.default_rng(11)
 

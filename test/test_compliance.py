@@ -14,14 +14,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from poe_calibration.core import compliance as cm
-from poe_calibration.core import jacobian, se3
 from poe_calibration.core.errors import ConfigError
-from poe_calibration.core.identify import Options, identify
-from poe_calibration.core.kinematics import Chain
-from poe_calibration.core.model import Model, Target, random_theta
-from poe_calibration.core.samples import Samples
-from poe_calibration.core.simulate import measure, measure_points
+from poe_calibration.core.fit import jacobian
+from poe_calibration.core.fit.identify import Options, identify
+from poe_calibration.core.measurement.samples import Samples
+from poe_calibration.core.model import compliance as cm
+from poe_calibration.core.model.kinematics import Chain
+from poe_calibration.core.model.model import Model, Target, random_theta
+from poe_calibration.core.planning.simulate import measure, measure_points
+from poe_calibration.core.spatial import se3
 from poe_calibration.io.model_yaml import load_model
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"
@@ -242,7 +243,7 @@ def test_known_masses_give_stiffness(nominal: Model) -> None:
 
 
 def test_identifiability_counts_the_terms(nominal: Model) -> None:
-    from poe_calibration.core.identifiability import study
+    from poe_calibration.core.analysis.identifiability import study
 
     theta = random_theta(nominal, 60, np.random.default_rng(2))
     report = study(nominal, theta)
@@ -304,7 +305,7 @@ def test_cli_keeps_the_term_and_says_why(tmp_path: Path) -> None:
 def test_f_test_p_value_equals_scipy(d1: int, d2: int) -> None:
     from scipy.stats import f
 
-    from poe_calibration.core.selection import f_test_p
+    from poe_calibration.core.choice.selection import f_test_p
 
     for stat in (1e-3, 0.3, 1.0, 2.5, 12.0, 250.0):
         np.testing.assert_allclose(f_test_p(stat, d1, d2), f.sf(stat, d1, d2), rtol=1e-9,
@@ -373,7 +374,7 @@ def test_replay_report_shows_the_term(tmp_path: Path) -> None:
 def test_plan_determines_the_compliance_coefficients(nominal: Model) -> None:
     """The plan's information includes the candidate terms' columns: planned poses
     determine them better than as many random ones (D-optimal over all 33)."""
-    from poe_calibration.core.planning import (
+    from poe_calibration.core.planning.poses import (
         candidates_within_limits,
         criterion_value,
         plan_poses,
@@ -440,7 +441,7 @@ def test_detected_relations_are_the_papers(nominal: Model, tmp_path: Path) -> No
     import subprocess
     import sys
 
-    from poe_calibration.core.detect import detect_relations, undeclared
+    from poe_calibration.core.model.detect import detect_relations, undeclared
 
     scara = load_model(CONFIG / "paper_scara" / "nominal.yaml")
     for model in (nominal, scara):
@@ -470,7 +471,7 @@ def test_gravity_of_the_base_frame_with_estimated_frames(nominal: Model) -> None
     """A nominal in the robot's base frame moved onto estimated frames takes its
     compliance candidate along: gravity −z of the base frame, turned into the
     measurement frame, and the same torques at every pose."""
-    from poe_calibration.core.frames import apply_frames
+    from poe_calibration.core.measurement.frames import apply_frames
 
     x = se3.exp(np.array([100.0, -50.0, 20.0, 0.3, -0.2, 0.5]))
     moved = apply_frames(nominal, (x, np.eye(4)))

@@ -14,9 +14,11 @@ import numpy as np
 import pytest
 from conftest import paper
 
-from poe_calibration.core import se3
-from poe_calibration.core.bases import Tangent, change_map, constrained_basis, free_basis
-from poe_calibration.core.constraints import (
+from poe_calibration.core.fit.bases import Tangent, change_map, constrained_basis, free_basis
+from poe_calibration.core.fit.identify import Options, identify, ratio_pitch_masks
+from poe_calibration.core.fit.jacobian import Layout, calibration_jacobian, spatial_error
+from poe_calibration.core.measurement.samples import Samples
+from poe_calibration.core.model.constraints import (
     Relations,
     chain_scale,
     intersection_points,
@@ -24,11 +26,9 @@ from poe_calibration.core.constraints import (
     residual_and_jacobian,
     violation,
 )
-from poe_calibration.core.identify import Options, identify, ratio_pitch_masks
-from poe_calibration.core.jacobian import Layout, calibration_jacobian, spatial_error
-from poe_calibration.core.kinematics import Chain
-from poe_calibration.core.samples import Samples
-from poe_calibration.core.simulate import Setup, simulated_samples
+from poe_calibration.core.model.kinematics import Chain
+from poe_calibration.core.planning.simulate import Setup, simulated_samples
+from poe_calibration.core.spatial import se3
 
 # the stated noise in every fit here: the tests are about the optimum at a given noise
 FIXED = Options(noise="fixed")
@@ -36,7 +36,7 @@ CONSTRAINED = Options(method="constrained", noise="fixed")
 
 
 def _whitening(positions: np.ndarray, sigma_p: float, sigma_o: float) -> np.ndarray:
-    """[[I, −p̂], [0, I]] / σ per sample: noise in the measurement frame (core.noise)."""
+    """[[I, −p̂], [0, I]] / σ per sample: noise in the measurement frame (core.measurement.noise)."""
     w = np.zeros((len(positions), 6, 6))
     w[:, :3, :3] = np.eye(3) / sigma_p
     w[:, :3, 3:] = -se3.skew(positions) / sigma_p

@@ -1,4 +1,4 @@
-"""core.drive: speed-limited move times, pose order by travel, the verification split
+"""core.planning.drive: speed-limited move times, pose order by travel, the verification split
 and the joint spline, each against a truth computed another way."""
 
 from __future__ import annotations
@@ -9,7 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from poe_calibration.core.drive import (
+from poe_calibration.core.errors import PoeCalibrationError
+from poe_calibration.core.planning.drive import (
     JointSpline,
     move_time,
     order_by_travel,
@@ -17,7 +18,6 @@ from poe_calibration.core.drive import (
     path_travel,
     verification_split,
 )
-from poe_calibration.core.errors import PoeCalibrationError
 from poe_calibration.io.model_yaml import load_model
 
 MODEL = load_model(Path(__file__).resolve().parent.parent / "config" / "paper_6dof" /

@@ -17,9 +17,9 @@ from conftest import CONFIG, paper
 from poe_calibration import errors
 from poe_calibration.cli.main import main as cli_main
 from poe_calibration.core import errors as core_errors
-from poe_calibration.core.identify import Options, identify
-from poe_calibration.core.planning import candidates_within_limits, select_poses
-from poe_calibration.core.simulate import Setup, simulated_samples
+from poe_calibration.core.fit.identify import Options, identify
+from poe_calibration.core.planning.poses import candidates_within_limits, select_poses
+from poe_calibration.core.planning.simulate import Setup, simulated_samples
 from poe_calibration.errors import (
     BagError,
     ConfigError,

@@ -8,12 +8,12 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from poe_calibration.core import se3
-from poe_calibration.core.frames import apply_frames, closed_form, estimate_frames
-from poe_calibration.core.identify import Options, ResidualStats, identify
-from poe_calibration.core.kinematics import Chain
-from poe_calibration.core.model import Model, random_theta
-from poe_calibration.core.samples import Samples
+from poe_calibration.core.fit.identify import Options, ResidualStats, identify
+from poe_calibration.core.measurement.frames import apply_frames, closed_form, estimate_frames
+from poe_calibration.core.measurement.samples import Samples
+from poe_calibration.core.model.kinematics import Chain
+from poe_calibration.core.model.model import Model, random_theta
+from poe_calibration.core.spatial import se3
 from poe_calibration.errors import InsufficientDataError, ModelError
 from poe_calibration.io.model_yaml import load_model
 
@@ -106,7 +106,7 @@ def test_bad_inputs(paper: tuple) -> None:
 def _targets(model: Model, shift: float = 0.0) -> Model:
     from dataclasses import replace
 
-    from poe_calibration.core.model import Target
+    from poe_calibration.core.model.model import Target
     return replace(model, targets=tuple(
         Target(f"T{i}", np.array([40.0 * i, -25.0 + 15 * i, 50.0 + 10 * i]) + shift)
         for i in range(3)))
@@ -116,8 +116,8 @@ def test_point_frames_converge_from_a_base_frame_nominal(paper: tuple) -> None:
     """A laser tracker 2 m and 40° away from the robot's base, the nominal model in the
     base frame: the registration of the measured to the predicted target positions,
     then identification, reach the tracker's noise."""
-    from poe_calibration.core.metrics import evaluate
-    from poe_calibration.core.simulate import measure_points
+    from poe_calibration.core.analysis.metrics import evaluate
+    from poe_calibration.core.planning.simulate import measure_points
 
     nominal, strict = _targets(paper[0]), _targets(paper[1], shift=0.3)
     truth = apply_frames(strict, (X_TRUE, np.eye(4)))

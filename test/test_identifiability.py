@@ -6,10 +6,15 @@ import numpy as np
 import pytest
 from conftest import paper, random_chain
 
-from poe_calibration.core.identifiability import paper_strategy, rank_of, sample_joints, study
-from poe_calibration.core.kinematics import Chain
-from poe_calibration.core.model import counts
-from poe_calibration.core.samples import Samples
+from poe_calibration.core.analysis.identifiability import (
+    paper_strategy,
+    rank_of,
+    sample_joints,
+    study,
+)
+from poe_calibration.core.measurement.samples import Samples
+from poe_calibration.core.model.kinematics import Chain
+from poe_calibration.core.model.model import counts
 
 
 @pytest.mark.parametrize(("robot", "expected", "constrained"),
@@ -121,7 +126,7 @@ def test_a_rounded_half_pi_urdf_is_full_rank_not_above_nor_deficient() -> None:
 
 
 def test_the_fit_says_which_threshold_its_rank_check_used() -> None:
-    from poe_calibration.core.identify import identify
+    from poe_calibration.core.fit.identify import identify
     from poe_calibration.errors import InsufficientDataError
 
     model = paper("6dof", "nominal")

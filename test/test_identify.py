@@ -6,13 +6,13 @@ import numpy as np
 import pytest
 from conftest import paper, random_chain
 
-from poe_calibration.core.constraints import Relations, violation
-from poe_calibration.core.identify import Options, identify, linearised
-from poe_calibration.core.kinematics import Chain
-from poe_calibration.core.metrics import model_error
-from poe_calibration.core.model import random_theta
-from poe_calibration.core.samples import Samples
-from poe_calibration.core.simulate import Setup, simulated_samples
+from poe_calibration.core.analysis.metrics import model_error
+from poe_calibration.core.fit.identify import Options, identify, linearised
+from poe_calibration.core.measurement.samples import Samples
+from poe_calibration.core.model.constraints import Relations, violation
+from poe_calibration.core.model.kinematics import Chain
+from poe_calibration.core.model.model import random_theta
+from poe_calibration.core.planning.simulate import Setup, simulated_samples
 from poe_calibration.errors import ConfigError, InsufficientDataError
 
 

@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 from conftest import paper, random_chain
 
-from poe_calibration.core import se3
-from poe_calibration.core.jacobian import Layout, calibration_jacobian, spatial_error
-from poe_calibration.core.kinematics import Chain
-from poe_calibration.core.model import Model, random_theta
+from poe_calibration.core.fit.jacobian import Layout, calibration_jacobian, spatial_error
+from poe_calibration.core.model.kinematics import Chain
+from poe_calibration.core.model.model import Model, random_theta
+from poe_calibration.core.spatial import se3
 
 
 def finite_difference(chain: Chain, theta: np.ndarray, column: int, eps: float) -> np.ndarray:
@@ -98,7 +98,7 @@ def test_cumulative_adjoints_are_the_adjoints_of_the_cumulative_products() -> No
 def test_a_left_map_folds_into_the_product() -> None:
     """jacobian_times(..., left=W) = W (A B), ratio and pitch columns included, also
     across the blocks of CHUNK samples."""
-    from poe_calibration.core import jacobian
+    from poe_calibration.core.fit import jacobian
 
     model = paper("scara", "strict")
     chain = Chain.from_model(model)

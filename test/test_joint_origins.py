@@ -11,8 +11,8 @@ import yaml
 from scipy.spatial.transform import Rotation
 
 from poe_calibration.cli.main import main
-from poe_calibration.core.kinematics import Chain
-from poe_calibration.core.model import random_theta
+from poe_calibration.core.model.kinematics import Chain
+from poe_calibration.core.model.model import random_theta
 from poe_calibration.io.model_yaml import load_model
 
 CONFIG = Path(__file__).resolve().parent.parent / "config"

@@ -10,11 +10,11 @@ import pytest
 import yaml
 from conftest import CONFIG, paper
 
-from poe_calibration.core.constraints import Relations, violation
-from poe_calibration.core.identify import Options, identify
-from poe_calibration.core.kinematics import Chain
-from poe_calibration.core.model import random_theta
-from poe_calibration.core.samples import Samples
+from poe_calibration.core.fit.identify import Options, identify
+from poe_calibration.core.measurement.samples import Samples
+from poe_calibration.core.model.constraints import Relations, violation
+from poe_calibration.core.model.kinematics import Chain
+from poe_calibration.core.model.model import random_theta
 from poe_calibration.errors import ModelError
 from poe_calibration.io.model_yaml import load_model, model_to_dict, save_model
 
@@ -128,7 +128,7 @@ def test_paper_models_load() -> None:
 def test_a_change_of_length_unit_keeps_the_noise_frame_and_axes() -> None:
     """Measurement.scaled (model_in_metres, msg_to_model): the position sigmas, per axis
     too, change with the length unit; the frame and the orientation sigmas do not."""
-    from poe_calibration.core.model import Measurement
+    from poe_calibration.core.model.model import Measurement
     from poe_calibration.ros.conversions import model_in_metres
 
     mm = Measurement(0.05, 2e-4, noise_frame="tool", position_axes=(0.02, 0.05, 0.07),

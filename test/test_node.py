@@ -25,8 +25,8 @@ from ros_rig import (
     wait_until_received,
 )
 
-from poe_calibration.core.kinematics import Chain
-from poe_calibration.core.model import random_theta
+from poe_calibration.core.model.kinematics import Chain
+from poe_calibration.core.model.model import random_theta
 from poe_calibration.io.model_yaml import load_model
 from poe_calibration.ros.conversions import model_in_metres, msg_to_model
 

@@ -24,8 +24,8 @@ from ros_rig import (
 )
 from std_srvs.srv import Trigger
 
-from poe_calibration.core.kinematics import Chain
-from poe_calibration.core.model import random_theta
+from poe_calibration.core.model.kinematics import Chain
+from poe_calibration.core.model.model import random_theta
 from poe_calibration.io.model_yaml import load_model
 from poe_calibration.io.samples_csv import read_samples_csv
 from poe_calibration.ros.conversions import joint_state_msg, pose_stamped_msg

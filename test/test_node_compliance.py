@@ -17,10 +17,10 @@ import pytest
 from ros_domain import domain_id
 from ros_rig import GUARD, Ros2, node_rig, ros_environment
 
-from poe_calibration.core.kinematics import Chain
-from poe_calibration.core.model import random_theta
-from poe_calibration.core.samples import Samples
-from poe_calibration.core.simulate import measure
+from poe_calibration.core.measurement.samples import Samples
+from poe_calibration.core.model.kinematics import Chain
+from poe_calibration.core.model.model import random_theta
+from poe_calibration.core.planning.simulate import measure
 from poe_calibration.io.model_yaml import load_model
 from poe_calibration.io.sample_log import SampleLog
 

@@ -20,7 +20,7 @@ from rclpy.parameter_client import AsyncParameterClient
 from ros_domain import domain_id
 from ros_rig import GUARD, RosClient, feed_dwells, node_rig, publish_dwell, wait_until_received
 
-from poe_calibration.core.model import random_theta
+from poe_calibration.core.model.model import random_theta
 from poe_calibration.io.model_yaml import load_model
 
 DOMAIN_ID = domain_id()  # this process's own (ros_domain.py)

@@ -13,10 +13,10 @@ from poe_calibration_msgs.srv import Identify
 from ros_domain import domain_id
 from ros_rig import GUARD, feed_dwells, node_rig, publish_dwell, wait_until_received
 
-from poe_calibration.core import se3
-from poe_calibration.core.frames import apply_frames
-from poe_calibration.core.kinematics import Chain
-from poe_calibration.core.model import random_theta
+from poe_calibration.core.measurement.frames import apply_frames
+from poe_calibration.core.model.kinematics import Chain
+from poe_calibration.core.model.model import random_theta
+from poe_calibration.core.spatial import se3
 from poe_calibration.io.model_yaml import load_model
 
 DOMAIN_ID = domain_id()  # this process's own (ros_domain.py)

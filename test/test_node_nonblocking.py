@@ -22,9 +22,9 @@ from ros_rig import (
     wait_until_received,
 )
 
-from poe_calibration.core.model import random_theta
-from poe_calibration.core.samples import Samples
-from poe_calibration.core.simulate import measure
+from poe_calibration.core.measurement.samples import Samples
+from poe_calibration.core.model.model import random_theta
+from poe_calibration.core.planning.simulate import measure
 from poe_calibration.io.model_yaml import load_model
 from poe_calibration.io.samples_csv import read_samples_csv, write_samples_csv
 from poe_calibration.ros.markers import MAX_SHOWN

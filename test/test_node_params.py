@@ -22,9 +22,9 @@ from ros_domain import domain_id
 from ros_rig import GUARD, NodeProcess, ros_environment, script, shm_clean
 from test_urdf_dh import PAPER_URDF
 
-from poe_calibration.core.model import random_theta
-from poe_calibration.core.samples import Samples
-from poe_calibration.core.simulate import measure
+from poe_calibration.core.measurement.samples import Samples
+from poe_calibration.core.model.model import random_theta
+from poe_calibration.core.planning.simulate import measure
 from poe_calibration.io.model_yaml import load_model
 from poe_calibration.io.samples_csv import write_samples_csv
 

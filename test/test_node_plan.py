@@ -13,7 +13,7 @@ import numpy as np
 from ros_domain import domain_id
 from ros_rig import GUARD, feed_dwells, node_rig, publish_dwell, wait_until_received
 
-from poe_calibration.core.model import random_theta
+from poe_calibration.core.model.model import random_theta
 from poe_calibration.io.model_yaml import load_model
 from poe_calibration.io.poses_csv import write_poses_csv
 

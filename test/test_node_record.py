@@ -19,8 +19,8 @@ from poe_calibration_msgs.srv import Identify
 from ros_domain import domain_id
 from ros_rig import feed_dwells, node_rig, publish_dwell, script, wait_until_received
 
-from poe_calibration.core.metrics import model_error
-from poe_calibration.core.model import random_theta
+from poe_calibration.core.analysis.metrics import model_error
+from poe_calibration.core.model.model import random_theta
 from poe_calibration.io.model_yaml import load_model
 from poe_calibration.io.samples_csv import read_samples_csv
 

@@ -1,5 +1,5 @@
 """calibration_node's ~/identify makes the checks `poe-calibrate calibrate` makes (one
-implementation, core.sanity), over real Fast DDS: a UR5e session (test/ur5e.py)
+implementation, core.measurement.sanity), over real Fast DDS: a UR5e session (test/ur5e.py)
 whose sample log holds joint values in degrees, or quaternions in w,x,y,z order, is
 refused with the mistake named in the answer and the log, nothing is written, the
 log is kept and the node goes on; ``check_samples:=false`` lets them through; good
@@ -18,10 +18,10 @@ from poe_calibration_msgs.srv import Identify
 from ros_domain import domain_id
 from ros_rig import GUARD, node_rig
 
-from poe_calibration.core import se3
-from poe_calibration.core.kinematics import Chain
-from poe_calibration.core.model import random_theta
-from poe_calibration.core.samples import Samples
+from poe_calibration.core.measurement.samples import Samples
+from poe_calibration.core.model.kinematics import Chain
+from poe_calibration.core.model.model import random_theta
+from poe_calibration.core.spatial import se3
 from poe_calibration.io.model_yaml import load_model, save_model
 from poe_calibration.io.sample_log import SampleLog
 

@@ -30,7 +30,7 @@ from ros_rig import (
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
-from poe_calibration.core.model import random_theta
+from poe_calibration.core.model.model import random_theta
 from poe_calibration.io.model_yaml import load_model
 from poe_calibration.io.samples_csv import read_samples_csv
 from poe_calibration.ros.conversions import stamp_to_seconds

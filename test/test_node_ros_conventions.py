@@ -35,7 +35,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from test_urdf_dh import PAPER_URDF
 
-from poe_calibration.core.kinematics import Chain
+from poe_calibration.core.model.kinematics import Chain
 from poe_calibration.io.model_yaml import load_model
 from poe_calibration.io.samples_csv import read_samples_csv
 from poe_calibration.ros.conversions import joint_state_msg, pose_stamped_msg, seconds_to_stamp

@@ -16,14 +16,14 @@ import numpy as np
 import pytest
 from conftest import paper
 
-from poe_calibration.core import jacobian
-from poe_calibration.core import noise as noise_model
-from poe_calibration.core.identify import Options, identify
-from poe_calibration.core.kinematics import Chain
-from poe_calibration.core.metrics import model_error
-from poe_calibration.core.model import Measurement, Model, Target, random_theta
-from poe_calibration.core.samples import Samples
-from poe_calibration.core.simulate import camera_noise, tracker_noise
+from poe_calibration.core.analysis.metrics import model_error
+from poe_calibration.core.fit import jacobian
+from poe_calibration.core.fit.identify import Options, identify
+from poe_calibration.core.measurement import noise as noise_model
+from poe_calibration.core.measurement.samples import Samples
+from poe_calibration.core.model.kinematics import Chain
+from poe_calibration.core.model.model import Measurement, Model, Target, random_theta
+from poe_calibration.core.planning.simulate import camera_noise, tracker_noise
 from poe_calibration.errors import ConfigError, ModelError, SampleError
 from poe_calibration.io.model_yaml import load_model, model_from_dict, model_to_dict, save_model
 from poe_calibration.io.result import save_result
@@ -48,7 +48,7 @@ def noisy(truth: Model, m: int, seed: int, frame: str, sigma_p: object = SIGMA_P
 
 @pytest.mark.parametrize("drawn", ["measurement", "tool"])
 def test_whitening_in_the_noise_frame_gives_unit_covariance(drawn: str) -> None:
-    """The derivation of core.noise checked by simulation: at the true model, spatial
+    """The derivation of core.measurement.noise checked by simulation: at the true model, spatial
     errors whitened in the frame the noise was drawn in (anisotropic sigmas) have unit
     covariance; whitened in the other frame they do not."""
     truth = paper("6dof", "strict")

@@ -140,7 +140,8 @@ def test_every_key_resolves_for_jazzy_on_noble(tmp_path: Path) -> None:
 
 def test_the_node_names_the_core_methods_weightings_and_noise() -> None:
     """ros.parameters keeps its own copy (declaring parameters loads no fit)."""
-    from poe_calibration.core import identify, noise
+    from poe_calibration.core.fit import identify
+    from poe_calibration.core.measurement import noise
     from poe_calibration.ros import parameters
 
     assert parameters.METHODS == identify.METHOD_CHOICES

@@ -9,10 +9,11 @@ import pytest
 from conftest import CONFIG, paper
 
 from poe_calibration.cli.main import main
-from poe_calibration.core.identify import identify
-from poe_calibration.core.metrics import model_error
-from poe_calibration.core.model import random_theta
-from poe_calibration.core.planning import (
+from poe_calibration.core.analysis.metrics import model_error
+from poe_calibration.core.fit.identify import identify
+from poe_calibration.core.measurement.samples import Samples
+from poe_calibration.core.model.model import random_theta
+from poe_calibration.core.planning.poses import (
     candidate_gains,
     candidates_within_limits,
     criterion_value,
@@ -21,8 +22,7 @@ from poe_calibration.core.planning import (
     pose_jacobians,
     select_poses,
 )
-from poe_calibration.core.samples import Samples
-from poe_calibration.core.simulate import measure
+from poe_calibration.core.planning.simulate import measure
 from poe_calibration.errors import ConfigError, InsufficientDataError, SampleError
 
 SIGMA_P, SIGMA_O = 0.02, 2e-4

@@ -9,13 +9,13 @@ import numpy as np
 import pytest
 from conftest import paper
 
-from poe_calibration.core.identifiability import study
-from poe_calibration.core.identify import Options, identify
-from poe_calibration.core.jacobian import Layout, calibration_jacobian, point_jacobian
-from poe_calibration.core.kinematics import Chain
-from poe_calibration.core.model import Model, Target, counts, random_theta
-from poe_calibration.core.samples import Samples
-from poe_calibration.core.simulate import measure_points
+from poe_calibration.core.analysis.identifiability import study
+from poe_calibration.core.fit.identify import Options, identify
+from poe_calibration.core.fit.jacobian import Layout, calibration_jacobian, point_jacobian
+from poe_calibration.core.measurement.samples import Samples
+from poe_calibration.core.model.kinematics import Chain
+from poe_calibration.core.model.model import Model, Target, counts, random_theta
+from poe_calibration.core.planning.simulate import measure_points
 from poe_calibration.errors import ModelError, SampleError
 from poe_calibration.io.model_yaml import load_model, save_model
 from poe_calibration.io.samples_csv import read_samples_csv, write_points_csv
@@ -108,8 +108,8 @@ def test_check_targets_are_carried_with_the_rigid_change(tmp_path: Path) -> None
     tracker's noise, while left at its nominal tool-frame position it is millimetres off.
     Tool and targets of the truth differ from the nominal by a
     rigid motion (the targets' plate is machined, the tool mounting is not known)."""
-    from poe_calibration.core import se3
-    from poe_calibration.core.check_targets import rigid_change
+    from poe_calibration.core.measurement.check_targets import rigid_change
+    from poe_calibration.core.spatial import se3
     from poe_calibration.io.result import save_result
 
     layout = tuple(Target(f"T{i}", np.array(p)) for i, p in enumerate(

@@ -12,14 +12,14 @@ from pathlib import Path
 
 import numpy as np
 
-from poe_calibration.core import bases
-from poe_calibration.core.identify import Options, identify
-from poe_calibration.core.kinematics import Chain
-from poe_calibration.core.model import Model, random_theta
-from poe_calibration.core.prior import Prior
-from poe_calibration.core.problem import take_step
-from poe_calibration.core.samples import Samples
-from poe_calibration.core.simulate import measure
+from poe_calibration.core.fit import bases
+from poe_calibration.core.fit.identify import Options, identify
+from poe_calibration.core.fit.prior import Prior
+from poe_calibration.core.fit.problem import take_step
+from poe_calibration.core.measurement.samples import Samples
+from poe_calibration.core.model.kinematics import Chain
+from poe_calibration.core.model.model import Model, random_theta
+from poe_calibration.core.planning.simulate import measure
 from poe_calibration.io.model_yaml import load_model
 
 CONFIG = Path(__file__).resolve().parents[1] / "config" / "paper_6dof"
@@ -102,7 +102,7 @@ def test_method_auto_chooses_by_held_out_error() -> None:
     """auto compares free, constrained and three prior scales on the same folds and
     keeps the lowest held-out error; a nominal without declared relations gets the
     detected ones as its constrained candidate, listed."""
-    from poe_calibration.core.method_choice import candidates
+    from poe_calibration.core.choice.method_choice import candidates
 
     samples = _samples(STRICT, 40, 21)
     result = identify(NOMINAL, samples, Options(method="auto", compliance="off"))
@@ -122,7 +122,7 @@ def test_held_out_rows_do_not_depend_on_where_the_fold_refits_start() -> None:
     """The k-fold refits start from the fits on every sample, and method auto takes the
     free row from the compliance choice: both must give what refits from the nominal
     give, fold by fold (the same minimum of each fold's cost)."""
-    from poe_calibration.core.selection import k_fold
+    from poe_calibration.core.choice.selection import k_fold
 
     compliant = load_model(CONFIG / "compliant.yaml")
     samples = _samples(compliant, 60, 5)

@@ -19,9 +19,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from poe_calibration.core.kinematics import Chain
-from poe_calibration.core.metrics import model_error
-from poe_calibration.core.model import random_theta
+from poe_calibration.core.analysis.metrics import model_error
+from poe_calibration.core.model.kinematics import Chain
+from poe_calibration.core.model.model import random_theta
 from poe_calibration.io.model_yaml import load_model
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -126,7 +126,7 @@ def test_quick_start_conversions_keep_fk(clone: tuple[Path, list[str]]) -> None:
 def test_simulate_samples_out_is_trial_zero(clone: tuple[Path, list[str]]) -> None:
     """`simulate --samples-out` writes the samples trial 0 fitted (seed 0), readable by
     `calibrate`."""
-    from poe_calibration.core.simulate import Setup, trial_samples
+    from poe_calibration.core.planning.simulate import Setup, trial_samples
     from poe_calibration.io.samples_csv import read_samples_csv
 
     work, _ = clone

@@ -22,8 +22,8 @@ from ros_domain import domain_id
 from ros_rig import GUARD, ROS2, NodeProcess, ros_environment, shm_clean
 from test_readme_commands import README, ROOT, SECTION, code_blocks, section
 
-from poe_calibration.core.metrics import model_error
-from poe_calibration.core.model import random_theta
+from poe_calibration.core.analysis.metrics import model_error
+from poe_calibration.core.model.model import random_theta
 from poe_calibration.io.model_yaml import load_model
 from poe_calibration.io.samples_csv import read_samples_csv
 

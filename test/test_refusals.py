@@ -20,11 +20,11 @@ import ur5e
 import yaml
 from conftest import CONFIG, DATASETS, ROOT, paper, run_cli
 
-from poe_calibration.core import sanity
-from poe_calibration.core.identify import Options, identify
-from poe_calibration.core.kinematics import Chain
-from poe_calibration.core.model import random_theta
-from poe_calibration.core.samples import Samples
+from poe_calibration.core.fit.identify import Options, identify
+from poe_calibration.core.measurement import sanity
+from poe_calibration.core.measurement.samples import Samples
+from poe_calibration.core.model.kinematics import Chain
+from poe_calibration.core.model.model import random_theta
 from poe_calibration.errors import InsufficientDataError, SampleError
 from poe_calibration.io.model_yaml import load_model
 from poe_calibration.io.samples_csv import read_samples_csv, write_samples_csv
@@ -98,7 +98,7 @@ def test_swapped_quaternions_are_told_apart_from_a_wrong_frame(robot) -> None:
     from the samples' passes, the same samples with w,x,y,z quaternions do not."""
     nominal, samples = robot["nominal"], robot["calib"]
     rng = np.random.default_rng(5)
-    from poe_calibration.core import se3
+    from poe_calibration.core.spatial import se3
 
     base = se3.exp(np.r_[rng.normal(0, 500, 3), 0.6, -0.4, 1.1])
     tool = se3.exp(np.r_[rng.normal(0, 50, 3), -0.3, 0.9, 0.2])
@@ -369,7 +369,7 @@ def test_projection_on_target_data_does_not_claim_a_stall_converged(tmp_path: Pa
     fit's, it says it did not converge; where it says converged, it is there."""
     from dataclasses import replace as rep
 
-    from poe_calibration.core.model import Target
+    from poe_calibration.core.model.model import Target
 
     layout = tuple(Target(f"T{i}", np.array([30.0 * i, -20.0 + 10 * i, 40.0 + 5 * i]))
                    for i in range(3))
@@ -449,7 +449,7 @@ def test_real_data_pass_every_check_without_an_override() -> None:
     real = importlib.util.module_from_spec(spec)
     sys.modules.setdefault("real_data", real)
     spec.loader.exec_module(real)
-    from poe_calibration.core.diagnosis import fit_warnings
+    from poe_calibration.core.analysis.diagnosis import fit_warnings
 
     for name, load in (("two_axis_positioner", real.positioner),
                        ("franka_fr3_wrist_camera", real.franka)):

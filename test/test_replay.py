@@ -18,9 +18,9 @@ from conftest import run_cli
 from poe_calibration.cli import progress as progress_module
 from poe_calibration.cli.main import main
 from poe_calibration.cli.progress import Progress
-from poe_calibration.core.identify import Options, identify
-from poe_calibration.core.metrics import model_error
-from poe_calibration.core.model import random_theta
+from poe_calibration.core.analysis.metrics import model_error
+from poe_calibration.core.fit.identify import Options, identify
+from poe_calibration.core.model.model import random_theta
 from poe_calibration.io.bags import replay_bag
 from poe_calibration.io.model_yaml import load_model
 from poe_calibration.io.samples_csv import read_samples_csv

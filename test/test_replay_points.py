@@ -12,9 +12,9 @@ from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 from test_bags import _joint_state
 
-from poe_calibration.core.identify import identify
-from poe_calibration.core.kinematics import Chain
-from poe_calibration.core.model import Model, Target, random_theta
+from poe_calibration.core.fit.identify import identify
+from poe_calibration.core.model.kinematics import Chain
+from poe_calibration.core.model.model import Model, Target, random_theta
 from poe_calibration.errors import BagError
 from poe_calibration.io.bags import JOINT_STATE, POINT_STAMPED, replay_bag
 from poe_calibration.io.cdr import PointStampedDecoder

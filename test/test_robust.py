@@ -7,18 +7,18 @@ import pytest
 from conftest import paper
 from scipy.stats import chi2
 
-from poe_calibration.core.identify import Options, identify
-from poe_calibration.core.kinematics import Chain
-from poe_calibration.core.metrics import model_error
-from poe_calibration.core.model import Model, random_theta
-from poe_calibration.core.robust import (
+from poe_calibration.core.analysis.metrics import model_error
+from poe_calibration.core.choice.robust import (
     default_scale,
     find_outliers,
     fit_without_outliers,
     robust_identify,
 )
-from poe_calibration.core.samples import Samples
-from poe_calibration.core.simulate import Setup, simulated_samples
+from poe_calibration.core.fit.identify import Options, identify
+from poe_calibration.core.measurement.samples import Samples
+from poe_calibration.core.model.kinematics import Chain
+from poe_calibration.core.model.model import Model, random_theta
+from poe_calibration.core.planning.simulate import Setup, simulated_samples
 from poe_calibration.errors import InsufficientDataError
 
 
@@ -66,8 +66,8 @@ def tracker_samples(seed: int, m: int = 108,
     by default (36 sightings of each)."""
     from dataclasses import replace
 
-    from poe_calibration.core.model import Target
-    from poe_calibration.core.simulate import measure_points
+    from poe_calibration.core.model.model import Target
+    from poe_calibration.core.planning.simulate import measure_points
 
     targets = tuple(Target(f"T{i}", np.array([40.0 * i, -25.0 + 15 * i, 50.0 + 10 * i]))
                     for i in range(3))

@@ -33,7 +33,7 @@ from ros_rig import (
     wait_until_received,
 )
 
-from poe_calibration.core.model import random_theta
+from poe_calibration.core.model.model import random_theta
 from poe_calibration.io.model_yaml import load_model
 from poe_calibration.ros.parameters import PARAMETERS
 

@@ -24,7 +24,7 @@ import yaml
 from ros_domain import domain_id
 from ros_rig import GUARD, ROS2, NodeProcess, Ros2, RosClient, ros_environment, script, shm_clean
 
-from poe_calibration.core.metrics import evaluate
+from poe_calibration.core.analysis.metrics import evaluate
 from poe_calibration.io.model_yaml import load_model
 from poe_calibration.io.poses_csv import read_poses_csv
 from poe_calibration.io.samples_csv import read_samples_csv
@@ -220,9 +220,9 @@ def test_markers_and_tf_static_show_the_calibration(rig) -> None:
     tf = rig.ros2.echo_once("/tf_static")["transforms"]
     frames = {(t["header"]["frame_id"], t["child_frame_id"]): t["transform"] for t in tf}
     assert set(frames) == {("tracker", "base_link"), ("tool0", "tool0_calibrated")}, frames
-    from poe_calibration.core import se3
-    from poe_calibration.core.frames import closed_form
-    from poe_calibration.core.kinematics import Chain
+    from poe_calibration.core.measurement.frames import closed_form
+    from poe_calibration.core.model.kinematics import Chain
+    from poe_calibration.core.spatial import se3
 
     true_x, true_y = closed_form(Chain.from_model(NOMINAL).forward(held.theta),
                                  Chain.from_model(TRUTH).forward(held.theta))
@@ -242,7 +242,7 @@ def test_a_lost_tracker_pauses_the_run_instead_of_capturing(rig) -> None:
     from poe_calibration_msgs.action import RunPlan
     from rclpy.action import ActionClient
 
-    from poe_calibration.core.model import random_theta
+    from poe_calibration.core.model.model import random_theta
     from poe_calibration.io.poses_csv import write_poses_csv
 
     poses = rig.work / "pause.csv"

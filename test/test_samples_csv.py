@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from poe_calibration.core.samples import Samples
+from poe_calibration.core.measurement.samples import Samples
 from poe_calibration.errors import SampleError
 from poe_calibration.io.sample_log import SampleLog
 from poe_calibration.io.samples_csv import read_samples_csv, write_samples_csv

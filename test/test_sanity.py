@@ -9,12 +9,12 @@ import numpy as np
 import pytest
 from conftest import paper
 
-from poe_calibration.core.frames import apply_frames, estimate_frames
-from poe_calibration.core.identify import Options, identify
-from poe_calibration.core.model import Model, Target
-from poe_calibration.core.samples import Samples
-from poe_calibration.core.sanity import scale_ratio
-from poe_calibration.core.simulate import Setup, simulated_samples
+from poe_calibration.core.fit.identify import Options, identify
+from poe_calibration.core.measurement.frames import apply_frames, estimate_frames
+from poe_calibration.core.measurement.samples import Samples
+from poe_calibration.core.measurement.sanity import scale_ratio
+from poe_calibration.core.model.model import Model, Target
+from poe_calibration.core.planning.simulate import Setup, simulated_samples
 from poe_calibration.errors import SampleError
 
 
@@ -57,7 +57,7 @@ def test_a_planted_unit_mistake_is_refused() -> None:
 
 
 def test_target_positions_in_the_wrong_unit_are_refused() -> None:
-    from poe_calibration.core.simulate import measure_points
+    from poe_calibration.core.planning.simulate import measure_points
 
     targets = (Target("T0", np.array([0.0, 0, 50])), Target("T1", np.array([40.0, 20, 30])))
     nominal = replace(paper("6dof", "nominal"), targets=targets)

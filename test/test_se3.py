@@ -8,7 +8,8 @@ import scipy
 from scipy.linalg import expm
 from scipy.spatial.transform import Rotation
 
-from poe_calibration.core import compat, se3
+from poe_calibration.core import compat
+from poe_calibration.core.spatial import se3
 
 RNG = np.random.default_rng(7)
 

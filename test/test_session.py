@@ -11,7 +11,7 @@ import pytest
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
-from poe_calibration.core.model import Joint, Measurement, Model
+from poe_calibration.core.model.model import Joint, Measurement, Model
 from poe_calibration.errors import InsufficientDataError, SampleError
 from poe_calibration.io.sample_log import SampleLog
 from poe_calibration.io.samples_csv import read_samples_csv

@@ -16,7 +16,7 @@ import pytest
 from ros_domain import domain_id
 from ros_rig import ROS2, Ros2, ros_environment, shm_clean
 
-from poe_calibration.core.model import random_theta
+from poe_calibration.core.model.model import random_theta
 from poe_calibration.io.model_yaml import load_model
 from poe_calibration.io.poses_csv import write_poses_csv
 from poe_calibration.io.samples_csv import read_samples_csv

@@ -33,9 +33,9 @@ from ros_rig import (
 )
 from sensor_msgs.msg import JointState
 
-from poe_calibration.core.kinematics import Chain
-from poe_calibration.core.model import Model, Target, random_theta
-from poe_calibration.core.samples import Samples
+from poe_calibration.core.measurement.samples import Samples
+from poe_calibration.core.model.kinematics import Chain
+from poe_calibration.core.model.model import Model, Target, random_theta
 from poe_calibration.io.bags import replay_bag
 from poe_calibration.io.model_yaml import load_model, save_model
 from poe_calibration.io.samples_csv import read_samples_csv, write_points_csv, write_samples_csv

@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from poe_calibration.core import se3
-from poe_calibration.core.kinematics import Chain
+from poe_calibration.core.model.kinematics import Chain
+from poe_calibration.core.spatial import se3
 from poe_calibration.errors import ConfigError
 from poe_calibration.io.model_yaml import load_model
 from poe_calibration.session import CalibrationSession, SessionConfig

@@ -16,7 +16,7 @@ from ros_domain import domain_id
 from ros_rig import GUARD, NodeProcess, RosClient, ros_environment, script, shm_clean
 from sensor_msgs.msg import JointState
 
-from poe_calibration.core.kinematics import Chain
+from poe_calibration.core.model.kinematics import Chain
 from poe_calibration.io.model_yaml import load_model
 from poe_calibration.ros.conversions import pose_to_matrix, stamp_to_seconds
 from poe_calibration.ros.sim_robot import Trajectory

@@ -2,7 +2,7 @@
 joint_trajectory_controller serves it, driven over loopback DDS by an rclpy client.
 
 Checked against the true model: joint states while moving follow the commanded spline
-(core.drive.JointSpline), each tracker pose is the true model's forward kinematics of
+(core.planning.drive.JointSpline), each tracker pose is the true model's forward kinematics of
 the joint state of the same stamp (noise off), feedback arrives, cancel stops the arm
 where it is, a goal outside the joint limits or of other joints is rejected, and the
 goal tolerance gives joint_trajectory_controller's result codes.
@@ -21,7 +21,7 @@ from ros_domain import domain_id
 from ros_rig import GUARD, NodeProcess, RosClient, ros_environment, script, shm_clean, tool_pose_si
 from sensor_msgs.msg import JointState
 
-from poe_calibration.core.kinematics import Chain
+from poe_calibration.core.model.kinematics import Chain
 from poe_calibration.io.model_yaml import load_model
 from poe_calibration.ros.conversions import pose_to_matrix, stamp_to_seconds
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from conftest import paper
 
-from poe_calibration.core.simulate import Setup, monte_carlo, run_trial
+from poe_calibration.core.planning.simulate import Setup, monte_carlo, run_trial
 
 
 @pytest.mark.parametrize("robot", ["6dof", "scara"])

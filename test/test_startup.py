@@ -20,8 +20,8 @@ from conftest import CONFIG, ROOT, paper
 from scipy.spatial.transform import Rotation
 
 from poe_calibration.cli.main import COMMANDS, build_parser
-from poe_calibration.core import se3
-from poe_calibration.core.simulate import Setup, simulated_samples
+from poe_calibration.core.planning.simulate import Setup, simulated_samples
+from poe_calibration.core.spatial import se3
 from poe_calibration.io.samples_csv import write_samples_csv
 
 HEAVY = ("scipy.stats", "scipy.optimize", "scipy.signal", "scipy.spatial", "scipy.ndimage",

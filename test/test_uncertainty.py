@@ -8,17 +8,17 @@ import numpy as np
 import pytest
 from conftest import paper
 
-from poe_calibration.core.identify import Options, identify
-from poe_calibration.core.kinematics import Chain
-from poe_calibration.core.model import Measurement, random_theta
-from poe_calibration.core.samples import Samples
-from poe_calibration.core.simulate import Setup, measure, simulated_samples
-from poe_calibration.core.uncertainty import (
+from poe_calibration.core.analysis.uncertainty import (
     compare_methods,
     covariance,
     predicted_accuracy,
     predicted_four_point,
 )
+from poe_calibration.core.fit.identify import Options, identify
+from poe_calibration.core.measurement.samples import Samples
+from poe_calibration.core.model.kinematics import Chain
+from poe_calibration.core.model.model import Measurement, random_theta
+from poe_calibration.core.planning.simulate import Setup, measure, simulated_samples
 from poe_calibration.errors import ConfigError, ModelError
 
 SIGMA_P, SIGMA_O = 0.02, 2e-4  # the paper's noise, mm and rad

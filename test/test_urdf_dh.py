@@ -11,10 +11,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from poe_calibration.core import se3
-from poe_calibration.core.dh import model_from_dh, model_to_dh
-from poe_calibration.core.kinematics import Chain
-from poe_calibration.core.model import Model, random_theta
+from poe_calibration.core.model.dh import model_from_dh, model_to_dh
+from poe_calibration.core.model.kinematics import Chain
+from poe_calibration.core.model.model import Model, random_theta
+from poe_calibration.core.spatial import se3
 from poe_calibration.errors import ModelError
 from poe_calibration.io.dh import dh_from_dict, load_dh, save_dh
 from poe_calibration.io.model_yaml import load_model

@@ -1,6 +1,6 @@
 """A robot the rest of the suite was not tuned to: a UR5e written from its published DH
 table (Universal Robots, "DH parameters for calculations of kinematics and dynamics"),
-its true robot a seeded Adjoint perturbation of it, measured as ``core.simulate`` does.
+its true robot a seeded Adjoint perturbation of it, measured as ``core.planning.simulate`` does.
 
 Used by the tests of the refusals and explanations (test_refusals.py, the node's and
 the replay's) to make the everyday file mistakes on it.
@@ -14,11 +14,11 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from poe_calibration.core import se3
-from poe_calibration.core.dh import model_from_dh
-from poe_calibration.core.model import Measurement, Model, Target, random_theta
-from poe_calibration.core.samples import Samples
-from poe_calibration.core.simulate import measure, measure_points
+from poe_calibration.core.measurement.samples import Samples
+from poe_calibration.core.model.dh import model_from_dh
+from poe_calibration.core.model.model import Measurement, Model, Target, random_theta
+from poe_calibration.core.planning.simulate import measure, measure_points
+from poe_calibration.core.spatial import se3
 from poe_calibration.io.model_yaml import save_model
 from poe_calibration.io.samples_csv import write_points_csv, write_samples_csv
 

@@ -17,8 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
-from poe_calibration.core.kinematics import Chain
-from poe_calibration.core.model import random_theta
+from poe_calibration.core.model.kinematics import Chain
+from poe_calibration.core.model.model import random_theta
 from poe_calibration.io.model_yaml import load_model
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -4,7 +4,7 @@ two_axis_positioner (ROS-Industrial industrial_calibration, Apache-2.0), read in
 place from ../shared/datasets/ with benchmarks/real_data.py's loader (not copied
 into this repository). Same procedure as benchmarks/real_data.py: the fixed split
 (index % 4 == 3 held out), the camera and target frames estimated in closed form
-(+ polish) on the training samples by core.frames; that model (nominal DH +
+(+ polish) on the training samples by core.measurement.frames; that model (nominal DH +
 our frames) is every tool's starting nominal. Written in mm like the synthetic
 sets (twists' v and the tool translation × 1000), with the held-out *measured*
 poses as the verification set and the start model's FK on 50 random joint
@@ -31,9 +31,9 @@ import real_data  # noqa: E402
 sys.path.insert(0, str(HERE))
 import common  # noqa: E402
 
-from poe_calibration.core.frames import apply_frames, estimate_frames  # noqa: E402
-from poe_calibration.core.kinematics import Chain  # noqa: E402
-from poe_calibration.core.model import Model  # noqa: E402
+from poe_calibration.core.measurement.frames import apply_frames, estimate_frames  # noqa: E402
+from poe_calibration.core.model.kinematics import Chain  # noqa: E402
+from poe_calibration.core.model.model import Model  # noqa: E402
 
 NAME = "two_axis_positioner"
 MM_PER_M = 1000.0

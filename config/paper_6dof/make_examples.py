@@ -4,7 +4,7 @@ config/paper_6dof/samples_example.csv and held_out_example.csv.
 The true robot is the strict 6-DoF model (strict.yaml), measured at poses drawn
 uniformly within the nominal model's joint limits with the nominal model's tracker
 noise (0.02 mm per coordinate, 0.0002 rad per rotation-vector component;
-``core.simulate``). samples_example.csv: 100 poses, the calibration set of the
+``core.planning.simulate``). samples_example.csv: 100 poses, the calibration set of the
 paper's simulations; held_out_example.csv: 200 other poses for ``evaluate``. Seeded,
 so a rerun writes the same numbers.
 
@@ -15,7 +15,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from poe_calibration.core.simulate import Setup, trial_samples
+from poe_calibration.core.planning.simulate import Setup, trial_samples
 from poe_calibration.io.model_yaml import load_model
 from poe_calibration.io.samples_csv import write_samples_csv
 

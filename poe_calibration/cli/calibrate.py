@@ -16,14 +16,14 @@ from poe_calibration.cli.common import (
     report_warnings,
 )
 from poe_calibration.cli.main import COMMANDS
-from poe_calibration.core.robust import LOSSES, MAX_FRACTION
+from poe_calibration.core.choice.robust import LOSSES, MAX_FRACTION
 
 if TYPE_CHECKING:
-    from poe_calibration.core.frames import FramesEstimate
-    from poe_calibration.core.identify import Options, Result
-    from poe_calibration.core.model import Model
-    from poe_calibration.core.robust import Outlier
-    from poe_calibration.core.samples import Samples
+    from poe_calibration.core.choice.robust import Outlier
+    from poe_calibration.core.fit.identify import Options, Result
+    from poe_calibration.core.measurement.frames import FramesEstimate
+    from poe_calibration.core.measurement.samples import Samples
+    from poe_calibration.core.model.model import Model
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -114,8 +114,8 @@ def _axes(x: np.ndarray) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from poe_calibration.core.diagnosis import fit_warnings
-    from poe_calibration.core.robust import fit_without_outliers, robust_identify
+    from poe_calibration.core.analysis.diagnosis import fit_warnings
+    from poe_calibration.core.choice.robust import fit_without_outliers, robust_identify
     from poe_calibration.io.result import save_result
     from poe_calibration.io.samples_csv import read_samples_csv
 
@@ -126,7 +126,10 @@ def run(args: argparse.Namespace) -> int:
     opt = fit_options(args, model)
     frames = None
     if args.estimate_frames:
-        from poe_calibration.core.frames import apply_frames, estimate_frames  # scipy.optimize
+        from poe_calibration.core.measurement.frames import (  # scipy.optimize
+            apply_frames,
+            estimate_frames,
+        )
 
         frames = estimate_frames(model, samples, sigma_position=args.sigma_position,
                                  sigma_orientation=args.sigma_orientation,
@@ -182,8 +185,8 @@ def run(args: argparse.Namespace) -> int:
 
 def relations_note(model: Model) -> list[str]:
     """The relations the nominal satisfies exactly but does not declare
-    (``core.detect``), as text: offered, never assumed."""
-    from poe_calibration.core.detect import undeclared
+    (``core.model.detect``), as text: offered, never assumed."""
+    from poe_calibration.core.model.detect import undeclared
 
     return [f"{c.kind} {', '.join(c.joints)}" for c in undeclared(model)]
 
@@ -208,8 +211,12 @@ def uncertainty_report(model: Model, samples: Samples, result: Result,
                        opt: Options) -> dict[str, object]:
     """Covariance, predicted accuracy and (with relations) the method test, printed
     and returned for RESULT.yaml."""
-    from poe_calibration.core.model import random_theta
-    from poe_calibration.core.uncertainty import compare_methods, covariance, predicted_accuracy
+    from poe_calibration.core.analysis.uncertainty import (
+        compare_methods,
+        covariance,
+        predicted_accuracy,
+    )
+    from poe_calibration.core.model.model import random_theta
 
     # whitened with the fit's own noise (estimated or stated), which the result carries
     cov = covariance(model, samples, result)

@@ -9,18 +9,18 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from poe_calibration.core.compliance import MODES as COMPLIANCE_MODES
-from poe_calibration.core.identify import (
+from poe_calibration.core.fit.identify import (
     METHOD_CHOICES,
     NOISE_FRAME_CHOICES,
     WEIGHTINGS,
     Options,
 )
-from poe_calibration.core.noise import NOISE_MODES
+from poe_calibration.core.measurement.noise import NOISE_MODES
+from poe_calibration.core.model.compliance import MODES as COMPLIANCE_MODES
 
 if TYPE_CHECKING:
-    from poe_calibration.core.model import Model
-    from poe_calibration.core.samples import Samples
+    from poe_calibration.core.measurement.samples import Samples
+    from poe_calibration.core.model.model import Model
 
 
 def sigma(text: str) -> float | tuple[float, ...]:
@@ -151,10 +151,10 @@ def load_model_argument(path: str | Path) -> Model:
 
 def check_samples(args: argparse.Namespace, model: Model, samples: Samples, *,
                   count: bool = True, frames: bool = True) -> None:
-    """The checks of ``core.sanity.check_samples`` with the command line's switches
+    """The checks of ``core.measurement.sanity.check_samples`` with the command line's switches
     (``count``: the sample count too, for a fit; ``frames``: the frame check, off when
     the frames are estimated first)."""
-    from poe_calibration.core import sanity
+    from poe_calibration.core.measurement import sanity
 
     sanity.check_samples(model, samples, sigma_orientation=getattr(args, "sigma_orientation",
                                                                    None),

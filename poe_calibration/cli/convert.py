@@ -23,9 +23,9 @@ import numpy as np
 import yaml
 
 from poe_calibration.cli.main import COMMANDS
-from poe_calibration.core.dh import model_to_dh
-from poe_calibration.core.kinematics import Chain
-from poe_calibration.core.model import Model, random_theta
+from poe_calibration.core.model.dh import model_to_dh
+from poe_calibration.core.model.kinematics import Chain
+from poe_calibration.core.model.model import Model, random_theta
 from poe_calibration.errors import ConfigError, ModelError
 from poe_calibration.io.dh import dh_from_dict, save_dh
 from poe_calibration.io.model_yaml import model_from_dict, save_model
@@ -128,7 +128,7 @@ def run(args: argparse.Namespace) -> int:
             save_joint_origins(out, model, text, base, tip)
     else:
         from poe_calibration.cli.common import report_warnings
-        from poe_calibration.core.diagnosis import dh_warnings
+        from poe_calibration.core.analysis.diagnosis import dh_warnings
 
         table = model_to_dh(model, kind)
         _check(model, table.forward, f"{kind.upper()} table")

@@ -9,7 +9,7 @@ from poe_calibration.cli.common import check_samples, load_model_argument, write
 from poe_calibration.cli.main import COMMANDS
 
 if TYPE_CHECKING:
-    from poe_calibration.core.model import Model
+    from poe_calibration.core.model.model import Model
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -32,7 +32,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from poe_calibration.core.metrics import evaluate
+    from poe_calibration.core.analysis.metrics import evaluate
     from poe_calibration.io.format import length, residual_table, residuals_dict
     from poe_calibration.io.samples_csv import read_samples_csv
 

@@ -6,7 +6,7 @@ import argparse
 
 from poe_calibration.cli.common import write_json
 from poe_calibration.cli.main import COMMANDS
-from poe_calibration.core.identifiability import RANK_TOLERANCE
+from poe_calibration.core.analysis.identifiability import RANK_TOLERANCE
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -28,7 +28,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from poe_calibration.core.identifiability import sample_joints, study
+    from poe_calibration.core.analysis.identifiability import sample_joints, study
     from poe_calibration.io.model_yaml import load_model
 
     model = load_model(args.model)

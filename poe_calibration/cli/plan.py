@@ -1,7 +1,7 @@
 """`poe-calibrate plan MODEL.yaml --count N`: choose calibration poses (D-optimal / O1).
 
 Draws candidate joint vectors within the model's joint limits, picks ``--count`` of
-them by the observability criterion (``core.planning``) and writes them as a CSV with
+them by the observability criterion (``core.planning.poses``) and writes them as a CSV with
 the model's joint names as header (rad for revolute joints, the model's length unit for
 prismatic ones; ``io.poses_csv``). ``sim_robot`` follows such a file (``-p
 poses:=POSES.csv``); on a robot, drive it to the rows in order and let the calibration
@@ -19,7 +19,7 @@ import numpy as np
 
 from poe_calibration.cli.main import COMMANDS
 from poe_calibration.core.errors import ConfigError
-from poe_calibration.core.planning import (
+from poe_calibration.core.planning.poses import (
     CRITERIA,
     candidates_within_limits,
     criterion_value,

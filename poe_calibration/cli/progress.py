@@ -1,7 +1,7 @@
 """A one-line progress bar on stderr, drawn only when the stream is a terminal.
 
 The terminal is the CLI's: the layers below report progress through a ``(done, total)``
-callback (``core.simulate.monte_carlo``, ``session.replay.replay``), and the long-running
+callback (``core.planning.simulate.monte_carlo``, ``session.replay.replay``), and the long-running
 commands (``replay``, ``simulate``) pass a :class:`Progress` as that callback. It is
 redrawn at most ten times a second, so it costs nothing in a hot loop.
 """

@@ -2,7 +2,7 @@
 
 The bag's joint states and tool poses are streamed, in time order, through the same
 calibration session the live node uses (:mod:`poe_calibration.session.replay`); the captured
-samples are identified (:func:`poe_calibration.core.identify.identify`) and the result
+samples are identified (:func:`poe_calibration.core.fit.identify.identify`) and the result
 is written in the model file's units. Errors in the bag (missing topic, wrong type,
 missing joint, truncated or corrupt file) end the program with exit code 2.
 """
@@ -23,9 +23,9 @@ from poe_calibration.cli.common import (
 )
 from poe_calibration.cli.main import COMMANDS
 from poe_calibration.cli.progress import Progress
-from poe_calibration.core.diagnosis import fit_warnings
-from poe_calibration.core.identify import identify, poorly_excited
-from poe_calibration.core.model import identifiable_dimension
+from poe_calibration.core.analysis.diagnosis import fit_warnings
+from poe_calibration.core.fit.identify import identify, poorly_excited
+from poe_calibration.core.model.model import identifiable_dimension
 from poe_calibration.errors import ConfigError, InsufficientDataError
 from poe_calibration.io.bags import DEFAULT_JOINT_TOPIC, DEFAULT_POSE_TOPIC, replay_bag
 from poe_calibration.io.result import replay_section, save_result
@@ -133,7 +133,7 @@ def run(args: argparse.Namespace) -> int:
                     extra={"replay": replay_section(outcome), "warnings": warnings})
         print(f"wrote {args.output}", file=text)
     if args.report:
-        from poe_calibration.core.holdout import hold_out
+        from poe_calibration.core.analysis.holdout import hold_out
         from poe_calibration.io.report import write_report  # matplotlib only when asked
 
         page = write_report(args.report, model, result, outcome,

@@ -6,7 +6,7 @@ import argparse
 
 from poe_calibration.cli.common import write_json
 from poe_calibration.cli.main import COMMANDS
-from poe_calibration.core.identify import METHODS, WEIGHTINGS
+from poe_calibration.core.fit.identify import METHODS, WEIGHTINGS
 from poe_calibration.errors import ConfigError, ModelError
 
 
@@ -44,7 +44,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from poe_calibration.cli.progress import Progress
-    from poe_calibration.core.simulate import Setup, monte_carlo
+    from poe_calibration.core.planning.simulate import Setup, monte_carlo
     from poe_calibration.io.model_yaml import load_model
 
     methods = tuple(m for m in args.methods.split(",") if m)
@@ -61,7 +61,7 @@ def run(args: argparse.Namespace) -> int:
     setup = Setup(nominal, truth, methods, args.weighting, args.calibration_poses,
                   args.verification_poses, compliance=args.compliance)
     if args.samples_out:
-        from poe_calibration.core.simulate import trial_samples
+        from poe_calibration.core.planning.simulate import trial_samples
         from poe_calibration.io.samples_csv import write_samples_csv
 
         samples = trial_samples(setup, args.seed, 0)

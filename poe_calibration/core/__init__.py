@@ -3,9 +3,9 @@
 What users import from here (``from poe_calibration.core import Model, Samples``) is
 the ``if TYPE_CHECKING:`` block of imports below, which is also ``__all__``; each name
 loads its module on first use. The rest of each module is internal. Two exceptions by
-name: the identification itself is ``poe_calibration.core.identify.identify`` (the
+name: the identification itself is ``poe_calibration.core.fit.identify.identify`` (the
 function has its module's name, which a package attribute cannot hold for both), and
-the SE(3) helpers are the module ``poe_calibration.core.se3`` (exp, log, adjoint, ...
+the SE(3) helpers are the module ``poe_calibration.core.spatial.se3`` (exp, log, adjoint, ...
 of eqs. (1)-(5)).
 
 Modules: ``model`` (the POE model: joints' twists, tool, targets, eq. (1)),
@@ -27,46 +27,46 @@ from typing import TYPE_CHECKING
 from poe_calibration._exports import lazy_exports
 
 if TYPE_CHECKING:
-    from poe_calibration.core.diagnosis import fit_warnings as fit_warnings
-    from poe_calibration.core.frames import FramesEstimate as FramesEstimate
-    from poe_calibration.core.frames import apply_frames as apply_frames
-    from poe_calibration.core.frames import estimate_frames as estimate_frames
-    from poe_calibration.core.holdout import HeldOut as HeldOut
-    from poe_calibration.core.holdout import hold_out as hold_out
-    from poe_calibration.core.identifiability import rank_of as rank_of
-    from poe_calibration.core.identify import Options as Options
-    from poe_calibration.core.identify import ResidualStats as ResidualStats
-    from poe_calibration.core.identify import Result as Result
-    from poe_calibration.core.identify import residual_stats as residual_stats
-    from poe_calibration.core.kinematics import Chain as Chain
-    from poe_calibration.core.metrics import Evaluation as Evaluation
-    from poe_calibration.core.metrics import TargetErrors as TargetErrors
-    from poe_calibration.core.metrics import evaluate as evaluate
-    from poe_calibration.core.metrics import four_point_error as four_point_error
-    from poe_calibration.core.model import Constraint as Constraint
-    from poe_calibration.core.model import Joint as Joint
-    from poe_calibration.core.model import Measurement as Measurement
-    from poe_calibration.core.model import Model as Model
-    from poe_calibration.core.model import Target as Target
-    from poe_calibration.core.model import identifiable_dimension as identifiable_dimension
-    from poe_calibration.core.noise import Noise as Noise
-    from poe_calibration.core.planning import NextBestPose as NextBestPose
-    from poe_calibration.core.planning import Plan as Plan
-    from poe_calibration.core.planning import next_best_pose as next_best_pose
-    from poe_calibration.core.planning import select_poses as select_poses
-    from poe_calibration.core.robust import Outlier as Outlier
-    from poe_calibration.core.robust import find_outliers as find_outliers
-    from poe_calibration.core.robust import robust_identify as robust_identify
-    from poe_calibration.core.samples import Samples as Samples
-    from poe_calibration.core.sanity import check_samples as check_samples
-    from poe_calibration.core.simulate import Setup as Setup
-    from poe_calibration.core.simulate import monte_carlo as monte_carlo
-    from poe_calibration.core.simulate import simulated_samples as simulated_samples
-    from poe_calibration.core.uncertainty import Covariance as Covariance
-    from poe_calibration.core.uncertainty import ModelChoice as ModelChoice
-    from poe_calibration.core.uncertainty import compare_methods as compare_methods
-    from poe_calibration.core.uncertainty import covariance as covariance
-    from poe_calibration.core.uncertainty import predicted_accuracy as predicted_accuracy
+    from poe_calibration.core.analysis.diagnosis import fit_warnings as fit_warnings
+    from poe_calibration.core.analysis.holdout import HeldOut as HeldOut
+    from poe_calibration.core.analysis.holdout import hold_out as hold_out
+    from poe_calibration.core.analysis.identifiability import rank_of as rank_of
+    from poe_calibration.core.analysis.metrics import Evaluation as Evaluation
+    from poe_calibration.core.analysis.metrics import TargetErrors as TargetErrors
+    from poe_calibration.core.analysis.metrics import evaluate as evaluate
+    from poe_calibration.core.analysis.metrics import four_point_error as four_point_error
+    from poe_calibration.core.analysis.uncertainty import Covariance as Covariance
+    from poe_calibration.core.analysis.uncertainty import ModelChoice as ModelChoice
+    from poe_calibration.core.analysis.uncertainty import compare_methods as compare_methods
+    from poe_calibration.core.analysis.uncertainty import covariance as covariance
+    from poe_calibration.core.analysis.uncertainty import predicted_accuracy as predicted_accuracy
+    from poe_calibration.core.choice.robust import Outlier as Outlier
+    from poe_calibration.core.choice.robust import find_outliers as find_outliers
+    from poe_calibration.core.choice.robust import robust_identify as robust_identify
+    from poe_calibration.core.fit.identify import Options as Options
+    from poe_calibration.core.fit.identify import ResidualStats as ResidualStats
+    from poe_calibration.core.fit.identify import Result as Result
+    from poe_calibration.core.fit.identify import residual_stats as residual_stats
+    from poe_calibration.core.measurement.frames import FramesEstimate as FramesEstimate
+    from poe_calibration.core.measurement.frames import apply_frames as apply_frames
+    from poe_calibration.core.measurement.frames import estimate_frames as estimate_frames
+    from poe_calibration.core.measurement.noise import Noise as Noise
+    from poe_calibration.core.measurement.samples import Samples as Samples
+    from poe_calibration.core.measurement.sanity import check_samples as check_samples
+    from poe_calibration.core.model.kinematics import Chain as Chain
+    from poe_calibration.core.model.model import Constraint as Constraint
+    from poe_calibration.core.model.model import Joint as Joint
+    from poe_calibration.core.model.model import Measurement as Measurement
+    from poe_calibration.core.model.model import Model as Model
+    from poe_calibration.core.model.model import Target as Target
+    from poe_calibration.core.model.model import identifiable_dimension as identifiable_dimension
+    from poe_calibration.core.planning.poses import NextBestPose as NextBestPose
+    from poe_calibration.core.planning.poses import Plan as Plan
+    from poe_calibration.core.planning.poses import next_best_pose as next_best_pose
+    from poe_calibration.core.planning.poses import select_poses as select_poses
+    from poe_calibration.core.planning.simulate import Setup as Setup
+    from poe_calibration.core.planning.simulate import monte_carlo as monte_carlo
+    from poe_calibration.core.planning.simulate import simulated_samples as simulated_samples
 
 if not TYPE_CHECKING:  # __all__ and the lazy loading: the imports above, read once
     __getattr__, __dir__, __all__ = lazy_exports(__name__)

@@ -7,7 +7,7 @@ for it). Every reader names the file, line and field of bad
 input (:mod:`poe_calibration.errors`); lengths in files are in the unit the file states.
 
 Modules: ``model_yaml`` (MODEL.yaml), ``urdf``, ``dh`` (DH.yaml files; the DH geometry
-is ``core.dh``), ``samples_csv`` (samples), ``sample_log`` (the durable session log),
+is ``core.model.dh``), ``samples_csv`` (samples), ``sample_log`` (the durable session log),
 ``poses_csv`` (the planned poses of ``plan``), ``result`` (RESULT.yaml: the calibrated
 model and its ``calibration`` section), ``report`` (the HTML report), ``format`` (how
 numbers and residuals are printed), ``plots``, ``bags`` (reading rosbag2 / MCAP bags),

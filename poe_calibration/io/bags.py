@@ -31,7 +31,7 @@ from functools import cache
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from poe_calibration.core.model import Model
+from poe_calibration.core.model.model import Model
 from poe_calibration.io.cdr import JointStateDecoder, PointStampedDecoder, PoseOnlyDecoder
 from poe_calibration.io.errors import BagError
 from poe_calibration.session import CalibrationSession, RecordingError, SessionConfig

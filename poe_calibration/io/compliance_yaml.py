@@ -1,4 +1,4 @@
-"""The ``compliance`` section of MODEL.yaml / RESULT.yaml (``core.compliance``).
+"""The ``compliance`` section of MODEL.yaml / RESULT.yaml (``core.model.compliance``).
 
 Self-contained, so that any reader can reproduce the predictions::
 
@@ -28,9 +28,9 @@ from typing import Any
 
 import numpy as np
 
-from poe_calibration.core import compliance as cm
 from poe_calibration.core.errors import ConfigError, ModelError
-from poe_calibration.core.model import Model
+from poe_calibration.core.model import compliance as cm
+from poe_calibration.core.model.model import Model
 
 _KEYS = {"mode", "source", "gravity", "masses", "payload", "terms", "coefficient_unit",
          "stiffness_unit",

@@ -1,7 +1,7 @@
 """The DH table file format (DH.yaml): reading and writing :class:`DHTable`.
 
 The geometry (a DH / modified-DH table ↔ a POE model, the conventions and the handling
-of nearly parallel axes) is :mod:`poe_calibration.core.dh`; its table, model builders
+of nearly parallel axes) is :mod:`poe_calibration.core.model.dh`; its table, model builders
 and constants are re-exported here, so ``poe_calibration.io`` names them as before.
 """
 
@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from poe_calibration.core.dh import (
+from poe_calibration.core.model.dh import (
     CONVENTIONS,
     PARALLEL_TOLERANCE,
     Array,
@@ -24,7 +24,7 @@ from poe_calibration.core.dh import (
     model_from_dh,
     model_to_dh,
 )
-from poe_calibration.core.model import LENGTH_UNITS
+from poe_calibration.core.model.model import LENGTH_UNITS
 from poe_calibration.errors import ModelError
 
 __all__ = [

@@ -21,8 +21,8 @@ RESIDUAL_KEYS = ("rms_position", "max_position", "rms_orientation", "max_orienta
 
 
 class Residuals(Protocol):
-    """What :class:`poe_calibration.core.identify.ResidualStats` holds (read-only, so
-    frozen dataclasses such as :class:`poe_calibration.core.metrics.Evaluation` match)."""
+    """What :class:`poe_calibration.core.fit.identify.ResidualStats` holds (read-only, so
+    frozen dataclasses such as :class:`poe_calibration.core.analysis.metrics.Evaluation` match)."""
 
     @property
     def rms_position(self) -> float: ...

@@ -38,8 +38,8 @@ from typing import Any
 import numpy as np
 import yaml
 
-from poe_calibration.core import se3
-from poe_calibration.core.model import (
+from poe_calibration.core.measurement.noise import NOISE_FRAMES
+from poe_calibration.core.model.model import (
     CONSTRAINT_KINDS,
     JOINT_TYPES,
     LENGTH_UNITS,
@@ -49,7 +49,7 @@ from poe_calibration.core.model import (
     Model,
     Target,
 )
-from poe_calibration.core.noise import NOISE_FRAMES
+from poe_calibration.core.spatial import se3
 from poe_calibration.errors import ModelError
 
 AXIS_TOLERANCE = 1e-4  # |ω| (or |v| of a prismatic joint) may differ from 1 by this

@@ -4,19 +4,19 @@
 embedded as base64 (matplotlib, Agg backend), no external files. It shows
 
 * the fit: position and orientation residuals of every sample, nominal and calibrated;
-* a held-out check, when the caller gives one (``core.holdout.hold_out``): the result in
+* a held-out check, when the caller gives one (``core.analysis.holdout.hold_out``): the result in
   RESULT.yaml is identified on *all* captured samples (what the node would compute); a
   second identification without every k-th sample is scored on those left out;
 * each joint's correction: axis tilt (angle between nominal and calibrated axis, deg),
   axis shift (distance between the two axis lines, model units; revolute and helical
-  joints), ratio and pitch changes, and the tool frame's change (``core.compare``);
+  joints), ratio and pitch changes, and the tool frame's change (``core.analysis.compare``);
 * identifiability: the singular values of the scaled, whitened Jacobian at the nominal
   model, the numerical rank against the parameter count and 4r + 2t + 6;
 * the session: messages rejected by reason, dwells that gave no sample and why, clock
   jumps and the clock offset (estimated or given).
 
-The report computes nothing of its own: errors come from ``core.metrics``, the
-corrections from ``core.compare`` and the held-out identification from the caller;
+The report computes nothing of its own: errors come from ``core.analysis.metrics``, the
+corrections from ``core.analysis.compare`` and the held-out identification from the caller;
 numbers are written by ``io.format`` (the style of the command line). The page is
 ``PAGE`` (a ``string.Template``), each section a small function.
 """
@@ -40,11 +40,11 @@ import numpy as np
 from matplotlib.ticker import MaxNLocator
 from numpy.typing import NDArray
 
-from poe_calibration.core.compare import JointCorrection, joint_corrections, tool_change
-from poe_calibration.core.holdout import HeldOut
-from poe_calibration.core.identify import Result
-from poe_calibration.core.metrics import sample_errors
-from poe_calibration.core.model import Model, counts, identifiable_dimension
+from poe_calibration.core.analysis.compare import JointCorrection, joint_corrections, tool_change
+from poe_calibration.core.analysis.holdout import HeldOut
+from poe_calibration.core.analysis.metrics import sample_errors
+from poe_calibration.core.fit.identify import Result
+from poe_calibration.core.model.model import Model, counts, identifiable_dimension
 from poe_calibration.io.format import angle, length, number
 from poe_calibration.session.replay import ReplayOutcome
 
@@ -246,7 +246,7 @@ def _held_out_section(model: Model, outcome: ReplayOutcome, held: HeldOut | None
 
 def _compliance_section(result: Result, theta: NDArray[np.float64]) -> str:
     """What was decided about the joint-compliance term and, when kept, each joint's
-    deflection over the captured samples (``core.compliance``)."""
+    deflection over the captured samples (``core.model.compliance``)."""
     sel, comp = result.compliance, result.model.compliance
     text = ("auto: " + sel.reason) if sel is not None else (
         "on: the term was fitted" if comp is not None else "off: geometric model only")
@@ -349,7 +349,7 @@ def write_report(directory: str | Path, model: Model, result: Result,
         model: the nominal model.
         result: the identification on all captured samples.
         outcome: the replay that captured them.
-        held_out: the held-out check to show (``core.holdout.hold_out``), if any.
+        held_out: the held-out check to show (``core.analysis.holdout.hold_out``), if any.
         title: page title (default: model and bag names).
     """
     samples = outcome.samples

@@ -13,8 +13,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from poe_calibration.core.identify import Result
-from poe_calibration.core.model import identifiable_dimension
+from poe_calibration.core.fit.identify import Result
+from poe_calibration.core.model.model import identifiable_dimension
 from poe_calibration.io.model_yaml import save_model
 
 if TYPE_CHECKING:
@@ -52,7 +52,8 @@ def calibration_section(result: Result, *, source: str = "",
         section["check_targets"] = {
             "targets": list(result.check_targets),
             "note": "never measured: moved with the rigid part of the fitted change of the "
-                    "measured targets (core.check_targets); check the calibration on them"}
+                    "measured targets (core.measurement.check_targets); check the calibration "
+                    "on them"}
     if source:
         section["samples"] = source
     if extra:

@@ -27,8 +27,8 @@ from typing import Any
 import numpy as np
 import yaml
 
-from poe_calibration.core import se3
-from poe_calibration.core.model import Model
+from poe_calibration.core.model.model import Model
+from poe_calibration.core.spatial import se3
 from poe_calibration.io.urdf import _chain, _parse
 
 FORMAT = "poe_calibration/joint_origins"

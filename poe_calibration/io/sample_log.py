@@ -15,7 +15,7 @@ from typing import TextIO
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from poe_calibration.core.samples import Samples
+from poe_calibration.core.measurement.samples import Samples
 from poe_calibration.errors import SampleError
 from poe_calibration.io.samples_csv import (
     PathLike,

@@ -40,9 +40,9 @@ from typing import NoReturn
 import numpy as np
 from numpy.typing import NDArray
 
-from poe_calibration.core import se3
-from poe_calibration.core.noise import validate_covariance
-from poe_calibration.core.samples import Samples
+from poe_calibration.core.measurement.noise import validate_covariance
+from poe_calibration.core.measurement.samples import Samples
+from poe_calibration.core.spatial import se3
 from poe_calibration.errors import SampleError
 
 POSE_COLUMNS: tuple[str, ...] = ("x", "y", "z", "qx", "qy", "qz", "qw")

@@ -32,9 +32,9 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from poe_calibration.core import se3
-from poe_calibration.core.compliance import PointMass
-from poe_calibration.core.model import LENGTH_UNITS, Joint, JointType, Model
+from poe_calibration.core.model.compliance import PointMass
+from poe_calibration.core.model.model import LENGTH_UNITS, Joint, JointType, Model
+from poe_calibration.core.spatial import se3
 from poe_calibration.errors import ModelError
 
 Array = NDArray[np.float64]
@@ -230,7 +230,7 @@ def model_from_urdf(text_or_path: str | Path, base_link: str, tip_link: str, *,
         return model
     from dataclasses import replace
 
-    from poe_calibration.core.compliance import from_masses
+    from poe_calibration.core.model.compliance import from_masses
 
     return replace(model, compliance=from_masses(model, masses))
 

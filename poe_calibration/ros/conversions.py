@@ -23,12 +23,12 @@ from numpy.typing import NDArray
 from poe_calibration_msgs.msg import CalibratedModel
 from sensor_msgs.msg import JointState
 
-from poe_calibration.core import se3
-from poe_calibration.core.model import Joint, Model, Target
+from poe_calibration.core.model.model import Joint, Model, Target
+from poe_calibration.core.spatial import se3
 
 if TYPE_CHECKING:
-    from poe_calibration.core.compliance import Compliance
-    from poe_calibration.core.identify import Result
+    from poe_calibration.core.fit.identify import Result
+    from poe_calibration.core.model.compliance import Compliance
 
 Array = NDArray[np.float64]
 
@@ -186,7 +186,7 @@ def _compliance_to_msg(comp: Compliance, msg: CalibratedModel) -> None:
 
 def compliance_from_msg(msg: CalibratedModel, ratios: Array) -> Compliance | None:
     """The term of a CalibratedModel (lengths in m), None when it has none."""
-    from poe_calibration.core.compliance import Compliance, PointMass, Term
+    from poe_calibration.core.model.compliance import Compliance, PointMass, Term
 
     if not msg.compliance_source:
         return None

@@ -29,8 +29,8 @@ from typing import Any
 
 import numpy as np
 
-from poe_calibration.core.metrics import model_error
-from poe_calibration.core.model import Model, random_theta
+from poe_calibration.core.analysis.metrics import model_error
+from poe_calibration.core.model.model import Model, random_theta
 from poe_calibration.io.model_yaml import load_model
 
 DEFAULT_DOMAIN_ID = 89

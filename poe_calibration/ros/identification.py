@@ -1,10 +1,10 @@
 """What ``~/identify`` does with the buffered samples, in the node's settings (no ROS).
 
 Move the nominal model onto closed-form estimated frames when asked (AX = YB,
-:mod:`poe_calibration.core.frames`), identify (:func:`poe_calibration.core.identify.identify`
-with the node's method, weighting and noise), and write RESULT.yaml atomically beside the
-sample log: the same core fit and the same RESULT.yaml as ``poe-calibrate calibrate``
-and the replay.
+:mod:`poe_calibration.core.measurement.frames`), identify
+(:func:`poe_calibration.core.fit.identify.identify` with the node's method, weighting and
+noise), and write RESULT.yaml atomically beside the sample log: the same core fit and
+the same RESULT.yaml as ``poe-calibrate calibrate`` and the replay.
 """
 
 from __future__ import annotations
@@ -21,9 +21,9 @@ import numpy as np
 from poe_calibration.errors import InsufficientDataError, PoeCalibrationError
 
 if TYPE_CHECKING:
-    from poe_calibration.core.identify import Method, Options, Result
-    from poe_calibration.core.model import Model
-    from poe_calibration.core.samples import Samples
+    from poe_calibration.core.fit.identify import Method, Options, Result
+    from poe_calibration.core.measurement.samples import Samples
+    from poe_calibration.core.model.model import Model
     from poe_calibration.ros.parameters import Settings
 
 
@@ -40,7 +40,7 @@ class Outcome:
 def options(method: str, settings: Settings, metres_per_unit: float) -> Options:
     """The fit's options from the node's parameters (noise in SI to the model's unit;
     ``check_samples`` false turns the fit's own scale check off too)."""
-    from poe_calibration.core.identify import Options
+    from poe_calibration.core.fit.identify import Options
 
     # the node checks a method against METHODS before asking (Options checks it again)
     return Options(method=cast("Method", method), weighting=settings.weighting,
@@ -53,10 +53,10 @@ def options(method: str, settings: Settings, metres_per_unit: float) -> Options:
 def start_model(model: Model, samples: Samples, opt: Options, estimate: bool,
                 info: Callable[[str], None]) -> Model:
     """The nominal model, moved onto the estimated frames when ``estimate`` is set (full
-    poses: AX = YB; target positions: point-set registration, ``core.frames``)."""
+    poses: AX = YB; target positions: point-set registration, ``core.measurement.frames``)."""
     if not estimate:
         return model
-    from poe_calibration.core.frames import apply_frames, estimate_frames
+    from poe_calibration.core.measurement.frames import apply_frames, estimate_frames
 
     est = estimate_frames(model, samples, sigma_position=opt.sigma_position,
                           sigma_orientation=opt.sigma_orientation)
@@ -74,9 +74,9 @@ def identify_samples(model: Model, samples: Samples, method: str, settings: Sett
     compliance mode is ``compliance``, else the node's, else the model file's, else auto."""
     from dataclasses import replace
 
-    from poe_calibration.core import sanity
-    from poe_calibration.core.diagnosis import fit_warnings
-    from poe_calibration.core.identify import identify
+    from poe_calibration.core.analysis.diagnosis import fit_warnings
+    from poe_calibration.core.fit.identify import identify
+    from poe_calibration.core.measurement import sanity
 
     opt = replace(options(method, settings, model.metres_per_unit),
                   compliance=compliance or settings.compliance or model.compliance_mode
@@ -124,7 +124,7 @@ def summary(result: Result, metres_per_unit: float, seconds: float) -> str:
 def write_result(path: Path, result: Result, source: str,
                  warnings: list[str] | None = None) -> None:
     """RESULT.yaml, written to a temporary name and renamed (readers never see half);
-    ``warnings`` (core.diagnosis) go into its calibration section."""
+    ``warnings`` (core.analysis.diagnosis) go into its calibration section."""
     from poe_calibration.io.result import save_result
 
     tmp = path.with_name(f".{path.name}.tmp")

@@ -12,12 +12,12 @@ RViz gets the newest) in the measurement frame (``measurement_frame``), metres:
   green (0) to red (the largest);
 - ``axes_nominal`` / ``axes_calibrated``: each joint's axis at the zero configuration
   (an arrow of :data:`AXIS_LENGTH` from the axis point nearest the origin,
-  :func:`poe_calibration.core.constraints.axis_points`).
+  :func:`poe_calibration.core.model.constraints.axis_points`).
 
 ``/tf_static`` (``tf2_msgs/TFMessage``): after an identification, the calibrated
 measurement frame → ``base_frame`` transform X and the ``flange_frame`` →
 ``tool_frame`` correction Y of g_cal(θ) ≈ X g_nom(θ) Y, solved in closed form over the
-samples' joints (:func:`poe_calibration.core.frames.closed_form`, the AX = YB solver).
+samples' joints (:func:`poe_calibration.core.measurement.frames.closed_form`, the AX = YB solver).
 
 Both are rebuilt on a timer of the executor (never on the stream thread) when the
 sample count or the calibrated model changed. At most :data:`MAX_SHOWN` samples are
@@ -38,13 +38,13 @@ from std_msgs.msg import ColorRGBA
 from tf2_msgs.msg import TFMessage
 from visualization_msgs.msg import Marker, MarkerArray
 
-from poe_calibration.core import se3
-from poe_calibration.core.constraints import axis_points
-from poe_calibration.core.kinematics import Chain
+from poe_calibration.core.model.constraints import axis_points
+from poe_calibration.core.model.kinematics import Chain
+from poe_calibration.core.spatial import se3
 
 if TYPE_CHECKING:
-    from poe_calibration.core.model import Model
-    from poe_calibration.core.samples import Samples
+    from poe_calibration.core.measurement.samples import Samples
+    from poe_calibration.core.model.model import Model
     from poe_calibration.ros.node import CalibrationNode
 
 Array = NDArray[np.float64]
@@ -181,7 +181,7 @@ class SessionView:
 
     def frames(self, samples: Samples, calibrated: Model) -> TFMessage:
         """measurement → base (X) and flange → tool (Y) of g_cal ≈ X g_nom Y."""
-        from poe_calibration.core.frames import closed_form
+        from poe_calibration.core.measurement.frames import closed_form
 
         nominal = self.node.model
         g_nom = Chain.from_model(nominal).forward(samples.theta)

@@ -60,7 +60,7 @@ from poe_calibration.ros.status import Progress
 from poe_calibration.session import REJECTION_REASONS, CalibrationSession
 
 if TYPE_CHECKING:
-    from poe_calibration.core.samples import Samples
+    from poe_calibration.core.measurement.samples import Samples
     from poe_calibration.io.bag_writer import BagRecorder
     from poe_calibration.session import CapturedSample
 

@@ -24,11 +24,11 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from poe_calibration.core.compliance import MODES as COMPLIANCE_MODES
-from poe_calibration.core.identify import METHOD_CHOICES as METHODS
-from poe_calibration.core.identify import NOISE_FRAME_CHOICES as NOISE_FRAMES
-from poe_calibration.core.identify import WEIGHTINGS
-from poe_calibration.core.noise import NOISE_MODES
+from poe_calibration.core.fit.identify import METHOD_CHOICES as METHODS
+from poe_calibration.core.fit.identify import NOISE_FRAME_CHOICES as NOISE_FRAMES
+from poe_calibration.core.fit.identify import WEIGHTINGS
+from poe_calibration.core.measurement.noise import NOISE_MODES
+from poe_calibration.core.model.compliance import MODES as COMPLIANCE_MODES
 from poe_calibration.errors import ConfigError, PoeCalibrationError
 from poe_calibration.session.config import SessionConfig
 
@@ -36,10 +36,10 @@ if TYPE_CHECKING:
     from rcl_interfaces.msg import ParameterDescriptor
     from rclpy.node import Node
 
-    from poe_calibration.core.identify import Weighting
-    from poe_calibration.core.model import Model
+    from poe_calibration.core.fit.identify import Weighting
+    from poe_calibration.core.model.model import Model
 
-# The choices are the fit's own (importing core.identify loads numpy, not scipy); the
+# The choices are the fit's own (importing core.fit.identify loads numpy, not scipy); the
 # session's defaults are SessionConfig's field defaults.
 SESSION_DEFAULTS = {f.name: f.default for f in fields(SessionConfig)}
 _S = SESSION_DEFAULTS
@@ -158,7 +158,7 @@ PARAMETERS: dict[str, Spec] = {
                         range=(0, 10_000_000), expects=">= 0 (0: from the parameter count)"),
     "check_samples": Spec(True, "Refuse, at ~/identify, samples whose units, frame, joint "
                                 "values (degrees for rad) or quaternion order cannot be the "
-                                "model's (core.sanity); false lets them through."),
+                                "model's (core.measurement.sanity); false lets them through."),
     "estimate_frames": Spec(False, "Before identifying, estimate the tracker<-base and tool "
                                    "transforms in closed form (AX = YB; full poses only): "
                                    "for a nominal model in the robot's base frame."),

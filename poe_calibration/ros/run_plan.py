@@ -5,13 +5,13 @@ The node's own thread (the "plan" thread) runs one goal at a time:
 
 1. the poses of ``poses_file`` (or the ``planned_poses`` parameter) are split into
    calibration and ``verification_count`` verification poses
-   (:func:`poe_calibration.core.drive.verification_split`); poses already held as
+   (:func:`poe_calibration.core.planning.drive.verification_split`); poses already held as
    samples (a resumed run: each within :data:`SAME_POSE` of a sample) are not driven
    again, the rest are ordered to keep the travel short
-   (:func:`~poe_calibration.core.drive.order_by_travel`);
+   (:func:`~poe_calibration.core.planning.drive.order_by_travel`);
 2. each pose is sent as a one-point FollowJointTrajectory goal to ``trajectory_action``,
    its duration that of a rest-to-rest move whose fastest joint peaks at
-   ``max_joint_speed`` (:func:`~poe_calibration.core.drive.move_time`); a pose outside
+   ``max_joint_speed`` (:func:`~poe_calibration.core.planning.drive.move_time`); a pose outside
    the model's joint limits is never sent. Once there, the run waits for the session's
    stillness capture, or skips the pose after ``capture_timeout`` with the session's
    reason. While the joint states or the tracker are silent for ``stale_timeout`` the
@@ -43,7 +43,7 @@ from rclpy.action import ActionClient, ActionServer, CancelResponse, GoalRespons
 from rclpy.action.server import ServerGoalHandle
 from trajectory_msgs.msg import JointTrajectoryPoint
 
-from poe_calibration.core.drive import (
+from poe_calibration.core.planning.drive import (
     move_time,
     order_by_travel,
     outside_limits,
@@ -55,8 +55,8 @@ from poe_calibration.ros.conversions import seconds_to_stamp
 from poe_calibration.ros.node import SAME_POSE
 
 if TYPE_CHECKING:
-    from poe_calibration.core.metrics import Evaluation
-    from poe_calibration.core.samples import Samples
+    from poe_calibration.core.analysis.metrics import Evaluation
+    from poe_calibration.core.measurement.samples import Samples
     from poe_calibration.ros.node import CalibrationNode
 
 Array = NDArray[np.float64]
@@ -415,7 +415,7 @@ class PlanRunner:
 
     def _errors(self, result: Any, name: str, nominal: Any, calibrated: Any,
                 samples: Samples) -> None:
-        from poe_calibration.core.metrics import evaluate
+        from poe_calibration.core.analysis.metrics import evaluate
 
         if not len(samples):
             return

@@ -42,9 +42,9 @@ from rclpy.exceptions import InvalidParameterTypeException
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from poe_calibration.core.kinematics import Chain
-from poe_calibration.core.model import Model, random_theta
-from poe_calibration.core.simulate import tracker_noise
+from poe_calibration.core.model.kinematics import Chain
+from poe_calibration.core.model.model import Model, random_theta
+from poe_calibration.core.planning.simulate import tracker_noise
 from poe_calibration.errors import ConfigError, PoeCalibrationError
 from poe_calibration.io.model_yaml import load_model
 from poe_calibration.io.poses_csv import read_poses_csv

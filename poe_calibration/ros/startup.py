@@ -25,7 +25,7 @@ if TYPE_CHECKING:
     import numpy as np
     from numpy.typing import NDArray
 
-    from poe_calibration.core.model import Model
+    from poe_calibration.core.model.model import Model
     from poe_calibration.io.bag_writer import BagRecorder
     from poe_calibration.ros.parameters import Settings
 

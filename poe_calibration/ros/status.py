@@ -4,7 +4,7 @@
   full-pose data set, eq. (47)), and how many more samples ~/identify needs;
 - the joints the samples barely moved;
 - the next best pose to measure: the D-optimal candidate of a fixed seeded set within
-  the joint limits (:class:`poe_calibration.core.planning.NextBestPose`), or, following a
+  the joint limits (:class:`poe_calibration.core.planning.poses.NextBestPose`), or, following a
   plan (:meth:`Progress.follow`), the planned pose after the samples already held.
 """
 
@@ -17,9 +17,9 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 if TYPE_CHECKING:
-    from poe_calibration.core.model import Model
-    from poe_calibration.core.planning import NextBestPose
-    from poe_calibration.core.samples import Samples
+    from poe_calibration.core.measurement.samples import Samples
+    from poe_calibration.core.model.model import Model
+    from poe_calibration.core.planning.poses import NextBestPose
 
 RANK_PROBE = 2000  # rank of the first samples; the whole set only if they fall short
 PLAN_CHUNK = 1000  # samples linearised per status tick for the next pose (a tick stays short)
@@ -52,25 +52,25 @@ class Progress:
     def columns(self, method: str) -> int:
         """Columns of the error basis of ``method`` (the rank a full data set gives)."""
         if method not in self._columns:
-            from poe_calibration.core.identifiability import rank_of
+            from poe_calibration.core.analysis.identifiability import rank_of
 
             self._columns[method] = rank_of(self.model, self.empty, method)[1]
         return self._columns[method]
 
     def min_samples(self, method: str, least: int = 0) -> int:
         """Fewest samples ~/identify accepts: ``least`` if set, else the fewest a fit can
-        check itself with (``core.sanity.minimum_samples``: twice as many equations as
+        check itself with (``core.measurement.sanity.minimum_samples``: twice as many equations as
         unknowns, 6 a pose and 3 a point, and at least two per joint)."""
         if least > 0:
             return least
-        from poe_calibration.core.sanity import minimum_samples
+        from poe_calibration.core.measurement.sanity import minimum_samples
 
         return minimum_samples(self.columns(method), 3 if self.points else 6, self.model.n)
 
     def rank(self, samples: Samples, generation: int, method: str) -> int:
         """Rank of the buffered set, cheap: a full rank never drops while samples are only
         added, and a full-rank prefix means a full-rank set."""
-        from poe_calibration.core.identifiability import rank_of
+        from poe_calibration.core.analysis.identifiability import rank_of
 
         n = len(samples)
         if n == 0:
@@ -88,7 +88,7 @@ class Progress:
 
     def poorly_excited(self, samples: Samples) -> list[str]:
         """Joints the samples barely moved (all of them before the first sample)."""
-        from poe_calibration.core.identify import poorly_excited
+        from poe_calibration.core.fit.identify import poorly_excited
 
         if not len(samples):
             return list(self.model.joint_names)
@@ -107,7 +107,7 @@ class Progress:
 
     def _build_planner(self) -> NextBestPose | None:
         if self.planner is None and self._wanted is not None:
-            from poe_calibration.core.planning import NextBestPose, candidates_within_limits
+            from poe_calibration.core.planning.poses import NextBestPose, candidates_within_limits
 
             count, seed, method = self._wanted
             self.planner = NextBestPose(self.model, candidates_within_limits(

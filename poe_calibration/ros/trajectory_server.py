@@ -7,7 +7,7 @@ joint_trajectory_controller (JTC) serves it.
   logged, as JTC rejects an invalid trajectory.
 - An accepted goal preempts the running one (aborted, as JTC does) and starts at its
   ``header.stamp``, or now when that is zero or past. The arm follows the points
-  interpolated as JTC's splines do (:class:`poe_calibration.core.drive.JointSpline`:
+  interpolated as JTC's splines do (:class:`poe_calibration.core.planning.drive.JointSpline`:
   linear with positions only, cubic with velocities) while ``joint_states`` and the
   tracker keep publishing the moving true robot.
 - Feedback (desired, actual, error) at :data:`FEEDBACK_HZ` while moving.
@@ -38,8 +38,8 @@ from rclpy.node import Node
 from rclpy.task import Future
 from trajectory_msgs.msg import JointTrajectoryPoint
 
-from poe_calibration.core.drive import JointSpline, outside_limits
-from poe_calibration.core.model import Model
+from poe_calibration.core.model.model import Model
+from poe_calibration.core.planning.drive import JointSpline, outside_limits
 from poe_calibration.errors import PoeCalibrationError
 from poe_calibration.ros.actions import thread_future
 

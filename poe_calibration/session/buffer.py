@@ -8,7 +8,7 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from poe_calibration.core.samples import Samples
+from poe_calibration.core.measurement.samples import Samples
 from poe_calibration.errors import SampleError
 from poe_calibration.session.window import CapturedSample
 

@@ -10,7 +10,7 @@ from poe_calibration.core.errors import ConfigError
 from poe_calibration.session.errors import SettingError
 
 if TYPE_CHECKING:
-    from poe_calibration.core.model import Model
+    from poe_calibration.core.model.model import Model
 
 __all__ = ["DEFAULT_FALSE_MOTION", "DEFAULT_TRACKER_RATE", "SessionConfig", "SettingError"]
 
@@ -111,7 +111,7 @@ class SessionConfig:
         * everything else: the class defaults.
 
         Args:
-            model: a :class:`~poe_calibration.core.model.Model`.
+            model: a :class:`~poe_calibration.core.model.model.Model`.
             tracker_rate: the tracker's rate (Hz) assumed for the readings per window;
                 the tolerances grow only like ``sqrt(ln rate)``, so a high guess is safe.
             false_motion: accepted probability of calling a still window moving.

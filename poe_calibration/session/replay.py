@@ -29,8 +29,8 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from poe_calibration.core.model import Model
-from poe_calibration.core.samples import Samples
+from poe_calibration.core.measurement.samples import Samples
+from poe_calibration.core.model.model import Model
 from poe_calibration.session.clock import estimate_time_offset
 from poe_calibration.session.collector import MISSING_JOINT, OUT_OF_ORDER
 from poe_calibration.session.config import SessionConfig

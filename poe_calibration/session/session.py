@@ -10,7 +10,7 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from poe_calibration.core.samples import Samples
+from poe_calibration.core.measurement.samples import Samples
 from poe_calibration.errors import ConfigError
 from poe_calibration.session.buffer import SampleBuffer, SampleSink
 from poe_calibration.session.collector import SampleCollector

@@ -44,7 +44,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from poe_calibration.core.compat import trapezoid
-from poe_calibration.core.se3 import quaternion_angle
+from poe_calibration.core.spatial.se3 import quaternion_angle
 
 if TYPE_CHECKING:
     from poe_calibration.session.config import SessionConfig

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from poe_calibration.core.se3 import (
+from poe_calibration.core.spatial.se3 import (
     quaternion_angle,
     quaternion_mean,
     rotation_from_quaternion,
