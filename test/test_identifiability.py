@@ -126,7 +126,7 @@ def test_a_rounded_half_pi_urdf_is_full_rank_not_above_nor_deficient() -> None:
 
 
 def test_the_fit_says_which_threshold_its_rank_check_used() -> None:
-    from poe_calibration.core.fit.identify import identify
+    from poe_calibration.core.fit.fit import fit
     from poe_calibration.errors import InsufficientDataError
 
     model = paper("6dof", "nominal")
@@ -134,8 +134,30 @@ def test_the_fit_says_which_threshold_its_rank_check_used() -> None:
     theta[:, 5] = 0.0
     samples = Samples(model.joint_names, theta, Chain.from_model(model).forward(theta))
     with pytest.raises(InsufficientDataError, match=r"below 1e-07 x the largest = [0-9.e+-]+\)"):
-        identify(model, samples)
-    ok = identify(model, Samples(model.joint_names, theta := sample_joints(model, 50, "random",
+        fit(model, samples)
+    ok = fit(model, Samples(model.joint_names, theta := sample_joints(model, 50, "random",
                                                                             seed=1),
                                  Chain.from_model(model).forward(theta)))
     assert ok.rank == 30 and 0 < ok.rank_threshold < 1e-6 * ok.singular_values[0]
+
+
+def test_the_command_counts_the_targets_a_model_is_measured_by(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """A model with one reflector is measured by its positions, as calibrate fits it:
+    4r + 2t + 3K = 27 for the 6-DoF robot, not the 30 of full poses."""
+    import json
+    import subprocess
+    import sys
+    from dataclasses import replace
+
+    from poe_calibration.core.model.model import Target
+    from poe_calibration.io.model_yaml import save_model
+
+    model = replace(paper("6dof", "nominal"), targets=(Target("R", np.array([20.0, 0, 60])),))
+    save_model(tmp_path / "m.yaml", model)
+    cli = [sys.executable, "-m", "poe_calibration.cli.main", "identifiability",
+           str(tmp_path / "m.yaml"), "--json"]
+    points = json.loads(subprocess.run(cli, check=True, capture_output=True, text=True).stdout)
+    poses = json.loads(subprocess.run([*cli, "--measure", "poses"], check=True,
+                                      capture_output=True, text=True).stdout)
+    assert (points["expected_rank"], points["free_basis_rank"]) == (27, 27)
+    assert (poses["expected_rank"], poses["free_basis_rank"]) == (30, 30)

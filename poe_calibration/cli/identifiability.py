@@ -23,6 +23,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--rank-tolerance", type=float, default=RANK_TOLERANCE, metavar="TOL",
                    help="singular values (unit-norm columns) above TOL times the largest count "
                         f"in the rank (default {RANK_TOLERANCE:g})")
+    p.add_argument("--measure", choices=("auto", "poses", "targets"), default="auto",
+                   help="what the instrument measures: full tool poses, or the positions of "
+                        "the model's targets (the tool frame is then absorbed and each target "
+                        "adds 3: 4r + 2t + 3K); auto (default): targets where the model has a "
+                        "targets section, as calibrate fits them")
     p.add_argument("--json", action="store_true", help="print JSON instead of text")
     p.set_defaults(run=run)
 
@@ -33,7 +38,13 @@ def run(args: argparse.Namespace) -> int:
 
     model = load_model(args.model)
     theta = sample_joints(model, args.samples, args.strategy, args.seed)
-    report = study(model, theta, tol=args.rank_tolerance)
+    points = args.measure == "targets" or (args.measure == "auto" and bool(model.targets))
+    if points and not model.targets:
+        from poe_calibration.errors import ConfigError
+
+        raise ConfigError("--measure targets: the model has no targets section",
+                          source=str(args.model))
+    report = study(model, theta, points=points, tol=args.rank_tolerance)
     if args.json:
         data = report.to_dict()
         data["strategy"] = args.strategy

@@ -8,8 +8,10 @@ whether they meet do not change as the proximal joint turns, so
 - perpendicular: consecutive joints whose axis directions are orthogonal (eq. 28);
 - parallel: maximal runs of consecutive joints with parallel directions (a prismatic
   joint's direction included, eqs. 24, 26);
-- intersecting: maximal runs of two or more consecutive revolute axes through one
-  common point (eq. 30), parallel runs excepted.
+- intersecting: runs of two or more consecutive revolute axes through one common point
+  (eq. 30), parallel runs excepted; a run whose pairs all meet, but not at one point,
+  is split into the longest such groups, each starting at the last joint of the one
+  before (a 7-axis arm's 1-2-3, 3-4-5 and 5-6-7 at its shoulder, elbow and wrist).
 
 Axes 4 and 6 of a 6-axis wrist are parallel at the zero configuration only because
 joint 5 reads zero there: such relations are not offered.
@@ -71,10 +73,13 @@ def detect_relations(model: Model) -> tuple[Constraint, ...]:
             for start, end in _runs(parallel)]
     meets = [not parallel[i] and _meets(chain, (i, i + 1), tol) for i in pairs]
     for start, end in _runs(meets):
-        members = tuple(range(start, end + 1))
-        while len(members) > 2 and not _meets(chain, members, tol):
-            members = members[:-1]  # each pair meets, not all at one point: the first
-        out.append(Constraint("intersecting", tuple(names[k] for k in members)))
+        first = start
+        while first < end:  # each pair meets: the longest groups through one point each
+            members = tuple(range(first, end + 1))
+            while len(members) > 2 and not _meets(chain, members, tol):
+                members = members[:-1]
+            out.append(Constraint("intersecting", tuple(names[k] for k in members)))
+            first = members[-1]  # the next group may share its last joint (iiwa 3-4-5-6-7)
     return tuple(out)
 
 
