@@ -2,8 +2,9 @@
 
 - False positives: the paper's 6-DoF "strict" robot (purely geometric) measured at 100
   random poses with tracker noise (0.02 mm, 0.0002 rad), one seed a trial; how often
-  ``compliance: auto`` keeps the term (it must not, in at least 99 % of seeds), and how
-  often the F-test alone would have.
+  ``compliance: auto`` keeps a term (it must not, in at least 99 % of seeds), and how
+  often one term survives the significance and sign screen alone (before the nested
+  test and the held-out check).
 - Power and accuracy: the same with config/paper_6dof/compliant.yaml (the strict
   geometry sagging under gravity on joints 2 and 3): how often auto keeps the term, the
   mean tool-position error against the truth on 300 verification poses with auto and
@@ -28,9 +29,13 @@ from pathlib import Path
 
 import numpy as np
 
-from poe_calibration.core.choice.selection import LEVEL
-from poe_calibration.core.fit.identify import Options, identify
+from poe_calibration.core.choice.heldout import LEVEL
+from poe_calibration.core.choice.identify import identify
+from poe_calibration.core.choice.options import Options
+from poe_calibration.core.choice.result import Result, compliance_decision
+from poe_calibration.core.fit.fit import fit
 from poe_calibration.core.measurement.samples import Samples
+from poe_calibration.core.model.compliance import candidate
 from poe_calibration.core.model.kinematics import Chain
 from poe_calibration.core.model.model import Model, random_theta
 from poe_calibration.core.planning.simulate import measure
@@ -53,41 +58,51 @@ def verification(model: Model, truth: Model, seed: int) -> float:
     return float(np.mean(np.linalg.norm(a - b, axis=1)))
 
 
+FREE_AUTO = Options(method="free", compliance="auto")
+
+
+def _kept(result: Result) -> bool:
+    return bool(compliance_decision(result)["kept"])
+
+
 def false_positives(nominal: Model, truth: Model, seeds: int) -> list[str]:
-    kept = f_only = 0
+    kept = screened = 0
     for seed in range(seeds):
-        sel = identify(nominal, samples_of(truth, 100, seed), Options(compliance="auto")
-                       ).compliance
-        assert sel is not None
-        kept += sel.kept
-        f_only += sel.p_value < LEVEL
-    return [f"- geometric truth, {seeds} seeds: auto kept the term in **{kept}** "
-            f"({100 * kept / seeds:.2f} %); the F-test alone at {LEVEL:g} would have in "
-            f"{f_only} ({100 * f_only / seeds:.2f} %). Where it is not kept, auto returns the "
+        result = identify(nominal, samples_of(truth, 100, seed), FREE_AUTO)
+        kept += _kept(result)
+        assert result.choice is not None
+        screened += any(r.label.endswith("+ compliance") for r in result.choice.rows)
+    return [f"- geometric truth, {seeds} seeds: auto kept a term in **{kept}** "
+            f"({100 * kept / seeds:.2f} %); a term passed the significance and sign screen "
+            f"in {screened} ({100 * screened / seeds:.2f} %), the nested test at {LEVEL:g} "
+            "and the held-out check deciding the rest. Where none is kept, auto returns the "
             "very geometric fit, so its held-out error equals --compliance off's."]
 
 
 def power(nominal: Model, truth: Model, seeds: int) -> list[str]:
     kept, err_auto, err_off, inside, total = 0, [], [], 0, 0
-    beta = truth.compliance.coefficients if truth.compliance is not None else np.zeros(0)
+    comp_true = truth.compliance
+    assert comp_true is not None
+    beta = dict(zip(comp_true.labels(truth.joint_names), comp_true.coefficients, strict=True))
     for seed in range(seeds):
         samples = samples_of(truth, 100, seed)
-        auto = identify(nominal, samples, Options(compliance="auto"))
-        off = identify(nominal, samples, Options(compliance="off"))
-        assert auto.compliance is not None
-        kept += auto.compliance.kept
+        auto = identify(nominal, samples, FREE_AUTO)
+        off = identify(nominal, samples, Options(method="free", compliance="off"))
+        kept += _kept(auto)
         err_auto.append(verification(auto.model, truth, seed))
         err_off.append(verification(off.model, truth, seed))
         comp = auto.model.compliance
-        if comp is not None and comp.sigma is not None and comp.size == beta.size:
-            inside += int(np.sum(np.abs(comp.coefficients - beta) < 2 * comp.sigma))
-            total += beta.size
+        if comp is not None and comp.sigma is not None:
+            for label, b, s in zip(comp.labels(truth.joint_names), comp.coefficients,
+                                   comp.sigma, strict=True):
+                inside += int(abs(b - beta[label]) < 2 * s)
+                total += 1
     return [f"- compliant truth, {seeds} seeds: auto kept the term in **{kept}** "
             f"({100 * kept / seeds:.0f} %).",
             f"- mean tool-position error against the truth on 300 verification poses "
             f"(median over seeds): auto **{np.median(err_auto):.4f} mm**, --compliance off "
             f"{np.median(err_off):.4f} mm ({np.median(err_off) / np.median(err_auto):.1f}x).",
-            f"- coefficients inside their 2-sigma interval: {inside} of {total} "
+            f"- coefficients kept inside their 2-sigma interval: {inside} of {total} "
             f"({100 * inside / max(total, 1):.1f} %; 95 % expected)."]
 
 
@@ -103,47 +118,49 @@ def _median_time(call: object, repeats: int) -> float:
 def speed(nominal: Model, strict: Model, compliant: Model, repeats: int) -> list[str]:
     """Median times, interleaved so that a slow spell of the machine hits every row."""
     geometric, sagging = samples_of(strict, 100, 0), samples_of(compliant, 100, 0)
-    rows = [("--compliance off --method free", geometric, Options(compliance="off")),
-            ("--compliance on --method free", geometric, Options(compliance="on")),
-            ("--compliance auto --method free, geometric data", geometric,
-             Options(compliance="auto")),
-            ("--compliance auto --method free, sagging data", sagging,
-             Options(compliance="auto")),
-            ("--compliance auto --method auto (the defaults), sagging data", sagging,
-             Options(compliance="auto", method="auto"))]
+    with_term = candidate(nominal, geometric.theta)
+    rows = [("one geometric fit (core.fit), free", lambda: fit(nominal, geometric)),
+            ("one fit with the term (core.fit), free", lambda: fit(with_term, geometric)),
+            ("--compliance auto --method free, geometric data",
+             lambda: identify(nominal, geometric, FREE_AUTO)),
+            ("--compliance auto --method free, sagging data",
+             lambda: identify(nominal, sagging, FREE_AUTO)),
+            ("the defaults (method and compliance auto), geometric data",
+             lambda: identify(nominal, geometric)),
+            ("the defaults (method and compliance auto), sagging data",
+             lambda: identify(nominal, sagging))]
     times: list[list[float]] = [[] for _ in rows]
-    for _, samples, opt in rows:
-        identify(nominal, samples, opt)  # warm
+    for _, call in rows:
+        call()  # warm
     for _ in range(repeats):
-        for k, (_, samples, opt) in enumerate(rows):
+        for k, (_, call) in enumerate(rows):
             t0 = time.perf_counter()
-            identify(nominal, samples, opt)
+            call()
             times[k].append(time.perf_counter() - t0)
     median = [float(np.median(t)) for t in times]
-    targets = ["", "<= 1.3x", "", "", "<= 20x"]
-    out = ["| fit (100 poses, noise auto) | median | against the first | target |",
+    targets = ["", "<= 1.3x", "", "", "<= 20x", "<= 20x"]
+    out = ["| calibration (100 poses, noise auto) | median | against the first | target |",
            "|---|---|---|---|"]
     out += [f"| {label} | {m * 1e3:.1f} ms | {m / median[0]:.2f}x | {t} |"
-            for (label, _, _), m, t in zip(rows, median, targets, strict=True)]
+            for (label, _), m, t in zip(rows, median, targets, strict=True)]
     return [*out, "", *term_cost(nominal, strict, repeats)]
 
 
 def term_cost(nominal: Model, strict: Model, repeats: int) -> list[str]:
     """The fit with the term against the geometric fit as the sample count grows: the
-    term's set-up (candidate masses, regressors, pruning) is a fixed cost, its columns
-    a proportional one."""
-    out = ["| poses | --compliance off | --compliance on | ratio | target |",
+    term's set-up (regressors) is a fixed cost, its columns a proportional one."""
+    out = ["| poses | geometric fit | fit with the term | ratio | target |",
            "|---|---|---|---|---|"]
     for count in (100, 300, 1000):
         samples = samples_of(strict, count, 0)
-        opts = (Options(compliance="off"), Options(compliance="on"))
-        for opt in opts:
-            identify(nominal, samples, opt)  # warm
+        models = (nominal, candidate(nominal, samples.theta))
+        for model in models:
+            fit(model, samples)  # warm
         times: list[list[float]] = [[], []]
         for _ in range(repeats):
-            for k, opt in enumerate(opts):
+            for k, model in enumerate(models):
                 t0 = time.perf_counter()
-                identify(nominal, samples, opt)
+                fit(model, samples)
                 times[k].append(time.perf_counter() - t0)
         off, on = (float(np.median(t)) for t in times)
         out.append(f"| {count} | {off * 1e3:.1f} ms | {on * 1e3:.1f} ms | {on / off:.2f}x "

@@ -28,7 +28,8 @@ import numpy as np
 import scipy
 
 from poe_calibration.core.analysis.metrics import model_error
-from poe_calibration.core.fit.identify import Options, identify
+from poe_calibration.core.fit.fit import fit
+from poe_calibration.core.fit.spec import FitSpec
 from poe_calibration.core.measurement.samples import Samples
 from poe_calibration.core.model.model import Model, random_theta
 from poe_calibration.core.planning.poses import (
@@ -76,7 +77,7 @@ def _error(nominal: Model, truth: Model, theta: np.ndarray, method: str,
     samples = Samples(nominal.joint_names, theta,
                       measure(truth, theta, meas.sigma_position, meas.sigma_orientation, rng))
     try:
-        res = identify(nominal, samples, Options(method=method, noise="fixed"))  # known noise
+        res = fit(nominal, samples, FitSpec(method=method, noise="fixed"))  # known noise
     except PoeCalibrationError:
         return float("inf")
     return float(model_error(res.model, truth, theta_v).max())

@@ -28,170 +28,60 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import os
 import platform
 import sys
 import time
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import yaml
 from numpy.typing import NDArray
-from scipy.spatial.transform import Rotation
 
 from poe_calibration.core.analysis.metrics import evaluate
-from poe_calibration.core.choice.robust import fit_without_outliers
-from poe_calibration.core.fit.identify import Options, Result, identify
+from poe_calibration.core.choice.identify import identify
+from poe_calibration.core.choice.options import Options
+from poe_calibration.core.fit.fit import fit
+from poe_calibration.core.fit.spec import Fit, FitSpec
 from poe_calibration.core.measurement.frames import apply_frames, estimate_frames
 from poe_calibration.core.measurement.samples import Samples
-from poe_calibration.core.model.dh import model_from_dh
 from poe_calibration.core.model.kinematics import Chain
-from poe_calibration.core.model.model import Model, Target
-from poe_calibration.core.spatial import se3
+from poe_calibration.core.model.model import Target
 from poe_calibration.errors import PoeCalibrationError
 
 Array = NDArray[np.float64]
 ROOT = Path(__file__).resolve().parents[1]
-DATASETS = Path(os.environ.get("POE_DATASETS", ROOT.parent / "shared" / "datasets"))
-SIGMA_POSITION = 1e-3  # m: a camera's board/target pose, millimetre level
-SIGMA_ORIENTATION = 5e-3  # rad (~0.3°)
-PI = np.pi
-
-
-@dataclass(frozen=True)
-class Problem:
-    name: str
-    model: Model  # nominal, in the robot's base frame (metres)
-    samples: Samples  # in the measurement frame
-    check: dict[str, float]  # sanity checks of the nominal model, if any
-
+sys.path.insert(0, str(ROOT / "test"))  # the data sets' loader, shared with the tests
+from datasets import (  # noqa: E402
+    DATASETS,
+    SIGMA_ORIENTATION,
+    SIGMA_POSITION,
+    Errors,
+    Problem,
+    as_points,
+    franka,
+    positioner,
+    split,
+    start_model,
+)
 
 # the noise settings compared, the default last
-SETTINGS: tuple[tuple[str, Options], ...] = (
-    ("fixed 0.02 mm, 0.0002 rad (the default before noise auto)", Options(noise="fixed")),
+SETTINGS: tuple[tuple[str, FitSpec], ...] = (
+    ("fixed 0.02 mm, 0.0002 rad (the default before noise auto)", FitSpec(noise="fixed")),
     ("fixed 1 mm, 0.005 rad (the earlier hand choice)",
-     Options(noise="fixed", sigma_position=SIGMA_POSITION, sigma_orientation=SIGMA_ORIENTATION)),
-    ("auto, measurement frame", Options(noise_frame="measurement")),
-    ("auto, tool frame", Options(noise_frame="tool")),
-    ("**auto, frame by likelihood (the default)**", Options()),
+     FitSpec(noise="fixed", sigma_position=SIGMA_POSITION, sigma_orientation=SIGMA_ORIENTATION)),
+    ("auto, measurement frame", FitSpec(noise_frame="measurement")),
+    ("auto, tool frame", FitSpec(noise_frame="tool")),
+    ("**auto, frame by likelihood (the default)**", FitSpec()),
 )
 DEFAULT = SETTINGS[-1][1]
 RATIOS = tuple(float(r) for r in np.logspace(-2, 2, 17))  # σ_o/σ_p, rad per m
 
 
-@dataclass(frozen=True)
-class Errors:
-    """Pose errors over a sample set: position (mm) and orientation (deg) mean, max and
-    RMS, and the RMS position of the measurement frame's origin seen from the tool."""
-
-    mean_position: float
-    max_position: float
-    mean_orientation: float
-    max_orientation: float
-    rms_position: float = float("nan")
-    rms_orientation: float = float("nan")
-    rms_seen_from_tool: float = float("nan")
-
-    @staticmethod
-    def of(model: Model, samples: Samples) -> Errors:
-        g = Chain.from_model(model).forward(samples.theta)
-        mm = model.metres_per_unit * 1e3
-        dp = np.linalg.norm(samples.poses[:, :3, 3] - g[:, :3, 3], axis=1) * mm
-        rel = np.einsum("mji,mjk->mik", g[:, :3, :3], samples.poses[:, :3, :3])
-        ang = np.degrees(Rotation.from_matrix(rel).magnitude())
-        seen = np.linalg.norm(se3.inverse(g)[:, :3, 3] - se3.inverse(samples.poses)[:, :3, 3],
-                              axis=1) * mm
-        return Errors(float(dp.mean()), float(dp.max()), float(ang.mean()), float(ang.max()),
-                      _rms(dp), _rms(ang), _rms(seen))
-
-
-def _rms(x: np.ndarray) -> float:
-    return float(np.sqrt(np.mean(np.square(x))))
-
-
-def positioner(root: Path = DATASETS) -> Problem:
-    """two_axis_positioner: DH rows (d, θ, r, α) = (0, 0, 0, −π/2), (−0.475, −π/2, 0, 0),
-    base offset (2.2, 0, 1.6) m rotated +π/2 about x in the world; the camera's guess at
-    world (2.2, 0.7, 1.075), identity; the target guess from pose_initial_guesses.yaml."""
-    folder = root / "two_axis_positioner"
-    raw = yaml.safe_load((folder / "measurements.yaml").read_text())
-    guesses = yaml.safe_load((folder / "pose_initial_guesses.yaml").read_text())
-    keys = sorted(raw)  # capture stamps: a fixed, reproducible order
-    theta = np.array([raw[k]["target_joints"] for k in keys], dtype=float)
-    pos = np.array([[raw[k]["pose"][c] for c in "xyz"] for k in keys], dtype=float)
-    quat = np.array([[raw[k]["pose"][c] for c in ("qx", "qy", "qz", "qw")] for k in keys])
-    poses = se3.from_pose(pos, quat / np.linalg.norm(quat, axis=1, keepdims=True))
-
-    def guess(name: str) -> Array:
-        g = guesses[name]
-        return se3.from_pose([g["x"], g["y"], g["z"]], [g["qx"], g["qy"], g["qz"], g["qw"]])
-
-    base = np.eye(4)
-    base[:3, :3] = Rotation.from_euler("x", PI / 2).as_matrix()
-    base[:3, 3] = [2.2, 0.0, 1.6]
-    camera = guess("camera_mount_to_camera_guess")  # world → camera
-    model = model_from_dh([(0.0, 0.0, 0.0, -PI / 2), (-0.475, -PI / 2, 0.0, 0.0)], "dh",
-                          base=se3.inverse(camera) @ base,
-                          tool=guess("target_mount_to_target_guess"),
-                          limits=[(-PI, PI), (-2 * PI, 2 * PI)],
-                          name="two_axis_positioner_nominal",
-                          source="industrial_calibration example DH")
-    return Problem("two_axis_positioner", model,
-                   Samples(model.joint_names, theta, poses), {})
-
-
-def franka(root: Path = DATASETS) -> Problem:
-    """franka_fr3_wrist_camera: the published FR3 MDH table, flange 0.107 m along z7,
-    camera mount guess (94.5, −9, 40.55) mm rotated 90° about z of the flange. The
-    controller's own flange poses (tcp_poses) check the table."""
-    with np.load(root / "franka_fr3_wrist_camera" / "calib_data.npz") as z:
-        theta, cams, tcp = z["joint_positions"], z["camera_poses"], z["tcp_poses"]
-    a = (0, 0, 0, 0.0825, -0.0825, 0, 0.088)
-    d = (0.333, 0, 0.316, 0, 0.384, 0, 0)
-    alpha = (0, -PI / 2, PI / 2, PI / 2, -PI / 2, PI / 2, PI / 2)
-    flange = np.eye(4)
-    flange[2, 3] = 0.107
-    mount = np.eye(4)
-    mount[:3, :3] = Rotation.from_euler("z", PI / 2).as_matrix()
-    mount[:3, 3] = [0.0945, -0.009, 0.04055]
-    rows = [(d[i], 0.0, a[i], alpha[i]) for i in range(7)]
-    limits = [(-2.7437, 2.7437), (-1.7837, 1.7837), (-2.9007, 2.9007), (-3.0421, -0.1518),
-              (-2.8065, 2.8065), (0.5445, 4.5169), (-3.0159, 3.0159)]
-    flange_model = model_from_dh(rows, "mdh", tool=flange)
-    g = Chain.from_model(flange_model).forward(theta)
-    # tcp_poses: the controller's flange pose turned 45° about z (its EE convention)
-    rel = se3.inverse(g) @ tcp
-    check = {"tcp_vs_mdh_position_mm": float(np.abs(rel[:, :3, 3]).max() * 1e3),
-             "tcp_vs_mdh_tilt_deg": float(np.degrees(np.abs(np.arccos(np.clip(
-                 rel[:, 2, 2], -1, 1))).max())),
-             "tcp_about_z_deg": float(np.degrees(np.median(np.arctan2(rel[:, 1, 0],
-                                                                      rel[:, 0, 0]))))}
-    model = model_from_dh(rows, "mdh", tool=flange @ mount, limits=limits,
-                          name="franka_fr3_nominal", source="Franka FR3 published MDH")
-    return Problem("franka_fr3_wrist_camera", model,
-                   Samples(model.joint_names, theta, cams), check)
-
-
-def split(samples: Samples, fold: int = 3) -> tuple[Samples, Samples]:
-    """(training, held-out): every fourth sample (index % 4 == fold, default 3) held out."""
-    held = np.arange(len(samples)) % 4 == fold
-    return samples.subset(~held), samples.subset(held)
-
-
-def start_model(problem: Problem, train: Samples) -> Model:
-    """The nominal model moved onto the frames estimated on ``train``."""
-    est = estimate_frames(problem.model, train, sigma_position=SIGMA_POSITION,
-                          sigma_orientation=SIGMA_ORIENTATION)
-    return apply_frames(problem.model, est)
-
-
-def run(problem: Problem, options: Options = DEFAULT, fold: int = 3) -> dict[str, object]:
+def run(problem: Problem, options: FitSpec = DEFAULT, fold: int = 3) -> dict[str, object]:
     """Frames, then free identification with ``options``; errors on both sets."""
     train, test = split(problem.samples, fold)
     t0 = time.perf_counter()
     start = start_model(problem, train)
-    result = identify(start, train, options)
+    result = fit(start, train, options)
     seconds = time.perf_counter() - t0
     return {
         "name": problem.name, "samples": len(problem.samples), "train": len(train),
@@ -206,7 +96,7 @@ def run(problem: Problem, options: Options = DEFAULT, fold: int = 3) -> dict[str
     }
 
 
-def cross_validated(problem: Problem, options: Options) -> Errors:
+def cross_validated(problem: Problem, options: FitSpec) -> Errors:
     """Held-out errors pooled over the four folds (RMS of RMS, mean of means)."""
     errs = [run(problem, options, fold)["calibrated_test"] for fold in range(4)]
     pooled = {f.name: float(np.mean([getattr(e, f.name) for e in errs]))
@@ -224,19 +114,10 @@ def hand_tuned(problem: Problem, frame: str, fold: int = 3) -> list[tuple[float,
     start = start_model(problem, train)
     out = []
     for ratio in RATIOS:
-        opt = Options(noise="fixed", noise_frame=frame, sigma_position=1e-3,
+        opt = FitSpec(noise="fixed", noise_frame=frame, sigma_position=1e-3,
                       sigma_orientation=ratio * 1e-3)
-        out.append((ratio, Errors.of(identify(start, train, opt).model, test)))
+        out.append((ratio, Errors.of(fit(start, train, opt).model, test)))
     return out
-
-
-def as_points(problem: Problem) -> Problem:
-    """The set as a tracker would see it: the tool origin as a target point T0."""
-    model = dataclasses.replace(problem.model, targets=(Target("T0", np.zeros(3)),))
-    s = problem.samples
-    return Problem(problem.name + " (positions only)", model,
-                   Samples.of_points(s.joint_names, s.theta, s.positions,
-                                     np.zeros(len(s), dtype=int)), {})
 
 
 def run_points(problem: Problem) -> dict[str, object]:
@@ -245,7 +126,7 @@ def run_points(problem: Problem) -> dict[str, object]:
     train, test = split(problem.samples)
     est = estimate_frames(problem.model, train)
     start = apply_frames(problem.model, est)
-    result = identify(start, train)
+    result = fit(start, train)
     mm = problem.model.metres_per_unit * 1e3
     out: dict[str, object] = {
         "name": problem.name, "train": len(train), "test": len(test),
@@ -254,11 +135,12 @@ def run_points(problem: Problem) -> dict[str, object]:
         "frames_test": evaluate(start, test).rms_position * mm,
         "calibrated_test": evaluate(result.model, test).rms_position * mm,
     }
-    for label, opt in (("fixed", Options(noise="fixed")), ("auto", DEFAULT)):
+    for label, opt in (("fixed", Options(method="free", compliance="off", noise="fixed")),
+                       ("auto", Options(method="free", compliance="off"))):
         try:
-            res, dropped = fit_without_outliers(start, train, opt)
-            out[f"reject_{label}"] = (f"{len(dropped)} of {len(train)} dropped, held-out RMS "
-                                      f"{evaluate(res.model, test).rms_position * mm:.3f} mm")
+            res = identify(start, train, opt)
+            out[f"reject_{label}"] = (f"{len(res.outliers)} of {len(train)} set aside, held-out "
+                                      f"RMS {evaluate(res.model, test).rms_position * mm:.3f} mm")
         except PoeCalibrationError as exc:
             out[f"reject_{label}"] = f"error (exit 2): {str(exc)[:110]}..."
     return out
@@ -294,12 +176,12 @@ def simulations(seeds: int = 10) -> list[str]:
             theta, theta_v = random_theta(nominal, 200, rng), random_theta(nominal, 300, rng)
             samples = Samples(nominal.joint_names, theta, draw(
                 Chain.from_model(truth).forward(theta), SIM_P, SIM_O, rng))
-            for key, opt in (("oracle", Options(noise="fixed", noise_frame=frame,
+            for key, opt in (("oracle", FitSpec(noise="fixed", noise_frame=frame,
                                                 sigma_position=SIM_P, sigma_orientation=SIM_O)),
-                             ("old", Options(noise="fixed")),
-                             ("meas", Options(noise_frame="measurement")),
-                             ("tool", Options(noise_frame="tool")), ("default", DEFAULT)):
-                res = identify(nominal, samples, opt)
+                             ("old", FitSpec(noise="fixed")),
+                             ("meas", FitSpec(noise_frame="measurement")),
+                             ("tool", FitSpec(noise_frame="tool")), ("default", DEFAULT)):
+                res = fit(nominal, samples, opt)
                 errs.setdefault(key, []).append(float(model_error(res.model, truth,
                                                                   theta_v).mean()))
                 if key == "default":
@@ -329,10 +211,10 @@ def simulations(seeds: int = 10) -> list[str]:
         m_v = np.arange(300) % 3
         want = Chain.from_model(t_true).points(theta_v, m_v)[0]
         oracle = Noise("measurement", np.repeat(sigmas[:, None], 3, axis=1), np.ones(3))
-        for key, res in (("oracle", identify(t_nom, samples, Options(noise="fixed"),
+        for key, res in (("oracle", fit(t_nom, samples, FitSpec(noise="fixed"),
                                              noise=oracle)),
-                         ("old", identify(t_nom, samples, Options(noise="fixed"))),
-                         ("default", identify(t_nom, samples))):
+                         ("old", fit(t_nom, samples, FitSpec(noise="fixed"))),
+                         ("default", fit(t_nom, samples))):
             got = Chain.from_model(res.model).points(theta_v, m_v)[0]
             errs.setdefault(key, []).append(float(np.linalg.norm(got - want, axis=1).mean()))
             if key == "default":
@@ -355,7 +237,7 @@ def franka_like(seeds: int, root: Path = DATASETS) -> tuple[str, str]:
     from poe_calibration.core.planning.simulate import camera_noise
 
     problem = franka(root)
-    truth = identify(start_model(problem, problem.samples), problem.samples).model
+    truth = fit(start_model(problem, problem.samples), problem.samples).model
     sp, so = 5.15e-4, 2.21e-3  # m, rad: the estimate on the real set
     g = Chain.from_model(truth).forward(problem.samples.theta)
     errs: dict[str, list[float]] = {}
@@ -367,12 +249,12 @@ def franka_like(seeds: int, root: Path = DATASETS) -> tuple[str, str]:
             problem.samples.joint_names, problem.samples.theta, camera_noise(g, sp, so, rng)))
         train, test = split(sim.samples)
         start = start_model(sim, train)
-        for key, opt in (("oracle", Options(noise="fixed", noise_frame="tool",
+        for key, opt in (("oracle", FitSpec(noise="fixed", noise_frame="tool",
                                             sigma_position=sp, sigma_orientation=so)),
-                         ("old", Options(noise="fixed")),
-                         ("meas", Options(noise_frame="measurement")),
-                         ("tool", Options(noise_frame="tool")), ("default", DEFAULT)):
-            res = identify(start, train, opt)
+                         ("old", FitSpec(noise="fixed")),
+                         ("meas", FitSpec(noise_frame="measurement")),
+                         ("tool", FitSpec(noise_frame="tool")), ("default", DEFAULT)):
+            res = fit(start, train, opt)
             errs.setdefault(key, []).append(
                 float(model_error(res.model, truth, test.theta).mean()) * 1e3)
             held.setdefault(key, []).append(Errors.of(res.model, test).rms_position)
@@ -402,7 +284,7 @@ HEADER = ["| model | mean pos (mm) | max pos (mm) | mean rot (deg) | max rot (de
           "|---|---|---|---|---|---|---|---|"]
 
 
-def _noise(result: Result) -> str:
+def _noise(result: Fit) -> str:
     est = result.noise
     if est is None:
         return "-"

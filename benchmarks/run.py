@@ -27,7 +27,8 @@ import numpy as np
 import scipy
 
 from poe_calibration.core.blas import single_blas_thread
-from poe_calibration.core.fit.identify import Options, identify
+from poe_calibration.core.fit.fit import fit
+from poe_calibration.core.fit.spec import FitSpec
 from poe_calibration.core.planning.simulate import Setup, monte_carlo, simulated_samples
 from poe_calibration.io.model_yaml import load_model
 from poe_calibration.io.plots import error_histograms
@@ -108,7 +109,7 @@ def speed_table() -> list[str]:
     for method in ("free", "constrained", "projection"):
         samples = simulated_samples(Setup(nominal, strict), np.random.default_rng(0))
         calls = 300 if method == "free" else 60
-        t, res = timed(lambda s=samples, m=method: identify(nominal, s, Options(
+        t, res = timed(lambda s=samples, m=method: fit(nominal, s, FitSpec(
             method=m, noise="fixed")), calls)  # one fit, with the stated noise
         rows.append(f"| 6-DoF, {method} | 100 | {spread(t)} | {calls} | {res.iterations} | "
                     f"{res.rank}/{res.parameters} |")
@@ -116,7 +117,7 @@ def speed_table() -> list[str]:
         samples = simulated_samples(Setup(nominal, strict, calibration_poses=m),
                                     np.random.default_rng(1))
         calls = 30 if m == 1000 else 10
-        t, res = timed(lambda s=samples: identify(nominal, s, Options(noise="fixed")), calls)
+        t, res = timed(lambda s=samples: fit(nominal, s, FitSpec(noise="fixed")), calls)
         rows.append(f"| 6-DoF, free | {m} | {spread(t)} | {calls} | {res.iterations} | "
                     f"{res.rank}/{res.parameters} |")
     return rows
@@ -150,8 +151,8 @@ def ratio_table() -> list[str]:
     for m, calls in ((100, 200), (10000, 12)):
         samples = simulated_samples(Setup(nominal, strict, calibration_poses=m),
                                     np.random.default_rng(0 if m == 100 else 1))
-        fits = {(noise, method): (lambda s=samples, k=method, n=noise: identify(
-            nominal, s, Options(method=k, noise=n)))
+        fits = {(noise, method): (lambda s=samples, k=method, n=noise: fit(
+            nominal, s, FitSpec(method=k, noise=n)))
             for noise in ("fixed", "auto") for method in ("free", "constrained")}
         times = interleaved(fits, calls)  # all four in each round
         for noise in ("fixed", "auto"):

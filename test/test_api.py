@@ -124,8 +124,9 @@ def readme_api_block() -> str:
 def test_the_readme_python_api_block_runs(tmp_path: Path) -> None:
     (tmp_path / "config").symlink_to(ROOT / "config")
     out = run_python(readme_api_block(), cwd=tmp_path)
-    found = re.search(r"held-out max error ([\d.]+) -> ([\d.]+) mm \(constrained, rank "
-                      r"(\d+), converged: True\)", out)
+    # the defaults choose the constrained fit on the strict robot (its relations hold)
+    found = re.search(r"held-out max error ([\d.]+) -> ([\d.]+) mm \(constrained \(declared "
+                      r"relations\), rank (\d+), converged: True\)", out)
     assert found, out
     before, after, rank = float(found[1]), float(found[2]), int(found[3])
     # the paper's 6-DoF robot: 4r + 2t + 6 = 30 minus the relations kept; the strict

@@ -72,7 +72,7 @@ def test_the_core_runs_without_threadpoolctl() -> None:
             "assert not blas.HAS_THREADPOOLCTL\n"
             "f = blas.single_blas_thread(lambda a: a @ a)\n"
             "assert (f(np.eye(3)) == np.eye(3)).all()\n"
-            "from poe_calibration.core.fit.identify import identify\n")
+            "from poe_calibration.core.choice.identify import identify\n")
     run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          timeout=120)
     assert run.returncode == 0, run.stderr

@@ -197,15 +197,22 @@ def test_misuse_ends_in_a_clear_error(session_csv, tmp_path: Path) -> None:
     proc = cli("calibrate", str(model), str(points), "--estimate-frames", "--output",
                str(far / "r.yaml"))
     assert proc.returncode == 0, proc.stderr
-    model, points, _ = _tracker_files(tmp_path, sigma=0.2)
-    assert_clean_error(cli("calibrate", str(model), str(points), "--estimate-frames",
-                           "--reject-outliers", "--noise", "fixed", "--output",
-                           str(tmp_path / "r.yaml")),
-                       "more than 20% may not be dropped", "sigma too small?")
-    proc = cli("calibrate", str(model), str(points), "--estimate-frames", "--reject-outliers",
-               "--output", str(tmp_path / "r.yaml"))
+    model, points, _ = _tracker_files(tmp_path)
+    rows = points.read_text().splitlines()
+    data = [i for i, r in enumerate(rows) if r and not r.startswith("#")][1:]  # no header
+    for i in data[::10]:  # 11 of 108 points (10 %) 50 mm off in z
+        cells = rows[i].split(",")
+        cells[-1] = repr(float(cells[-1]) + 50.0)
+        rows[i] = ",".join(cells)
+    dirty = tmp_path / "dirty.csv"
+    dirty.write_text("\n".join(rows) + "\n")
+    assert_clean_error(cli("calibrate", str(model), str(dirty), "--estimate-frames",
+                           "--output", str(tmp_path / "r.yaml")),
+                       "more than 5% may not be set aside", "--outliers off")
+    proc = cli("calibrate", str(model), str(points), "--estimate-frames", "--output",
+               str(tmp_path / "r.yaml"))
     assert proc.returncode == 0, proc.stderr
-    assert "dropped sample" not in proc.stdout
+    assert "set aside sample" not in proc.stdout
     assert_clean_error(cli("calibrate", str(model), str(points), "--estimate-frames",
                            "--noise-frame", "tool"), "needs full poses")
     proc = cli("calibrate", NOMINAL, str(calib), "--sigma-position", "0.1,0.2")

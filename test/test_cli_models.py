@@ -32,10 +32,11 @@ def test_frames_then_calibration_from_a_far_instrument_frame(tmp_path: Path) -> 
     write_samples_csv(tmp_path / "far.csv", Samples(truth.joint_names, theta, poses), "mm")
     out = tmp_path / "r.yaml"
     proc = cli("calibrate", str(NOMINAL), str(tmp_path / "far.csv"), "--estimate-frames",
-               "--uncertainty", "--method", "constrained", "--output", str(out))
+               "--uncertainty", "--output", str(out))
     assert proc.returncode == 0, proc.stderr
     assert "frames: instrument<-base moved" in proc.stdout
-    assert "method: constrained" in proc.stdout  # the strict robot keeps its relations
+    # the strict robot keeps its relations: the model choice takes the constrained fit
+    assert "model (auto): constrained (declared relations)" in proc.stdout
     result = load_model(out)
     unc = result.extra["calibration"]["uncertainty"]
     assert 0.7 < unc["s2"] < 1.3  # the stated noise is the simulated one

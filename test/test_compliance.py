@@ -14,9 +14,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from poe_calibration.core.choice.identify import identify
+from poe_calibration.core.choice.options import Options
+from poe_calibration.core.choice.result import compliance_decision
 from poe_calibration.core.errors import ConfigError
 from poe_calibration.core.fit import jacobian
-from poe_calibration.core.fit.identify import Options, identify
 from poe_calibration.core.measurement.samples import Samples
 from poe_calibration.core.model import compliance as cm
 from poe_calibration.core.model.kinematics import Chain
@@ -83,9 +85,10 @@ def test_vertical_arm_has_no_term() -> None:
     samples = Samples(scara.joint_names, theta, measure(scara, theta, 0.02, 2e-4,
                                                          np.random.default_rng(1)))
     with pytest.raises(ConfigError, match="gravity torque"):
-        identify(scara, samples, Options(compliance="on"))
-    auto = identify(scara, samples, Options(compliance="auto"))
-    assert auto.compliance is not None and not auto.compliance.kept
+        identify(scara, samples, Options(method="free", compliance="on"))
+    auto = identify(scara, samples, Options(method="free", compliance="auto"))
+    decision = compliance_decision(auto)
+    assert not decision["kept"] and "no candidate term" in decision["reason"]
     assert auto.model.compliance is None
 
 
@@ -163,27 +166,43 @@ def test_target_points_recover_the_term(nominal: Model, truth: Model) -> None:
     poses = np.tile(np.eye(4), (len(theta), 1, 1))
     poses[:, :3, 3] = x
     samples = Samples(truth_t.joint_names, theta, poses, markers=markers)
-    on = identify(nominal_t, samples, Options(compliance="on"))
+    on = identify(nominal_t, samples, Options(method="free", compliance="on"))
     comp = on.model.compliance
     assert comp is not None and comp.sigma is not None
     assert np.all(np.abs((comp.coefficients - BETA) / comp.sigma) < 3.5)
 
 
 def test_auto_keeps_the_term_on_compliant_data(nominal: Model, truth: Model) -> None:
-    result = identify(nominal, _samples(truth, 100, seed=5), Options(compliance="auto"))
-    sel = result.compliance
-    assert sel is not None and sel.kept, sel
-    assert sel.p_value < 1e-6 and sel.held_out[1] < sel.held_out[0]
-    assert result.model.compliance is not None
+    result = identify(nominal, _samples(truth, 100, seed=5),
+                      Options(method="free", compliance="auto"))
+    decision = compliance_decision(result)
+    assert decision["kept"], decision
+    assert result.choice is not None and result.fitted == "free + compliance"
+    rows = {r.label: r for r in result.choice.rows}
+    chosen, twin = rows["free + compliance"], rows["free"]
+    assert chosen.against == "free" and chosen.p_value < 1e-6
+    # the geometric fit is not checked when its own error is above the term's held-out one
+    assert not twin.held_out_chi2 < chosen.held_out_chi2
+    comp = result.model.compliance
+    assert comp is not None and comp.sigma is not None
+    assert comp.labels(nominal.joint_names)[:2] == ["joint_2<-wrist", "joint_3<-wrist"]
+    # every term kept is positive and significant; any other is listed with why
+    assert np.all(comp.coefficients > 2.0 * comp.sigma)
+    assert {t.term for t in result.choice.dropped_terms} <= {"joint_2<-elbow"}
 
 
 def test_auto_drops_the_term_on_geometric_data(nominal: Model) -> None:
+    """On a geometric robot the terms come out negative or within their σ of zero: each
+    is dropped, with why, and the fit is the geometric one."""
     strict = load_model(CONFIG / "paper_6dof" / "strict.yaml")
     samples = _samples(strict, 100, seed=6)
-    auto = identify(nominal, samples, Options(compliance="auto"))
-    off = identify(nominal, samples, Options(compliance="off"))
-    assert auto.compliance is not None and not auto.compliance.kept
-    assert auto.model.compliance is None
+    auto = identify(nominal, samples, Options(method="free", compliance="auto"))
+    off = identify(nominal, samples, Options(method="free", compliance="off"))
+    assert not compliance_decision(auto)["kept"]
+    assert auto.model.compliance is None and auto.choice is not None
+    assert {t.term for t in auto.choice.dropped_terms} == {
+        "joint_2<-wrist", "joint_3<-wrist", "joint_2<-elbow"}
+    assert all("negative" in t.why or "zero" in t.why for t in auto.choice.dropped_terms)
     assert auto.after == off.after  # the very geometric fit
 
 
@@ -193,8 +212,8 @@ def test_projection_takes_the_decision_of_the_free_fits(nominal: Model, truth: M
     stalls (which the test on projected fits took for compliance)."""
     sag = identify(nominal, _samples(truth, 100, seed=5),
                    Options(method="projection", compliance="auto"))
-    assert sag.compliance is not None and sag.compliance.kept
-    assert sag.compliance.reason.endswith("(decided on the free fits)")
+    assert compliance_decision(sag)["kept"] and sag.choice is not None
+    assert sag.choice.reason == "projection, with the compliance terms the free fits support"
     assert sag.model.compliance is not None and sag.method == "projection"
     layout = tuple(Target(f"T{i}", np.array([30.0 * i, -20.0 + 10 * i, 40.0 + 5 * i]))
                    for i in range(3))
@@ -208,10 +227,9 @@ def test_projection_takes_the_decision_of_the_free_fits(nominal: Model, truth: M
     points = Samples.of_points(geometric.joint_names, theta,
                                x + rng.normal(0, 0.02, x.shape), markers)
     model = replace(nominal, targets=layout)
-    free = identify(model, points, Options(compliance="auto"))
+    free = identify(model, points, Options(method="free", compliance="auto"))
     proj = identify(model, points, Options(method="projection", compliance="auto"))
-    assert free.compliance is not None and proj.compliance is not None
-    assert proj.compliance.kept == free.compliance.kept is False
+    assert compliance_decision(proj)["kept"] == compliance_decision(free)["kept"] is False
     assert proj.model.compliance is None
 
 
@@ -227,7 +245,7 @@ def test_known_masses_give_stiffness(nominal: Model) -> None:
     strict = load_model(CONFIG / "paper_6dof" / "strict.yaml")
     truth = replace(strict, compliance=comp.with_coefficients(1 / stiffness))
     on = identify(replace(nominal, compliance=comp), _samples(truth, 120, seed=8),
-                  Options(compliance="on"))
+                  Options(method="free", compliance="on"))
     fit = on.model.compliance
     assert fit is not None and fit.sigma is not None and fit.source == "masses"
     k = fit.stiffness()
@@ -260,7 +278,8 @@ def test_result_file_reproduces_the_predictions(nominal: Model, truth: Model,
     the same tool poses as the fitted one, deflection included."""
     from poe_calibration.io.result import save_result
 
-    result = identify(nominal, _samples(truth, 100, seed=12), Options(compliance="on"))
+    result = identify(nominal, _samples(truth, 100, seed=12),
+                      Options(method="free", compliance="on"))
     save_result(tmp_path / "r.yaml", result)
     back = load_model(tmp_path / "r.yaml")
     assert back.compliance is not None and back.compliance.sigma is not None
@@ -290,9 +309,13 @@ def test_cli_keeps_the_term_and_says_why(tmp_path: Path) -> None:
                          capture_output=True, text=True)
     data = json.loads(out.stdout)
     assert data["compliance"]["kept"] is True and data["compliance"]["mode"] == "auto"
-    assert data["compliance"]["test"]["p_value"] < 1e-6
-    assert set(data["compliance"]["coefficients"]) == {
-        "joint_2<-wrist", "joint_3<-wrist", "joint_2<-elbow"}
+    chosen = next(r for r in data["model_choice"]["candidates"]
+              if r["fit"] == data["model_choice"]["chosen"])
+    assert chosen["fit"].endswith("+ compliance") and chosen["test"]["p_value"] < 1e-6
+    kept = set(data["compliance"]["coefficients"])
+    dropped = {t["term"] for t in data["compliance"].get("dropped", [])}
+    assert {"joint_2<-wrist", "joint_3<-wrist"} <= kept
+    assert kept | dropped == {"joint_2<-wrist", "joint_3<-wrist", "joint_2<-elbow"}
     off = subprocess.run([*cli, "calibrate", str(nominal), str(samples), "--compliance",
                           "off", "--output", str(tmp_path / "off.yaml")], check=True,
                          capture_output=True, text=True)
@@ -302,14 +325,21 @@ def test_cli_keeps_the_term_and_says_why(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize("d1", [1, 2, 3, 7])
 @pytest.mark.parametrize("d2", [1, 5, 40, 567, 20000])
-def test_f_test_p_value_equals_scipy(d1: int, d2: int) -> None:
+def test_f_test_is_the_nested_statistic_with_scipys_tail(d1: int, d2: int) -> None:
+    """F = ((χ²₀ − χ²₁)/d1) / (χ²₁/d2), its tail scipy.stats' F distribution's; never
+    negative, p = 1 where the larger fit is no better."""
     from scipy.stats import f
 
-    from poe_calibration.core.choice.selection import f_test_p
+    from poe_calibration.core.choice.heldout import f_test
 
-    for stat in (1e-3, 0.3, 1.0, 2.5, 12.0, 250.0):
-        np.testing.assert_allclose(f_test_p(stat, d1, d2), f.sf(stat, d1, d2), rtol=1e-9,
-                                   atol=1e-300)
+    for chi1 in (0.5 * d2, 3.0 * d2):
+        for gain in (1e-3, 0.3, 2.5, 250.0):
+            chi0 = chi1 + gain * d1 * chi1 / d2
+            stat, p = f_test(chi0, chi1, d1, d2)
+            assert stat == ((chi0 - chi1) / d1) / (chi1 / d2)
+            np.testing.assert_allclose(stat, gain, rtol=1e-6)  # chi0 - chi1 loses digits
+            np.testing.assert_allclose(p, f.sf(stat, d1, d2), rtol=1e-9, atol=1e-300)
+    assert f_test(10.0, 12.0, d1, d2) == (0.0, 1.0)
 
 
 def test_calibrated_model_message_carries_the_term(nominal: Model, truth: Model) -> None:
@@ -317,9 +347,12 @@ def test_calibrated_model_message_carries_the_term(nominal: Model, truth: Model)
     predicts the fitted model's tool positions (m against mm), deflection included."""
     from poe_calibration.ros.conversions import model_to_msg, msg_to_model
 
-    result = identify(nominal, _samples(truth, 100, seed=13), Options(compliance="auto"))
+    result = identify(nominal, _samples(truth, 100, seed=13),
+                      Options(method="free", compliance="auto"))
     msg = model_to_msg(result.model, result)
-    assert msg.compliance_source == "geometry" and len(msg.compliance_coefficients) == 3
+    assert result.model.compliance is not None
+    assert msg.compliance_source == "geometry"
+    assert len(msg.compliance_coefficients) == result.model.compliance.size >= 2
     assert msg.compliance_decision.startswith("kept")
     back = msg_to_model(msg, nominal)
     theta = random_theta(nominal, 40, np.random.default_rng(9))
@@ -336,7 +369,8 @@ def test_convert_writes_the_term_beside_a_urdf(nominal: Model, truth: Model,
     from poe_calibration.io.result import save_result
     from poe_calibration.io.urdf import urdf_forward
 
-    result = identify(nominal, _samples(truth, 100, seed=14), Options(compliance="on"))
+    result = identify(nominal, _samples(truth, 100, seed=14),
+                      Options(method="free", compliance="on"))
     save_result(tmp_path / "r.yaml", result)
     out = subprocess.run([sys.executable, "-m", "poe_calibration.cli.main", "convert",
                           str(tmp_path / "r.yaml"), str(tmp_path / "robot.urdf")],
@@ -468,15 +502,24 @@ def test_detected_relations_are_the_papers(nominal: Model, tmp_path: Path) -> No
 
 
 def test_gravity_of_the_base_frame_with_estimated_frames(nominal: Model) -> None:
-    """A nominal in the robot's base frame moved onto estimated frames takes its
-    compliance candidate along: gravity −z of the base frame, turned into the
+    """A nominal in the robot's base frame moved onto estimated frames: the candidate
+    term placed from its geometry takes gravity −z of the base frame, turned into the
     measurement frame, and the same torques at every pose."""
-    from poe_calibration.core.measurement.frames import apply_frames
+    from poe_calibration.core.measurement.frames import (
+        FramesEstimate,
+        apply_frames,
+        gravity_in_measurement_frame,
+    )
 
     x = se3.exp(np.array([100.0, -50.0, 20.0, 0.3, -0.2, 0.5]))
     moved = apply_frames(nominal, (x, np.eye(4)))
-    assert moved.compliance is not None
-    np.testing.assert_allclose(moved.compliance.gravity, x[:3, :3] @ [0, 0, -1])
+    assert moved.compliance is None  # a term is placed by the calibration, if at all
+    stats = None
+    est = FramesEstimate(x, np.eye(4), stats, stats, stats, True)  # type: ignore[arg-type]
+    gravity = gravity_in_measurement_frame(est)
+    np.testing.assert_allclose(gravity, x[:3, :3] @ [0, 0, -1])
     theta = random_theta(nominal, 20, np.random.default_rng(3))
-    np.testing.assert_allclose(moved.compliance.regressors(theta),
+    placed = cm.candidate(moved, theta, gravity).compliance
+    assert placed is not None
+    np.testing.assert_allclose(placed.regressors(theta),
                                cm.from_geometry(nominal).regressors(theta), atol=1e-12)

@@ -15,8 +15,10 @@ import pytest
 from conftest import paper
 
 from poe_calibration.core.fit.bases import Tangent, change_map, constrained_basis, free_basis
-from poe_calibration.core.fit.identify import Options, identify, ratio_pitch_masks
+from poe_calibration.core.fit.fit import fit
 from poe_calibration.core.fit.jacobian import Layout, calibration_jacobian, spatial_error
+from poe_calibration.core.fit.problem import ratio_pitch_masks
+from poe_calibration.core.fit.spec import FitSpec
 from poe_calibration.core.measurement.samples import Samples
 from poe_calibration.core.model.constraints import (
     Relations,
@@ -31,8 +33,8 @@ from poe_calibration.core.planning.simulate import Setup, simulated_samples
 from poe_calibration.core.spatial import se3
 
 # the stated noise in every fit here: the tests are about the optimum at a given noise
-FIXED = Options(noise="fixed")
-CONSTRAINED = Options(method="constrained", noise="fixed")
+FIXED = FitSpec(noise="fixed")
+CONSTRAINED = FitSpec(method="constrained", noise="fixed")
 
 
 def _whitening(positions: np.ndarray, sigma_p: float, sigma_o: float) -> np.ndarray:
@@ -121,8 +123,8 @@ def test_constrained_fit_reaches_the_optimum_of_an_independent_solver(
     nominal, truth = paper("6dof", "nominal"), paper("6dof", variant)
     samples = simulated_samples(Setup(nominal, truth, calibration_poses=poses),
                                 np.random.default_rng(seed))
-    free = identify(nominal, samples, FIXED)
-    cons = identify(nominal, samples, CONSTRAINED)
+    free = fit(nominal, samples, FIXED)
+    cons = fit(nominal, samples, CONSTRAINED)
     ref, ref_cost, ref_step = reference_optimum(nominal, samples, Chain.from_model(free.model))
     assert ref_step < 1e-12  # the reference itself converged: its last step is round-off
     rel = Relations.from_model(nominal)
@@ -168,8 +170,8 @@ def test_the_warm_start_lands_on_the_constrained_optimum() -> None:
     take rows that are redundant on them and land far off)."""
     nominal, truth = paper("6dof", "nominal"), paper("6dof", "strict")
     samples = simulated_samples(Setup(nominal, truth), np.random.default_rng(3))
-    free = identify(nominal, samples, FIXED)
-    cons = identify(nominal, samples, CONSTRAINED, start=free.model)
+    free = fit(nominal, samples, FIXED)
+    cons = fit(nominal, samples, CONSTRAINED, start=free.model)
     assert cons.iterations == 1 and cons.converged
     first, last = cons.cost_history[0], cons.cost_history[-1]
     assert abs(first - last) < 1e-9 * last

@@ -17,7 +17,8 @@ from conftest import CONFIG, paper
 from poe_calibration import errors
 from poe_calibration.cli.main import main as cli_main
 from poe_calibration.core import errors as core_errors
-from poe_calibration.core.fit.identify import Options, identify
+from poe_calibration.core.choice.identify import identify
+from poe_calibration.core.choice.options import Options
 from poe_calibration.core.planning.poses import candidates_within_limits, select_poses
 from poe_calibration.core.planning.simulate import Setup, simulated_samples
 from poe_calibration.errors import (

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from poe_calibration.core.fit.identify import ResidualStats
+from poe_calibration.core.measurement.residuals import ResidualStats
 from poe_calibration.io.format import (
     RESIDUAL_KEYS,
     angle,

@@ -8,8 +8,10 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from poe_calibration.core.fit.identify import Options, ResidualStats, identify
+from poe_calibration.core.fit.fit import fit
+from poe_calibration.core.fit.spec import FitSpec
 from poe_calibration.core.measurement.frames import apply_frames, closed_form, estimate_frames
+from poe_calibration.core.measurement.residuals import ResidualStats
 from poe_calibration.core.measurement.samples import Samples
 from poe_calibration.core.model.kinematics import Chain
 from poe_calibration.core.model.model import Model, random_theta
@@ -64,7 +66,7 @@ def test_far_off_measurement_frame_converges_after_apply_frames(paper: tuple) ->
     assert np.linalg.norm(est.base[:3, 3] - X_TRUE[:3, 3]) < 100.0  # robot differs ~0.1 m
     assert est.after.rms_position < 0.1 * est.before.rms_position
     start = apply_frames(nominal, est)
-    result = identify(start, samples, Options(method="free", weighting="whiten"))
+    result = fit(start, samples, FitSpec(method="free", weighting="whiten"))
     assert result.converged
     check = random_theta(nominal, 200, rng)
     stats = ResidualStats.of(Chain.from_model(truth).forward(check),
@@ -136,7 +138,7 @@ def test_point_frames_converge_from_a_base_frame_nominal(paper: tuple) -> None:
     angle = Rotation.from_matrix(est.base[:3, :3].T @ X_TRUE[:3, :3]).magnitude()
     assert angle < np.deg2rad(3.0)  # the nominal model itself is off by degrees
     np.testing.assert_array_equal(est.tool, np.eye(4))
-    result = identify(apply_frames(nominal, est), samples)
+    result = fit(apply_frames(nominal, est), samples)
     assert result.converged
     check = random_theta(nominal, 200, rng)
     x_v, m_v = measure_points(truth, check, 0.0, rng)

@@ -7,7 +7,11 @@ import pytest
 from conftest import paper, random_chain
 
 from poe_calibration.core.analysis.metrics import model_error
-from poe_calibration.core.fit.identify import Options, identify, linearised
+from poe_calibration.core.choice.identify import identify
+from poe_calibration.core.choice.options import Options
+from poe_calibration.core.fit.fit import fit
+from poe_calibration.core.fit.problem import linearised
+from poe_calibration.core.fit.spec import FitSpec
 from poe_calibration.core.measurement.samples import Samples
 from poe_calibration.core.model.constraints import Relations, violation
 from poe_calibration.core.model.kinematics import Chain
@@ -25,7 +29,7 @@ def exact_samples(truth, m: int, seed: int) -> Samples:
 @pytest.mark.parametrize("method", ["free", "constrained", "projection"])
 def test_noise_free_identification_recovers_the_truth(robot: str, method: str) -> None:
     nominal, truth = paper(robot, "nominal"), paper(robot, "strict")
-    res = identify(nominal, exact_samples(truth, 60, 1), Options(method=method))
+    res = fit(nominal, exact_samples(truth, 60, 1), FitSpec(method=method))
     assert res.converged and res.rank == res.parameters
     theta_v = random_theta(nominal, 200, np.random.default_rng(2))
     # the nominal model is tens of mm off; the calibrated one agrees to ~1e-9 mm
@@ -44,10 +48,10 @@ def test_constrained_fit_keeps_the_relations_exactly(robot: str) -> None:
     assert violation(Chain.from_model(relax), rel) > 1e-5  # the relax robot breaks them
     samples = simulated_samples(Setup(nominal, relax), np.random.default_rng(4))
     for method in ("constrained", "projection"):
-        res = identify(nominal, samples, Options(method=method))
+        res = fit(nominal, samples, FitSpec(method=method))
         assert violation(Chain.from_model(res.model), rel) < 1e-10, method
         assert res.constraint_violation < 1e-10
-    free = identify(nominal, samples, Options(method="free"))
+    free = fit(nominal, samples, FitSpec(method="free"))
     assert violation(Chain.from_model(free.model), rel) > 1e-5
 
 
@@ -61,7 +65,7 @@ def test_random_chains_with_prismatic_and_screw_joints() -> None:
                                rng.normal(scale=0.01, size=chain.n),
                                np.where(chain.screw_of >= 0, 0.003, 0.0))
     truth = nominal.with_chain(true_chain)
-    res = identify(nominal, exact_samples(truth, 80, 5))
+    res = fit(nominal, exact_samples(truth, 80, 5))
     theta_v = random_theta(nominal, 100, rng)
     assert model_error(res.model, truth, theta_v).max() < 1e-10
 
@@ -71,8 +75,8 @@ def test_whitening_protects_position_accuracy_from_orientation_noise() -> None:
     nominal, truth = paper("6dof", "nominal"), paper("6dof", "strict")
     samples = simulated_samples(Setup(nominal, truth), np.random.default_rng(8))
     theta_v = random_theta(nominal, 300, np.random.default_rng(9))
-    white = identify(nominal, samples, Options(weighting="whiten"))
-    plain = identify(nominal, samples, Options(weighting="none"))
+    white = fit(nominal, samples, FitSpec(weighting="whiten"))
+    plain = fit(nominal, samples, FitSpec(weighting="none"))
     e_white = model_error(white.model, truth, theta_v).max()
     e_plain = model_error(plain.model, truth, theta_v).max()
     assert e_white < 0.05  # mm: tens of micrometres
@@ -82,7 +86,7 @@ def test_whitening_protects_position_accuracy_from_orientation_noise() -> None:
 def test_too_few_samples_say_how_many_more() -> None:
     nominal, truth = paper("6dof", "nominal"), paper("6dof", "strict")
     with pytest.raises(InsufficientDataError, match=r"need at least 5 samples \(2 more\)") as e:
-        identify(nominal, exact_samples(truth, 3, 0))
+        fit(nominal, exact_samples(truth, 3, 0))
     assert e.value.needed == 5 and e.value.have == 3
     samples = exact_samples(truth, 40, 0)
     frozen = Samples(samples.joint_names, samples.theta.copy(), samples.poses)
@@ -90,14 +94,17 @@ def test_too_few_samples_say_how_many_more() -> None:
     frozen = Samples(frozen.joint_names, frozen.theta, Chain.from_model(truth).forward(
         frozen.theta))
     with pytest.raises(InsufficientDataError, match="poorly excited joints: joint_3"):
-        identify(nominal, frozen)
+        fit(nominal, frozen)
 
 
 def test_bad_options_are_refused() -> None:
     nominal = paper("6dof", "nominal")
     samples = exact_samples(nominal, 10, 0)
     with pytest.raises(ConfigError, match="unknown method 'magic'; expected one of free, "
-                       "constrained, projection, auto"):
+                       "constrained, projection, offsets, frames"):
+        fit(nominal, samples, FitSpec(method="magic"))  # type: ignore[arg-type]
+    with pytest.raises(ConfigError, match="unknown method 'magic'; expected one of auto, "
+                       "free, constrained, projection, offsets, frames"):
         identify(nominal, samples, Options(method="magic"))  # type: ignore[arg-type]
     with pytest.raises(ConfigError, match="unknown compliance 'sometimes'"):
         identify(nominal, samples, Options(compliance="sometimes"))
@@ -133,9 +140,9 @@ def test_stopping_on_the_extrapolated_gain_loses_nothing(robot: str, method: str
     nominal, truth = paper(robot, "nominal"), paper(robot, "strict")
     samples = simulated_samples(Setup(nominal, truth), np.random.default_rng(21))
     # the stated noise in both fits: the test is about the stopping rule, not the noise
-    res = identify(nominal, samples, Options(method=method, noise="fixed"))
+    res = fit(nominal, samples, FitSpec(method=method, noise="fixed"))
     assert res.converged
-    again = identify(res.model, samples, Options(method=method, ftol=0.0, warm_start=False,
+    again = fit(res.model, samples, FitSpec(method=method, ftol=0.0, warm_start=False,
                                                  noise="fixed"))
     cost, polished = res.cost_history[-1], again.cost_history[-1]
     assert polished == pytest.approx(cost, rel=1e-9)

@@ -10,7 +10,8 @@ import pytest
 import yaml
 from conftest import CONFIG, paper
 
-from poe_calibration.core.fit.identify import Options, identify
+from poe_calibration.core.fit.fit import fit
+from poe_calibration.core.fit.spec import FitSpec
 from poe_calibration.core.measurement.samples import Samples
 from poe_calibration.core.model.constraints import Relations, violation
 from poe_calibration.core.model.kinematics import Chain
@@ -43,7 +44,7 @@ def test_result_file_is_a_model_file(tmp_path: Path, six_dof) -> None:
     from poe_calibration.io.result import save_result
     nominal, truth = six_dof["nominal"], six_dof["strict"]
     theta = random_theta(nominal, 40, np.random.default_rng(1))
-    res = identify(nominal, Samples(nominal.joint_names, theta,
+    res = fit(nominal, Samples(nominal.joint_names, theta,
                                     Chain.from_model(truth).forward(theta)))
     save_result(tmp_path / "r.yaml", res)
     back = load_model(tmp_path / "r.yaml")
@@ -106,8 +107,8 @@ def test_contradictory_constraint_is_refused(tmp_path: Path) -> None:
     samples = Samples(model.joint_names, theta, Chain.from_model(model).forward(theta))
     with pytest.raises(ModelError, match=r"joint_1 and joint_2 are declared parallel but their "
                                          r"axes are 90\.00° from parallel"):
-        identify(model, samples, Options(method="constrained"))
-    identify(model, samples, Options(method="free"))  # the free method ignores relations
+        fit(model, samples, FitSpec(method="constrained"))
+    fit(model, samples, FitSpec(method="free"))  # the free method ignores relations
 
 
 def test_unreadable_and_invalid_yaml(tmp_path: Path) -> None:

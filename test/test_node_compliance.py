@@ -66,7 +66,10 @@ def test_identify_keeps_the_term_and_off_drops_it(tmp_path: Path) -> None:
         assert auto.returncode == 0 and "success=True" in auto.stdout, auto.stdout + auto.stderr
         result = tmp_path / "session" / "RESULT.yaml"
         kept = load_model(result)
-        assert kept.compliance is not None and kept.compliance.size == 3
+        # every kept term positive and significant (an insignificant one is dropped)
+        assert kept.compliance is not None and kept.compliance.size >= 2
+        assert kept.compliance.sigma is not None
+        assert np.all(kept.compliance.coefficients > 2 * kept.compliance.sigma)
         with_term = _verification(result)
         off = ros2("service", "call", "/poe_calibration/identify",
                    "poe_calibration_msgs/srv/Identify", "{method: free, compliance: 'off'}",

@@ -16,7 +16,7 @@ import numpy as np
 from ros_domain import domain_id
 from ros_rig import GUARD, feed_dwells, node_rig, publish_dwell, wait_until_received
 
-from poe_calibration.core.fit.identify import linearised
+from poe_calibration.core.fit.problem import linearised
 from poe_calibration.core.model.model import random_theta
 from poe_calibration.core.planning.poses import candidates_within_limits, pose_jacobians
 from poe_calibration.io.model_yaml import load_model

@@ -18,7 +18,8 @@ from conftest import paper
 
 from poe_calibration.core.analysis.metrics import model_error
 from poe_calibration.core.fit import jacobian
-from poe_calibration.core.fit.identify import Options, identify
+from poe_calibration.core.fit.fit import fit
+from poe_calibration.core.fit.spec import FitSpec
 from poe_calibration.core.measurement import noise as noise_model
 from poe_calibration.core.measurement.samples import Samples
 from poe_calibration.core.model.kinematics import Chain
@@ -72,19 +73,19 @@ def test_auto_recovers_the_simulated_sigmas(drawn: str, seed: int) -> None:
     likelihood; the model is then as accurate as with the true noise stated."""
     nominal, truth = paper("6dof", "nominal"), paper("6dof", "strict")
     samples = noisy(truth, 200, seed, drawn)
-    res = identify(nominal, samples)  # the default: noise auto, frame chosen
+    res = fit(nominal, samples)  # the default: noise auto, frame chosen
     est = res.noise
     assert est is not None and est.mode == "auto" and est.converged
     assert est.noise.frame == drawn and est.frame_choice.startswith("likelihood")
     assert res.sigma_position == pytest.approx(SIGMA_P, rel=0.1)
     assert res.sigma_orientation == pytest.approx(SIGMA_O, rel=0.1)
     assert est.chi2 == pytest.approx(est.dof, rel=1e-3)  # χ² = redundancy at convergence
-    given = identify(nominal, samples, Options(noise_frame=drawn))
+    given = fit(nominal, samples, FitSpec(noise_frame=drawn))
     # the same estimate from another start, to the refit tolerance (0.1 % a step)
     assert given.sigma_position == pytest.approx(res.sigma_position, rel=3e-3)
     assert given.noise is not None and given.noise.frame_choice == "given"
     theta = random_theta(nominal, 300, np.random.default_rng(seed + 50))
-    known = identify(nominal, samples, Options(noise="fixed", noise_frame=drawn,
+    known = fit(nominal, samples, FitSpec(noise="fixed", noise_frame=drawn,
                                                sigma_position=SIGMA_P,
                                                sigma_orientation=SIGMA_O))
     e_auto = model_error(res.model, truth, theta).max()
@@ -113,7 +114,7 @@ def test_auto_counts_the_redundancy_of_the_method(method: str) -> None:
     freedom are 6m − 21 there, 6m − 30 free, and χ² settles at them."""
     nominal, truth = paper("6dof", "nominal"), paper("6dof", "strict")
     samples = noisy(truth, 150, 4, "measurement")
-    res = identify(nominal, samples, Options(method=method, noise_frame="measurement"))
+    res = fit(nominal, samples, FitSpec(method=method, noise_frame="measurement"))
     est = res.noise
     assert est is not None and est.converged and res.parameters == {"free": 30,
                                                                     "constrained": 21}[method]
@@ -131,13 +132,13 @@ def test_tool_frame_noise_whitened_in_its_frame_calibrates_better() -> None:
     theta = random_theta(nominal, 300, np.random.default_rng(4))
     meas = Measurement(0.07, 4e-4, None, sp, so)
     shaped = replace(nominal, measurement=meas)
-    errors = {f: model_error(identify(shaped, samples, Options(noise_frame=f)).model, truth,
+    errors = {f: model_error(fit(shaped, samples, FitSpec(noise_frame=f)).model, truth,
                              theta).mean() for f in ("measurement", "tool")}
     assert errors["tool"] < 0.8 * errors["measurement"]
     # the per-axis shape is kept, its scale estimated
-    res = identify(replace(shaped, measurement=replace(meas, position_axes=(0.3, 0.3, 1.2),
+    res = fit(replace(shaped, measurement=replace(meas, position_axes=(0.3, 0.3, 1.2),
                                                         orientation_axes=(6e-3, 6e-3, 1.5e-3))),
-                   samples, Options(noise_frame="tool"))
+                   samples, FitSpec(noise_frame="tool"))
     assert res.noise is not None
     np.testing.assert_allclose(res.noise.noise.position, sp, rtol=0.1)
     np.testing.assert_allclose(res.noise.noise.orientation, so, rtol=0.1)
@@ -155,7 +156,7 @@ def test_auto_per_target_for_points() -> None:
     markers = np.arange(600) % 3
     x = Chain.from_model(truth).points(theta, markers)[0]
     x += rng.normal(size=x.shape) * sigmas[markers, None]
-    res = identify(nominal, Samples.of_points(truth.joint_names, theta, x, markers))
+    res = fit(nominal, Samples.of_points(truth.joint_names, theta, x, markers))
     assert res.noise is not None and res.noise.noise.frame == "measurement"
     per_target = np.sqrt(np.mean(res.noise.noise.position ** 2, axis=1))
     np.testing.assert_allclose(per_target, sigmas, rtol=0.1)
@@ -164,12 +165,12 @@ def test_auto_per_target_for_points() -> None:
 def test_few_samples_and_noise_free_data() -> None:
     nominal, truth = paper("6dof", "nominal"), paper("6dof", "strict")
     few = noisy(truth, 7, 8, "measurement")  # 42 rows, 30 parameters: 12 dof for 2 sigmas
-    res = identify(nominal, few)
+    res = fit(nominal, few)
     assert res.noise is not None and res.noise.mode == "fixed"
     assert "too few degrees of freedom" in res.noise.note
     assert res.sigma_position == pytest.approx(0.02)  # the model's stated noise
     exact = noisy(truth, 60, 9, "measurement", 0.0, 0.0)
-    res = identify(nominal, exact)
+    res = fit(nominal, exact)
     assert res.noise is not None and res.noise.converged and res.noise.refits <= 6
     assert model_error(res.model, truth, exact.theta).max() < 1e-7
 
@@ -180,19 +181,19 @@ def test_bad_noise_options_are_refused() -> None:
     nominal, truth = paper("6dof", "nominal"), paper("6dof", "strict")
     samples = noisy(truth, 40, 10, "measurement")
     with pytest.raises(ConfigError, match="unknown noise 'guess'"):
-        identify(nominal, samples, Options(noise="guess"))
+        fit(nominal, samples, FitSpec(noise="guess"))
     with pytest.raises(ConfigError, match="unknown noise frame 'camera'"):
-        identify(nominal, samples, Options(noise_frame="camera"))
+        fit(nominal, samples, FitSpec(noise_frame="camera"))
     with pytest.raises(ConfigError, match="sigma_position must be one positive number or three"):
-        identify(nominal, samples, Options(sigma_position=(0.1, 0.2)))
+        fit(nominal, samples, FitSpec(sigma_position=(0.1, 0.2)))
     points = Samples.of_points(nominal.joint_names, samples.theta, samples.positions,
                                np.zeros(len(samples), dtype=int))
     tracked = replace(nominal, targets=(Target("T0", np.zeros(3)),))
     with pytest.raises(ConfigError, match="noise frame 'tool' needs full poses"):
-        identify(tracked, points, Options(noise_frame="tool"))
+        fit(tracked, points, FitSpec(noise_frame="tool"))
     unstated = replace(nominal, measurement=Measurement(-0.02, 2e-4))
     with pytest.raises(ModelError, match=r"measurement\.sigma_position must be one positive"):
-        identify(unstated, samples, Options(noise="fixed"))
+        fit(unstated, samples, FitSpec(noise="fixed"))
 
 
 def test_model_yaml_states_the_noise_frame_and_per_axis_sigmas(tmp_path: Path) -> None:
@@ -215,14 +216,14 @@ def test_model_yaml_states_the_noise_frame_and_per_axis_sigmas(tmp_path: Path) -
         model_from_dict(raw, "m.yaml")
     # the model's frame is used when no option says otherwise
     samples = noisy(paper("6dof", "strict"), 60, 11, "tool")
-    res = identify(model, samples)
+    res = fit(model, samples)
     assert res.noise is not None and res.noise.noise.frame == "tool"
     assert res.noise.frame_choice == "the model's measurement.noise_frame"
 
 
 def test_result_yaml_reports_the_noise(tmp_path: Path) -> None:
     nominal, truth = paper("6dof", "nominal"), paper("6dof", "strict")
-    res = identify(nominal, noisy(truth, 100, 12, "tool"))
+    res = fit(nominal, noisy(truth, 100, 12, "tool"))
     save_result(tmp_path / "r.yaml", res)
     noise = load_model(tmp_path / "r.yaml").extra["calibration"]["noise"]  # type: ignore[index]
     assert noise["mode"] == "auto" and noise["frame"] == "tool"
@@ -252,9 +253,9 @@ def test_per_sample_covariances_round_trip_and_whiten(tmp_path: Path) -> None:
     back = read_samples_csv(tmp_path / "s.csv", nominal.joint_names, length_unit="mm")
     np.testing.assert_allclose(back.covariance, cov, rtol=1e-12)
     theta_v = random_theta(nominal, 300, np.random.default_rng(14))
-    with_cov = identify(nominal, back)
+    with_cov = fit(nominal, back)
     assert with_cov.noise is not None and with_cov.noise.noise.factor == pytest.approx(1, rel=0.1)
-    plain = identify(nominal, replace(back, covariance=None))
+    plain = fit(nominal, replace(back, covariance=None))
     assert (model_error(with_cov.model, truth, theta_v).mean()
             < 0.8 * model_error(plain.model, truth, theta_v).mean())
     lines = text.splitlines()

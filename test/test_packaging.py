@@ -139,12 +139,15 @@ def test_every_key_resolves_for_jazzy_on_noble(tmp_path: Path) -> None:
 
 
 def test_the_node_names_the_core_methods_weightings_and_noise() -> None:
-    """ros.parameters keeps its own copy (declaring parameters loads no fit)."""
-    from poe_calibration.core.fit import identify
+    """The node's parameters take the core's choices and defaults, one definition."""
+    from poe_calibration.core.choice import options
+    from poe_calibration.core.fit import spec
     from poe_calibration.core.measurement import noise
     from poe_calibration.ros import parameters
 
-    assert parameters.METHODS == identify.METHOD_CHOICES
-    assert parameters.WEIGHTINGS == identify.WEIGHTINGS
+    assert parameters.METHODS == options.METHOD_CHOICES
+    assert parameters.WEIGHTINGS == spec.WEIGHTINGS
     assert parameters.NOISE_MODES == noise.NOISE_MODES
-    assert parameters.NOISE_FRAMES == identify.NOISE_FRAME_CHOICES
+    assert parameters.NOISE_FRAMES == spec.NOISE_FRAME_CHOICES
+    for name in ("method", "weighting", "noise"):
+        assert parameters.PARAMETERS[name].default == getattr(options.DEFAULTS, name), name

@@ -10,7 +10,7 @@ from conftest import CONFIG, paper
 
 from poe_calibration.cli.main import main
 from poe_calibration.core.analysis.metrics import model_error
-from poe_calibration.core.fit.identify import identify
+from poe_calibration.core.fit.fit import fit
 from poe_calibration.core.measurement.samples import Samples
 from poe_calibration.core.model.model import random_theta
 from poe_calibration.core.planning.poses import (
@@ -90,7 +90,7 @@ def test_planned_poses_beat_random_ones() -> None:
             theta = cand[idx]
             samples = Samples(nominal.joint_names, theta,
                               measure(strict, theta, SIGMA_P, SIGMA_O, rng))
-            out.append(model_error(identify(nominal, samples).model, strict, theta_v).max())
+            out.append(model_error(fit(nominal, samples).model, strict, theta_v).max())
     assert np.median(planned_err) < 0.9 * np.median(random_err), (planned_err, random_err)
 
 

@@ -10,8 +10,9 @@ import pytest
 from conftest import paper
 
 from poe_calibration.core.analysis.identifiability import study
-from poe_calibration.core.fit.identify import Options, identify
+from poe_calibration.core.fit.fit import fit
 from poe_calibration.core.fit.jacobian import Layout, calibration_jacobian, point_jacobian
+from poe_calibration.core.fit.spec import FitSpec
 from poe_calibration.core.measurement.samples import Samples
 from poe_calibration.core.model.kinematics import Chain
 from poe_calibration.core.model.model import Model, Target, counts, random_theta
@@ -64,7 +65,7 @@ def test_each_target_adds_three(robot: str, k: int) -> None:
 def test_targets_and_kinematics_are_recovered(method: str) -> None:
     nominal = with_targets(paper("6dof", "nominal"), 3)
     truth = with_targets(paper("6dof", "strict"), 3, shift=0.4)
-    res = identify(nominal, point_samples(truth, 90, 1), Options(method=method))
+    res = fit(nominal, point_samples(truth, 90, 1), FitSpec(method=method))
     theta = random_theta(nominal, 100, np.random.default_rng(2))
     markers = np.arange(100) % 3
     got = Chain.from_model(res.model).points(theta, markers)[0]
@@ -76,7 +77,7 @@ def test_targets_and_kinematics_are_recovered(method: str) -> None:
 def test_noisy_tracker_reaches_micrometres() -> None:
     nominal = with_targets(paper("6dof", "nominal"), 3)
     truth = with_targets(paper("6dof", "strict"), 3, shift=0.4)
-    res = identify(nominal, point_samples(truth, 150, 3, sigma=0.02))
+    res = fit(nominal, point_samples(truth, 150, 3, sigma=0.02))
     theta = random_theta(nominal, 300, np.random.default_rng(4))
     markers = np.arange(300) % 3
     err = np.linalg.norm(Chain.from_model(res.model).points(theta, markers)[0]
@@ -99,7 +100,7 @@ def test_files_round_trip_and_bad_markers(tmp_path: Path) -> None:
     with pytest.raises(SampleError, match=r"bad.csv:\d+: column marker: unknown target 'T9'"):
         read_samples_csv(tmp_path / "bad.csv", nominal.joint_names, target_names=["T0", "T1"])
     with pytest.raises(ModelError, match="no targets section"):
-        identify(paper("6dof", "nominal"), samples)
+        fit(paper("6dof", "nominal"), samples)
 
 
 def test_check_targets_are_carried_with_the_rigid_change(tmp_path: Path) -> None:
@@ -121,7 +122,7 @@ def test_check_targets_are_carried_with_the_rigid_change(tmp_path: Path) -> None
                                                                  0.015])),
                     targets=nominal.targets)
     measured = point_samples(replace(truth, targets=layout), 150, 6, sigma=0.02)
-    res = identify(nominal, measured)
+    res = fit(nominal, measured)
     assert res.check_targets == ("CHECK",)
     assert [t.name for t in res.model.targets] == ["T0", "T1", "T2", "CHECK"]
     theta = random_theta(nominal, 200, np.random.default_rng(7))

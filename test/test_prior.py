@@ -12,10 +12,14 @@ from pathlib import Path
 
 import numpy as np
 
+from poe_calibration.core.choice import candidates, heldout
+from poe_calibration.core.choice.identify import identify
+from poe_calibration.core.choice.options import Options
 from poe_calibration.core.fit import bases
-from poe_calibration.core.fit.identify import Options, identify
+from poe_calibration.core.fit.fit import fit
 from poe_calibration.core.fit.prior import Prior
 from poe_calibration.core.fit.problem import take_step
+from poe_calibration.core.fit.spec import FitSpec
 from poe_calibration.core.measurement.samples import Samples
 from poe_calibration.core.model.kinematics import Chain
 from poe_calibration.core.model.model import Model, random_theta
@@ -60,15 +64,15 @@ def test_prior_rows_match_finite_differences() -> None:
 def test_wide_prior_is_the_free_fit_and_tight_one_the_nominal() -> None:
     truth = _near_nominal(2.0)
     samples = _samples(truth, 30, 4)
-    free = identify(NOMINAL, samples, Options(compliance="off"))
-    wide = identify(NOMINAL, samples, Options(compliance="off", prior=(1e4, 10.0)))
+    free = fit(NOMINAL, samples)
+    wide = fit(NOMINAL, samples, FitSpec(prior=(1e4, 10.0)))
     theta = random_theta(NOMINAL, 50, np.random.default_rng(1))
 
     def tool(model: Model) -> np.ndarray:
         return Chain.from_model(model).forward(theta)[:, :3, 3]
 
     np.testing.assert_allclose(tool(wide.model), tool(free.model), atol=1e-4)
-    tight = identify(NOMINAL, samples, Options(compliance="off", prior=(1e-6, 1e-9)))
+    tight = fit(NOMINAL, samples, FitSpec(prior=(1e-6, 1e-9)))
     np.testing.assert_allclose(tool(tight.model), tool(NOMINAL), atol=1e-3)
     twists = np.array([j.twist for j in tight.model.joints])
     assert np.abs(twists - np.array([j.twist for j in NOMINAL.joints])).max() < 1e-3
@@ -90,54 +94,60 @@ def test_prior_helps_where_few_samples_overfit() -> None:
             p = Chain.from_model(model).forward(theta)[:, :3, 3]
             return float(np.mean(np.linalg.norm(p - true_p, axis=1)))
 
-        fixed = Options(compliance="off", noise="fixed", sigma_position=0.2,
-                        sigma_orientation=0.002)
-        free = identify(NOMINAL, samples, fixed)
-        prior = identify(NOMINAL, samples, replace(fixed, prior=(1.0, 1e-3)))
+        fixed = FitSpec(noise="fixed", sigma_position=0.2, sigma_orientation=0.002)
+        free = fit(NOMINAL, samples, fixed)
+        prior = fit(NOMINAL, samples, replace(fixed, prior=(1.0, 1e-3)))
         better += err(prior.model) < err(free.model)
     assert better >= 5
 
 
 def test_method_auto_chooses_by_held_out_error() -> None:
-    """auto compares free, constrained and three prior scales on the same folds and
-    keeps the lowest held-out error; a nominal without declared relations gets the
-    detected ones as its constrained candidate, listed."""
-    from poe_calibration.core.choice.method_choice import candidates
-
+    """auto compares the frames, the offsets, three prior scales, constrained and free
+    on the same folds (40 poses: 8 equations a free parameter, so the prior is offered)
+    and keeps the lowest held-out error among the candidates the nested test supports;
+    a nominal without declared relations gets the detected ones, listed."""
     samples = _samples(STRICT, 40, 21)
-    result = identify(NOMINAL, samples, Options(method="auto", compliance="off"))
-    choice = result.method_choice
-    assert choice is not None and len(choice.table) == 5
-    chi = [row[1] for row in choice.table]
-    assert choice.chosen == choice.table[int(np.argmin(chi))][0]
+    result = identify(NOMINAL, samples, Options(compliance="off"))
+    choice = result.choice
+    assert choice is not None
+    assert [r.label for r in choice.rows] == [
+        "frames", "offsets", "prior 0.3 mm, 0.3 mrad", "prior 1 mm, 1 mrad",
+        "prior 3 mm, 3 mrad", "constrained (declared relations)", "free"]
+    eligible = [r for r in choice.rows if r.supported and np.isfinite(r.held_out_chi2)]
+    assert choice.chosen == min(eligible, key=lambda r: r.held_out_chi2).label
+    assert result.fitted == choice.chosen
     assert result.method == ("constrained" if choice.chosen.startswith("constrained")
                              else "free")
     bare = replace(NOMINAL, constraints=())
-    labels = [label for label, _, _ in candidates(bare, Options())]
-    assert labels[1].startswith("constrained (detected: perpendicular joint_1,joint_2")
-    assert labels[2:] == ["prior 0.3 mm, 0.3 mrad", "prior 1 mm, 1 mrad", "prior 3 mm, 3 mrad"]
+    labels = [c.label for c in candidates.geometric(bare, Options(), 0.0)]
+    assert labels[5].startswith("constrained (detected: perpendicular joint_1,joint_2")
+    assert labels[2:5] == ["prior 0.3 mm, 0.3 mrad", "prior 1 mm, 1 mrad",
+                           "prior 3 mm, 3 mrad"]
 
 
 def test_held_out_rows_do_not_depend_on_where_the_fold_refits_start() -> None:
-    """The k-fold refits start from the fits on every sample, and method auto takes the
-    free row from the compliance choice: both must give what refits from the nominal
-    give, fold by fold (the same minimum of each fold's cost)."""
-    from poe_calibration.core.choice.selection import k_fold
-
-    compliant = load_model(CONFIG / "compliant.yaml")
-    samples = _samples(compliant, 60, 5)
-    result = identify(NOMINAL, samples, Options(method="auto", compliance="auto"))
-    sel, choice = result.compliance, result.method_choice
-    assert sel is not None and sel.kept and choice is not None
-    assert sel.held_out_noise is not None
-    on = Options(method="free", compliance="on")
-    # cold: the free fit with the term and the constrained one, both from the nominal
-    cold, cold_pos = k_fold([(NOMINAL, on), (NOMINAL, replace(on, method="constrained"))],
-                            samples, sel.held_out_noise)
-    assert choice.table[0][0] == "free" and choice.table[1][0].startswith("constrained")
-    np.testing.assert_allclose([row[1] for row in choice.table[:2]], cold, rtol=1e-6)
-    np.testing.assert_allclose([row[2] for row in choice.table[:2]], cold_pos, rtol=1e-6)
-    np.testing.assert_allclose(sel.held_out[1], cold[0], rtol=1e-6)
+    """The fold refits start from the fits on every sample: they must give what refits
+    from the nominal give, fold by fold (the same minimum of each fold's cost)."""
+    samples = _samples(STRICT, 60, 5)
+    nominal = replace(NOMINAL, constraints=NOMINAL.constraints)
+    table = [c for c in candidates.geometric(nominal, Options(), 60 * 6 / 30)
+             if c.label in ("free", "constrained (declared relations)")]
+    noise = fit(nominal, samples).noise
+    assert noise is not None
+    fits = [fit(c.model, samples, replace(c.spec, noise="fixed"), noise=noise.noise)
+            for c in table]
+    rows = heldout.nested_rows(table, fits, samples, noise.noise)
+    rows = [replace(r, supported=True) for r in rows]
+    warm = heldout.held_out(table, fits, rows, samples, noise.noise)
+    cold = heldout.held_out(table, [replace(f, model=c.model) for f, c in zip(
+        fits, table, strict=True)], rows, samples, noise.noise)
+    # each refit stops within FOLD_FTOL of its cost's minimum, which leaves the
+    # parameters, and the errors of the samples it never saw, within its square root
+    tol = np.sqrt(heldout.FOLD_FTOL)
+    for w, c in zip(warm, cold, strict=True):
+        assert np.isfinite(w.held_out_chi2)
+        np.testing.assert_allclose(w.held_out_chi2, c.held_out_chi2, rtol=tol)
+        np.testing.assert_allclose(w.held_out_position, c.held_out_position, rtol=tol)
 
 
 def test_calibrate_defaults_to_auto_and_reports_the_table(tmp_path: Path) -> None:
@@ -150,11 +160,14 @@ def test_calibrate_defaults_to_auto_and_reports_the_table(tmp_path: Path) -> Non
                           "--json", "--output", str(tmp_path / "r.yaml")], check=True,
                          capture_output=True, text=True).stdout
     data = json.loads(out)
-    table = data["method_choice"]["candidates"]
+    table = data["model_choice"]["candidates"]
     # 100 poses, 600 equations for 30 parameters: the data outweigh any prior, which is
-    # not compared; free against the declared relations
-    assert [row["fit"] for row in table] == ["free", "constrained (declared relations)"]
-    best = min(table, key=lambda row: row["held_out_chi2_per_row"])
-    assert data["method_choice"]["chosen"] == best["fit"]
+    # not offered; the geometric robot's compliance terms are dropped
+    assert [row["fit"] for row in table] == ["frames", "offsets",
+                                             "constrained (declared relations)", "free"]
+    eligible = [r for r in table if r["supported"] and r["held_out_chi2_per_row"]]
+    best = min(eligible, key=lambda row: row["held_out_chi2_per_row"])
+    assert data["model_choice"]["chosen"] == best["fit"] == data["fitted"]
     section = load_model(tmp_path / "r.yaml").extra["calibration"]
-    assert section["method_choice"]["chosen"] == best["fit"]  # type: ignore[index]
+    assert section["model_choice"]["chosen"] == best["fit"]  # type: ignore[index]
+    assert section["fitted"] == best["fit"]  # type: ignore[index]

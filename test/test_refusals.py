@@ -20,7 +20,8 @@ import ur5e
 import yaml
 from conftest import CONFIG, DATASETS, ROOT, paper, run_cli
 
-from poe_calibration.core.fit.identify import Options, identify
+from poe_calibration.core.fit.fit import fit
+from poe_calibration.core.fit.spec import FitSpec
 from poe_calibration.core.measurement import sanity
 from poe_calibration.core.measurement.samples import Samples
 from poe_calibration.core.model.kinematics import Chain
@@ -76,7 +77,7 @@ def robot(tmp_path_factory: pytest.TempPathFactory) -> dict:
 def test_good_samples_pass_and_the_fit_recovers_the_robot(robot) -> None:
     """The checks let the right data through (no false alarm) and the fit is right."""
     sanity.check_samples(robot["nominal"], robot["calib"])
-    res = identify(robot["nominal"], robot["calib"])
+    res = fit(robot["nominal"], robot["calib"])
     assert tool_error(robot["nominal"], robot["truth"]) > 1.0  # mm: worth calibrating
     assert tool_error(res.model, robot["truth"]) < 0.05
 
@@ -154,22 +155,29 @@ def test_calibrate_refuses_swapped_quaternions(robot, tmp_path: Path) -> None:
             "w,x,y,z?", "--no-orientation-check")
     # what the fit would have made of them: orientations it cannot explain, absorbed
     # into an orientation noise thousands of times the stated one
-    bad = identify(robot["nominal"], read_samples_csv(csv, robot["nominal"].joint_names))
+    bad = fit(robot["nominal"], read_samples_csv(csv, robot["nominal"].joint_names))
     assert bad.sigma_orientation > 1000 * ur5e.SIGMA_O
 
 
-def test_calibrate_refuses_too_few_samples_unless_allowed(robot, tmp_path: Path) -> None:
+def test_few_samples_get_a_smaller_model_and_a_named_method_is_refused(robot,
+                                                                       tmp_path: Path) -> None:
+    """Five poses: the free fit cannot check itself; the default fits what they support
+    and says which, a method asked for by name is refused unless allowed."""
     csv = tmp_path / "five.csv"
     write_samples_csv(csv, robot["calib"].subset(slice(0, 5)), "mm")
-    refused(console("calibrate", robot["model"], csv, "--output", tmp_path / "r.yaml"),
-            "need at least 12 samples", "--allow-few-samples")
+    proc = run_cli("calibrate", robot["model"], csv, "--output", tmp_path / "r.yaml")
+    assert proc.returncode == 0, proc.stderr
+    assert "model (auto): frames" in proc.stdout or "model (auto): offsets" in proc.stdout
+    refused(console("calibrate", robot["model"], csv, "--method", "free", "--output",
+                    tmp_path / "r.yaml"), "need at least 12 samples", "--allow-few-samples")
     proc = run_cli("calibrate", robot["model"], csv, "--output", tmp_path / "r.yaml",
-                   "--allow-few-samples", "--noise", "fixed", "--uncertainty")
+                   "--method", "free", "--allow-few-samples", "--noise", "fixed",
+                   "--uncertainty")
     assert proc.returncode == 0, proc.stderr
     # no degrees of freedom are left for a covariance: said, and the result written
     assert "warning: no uncertainty:" in proc.stderr and "no degrees of freedom" in proc.stderr
     saved = yaml.safe_load((tmp_path / "r.yaml").read_text())["calibration"]
-    assert "uncertainty" not in saved and "no uncertainty" in saved["warnings"][-1]
+    assert "no degrees of freedom" in saved["uncertainty"]["error"]
 
 
 def test_evaluate_makes_the_unit_checks_calibrate_makes(robot, tmp_path: Path) -> None:
@@ -193,27 +201,31 @@ def test_evaluate_makes_the_unit_checks_calibrate_makes(robot, tmp_path: Path) -
     assert run_cli("evaluate", robot["model"], five).returncode == 0
 
 
-def test_outliers_are_explained_and_rejecting_them_ends_the_warning(robot,
-                                                                   tmp_path: Path) -> None:
-    """10 % of the samples 5 mm off: the noise estimate absorbs them; say so."""
+def test_gross_outliers_are_set_aside_by_default_and_named(robot, tmp_path: Path) -> None:
+    """4 % of the samples 5 mm off (250 times the noise): set aside by default, each
+    named in the summary and RESULT.yaml, no warning left; kept with --outliers off, the
+    noise estimate absorbs them and the warning says so."""
     samples = robot["calib"]
     poses = samples.poses.copy()
-    bad = np.arange(0, len(samples), 10)
-    poses[bad, :3, 3] += np.random.default_rng(8).normal(0, 5.0 / np.sqrt(3), (len(bad), 3))
+    bad = np.arange(0, len(samples), 25)
+    way = np.random.default_rng(8).normal(0, 1, (len(bad), 3))
+    poses[bad, :3, 3] += 5.0 * way / np.linalg.norm(way, axis=1, keepdims=True)
     csv = tmp_path / "outliers.csv"
     write_samples_csv(csv, replace(samples, poses=poses), "mm")
     out = tmp_path / "result.yaml"
     proc = run_cli("calibrate", robot["model"], csv, "--output", out)
+    assert proc.returncode == 0 and "warning:" not in proc.stderr, proc.stderr
+    for i in bad:
+        assert f"set aside sample {i + 1}:" in proc.stdout
+    saved = yaml.safe_load(out.read_text())["calibration"]
+    assert [o["sample"] for o in saved["outliers"]] == [int(i) + 1 for i in bad]
+    assert saved["warnings"] == []
+    assert tool_error(load_model(out), robot["truth"]) < 0.05
+    proc = run_cli("calibrate", robot["model"], csv, "--output", out, "--outliers", "off")
     assert proc.returncode == 0, proc.stderr
     warning = [line for line in proc.stderr.splitlines() if "warning:" in line]
-    assert len(warning) == 1 and "--reject-outliers" in warning[0], proc.stderr
-    assert "times the stated" in warning[0] and "--noise-frame" in warning[0]
-    saved = yaml.safe_load(out.read_text())["calibration"]["warnings"]
-    assert len(saved) == 1 and "--reject-outliers" in saved[0]
-    proc = run_cli("calibrate", robot["model"], csv, "--output", out, "--reject-outliers")
-    assert proc.returncode == 0 and "warning:" not in proc.stderr, proc.stderr
-    assert yaml.safe_load(out.read_text())["calibration"]["warnings"] == []
-    assert tool_error(load_model(out), robot["truth"]) < 0.05
+    assert len(warning) == 1 and "times the stated" in warning[0], proc.stderr
+    assert "outliers (set aside unless outliers is off)" in warning[0]
 
 
 def test_constrained_without_relations_says_it_is_the_free_fit(robot, tmp_path: Path) -> None:
@@ -222,7 +234,7 @@ def test_constrained_without_relations_says_it_is_the_free_fit(robot, tmp_path: 
                    "--output", out)
     assert proc.returncode == 0, proc.stderr
     assert "declares no relations" in proc.stderr and "the free fit" in proc.stderr
-    free = identify(robot["nominal"], robot["calib"])
+    free = fit(robot["nominal"], robot["calib"])
     theta = random_theta(robot["nominal"], 50, np.random.default_rng(0))
     np.testing.assert_allclose(Chain.from_model(load_model(out)).forward(theta),
                                Chain.from_model(free.model).forward(theta), atol=1e-6)
@@ -384,8 +396,8 @@ def test_projection_on_target_data_does_not_claim_a_stall_converged(tmp_path: Pa
         x = Chain.from_model(truth).points(theta, markers)[0]
         samples = Samples.of_points(truth.joint_names, theta,
                                     x + rng.normal(0, 0.02, x.shape), markers)
-        proj = identify(nominal, samples, Options(method="projection"))
-        cons = identify(nominal, samples, Options(method="constrained"))
+        proj = fit(nominal, samples, FitSpec(method="projection"))
+        cons = fit(nominal, samples, FitSpec(method="constrained"))
         grid = random_theta(truth, 300, np.random.default_rng(7))
         k = np.arange(300) % 3
         worse = (np.linalg.norm(Chain.from_model(proj.model).points(grid, k)[0]
@@ -449,7 +461,7 @@ def test_real_data_pass_every_check_without_an_override() -> None:
     real = importlib.util.module_from_spec(spec)
     sys.modules.setdefault("real_data", real)
     spec.loader.exec_module(real)
-    from poe_calibration.core.analysis.diagnosis import fit_warnings
+    from poe_calibration.core.choice.identify import identify
 
     for name, load in (("two_axis_positioner", real.positioner),
                        ("franka_fr3_wrist_camera", real.franka)):
@@ -461,8 +473,7 @@ def test_real_data_pass_every_check_without_an_override() -> None:
             sanity.check_samples(p.model, p.samples)  # in their own frames, as loaded
             start = real.start_model(p, train)
             sanity.check_samples(start, train)
-            res = identify(start, train, real.DEFAULT)
-            assert fit_warnings(start, train, res, real.DEFAULT) == [], name
+            assert identify(start, train).warnings == (), name
 
 
 # --------------------------------------------------------------------------- the replay

@@ -19,7 +19,8 @@ from poe_calibration.cli import progress as progress_module
 from poe_calibration.cli.main import main
 from poe_calibration.cli.progress import Progress
 from poe_calibration.core.analysis.metrics import model_error
-from poe_calibration.core.fit.identify import Options, identify
+from poe_calibration.core.fit.fit import fit
+from poe_calibration.core.fit.spec import FitSpec
 from poe_calibration.core.model.model import random_theta
 from poe_calibration.io.bags import replay_bag
 from poe_calibration.io.model_yaml import load_model
@@ -65,8 +66,8 @@ def test_bundled_6dof_bag_recovers_the_truth(tmp_path: Path, method: str) -> Non
     assert section["replay"]["samples_captured"] == 60
     # the same samples through a `calibrate`-equivalent give the same calibration
     nominal = load_model(ROOT / "config/paper_6dof/nominal.yaml")
-    again = identify(nominal, read_samples_csv(samples, nominal.joint_names,
-                                               length_unit="mm"), Options(method=method))
+    again = fit(nominal, read_samples_csv(samples, nominal.joint_names,
+                                               length_unit="mm"), FitSpec(method=method))
     replayed = load_model(result)
     # the CSV rounds the last bit; the constrained fit has flat directions where that
     # moves twists by ~1e-8 mm, so the models are compared by what they predict

@@ -12,7 +12,7 @@ from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 from test_bags import _joint_state
 
-from poe_calibration.core.fit.identify import identify
+from poe_calibration.core.fit.fit import fit
 from poe_calibration.core.model.kinematics import Chain
 from poe_calibration.core.model.model import Model, Target, random_theta
 from poe_calibration.errors import BagError
@@ -80,7 +80,7 @@ def test_point_bag_replays_to_the_truth(tmp_path: Path) -> None:
     out = replay_bag(tmp_path / "points", nominal, pose_topic="/tracker/point")
     assert len(out.samples) == 45 and out.samples.position_only
     np.testing.assert_array_equal(out.samples.markers, np.arange(45) % 3)
-    res = identify(nominal, out.samples)
+    res = fit(nominal, out.samples)
     check = random_theta(truth, 200, np.random.default_rng(6))
     markers = np.arange(200) % 3
     err = np.abs(Chain.from_model(res.model).points(check, markers)[0]

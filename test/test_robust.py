@@ -1,4 +1,4 @@
-"""Robust losses and outlier rejection against a simulated robot with bad samples."""
+"""Outliers set aside and robust losses, against a simulated robot with bad samples."""
 
 from __future__ import annotations
 
@@ -8,13 +8,11 @@ from conftest import paper
 from scipy.stats import chi2
 
 from poe_calibration.core.analysis.metrics import model_error
-from poe_calibration.core.choice.robust import (
-    default_scale,
-    find_outliers,
-    fit_without_outliers,
-    robust_identify,
-)
-from poe_calibration.core.fit.identify import Options, identify
+from poe_calibration.core.choice.identify import identify
+from poe_calibration.core.choice.options import Options
+from poe_calibration.core.choice.robust import default_scale, find_outliers, robust_fit
+from poe_calibration.core.fit.fit import fit
+from poe_calibration.core.fit.spec import FitSpec
 from poe_calibration.core.measurement.samples import Samples
 from poe_calibration.core.model.kinematics import Chain
 from poe_calibration.core.model.model import Model, random_theta
@@ -31,33 +29,42 @@ def corrupted(seed: int) -> tuple[Samples, np.ndarray]:
     return Samples(samples.joint_names, samples.theta, poses), bad
 
 
+GEOMETRIC = Options(method="free", compliance="off")  # one method: the outliers alone
+
+
 def test_outliers_are_found_reported_and_dropped() -> None:
     nominal, truth = paper("6dof", "nominal"), paper("6dof", "strict")
     samples, bad = corrupted(5)
     theta_v = random_theta(nominal, 300, np.random.default_rng(6))
-    plain = identify(nominal, samples)
-    result, dropped = fit_without_outliers(nominal, samples)
-    assert [o.index for o in dropped] == bad.tolist()
-    assert all("whitened residual" in o.reason and o.position_error > 0.5 for o in dropped)
+    plain = fit(nominal, samples)
+    result = identify(nominal, samples, GEOMETRIC)
+    assert [o.index for o in result.outliers] == bad.tolist()
+    assert all("studentized residual" in o.reason and o.position_error > 0.5
+               for o in result.outliers)
     e_plain = model_error(plain.model, truth, theta_v).max()
     e_clean = model_error(result.model, truth, theta_v).max()
     assert e_clean < 0.05 < e_plain  # mm
     assert result.samples_used == len(samples) - bad.size
+    assert result.samples_given == len(samples)
+    kept = identify(nominal, samples, Options(method="free", compliance="off",
+                                              outliers="off"))
+    assert kept.outliers == () and kept.samples_used == len(samples)
 
 
 def test_robust_losses_resist_outliers_and_leave_clean_data_alone() -> None:
     nominal, truth = paper("6dof", "nominal"), paper("6dof", "strict")
     samples, _ = corrupted(7)
     theta_v = random_theta(nominal, 300, np.random.default_rng(8))
-    e_plain = model_error(identify(nominal, samples).model, truth, theta_v).max()
+    e_plain = model_error(fit(nominal, samples).model, truth, theta_v).max()
     for loss in ("huber", "cauchy"):
-        e = model_error(robust_identify(nominal, samples, loss=loss).model, truth, theta_v)
+        e = model_error(robust_fit(nominal, samples, FitSpec(), loss).model, truth, theta_v)
         assert e.max() < 0.5 * e_plain, loss
     clean = simulated_samples(Setup(nominal, truth), np.random.default_rng(9))
-    assert find_outliers(identify(nominal, clean).model, clean) == []
-    a = identify(nominal, clean).model
-    b = robust_identify(nominal, clean, Options(), loss="huber").model
-    assert model_error(a, b, theta_v).max() < 0.01
+    a = fit(nominal, clean)
+    assert a.noise is not None
+    assert find_outliers(a.model, clean, a.noise.noise) == []
+    b = robust_fit(nominal, clean, FitSpec(), "huber").model
+    assert model_error(a.model, b, theta_v).max() < 0.01
 
 
 def tracker_samples(seed: int, m: int = 108,
@@ -81,15 +88,16 @@ def tracker_samples(seed: int, m: int = 108,
 
 def test_position_only_outliers_drop_only_the_planted_ones() -> None:
     """χ² with 3 degrees of freedom per point, reasons in mm, the planted outliers (and
-    only they) dropped, on the tracker's own estimated noise."""
+    only they) set aside, on the tracker's own estimated noise."""
     nominal, truth, samples = tracker_samples(11)
     bad = np.array([5, 23, 40, 77, 101])
     x = samples.positions.copy()
-    x[bad] += np.random.default_rng(12).normal(0, 0.25, (bad.size, 3))  # ~20 sigma
+    way = np.random.default_rng(12).normal(0, 1, (bad.size, 3))
+    x[bad] += 0.5 * way / np.linalg.norm(way, axis=1, keepdims=True)  # 0.5 mm, 25 sigma
     dirty = Samples.of_points(samples.joint_names, samples.theta, x, samples.markers)
-    result, dropped = fit_without_outliers(nominal, dirty)
-    assert [o.index for o in dropped] == bad.tolist()
-    for o in dropped:
+    result = identify(nominal, dirty, GEOMETRIC)
+    assert [o.index for o in result.outliers] == bad.tolist()
+    for o in result.outliers:
         assert "chi-square 3" in o.reason and " mm" in o.reason
         assert "orientation" not in o.reason and np.isnan(o.orientation_error)
         assert o.position_error > 0.1
@@ -102,20 +110,32 @@ def test_position_only_outliers_drop_only_the_planted_ones() -> None:
     assert err.max() < 0.05  # mm
     # robust losses on points take the 3-row scale and leave clean data alone
     assert default_scale(3) == pytest.approx(np.sqrt(chi2.ppf(0.99, 3)))
-    clean = robust_identify(nominal, samples, loss="huber")
-    plain = identify(nominal, samples)
+    clean = robust_fit(nominal, samples, FitSpec(), "huber")
+    plain = fit(nominal, samples)
     assert model_error(clean.model, plain.model, check).max() < 1e-3
 
 
-def test_rejecting_too_many_is_an_error_naming_the_cause() -> None:
-    """A tracker's 108 samples whitened with a stated sigma 10x too
-    small would drop most of them; that is an error naming the cause, not a result."""
+def test_setting_aside_too_many_is_an_error_naming_the_cause() -> None:
+    """Ten gross outliers among a tracker's 108 samples (9 %) are more than the 5 % that
+    may be set aside: an error naming the cause, not a result; a larger cap takes
+    them, each named."""
+    nominal, _, samples = tracker_samples(14)
+    bad = np.arange(3, 108, 11)[:10]
+    x = samples.positions.copy()
+    x[bad, 2] += 5.0  # mm
+    dirty = Samples.of_points(samples.joint_names, samples.theta, x, samples.markers)
+    with pytest.raises(InsufficientDataError, match=r"of 108 samples are outliers \(more "
+                                                    r"than 5% may not be set aside\)"):
+        identify(nominal, dirty, GEOMETRIC)
+    result = identify(nominal, dirty, Options(method="free", compliance="off",
+                                              max_rejected=0.1))
+    assert [o.index for o in result.outliers] == bad.tolist()
+
+
+def test_a_stated_noise_far_too_small_sets_nothing_aside() -> None:
+    """The test scales the studentized residuals by their median: a sigma stated ten
+    times too small (noise fixed) makes every residual large, and none an outlier."""
     nominal, _, samples = tracker_samples(14, sigma=0.2)
-    fixed = Options(noise="fixed")  # the stated 0.02 mm against 0.2 mm of real noise
-    with pytest.raises(InsufficientDataError, match=r"more than 20% may not be dropped.*"
-                                                    r"sigma too small\? the residuals are"):
-        fit_without_outliers(nominal, samples, fixed)
-    with pytest.raises(InsufficientDataError, match="more than 1% may not be dropped"):
-        fit_without_outliers(nominal, samples, fixed, max_fraction=0.01, alpha=0.5)
-    result, dropped = fit_without_outliers(nominal, samples)  # noise estimated: nothing
-    assert dropped == [] and result.sigma_position == pytest.approx(0.2, rel=0.15)
+    result = identify(nominal, samples, Options(method="free", compliance="off",
+                                                noise="fixed"))
+    assert result.outliers == ()

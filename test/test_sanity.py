@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 from conftest import paper
 
-from poe_calibration.core.fit.identify import Options, identify
+from poe_calibration.core.fit.fit import fit
+from poe_calibration.core.fit.spec import FitSpec
 from poe_calibration.core.measurement.frames import apply_frames, estimate_frames
 from poe_calibration.core.measurement.samples import Samples
 from poe_calibration.core.measurement.sanity import scale_ratio
@@ -39,21 +40,21 @@ def test_a_planted_unit_mistake_is_refused() -> None:
     assert scale_ratio(nominal, samples) == pytest.approx(1.0, abs=0.1)
     in_m = scaled(samples, 1e-3)  # the tracker exported metres, the model is in mm
     with pytest.raises(SampleError, match="look like they are in m while the model is in mm"):
-        identify(nominal, in_m)
+        fit(nominal, in_m)
     with pytest.raises(SampleError, match=r"spread 0\.00"):
         estimate_frames(nominal, in_m)
     metres = in_metres(nominal)
     with pytest.raises(SampleError, match="look like they are in mm while the model is in m"):
-        identify(metres, samples)
+        fit(metres, samples)
     # right units: the metre model fits the samples converted to m
-    assert identify(metres, in_m).converged
+    assert fit(metres, in_m).converged
     # the override: the check is skipped (what the fit makes of it is the user's)
     try:
-        identify(nominal, in_m, Options(check_scale=False, max_iter=3))
+        fit(nominal, in_m, FitSpec(check_scale=False, max_iter=3))
     except SampleError:  # pragma: no cover - the check must not run
         pytest.fail("check_scale=False still checked the scale")
     with pytest.raises(SampleError, match="inches"):
-        identify(nominal, scaled(samples, 1 / 25.4))
+        fit(nominal, scaled(samples, 1 / 25.4))
 
 
 def test_target_positions_in_the_wrong_unit_are_refused() -> None:
@@ -66,7 +67,7 @@ def test_target_positions_in_the_wrong_unit_are_refused() -> None:
     theta = simulated_samples(Setup(nominal, truth), rng).theta
     x, markers = measure_points(truth, theta, 0.02, rng)
     with pytest.raises(SampleError, match="look like they are in m"):
-        identify(nominal, Samples.of_points(nominal.joint_names, theta, x / 1000, markers))
+        fit(nominal, Samples.of_points(nominal.joint_names, theta, x / 1000, markers))
 
 
 def test_samples_far_from_the_model_are_refused_until_the_frames_are_estimated() -> None:
@@ -81,10 +82,10 @@ def test_samples_far_from_the_model_are_refused_until_the_frames_are_estimated()
     x[:3, 3] = [3000.0, -1000.0, 500.0]
     near = simulated_samples(Setup(nominal, apply_frames(strict, (x, np.eye(4)))),
                              np.random.default_rng(3))
-    assert identify(nominal, near).after.rms_position < 0.05
+    assert fit(nominal, near).after.rms_position < 0.05
     x[:3, 3] = [50_000.0, 0.0, 0.0]
     far = simulated_samples(Setup(nominal, apply_frames(strict, (x, np.eye(4)))),
                             np.random.default_rng(3))
     with pytest.raises(SampleError, match=r"times the workspace .*--estimate-frames"):
-        identify(nominal, far)
-    assert identify(apply_frames(nominal, estimate_frames(nominal, far)), far).converged
+        fit(nominal, far)
+    assert fit(apply_frames(nominal, estimate_frames(nominal, far)), far).converged

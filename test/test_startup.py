@@ -74,7 +74,18 @@ def test_a_command_help_imports_that_command_only(command: str) -> None:
     assert heavy_in(modules, (*HEAVY, "scipy")) == []
 
 
-def test_calibrate_loads_no_scipy(tmp_path: Path) -> None:
+# the calibration's nested test and outlier bound take scipy's F and chi-square tails
+SPECIAL = ("scipy", "scipy.special", "scipy.linalg", "scipy._lib", "scipy._external",
+           "scipy.__config__", "scipy.version", "scipy._distributor_init", "scipy._cyutility")
+
+
+def scipy_beyond_special(modules: set[str]) -> list[str]:
+    """The scipy modules loaded beyond scipy.special and what it imports."""
+    return [m for m in heavy_in(modules, ("scipy",))
+            if not any(m == n or m.startswith(n + ".") for n in SPECIAL[1:]) and m != "scipy"]
+
+
+def test_calibrate_loads_only_scipy_special(tmp_path: Path) -> None:
     nominal, strict = paper("6dof", "nominal"), paper("6dof", "strict")
     samples = simulated_samples(Setup(nominal, strict), np.random.default_rng(3))
     write_samples_csv(tmp_path / "s.csv", samples, "mm")
@@ -82,22 +93,24 @@ def test_calibrate_loads_no_scipy(tmp_path: Path) -> None:
                              str(tmp_path / "r.yaml"))
     # the defaults (method and compliance auto) on geometric data of a robot with its
     # relations declared: the constrained basis, 21 parameters
-    assert "rank 21 of 21" in out and "method (auto)" in out and (tmp_path / "r.yaml").exists()
-    assert {"numpy", "yaml", "threadpoolctl"} <= modules  # what it does use
-    assert heavy_in(modules, (*HEAVY, "scipy")) == []
+    assert "rank 21 of 21" in out and "model (auto)" in out and (tmp_path / "r.yaml").exists()
+    assert {"numpy", "yaml", "threadpoolctl", "scipy.special"} <= modules  # what it uses
+    assert heavy_in(modules) == [] and scipy_beyond_special(modules) == []
     # the options that need more load it then, and only then
     modules, _ = loaded_by("calibrate", NOMINAL, str(tmp_path / "s.csv"), "--output",
-                           str(tmp_path / "r2.yaml"), "--loss", "huber")
-    assert "scipy.stats" in modules
+                           str(tmp_path / "r2.yaml"), "--estimate-frames")
+    assert "scipy.optimize" in modules
 
 
-def test_replay_loads_no_scipy_and_no_plotting() -> None:
+def test_replay_loads_only_scipy_special_and_no_plotting() -> None:
     """The stillness tolerances and the mean orientation of a capture are numpy's
-    (test_session, test_se3 compare them with scipy's), the free fit too."""
+    (test_session, test_se3 compare them with scipy's), the fit too; the calibration's
+    tests take scipy.special's tails."""
     modules, out = loaded_by("replay", BAG, NOMINAL)
     assert "samples from" in out
     assert {"rosbags.highlevel", "numpy", "yaml"} <= modules  # what it does use
-    assert heavy_in(modules, ("matplotlib", "scipy", "mcap.writer", "rclpy")) == []
+    assert heavy_in(modules, ("matplotlib", "mcap.writer", "rclpy")) == []
+    assert scipy_beyond_special(modules) == []
 
 
 def test_the_full_parser_still_builds_every_command() -> None:

@@ -1,4 +1,4 @@
-"""Covariance, predicted accuracy and the free-vs-constrained test, against Monte Carlo."""
+"""Covariance and predicted accuracy, against Monte Carlo."""
 
 from __future__ import annotations
 
@@ -9,17 +9,17 @@ import pytest
 from conftest import paper
 
 from poe_calibration.core.analysis.uncertainty import (
-    compare_methods,
     covariance,
     predicted_accuracy,
     predicted_four_point,
 )
-from poe_calibration.core.fit.identify import Options, identify
+from poe_calibration.core.fit.fit import fit
+from poe_calibration.core.fit.spec import FitSpec
 from poe_calibration.core.measurement.samples import Samples
 from poe_calibration.core.model.kinematics import Chain
 from poe_calibration.core.model.model import Measurement, random_theta
 from poe_calibration.core.planning.simulate import Setup, measure, simulated_samples
-from poe_calibration.errors import ConfigError, ModelError
+from poe_calibration.errors import ModelError
 
 SIGMA_P, SIGMA_O = 0.02, 2e-4  # the paper's noise, mm and rad
 
@@ -28,8 +28,8 @@ def test_covariance_shape_and_s2_near_one() -> None:
     nominal, strict = paper("6dof", "nominal"), paper("6dof", "strict")
     samples = simulated_samples(Setup(nominal, strict, calibration_poses=60),
                                 np.random.default_rng(3))
-    fixed = Options(noise="fixed")  # whitened with the stated noise, as the test is about
-    res = identify(nominal, samples, fixed)
+    fixed = FitSpec(noise="fixed")  # whitened with the stated noise, as the test is about
+    res = fit(nominal, samples, fixed)
     cov = covariance(nominal, samples, res)
     assert cov.matrix.shape == (res.parameters, res.parameters) == (30, 30)
     assert cov.rank == 30 and cov.dof == 6 * 60 - 30
@@ -40,22 +40,22 @@ def test_covariance_shape_and_s2_near_one() -> None:
     assert "consistent with 1" in cov.sentence()
     # stated noise half the real one: s² ≈ 4, and the sentence says so
     half = replace(nominal, measurement=Measurement(SIGMA_P / 2, SIGMA_O / 2))
-    res_half = identify(half, samples, fixed)
+    res_half = fit(half, samples, fixed)
     cov_half = covariance(half, samples, res_half)
     assert cov_half.s2 == pytest.approx(4 * cov.s2, rel=0.05)
     assert "above 1" in cov_half.sentence()
     # the scaled covariance does not depend on the stated scale
     np.testing.assert_allclose(cov_half.matrix, cov.matrix, rtol=0.05,
                                atol=0.05 * np.abs(cov.matrix).max())
-    # sigmas passed to Options rather than the model: tell covariance() the same
-    res_opt = identify(nominal, samples, Options(sigma_position=SIGMA_P / 2,
+    # sigmas passed to FitSpec rather than the model: tell covariance() the same
+    res_opt = fit(nominal, samples, FitSpec(sigma_position=SIGMA_P / 2,
                                                  sigma_orientation=SIGMA_O / 2, noise="fixed"))
     cov_opt = covariance(nominal, samples, res_opt, sigma_position=SIGMA_P / 2,
                          sigma_orientation=SIGMA_O / 2)
     assert cov_opt.s2 == pytest.approx(cov_half.s2, rel=1e-6)
     # noise estimated (the default) from the half-stated start: the real noise is found,
     # s² is 1 by construction, and the covariance is the one of the right sigmas
-    res_auto = identify(half, samples)
+    res_auto = fit(half, samples)
     assert res_auto.noise is not None and res_auto.noise.mode == "auto"
     assert res_auto.sigma_position == pytest.approx(SIGMA_P, rel=0.15)
     assert res_auto.sigma_orientation == pytest.approx(SIGMA_O, rel=0.15)
@@ -76,7 +76,7 @@ def test_predicted_tool_position_std_matches_monte_carlo() -> None:
     for _ in range(200):
         samples = Samples(nominal.joint_names, theta,
                           measure(strict, theta, SIGMA_P, SIGMA_O, rng))
-        res = identify(start, samples)
+        res = fit(start, samples)
         if first is None:  # later fits start from the first solution: fewer iterations
             first, start = (samples, res), res.model
         positions.append(Chain.from_model(res.model).forward(grid)[:, :3, 3])
@@ -98,8 +98,8 @@ def test_constrained_fit_predicts_a_smaller_error_on_the_strict_robot() -> None:
     samples = simulated_samples(Setup(nominal, strict, calibration_poses=40),
                                 np.random.default_rng(5))
     grid = random_theta(nominal, 100, np.random.default_rng(6))
-    free = identify(nominal, samples)
-    cons = identify(nominal, samples, Options(method="constrained"))
+    free = fit(nominal, samples)
+    cons = fit(nominal, samples, FitSpec(method="constrained"))
     assert covariance(nominal, samples, cons).parameters == 21
     p_free = predicted_accuracy(nominal, samples, free, grid, use_s2=False)
     p_cons = predicted_accuracy(nominal, samples, cons, grid, use_s2=False)
@@ -112,56 +112,6 @@ def test_covariance_rejects_mismatched_samples() -> None:
     nominal, strict = paper("6dof", "nominal"), paper("6dof", "strict")
     samples = simulated_samples(Setup(nominal, strict, calibration_poses=20),
                                 np.random.default_rng(0))
-    res = identify(nominal, samples)
+    res = fit(nominal, samples)
     with pytest.raises(ModelError, match="fitted to 20 samples"):
         covariance(nominal, samples.subset(slice(0, 10)), res)
-
-
-@pytest.mark.parametrize("truth, want, least", [("strict", "constrained", 8),
-                                                 ("relax", "free", 9)])
-def test_compare_methods_recommends_what_the_truth_supports(truth: str, want: str,
-                                                            least: int) -> None:
-    """Measured (100 poses, 10 seeds): strict → constrained 10/10 (p 0.29–0.96),
-    relax → free 10/10 (Δχ² ≈ 2000 for q = 9)."""
-    nominal = paper("6dof", "nominal")
-    setup = Setup(nominal, paper("6dof", truth), calibration_poses=100)
-    picks = []
-    for seed in range(10):
-        choice = compare_methods(nominal, simulated_samples(setup, np.random.default_rng(seed)))
-        assert choice.q == 9 and choice.dof == 600 - 30
-        assert 0 <= choice.p_value <= 1
-        assert (choice.p_value > 0.05) == (choice.recommendation == "constrained")
-        assert f"the {choice.recommendation} fit" in choice.explanation
-        picks.append(choice.recommendation)
-    assert picks.count(want) >= least, picks
-
-
-def test_f_test_is_robust_to_a_wrong_noise_scale() -> None:
-    """Real noise 3× the stated: the χ² test rejects the true relations, the F-test not."""
-    nominal, strict = paper("6dof", "nominal"), paper("6dof", "strict")
-    setup = Setup(nominal, strict, calibration_poses=100, sigma_position=3 * SIGMA_P,
-                  sigma_orientation=3 * SIGMA_O)
-    samples = simulated_samples(setup, np.random.default_rng(2))
-    fixed = Options(noise="fixed")  # whitened with the (wrong) stated noise
-    f_choice = compare_methods(nominal, samples, options=fixed)
-    c_choice = compare_methods(nominal, samples, test="chi2", options=fixed)
-    assert f_choice.s2_free == pytest.approx(9, rel=0.2)
-    assert f_choice.recommendation == "constrained"
-    assert c_choice.recommendation == "free" and "far from 1" in c_choice.explanation
-    # with the noise estimated (the default) the χ² test is right again
-    auto = compare_methods(nominal, samples, test="chi2")
-    assert auto.s2_free == pytest.approx(1, rel=0.05)
-    assert auto.recommendation == "constrained"
-
-
-def test_compare_methods_needs_relations() -> None:
-    nominal = paper("6dof", "nominal")
-    bare = replace(nominal, constraints=())
-    samples = simulated_samples(Setup(nominal, paper("6dof", "strict"), calibration_poses=20),
-                                np.random.default_rng(0))
-    with pytest.raises(ModelError, match="no joint relations"):
-        compare_methods(bare, samples)
-    with pytest.raises(ConfigError, match="unknown test"):
-        compare_methods(nominal, samples, test="t")  # type: ignore[arg-type]
-    with pytest.raises(ConfigError, match=r"alpha must be in \(0, 1\), got 1.5"):
-        compare_methods(nominal, samples, alpha=1.5)

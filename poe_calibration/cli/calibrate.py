@@ -10,17 +10,14 @@ import numpy as np
 
 from poe_calibration.cli.common import (
     add_fit_arguments,
-    check_samples,
     fit_options,
     load_model_argument,
     report_warnings,
 )
 from poe_calibration.cli.main import COMMANDS
-from poe_calibration.core.choice.robust import LOSSES, MAX_FRACTION
 
 if TYPE_CHECKING:
-    from poe_calibration.core.choice.robust import Outlier
-    from poe_calibration.core.fit.identify import Options, Result
+    from poe_calibration.core.choice.result import Result
     from poe_calibration.core.measurement.frames import FramesEstimate
     from poe_calibration.core.measurement.samples import Samples
     from poe_calibration.core.model.model import Model
@@ -35,20 +32,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("model", help="nominal MODEL.yaml (or a DH.yaml table)")
     p.add_argument("samples", help="SAMPLES.csv")
     add_fit_arguments(p)
-    p.add_argument("--loss", choices=LOSSES, default="linear",
-                   help="robust loss on each sample's whitened residual (default linear)")
-    p.add_argument("--reject-outliers", action="store_true",
-                   help="drop samples the fit does not explain (chi-square test, Bonferroni) "
-                        "and refit; they are listed in the result")
-    p.add_argument("--alpha", type=float, default=0.01,
-                   help="false-alarm rate of the outlier test over all samples (default 0.01)")
-    p.add_argument("--max-rejected", type=float, default=MAX_FRACTION, metavar="FRACTION",
-                   help="with --reject-outliers, fail instead of dropping more than this "
-                        f"fraction of the samples (default {MAX_FRACTION:g})")
-    p.add_argument("--estimate-frames", action="store_true",
-                   help="first estimate the instrument<-base and tool transforms in closed "
-                        "form (AX = YB; target positions: point-set registration), for a "
-                        "nominal model given in the robot's base frame")
     p.add_argument("--uncertainty", action="store_true",
                    help="also report the parameters' covariance, the predicted accuracy over "
                         "the workspace and, with relations declared, whether the data support "
@@ -66,7 +49,8 @@ def summary(result: Result) -> str:
     from poe_calibration.io.format import residual_table
 
     lines = [
-        f"{result.method} / {result.weighting}: {result.samples_used} samples, rank "
+        f"{result.fitted or result.method} / {result.weighting}: {result.samples_used} "
+        f"samples, rank "
         f"{result.rank} of {result.parameters} parameters, {result.iterations} iterations "
         f"({result.reason})",
         "  residuals on the calibration samples:",
@@ -79,9 +63,10 @@ def summary(result: Result) -> str:
                      "carried with the rigid part of the measured targets' change")
     if result.method != "free":
         lines.append(f"  relations kept to {result.constraint_violation:.2g}")
-    from poe_calibration.io.format import compliance_lines, method_lines
+    from poe_calibration.io.format import compliance_lines, method_lines, set_aside_lines
 
-    lines += method_lines(result, result.model.length_unit) + compliance_lines(result)
+    lines += (method_lines(result, result.model.length_unit) + compliance_lines(result)
+              + set_aside_lines(result))
     return "\n".join(lines)
 
 
@@ -114,53 +99,29 @@ def _axes(x: np.ndarray) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from poe_calibration.core.analysis.diagnosis import fit_warnings
-    from poe_calibration.core.choice.robust import fit_without_outliers, robust_identify
+    from poe_calibration.core.choice.identify import identify
     from poe_calibration.io.result import save_result
     from poe_calibration.io.samples_csv import read_samples_csv
 
     model = load_model_argument(args.model)
     samples = read_samples_csv(args.samples, model.joint_names, length_unit=model.length_unit,
                                target_names=[t.name for t in model.targets])
-    check_samples(args, model, samples, frames=not args.estimate_frames)
-    opt = fit_options(args, model)
-    frames = None
-    if args.estimate_frames:
-        from poe_calibration.core.measurement.frames import (  # scipy.optimize
-            apply_frames,
-            estimate_frames,
-        )
-
-        frames = estimate_frames(model, samples, sigma_position=args.sigma_position,
-                                 sigma_orientation=args.sigma_orientation,
-                                 check_scale=args.check_scale)
-        model = apply_frames(model, frames)
-        print(frames_summary(frames, model.length_unit))
-    outliers: list[Outlier] = []
-    if args.reject_outliers:
-        result, outliers = fit_without_outliers(model, samples, opt, args.loss, args.alpha,
-                                                max_fraction=args.max_rejected)
-    else:
-        result = robust_identify(model, samples, opt, args.loss)
+    opt = fit_options(args)
+    result = identify(model, samples, opt)
+    if result.frames is not None:
+        print(frames_summary(result.frames, model.length_unit))
     out = (Path(args.output) if args.output else
            Path(Path(args.samples).with_suffix(".result.yaml").name))
-    warnings = fit_warnings(model, samples, result, opt)
-    report_warnings(warnings, "calibrate")
-    extra: dict[str, object] = {
-        "loss": args.loss,
-        "outliers": [{"row": o.index + 1, "reason": o.reason} for o in outliers],
-        "warnings": warnings}
-    if frames is not None:
-        extra["frames"] = {"base": frames.base.tolist(), "tool": frames.tool.tolist(),
-                           "note": "nominal model moved to X g(theta) Y before identifying"}
+    report_warnings(list(result.warnings), "calibrate")
+    extra: dict[str, object] = {}
     if args.uncertainty:  # the result is written even when this cannot be computed
         from poe_calibration.errors import PoeCalibrationError
 
         try:
-            extra["uncertainty"] = uncertainty_report(model, samples, result, opt)
+            extra["uncertainty"] = uncertainty_report(result.model, samples, result)
         except PoeCalibrationError as exc:
-            warnings.append(f"no uncertainty: {exc}")
-            report_warnings(warnings[-1:], "calibrate")
+            extra["uncertainty"] = {"error": str(exc)}
+            report_warnings([f"no uncertainty: {exc}"], "calibrate")
     offered = relations_note(model)
     if offered:
         extra["undeclared_relations"] = offered
@@ -169,16 +130,14 @@ def run(args: argparse.Namespace) -> int:
         from poe_calibration.cli.common import write_json
         from poe_calibration.io.format import summary_dict
 
-        write_json(summary_dict(result, output=str(out), extra={
-            "outliers": extra["outliers"], "warnings": warnings}), None)
+        write_json(summary_dict(result, output=str(out),
+                                extra={"warnings": list(result.warnings)}), None)
         return 0
     print(summary(result))
     if offered:
         print(f"  the nominal model satisfies relations it does not declare: "
               f"{'; '.join(offered)} (declare them under constraints: to keep them with "
               f"--method constrained)")
-    for o in outliers:
-        print(f"  dropped sample {o.index + 1}: {o.reason}")
     print(f"  wrote {out}")
     return 0
 
@@ -207,21 +166,17 @@ def frames_summary(frames: FramesEstimate, unit: str) -> str:
     return text
 
 
-def uncertainty_report(model: Model, samples: Samples, result: Result,
-                       opt: Options) -> dict[str, object]:
-    """Covariance, predicted accuracy and (with relations) the method test, printed
-    and returned for RESULT.yaml."""
-    from poe_calibration.core.analysis.uncertainty import (
-        compare_methods,
-        covariance,
-        predicted_accuracy,
-    )
+def uncertainty_report(model: Model, samples: Samples, result: Result) -> dict[str, object]:
+    """Covariance and predicted accuracy of the fit, printed and returned for RESULT.yaml
+    (whether the data support the relations is the model choice's table)."""
+    from poe_calibration.core.analysis.uncertainty import covariance, predicted_accuracy
     from poe_calibration.core.model.model import random_theta
 
+    kept = _fitted_samples(samples, result)
     # whitened with the fit's own noise (estimated or stated), which the result carries
-    cov = covariance(model, samples, result)
+    cov = covariance(model, kept, result)
     grid = random_theta(model, 500, np.random.default_rng(0))
-    acc = predicted_accuracy(model, samples, result, grid)
+    acc = predicted_accuracy(model, kept, result, grid)
     unit = model.length_unit
     print(f"  {cov.sentence()}")
     from poe_calibration.io.format import length
@@ -229,13 +184,14 @@ def uncertainty_report(model: Model, samples: Samples, result: Result,
     what = "target-position" if samples.position_only else "tool-position"
     print(f"  predicted {what} accuracy over 500 workspace poses (1 sigma): median "
           f"{length(np.median(acc), unit)}, max {length(acc.max(), unit)}")
-    out: dict[str, object] = {"s2": cov.s2, "dof": cov.dof,
-                              "predicted_position_std": {"median": float(np.median(acc)),
-                                                         "max": float(acc.max()),
-                                                         "unit": unit}}
-    if model.constraints and not samples.position_only:
-        choice = compare_methods(model, samples, options=opt)
-        print(f"  method: {choice.recommendation}: {choice.explanation}")
-        out["recommended_method"] = choice.recommendation
-        out["method_test"] = choice.explanation
-    return out
+    return {"s2": cov.s2, "dof": cov.dof,
+            "predicted_position_std": {"median": float(np.median(acc)),
+                                       "max": float(acc.max()), "unit": unit}}
+
+
+def _fitted_samples(samples: Samples, result: Result) -> Samples:
+    """The samples the fit used: less the repeated ones and the outliers."""
+    left = {d.index for d in result.duplicates} | {o.index for o in result.outliers}
+    if not left:
+        return samples
+    return samples.subset(np.array([i for i in range(len(samples)) if i not in left]))

@@ -2,7 +2,7 @@
 
 The bag's joint states and tool poses are streamed, in time order, through the same
 calibration session the live node uses (:mod:`poe_calibration.session.replay`); the captured
-samples are identified (:func:`poe_calibration.core.fit.identify.identify`) and the result
+samples are calibrated (:func:`poe_calibration.core.choice.identify.identify`) and the result
 is written in the model file's units. Errors in the bag (missing topic, wrong type,
 missing joint, truncated or corrupt file) end the program with exit code 2.
 """
@@ -16,15 +16,14 @@ from typing import Any, TextIO
 
 from poe_calibration.cli.common import (
     add_fit_arguments,
-    check_samples,
     fit_options,
     load_model_argument,
     report_warnings,
 )
 from poe_calibration.cli.main import COMMANDS
 from poe_calibration.cli.progress import Progress
-from poe_calibration.core.analysis.diagnosis import fit_warnings
-from poe_calibration.core.fit.identify import identify, poorly_excited
+from poe_calibration.core.choice.identify import identify
+from poe_calibration.core.fit.solver import poorly_excited
 from poe_calibration.core.model.model import identifiable_dimension
 from poe_calibration.errors import ConfigError, InsufficientDataError
 from poe_calibration.io.bags import DEFAULT_JOINT_TOPIC, DEFAULT_POSE_TOPIC, replay_bag
@@ -122,11 +121,10 @@ def run(args: argparse.Namespace) -> int:
     weak = poorly_excited(samples, model)
     if weak:
         print(f"warning: poorly excited joints: {', '.join(weak)}", file=sys.stderr)
-    check_samples(args, model, samples)
-    options = fit_options(args, model)
+    options = fit_options(args)
     result = identify(model, samples, options)
     _print_result(result, model, text)
-    warnings = fit_warnings(model, samples, result, options)
+    warnings = list(result.warnings)
     report_warnings(warnings, "replay")
     if args.output:
         save_result(args.output, result, source=str(args.bag),
@@ -183,9 +181,15 @@ def _print_replay(outcome: ReplayOutcome, text: TextIO) -> None:
 
 
 def _print_result(result: Any, model: Any, text: TextIO) -> None:
-    from poe_calibration.io.format import compliance_lines, method_lines, residual_table
+    from poe_calibration.io.format import (
+        compliance_lines,
+        method_lines,
+        residual_table,
+        set_aside_lines,
+    )
 
-    print(f"identify ({result.method}, {result.weighting}): {result.samples_used} samples, "
+    print(f"identify ({result.fitted or result.method}, {result.weighting}): "
+          f"{result.samples_used} samples, "
           f"{result.parameters} parameters, rank {result.rank} "
           f"(4r+2t+6 and ratios/pitches: {identifiable_dimension(model)}), "
           f"{'converged' if result.converged else 'NOT converged'} ({result.reason}) "
@@ -193,5 +197,6 @@ def _print_result(result: Any, model: Any, text: TextIO) -> None:
     print("  residuals on the captured samples:", file=text)
     print(residual_table({"nominal": result.before, "calibrated": result.after},
                          model.length_unit, indent="    "), file=text)
-    for line in method_lines(result, model.length_unit) + compliance_lines(result):
+    for line in (method_lines(result, model.length_unit) + compliance_lines(result)
+                 + set_aside_lines(result)):
         print(line, file=text)

@@ -6,7 +6,7 @@ import argparse
 
 from poe_calibration.cli.common import write_json
 from poe_calibration.cli.main import COMMANDS
-from poe_calibration.core.fit.identify import METHODS, WEIGHTINGS
+from poe_calibration.core.fit.spec import METHODS, PAPER_METHODS, WEIGHTINGS
 from poe_calibration.errors import ConfigError, ModelError
 
 
@@ -21,8 +21,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="Monte Carlo trials (default 100)")
     p.add_argument("--seed", type=int, default=0,
                    help="trial t draws its poses and noise from the seed (SEED, t) (default 0)")
-    p.add_argument("--methods", default=",".join(METHODS),
-                   help="comma-separated, from free,constrained,projection (default: all)")
+    p.add_argument("--methods", default=",".join(PAPER_METHODS),
+                   help=f"comma-separated, from {','.join(METHODS)} (default: the "
+                        f"paper's {','.join(PAPER_METHODS)})")
     p.add_argument("--weighting", choices=WEIGHTINGS, default="whiten",
                    help="whiten each sample by the measurement noise (default) or none")
     p.add_argument("--compliance", choices=("off", "on", "auto"), default="off",

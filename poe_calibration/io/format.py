@@ -101,31 +101,56 @@ def summary_dict(result: Any, *, output: str | None = None,
         "iterations": int(result.iterations), "converged": bool(result.converged),
         "residuals": {"nominal": residuals_dict(result.before),
                       "calibrated": residuals_dict(result.after)},
+        "fitted": getattr(result, "fitted", "") or result.method,
         "compliance": _compliance_dict(result),
-        "method_choice": (None if result.method_choice is None
-                          else result.method_choice.as_dict()),
+        "model_choice": (result.choice.as_dict() if getattr(result, "choice", None) is not None
+                         and result.choice.compared else None),
+        "outliers": [{"sample": o.index + 1, "reason": o.reason}
+                     for o in getattr(result, "outliers", ())],
+        "duplicates": [{"sample": d.index + 1, "repeats": d.first + 1}
+                       for d in getattr(result, "duplicates", ())],
         "output": output}
     return out | dict(extra or {})
 
 
 def method_lines(result: Any, unit: str) -> list[str]:
-    """What ``--method auto`` compared (held-out errors) and chose."""
-    choice = result.method_choice
-    if choice is None:
+    """What the calibration compared (the nested test, held-out errors) and chose."""
+    choice = getattr(result, "choice", None)
+    if choice is None or not choice.compared:
         return []
-    out = [f"  method (auto): {choice.reason}"]
-    for label, chi, pos in choice.table:
-        mark = "*" if label == choice.chosen else " "
-        out.append(f"   {mark} {label}: held-out chi-square a row {number(chi)}, mean "
-                   f"position error {number(pos)} {unit}")
+    out = [f"  model (auto): {choice.reason}"]
+    for row in choice.rows:
+        mark = "*" if row.label == choice.chosen else " "
+        held = (f"held-out chi-square a row {number(row.held_out_chi2)}, mean position error "
+                f"{number(row.held_out_position)} {unit}"
+                if math.isfinite(row.held_out_chi2) else row.note)
+        test = (f"; F = {number(row.statistic)}, p = {number(row.p_value)} against "
+                f"{row.against}" if row.against and row.supported else "")
+        out.append(f"   {mark} {row.label} ({row.parameters} parameters): {held}{test}")
+    return out
+
+
+def set_aside_lines(result: Any) -> list[str]:
+    """The samples the fit left out, one line each."""
+    out = [f"  left out sample {d.index + 1}: {d.reason}"
+           for d in getattr(result, "duplicates", ())]
+    out += [f"  set aside sample {o.index + 1}: {o.reason}"
+            for o in getattr(result, "outliers", ())]
     return out
 
 
 def compliance_lines(result: Any) -> list[str]:
     """The compliance decision (auto) and each coefficient with its σ."""
     out = []
-    if result.compliance is not None:
-        out.append(f"  compliance (auto): {result.compliance.reason}")
+    if getattr(result, "choice", None) is not None:
+        from poe_calibration.core.choice.result import compliance_decision
+
+        decision = compliance_decision(result)
+        if decision["mode"] == "auto":
+            out.append(f"  compliance (auto): {decision['reason']}")
+        out += [f"    dropped {t.term}: {number(t.coefficient)} +- {number(t.sigma)}: {t.why}"
+                for t in result.choice.dropped_terms if t.term]
+        out += [f"    free play at {t.term}: {t.why}" for t in result.choice.free_play]
     comp = result.model.compliance
     if comp is not None:
         sig = comp.sigma if comp.sigma is not None else [math.nan] * comp.size
@@ -142,9 +167,9 @@ def compliance_lines(result: Any) -> list[str]:
 
 def _compliance_dict(result: Any) -> dict[str, Any]:
     """The compliance decision and the coefficients (with σ), for --json."""
-    from poe_calibration.io.result import compliance_summary
+    from poe_calibration.core.choice.result import compliance_decision
 
-    out = compliance_summary(result)
+    out = compliance_decision(result)
     comp = result.model.compliance
     if comp is not None:
         names = comp.labels(result.model.joint_names)

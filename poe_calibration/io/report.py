@@ -43,7 +43,7 @@ from numpy.typing import NDArray
 from poe_calibration.core.analysis.compare import JointCorrection, joint_corrections, tool_change
 from poe_calibration.core.analysis.holdout import HeldOut
 from poe_calibration.core.analysis.metrics import sample_errors
-from poe_calibration.core.fit.identify import Result
+from poe_calibration.core.choice.result import Result, compliance_decision
 from poe_calibration.core.model.model import Model, counts, identifiable_dimension
 from poe_calibration.io.format import angle, length, number
 from poe_calibration.session.replay import ReplayOutcome
@@ -247,9 +247,10 @@ def _held_out_section(model: Model, outcome: ReplayOutcome, held: HeldOut | None
 def _compliance_section(result: Result, theta: NDArray[np.float64]) -> str:
     """What was decided about the joint-compliance term and, when kept, each joint's
     deflection over the captured samples (``core.model.compliance``)."""
-    sel, comp = result.compliance, result.model.compliance
-    text = ("auto: " + sel.reason) if sel is not None else (
-        "on: the term was fitted" if comp is not None else "off: geometric model only")
+    comp = result.model.compliance
+    decision = compliance_decision(result)
+    text = f"{decision['mode']}: " + str(decision.get("reason") or (
+        "the term was fitted" if comp is not None else "geometric model only"))
     parts = ["<h2>Joint compliance under gravity</h2>", f"<p>{html.escape(text)}</p>"]
     if comp is None:
         return "\n".join(parts)

@@ -13,7 +13,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from poe_calibration.core.fit.identify import Result
+from poe_calibration.core.choice.result import Result, compliance_decision
+from poe_calibration.core.fit.spec import Fit
 from poe_calibration.core.model.model import identifiable_dimension
 from poe_calibration.io.model_yaml import save_model
 
@@ -21,11 +22,15 @@ if TYPE_CHECKING:
     from poe_calibration.session.replay import ReplayOutcome
 
 
-def calibration_section(result: Result, *, source: str = "",
+def calibration_section(result: Fit, *, source: str = "",
                         extra: dict[str, Any] | None = None) -> dict[str, Any]:
-    """The ``calibration`` mapping: how the model was identified and how well it fits."""
+    """The ``calibration`` mapping: how the model was identified and how well it fits
+    (of a calibration's result, or of one fit: ``core.fit.fit``)."""
+    if not isinstance(result, Result):
+        result = Result.of(result, fitted=result.method, samples_given=result.samples_used)
     unit = result.model.length_unit
     section: dict[str, Any] = {
+        "fitted": result.fitted or result.method,
         "method": result.method,
         "weighting": result.weighting,
         "samples_used": result.samples_used,
@@ -45,9 +50,19 @@ def calibration_section(result: Result, *, source: str = "",
         },
         "date": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
     }
-    section["compliance"] = compliance_summary(result)
-    if result.method_choice is not None:
-        section["method_choice"] = result.method_choice.as_dict()
+    if result.prior is not None:
+        section["prior"] = {"length": result.prior[0], "angle": result.prior[1],
+                            "unit": f"{unit}, rad"}
+    section["compliance"] = compliance_decision(result)
+    if result.choice is not None and result.choice.compared:
+        section["model_choice"] = result.choice.as_dict()
+    section |= _set_aside(result)
+    if result.frames is not None:
+        section["frames"] = {"base": result.frames.base.tolist(),
+                             "tool": result.frames.tool.tolist(),
+                             "note": "nominal model moved to X g(theta) Y before identifying "
+                                     "(base: X, measurement <- base; tool: Y)"}
+    section["warnings"] = list(result.warnings)
     if result.check_targets:
         section["check_targets"] = {
             "targets": list(result.check_targets),
@@ -61,15 +76,18 @@ def calibration_section(result: Result, *, source: str = "",
     return section
 
 
-def compliance_summary(result: Result) -> dict[str, Any]:
-    """What was decided about the compliance term: auto's test and held-out errors, or
-    the mode asked for; the term itself is the model's ``compliance`` section."""
-    if result.compliance is not None:
-        return result.compliance.as_dict()
-    comp = result.model.compliance
-    if comp is None:
-        return {"mode": "off", "kept": False}
-    return {"mode": "on", "kept": True}
+def _set_aside(result: Result) -> dict[str, Any]:
+    """The samples the fit left out: repeated ones and outliers (sample numbers count
+    from 1 in the samples as given)."""
+    out: dict[str, Any] = {"samples_given": result.samples_given or result.samples_used}
+    out["outliers"] = [{"sample": o.index + 1, "reason": o.reason,
+                        "position_error": o.position_error,
+                        "orientation_error": _num(o.orientation_error)}
+                       for o in result.outliers]
+    if result.duplicates:
+        out["duplicates"] = [{"sample": d.index + 1, "repeats": d.first + 1}
+                             for d in result.duplicates]
+    return out
 
 
 def _noise(result: Result) -> dict[str, Any]:
@@ -112,11 +130,13 @@ def _stats(stats: Any) -> dict[str, float | None]:
             "max_orientation": num(stats.max_orientation)}
 
 
-def save_result(path: str | Path, result: Result, *, source: str = "",
+def save_result(path: str | Path, result: Fit, *, source: str = "",
                 extra: dict[str, Any] | None = None) -> None:
     """Write RESULT.yaml (a valid MODEL.yaml with a ``calibration`` section)."""
-    save_model(path, result.model, calibration_section(result, source=source, extra=extra),
-               header=f"Calibrated by poe_calibration ({result.method}, {result.weighting}).")
+    section = calibration_section(result, source=source, extra=extra)
+    save_model(path, result.model, section,
+               header=f"Calibrated by poe_calibration ({section['fitted']}, "
+                      f"{result.weighting}).")
 
 
 def replay_section(outcome: ReplayOutcome) -> dict[str, Any]:

@@ -27,7 +27,7 @@ from poe_calibration.core.model.model import Joint, Model, Target
 from poe_calibration.core.spatial import se3
 
 if TYPE_CHECKING:
-    from poe_calibration.core.fit.identify import Result
+    from poe_calibration.core.choice.result import Result
     from poe_calibration.core.model.compliance import Compliance
 
 Array = NDArray[np.float64]
@@ -152,8 +152,9 @@ def model_to_msg(model: Model, result: Result | None = None, *, frame_id: str = 
     if model.compliance is not None:
         _compliance_to_msg(model.compliance.in_metres(), msg)
     if result is not None:
-        if result.compliance is not None:
-            msg.compliance_decision = result.compliance.reason
+        from poe_calibration.core.choice.result import compliance_decision
+
+        msg.compliance_decision = str(compliance_decision(result).get("reason", ""))
         msg.method = result.method
         msg.weighting = result.weighting
         msg.samples_used = int(result.samples_used)

@@ -24,9 +24,10 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from poe_calibration.core.fit.identify import METHOD_CHOICES as METHODS
-from poe_calibration.core.fit.identify import NOISE_FRAME_CHOICES as NOISE_FRAMES
-from poe_calibration.core.fit.identify import WEIGHTINGS
+from poe_calibration.core.choice.options import DEFAULTS
+from poe_calibration.core.choice.options import METHOD_CHOICES as METHODS
+from poe_calibration.core.fit.spec import NOISE_FRAME_CHOICES as NOISE_FRAMES
+from poe_calibration.core.fit.spec import WEIGHTINGS
 from poe_calibration.core.measurement.noise import NOISE_MODES
 from poe_calibration.core.model.compliance import MODES as COMPLIANCE_MODES
 from poe_calibration.errors import ConfigError, PoeCalibrationError
@@ -36,11 +37,11 @@ if TYPE_CHECKING:
     from rcl_interfaces.msg import ParameterDescriptor
     from rclpy.node import Node
 
-    from poe_calibration.core.fit.identify import Weighting
+    from poe_calibration.core.fit.spec import Weighting
     from poe_calibration.core.model.model import Model
 
-# The choices are the fit's own (importing core.fit.identify loads numpy, not scipy); the
-# session's defaults are SessionConfig's field defaults.
+# The choices and defaults of the fit are the core's (core.choice.options: importing it
+# loads numpy, not scipy); the session's defaults are SessionConfig's field defaults.
 SESSION_DEFAULTS = {f.name: f.default for f in fields(SessionConfig)}
 _S = SESSION_DEFAULTS
 DEFAULT_POSE_TOPIC = "tracker/pose"
@@ -128,13 +129,15 @@ PARAMETERS: dict[str, Spec] = {
                               "held, in order, instead of the next best pose; empty when "
                               "every row is done. Empty: the next best pose.", _FIXED),
     # -- identification: read at every ~/identify ------------------------------------------
-    "method": Spec("auto", "Identification method: auto (free, constrained with the declared "
-                           "or detected relations, or the prior, chosen by 5-fold held-out "
-                           "error) | free | constrained | projection.",
+    "method": Spec(DEFAULTS.method, "Identification method: auto (the frames alone, with "
+                                    "joint offsets, the prior, constrained with the declared "
+                                    "or detected relations, or free, chosen by a nested "
+                                    "test and 5-fold held-out error) | "
+                                    + " | ".join(METHODS[1:]) + ".",
                    expects="one of " + ", ".join(METHODS)),
-    "weighting": Spec(WEIGHTINGS[0], f"Residual weighting: {' | '.join(WEIGHTINGS)}.",
+    "weighting": Spec(DEFAULTS.weighting, f"Residual weighting: {' | '.join(WEIGHTINGS)}.",
                       expects="one of " + ", ".join(WEIGHTINGS)),
-    "noise": Spec("auto", "Measurement noise: auto (estimated from the residuals by "
+    "noise": Spec(DEFAULTS.noise, "Measurement noise: auto (estimated from the residuals by "
                           "variance components and refitted, reported in RESULT.yaml) | "
                           "fixed (sigma_position / sigma_orientation, else the model's).",
                   expects="one of " + ", ".join(NOISE_MODES)),

@@ -88,7 +88,7 @@ class Progress:
 
     def poorly_excited(self, samples: Samples) -> list[str]:
         """Joints the samples barely moved (all of them before the first sample)."""
-        from poe_calibration.core.fit.identify import poorly_excited
+        from poe_calibration.core.fit.solver import poorly_excited
 
         if not len(samples):
             return list(self.model.joint_names)

@@ -8,7 +8,8 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import common
 
-from poe_calibration.core.fit.identify import Options, identify
+from poe_calibration.core.fit.fit import fit
+from poe_calibration.core.fit.spec import FitSpec
 from poe_calibration.core.measurement.samples import Samples
 from poe_calibration.core.model.kinematics import Chain
 from poe_calibration.core.model.model import Joint, Model
@@ -31,9 +32,9 @@ def main() -> None:
                                   d["check_poses"], "ours")
     samples = Samples(tuple(model.joint_names), d["theta"], d["poses"])
     # whitened with the data file's sigma, as FIGAROH is (noise="fixed": not estimated)
-    opts = Options(method="free", weighting="whiten", sigma_position=float(d["sigma_p"]),
+    opts = FitSpec(method="free", weighting="whiten", sigma_position=float(d["sigma_p"]),
                    sigma_orientation=float(d["sigma_o"]), noise="fixed")
-    res, med, times = common.timed(lambda: identify(model, samples, opts), repeats)
+    res, med, times = common.timed(lambda: fit(model, samples, opts), repeats)
     g_cal = Chain.from_model(res.model).forward(d["verify_theta"])
     common.emit({"tool": "ours", "robot": str(d["robot"]), "seed": int(d["seed"]),
                  "n": int(d["n"]), "nominal_fk_err": fk_err, "iterations": res.iterations,

@@ -13,8 +13,10 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from poe_calibration.core.choice.identify import identify
+from poe_calibration.core.choice.options import Options
+from poe_calibration.core.choice.result import Result
 from poe_calibration.core.errors import PoeCalibrationError
-from poe_calibration.core.fit.identify import Options, Result, identify
 from poe_calibration.core.measurement.samples import Samples
 from poe_calibration.core.model.model import Model
 

@@ -27,9 +27,9 @@ from numpy.typing import NDArray
 
 from poe_calibration.core.blas import single_blas_thread
 from poe_calibration.core.fit import jacobian
-from poe_calibration.core.fit.identify import RANK_TOLERANCE as FIT_RANK_TOLERANCE
-from poe_calibration.core.fit.identify import linearised
-from poe_calibration.core.fit.identify import numerical_rank as rank_of_singular_values
+from poe_calibration.core.fit.problem import linearised
+from poe_calibration.core.fit.solver import RANK_TOLERANCE as FIT_RANK_TOLERANCE
+from poe_calibration.core.fit.solver import numerical_rank as rank_of_singular_values
 from poe_calibration.core.measurement.samples import Samples
 from poe_calibration.core.model.kinematics import Chain
 from poe_calibration.core.model.model import (
@@ -215,10 +215,10 @@ def _compliance_rank(model: Model, samples: Samples, rank_free: int,
     """The candidate compliance coefficients (``core.model.compliance``) and how many of them
     raise the rank of the free Jacobian: those identifiable beside the geometry."""
     from poe_calibration.core.errors import ConfigError
-    from poe_calibration.core.fit.identify import with_compliance
+    from poe_calibration.core.model.compliance import candidate
 
     try:
-        comp_model = with_compliance(model, samples, "on")
+        comp_model = candidate(model, samples.theta)
     except ConfigError:
         return [], 0
     assert comp_model.compliance is not None

@@ -1,4 +1,4 @@
-"""Uncertainty of an identification and the choice between free and constrained fits.
+"""Uncertainty of an identification: parameter covariance and predicted accuracy.
 
 The identification (``identify``) minimises the whitened spatial error of eq. (5),
 χ² = Σⱼ ‖Wⱼ yⱼ‖², over the parameters x of an error basis B (the free basis of
@@ -14,29 +14,30 @@ whitened Jacobian J = W A B (6m, p). Standard least-squares theory then gives
   position of a tool-frame point at a pose θ: δp = v + ω × p = [I, −p̂] ξ for the
   spatial error twist ξ = [v; ω] = A(θ) B x, so Cov(p) = J_p Σ J_pᵀ with
   J_p = [I, −p̂] A(θ) B.
-- the nested-model test of the constrained fit against the free one: the paper
-  (III.E) suggests comparing the two results by hand to see whether a real robot keeps
-  the relations its controller assumes; :func:`compare_methods` does it with an F-test.
+
+Whether the data support the joint relations (the paper's III.E comparison of the free
+and constrained results) is decided by the calibration's one model choice
+(``core.choice.heldout``), whose table every result carries.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from poe_calibration.core.analysis.metrics import arm_of, tool_points
-from poe_calibration.core.errors import ConfigError, InsufficientDataError, ModelError
-from poe_calibration.core.fit.identify import Options, Result, identify, linearised
+from poe_calibration.core.errors import InsufficientDataError, ModelError
+from poe_calibration.core.fit.problem import linearised
+from poe_calibration.core.fit.spec import Fit
 from poe_calibration.core.measurement.samples import Samples
 from poe_calibration.core.model.kinematics import Chain
 from poe_calibration.core.model.model import Measurement, Model
 from poe_calibration.core.spatial import se3
 
 Array = NDArray[np.float64]
-Test = Literal["F", "chi2"]
 
 
 @dataclass(frozen=True)
@@ -100,7 +101,7 @@ class Covariance:
                 f"the standard deviations are scaled by s = {np.sqrt(self.s2):.3f}.")
 
 
-def _fit_model(result: Result, sigma_position: float | None,
+def _fit_model(result: Fit, sigma_position: float | None,
                sigma_orientation: float | None) -> Model:
     """The fitted model, carrying the noise the fit was whitened with."""
     meas = result.model.default_measurement()
@@ -110,7 +111,7 @@ def _fit_model(result: Result, sigma_position: float | None,
         sigma_position or meas.sigma_position, sigma_orientation or meas.sigma_orientation))
 
 
-def covariance(model: Model, samples: Samples, result: Result, *,
+def covariance(model: Model, samples: Samples, result: Fit, *,
                sigma_position: float | None = None,
                sigma_orientation: float | None = None) -> Covariance:
     """Covariance of ``result``'s parameters from the whitened residuals at the solution.
@@ -118,8 +119,8 @@ def covariance(model: Model, samples: Samples, result: Result, *,
     Σ = s² (JᵀJ)⁻¹, J = W A B the whitened Jacobian of eqs. (3)/(8)/(36) in the fit's
     error basis at ``result.model``, s² = χ²/(6m − p) with χ² the final cost.
 
-    ``sigma_position``/``sigma_orientation``: pass the values given to ``Options`` if
-    the fit overrode the model's measurement noise (``Result`` does not record them);
+    ``sigma_position``/``sigma_orientation``: pass the values given to the fit if
+    the fit overrode the model's measurement noise (the fit does not record them);
     χ² and J must be whitened alike.
     """
     if samples.joint_names != model.joint_names:
@@ -192,7 +193,7 @@ def point_covariance(cov: Covariance, theta: Array, points: Array | None = None,
     return np.einsum("gkip,pq,gkjq->gkij", jp, cov.scaled(use_s2), jp)
 
 
-def predicted_accuracy(model: Model, samples: Samples, result: Result, theta_grid: Array,
+def predicted_accuracy(model: Model, samples: Samples, result: Fit, theta_grid: Array,
                        *, points: Array | None = None, use_s2: bool = True,
                        sigma_position: float | None = None,
                        sigma_orientation: float | None = None) -> Array:
@@ -214,120 +215,10 @@ def predicted_accuracy(model: Model, samples: Samples, result: Result, theta_gri
     return std[:, 0] if points is None and not cov.position_only else std
 
 
-def predicted_four_point(model: Model, samples: Samples, result: Result, theta_grid: Array,
+def predicted_four_point(model: Model, samples: Samples, result: Fit, theta_grid: Array,
                          **kwargs: Any) -> Array:
     """(g, 4): predicted RMS position error of the four tool points of section III.E,
     (0, 0, 0), (100, 0, 0), (0, 100, 0), (0, 0, 100) mm, at each pose (model units).
     The largest of the four is the RMS counterpart of the paper's per-pose error."""
     return predicted_accuracy(model, samples, result, theta_grid,
                               points=tool_points(arm_of(model)), **kwargs)
-
-
-@dataclass(frozen=True)
-class ModelChoice:
-    """The free fit against the constrained one nested in it (section III).
-
-    Attributes:
-        free, constrained: the two fits.
-        q: parameters the relations remove, p_free − p_constrained.
-        dof: residual degrees of freedom of the free fit, 6m − p_free.
-        delta_chi2: χ²_constrained − χ²_free (≥ 0).
-        s2_free: χ²_free / dof.
-        f_statistic: (Δχ²/q) / s²_free, F(q, dof) if the relations hold.
-        p_value_f: its upper tail probability (robust to a wrong σ scale).
-        p_value_chi2: P(χ²(q) > Δχ²), exact only if the stated σ are right.
-        test: which p-value decides ("F" or "chi2").
-        alpha: the significance level.
-        recommendation: "constrained" or "free".
-        explanation: one sentence saying why.
-    """
-
-    free: Result
-    constrained: Result
-    q: int
-    dof: int
-    delta_chi2: float
-    s2_free: float
-    f_statistic: float
-    p_value_f: float
-    p_value_chi2: float
-    test: str
-    alpha: float
-    recommendation: str
-    explanation: str
-
-    @property
-    def p_value(self) -> float:
-        return self.p_value_f if self.test == "F" else self.p_value_chi2
-
-    def to_dict(self) -> dict[str, object]:
-        return {"q": self.q, "dof": self.dof, "delta_chi2": self.delta_chi2,
-                "s2_free": self.s2_free, "f_statistic": self.f_statistic,
-                "p_value_f": self.p_value_f, "p_value_chi2": self.p_value_chi2,
-                "test": self.test, "alpha": self.alpha,
-                "recommendation": self.recommendation, "explanation": self.explanation}
-
-
-def compare_methods(model: Model, samples: Samples, *, test: Test = "F", alpha: float = 0.05,
-                    options: Options | None = None) -> ModelChoice:
-    """Fit ``model`` free and constrained and test whether the data support the
-    joint relations the constrained method keeps.
-
-    The constrained models are a subset of the free ones (the relations remove
-    q = p_free − p_constrained parameters), so with Gaussian noise and relations that
-    hold, Δχ² = χ²_c − χ²_f ~ χ²(q) when σ's are right (likelihood-ratio test), and
-    F = (Δχ²/q) / (χ²_f/(6m − p_f)) ~ F(q, 6m − p_f) whatever the σ scale (the F-test,
-    the default). Recommends "constrained" when p > ``alpha`` (no evidence against the
-    relations: the constrained fit then has fewer parameters and is more accurate,
-    III.E), else "free" (the relations do not hold to the measurement accuracy; forcing
-    them leaves a systematic error).
-
-    ``options``: identification settings other than the method (weighting, σ's, ...).
-    """
-    from scipy import stats  # slow to import: only this test needs it
-
-    if test not in ("F", "chi2"):
-        raise ConfigError(f"unknown test {test!r}; expected F or chi2")
-    if not 0.0 < alpha < 1.0:
-        raise ConfigError(f"alpha must be in (0, 1), got {alpha}")
-    if not model.constraints:
-        raise ModelError("the model declares no joint relations: the constrained fit is the "
-                         "free one, there is nothing to compare")
-    base = options or Options()
-    free = identify(model, samples, replace(base, method="free"))
-    # both fits whitened alike: the noise estimated on the free fit, kept for the other
-    noise = free.noise.noise if free.noise is not None else None
-    cons = identify(model, samples, replace(base, method="constrained", noise="fixed"),
-                    noise=noise)
-    q = free.parameters - cons.parameters
-    dof = 6 * len(samples) - free.parameters
-    if q <= 0 or dof <= 0:
-        raise InsufficientDataError(
-            f"cannot test: the relations remove {q} parameters and {dof} degrees of freedom "
-            "are left", needed=-(-(free.parameters + 1) // 6), have=len(samples))
-    chi2_f, chi2_c = free.cost_history[-1], cons.cost_history[-1]
-    delta = max(chi2_c - chi2_f, 0.0)
-    s2 = chi2_f / dof
-    f_stat = (delta / q) / s2 if s2 > 0 else float("inf")
-    p_f = float(stats.f.sf(f_stat, q, dof))
-    p_c = float(stats.chi2.sf(delta, q))
-    p = p_f if test == "F" else p_c
-    if p > alpha:
-        rec = "constrained"
-        why = (f"the relations cost Δχ² = {delta:.3g} for the {q} parameters they remove "
-               f"(F = {f_stat:.3g}, p = {p:.3g} > {alpha:g}): the data are consistent with the "
-               "joint relations, so the constrained fit, with fewer parameters, is the better "
-               "estimate and is what a controller assuming them can use")
-    else:
-        rec = "free"
-        why = (f"the relations cost Δχ² = {delta:.3g} for the {q} parameters they remove "
-               f"(F = {f_stat:.3g}, p = {p:.2g} ≤ {alpha:g}): the robot does not keep the "
-               "joint relations to the measurement accuracy, so forcing them would leave a "
-               "systematic error; use the free fit")
-    if test == "chi2" and abs(s2 - 1.0) > 3.0 * np.sqrt(2.0 / dof):
-        why += (f" (note: s² = {s2:.3g} is far from 1, so the stated sigmas are off and the χ² "
-                "test is unreliable; the F-test does not depend on the noise scale)")
-    return ModelChoice(free=free, constrained=cons, q=q, dof=dof, delta_chi2=float(delta),
-                       s2_free=float(s2), f_statistic=float(f_stat), p_value_f=p_f,
-                       p_value_chi2=p_c, test=test, alpha=alpha, recommendation=rec,
-                       explanation=why + ".")

@@ -17,12 +17,12 @@
 from __future__ import annotations
 
 import functools
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
 
-from poe_calibration.core.fit.jacobian import Layout
+from poe_calibration.core.fit.jacobian import Layout, jacobian_times
 from poe_calibration.core.model.constraints import (
     Relations,
     axis_points,
@@ -393,3 +393,48 @@ def constrained_basis(chain: Chain, rel: Relations, ratios: NDArray[np.bool_],
     if composed.shape[1] == tangent.shape[1]:
         return ErrorBasis(composed, "constrained", composed=True)
     return ErrorBasis(tangent, "constrained", composed=False)
+
+
+def reduced_basis(chain: Chain, method: str, *, points: bool = False) -> ErrorBasis:
+    """The smaller models (``core.fit.spec``): ``frames`` is a change of the measurement
+    frame, one δη common to every factor and the tool (Σₖ Qₖ + Q_Γ = I by eq. (7): the
+    spatial error itself), and of the tool frame, δη_Γ (for target positions each
+    target's δt instead, which absorbs it); ``offsets`` adds the coordinate offset δqₖ
+    (eq. 2c) of every joint whose offset those frames do not already span (the first
+    joint's is a change of the measurement frame, the last one's of the tool, and a
+    special geometry can absorb more: :func:`independent_offsets`)."""
+    lay = Layout.of(chain)
+    common = np.zeros((lay.size, 6))
+    common[:6 * lay.n + 6] = np.tile(np.eye(6), (lay.n + 1, 1))
+    cols = [common, _end_columns(lay, points)]
+    if method == "offsets":
+        joints = independent_offsets(chain)
+        offsets = np.zeros((lay.size, len(joints)))
+        offsets[[lay.offset(k) for k in joints], np.arange(len(joints))] = 1.0
+        cols.append(offsets)
+    return ErrorBasis(np.hstack(cols), method)
+
+
+def independent_offsets(chain: Chain, poses: int = 0) -> list[int]:
+    """The joints whose offset column is independent of the frames' and of the offsets
+    before it, judged on the calibration Jacobian at fixed, seeded joint values that
+    sweep every joint (a property of the geometry, not of any sample set)."""
+    lay = Layout.of(chain)
+    rng = np.random.default_rng(0)
+    m = poses or 4 * chain.n + 8
+    theta = rng.uniform(-np.pi, np.pi, (m, chain.n))
+    theta[:, chain.prismatic] *= chain_scale(chain) / np.pi
+    full = np.zeros((lay.size, 12 + chain.n))
+    full[:6 * lay.n + 6, :6] = np.tile(np.eye(6), (lay.n + 1, 1))
+    full[lay.tool, 6:12] = np.eye(6)
+    full[[lay.offset(k) for k in range(chain.n)], 12 + np.arange(chain.n)] = 1.0
+    plain = chain if chain.compliance is None else replace(chain, compliance=None)
+    a = jacobian_times(plain, theta, full).reshape(-1, full.shape[1])
+    a = a / np.maximum(np.linalg.norm(a, axis=0), 1e-300)
+    kept: list[int] = []
+    for k in range(chain.n):
+        cols = a[:, [*range(12), *(12 + j for j in kept), 12 + k]]
+        sv = np.linalg.svd(cols, compute_uv=False)
+        if sv[-1] > 1e-6 * sv[0]:
+            kept.append(k)
+    return kept

@@ -1,28 +1,25 @@
-"""Identification: Levenberg–Marquardt on the spatial error of eq. (5).
+"""One fit of one fully specified model: Levenberg–Marquardt on the spatial error of
+eq. (5).
 
 Each iteration linearises y = vee(log(g_meas g⁻¹)) ≈ A B x with the Jacobian A of
 eqs. (3)/(8)/(36) and an error basis B, solves the whitened, column-scaled
 least-squares step, and updates the model exactly: ξₖ ← Ad_{exp(δηₖ)} ξₖ,
-Γ ← exp(δη_Γ) Γ, r ← r + δr, h ← h + δh. B is the free basis; the constrained method
-steps in its restriction to the tangent space of the relations at the current model
-(``bases.Tangent``, one small SVD) and restores them after each step
-(``retraction``); the projection method steps freely and projects (III).
+Γ ← exp(δη_Γ) Γ, r ← r + δr, h ← h + δh. B is the method's basis (``core.fit.spec``);
+the constrained method steps in its restriction to the tangent space of the relations
+at the current model (``bases.Tangent``, one small SVD) and restores them after each
+step (``retraction``); the projection method steps freely and projects (III).
 
-The residuals are whitened with the measurement noise (``core.measurement.noise``): stated
-(``noise="fixed"``) or estimated from the residuals by variance components and refitted
-until they settle (``noise="auto"``, the default), in the frame where the noise lives.
+The residuals are whitened with the measurement noise (``core.measurement.noise``):
+stated (``noise="fixed"``) or estimated from the residuals by variance components and
+refitted until they settle (``noise="auto"``), in the frame where the noise lives.
 
-Convergence: the scaled step is below ``xtol``, an accepted step lowers the cost by
-less than ``ftol`` of itself, the next step is predicted to, or (free method) the
-decrease still to come, extrapolated from the last two, is below ``ftol`` of the cost;
-else at ``max_iter`` the result says it did not converge. A trial point is evaluated
-by its residual alone; the Jacobian is formed only when the fit goes on from it.
+:func:`fit` decides nothing: the compliance term is fitted when the model carries one,
+and every automatic choice is made above it (``core.choice``).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
-from typing import TYPE_CHECKING, Literal
+from dataclasses import replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -35,112 +32,42 @@ from poe_calibration.core.fit.problem import (
     Linearisation,
     Point,
     Problem,
-    Sigma,
-    linearised,
     ratio_pitch_masks,
-    sample_residuals,
     stated_noise,
+)
+from poe_calibration.core.fit.solver import levenberg_marquardt, numerical_rank, warm_start
+from poe_calibration.core.fit.spec import (
+    METHODS,
+    NOISE_FRAME_CHOICES,
+    RELATION_METHODS,
+    WEIGHTINGS,
+    Fit,
+    FitSpec,
 )
 from poe_calibration.core.measurement import check_targets, sanity
 from poe_calibration.core.measurement import noise as noise_model
-from poe_calibration.core.measurement.residuals import ResidualStats, residual_stats
+from poe_calibration.core.measurement.residuals import residual_stats
 from poe_calibration.core.measurement.samples import Samples
 from poe_calibration.core.model import compliance as compliance_model
 from poe_calibration.core.model.constraints import Relations, check_nominal, project, violation
 from poe_calibration.core.model.kinematics import Chain
 from poe_calibration.core.model.model import Model
 
-if TYPE_CHECKING:
-    from poe_calibration.core.choice.method_choice import MethodChoice
-    from poe_calibration.core.choice.selection import Selection
-from poe_calibration.core.fit.solver import (
-    METHOD_FTOL,
-    RANK_TOLERANCE,
-    levenberg_marquardt,
-    needed_samples,
-    numerical_rank,
-    poorly_excited,
-    warm_start,
-)
-
-__all__ = ["METHODS", "METHOD_FTOL", "NOISE_FRAME_CHOICES", "RANK_TOLERANCE", "WEIGHTINGS",
-           "Method", "Options", "ResidualStats", "Result", "Weighting", "identify",
-           "linearised", "needed_samples", "numerical_rank", "poorly_excited",
-           "ratio_pitch_masks", "residual_stats", "sample_residuals", "stated_noise"]
-
 Array = NDArray[np.float64]
-Method = Literal["free", "constrained", "projection", "auto"]
-Weighting = Literal["whiten", "none"]
-METHODS: tuple[str, ...] = ("free", "constrained", "projection")
-METHOD_CHOICES: tuple[str, ...] = (*METHODS, "auto")  # auto: core.choice.method_choice
-WEIGHTINGS: tuple[str, ...] = ("whiten", "none")
-NOISE_FRAME_CHOICES: tuple[str, ...] = (*noise_model.NOISE_FRAMES, "auto")
 
 
-@dataclass(frozen=True)
-class Options:
-    """Identification settings, plain values a node or a command line passes through.
-
-    ``sigma_*``: the noise to whiten with, one number or three per axis (default: the
-    model's measurement section). ``noise``: ``auto`` estimates the noise from the
-    residuals (starting from those sigmas), ``fixed`` keeps them. ``noise_frame``:
-    ``measurement`` or ``tool`` (``core.measurement.noise``); None takes the model's
-    ``measurement.noise_frame``, and where that is not stated either ``auto`` picks
-    the more likely of the two for full poses (``measurement`` otherwise); ``auto``
-    asks for that choice explicitly. ``check_scale``: refuse samples whose units or
-    frame cannot be the model's (``core.measurement.sanity``). ``compliance``: the joint-compliance
-    term under gravity (``core.model.compliance``): ``off`` fits the geometry alone, ``on``
-    adds the term (the model's, else unit masses placed from the geometry), ``auto``
-    keeps it only when a nested test and a k-fold held-out comparison both favour it
-    (``core.choice.selection``); None takes the model file's mode, else ``off``. ``gravity``:
-    the gravity direction in the measurement frame (default the model's, else −z).
-    ``prior``: tolerances (model length unit, rad) of how far the robot may be from the
-    nominal model: the regularised (MAP) fit of ``core.fit.prior``; None: none.
-    """
-
-    method: Method = "free"
-    weighting: Weighting = "whiten"
-    sigma_position: Sigma = None
-    sigma_orientation: Sigma = None
-    max_iter: int = 60
-    warm_start: bool = True  # constrained: start from the free solution on the relations
-    xtol: float = 1e-11
-    ftol: float | None = None  # default 1e-10; projection 1e-5 (see METHOD_FTOL)
-    noise: str = "auto"
-    noise_frame: str | None = None
-    check_scale: bool = True
-    compliance: str | None = None
-    gravity: tuple[float, float, float] | None = None
-    prior: tuple[float, float] | None = None  # MAP: (length tolerance, angle tolerance)
-
-
-@dataclass(frozen=True)
-class Result:
-    """What an identification gives back."""
-
-    model: Model
-    method: Method
-    weighting: Weighting
-    samples_used: int
-    parameters: int  # columns of the error basis
-    rank: int  # numerical rank of the whitened Jacobian in that basis
-    iterations: int
-    converged: bool
-    reason: str
-    before: ResidualStats
-    after: ResidualStats
-    singular_values: Array  # of the whitened Jacobian with unit-norm columns
-    constraint_violation: float
-    basis_composed: bool  # constrained: False, the fit steps in the tangent basis (Tangent)
-    cost_history: list[float] = field(default_factory=list)
-    sigma_position: float = float("nan")  # the noise the residuals were whitened with
-    sigma_orientation: float = float("nan")  # (RMS over axes and targets)
-    noise: noise_model.Estimate | None = None  # how that noise came about
-    check_targets: tuple[str, ...] = ()  # targets carried through, never measured
-    rank_threshold: float = float("nan")  # singular values above it count in ``rank``
-    position_only: bool = False  # fitted to target positions (3 rows a sample)
-    compliance: Selection | None = None  # how the compliance term was chosen (auto)
-    method_choice: MethodChoice | None = None  # what method auto compared and chose
+def check_spec(spec: FitSpec) -> None:
+    """Every value of ``spec`` is one the fit knows, before any work: a bad one is a
+    :class:`ConfigError` naming it (the CLI and the node exit 2 with it)."""
+    for name, value, allowed in (("method", spec.method, METHODS),
+                                 ("weighting", spec.weighting, WEIGHTINGS),
+                                 ("noise", spec.noise, noise_model.NOISE_MODES)):
+        if value not in allowed:
+            raise ConfigError(f"unknown {name} {value!r}; expected one of "
+                              f"{', '.join(allowed)}")
+    if spec.noise_frame is not None and spec.noise_frame not in NOISE_FRAME_CHOICES:
+        raise ConfigError(f"unknown noise frame {spec.noise_frame!r}; expected one of "
+                          f"{', '.join(NOISE_FRAME_CHOICES)}")
 
 
 def _check_targets(model: Model, samples: Samples) -> None:
@@ -157,37 +84,17 @@ def _check_targets(model: Model, samples: Samples) -> None:
         raise ModelError(f"marker {int(bad[0])} is not a target of the model (it has {k})")
 
 
-
-def _check_options(opt: Options) -> None:
-    """Every option value is one the fit knows, before any work: a bad one is a
-    :class:`ConfigError` naming the option (the CLI and the node exit 2 with it)."""
-    if opt.method not in METHOD_CHOICES:
-        raise ConfigError(f"unknown method {opt.method!r}; expected one of "
-                          f"{', '.join(METHOD_CHOICES)}")
-    if opt.weighting not in WEIGHTINGS:
-        raise ConfigError(f"unknown weighting {opt.weighting!r}; expected whiten or none")
-    if opt.noise not in noise_model.NOISE_MODES:
-        raise ConfigError(f"unknown noise {opt.noise!r}; expected one of "
-                          f"{', '.join(noise_model.NOISE_MODES)}")
-    if opt.compliance is not None and opt.compliance not in compliance_model.MODES:
-        raise ConfigError(f"unknown compliance {opt.compliance!r}; expected one of "
-                          f"{', '.join(compliance_model.MODES)}")
-    if opt.noise_frame is not None and opt.noise_frame not in NOISE_FRAME_CHOICES:
-        raise ConfigError(f"unknown noise frame {opt.noise_frame!r}; expected one of "
-                          f"{', '.join(NOISE_FRAME_CHOICES)}")
-    if opt.gravity is not None:  # checked here: compliance auto reads a failure as no term
-        compliance_model.unit_gravity(opt.gravity)
-
-
 @single_blas_thread
-def identify(model: Model, samples: Samples, options: Options | None = None,
-             weights: Array | None = None, start: Model | None = None, *,
-             noise: noise_model.Noise | None = None) -> Result:
-    """Calibrate ``model`` from ``samples`` (joint names must be the model's).
+def fit(model: Model, samples: Samples, spec: FitSpec | None = None,
+        weights: Array | None = None, start: Model | None = None, *,
+        noise: noise_model.Noise | None = None) -> Fit:
+    """Fit ``model`` (with its compliance term, if it carries one) to ``samples``
+    (joint names must be the model's) as ``spec`` says.
 
     ``weights`` (m,) scale each sample's whitened residual squared (robust fits).
-    ``start``: a free fit of the same samples to warm-start the constrained method
-    from (it is computed here when not given).
+    ``start``: a fit of the same samples to start from: for the constrained method a
+    free fit (computed here when not given), for the others a solution of this very
+    problem, e.g. on other samples (a fold of a held-out check).
     ``noise``: the noise to start the estimation from (``noise="auto"``) or to whiten
     with (``"fixed"``) instead of the stated one, e.g. an earlier fit's estimate.
 
@@ -199,51 +106,43 @@ def identify(model: Model, samples: Samples, options: Options | None = None,
     model that no sample sees are carried through as check targets
     (``core.measurement.check_targets``).
     """
-    opt = options or Options()
-    _check_options(opt)
+    spec = spec or FitSpec()
+    check_spec(spec)
     if samples.joint_names != model.joint_names:
         raise ModelError(f"samples have joints {samples.joint_names}, the model "
                          f"{model.joint_names}")
-    if opt.method == "auto":
-        from poe_calibration.core.choice.method_choice import choose_method
-
-        return choose_method(model, samples, opt, weights, noise)
-    mode = opt.compliance or model.compliance_mode or "off"
-    if mode == "auto":
-        from poe_calibration.core.choice.selection import choose_compliance
-
-        return choose_compliance(model, samples, opt, weights, noise)
-    model = with_compliance(model, samples, mode, opt.gravity)
+    if model.compliance is not None and not model.compliance.size:
+        model = replace(model, compliance=None)
     _check_targets(model, samples)
     if samples.position_only and np.unique(samples.target_index).size < len(model.targets):
-        return _with_check_targets(model, samples, opt, weights, start, noise)
-    if opt.check_scale:
+        return _with_check_targets(model, samples, spec, weights, start, noise)
+    if spec.check_scale:
         sanity.check_scale(model, samples)
     iterations = [0]
     last: list[Point] = []  # where the latest fit ended
 
-    def fit(nz: noise_model.Noise, warm: Point | None) -> tuple[Result, Array, Array, Point]:
+    def run(nz: noise_model.Noise, warm: Point | None) -> tuple[Fit, Array, Array, Point]:
         # the redundancy numbers take the fit's last Jacobian: at its final point or one
         # converged step before it, which changes them by nothing that matters
-        result, point, jac = _fit(model, samples, opt, nz, weights, start,
+        result, point, jac = _fit(model, samples, spec, nz, weights, start,
                                   None if warm is None else warm.chain)
         iterations[0] += result.iterations
         last[:] = [point]
         return result, point.residual.reshape(len(samples), -1), jac, point
 
-    if opt.weighting != "whiten":
-        result = _fit(model, samples, opt, noise or stated_noise(model, samples), weights,
+    if spec.weighting != "whiten":
+        result = _fit(model, samples, spec, noise or stated_noise(model, samples), weights,
                       start, None)[0]
         return replace(result, sigma_position=float("nan"), sigma_orientation=float("nan"))
-    frames, choice = _noise_frames(model, samples, opt, noise)
+    frames, choice = _noise_frames(model, samples, spec, noise)
     nz = (replace(noise, frame=frames[0]) if noise is not None else
-          stated_noise(model, samples, opt.sigma_position, opt.sigma_orientation, frames[0]))
-    if opt.noise == "fixed":
-        result, est = noise_model.fixed(fit, nz, samples, choice)
+          stated_noise(model, samples, spec.sigma_position, spec.sigma_orientation, frames[0]))
+    if spec.noise == "fixed":
+        result, est = noise_model.fixed(run, nz, samples, choice)
     else:
-        result, est = noise_model.estimate(fit, nz, samples, choice)
+        result, est = noise_model.estimate(run, nz, samples, choice)
     if len(frames) > 1:
-        result, est = _other_frame(fit, samples, result, est, last[0])
+        result, est = _other_frame(run, samples, result, est, last[0])
     return replace(result, noise=est, sigma_position=est.noise.sigma_position,
                    sigma_orientation=est.noise.sigma_orientation, iterations=iterations[0])
 
@@ -258,30 +157,8 @@ def _with_sigma(comp: compliance_model.Compliance,
     return comp.with_coefficients(comp.coefficients, np.sqrt(np.clip(np.diag(cov), 0, None)))
 
 
-def with_compliance(model: Model, samples: Samples, mode: str,
-                    gravity: tuple[float, float, float] | None = None) -> Model:
-    """The model to fit: without a compliance term (``off``), or with the model's term
-    (else unit masses from the geometry, ``on``) cut to the terms these samples can tell
-    from joint offsets (``compliance.active``); gravity given here replaces the term's."""
-    if mode == "off":
-        return replace(model, compliance=None)
-    comp = model.compliance
-    if comp is None:
-        comp = compliance_model.from_geometry(
-            model, None if gravity is None else np.asarray(gravity, dtype=float))
-    elif gravity is not None:
-        comp = replace(comp, gravity=compliance_model.unit_gravity(gravity), _memo=[])
-    comp, _ = compliance_model.active(comp, samples.theta)
-    if not comp.size:
-        raise ConfigError("compliance on: no joint of this model carries a gravity torque "
-                           "that varies over the samples (every loaded axis is parallel "
-                           "to gravity, or the gravity direction is wrong)",
-                           source="compliance")
-    return replace(model, compliance=comp)
-
-
-def _other_frame(fit: noise_model.Fit[Result], samples: Samples, result: Result,
-                 est: noise_model.Estimate, point: Point) -> tuple[Result, noise_model.Estimate]:
+def _other_frame(run: noise_model.Fit[Fit], samples: Samples, result: Fit,
+                 est: noise_model.Estimate, point: Point) -> tuple[Fit, noise_model.Estimate]:
     """The measurement-frame estimate, or the tool frame's where it explains the
     residuals better (a higher likelihood).
 
@@ -296,10 +173,10 @@ def _other_frame(fit: noise_model.Fit[Result], samples: Samples, result: Result,
             f"likelihood: the residuals favour {est.noise.frame} over tool "
             f"(-2 log L lower by {there - here:.4g} at the same solution)"))
     if est.mode == "fixed":
-        other, other_est = noise_model.fixed(fit, replace(est.noise, frame="tool"), samples,
+        other, other_est = noise_model.fixed(run, replace(est.noise, frame="tool"), samples,
                                              "")
     else:
-        other, other_est = noise_model.estimate(fit, start, samples, "", warm=point)
+        other, other_est = noise_model.estimate(run, start, samples, "", warm=point)
     better = other_est.neg2_log_likelihood < est.neg2_log_likelihood
     win, lose = (other_est, est) if better else (est, other_est)
     sentence = (f"likelihood: {win.noise.frame} over {lose.noise.frame} (-2 log L "
@@ -308,34 +185,34 @@ def _other_frame(fit: noise_model.Fit[Result], samples: Samples, result: Result,
         result, replace(est, frame_choice=sentence))
 
 
-def _noise_frames(model: Model, samples: Samples, opt: Options,
+def _noise_frames(model: Model, samples: Samples, spec: FitSpec,
                   noise: noise_model.Noise | None) -> tuple[tuple[str, ...], str]:
     """The noise frames to try, and why: given, the model's, or (auto) both."""
-    if noise is not None and opt.noise_frame in (None, noise.frame):
+    if noise is not None and spec.noise_frame in (None, noise.frame):
         return (noise.frame,), "as the noise given"
-    if opt.noise_frame in noise_model.NOISE_FRAMES:
-        return (opt.noise_frame,), "given"
+    if spec.noise_frame in noise_model.NOISE_FRAMES:
+        return (str(spec.noise_frame),), "given"
     stated = model.measurement.noise_frame if model.measurement is not None else None
-    if opt.noise_frame is None and stated is not None:
+    if spec.noise_frame is None and stated is not None:
         return (stated,), "the model's measurement.noise_frame"
     if samples.position_only:
         return ("measurement",), "target positions: the measurement frame"
     if samples.covariance is not None:
         return ("measurement",), "default for per-sample covariances"
-    if opt.noise_frame == "auto" or opt.noise == "auto":
+    if spec.noise_frame == "auto" or spec.noise == "auto":
         return noise_model.NOISE_FRAMES, "likelihood"
     return ("measurement",), "default"
 
 
-def _with_check_targets(model: Model, samples: Samples, opt: Options, weights: Array | None,
-                        start: Model | None, noise: noise_model.Noise | None) -> Result:
+def _with_check_targets(model: Model, samples: Samples, spec: FitSpec, weights: Array | None,
+                        start: Model | None, noise: noise_model.Noise | None) -> Fit:
     """Fit the measured targets only, then carry the others (``core.measurement.check_targets``)."""
     sub, measured, seen = check_targets.measured_only(model, samples)
     sub_start = None if start is None else check_targets.measured_only(start, samples)[0]
     sub_noise = None if noise is None else replace(
         noise, position=np.atleast_2d(noise.position)[seen]
         if np.atleast_2d(noise.position).shape[0] == len(model.targets) else noise.position)
-    result = identify(sub, measured, opt, weights, sub_start, noise=sub_noise)
+    result = fit(sub, measured, spec, weights, sub_start, noise=sub_noise)
     carried = tuple(t.name for i, t in enumerate(model.targets) if i not in set(seen.tolist()))
     est = result.noise
     if est is not None:  # a check target's σ: the measured targets' (RMS), never estimated
@@ -346,30 +223,34 @@ def _with_check_targets(model: Model, samples: Samples, opt: Options, weights: A
                    check_targets=carried, noise=est)
 
 
-def _fit(model: Model, samples: Samples, opt: Options, noise: noise_model.Noise,
+def _fit(model: Model, samples: Samples, spec: FitSpec, noise: noise_model.Noise,
          weights: Array | None, start: Model | None,
-         warm: Chain | None) -> tuple[Result, Point, Array]:
-    """One identification with a given noise; ``warm``: a solution to start from (a
-    refit with other noise), else the nominal model (constrained: its free solution)."""
+         warm: Chain | None) -> tuple[Fit, Point, Array]:
+    """One fit with a given noise; ``warm``: a solution to start from (a refit with other
+    noise), else ``start`` (constrained: a free solution to move onto the relations),
+    else the nominal model (constrained: its free solution)."""
     unprojected = chain = Chain.from_model(model)
-    # the free method uses no relations
-    rel = Relations.from_model(model) if opt.method != "free" else Relations.NONE
-    if opt.method != "free":
+    uses_relations = spec.method in RELATION_METHODS
+    rel = Relations.from_model(model) if uses_relations else Relations.NONE
+    if uses_relations:
         check_nominal(model, chain, rel)
         chain = project(chain, rel)  # the very chain when it satisfies them already
     nominal = chain  # the residuals "before" are the nominal model's (on the relations)
-    masks = ratio_pitch_masks(model)
     iterations = 0
-    prior = None if opt.prior is None else Prior.of(nominal, *opt.prior)
-    problem = Problem(samples, opt.weighting, noise, opt.method, rel, masks, weights, prior)
+    prior = None if spec.prior is None else Prior.of(nominal, *spec.prior)
+    problem = Problem(samples, spec.weighting, noise, spec.method, rel,
+                      ratio_pitch_masks(model), weights, prior)
     first = None  # the first point evaluated
-    if opt.method == "constrained" and not rel.empty:
+    constrained = spec.method == "constrained" and not rel.empty
+    if constrained:
         problem.relation_rank = bases.relation_count(nominal, rel)
     if warm is not None:
         chain = warm
-    elif opt.method == "constrained" and opt.warm_start and not rel.empty:
-        chain, iterations, first = warm_start(problem, unprojected, opt, samples, model, start)
-    run = levenberg_marquardt(problem, chain, opt, samples, model)
+    elif constrained and spec.warm_start:
+        chain, iterations, first = warm_start(problem, unprojected, spec, samples, model, start)
+    elif start is not None:
+        chain = Chain.from_model(start)
+    run = levenberg_marquardt(problem, chain, spec, samples, model)
     first = first or run.start
     # the residuals before: of the first point when the fit started from the nominal model
     before = (problem.stats(first) if first is not None and first.chain is nominal
@@ -377,7 +258,7 @@ def _fit(model: Model, samples: Samples, opt: Options, noise: noise_model.Noise,
     chain, basis, sv = run.point.chain, run.basis, run.singular_values
     assert run.state is not None, "the Levenberg-Marquardt loop linearises at least once"
     point, jac = run.point, run.state.basis_jacobian()
-    if opt.method == "projection":
+    if spec.method == "projection":
         chain = project(chain, rel)
         point = problem.evaluate(chain)
         after = residual_stats(chain, samples)
@@ -386,14 +267,14 @@ def _fit(model: Model, samples: Samples, opt: Options, noise: noise_model.Noise,
     rank, threshold = numerical_rank(sv)
     if chain.compliance is not None and chain.compliance.size:
         chain = replace(chain, compliance=_with_sigma(chain.compliance, run.state))
-    return Result(
-        model=model.with_chain(chain), method=opt.method, weighting=opt.weighting,
+    return Fit(
+        model=model.with_chain(chain), method=spec.method, weighting=spec.weighting,
         samples_used=len(samples), parameters=run.state.size,
         rank=rank, iterations=iterations + run.iterations,
-        converged=run.converged, reason=run.reason, before=before,
-        after=after,
+        converged=run.converged, reason=run.reason, before=before, after=after,
         singular_values=sv,
-        constraint_violation=violation(chain, rel) if opt.method != "free" else 0.0,
+        constraint_violation=violation(chain, rel) if uses_relations else 0.0,
         basis_composed=basis.composed, cost_history=run.history,
         sigma_position=noise.sigma_position, sigma_orientation=noise.sigma_orientation,
-        rank_threshold=threshold, position_only=samples.position_only), point, jac
+        rank_threshold=threshold, position_only=samples.position_only,
+        prior=spec.prior), point, jac

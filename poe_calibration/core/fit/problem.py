@@ -5,7 +5,7 @@ sample (or a target position's error), whitened with the measurement noise
 
 A :class:`Problem` holds one sample set for one method; :class:`Point` is its residual
 at one chain and :class:`Linearisation` the Jacobian there. The solver
-(``core.fit.solver``) steps through them; ``core.fit.identify`` chooses what to solve.
+(``core.fit.solver``) steps through them; ``core.fit.fit`` runs one fit.
 """
 
 from __future__ import annotations
@@ -21,6 +21,7 @@ from poe_calibration.core.blas import single_blas_thread
 from poe_calibration.core.fit import bases, jacobian
 from poe_calibration.core.fit.prior import Prior
 from poe_calibration.core.fit.retraction import retract
+from poe_calibration.core.fit.spec import REDUCED_METHODS
 from poe_calibration.core.measurement import noise as noise_model
 from poe_calibration.core.measurement.residuals import ResidualStats
 from poe_calibration.core.measurement.samples import Samples
@@ -213,7 +214,15 @@ class Problem:
 
     def free_basis(self, chain: Chain) -> bases.ErrorBasis:
         """The free basis, kept from an earlier chain while it still complements the
-        kernel (``bases.still_complementary``)."""
+        kernel (``bases.still_complementary``); for the reduced methods (frames,
+        offsets) their basis, which is the same at every chain of the fit."""
+        if self.method in REDUCED_METHODS:
+            if self._free is None:
+                self._free = bases.reduced_basis(chain, self.method,
+                                                 points=self.markers is not None)
+                self._free_terms = jacobian.BasisTerms.of(self._free.matrix,
+                                                          jacobian.Layout.of(chain))
+            return self._free
         if self._free is None or not bases.still_complementary(self._free, chain):
             self._free = bases.free_basis(chain, *self.masks,
                                           points=self.markers is not None)

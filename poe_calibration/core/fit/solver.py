@@ -26,13 +26,14 @@ from poe_calibration.core.model.kinematics import Chain
 from poe_calibration.core.model.model import Model
 
 if TYPE_CHECKING:
-    from poe_calibration.core.fit.identify import Options
+    from poe_calibration.core.fit.spec import FitSpec
 
 Array = NDArray[np.float64]
 # Free and constrained converge quadratically; the paper's projection method (a free
 # step, then projection) is a fixed-point iteration that creeps linearly, so it stops
 # when an iteration improves χ² by less than 1e-5 of itself, far below the noise.
-METHOD_FTOL: dict[str, float] = {"free": 1e-10, "constrained": 1e-10, "projection": 1e-5}
+METHOD_FTOL: dict[str, float] = {"free": 1e-10, "constrained": 1e-10, "projection": 1e-5,
+                                 "offsets": 1e-10, "frames": 1e-10}
 RANK_TOLERANCE = 1e-7  # singular values of the scaled Jacobian, relative to the largest
 _TINY = float(np.finfo(float).tiny)
 
@@ -125,7 +126,7 @@ def _remaining_gain(history: list[float]) -> float:
     return last * rate / (1 - rate)
 
 
-def levenberg_marquardt(problem: Problem, chain: Chain, opt: Options, samples: Samples,
+def levenberg_marquardt(problem: Problem, chain: Chain, opt: FitSpec, samples: Samples,
                          model: Model) -> Run:
     """Minimise the whitened spatial error from ``chain`` in the problem's method."""
     start = problem.evaluate(chain)
@@ -244,7 +245,7 @@ def _projection_stop(problem: Problem, state: Linearisation, h: Array,
             "alone): not the optimum on the relations; use the constrained method"), False
 
 
-def warm_start(problem: Problem, chain: Chain, opt: Options, samples: Samples, model: Model,
+def warm_start(problem: Problem, chain: Chain, opt: FitSpec, samples: Samples, model: Model,
                start: Model | None) -> tuple[Chain, int, Point | None]:
     """The constrained fit's start: the free solution (``start``, else fitted here from
     ``chain``, the nominal model) moved onto the relations in the metric of the free

@@ -41,11 +41,11 @@ from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
 from poe_calibration.core.errors import InsufficientDataError, ModelError
-from poe_calibration.core.fit.identify import ResidualStats
 from poe_calibration.core.measurement import sanity
 from poe_calibration.core.measurement.check_targets import rigid_change
+from poe_calibration.core.measurement.residuals import ResidualStats
 from poe_calibration.core.measurement.samples import Samples
-from poe_calibration.core.model.compliance import from_geometry
+from poe_calibration.core.model.compliance import DEFAULT_GRAVITY
 from poe_calibration.core.model.kinematics import Chain
 from poe_calibration.core.model.model import Model
 from poe_calibration.core.spatial import se3
@@ -231,17 +231,25 @@ def _polish_points(model: Model, samples: Samples,
 
 
 def apply_frames(model: Model, est: FramesEstimate | tuple[Array, Array]) -> Model:
-    """The model with g_new(θ) = X · g(θ) · Y: ξₖ ← Ad_X ξₖ, tool ← X · tool · Y, the
-    compliance term moved with them (a geometric candidate with gravity along −z of the
-    base frame where the model has none; ``core.model.compliance``) (and
-    the targets' positions the estimate found, for target positions)."""
+    """The model with g_new(θ) = X · g(θ) · Y: ξₖ ← Ad_X ξₖ, tool ← X · tool · Y, its
+    compliance term moved with them (``core.model.compliance``) (and the targets'
+    positions the estimate found, for target positions). A term placed later from the
+    geometry takes gravity along X's turn of the base frame's −z
+    (:func:`gravity_in_measurement_frame`)."""
     x, y = (est.base, est.tool) if isinstance(est, FramesEstimate) else est
     ad_x = se3.adjoint(x)
     joints = tuple(replace(j, twist=ad_x @ j.twist) for j in model.joints)
-    # the compliance candidate is placed in the base frame, where −z is gravity by default
-    comp = model.compliance if model.compliance is not None else from_geometry(model)
-    out = replace(model, joints=joints, tool=x @ model.tool @ y, compliance=comp.moved(x))
+    comp = None if model.compliance is None else model.compliance.moved(x)
+    out = replace(model, joints=joints, tool=x @ model.tool @ y, compliance=comp)
     if isinstance(est, FramesEstimate) and est.targets is not None:
         out = replace(out, targets=tuple(replace(t, position=est.targets[i].copy())
                                          for i, t in enumerate(model.targets)))
     return out
+
+
+def gravity_in_measurement_frame(est: FramesEstimate) -> tuple[float, float, float]:
+    """Gravity, −z of the robot's base frame (a levelled base), in the measurement frame
+    the estimate found: the direction a compliance term placed from the geometry of the
+    moved model needs."""
+    g = est.base[:3, :3] @ np.array(DEFAULT_GRAVITY, dtype=float)
+    return float(g[0]), float(g[1]), float(g[2])

@@ -34,7 +34,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, replace
-from typing import Any, TypeVar
+from typing import Any, Literal, TypeVar, get_args
 
 import numpy as np
 from numpy.typing import NDArray
@@ -45,8 +45,10 @@ from poe_calibration.core.model.model import Model
 from poe_calibration.core.spatial import se3
 
 Array = NDArray[np.float64]
-NOISE_MODES: tuple[str, ...] = ("auto", "fixed")
-NOISE_FRAMES: tuple[str, ...] = ("measurement", "tool")
+NoiseMode = Literal["auto", "fixed"]
+NOISE_MODES: tuple[NoiseMode, ...] = get_args(NoiseMode)
+NoiseFrame = Literal["measurement", "tool"]
+NOISE_FRAMES: tuple[NoiseFrame, ...] = get_args(NoiseFrame)
 MAX_REFITS = 30
 REFIT_TOLERANCE = 1e-3  # relative change of every σ at which the refits stop
 MIN_REDUNDANCY = 8.0  # a component with less is pooled (targets) or kept as stated

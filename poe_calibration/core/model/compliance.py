@@ -345,3 +345,32 @@ def active(comp: Compliance, theta: Array) -> tuple[Compliance, list[str]]:
                    sigma=None if comp.sigma is None else comp.sigma[keep],
                    _memo=[(np.atleast_2d(np.asarray(theta, dtype=float)), phi[:, keep])])
     return kept, why
+
+
+def subset(comp: Compliance, keep: list[int] | NDArray[np.int_]) -> Compliance:
+    """The term with only the coefficients ``keep`` (indices into its terms), their
+    values and σ kept: what is left when insignificant terms are dropped."""
+    keep = [int(k) for k in keep]
+    memo = [(theta, phi[:, keep]) for theta, phi in comp._memo]
+    return replace(comp, terms=tuple(comp.terms[k] for k in keep),
+                   coefficients=comp.coefficients[keep],
+                   sigma=None if comp.sigma is None else comp.sigma[keep], _memo=memo)
+
+
+def candidate(model: Model, theta: Array,
+              gravity: tuple[float, float, float] | None = None) -> Model:
+    """``model`` with the compliance term to fit: its own (else unit masses placed from
+    the geometry, :func:`from_geometry`), cut to the terms the joint values ``theta``
+    can tell from joint offsets (:func:`active`); ``gravity`` replaces the term's
+    direction. ConfigError when no term is left."""
+    comp = model.compliance
+    if comp is None:
+        comp = from_geometry(model, None if gravity is None else np.asarray(gravity, float))
+    elif gravity is not None:
+        comp = replace(comp, gravity=unit_gravity(gravity), _memo=[])
+    comp, _ = active(comp, theta)
+    if not comp.size:
+        raise ConfigError("compliance on: no joint of this model carries a gravity torque "
+                          "that varies over the samples (every loaded axis is parallel to "
+                          "gravity, or the gravity direction is wrong)", source="compliance")
+    return replace(model, compliance=comp)

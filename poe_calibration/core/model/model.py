@@ -26,6 +26,10 @@ if TYPE_CHECKING:
     from poe_calibration.core.model.kinematics import Chain
 
 Array = NDArray[np.float64]
+# The paper's laser tracker (III.E): the noise a model without a measurement section is
+# whitened with first, and the simulations' default
+PAPER_SIGMA_POSITION_M = 2e-5  # m, per coordinate (0.02 mm)
+PAPER_SIGMA_ORIENTATION = 2e-4  # rad, per axis
 JointType = Literal["revolute", "prismatic", "helical"]
 ConstraintKind = Literal["parallel", "perpendicular", "intersecting"]
 JOINT_TYPES: tuple[str, ...] = ("revolute", "prismatic", "helical")
@@ -156,10 +160,12 @@ class Model:
                              f"{', '.join(self.joint_names)}", source=where or None) from err
 
     def default_measurement(self) -> Measurement:
-        """The model's measurement noise, or the paper's (0.02 mm, 0.0002 rad)."""
+        """The model's measurement noise, or the paper's laser tracker's
+        (``PAPER_SIGMA_POSITION_M``, ``PAPER_SIGMA_ORIENTATION``)."""
         if self.measurement is not None:
             return self.measurement
-        return Measurement(2e-5 / self.metres_per_unit, 2e-4)
+        return Measurement(PAPER_SIGMA_POSITION_M / self.metres_per_unit,
+                           PAPER_SIGMA_ORIENTATION)
 
     def with_chain(self, chain: Chain) -> Model:
         """This model with the twists, tool, ratios and pitches of ``chain``."""

@@ -34,7 +34,7 @@ from poe_calibration.core.errors import (
     ModelError,
     SampleError,
 )
-from poe_calibration.core.fit.identify import linearised
+from poe_calibration.core.fit.problem import linearised
 from poe_calibration.core.measurement.samples import Samples
 from poe_calibration.core.model.kinematics import Chain
 from poe_calibration.core.model.model import Model, random_theta
@@ -79,11 +79,10 @@ def with_candidate_compliance(model: Model, theta: Array) -> Model:
     (``core.model.compliance``, unit masses from the geometry unless the model has its own),
     so that a plan also determines its coefficients; the model itself where no joint
     carries a varying gravity torque."""
-    from poe_calibration.core.fit.identify import with_compliance
+    from poe_calibration.core.model.compliance import candidate
 
-    g = Chain.from_model(model).forward(theta)
     try:
-        return with_compliance(model, Samples(model.joint_names, theta, g), "on")
+        return candidate(model, theta)
     except ConfigError:
         return model
 

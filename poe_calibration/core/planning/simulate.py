@@ -14,7 +14,7 @@ from __future__ import annotations
 import multiprocessing
 import os
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -24,7 +24,8 @@ from scipy.spatial.transform import Rotation
 from poe_calibration.core.analysis.metrics import arm_of, four_point_error
 from poe_calibration.core.blas import single_blas_thread
 from poe_calibration.core.errors import PoeCalibrationError
-from poe_calibration.core.fit.identify import Method, Options, Weighting, identify
+from poe_calibration.core.fit.fit import fit
+from poe_calibration.core.fit.spec import PAPER_METHODS, FitSpec, Method, NoiseMode, Weighting
 from poe_calibration.core.measurement.samples import Samples
 from poe_calibration.core.model.kinematics import Chain
 from poe_calibration.core.model.model import Model, random_theta
@@ -39,13 +40,13 @@ class Setup:
 
     nominal: Model
     truth: Model
-    methods: tuple[Method, ...] = ("free", "constrained", "projection")
+    methods: tuple[Method, ...] = PAPER_METHODS
     weighting: Weighting = "whiten"
     calibration_poses: int = 100
     verification_poses: int = 500
     sigma_position: float | None = None  # model units; default: the nominal's measurement
     sigma_orientation: float | None = None
-    noise: str = "fixed"  # the paper whitens with the known noise; "auto" estimates it
+    noise: NoiseMode = "fixed"  # the paper whitens with the known noise; "auto" estimates it
     compliance: str = "off"  # the paper's model is geometric; on/auto add the gravity term
 
     def sigmas(self) -> tuple[float, float]:
@@ -126,20 +127,36 @@ def run_trial(setup: Setup, seed: int, trial: int) -> Array:
 
     err = error(setup.nominal)
     out[0] = err.max(), err.mean()
-    free = None  # the free fit warm-starts the constrained one (identify would redo it)
+    free = None  # the free fit warm-starts the constrained one (fit would redo it)
     for i, method in enumerate(setup.methods, start=1):
         try:
-            res = identify(setup.nominal, samples, Options(
-                method=method, weighting=setup.weighting, sigma_position=sigma_p,
-                sigma_orientation=sigma_o, noise=setup.noise, compliance=setup.compliance),
-                start=free if setup.compliance == "off" else None)
+            model = _fitted(setup, samples, method, sigma_p, sigma_o, free)
         except PoeCalibrationError:
             continue
         if method == "free":
-            free = res.model
-        err = error(res.model)
+            free = model
+        err = error(model)
         out[i] = err.max(), err.mean()
     return out
+
+
+def _fitted(setup: Setup, samples: Samples, method: Method, sigma_p: float, sigma_o: float,
+            free: Model | None) -> Model:
+    """The nominal fitted by ``method``: one fit of the geometric model (the paper's), or
+    with compliance the calibration's choice of terms (``core.choice``), every sample
+    kept (the simulated noise is Gaussian)."""
+    if setup.compliance == "off":
+        spec = FitSpec(method=method, weighting=setup.weighting, sigma_position=sigma_p,
+                       sigma_orientation=sigma_o, noise=setup.noise)
+        return fit(replace(setup.nominal, compliance=None), samples, spec,
+                   start=free if method == "constrained" else None).model
+    from poe_calibration.core.choice.identify import identify
+    from poe_calibration.core.choice.options import Options
+
+    return identify(setup.nominal, samples, Options(
+        method=method, weighting=setup.weighting, sigma_position=sigma_p,
+        sigma_orientation=sigma_o, noise=setup.noise, compliance=setup.compliance,
+        outliers="off", check_orientation=False)).model
 
 
 def _chunk(args: tuple[Setup, int, Sequence[int]]) -> Array:
