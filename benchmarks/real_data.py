@@ -39,6 +39,7 @@ from numpy.typing import NDArray
 from poe_calibration.core.analysis.metrics import evaluate
 from poe_calibration.core.choice.identify import identify
 from poe_calibration.core.choice.options import Options
+from poe_calibration.core.choice.result import Result, compliance_decision
 from poe_calibration.core.fit.fit import fit
 from poe_calibration.core.fit.spec import Fit, FitSpec
 from poe_calibration.core.measurement.frames import apply_frames, estimate_frames
@@ -98,14 +99,8 @@ def run(problem: Problem, options: FitSpec = DEFAULT, fold: int = 3) -> dict[str
 
 def cross_validated(problem: Problem, options: FitSpec) -> Errors:
     """Held-out errors pooled over the four folds (RMS of RMS, mean of means)."""
-    errs = [run(problem, options, fold)["calibrated_test"] for fold in range(4)]
-    pooled = {f.name: float(np.mean([getattr(e, f.name) for e in errs]))
-              for f in dataclasses.fields(Errors)}
-    for f in ("rms_position", "rms_orientation", "rms_seen_from_tool"):
-        pooled[f] = float(np.sqrt(np.mean([getattr(e, f) ** 2 for e in errs])))
-    pooled["max_position"] = max(e.max_position for e in errs)
-    pooled["max_orientation"] = max(e.max_orientation for e in errs)
-    return Errors(**pooled)
+    return _pooled([run(problem, options, fold)["calibrated_test"]  # type: ignore[misc]
+                    for fold in range(4)])
 
 
 def hand_tuned(problem: Problem, frame: str, fold: int = 3) -> list[tuple[float, Errors]]:
@@ -337,15 +332,21 @@ def report_points(problem: Problem) -> list[str]:
             f"RMS {r['frames_before']:.2f} -> {r['frames_after']:.3f} mm (train). Held-out "
             f"target RMS: nominal + frames {r['frames_test']:.3f} mm, calibrated "
             f"{r['calibrated_test']:.3f} mm; noise {_noise(r['result'])}.",  # type: ignore[arg-type]
-            "", f"- --reject-outliers, --noise fixed (0.02 mm): {r['reject_fixed']}",
-            f"- --reject-outliers, default (noise auto): {r['reject_auto']}", ""]
+            "", f"- outliers auto, --noise fixed (0.02 mm): {r['reject_fixed']}",
+            f"- outliers auto, noise auto (the default): {r['reject_auto']}", ""]
 
 
 def report(problems: list[Problem]) -> str:
     """Markdown of every data set."""
     lines = [f"Machine: {platform.machine()} {platform.system()} {platform.release()}, "
              f"Python {sys.version.split()[0]}, numpy {np.__version__}; date "
-             f"{time.strftime('%Y-%m-%d')}.", ""]
+             f"{time.strftime('%Y-%m-%d')}.", "",
+             "### The default calibration, and few or dirty samples", "",
+             "What `poe-calibrate calibrate` does with no option (method and compliance "
+             "auto, outliers set aside, repeated rows fitted once) on the training samples, "
+             "held-out errors on fold 3; then on 13 postures spread over the session (the "
+             "free fit cannot check itself on them), with one training sample 50 mm off, "
+             "and with 40 samples appended again.", "", *report_default(problems), ""]
     for p in problems:
         lines += report_set(p)
     for p in problems:
@@ -355,26 +356,90 @@ def report(problems: list[Problem]) -> str:
     return "\n".join(lines)
 
 
+def calibrate(problem: Problem, options: Options | None = None, fold: int = 3,
+              rows: slice | None = None, samples: Samples | None = None
+              ) -> tuple[Result, Errors]:
+    """The calibration as ``calibrate`` runs it (the defaults unless ``options``) on the
+    training samples (or a slice of them) of ``samples`` (default the problem's), from
+    the nominal moved onto their frames; the held-out errors."""
+    train, test = split(samples if samples is not None else problem.samples, fold)
+    if rows is not None:
+        train = train.subset(rows)
+    result = identify(start_model(problem, train), train, options)
+    return result, Errors.of(result.model, test)
+
+
+def report_default(problems: list[Problem]) -> list[str]:
+    """The default calibration on each set, what it chose and set aside; then the same
+    on few postures, with one gross outlier and with rows written twice."""
+    lines = ["| data set | case | fitted | samples used | set aside | mean pos (mm) | "
+             "RMS pos (mm) | mean rot (deg) |", "|---|---|---|---|---|---|---|---|"]
+
+    def row(name: str, case: str, result: Result, e: Errors) -> str:
+        aside = len(result.outliers) + len(result.duplicates)
+        return (f"| {name} | {case} | {result.fitted} | {result.samples_used} | {aside} | "
+                f"{e.mean_position:.3f} | {e.rms_position:.3f} | {e.mean_orientation:.4f} |")
+
+    for p in problems:
+        result, e = calibrate(p)
+        lines.append(row(p.name, "all training samples", result, e))
+        few = slice(0, 52, 4)  # 13 postures spread over the session
+        for case, opt in (("13 postures, default", None),
+                          ("13 postures, free forced", Options(
+                              method="free", compliance="off", allow_few_samples=True)),
+                          ("13 postures, frames only", Options(method="frames",
+                                                               compliance="off"))):
+            try:
+                result, e = calibrate(p, opt, rows=few)
+            except PoeCalibrationError as err:
+                lines.append(f"| {p.name} | {case} | refused: {str(err)[:80]} | | | | | |")
+                continue
+            lines.append(row(p.name, case, result, e))
+        poses = p.samples.poses.copy()
+        poses[10, 2, 3] += 0.05  # m: one training sample 50 mm off
+        dirty = dataclasses.replace(p.samples, poses=poses)
+        for case, opt in (("one sample 50 mm off, default", None),
+                          ("one sample 50 mm off, --outliers off", Options(outliers="off"))):
+            result, e = calibrate(p, opt, samples=dirty)
+            lines.append(row(p.name, case, result, e))
+        train, test = split(p.samples)
+        twice = Samples.concatenate([train, train.subset(np.arange(40))])
+        result = identify(start_model(p, train), twice)
+        lines.append(row(p.name, "40 training samples written twice", result,
+                         Errors.of(result.model, test)))
+    return lines
+
+
 def report_compliance(problems: list[Problem]) -> str:
-    """Held-out errors with and without the joint-compliance term (core.model.compliance), the
-    default noise, each fold, and what ``auto`` decided in each."""
+    """Held-out errors of the default calibration with the compliance term off, on and
+    auto, each fold pooled, and what ``auto`` decided in each fold."""
     lines = ["| data set | compliance | " + HEADER[0].split("| model | ", 1)[1],
              "|---|---|---|---|---|---|---|---|---|---|"]
     decisions = []
     for p in problems:
         for mode in ("off", "on", "auto"):
-            opt = dataclasses.replace(DEFAULT, compliance=mode)
             try:
-                e = cross_validated(p, opt)
+                errs = [calibrate(p, Options(compliance=mode), fold)[1] for fold in range(4)]
             except PoeCalibrationError as err:
                 lines.append(f"| {p.name} | {mode} | {err} |")
                 continue
-            lines.append(f"| {p.name} | {mode} " + _row("", e)[len("|  "):])
+            lines.append(f"| {p.name} | {mode} " + _row("", _pooled(errs))[len("|  "):])
         for fold in range(4):
-            r = run(p, dataclasses.replace(DEFAULT, compliance="auto"), fold)["result"]
-            sel = r.compliance  # type: ignore[attr-defined]
-            decisions.append(f"- {p.name}, fold {fold}: {sel.reason if sel else '-'}")
+            result, _ = calibrate(p, Options(compliance="auto"), fold)
+            decision = compliance_decision(result)
+            decisions.append(f"- {p.name}, fold {fold}: {result.fitted}; "
+                             f"{decision.get('reason', '-')}")
     return "\n".join([*lines, "", *decisions])
+
+
+def _pooled(errs: list[Errors]) -> Errors:
+    pooled = {f.name: float(np.mean([getattr(e, f.name) for e in errs]))
+              for f in dataclasses.fields(Errors)}
+    for f in ("rms_position", "rms_orientation", "rms_seen_from_tool"):
+        pooled[f] = float(np.sqrt(np.mean([getattr(e, f) ** 2 for e in errs])))
+    pooled["max_position"] = max(e.max_position for e in errs)
+    pooled["max_orientation"] = max(e.max_orientation for e in errs)
+    return Errors(**pooled)
 
 
 def main(argv: list[str] | None = None) -> int:

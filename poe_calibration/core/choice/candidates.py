@@ -74,7 +74,8 @@ def geometric(model: Model, opt: Options, redundancy: float) -> list[Candidate]:
 
 
 def _prior_label(model: Model, length: float, angle: float) -> str:
-    return f"prior {length:.3g} {model.length_unit}, {angle * 1e3:.3g} mrad"
+    """The prior's tolerances as a person states them: mm and mrad."""
+    return f"prior {length * model.metres_per_unit * 1e3:.3g} mm, {angle * 1e3:.3g} mrad"
 
 
 def with_terms(candidates: list[Candidate], terms: Model, mode: str) -> list[Candidate]:

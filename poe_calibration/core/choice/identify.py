@@ -127,7 +127,8 @@ def _checked(model: Model, samples: Samples, opt: Options
                          scale=opt.check_scale, frames=not opt.estimate_frames,
                          orientation=opt.check_orientation,
                          count=opt.method != "auto" and not opt.allow_few_samples,
-                         parameters=_forced_size(model, samples, opt))
+                         parameters=_forced_size(model, samples, opt),
+                         per_joint=opt.method not in REDUCED_METHODS)
     if not opt.estimate_frames:
         return model, None
     from poe_calibration.core.measurement.frames import apply_frames, estimate_frames

@@ -212,16 +212,18 @@ def minimum_samples(parameters: int, rows: int, joints: int) -> int:
     return max(-(-2 * parameters // rows), 2 * joints)
 
 
-def check_sample_count(model: Model, samples: Samples, parameters: int | None = None) -> None:
+def check_sample_count(model: Model, samples: Samples, parameters: int | None = None,
+                       per_joint: bool = True) -> None:
     """Raise InsufficientDataError below :func:`minimum_samples` (``parameters``:
     the fit's unknowns, default the free basis, 4r + 2t + 6 or 4r + 2t + 3K for the K
-    targets some sample sees)."""
+    targets some sample sees; ``per_joint`` False: a fit of the frames and offsets,
+    which needs no two samples a joint)."""
     rows = 3 if samples.position_only else 6
     p = parameters if parameters is not None else identifiable_dimension(
         model, points=samples.position_only)
     if parameters is None and samples.position_only:  # check targets are not fitted
         p -= 3 * (len(model.targets) - np.unique(samples.target_index).size)
-    need = minimum_samples(p, rows, model.n)
+    need = minimum_samples(p, rows, model.n if per_joint else 0)
     m = len(samples)
     if m >= need:
         return
@@ -229,14 +231,16 @@ def check_sample_count(model: Model, samples: Samples, parameters: int | None = 
         f"{m} samples are too few to fit {p} parameters and check the fit: {m} x {rows} = "
         f"{m * rows} equations leave {m * rows - p} degrees of freedom; need at least "
         f"{need} samples ({need - m} more: twice as many equations as parameters, "
-        f"so the residuals can estimate the noise and test the fit, and 2 per joint); "
+        f"so the residuals can estimate the noise and test the fit"
+        + (", and 2 per joint); " if per_joint else "); ")
         + FEW_OFF, needed=need, have=m)
 
 
 def check_samples(model: Model, samples: Samples, *,
                   sigma_orientation: float | tuple[float, ...] | None = None,
                   scale: bool = True, orientation: bool = True, count: bool = True,
-                  frames: bool = True, parameters: int | None = None) -> None:
+                  frames: bool = True, parameters: int | None = None,
+                  per_joint: bool = True) -> None:
     """Every check before a fit or an evaluation, each with its own switch: units,
     scale and frame of the positions and units of the joints (``scale``,
     :func:`check_scale`, :func:`check_joints`), the quaternion order
@@ -252,4 +256,4 @@ def check_samples(model: Model, samples: Samples, *,
                  model.default_measurement().sigma_orientation)
         check_orientation(model, samples, float(np.sqrt(np.mean(np.square(sigma)))))
     if count:
-        check_sample_count(model, samples, parameters)
+        check_sample_count(model, samples, parameters, per_joint)
