@@ -17,6 +17,7 @@ from poe_calibration.core.model.constraints import Relations, violation
 from poe_calibration.core.model.kinematics import Chain
 from poe_calibration.core.model.model import random_theta
 from poe_calibration.core.planning.simulate import Setup, simulated_samples
+from poe_calibration.core.spatial import se3
 from poe_calibration.errors import ConfigError, InsufficientDataError
 
 
@@ -149,3 +150,53 @@ def test_stopping_on_the_extrapolated_gain_loses_nothing(robot: str, method: str
     theta_v = random_theta(nominal, 200, np.random.default_rng(22))
     # the polish moves the model by far less than its noise-level accuracy (~0.02 mm)
     assert model_error(res.model, again.model, theta_v).max() < 1e-5
+
+
+def test_the_frames_fit_is_a_registration_and_offsets_add_the_inner_joints() -> None:
+    """Noise-free: a truth that is the nominal seen from another measurement frame with
+    another tool mount is fitted exactly by ``frames`` (12 parameters); one with zero
+    offsets on the inner joints as well needs ``offsets`` (12 + n - 2), which recovers
+    it exactly where ``frames`` cannot."""
+    from poe_calibration.core.fit.bases import independent_offsets
+    from poe_calibration.core.measurement.frames import apply_frames
+
+    nominal = paper("6dof", "nominal")
+    x = se3.exp(np.array([300.0, -200.0, 50.0, 0.2, -0.1, 0.3]))
+    y = se3.exp(np.array([5.0, -3.0, 8.0, 0.01, 0.02, -0.01]))
+    moved = apply_frames(nominal, (x, y))
+    theta = random_theta(nominal, 40, np.random.default_rng(4))
+    samples = Samples(nominal.joint_names, theta, Chain.from_model(moved).forward(theta))
+    frames = fit(nominal, samples, FitSpec(method="frames", noise="fixed"))
+    assert frames.parameters == frames.rank == 12
+    assert frames.after.max_position < 1e-6 and frames.after.max_orientation < 1e-9
+    chain = Chain.from_model(moved)
+    assert independent_offsets(chain) == [1, 2, 3, 4]  # the first's is X, the last's Y
+    offset = np.array([0.0, 0.01, -0.02, 0.015, 0.01, 0.0])
+    shifted = Samples(nominal.joint_names, theta, chain.forward(theta + offset))
+    assert fit(nominal, shifted, FitSpec(method="frames", noise="fixed")
+               ).after.max_position > 1.0  # mm: frames cannot follow the offsets
+    offsets = fit(nominal, shifted, FitSpec(method="offsets", noise="fixed"))
+    assert offsets.parameters == offsets.rank == 16
+    assert offsets.after.max_position < 1e-6 and offsets.after.max_orientation < 1e-9
+
+
+def test_a_scara_has_no_independent_offset_of_its_lift() -> None:
+    """The SCARA's prismatic joint moves along the axes of the revolute joints before
+    it: its offset is a shift of the measurement frame, not an offset of its own."""
+    from poe_calibration.core.fit.bases import independent_offsets
+
+    scara = Chain.from_model(paper("scara", "nominal"))
+    assert 2 not in independent_offsets(scara)  # joint 3, the lift
+
+
+def test_offsets_of_several_joints_update_the_chain_exactly() -> None:
+    """A step's joint offsets on several joints at once give the chain whose forward
+    kinematics is the old one's at θ + δ (eq. 7 applied joint by joint, exactly)."""
+    chain = Chain.from_model(paper("6dof", "strict"))
+    n = chain.n
+    offsets = np.array([0.03, 0.01, -0.02, 0.015, 0.01, -0.04])
+    moved = chain.updated(np.zeros((n, 6)), np.zeros(6), offsets, np.zeros(n), np.zeros(n))
+    theta = random_theta(paper("6dof", "strict"), 20, np.random.default_rng(1))
+    scale = np.abs(chain.forward(theta)[:, :3, 3]).max()
+    np.testing.assert_allclose(moved.forward(theta), chain.forward(theta + offsets),
+                               atol=1e-12 * scale)

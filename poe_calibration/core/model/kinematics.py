@@ -188,12 +188,16 @@ class Chain:
 
         Adjoint errors: ξₖ ← Ad_{exp(δηₖ)} ξₖ and Γ ← exp(δη_Γ) Γ. A joint offset δqₖ is
         replaced by its equivalent Adjoint errors exp(ξₖ δqₖ) on every later factor
-        and the tool (eq. 7), so the model stays free of offsets.
+        and the tool (eq. 7), so the model stays free of offsets. Several offsets are
+        applied from the last joint back: each exponential is then of a twist no other
+        offset has moved yet, and the product is that of the offsets themselves
+        (from the first joint forward, a later joint's exponential would be of its
+        unmoved twist, wrong by their commutator).
         """
         twists, tool = self.twists, self.tool
         # every exponential of the step in one batched call: offsets, δηₖ, δη_Γ
         if offsets.any():
-            moved = np.flatnonzero(offsets)
+            moved = np.flatnonzero(offsets)[::-1]
             exps = se3.exp(np.concatenate([twists[moved] * offsets[moved, None], eta,
                                            eta_tool[None]]))
             twists = twists.copy()
