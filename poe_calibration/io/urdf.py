@@ -24,7 +24,6 @@ tool as a fixed joint to the tip link; it is then written as above.
 
 from __future__ import annotations
 
-import warnings
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
@@ -94,12 +93,7 @@ def _floats(raw: str | None, size: int, default: tuple[float, ...], where: str,
 
 def _pose(xyz: Array, rpy: Array) -> Array:
     """URDF origin: translation xyz, fixed-axis roll-pitch-yaw R = Rz(y) Ry(p) Rx(r)."""
-    from scipy.spatial.transform import Rotation
-
-    g = np.eye(4)
-    g[:3, :3] = Rotation.from_euler("xyz", rpy).as_matrix()
-    g[:3, 3] = xyz
-    return g
+    return se3.pose_rpy(xyz, rpy)
 
 
 def _origin(joint: ET.Element, name: str, src: str) -> Array:
@@ -285,16 +279,11 @@ def _fmt(values: Array) -> str:
 
 
 def _set_origin(el: ET.Element, g: Array) -> None:
-    from scipy.spatial.transform import Rotation
-
     origin = el.find("origin")
     if origin is None:
         origin = ET.SubElement(el, "origin")
-    with warnings.catch_warnings():  # gimbal lock: scipy still returns an exact triple
-        warnings.simplefilter("ignore", UserWarning)
-        rpy = Rotation.from_matrix(g[:3, :3]).as_euler("xyz")
     origin.set("xyz", _fmt(g[:3, 3]))
-    origin.set("rpy", _fmt(rpy))
+    origin.set("rpy", _fmt(se3.rpy(g[:3, :3])))  # exact at gimbal lock too
 
 
 def _set_axis(el: ET.Element, axis: Array) -> None:

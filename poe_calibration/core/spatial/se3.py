@@ -349,3 +349,46 @@ def to_pose(g: ArrayLike) -> tuple[Array, Array]:
     """(…, 4, 4) → positions (…, 3) and quaternions (…, 4, scalar last, qw ≥ 0)."""
     g = np.asarray(g, dtype=float)
     return g[..., :3, 3].copy(), quaternion_from_rotation(g[..., :3, :3])
+
+
+def rpy(rot: ArrayLike) -> Array:
+    """URDF roll-pitch-yaw (…, 3) of rotations (…, 3, 3), R = Rz(yaw) Ry(pitch) Rx(roll),
+    pitch in [−π/2, π/2], exact to round-off at and near gimbal lock.
+
+    yaw is read from the first column (taken 0 where that column lies along z to within
+    1e-14, pitch ±π/2, where yaw and roll are not separable: the rotation is then rebuilt
+    to that size); roll and pitch are then
+    read from Rz(yaw)ᵀ R = Ry(pitch) Rx(roll), whose second row is [0, cos r, −sin r]
+    whatever the pitch, so the three angles rebuild R to round-off even where yaw is
+    ill-conditioned (no warning, unlike scipy's ``as_euler`` there)."""
+    r = np.asarray(rot, dtype=float)
+    c0 = np.hypot(r[..., 0, 0], r[..., 1, 0])
+    yaw = np.where(c0 > 1e-14, np.arctan2(r[..., 1, 0], r[..., 0, 0]), 0.0)
+    cy, sy = np.cos(yaw), np.sin(yaw)
+    # rows of M = Rz(yaw)ᵀ R: M[0] = cy r0 + sy r1, M[1] = −sy r0 + cy r1, M[2] = r2
+    m0 = cy[..., None] * r[..., 0, :] + sy[..., None] * r[..., 1, :]
+    m1 = -sy[..., None] * r[..., 0, :] + cy[..., None] * r[..., 1, :]
+    roll = np.arctan2(-m1[..., 2], m1[..., 1])
+    pitch = np.arctan2(-r[..., 2, 0], m0[..., 0])
+    return np.stack([roll, pitch, yaw], axis=-1)
+
+
+def from_rpy(angles: ArrayLike) -> Array:
+    """Rotations (…, 3, 3) of URDF roll-pitch-yaw (…, 3): Rz(yaw) Ry(pitch) Rx(roll)."""
+    a = np.asarray(angles, dtype=float)
+    cr, cp, cy = np.cos(a[..., 0]), np.cos(a[..., 1]), np.cos(a[..., 2])
+    sr, sp, sy = np.sin(a[..., 0]), np.sin(a[..., 1]), np.sin(a[..., 2])
+    out = np.stack([cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr,
+                    sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr,
+                    -sp, cp * sr, cp * cr], axis=-1)
+    return out.reshape(*a.shape[:-1], 3, 3)
+
+
+def pose_rpy(xyz: ArrayLike, angles: ArrayLike) -> Array:
+    """A URDF ``<origin xyz rpy>`` as a transform (…, 4, 4)."""
+    xyz = np.asarray(xyz, dtype=float)
+    out = np.zeros((*xyz.shape[:-1], 4, 4))
+    out[..., :3, :3] = from_rpy(angles)
+    out[..., :3, 3] = xyz
+    out[..., 3, 3] = 1.0
+    return out
