@@ -249,7 +249,9 @@ def test_a_useless_dh_export_is_explained(robot, tmp_path: Path) -> None:
     proc = run_cli("convert", result, tmp_path / "dh.yaml", "--to", "dh")
     assert proc.returncode == 0, proc.stderr
     assert "numerically useless" in proc.stderr and "nearly parallel" in proc.stderr
-    assert "--to mdh" in proc.stderr
+    # both conventions have the far common normal: what helps is named, not MDH
+    assert "--to mdh" not in proc.stderr and "--method constrained" in proc.stderr
+    assert "URDF" in proc.stderr
     table = yaml.safe_load((tmp_path / "dh.yaml").read_text())
     assert table["convention"] == "dh"
     nominal = run_cli("convert", robot["model"], tmp_path / "nominal_dh.yaml", "--to", "dh")
