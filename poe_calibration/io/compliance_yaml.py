@@ -148,8 +148,17 @@ def _term(raw: dict[str, Any], model: Model, gravity: np.ndarray,
                          sigma=None if all(np.isnan(sigma)) else np.array(sigma))
 
 
+def fitted(comp: cm.Compliance | None) -> bool:
+    """Whether a compliance term was fitted (a coefficient or a sigma), not only placed
+    from the masses a URDF or a model file gives, with zero coefficients."""
+    return comp is not None and (bool(np.any(comp.coefficients != 0))
+                                 or comp.sigma is not None)
+
+
 def compliance_to_dict(model: Model) -> dict[str, Any] | None:
-    """The section of ``model`` (None when it has neither a term nor a mode)."""
+    """The section of ``model`` (None when it has neither a term nor a mode). A term no
+    fit placed (zero coefficients: a URDF's link masses) is written as its masses and
+    gravity only, which place the same term when read back."""
     comp = model.compliance
     if comp is None:
         return None if model.compliance_mode is None else {"mode": model.compliance_mode}
@@ -159,8 +168,10 @@ def compliance_to_dict(model: Model) -> dict[str, Any] | None:
     out |= {"source": comp.source, "gravity": [float(x) for x in comp.gravity],
             "masses": [{"name": m.name, "link": names[m.link],
                         "position": [float(x) for x in m.position], "mass": float(m.mass)}
-                       for m in comp.masses],
-            "terms": [{"joint": names[t.joint], "masses": [comp.masses[i].name for i in t.masses],
+                       for m in comp.masses]}
+    if not fitted(comp):
+        return out
+    out |= {"terms": [{"joint": names[t.joint], "masses": [comp.masses[i].name for i in t.masses],
                        "coefficient": float(comp.coefficients[k]),
                        "sigma": None if comp.sigma is None else float(comp.sigma[k])}
                       for k, t in enumerate(comp.terms)],
@@ -182,4 +193,4 @@ def compliance_to_dict(model: Model) -> dict[str, Any] | None:
     return out
 
 
-__all__ = ["compliance_to_dict", "read_compliance"]
+__all__ = ["compliance_to_dict", "fitted", "read_compliance"]
