@@ -128,7 +128,8 @@ def run(args: argparse.Namespace) -> int:
     report_warnings(warnings, "replay")
     if args.output:
         save_result(args.output, result, source=str(args.bag),
-                    extra={"replay": replay_section(outcome), "warnings": warnings})
+                    extra={"replay": replay_section(outcome), "warnings": warnings},
+                    nominal=model)
         print(f"wrote {args.output}", file=text)
     if args.report:
         from poe_calibration.core.analysis.holdout import hold_out

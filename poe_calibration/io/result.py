@@ -2,6 +2,17 @@
 
 One writer for the CLI, the node and the bag replay, so that a result means the same
 wherever it was made. The file loads back as a MODEL.yaml.
+
+A result is in the measurement frame (the tracker's), the nominal in the robot's base
+frame. Given the nominal, the writer records how the two frames relate
+(``calibration.base_alignment``: the rigid X, Y that best map the nominal's forward
+kinematics onto the calibrated one, :func:`~poe_calibration.core.measurement.frames.align_models`),
+beside ``calibration.frames`` (the measurement ← base transform estimated before the
+fit, ``--estimate-frames``). :func:`in_base_frame` reads both back for the exports: a
+result is re-expressed in the base frame with ``frames.base``, written as it is when
+its frame is the nominal's base frame to within BASE_SHIFT_LIMIT_M and
+BASE_TURN_LIMIT_RAD, and refused otherwise (a tracker-frame result written as
+base_link puts the robot where the tracker stands).
 """
 
 from __future__ import annotations
@@ -15,7 +26,9 @@ import numpy as np
 
 from poe_calibration.core.choice.result import Result, compliance_decision
 from poe_calibration.core.fit.spec import Fit
-from poe_calibration.core.model.model import identifiable_dimension
+from poe_calibration.core.model.model import Model, identifiable_dimension
+from poe_calibration.core.spatial import se3
+from poe_calibration.errors import ConfigError, ModelError
 from poe_calibration.io.model_yaml import save_model
 
 if TYPE_CHECKING:
@@ -131,12 +144,116 @@ def _stats(stats: Any) -> dict[str, float | None]:
 
 
 def save_result(path: str | Path, result: Fit, *, source: str = "",
-                extra: dict[str, Any] | None = None) -> None:
-    """Write RESULT.yaml (a valid MODEL.yaml with a ``calibration`` section)."""
+                extra: dict[str, Any] | None = None, nominal: Model | None = None) -> None:
+    """Write RESULT.yaml (a valid MODEL.yaml with a ``calibration`` section); with the
+    ``nominal`` (in the robot's base frame, as read) also ``base_alignment``."""
     section = calibration_section(result, source=source, extra=extra)
+    if nominal is not None:
+        section["base_alignment"] = base_alignment_section(nominal, result.model)
     save_model(path, result.model, section,
                header=f"Calibrated by poe_calibration ({section['fitted']}, "
                       f"{result.weighting}).")
+
+
+def base_alignment_section(nominal: Model, model: Model) -> dict[str, Any]:
+    """``calibration.base_alignment``: where the nominal's base frame lies in the
+    result's frame (``base``, 4x4, model unit), the tool-side frame of the same fit, how
+    far that base is, and what no rigid change of frames explains."""
+    from poe_calibration.core.measurement.frames import align_models
+
+    fit = align_models(nominal, model)
+    shift, turn = fit.offset()
+    unit = model.length_unit
+    return {"base": fit.base.tolist(), "tool": fit.tool.tolist(),
+            "base_shift": shift, "base_turn_deg": float(np.degrees(turn)),
+            "residual_rms_position": fit.residual, "poses": fit.poses, "unit": unit,
+            "note": "g_result(theta) ~ base * g_nominal(theta) * tool over seeded poses "
+                    "within the joint limits: base is the nominal's base frame in the "
+                    "result's (measurement) frame; convert checks it before writing a "
+                    "result as base_link"}
+
+
+def _matrix(raw: Any, field: str, source: str) -> np.ndarray:
+    """A rigid 4x4 transform of RESULT.yaml; a ModelError naming the field otherwise."""
+    try:
+        g = np.array(raw, dtype=float)
+    except (TypeError, ValueError) as err:
+        raise ModelError(f"field {field}: expected a 4x4 matrix of numbers", source=source
+                         ) from err
+    if g.shape != (4, 4) or not np.all(np.isfinite(g)):
+        raise ModelError(f"field {field}: expected a finite 4x4 matrix, got shape {g.shape}",
+                         source=source)
+    r = g[:3, :3]
+    if (np.abs(r.T @ r - np.eye(3)).max() > 1e-6 or np.linalg.det(r) < 0
+            or np.abs(g[3] - [0, 0, 0, 1]).max() > 1e-9):
+        raise ModelError(f"field {field}: expected a rigid transform (rotation orthonormal, "
+                         "det +1, last row 0 0 0 1)", source=source)
+    return g
+
+
+def in_base_frame(model: Model, source: str, *, as_is: bool = False,
+                  force_option: str = "--measurement-is-base"
+                  ) -> tuple[Model, np.ndarray | None, list[str]]:
+    """``model`` in the robot's base frame, the measurement ← base transform taken out
+    (None: none was), and notes for the user.
+
+    A model without a ``calibration`` section (a nominal, a URDF, a DH table) is in its
+    base frame already. A RESULT.yaml with ``calibration.frames.base`` is re-expressed
+    with it. Without one it is written as it is when ``base_alignment`` puts the
+    nominal's base within BASE_SHIFT_LIMIT_M and BASE_TURN_LIMIT_RAD of its frame, or
+    when ``as_is`` (the user's word that the measurement frame is the base frame).
+
+    Raises:
+        ConfigError: a result whose frame is not the base frame (or that does not say),
+            with no estimated frame, naming ``force_option``.
+        ModelError: a malformed ``frames`` or ``base_alignment`` field.
+    """
+    from poe_calibration.core.measurement.frames import (
+        BASE_SHIFT_LIMIT_M,
+        BASE_TURN_LIMIT_RAD,
+        express_in,
+    )
+
+    cal = model.extra.get("calibration")
+    if not isinstance(cal, dict):
+        return model, None, []
+    frames, aligned = cal.get("frames"), cal.get("base_alignment")
+    if frames is not None and not isinstance(frames, dict):
+        raise ModelError("field calibration.frames: expected a mapping {base, tool}",
+                         source=source)
+    if aligned is not None and not isinstance(aligned, dict):
+        raise ModelError("field calibration.base_alignment: expected a mapping", source=source)
+    limit_m, unit = BASE_SHIFT_LIMIT_M / model.metres_per_unit, model.length_unit
+    limits = f"{limit_m:g} {unit} or {np.degrees(BASE_TURN_LIMIT_RAD):g} deg"
+    if frames is not None and frames.get("base") is not None:
+        base = _matrix(frames["base"], "calibration.frames.base", source)
+        return express_in(model, base), base, []
+    if as_is:
+        return model, None, [f"{source}: written in its measurement frame as the robot's "
+                                    f"base frame ({force_option})"]
+    fix = (f"calibrate with --estimate-frames (the result then carries the measurement<-base "
+           f"transform, calibration.frames.base, and every export is re-expressed in the "
+           f"base frame with it), or pass {force_option} if the measurement frame is the "
+           "robot's base frame")
+    if aligned is None or aligned.get("base") is None:
+        raise ConfigError(
+            "this result does not say where the robot's base frame is: it has no estimated "
+            "measurement<-base transform (calibration.frames.base) and no "
+            "calibration.base_alignment to check its frame against the nominal's (an older "
+            f"RESULT.yaml?); written as it is, base_link would be the measurement frame: "
+            f"{fix}", source=source)
+    x = _matrix(aligned["base"], "calibration.base_alignment.base", source)
+    shift = float(np.linalg.norm(x[:3, 3]))
+    turn = float(np.degrees(se3.rotation_angle(x[:3, :3])))
+    if shift * model.metres_per_unit > BASE_SHIFT_LIMIT_M or np.radians(
+            turn) > BASE_TURN_LIMIT_RAD:
+        raise ConfigError(
+            f"this result is in its measurement frame, where the nominal's base frame lies "
+            f"{shift:.4g} {unit} and {turn:.3g} deg away (calibration.base_alignment; more "
+            f"than {limits}), and it has no estimated measurement<-base transform "
+            f"(calibration.frames.base): written as it is, base_link would be the "
+            f"measurement frame's origin: {fix}", source=source)
+    return model, None, []
 
 
 def replay_section(outcome: ReplayOutcome) -> dict[str, Any]:

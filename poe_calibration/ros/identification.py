@@ -94,7 +94,7 @@ def identify_samples(model: Model, samples: Samples, method: str, settings: Sett
     if not result.converged:
         return Outcome(False, f"did not converge ({result.reason}): {text}", result)
     try:
-        write_result(result_path, result, source)
+        write_result(result_path, result, source, nominal=model)
     except OSError as exc:
         return Outcome(False, f"identified but {result_path} not written: {exc}", result)
     return Outcome(True, f"{text}; written to {result_path}", result)
@@ -111,11 +111,13 @@ def summary(result: Result, metres_per_unit: float, seconds: float) -> str:
             f"{result.after.rms_orientation:.3g} rad, {seconds:.2f} s")
 
 
-def write_result(path: Path, result: Result, source: str) -> None:
+def write_result(path: Path, result: Result, source: str,
+                 nominal: Model | None = None) -> None:
     """RESULT.yaml, written to a temporary name and renamed (readers never see half);
-    the result's warnings go into its calibration section."""
+    the result's warnings go into its calibration section, the ``nominal`` (base
+    frame) gives its base_alignment."""
     from poe_calibration.io.result import save_result
 
     tmp = path.with_name(f".{path.name}.tmp")
-    save_result(tmp, result, source=source)
+    save_result(tmp, result, source=source, nominal=nominal)
     os.replace(tmp, path)

@@ -253,3 +253,71 @@ def gravity_in_measurement_frame(est: FramesEstimate) -> tuple[float, float, flo
     moved model needs."""
     g = est.base[:3, :3] @ np.array(DEFAULT_GRAVITY, dtype=float)
     return float(g[0]), float(g[1]), float(g[2])
+
+
+# -- the result's frame against the nominal's base frame (exports) ------------------------
+
+ALIGNMENT_POSES = 200  # seeded joint vectors within the limits the alignment is fitted on
+BASE_SHIFT_LIMIT_M = 5e-3  # a result's base this far (m) from the nominal's is another frame
+BASE_TURN_LIMIT_RAD = float(np.radians(0.3))  # … or turned this far
+
+
+@dataclass(frozen=True)
+class Alignment:
+    """The rigid frames that best map a nominal model onto a calibrated one,
+    g_cal(θ) ≈ X · g_nom(θ) · Y over seeded poses within the joint limits (∗).
+
+    X is where the nominal's base frame lies in the calibrated model's frame (the
+    measurement frame of a RESULT.yaml); ``residual`` the RMS tool-position error (model
+    unit) no rigid change of frames explains: what the calibration itself changed."""
+
+    base: Array  # (4, 4) X
+    tool: Array  # (4, 4) Y
+    residual: float
+    poses: int
+
+    def offset(self, applied: Array | None = None) -> tuple[float, float]:
+        """(distance, angle in rad) of the nominal's base frame from the calibrated
+        model's base after ``applied`` (T, a measurement ← base transform, taken out;
+        default none): the shift and turn of T⁻¹ X."""
+        rest = self.base if applied is None else se3.inverse(applied) @ self.base
+        return float(np.linalg.norm(rest[:3, 3])), float(se3.rotation_angle(rest[:3, :3]))
+
+
+def align_models(nominal: Model, calibrated: Model, *, poses: int = ALIGNMENT_POSES,
+                 seed: int = 0) -> Alignment:
+    """X, Y of (∗) for the geometry of two models with the same joints and length unit
+    (compliance left out): the closed form of :func:`closed_form` on their forward kinematics,
+    polished by least squares with orientation errors weighted by the robot's size, so
+    that a radian counts as much as the reach."""
+    from poe_calibration.core.model.model import random_theta
+
+    if (nominal.joint_names, nominal.length_unit) != (calibrated.joint_names,
+                                                      calibrated.length_unit):
+        raise ModelError(f"the nominal ({', '.join(nominal.joint_names)}; "
+                         f"{nominal.length_unit}) and the calibrated model "
+                         f"({', '.join(calibrated.joint_names)}; {calibrated.length_unit}) "
+                         "differ in joints or length unit")
+    theta = random_theta(calibrated, poses, np.random.default_rng(seed))
+    f = Chain.from_model(replace(nominal, compliance=None)).forward(theta)
+    g = Chain.from_model(replace(calibrated, compliance=None)).forward(theta)
+    x, y = closed_form(f, g)
+    reach = max(float(np.max(np.linalg.norm(g[:, :3, 3] - g[:, :3, 3].mean(axis=0), axis=1))),
+                1e-12)
+    fit = least_squares(_residual, np.concatenate([se3.log(x), se3.log(y)]),
+                        args=(f, g, 1.0, 1.0 / reach), method="lm", xtol=1e-15, ftol=1e-15)
+    x, y = se3.exp(fit.x[:6]), se3.exp(fit.x[6:])
+    dp = g[:, :3, 3] - (x @ f @ y)[:, :3, 3]
+    return Alignment(x, y, float(np.sqrt(np.mean(se3.dot(dp, dp)))), poses)
+
+
+def express_in(model: Model, base: Array) -> Model:
+    """``model`` re-expressed in another frame: ``base`` (4, 4, model unit) is that frame
+    in the model's current one (e.g. measurement ← base_link), so twists become
+    Ad_{base⁻¹} ξₖ, the tool base⁻¹ · tool and the compliance term's gravity and masses
+    move with them (targets are in the tool frame and stay). g_new(θ) = base⁻¹ g(θ)."""
+    inv = se3.inverse(np.asarray(base, dtype=float))
+    ad = se3.adjoint(inv)
+    joints = tuple(replace(j, twist=ad @ j.twist) for j in model.joints)
+    comp = None if model.compliance is None else model.compliance.moved(inv)
+    return replace(model, joints=joints, tool=inv @ model.tool, compliance=comp)
