@@ -17,6 +17,7 @@ from poe_calibration.cli.common import (
 from poe_calibration.cli.main import COMMANDS
 
 if TYPE_CHECKING:
+    from poe_calibration.core.choice.options import Options
     from poe_calibration.core.choice.result import Result
     from poe_calibration.core.measurement.frames import FramesEstimate
     from poe_calibration.core.measurement.samples import Samples
@@ -41,6 +42,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         "samples file's name in the working directory)")
     p.add_argument("--json", action="store_true",
                    help="print the fit and its residuals as JSON (the keys of replay --json)")
+    p.add_argument("--report", type=Path, metavar="DIR",
+                   help="write the HTML report replay --report writes (DIR/index.html), "
+                        "with its held-out check")
     p.set_defaults(run=run)
 
 
@@ -125,7 +129,9 @@ def run(args: argparse.Namespace) -> int:
     offered = relations_note(model)
     if offered:
         extra["undeclared_relations"] = offered
-    save_result(out, result, source=str(args.samples), extra=extra)
+    save_result(out, result, source=str(args.samples), extra=extra, nominal=model)
+    if args.report:
+        _report(args, model, samples, result, opt)
     if args.json:
         from poe_calibration.cli.common import write_json
         from poe_calibration.io.format import summary_dict
@@ -140,6 +146,22 @@ def run(args: argparse.Namespace) -> int:
               f"--method constrained)")
     print(f"  wrote {out}")
     return 0
+
+
+def _report(args: argparse.Namespace, model: Model, samples: Samples, result: Result,
+            opt: Options) -> None:
+    """The HTML report of ``io.report`` (matplotlib only when asked), as replay's; the
+    nominal shown is the one the fit started from (moved onto estimated frames)."""
+    import sys
+
+    from poe_calibration.core.analysis.holdout import hold_out
+    from poe_calibration.core.measurement.frames import apply_frames
+    from poe_calibration.io.report import write_report
+
+    start = model if result.frames is None else apply_frames(model, result.frames)
+    page = write_report(args.report, start, result, None, samples=samples,
+                        source=str(args.samples), held_out=hold_out(model, samples, opt))
+    print(f"  wrote {page}", file=sys.stderr if args.json else sys.stdout)
 
 
 def relations_note(model: Model) -> list[str]:

@@ -1,4 +1,4 @@
-"""A self-contained HTML report of a bag replay and its calibration.
+"""A self-contained HTML report of a calibration: of a bag replay, or of a samples file.
 
 ``write_report(DIR, ...)`` writes ``DIR/index.html``: one page, every figure a PNG
 embedded as base64 (matplotlib, Agg backend), no external files. It shows
@@ -12,8 +12,11 @@ embedded as base64 (matplotlib, Agg backend), no external files. It shows
   joints), ratio and pitch changes, and the tool frame's change (``core.analysis.compare``);
 * identifiability: the singular values of the scaled, whitened Jacobian at the nominal
   model, the numerical rank against the parameter count and 4r + 2t + 6;
-* the session: messages rejected by reason, dwells that gave no sample and why, clock
-  jumps and the clock offset (estimated or given).
+* the session (a replay): messages rejected by reason, dwells that gave no sample and
+  why, clock jumps and the clock offset (estimated or given).
+
+``replay --report`` and ``calibrate --report`` write it alike; a samples file has no
+session, so its page has every section but the last.
 
 The report computes nothing of its own: errors come from ``core.analysis.metrics``, the
 corrections from ``core.analysis.compare`` and the held-out identification from the caller;
@@ -44,6 +47,7 @@ from poe_calibration.core.analysis.compare import JointCorrection, joint_correct
 from poe_calibration.core.analysis.holdout import HeldOut
 from poe_calibration.core.analysis.metrics import sample_errors
 from poe_calibration.core.choice.result import Result, compliance_decision
+from poe_calibration.core.measurement.samples import Samples
 from poe_calibration.core.model.model import Model, counts, identifiable_dimension
 from poe_calibration.io.format import angle, length, number
 from poe_calibration.session.replay import ReplayOutcome
@@ -187,20 +191,26 @@ def _residual_rows(rows: dict[str, Errors], unit: str) -> list[list[str]]:
 RESIDUAL_HEADER = ["", "RMS position", "max position", "RMS orientation", "max orientation"]
 
 
-def _intro(model: Model, result: Result, outcome: ReplayOutcome) -> str:
-    stats, info = outcome.stats, outcome.info
+def _intro(model: Model, result: Result, outcome: ReplayOutcome | None,
+           samples: Samples, source: str) -> str:
     created = _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
+    if outcome is None:
+        kind = "target positions" if samples.position_only else "tool poses"
+        what = (f"Samples <code>{html.escape(source)}</code> ({len(samples)} {kind})")
+    else:
+        stats, info = outcome.stats, outcome.info
+        what = (f"Bag <code>{html.escape(str(info.path))}</code> ({stats.joint_messages} "
+                f"joint states on <code>{html.escape(outcome.joint_topic)}</code>, "
+                f"{stats.pose_messages} poses on <code>{html.escape(outcome.pose_topic)}"
+                f"</code>, {number(stats.bag_duration)} s)")
     return (
-        f"<p class='note'>Bag <code>{html.escape(str(info.path))}</code> "
-        f"({stats.joint_messages} joint states on <code>{html.escape(outcome.joint_topic)}"
-        f"</code>, {stats.pose_messages} poses on <code>{html.escape(outcome.pose_topic)}"
-        f"</code>, {number(stats.bag_duration)} s). Model <code>{html.escape(model.name)}"
+        f"<p class='note'>{what}. Model <code>{html.escape(model.name)}"
         f"</code>, lengths in {model.length_unit}. Method {result.method}, weighting "
         f"{result.weighting}. Written {created}.</p>")
 
 
-def _summary(result: Result, outcome: ReplayOutcome) -> str:
-    stats, unit = outcome.stats, result.model.length_unit
+def _summary(result: Result, outcome: ReplayOutcome | None) -> str:
+    unit = result.model.length_unit
     rows = [[label, length(s.rms_position, unit), length(s.max_position, unit),
              angle(s.rms_orientation), angle(s.max_orientation)]
             for label, s in (("nominal", result.before), ("calibrated", result.after))]
@@ -208,6 +218,9 @@ def _summary(result: Result, outcome: ReplayOutcome) -> str:
              f"<p>{result.samples_used} samples, {result.parameters} parameters, rank "
              f"{result.rank}; {'converged' if result.converged else '<b>not converged</b>'} "
              f"({html.escape(result.reason)}) after {result.iterations} iterations.</p>"]
+    if outcome is None:
+        return "\n".join(parts)
+    stats = outcome.stats
     if stats.time_offset_estimated:
         parts.append(f"<p>Clock offset (tracker to robot clock, added to pose stamps): "
                      f"<b>{number(stats.time_offset * 1e3, 4)} ms</b>, estimated from the two "
@@ -220,8 +233,8 @@ def _summary(result: Result, outcome: ReplayOutcome) -> str:
     return "\n".join(parts)
 
 
-def _held_out_section(model: Model, outcome: ReplayOutcome, held: HeldOut | None) -> str:
-    samples, unit = outcome.samples, model.length_unit
+def _held_out_section(model: Model, samples: Samples, held: HeldOut | None) -> str:
+    unit = model.length_unit
     parts = ["<h2>Held-out check</h2>"]
     if held is None:
         return parts[0] + "<p class='note'>No held-out check was asked for.</p>"
@@ -341,31 +354,38 @@ def _session(outcome: ReplayOutcome) -> str:
 
 
 def write_report(directory: str | Path, model: Model, result: Result,
-                 outcome: ReplayOutcome, *, held_out: HeldOut | None = None,
-                 title: str = "") -> Path:
+                 outcome: ReplayOutcome | None, *, held_out: HeldOut | None = None,
+                 title: str = "", samples: Samples | None = None, source: str = "") -> Path:
     """Write ``directory/index.html`` (created if needed); returns its path.
 
     Args:
         directory: output folder.
-        model: the nominal model.
+        model: the nominal model (as the fit started from it).
         result: the identification on all captured samples.
-        outcome: the replay that captured them.
+        outcome: the replay that captured them; None for a samples file.
         held_out: the held-out check to show (``core.analysis.holdout.hold_out``), if any.
-        title: page title (default: model and bag names).
+        title: page title (default: model and bag or samples file names).
+        samples: the samples, without a replay (default: the replay's).
+        source: the samples file's name, without a replay.
     """
-    samples = outcome.samples
+    if samples is None:
+        if outcome is None:
+            raise ValueError("write_report needs the replay outcome or the samples")
+        samples = outcome.samples
     out = Path(directory)
     out.mkdir(parents=True, exist_ok=True)
     mask = held_out.mask if held_out is not None else np.zeros(len(samples), dtype=bool)
     sections = [
-        _intro(model, result, outcome), _summary(result, outcome),
+        _intro(model, result, outcome, samples, source), _summary(result, outcome),
         "<h2>Residuals per sample</h2>",
         _fig_residuals(sample_errors(model, samples), sample_errors(result.model, samples),
                        model.length_unit, mask),
-        _held_out_section(model, outcome, held_out), _corrections(model, result),
-        _compliance_section(result, samples.theta),
-        _identifiability(model, result), _session(outcome)]
-    page_title = title or f"Calibration of {model.name} from {outcome.info.path.name}"
+        _held_out_section(model, samples, held_out), _corrections(model, result),
+        _compliance_section(result, samples.theta), _identifiability(model, result)]
+    if outcome is not None:
+        sections.append(_session(outcome))
+    origin = outcome.info.path.name if outcome is not None else Path(source).name
+    page_title = title or f"Calibration of {model.name} from {origin}"
     page = out / "index.html"
     page.write_text(PAGE.substitute(title=html.escape(page_title), css=_CSS,
                                     sections="\n".join(sections)), encoding="utf-8")
