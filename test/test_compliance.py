@@ -371,9 +371,10 @@ def test_convert_writes_the_term_beside_a_urdf(nominal: Model, truth: Model,
 
     result = identify(nominal, _samples(truth, 100, seed=14),
                       Options(method="free", compliance="on"))
-    save_result(tmp_path / "r.yaml", result)
+    save_result(tmp_path / "r.yaml", result, nominal=nominal)
     out = subprocess.run([sys.executable, "-m", "poe_calibration.cli.main", "convert",
-                          str(tmp_path / "r.yaml"), str(tmp_path / "robot.urdf")],
+                          str(tmp_path / "r.yaml"), str(tmp_path / "robot.urdf"),
+                          "--measurement-is-base"],  # the paper's models: measurement frame
                          check=True, capture_output=True, text=True).stdout
     assert "URDF cannot express joint compliance" in out
     beside = tmp_path / "robot.compliance.yaml"

@@ -127,7 +127,7 @@ def test_ur_kinematics_file_reproduces_the_model(tmp_path: Path) -> None:
 
 
 def test_ur_kinematics_of_the_nominal_dh_has_no_tool_correction(tmp_path: Path) -> None:
-    from poe_calibration.io.robot_kinematics import ur_kinematics
+    from poe_calibration.io.ur_kinematics import ur_kinematics
 
     fix = ur_kinematics(_ur_model())["tool0_correction"]
     assert max(abs(v) for v in fix.values()) < 1e-9, fix

@@ -10,7 +10,15 @@ exact when the model keeps the joint relations a DH chain assumes (e.g. after a
 constrained calibration); the FK of the written file is checked against the model.
 ``--to joint-origins`` writes the joints of that same URDF (template or generated) as a
 YAML of origins (xyz, rpy) and axes that a xacro can load; ``--to ur`` the kinematics
-file ur_description reads (:mod:`.io.robot_kinematics`).
+file ur_description reads (:mod:`.io.ur_kinematics`; ``--template``: ur_description's
+default_kinematics.yaml of the robot, where the link frames are kept).
+
+Every export is in the robot's base frame. A RESULT.yaml is in the measurement frame:
+with an estimated measurement<-base transform (``calibrate --estimate-frames``) it is
+re-expressed in the base frame and the transform is written beside the export
+(OUT.tf_static.yaml); without one it is written only when its frame is the nominal's
+base frame (:func:`poe_calibration.io.result.in_base_frame`), or with
+``--measurement-is-base``.
 """
 
 from __future__ import annotations
@@ -27,6 +35,7 @@ from poe_calibration.core.model.dh import model_to_dh
 from poe_calibration.core.model.kinematics import Chain
 from poe_calibration.core.model.model import Model, random_theta
 from poe_calibration.errors import ConfigError, ModelError
+from poe_calibration.io.compliance_yaml import fitted
 from poe_calibration.io.dh import dh_from_dict, save_dh
 from poe_calibration.io.model_yaml import model_from_dict, save_model
 from poe_calibration.io.urdf import (
@@ -51,8 +60,19 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                                        "or rewrite a template; generated URDF: base_link)")
     p.add_argument("--tip-link", help="URDF: the chain's tip (tool) link (required to read a "
                                       "URDF or rewrite a template; generated URDF: tool0)")
-    p.add_argument("--template", help="writing a URDF: the URDF to rewrite (default: generate "
-                                      "one from the model)")
+    p.add_argument("--template", help="writing a URDF: the URDF to rewrite; --to ur: "
+                                      "ur_description's default_kinematics.yaml of the "
+                                      "robot, whose link frames are kept (default: a URDF "
+                                      "generated from the model; for --to ur the frames "
+                                      "placed as ur_description places them, on the "
+                                      "model's axes)")
+    p.add_argument("--measurement-is-base", action="store_true",
+                   help="a RESULT.yaml without an estimated measurement<-base transform: "
+                        "write its measurement frame as the robot's base frame (default: "
+                        "refused when that frame is not the nominal's base frame)")
+    p.add_argument("--measurement-frame", default="measurement", metavar="FRAME",
+                   help="the measurement frame's name in OUT.tf_static.yaml (default "
+                        "measurement)")
     p.add_argument("--length-unit", choices=("m", "mm"), default=None,
                    help="reading a URDF: the model's length unit (default m)")
     p.set_defaults(run=run)
@@ -83,51 +103,35 @@ def _check(model: Model, fk, what: str) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from poe_calibration.cli.common import report_warnings
+    from poe_calibration.io.result import in_base_frame
+
     src, out = Path(args.input), Path(args.output)
     model = _read(src, args)
     kind = args.to or ("urdf" if out.suffix == ".urdf" else "model")
-    beside = None
-    if kind != "model" and model.compliance is not None:
-        beside = _write_compliance(model, out)
+    model, base, notes = in_base_frame(model, str(src), as_is=args.measurement_is_base)
+    report_warnings(notes, "convert")
+    compliant = model if kind != "model" and fitted(model.compliance) else None
+    if kind != "model":
         model = replace(model, compliance=None)
+    transforms = []
+    if base is not None:
+        from poe_calibration.io.handoff import static_transform
+
+        g = base.copy()
+        g[:3, 3] *= model.metres_per_unit
+        transforms.append(static_transform(
+            args.measurement_frame, args.base_link or "base_link", g,
+            f"the estimated measurement<-base transform of {src.name} "
+            "(calibration.frames.base): the export is in the base frame"))
     if kind == "model":
-        save_model(out, model, header=f"Converted from {src}.")
-    elif kind == "ur":  # ur_description's kinematics_params_file (io.robot_kinematics)
-        from poe_calibration.io.robot_kinematics import save_ur_kinematics
-
-        save_ur_kinematics(out, model)
+        save_model(out, model, header=f"Converted from {src}"
+                   + (" into the robot's base frame." if base is not None else "."))
+    elif kind == "ur":
+        transforms += _write_ur(model, out, args)
     elif kind in ("urdf", "joint-origins"):
-        if args.template:
-            if not (args.base_link and args.tip_link):
-                raise ConfigError("rewriting a --template URDF needs --base-link and "
-                                  "--tip-link (the chain's links in the template)")
-            base, tip = args.base_link, args.tip_link
-            text = model_to_urdf(model, Path(args.template), base, tip)
-        else:
-            base, tip = args.base_link or "base_link", args.tip_link or "tool0"
-            text = urdf_from_model(model, base, tip)
-            missing = missing_rate_limits(model)
-            if missing:
-                from poe_calibration.cli.common import report_warnings
-
-                report_warnings([
-                    f"the model knows no velocity/effort limits of {', '.join(missing)} "
-                    "(joint_limits in MODEL.yaml, kept from a URDF it was read from): the "
-                    "URDF says 0 for them; give --template with the robot's URDF, or add "
-                    "joint_limits: {JOINT: {velocity: V, effort: E}} (SI) to the model"],
-                    "convert")
-        if kind == "urdf":
-            out.write_text(text)
-        scale = model.metres_per_unit
-        prismatic = np.array([j.type == "prismatic" for j in model.joints])
-        _check(model, lambda th: _in_model_units(urdf_forward(
-            text, base, tip, np.where(prismatic, th * scale, th)), scale), "URDF")
-        if kind == "joint-origins":  # the same URDF's joints (io.robot_kinematics)
-            from poe_calibration.io.robot_kinematics import save_joint_origins
-
-            save_joint_origins(out, model, text, base, tip)
+        _write_urdf(model, out, kind, args)
     else:
-        from poe_calibration.cli.common import report_warnings
         from poe_calibration.core.analysis.diagnosis import dh_warnings
 
         table = model_to_dh(model, kind)
@@ -135,11 +139,85 @@ def run(args: argparse.Namespace) -> int:
         save_dh(out, table)
         report_warnings(dh_warnings(model, table.rows, kind), "convert")
     print(f"wrote {out} ({kind}, {model.n} joints, lengths in "
-          f"{'m' if kind in ('urdf', 'joint-origins', 'ur') else model.length_unit})")
-    if beside is not None:
+          f"{'m' if kind in ('urdf', 'joint-origins', 'ur') else model.length_unit}"
+          f"{', base frame' if base is not None else ''})")
+    if transforms:
+        from poe_calibration.io.handoff import beside, save_static_transforms
+
+        tf_path = beside(out, "tf_static.yaml")
+        save_static_transforms(tf_path, transforms, out)
+        pairs = ", ".join(f"{t['parent']} -> {t['child']}" for t in transforms)
+        print(f"wrote {tf_path} (to publish on /tf_static: {pairs})")
+    if compliant is not None:
+        side = _write_compliance(compliant, out)
         print(f"note: {kind.upper()} cannot express joint compliance: {out} holds the "
-              f"geometric part, the compliance term is in {beside}")
+              f"geometric part, the compliance term is in {side}")
     return 0
+
+
+def _write_urdf(model: Model, out: Path, kind: str, args: argparse.Namespace) -> None:
+    """A URDF (the template rewritten, or generated) or its joint origins, checked
+    before it is written."""
+    from poe_calibration.io.handoff import save_text
+
+    if args.template:
+        if not (args.base_link and args.tip_link):
+            raise ConfigError("rewriting a --template URDF needs --base-link and "
+                              "--tip-link (the chain's links in the template)")
+        base, tip = args.base_link, args.tip_link
+        text = model_to_urdf(model, Path(args.template), base, tip)
+    else:
+        base, tip = args.base_link or "base_link", args.tip_link or "tool0"
+        text = urdf_from_model(model, base, tip)
+        missing = missing_rate_limits(model)
+        if missing:
+            from poe_calibration.cli.common import report_warnings
+
+            report_warnings([
+                f"the model knows no velocity/effort limits of {', '.join(missing)} "
+                "(joint_limits in MODEL.yaml, kept from a URDF it was read from): the "
+                "URDF says 0 for them; give --template with the robot's URDF, or add "
+                "joint_limits: {JOINT: {velocity: V, effort: E}} (SI) to the model"],
+                "convert")
+    scale = model.metres_per_unit
+    prismatic = np.array([j.type == "prismatic" for j in model.joints])
+    _check(model, lambda th: _in_model_units(urdf_forward(
+        text, base, tip, np.where(prismatic, th * scale, th)), scale), "URDF")
+    if kind == "urdf":
+        save_text(out, text)
+    else:  # the same URDF's joints (io.robot_kinematics)
+        from poe_calibration.io.robot_kinematics import save_joint_origins
+
+        save_joint_origins(out, model, text, base, tip)
+
+
+def _write_ur(model: Model, out: Path, args: argparse.Namespace) -> list[dict[str, object]]:
+    """ur_description's kinematics file, the TCP snippet beside it; the tool0 → TCP
+    transform for /tf_static."""
+    from poe_calibration.io.handoff import beside as named
+    from poe_calibration.io.handoff import save_text, static_transform, tcp_xacro
+    from poe_calibration.io.ur_kinematics import read_reference, save_ur_kinematics
+
+    for option, value, fixed in (("--base-link", args.base_link, "base_link"),
+                                 ("--tip-link", args.tip_link, "tool0")):
+        if value not in (None, fixed):
+            raise ConfigError(
+                f"{option} {value}: ur_description's kinematics file is read between "
+                f"base_link and tool0 (its xacro fixes base_link -> base_link_inertia and "
+                f"wrist_3_link -> flange -> tool0), so the model must be base_link -> tool0 "
+                f"or a tool measured from tool0 (its offset is written as "
+                f"tool0_correction); give the model in base_link with its tool at or beyond "
+                f"tool0, or write a URDF (--to urdf --template) for another chain")
+    reference = read_reference(args.template) if args.template else None
+    correction = save_ur_kinematics(out, model, reference)
+    snippet = named(out, "tcp.xacro")
+    save_text(snippet, tcp_xacro(correction, model.name))
+    print(f"wrote {snippet} (the calibrated tool as tool0 -> tool0_calibrated: include it "
+          "in the robot's description; set the same as the controller's TCP: tcp in "
+          f"{out.name})")
+    return [static_transform("tool0", "tool0_calibrated", correction,
+                             "the calibrated tool in tool0 (tool0_correction), as the "
+                             "snippet's fixed joint: publish one or the other")]
 
 
 def _write_compliance(model: Model, out: Path) -> Path:
@@ -153,7 +231,9 @@ def _write_compliance(model: Model, out: Path) -> Path:
     body = {"model": model.name, "joints": list(model.joint_names),
             "units": {"length": model.length_unit, "angle": "rad"},
             "compliance": compliance_to_dict(model)}
-    path.write_text(f"# Joint compliance under gravity of {model.name}, beside {out.name}, "
+    from poe_calibration.io.handoff import save_text
+
+    save_text(path, f"# Joint compliance under gravity of {model.name}, beside {out.name}, "
                     f"which holds the geometric part.\n# Lengths in {model.length_unit}; "
                     "format: poe_calibration/io/compliance_yaml.py.\n"
                     + yaml.safe_dump(body, sort_keys=False, default_flow_style=None, width=100))
