@@ -29,8 +29,10 @@ README = ROOT / "README.md"
 SECTION = "## Quick start (files)"
 # what the commands write (README names each one)
 OUTPUTS = ("sim.json", "sim_samples.csv", "result.yaml", "replay_result.yaml",
-           "replay_samples.csv", "report/index.html", "poses.csv", "robot_calibrated.urdf",
-           "from_urdf.yaml", "dh.yaml")
+           "replay_samples.csv", "report/index.html", "calibration_report/index.html",
+           "poses.csv", "robot_calibrated.urdf", "from_urdf.yaml", "dh.yaml",
+           "reflectors_result.yaml", "robot_reflectors.urdf",
+           "robot_reflectors.tf_static.yaml")
 
 
 def section(text: str, title: str) -> str:
@@ -121,6 +123,46 @@ def test_quick_start_conversions_keep_fk(clone: tuple[Path, list[str]]) -> None:
     diff = Chain.from_model(back).forward(theta) - Chain.from_model(result).forward(theta)
     assert np.abs(diff[:, :3, 3]).max() < 1e-6  # mm
     assert np.abs(diff[:, :3, :3]).max() < 1e-9
+
+
+def test_quick_start_reflectors_reach_the_base_frame(clone: tuple[Path, list[str]]) -> None:
+    """The reflector walk-through: the result (tracker frame) is within 0.05 mm of the
+    true robot seen from the tracker; the URDF is in the robot's base frame, and the
+    transform beside it composed with the URDF is the result."""
+    import yaml
+
+    from poe_calibration.core.measurement.frames import express_in
+    from poe_calibration.core.spatial import se3
+    from poe_calibration.io.urdf import urdf_forward
+
+    sys.path.insert(0, str(ROOT / "config" / "paper_6dof"))
+    try:
+        import make_examples  # the truth the example was simulated from
+    finally:
+        sys.path.pop(0)
+    work, _ = clone
+    result = load_model(work / "reflectors_result.yaml")
+    truth = express_in(make_examples.true_reflectors(load_model(
+        ROOT / "config/paper_6dof/strict.yaml")), se3.inverse(make_examples.TRACKER))
+    theta = random_theta(truth, 300, np.random.default_rng(5))
+    markers = np.arange(300) % 3  # the tool frame is not identified from points: targets
+    got = Chain.from_model(result).points(theta, markers)[0]
+    want = Chain.from_model(truth).points(theta, markers)[0]
+    assert np.linalg.norm(got - want, axis=1).max() < 0.05  # mm
+    [tf] = yaml.safe_load((work / "robot_reflectors.tf_static.yaml").read_text())["transforms"]
+    base = se3.from_pose(np.array(tf["translation"]), np.array(tf["rotation"]))
+    assert (tf["parent"], tf["child"]) == ("measurement", "base_link")
+    assert abs(np.linalg.norm(base[:3, 3]) - 2.5) < 0.01  # m: the tracker's distance
+    urdf = urdf_forward((work / "robot_reflectors.urdf").read_text(), "base_link", "tool0",
+                        theta)
+    tool = Chain.from_model(result).forward(theta)
+    np.testing.assert_allclose((base @ urdf)[:, :3, 3] * 1e3, tool[:, :3, 3], atol=1e-6)
+    np.testing.assert_allclose((base @ urdf)[:, :3, :3], tool[:, :3, :3], atol=1e-9)
+    # in base_link, joint 1 is the nominal's vertical axis through the origin, to the
+    # calibration's size (the paper's truth moves it by tens of mm and a few deg)
+    z = urdf_forward((work / "robot_reflectors.urdf").read_text(), "base_link",
+                     "joint_1_link", np.zeros((1, 6)))[0]
+    assert np.linalg.norm(z[:2, 3]) < 0.1 and z[2, 2] > np.cos(np.radians(5))
 
 
 def test_simulate_samples_out_is_trial_zero(clone: tuple[Path, list[str]]) -> None:

@@ -19,7 +19,7 @@ A model file (lengths in ``units.length``: m or mm; angles in rad)::
       - {type: perpendicular, joints: [joint_1, joint_2]}
     measurement:                       # noise used to whiten (optional)
       sigma_position: 0.02             # length unit; or per axis [sx, sy, sz]
-      sigma_orientation: 0.0002        # rad; or per axis
+      sigma_orientation: 0.0002        # rad; or per axis (not needed with targets)
       noise_frame: measurement         # measurement (tracker) | tool (wrist camera)
     targets:                           # laser-tracker reflectors, tool frame (optional)
       - {name: T1, position: [0, 0, 50]}
@@ -211,7 +211,12 @@ def _sigmas(f: _Fields, value: Any,
     return f.number(value, field, positive=True), None
 
 
-def _measurement(f: _Fields, raw: Any) -> Measurement | None:
+DEFAULT_SIGMA_ORIENTATION = 2e-4  # rad: the paper's tracker, where no orientation is seen
+
+
+def _measurement(f: _Fields, raw: Any, targets: bool) -> Measurement | None:
+    """The ``measurement`` section; ``sigma_orientation`` may be left out of a model
+    with ``targets`` (position-only data has no orientation to weight)."""
     if raw is None:
         return None
     meas = f.mapping(raw, "measurement")
@@ -220,7 +225,13 @@ def _measurement(f: _Fields, raw: Any) -> Measurement | None:
         raise f.fail("measurement", f"unknown keys {sorted(unknown)}; expected "
                      "sigma_position, sigma_orientation, noise_frame")
     pos, pos_axes = _sigmas(f, meas.get("sigma_position"), "measurement.sigma_position")
-    ori, ori_axes = _sigmas(f, meas.get("sigma_orientation"), "measurement.sigma_orientation")
+    orientation = meas.get("sigma_orientation")
+    if orientation is None and not targets:
+        raise f.fail("measurement.sigma_orientation", "missing: the orientation noise "
+                     "(rad) of the measured poses; only a model with targets (position-only "
+                     "data) may leave it out")
+    ori, ori_axes = _sigmas(f, DEFAULT_SIGMA_ORIENTATION if orientation is None
+                            else orientation, "measurement.sigma_orientation")
     frame = meas.get("noise_frame")
     if frame is not None and frame not in NOISE_FRAMES:
         raise f.fail("measurement.noise_frame", f"expected one of {', '.join(NOISE_FRAMES)}, "
@@ -261,7 +272,7 @@ def model_from_dict(raw: Any, source: str = "<model>") -> Model:
     if not isinstance(ratios, list) or any(r not in names for r in ratios):
         raise f.fail("calibrate.ratios", f"expected 'all' or a list of joint names from "
                      f"{', '.join(names)}, got {ratios!r}")
-    measurement = _measurement(f, raw.get("measurement"))
+    measurement = _measurement(f, raw.get("measurement"), bool(raw.get("targets")))
     extra = {k: raw[k] for k in ("description", "calibration") if k in raw}
     if "joint_limits" in raw:
         extra["joint_limits"] = _rate_limits(f, raw["joint_limits"], names)
@@ -348,6 +359,9 @@ def model_to_dict(model: Model, calibration: dict[str, Any] | None = None) -> di
                                else meas.sigma_position),
             "sigma_orientation": (list(meas.orientation_axes) if meas.orientation_axes
                                   else meas.sigma_orientation)}
+        if model.targets and out["measurement"]["sigma_orientation"] == (
+                DEFAULT_SIGMA_ORIENTATION):  # position-only: what leaving it out reads as
+            del out["measurement"]["sigma_orientation"]
         if meas.noise_frame is not None:
             out["measurement"]["noise_frame"] = meas.noise_frame
     if model.targets:
