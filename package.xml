@@ -46,6 +46,7 @@
   <test_depend>python3-pytest</test_depend>
   <test_depend>mcap-ros2-support</test_depend>
   <test_depend>rosgraph_msgs</test_depend>
+  <test_depend>xacro</test_depend>
   <!-- the tests that drive the installed node with the ros2 command (skipped without it) -->
   <test_depend>ros2cli</test_depend>
   <test_depend>ros2interface</test_depend>

@@ -47,7 +47,7 @@ setup(
         'matplotlib',
     ],
     # what `colcon test` looks at to run the suite with pytest (not unittest)
-    extras_require={'test': ['pytest', 'mcap-ros2-support']},
+    extras_require={'test': ['pytest', 'mcap-ros2-support', 'xacro']},
     zip_safe=False,  # PEP 561: type checkers read py.typed from a folder, not an egg
     maintainer='poe_calibration maintainers',
     maintainer_email='maintainer@example.com',

@@ -31,6 +31,7 @@ KEY_MODULES = {
     "python3-numpy": "numpy", "python3-scipy": "scipy", "python3-yaml": "yaml",
     "python3-matplotlib": "matplotlib", "python3-rosbags-pip": "rosbags",
     "python3-pytest": "pytest", "mcap-ros2-support": "mcap_ros2", "rosgraph_msgs": "rosgraph_msgs",
+    "xacro": "xacro",
 }
 OPTIONAL = {"threadpoolctl"}  # no rosdep key: an accelerator the core uses when present
 

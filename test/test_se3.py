@@ -262,3 +262,27 @@ def test_frame_on_axis_sits_on_the_axis_and_keeps_the_reference_x() -> None:
     # a reference x along the axis: its y stands in
     g = se3.frame_on_axis(np.array([1.0, 0, 0]), np.zeros(3), np.eye(4))
     np.testing.assert_allclose(g[:3, :3], [[0, 0, 1], [1, 0, 0], [0, 1, 0]], atol=1e-12)
+
+
+def test_rpy_is_scipys_fixed_axis_triple_and_exact_at_gimbal_lock() -> None:
+    """se3.from_rpy is scipy's Rz(y) Ry(p) Rx(r); se3.rpy inverts it to round-off,
+    including at and within round-off of pitch ±pi/2, where yaw and roll merge, without
+    a warning (scipy warns there)."""
+    import warnings
+
+    rots = Rotation.random(500, random_state=3)
+    angles = rots.as_euler("xyz")
+    np.testing.assert_allclose(se3.from_rpy(angles), rots.as_matrix(), atol=1e-15)
+    np.testing.assert_allclose(se3.rpy(rots.as_matrix()), angles, atol=1e-12)
+    pitches = np.pi / 2 + np.array([0.0, 1e-15, -1e-15, 1e-13, -1e-9, 1e-6])
+    near = np.array([[r, s * p, y] for r in (0.3, -2.0) for y in (1.2, -0.4)
+                     for s in (1, -1) for p in pitches])
+    matrices = se3.from_rpy(near)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        back = se3.rpy(matrices)
+    np.testing.assert_allclose(se3.from_rpy(back), matrices, atol=2e-14)
+    assert np.all(np.abs(back[:, 1]) <= np.pi / 2 + 1e-12)
+    g = se3.pose_rpy([1.0, 2, 3], near[0])
+    np.testing.assert_allclose(g[:3, :3], matrices[0])
+    np.testing.assert_allclose(g[:3, 3], [1, 2, 3])

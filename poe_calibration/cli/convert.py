@@ -141,6 +141,10 @@ def run(args: argparse.Namespace) -> int:
     print(f"wrote {out} ({kind}, {model.n} joints, lengths in "
           f"{'m' if kind in ('urdf', 'joint-origins', 'ur') else model.length_unit}"
           f"{', base frame' if base is not None else ''})")
+    if kind == "ur":
+        print(f"wrote {out.with_name(out.stem + '.tcp.xacro')} (the calibrated tool as tool0 "
+              "-> tool0_calibrated, to include in the robot's description; the same as the "
+              f"controller's TCP: tcp in {out.name})")
     if transforms:
         from poe_calibration.io.handoff import beside, save_static_transforms
 
@@ -210,11 +214,7 @@ def _write_ur(model: Model, out: Path, args: argparse.Namespace) -> list[dict[st
                 f"tool0, or write a URDF (--to urdf --template) for another chain")
     reference = read_reference(args.template) if args.template else None
     correction = save_ur_kinematics(out, model, reference)
-    snippet = named(out, "tcp.xacro")
-    save_text(snippet, tcp_xacro(correction, model.name))
-    print(f"wrote {snippet} (the calibrated tool as tool0 -> tool0_calibrated: include it "
-          "in the robot's description; set the same as the controller's TCP: tcp in "
-          f"{out.name})")
+    save_text(named(out, "tcp.xacro"), tcp_xacro(correction, model.name))
     return [static_transform("tool0", "tool0_calibrated", correction,
                              "the calibrated tool in tool0 (tool0_correction), as the "
                              "snippet's fixed joint: publish one or the other")]

@@ -71,8 +71,9 @@ def tcp_xacro(correction: Array, model: str, parent: str = "tool0",
     calibrated tool (``correction``: the tool in ``parent``, 4x4, m)."""
     xyz = " ".join(_num(v) for v in correction[:3, 3])
     rpy = " ".join(_num(v) for v in se3.rpy(correction[:3, :3]))
+    name = model.replace("--", "- -")  # no double hyphen inside an XML comment
     return f"""<?xml version="1.0"?>
-<!-- Calibrated tool of {model} (poe-calibrate convert --to ur): the model's tool in
+<!-- Calibrated tool of {name} (poe-calibrate convert, to ur): the model's tool in
      {parent}, which ur_description's kinematics file cannot hold (tool0_correction).
      Include it in the description that includes ur_description's ur_macro.xacro and
      call it after the arm: <xacro:calibrated_tcp tf_prefix="${{tf_prefix}}"/>. -->
