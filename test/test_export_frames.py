@@ -233,3 +233,31 @@ def test_a_nominal_model_is_its_own_base_frame(robot: dict) -> None:
     assert not out.with_name(f"{out.stem}.tf_static.yaml").exists()
     assert not out.with_name(f"{out.stem}.compliance.yaml").exists()
     assert "terms" not in yaml.safe_load(source.read_text())["compliance"]
+
+
+@pytest.mark.parametrize(("section", "value", "field"), [
+    ("frames", {"base": [[1, 0, 0], [0, 1, 0]]}, "calibration.frames.base"),
+    ("frames", {"base": [[2, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]},
+     "calibration.frames.base"),
+    ("frames", "here", "calibration.frames"),
+    ("base_alignment", {"base": "identity"}, "calibration.base_alignment.base")])
+def test_a_malformed_frame_field_names_the_file_and_field(robot: dict, section: str,
+                                                          value: object,
+                                                          field: str) -> None:
+    data = yaml.safe_load(robot["tracker"].read_text())
+    data["calibration"][section] = value
+    bad = robot["folder"] / "bad_result.yaml"
+    bad.write_text(yaml.safe_dump(data))
+    proc, out = convert(robot, bad, "urdf")
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr, proc.stderr
+    assert str(bad) in proc.stderr and f"field {field}" in proc.stderr, proc.stderr
+    assert not out.exists()
+
+
+def test_the_measurement_frame_is_named_as_asked(robot: dict) -> None:
+    proc, out = convert(robot, robot["estimated"], "dh", "--measurement-frame", "tracker")
+    assert proc.returncode == 0, proc.stderr
+    [entry] = yaml.safe_load(out.with_name(f"{out.stem}.tf_static.yaml").read_text()
+                             )["transforms"]
+    assert entry["parent"] == "tracker" and "--frame-id tracker" in entry["command"]
+    assert "--child-frame-id base_link" in entry["command"]

@@ -104,6 +104,7 @@ def _check(model: Model, fk, what: str) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from poe_calibration.cli.common import report_warnings
+    from poe_calibration.io.handoff import beside
     from poe_calibration.io.result import in_base_frame
 
     src, out = Path(args.input), Path(args.output)
@@ -142,11 +143,11 @@ def run(args: argparse.Namespace) -> int:
           f"{'m' if kind in ('urdf', 'joint-origins', 'ur') else model.length_unit}"
           f"{', base frame' if base is not None else ''})")
     if kind == "ur":
-        print(f"wrote {out.with_name(out.stem + '.tcp.xacro')} (the calibrated tool as tool0 "
+        print(f"wrote {beside(out, 'tcp.xacro')} (the calibrated tool as tool0 "
               "-> tool0_calibrated, to include in the robot's description; the same as the "
               f"controller's TCP: tcp in {out.name})")
     if transforms:
-        from poe_calibration.io.handoff import beside, save_static_transforms
+        from poe_calibration.io.handoff import save_static_transforms
 
         tf_path = beside(out, "tf_static.yaml")
         save_static_transforms(tf_path, transforms, out)
@@ -198,8 +199,7 @@ def _write_urdf(model: Model, out: Path, kind: str, args: argparse.Namespace) ->
 def _write_ur(model: Model, out: Path, args: argparse.Namespace) -> list[dict[str, object]]:
     """ur_description's kinematics file, the TCP snippet beside it; the tool0 → TCP
     transform for /tf_static."""
-    from poe_calibration.io.handoff import beside as named
-    from poe_calibration.io.handoff import save_text, static_transform, tcp_xacro
+    from poe_calibration.io.handoff import beside, save_text, static_transform, tcp_xacro
     from poe_calibration.io.ur_kinematics import read_reference, save_ur_kinematics
 
     for option, value, fixed in (("--base-link", args.base_link, "base_link"),
@@ -214,7 +214,7 @@ def _write_ur(model: Model, out: Path, args: argparse.Namespace) -> list[dict[st
                 f"tool0, or write a URDF (--to urdf --template) for another chain")
     reference = read_reference(args.template) if args.template else None
     correction = save_ur_kinematics(out, model, reference)
-    save_text(named(out, "tcp.xacro"), tcp_xacro(correction, model.name))
+    save_text(beside(out, "tcp.xacro"), tcp_xacro(correction, model.name))
     return [static_transform("tool0", "tool0_calibrated", correction,
                              "the calibrated tool in tool0 (tool0_correction), as the "
                              "snippet's fixed joint: publish one or the other")]

@@ -227,7 +227,18 @@ def in_base_frame(model: Model, source: str, *, as_is: bool = False,
     limits = f"{limit_m:g} {unit} or {np.degrees(BASE_TURN_LIMIT_RAD):g} deg"
     if frames is not None and frames.get("base") is not None:
         base = _matrix(frames["base"], "calibration.frames.base", source)
-        return express_in(model, base), base, []
+        notes = []
+        if aligned is not None and aligned.get("base") is not None:
+            rest = se3.inverse(base) @ _matrix(aligned["base"],
+                                               "calibration.base_alignment.base", source)
+            shift = float(np.linalg.norm(rest[:3, 3]))
+            turn = float(se3.rotation_angle(rest[:3, :3]))
+            if shift > limit_m or turn > BASE_TURN_LIMIT_RAD:
+                notes.append(f"{source}: in the base frame of its estimated transform, the "
+                             f"calibrated base still lies {shift:.4g} {unit} and "
+                             f"{np.degrees(turn):.3g} deg from the nominal's (more than "
+                             f"{limits}): the fit moved the whole robot; check the result")
+        return express_in(model, base), base, notes
     if as_is:
         return model, None, [f"{source}: written in its measurement frame as the robot's "
                                     f"base frame ({force_option})"]
