@@ -261,3 +261,15 @@ def test_the_measurement_frame_is_named_as_asked(robot: dict) -> None:
                              )["transforms"]
     assert entry["parent"] == "tracker" and "--frame-id tracker" in entry["command"]
     assert "--child-frame-id base_link" in entry["command"]
+
+
+def test_an_estimated_frame_that_leaves_the_base_far_is_said(robot: dict) -> None:
+    """A frames.base that does not take the tracker out (here the identity) is applied
+    as given, and convert says how far the nominal's base still is."""
+    data = yaml.safe_load(robot["tracker"].read_text())
+    data["calibration"]["frames"] = {"base": np.eye(4).tolist()}
+    odd = robot["folder"] / "odd_result.yaml"
+    odd.write_text(yaml.safe_dump(data))
+    proc, _ = convert(robot, odd, "urdf")
+    assert proc.returncode == 0, proc.stderr
+    assert "still lies 2500 mm and 30 deg from the nominal's" in proc.stderr, proc.stderr

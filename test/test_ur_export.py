@@ -133,8 +133,12 @@ def test_tool0_times_the_correction_is_the_calibrated_model(nominal: Model, tmp_
 def test_the_tcp_snippet_renders_with_xacro(nominal: Model, tmp_path: Path) -> None:
     """xacro includes OUT.tcp.xacro in a description and calls its macro, plain and
     with a tf_prefix: the fixed joint is the correction."""
-    xacro = pytest.importorskip("xacro")
     import xml.etree.ElementTree as ET
+
+    try:
+        import xacro  # a test dependency (requirements.txt, package.xml)
+    except ImportError:
+        pytest.skip("xacro is not installed (pip install xacro)")
 
     data = export(tmp_path, calibrated(nominal, se3.exp(np.array([0, 0, 80.0, 0, 0.5, 0]))))
     top = tmp_path / "robot.urdf.xacro"

@@ -61,11 +61,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--tip-link", help="URDF: the chain's tip (tool) link (required to read a "
                                       "URDF or rewrite a template; generated URDF: tool0)")
     p.add_argument("--template", help="writing a URDF: the URDF to rewrite; --to ur: "
-                                      "ur_description's default_kinematics.yaml of the "
-                                      "robot, whose link frames are kept (default: a URDF "
-                                      "generated from the model; for --to ur the frames "
-                                      "placed as ur_description places them, on the "
-                                      "model's axes)")
+                                      "ur_description's stock kinematics file of the robot "
+                                      "type (its config/<type>/), whose link frames are "
+                                      "kept (default: a URDF generated from the model; for "
+                                      "--to ur the frames placed as ur_description places "
+                                      "them, on the model's axes)")
     p.add_argument("--measurement-is-base", action="store_true",
                    help="a RESULT.yaml without an estimated measurement<-base transform: "
                         "write its measurement frame as the robot's base frame (default: "

@@ -15,7 +15,7 @@ the spatial error log(g_meas g⁻¹) to be near-linear. (∗) is the AX = YB pro
 
 Rotations: R_F R_Y − R_W R_G = 0 is linear in vec(R_Y), vec(R_W) (Kronecker form,
 (I ⊗ R_F) vec R_Y − (R_Gᵀ ⊗ I) vec R_W = 0); the null vector of the stacked system is
-scaled, signed to det > 0 and projected onto SO(3) by scipy's Rotation.from_matrix.
+scaled, signed to det > 0 and projected onto SO(3) (the nearest rotation, by SVD).
 Translations: R_F t_Y − t_W = R_W t_G − t_F, linear least squares. An optional
 Gauss–Newton refinement (scipy least_squares on the whitened residual) then polishes X
 and Y. After :func:`apply_frames` (ξₖ ← Ad_X ξₖ, Γ ← X Γ Y, eq. 1 with g_new(θ) =
@@ -37,8 +37,6 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.optimize import least_squares
-from scipy.spatial.transform import Rotation
 
 from poe_calibration.core.errors import InsufficientDataError, ModelError
 from poe_calibration.core.measurement import sanity
@@ -73,8 +71,9 @@ def _rotation(m: Array) -> Array:
     if abs(det) < 1e-300:
         raise InsufficientDataError("the samples do not determine the frame rotations "
                                     "(degenerate rotation system)")
-    m = m * np.sign(det) / abs(det) ** (1 / 3)
-    return Rotation.from_matrix(m).as_matrix()
+    u, _, vt = np.linalg.svd(m * np.sign(det))
+    u[:, 2] *= np.sign(np.linalg.det(u @ vt))  # det +1: the nearest rotation
+    return u @ vt
 
 
 def closed_form(nominal: Array, measured: Array) -> tuple[Array, Array]:
@@ -110,9 +109,10 @@ def _residual(params: Array, nominal: Array, measured: Array, sigma_p: float,
     """Whitened tool-position and orientation errors of X · g_nom · Y."""
     x, y = se3.exp(params[:6]), se3.exp(params[6:])
     model = x @ nominal @ y
-    rot = Rotation.from_matrix(measured[:, :3, :3] @ np.swapaxes(model[:, :3, :3], 1, 2))
+    rot = measured[:, :3, :3] @ np.swapaxes(model[:, :3, :3], 1, 2)
     dp = measured[:, :3, 3] - model[:, :3, 3]
-    return np.concatenate([dp / sigma_p, rot.as_rotvec() / sigma_o], axis=1).ravel()
+    rotvec = se3.log_rt(rot, np.zeros((len(rot), 3)))[:, 3:]
+    return np.concatenate([dp / sigma_p, rotvec / sigma_o], axis=1).ravel()
 
 
 def estimate_frames(model: Model, samples: Samples, *, refine: bool = True,
@@ -145,6 +145,8 @@ def estimate_frames(model: Model, samples: Samples, *, refine: bool = True,
     before = ResidualStats.of(measured, nominal)
     closed = ResidualStats.of(measured, x @ nominal @ y)
     if refine:
+        from scipy.optimize import least_squares
+
         meas = model.default_measurement()
         sp = _one(sigma_position) or meas.sigma_position
         so = _one(sigma_orientation) or meas.sigma_orientation
@@ -174,6 +176,8 @@ def register_points(measured: Array, predicted: Array) -> Array:
         raise InsufficientDataError(
             "the model puts the measured targets on one line: the frame's rotation is not "
             "determined; add samples moving more joints", needed=3, have=len(measured))
+    from scipy.spatial.transform import Rotation
+
     rot = Rotation.align_vectors(measured - cx, predicted - cp)[0].as_matrix()
     x = np.eye(4)
     x[:3, :3], x[:3, 3] = rot, cx - rot @ cp
@@ -207,6 +211,8 @@ def _point_frames(model: Model, samples: Samples, refine: bool) -> FramesEstimat
 def _polish_points(model: Model, samples: Samples,
                    x: Array) -> tuple[Array, Array, ResidualStats]:
     """X and the measured targets' positions by least squares from the closed form."""
+    from scipy.optimize import least_squares
+
     g = Chain.from_model(model).forward(samples.theta)
     nominal = np.array([t.position for t in model.targets], dtype=float)
     seen = np.unique(samples.target_index)
@@ -287,9 +293,8 @@ class Alignment:
 def align_models(nominal: Model, calibrated: Model, *, poses: int = ALIGNMENT_POSES,
                  seed: int = 0) -> Alignment:
     """X, Y of (∗) for the geometry of two models with the same joints and length unit
-    (compliance left out): the closed form of :func:`closed_form` on their forward kinematics,
-    polished by least squares with orientation errors weighted by the robot's size, so
-    that a radian counts as much as the reach."""
+    (compliance left out): :func:`closed_form` on their forward kinematics, exact for
+    models that differ by frames alone (numpy only: writing a result loads no scipy)."""
     from poe_calibration.core.model.model import random_theta
 
     if (nominal.joint_names, nominal.length_unit) != (calibrated.joint_names,
@@ -302,11 +307,6 @@ def align_models(nominal: Model, calibrated: Model, *, poses: int = ALIGNMENT_PO
     f = Chain.from_model(replace(nominal, compliance=None)).forward(theta)
     g = Chain.from_model(replace(calibrated, compliance=None)).forward(theta)
     x, y = closed_form(f, g)
-    reach = max(float(np.max(np.linalg.norm(g[:, :3, 3] - g[:, :3, 3].mean(axis=0), axis=1))),
-                1e-12)
-    fit = least_squares(_residual, np.concatenate([se3.log(x), se3.log(y)]),
-                        args=(f, g, 1.0, 1.0 / reach), method="lm", xtol=1e-15, ftol=1e-15)
-    x, y = se3.exp(fit.x[:6]), se3.exp(fit.x[6:])
     dp = g[:, :3, 3] - (x @ f @ y)[:, :3, 3]
     return Alignment(x, y, float(np.sqrt(np.mean(se3.dot(dp, dp)))), poses)
 
