@@ -15,7 +15,7 @@ the spatial error log(g_meas g⁻¹) to be near-linear. (∗) is the AX = YB pro
 
 Rotations: R_F R_Y − R_W R_G = 0 is linear in vec(R_Y), vec(R_W) (Kronecker form,
 (I ⊗ R_F) vec R_Y − (R_Gᵀ ⊗ I) vec R_W = 0); the null vector of the stacked system is
-scaled, signed to det > 0 and projected onto SO(3) by scipy's Rotation.from_matrix.
+scaled, signed to det > 0 and projected onto SO(3) (the nearest rotation, by SVD).
 Translations: R_F t_Y − t_W = R_W t_G − t_F, linear least squares. An optional
 Gauss–Newton refinement (scipy least_squares on the whitened residual) then polishes X
 and Y. After :func:`apply_frames` (ξₖ ← Ad_X ξₖ, Γ ← X Γ Y, eq. 1 with g_new(θ) =
@@ -37,8 +37,6 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.optimize import least_squares
-from scipy.spatial.transform import Rotation
 
 from poe_calibration.core.errors import InsufficientDataError, ModelError
 from poe_calibration.core.measurement import sanity
@@ -73,8 +71,9 @@ def _rotation(m: Array) -> Array:
     if abs(det) < 1e-300:
         raise InsufficientDataError("the samples do not determine the frame rotations "
                                     "(degenerate rotation system)")
-    m = m * np.sign(det) / abs(det) ** (1 / 3)
-    return Rotation.from_matrix(m).as_matrix()
+    u, _, vt = np.linalg.svd(m * np.sign(det))
+    u[:, 2] *= np.sign(np.linalg.det(u @ vt))  # det +1: the nearest rotation
+    return u @ vt
 
 
 def closed_form(nominal: Array, measured: Array) -> tuple[Array, Array]:
@@ -110,9 +109,10 @@ def _residual(params: Array, nominal: Array, measured: Array, sigma_p: float,
     """Whitened tool-position and orientation errors of X · g_nom · Y."""
     x, y = se3.exp(params[:6]), se3.exp(params[6:])
     model = x @ nominal @ y
-    rot = Rotation.from_matrix(measured[:, :3, :3] @ np.swapaxes(model[:, :3, :3], 1, 2))
+    rot = measured[:, :3, :3] @ np.swapaxes(model[:, :3, :3], 1, 2)
     dp = measured[:, :3, 3] - model[:, :3, 3]
-    return np.concatenate([dp / sigma_p, rot.as_rotvec() / sigma_o], axis=1).ravel()
+    rotvec = se3.log_rt(rot, np.zeros((len(rot), 3)))[:, 3:]
+    return np.concatenate([dp / sigma_p, rotvec / sigma_o], axis=1).ravel()
 
 
 def estimate_frames(model: Model, samples: Samples, *, refine: bool = True,
@@ -145,6 +145,8 @@ def estimate_frames(model: Model, samples: Samples, *, refine: bool = True,
     before = ResidualStats.of(measured, nominal)
     closed = ResidualStats.of(measured, x @ nominal @ y)
     if refine:
+        from scipy.optimize import least_squares
+
         meas = model.default_measurement()
         sp = _one(sigma_position) or meas.sigma_position
         so = _one(sigma_orientation) or meas.sigma_orientation
@@ -174,6 +176,8 @@ def register_points(measured: Array, predicted: Array) -> Array:
         raise InsufficientDataError(
             "the model puts the measured targets on one line: the frame's rotation is not "
             "determined; add samples moving more joints", needed=3, have=len(measured))
+    from scipy.spatial.transform import Rotation
+
     rot = Rotation.align_vectors(measured - cx, predicted - cp)[0].as_matrix()
     x = np.eye(4)
     x[:3, :3], x[:3, 3] = rot, cx - rot @ cp
@@ -207,6 +211,8 @@ def _point_frames(model: Model, samples: Samples, refine: bool) -> FramesEstimat
 def _polish_points(model: Model, samples: Samples,
                    x: Array) -> tuple[Array, Array, ResidualStats]:
     """X and the measured targets' positions by least squares from the closed form."""
+    from scipy.optimize import least_squares
+
     g = Chain.from_model(model).forward(samples.theta)
     nominal = np.array([t.position for t in model.targets], dtype=float)
     seen = np.unique(samples.target_index)
@@ -253,3 +259,65 @@ def gravity_in_measurement_frame(est: FramesEstimate) -> tuple[float, float, flo
     moved model needs."""
     g = est.base[:3, :3] @ np.array(DEFAULT_GRAVITY, dtype=float)
     return float(g[0]), float(g[1]), float(g[2])
+
+
+# -- the result's frame against the nominal's base frame (exports) ------------------------
+
+ALIGNMENT_POSES = 200  # seeded joint vectors within the limits the alignment is fitted on
+BASE_SHIFT_LIMIT_M = 5e-3  # a result's base this far (m) from the nominal's is another frame
+BASE_TURN_LIMIT_RAD = float(np.radians(0.3))  # … or turned this far
+
+
+@dataclass(frozen=True)
+class Alignment:
+    """The rigid frames that best map a nominal model onto a calibrated one,
+    g_cal(θ) ≈ X · g_nom(θ) · Y over seeded poses within the joint limits (∗).
+
+    X is where the nominal's base frame lies in the calibrated model's frame (the
+    measurement frame of a RESULT.yaml); ``residual`` the RMS tool-position error (model
+    unit) no rigid change of frames explains: what the calibration itself changed."""
+
+    base: Array  # (4, 4) X
+    tool: Array  # (4, 4) Y
+    residual: float
+    poses: int
+
+    def offset(self, applied: Array | None = None) -> tuple[float, float]:
+        """(distance, angle in rad) of the nominal's base frame from the calibrated
+        model's base after ``applied`` (T, a measurement ← base transform, taken out;
+        default none): the shift and turn of T⁻¹ X."""
+        rest = self.base if applied is None else se3.inverse(applied) @ self.base
+        return float(np.linalg.norm(rest[:3, 3])), float(se3.rotation_angle(rest[:3, :3]))
+
+
+def align_models(nominal: Model, calibrated: Model, *, poses: int = ALIGNMENT_POSES,
+                 seed: int = 0) -> Alignment:
+    """X, Y of (∗) for the geometry of two models with the same joints and length unit
+    (compliance left out): :func:`closed_form` on their forward kinematics, exact for
+    models that differ by frames alone (numpy only: writing a result loads no scipy)."""
+    from poe_calibration.core.model.model import random_theta
+
+    if (nominal.joint_names, nominal.length_unit) != (calibrated.joint_names,
+                                                      calibrated.length_unit):
+        raise ModelError(f"the nominal ({', '.join(nominal.joint_names)}; "
+                         f"{nominal.length_unit}) and the calibrated model "
+                         f"({', '.join(calibrated.joint_names)}; {calibrated.length_unit}) "
+                         "differ in joints or length unit")
+    theta = random_theta(calibrated, poses, np.random.default_rng(seed))
+    f = Chain.from_model(replace(nominal, compliance=None)).forward(theta)
+    g = Chain.from_model(replace(calibrated, compliance=None)).forward(theta)
+    x, y = closed_form(f, g)
+    dp = g[:, :3, 3] - (x @ f @ y)[:, :3, 3]
+    return Alignment(x, y, float(np.sqrt(np.mean(se3.dot(dp, dp)))), poses)
+
+
+def express_in(model: Model, base: Array) -> Model:
+    """``model`` re-expressed in another frame: ``base`` (4, 4, model unit) is that frame
+    in the model's current one (e.g. measurement ← base_link), so twists become
+    Ad_{base⁻¹} ξₖ, the tool base⁻¹ · tool and the compliance term's gravity and masses
+    move with them (targets are in the tool frame and stay). g_new(θ) = base⁻¹ g(θ)."""
+    inv = se3.inverse(np.asarray(base, dtype=float))
+    ad = se3.adjoint(inv)
+    joints = tuple(replace(j, twist=ad @ j.twist) for j in model.joints)
+    comp = None if model.compliance is None else model.compliance.moved(inv)
+    return replace(model, joints=joints, tool=inv @ model.tool, compliance=comp)
