@@ -175,7 +175,9 @@ def write_json(data: Any, target: str | None) -> None:
     if target is None or target == "-":
         print(text)
     else:
-        Path(target).write_text(text + "\n")
+        from poe_calibration.io.atomic import write_atomic
+
+        write_atomic(target, text + "\n")
 
 
 def _null_nan(data: Any) -> Any:

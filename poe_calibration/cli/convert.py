@@ -27,6 +27,7 @@ from poe_calibration.core.model.dh import model_to_dh
 from poe_calibration.core.model.kinematics import Chain
 from poe_calibration.core.model.model import Model, random_theta
 from poe_calibration.errors import ConfigError, ModelError
+from poe_calibration.io.atomic import write_atomic
 from poe_calibration.io.dh import dh_from_dict, save_dh
 from poe_calibration.io.model_yaml import model_from_dict, save_model
 from poe_calibration.io.urdf import (
@@ -117,7 +118,7 @@ def run(args: argparse.Namespace) -> int:
                     "joint_limits: {JOINT: {velocity: V, effort: E}} (SI) to the model"],
                     "convert")
         if kind == "urdf":
-            out.write_text(text)
+            write_atomic(out, text)
         scale = model.metres_per_unit
         prismatic = np.array([j.type == "prismatic" for j in model.joints])
         _check(model, lambda th: _in_model_units(urdf_forward(
@@ -153,7 +154,7 @@ def _write_compliance(model: Model, out: Path) -> Path:
     body = {"model": model.name, "joints": list(model.joint_names),
             "units": {"length": model.length_unit, "angle": "rad"},
             "compliance": compliance_to_dict(model)}
-    path.write_text(f"# Joint compliance under gravity of {model.name}, beside {out.name}, "
+    write_atomic(path, f"# Joint compliance under gravity of {model.name}, beside {out.name}, "
                     f"which holds the geometric part.\n# Lengths in {model.length_unit}; "
                     "format: poe_calibration/io/compliance_yaml.py.\n"
                     + yaml.safe_dump(body, sort_keys=False, default_flow_style=None, width=100))

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 
 import numpy as np
 
@@ -27,6 +26,7 @@ from poe_calibration.core.planning.poses import (
     pose_jacobians,
     with_candidate_compliance,
 )
+from poe_calibration.io.atomic import atomic_file
 from poe_calibration.io.model_yaml import load_model
 from poe_calibration.io.poses_csv import write_poses_csv
 
@@ -69,7 +69,7 @@ def run(args: argparse.Namespace) -> int:
     jac_rnd = pose_jacobians(model, cand[rnd], args.method)
     r_logdet, r_o1 = criterion_value(jac_rnd, "D"), criterion_value(jac_rnd, "O1")
     if args.output:
-        with Path(args.output).open("w", newline="") as fh:
+        with atomic_file(args.output) as fh:
             write_poses_csv(fh, model.joint_names, plan.theta)
         report = sys.stdout
     else:

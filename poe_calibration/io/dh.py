@@ -26,6 +26,7 @@ from poe_calibration.core.model.dh import (
 )
 from poe_calibration.core.model.model import LENGTH_UNITS
 from poe_calibration.errors import ModelError
+from poe_calibration.io.atomic import write_atomic
 
 __all__ = [
     "CONVENTIONS",
@@ -199,5 +200,5 @@ def dh_to_dict(table: DHTable) -> dict[str, Any]:
 
 def save_dh(path: str | Path, table: DHTable) -> None:
     """Write a DH.yaml that :func:`load_dh` reads back exactly."""
-    Path(path).write_text(yaml.safe_dump(dh_to_dict(table), sort_keys=False,
-                                         default_flow_style=None, width=100))
+    write_atomic(path, yaml.safe_dump(dh_to_dict(table), sort_keys=False,
+                                      default_flow_style=None, width=100))

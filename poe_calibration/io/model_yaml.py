@@ -51,6 +51,7 @@ from poe_calibration.core.model.model import (
 )
 from poe_calibration.core.spatial import se3
 from poe_calibration.errors import ModelError
+from poe_calibration.io.atomic import write_atomic
 
 AXIS_TOLERANCE = 1e-4  # |ω| (or |v| of a prismatic joint) may differ from 1 by this
 _KNOWN_KEYS = {"name", "units", "joints", "tool", "calibrate", "constraints", "measurement",
@@ -365,7 +366,8 @@ def model_to_dict(model: Model, calibration: dict[str, Any] | None = None) -> di
 
 def save_model(path: str | Path, model: Model, calibration: dict[str, Any] | None = None,
                header: str = "") -> None:
-    """Write a MODEL.yaml / RESULT.yaml, with a comment header stating the units."""
+    """Write a MODEL.yaml / RESULT.yaml, with a comment header stating the units (whole
+    or not at all: :mod:`.atomic`)."""
     unit = model.length_unit
     text = (f"# poe_calibration model. Lengths in {unit}, angles in rad; twists are [v; ω]"
             f" at the zero configuration in the measurement frame.\n")
@@ -373,4 +375,4 @@ def save_model(path: str | Path, model: Model, calibration: dict[str, Any] | Non
         text += "".join(f"# {line}\n" for line in header.splitlines())
     text += yaml.safe_dump(model_to_dict(model, calibration), sort_keys=False,
                            default_flow_style=None, width=100)
-    Path(path).write_text(text)
+    write_atomic(path, text)

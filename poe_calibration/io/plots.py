@@ -11,6 +11,8 @@ import matplotlib.pyplot as plt
 import numpy as np
 from numpy.typing import NDArray
 
+from poe_calibration.io.atomic import atomic_file
+
 
 def error_histograms(panels: dict[str, dict[str, NDArray[np.float64]]], path: str | Path,
                      unit: str, title: str) -> None:
@@ -34,5 +36,6 @@ def error_histograms(panels: dict[str, dict[str, NDArray[np.float64]]], path: st
         ax.legend()
     fig.suptitle(title)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    with atomic_file(path, "wb") as image:
+        fig.savefig(image, dpi=110, format=Path(path).suffix.lstrip(".") or "png")
     plt.close(fig)

@@ -45,6 +45,7 @@ from poe_calibration.core.analysis.holdout import HeldOut
 from poe_calibration.core.analysis.metrics import sample_errors
 from poe_calibration.core.fit.identify import Result
 from poe_calibration.core.model.model import Model, counts, identifiable_dimension
+from poe_calibration.io.atomic import write_atomic
 from poe_calibration.io.format import angle, length, number
 from poe_calibration.session.replay import ReplayOutcome
 
@@ -366,6 +367,6 @@ def write_report(directory: str | Path, model: Model, result: Result,
         _identifiability(model, result), _session(outcome)]
     page_title = title or f"Calibration of {model.name} from {outcome.info.path.name}"
     page = out / "index.html"
-    page.write_text(PAGE.substitute(title=html.escape(page_title), css=_CSS,
-                                    sections="\n".join(sections)), encoding="utf-8")
+    write_atomic(page, PAGE.substitute(title=html.escape(page_title), css=_CSS,
+                                       sections="\n".join(sections)))
     return page

@@ -29,6 +29,7 @@ import yaml
 
 from poe_calibration.core.model.model import Model
 from poe_calibration.core.spatial import se3
+from poe_calibration.io.atomic import write_atomic
 from poe_calibration.io.urdf import _chain, _parse
 
 FORMAT = "poe_calibration/joint_origins"
@@ -66,7 +67,7 @@ def save_joint_origins(path: Path, model: Model, urdf: str, base_link: str,
     data = joint_origins(urdf, base_link, tip_link)
     header = (f"# Joint origins (m, rad) and axes of {model.name}, base {base_link} -> tip "
               f"{tip_link}: poe-calibrate convert --to joint-origins.\n")
-    path.write_text(header + yaml.safe_dump(data, sort_keys=False))
+    write_atomic(path, header + yaml.safe_dump(data, sort_keys=False))
 
 
 # -- ur_description's kinematics_params_file ----------------------------------------------
@@ -145,4 +146,4 @@ def save_ur_kinematics(path: Path, model: Model) -> None:
     """Write ``model`` as a UR kinematics file (ur_description's kinematics_params)."""
     header = (f"# Calibrated kinematics of {model.name} for ur_description "
               "(kinematics_params_file): poe-calibrate convert --to ur.\n")
-    path.write_text(header + yaml.safe_dump(ur_kinematics(model), sort_keys=False))
+    write_atomic(path, header + yaml.safe_dump(ur_kinematics(model), sort_keys=False))

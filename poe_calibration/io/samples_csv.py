@@ -44,6 +44,7 @@ from poe_calibration.core.measurement.noise import validate_covariance
 from poe_calibration.core.measurement.samples import Samples
 from poe_calibration.core.spatial import se3
 from poe_calibration.errors import SampleError
+from poe_calibration.io.atomic import atomic_file
 
 POSE_COLUMNS: tuple[str, ...] = ("x", "y", "z", "qx", "qy", "qz", "qw")
 POINT_COLUMNS: tuple[str, ...] = ("marker", "x", "y", "z")
@@ -176,7 +177,7 @@ def write_samples_csv(path: PathLike, samples: Samples, length_unit: str) -> Non
     if samples.covariance is not None:
         columns += covariance_columns(6)
         rows = np.hstack([rows, _triangle(samples.covariance)])
-    with open(path, "w", encoding="utf-8", newline="\n") as stream:
+    with atomic_file(path) as stream:
         stream.write(comment_line(length_unit) + "\n")
         if samples.covariance is not None:
             stream.write(covariance_comment(length_unit) + "\n")
@@ -270,7 +271,7 @@ def write_points_csv(path: PathLike, samples: Samples, length_unit: str,
         raise SampleError("write_points_csv needs position-only samples (with markers)")
     has_stamp = bool(np.isfinite(samples.stamps).any())
     cov = None if samples.covariance is None else _triangle(samples.covariance)
-    with open(path, "w", encoding="utf-8", newline="\n") as stream:
+    with atomic_file(path) as stream:
         stream.write(comment_line(length_unit) + "\n")
         if cov is not None:
             stream.write(covariance_comment(length_unit) + "\n")

@@ -9,7 +9,6 @@ the same RESULT.yaml as ``poe-calibrate calibrate`` and the replay.
 
 from __future__ import annotations
 
-import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -123,10 +122,9 @@ def summary(result: Result, metres_per_unit: float, seconds: float) -> str:
 
 def write_result(path: Path, result: Result, source: str,
                  warnings: list[str] | None = None) -> None:
-    """RESULT.yaml, written to a temporary name and renamed (readers never see half);
-    ``warnings`` (core.analysis.diagnosis) go into its calibration section."""
+    """RESULT.yaml, whole or not at all (``io.atomic``: readers never see half, a crash
+    leaves the previous one); ``warnings`` (core.analysis.diagnosis) go into its
+    calibration section."""
     from poe_calibration.io.result import save_result
 
-    tmp = path.with_name(f".{path.name}.tmp")
-    save_result(tmp, result, source=source, extra={"warnings": list(warnings or [])})
-    os.replace(tmp, path)
+    save_result(path, result, source=source, extra={"warnings": list(warnings or [])})
