@@ -25,7 +25,7 @@ from typing import IO, Any
 __all__ = ["atomic_file", "write_atomic"]
 
 
-def atomic_file(path: str | Path, mode: str = "w", *,
+def atomic_file(path: str | os.PathLike[str], mode: str = "w", *,
                 encoding: str = "utf-8") -> contextlib.AbstractContextManager[IO[Any]]:
     """A context manager giving a file (text ``"w"`` or binary ``"wb"``) whose content
     replaces ``path`` when the block ends without an exception, and is discarded
@@ -44,8 +44,9 @@ def _atomic(path: Path, mode: str, encoding: str) -> Iterator[IO[Any]]:
         raise _naming(exc, path) from exc
     tmp = Path(tmp_name)
     try:
-        text = {} if "b" in mode else {"encoding": encoding, "newline": "\n"}
-        with open(fd, mode, **text) as stream:
+        stream: IO[Any] = (open(fd, "wb") if mode == "wb"
+                           else open(fd, "w", encoding=encoding, newline="\n"))
+        with stream:
             yield stream
             stream.flush()
             os.fsync(stream.fileno())
@@ -60,7 +61,8 @@ def _atomic(path: Path, mode: str, encoding: str) -> Iterator[IO[Any]]:
     _fsync_folder(folder)
 
 
-def write_atomic(path: str | Path, data: str | bytes, *, encoding: str = "utf-8") -> None:
+def write_atomic(path: str | os.PathLike[str], data: str | bytes, *,
+                 encoding: str = "utf-8") -> None:
     """Replace ``path`` with ``data`` (text or bytes), whole or not at all."""
     if isinstance(data, bytes):
         with atomic_file(path, "wb") as binary:

@@ -12,7 +12,7 @@ from __future__ import annotations
 import csv
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TextIO
+from typing import IO
 
 import numpy as np
 from numpy.typing import NDArray
@@ -22,7 +22,7 @@ from poe_calibration.errors import SampleError
 Array = NDArray[np.float64]
 
 
-def write_poses_csv(stream: TextIO, joint_names: Sequence[str], theta: Array) -> None:
+def write_poses_csv(stream: IO[str], joint_names: Sequence[str], theta: Array) -> None:
     """Write the header and one row per pose of ``theta`` (m, n), 12 significant digits."""
     writer = csv.writer(stream, lineterminator="\n")
     writer.writerow(joint_names)
