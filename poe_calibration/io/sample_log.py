@@ -10,7 +10,6 @@ from __future__ import annotations
 import os
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TextIO
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -33,8 +32,12 @@ ROTATION_TOLERANCE = 1e-6
 class SampleLog:
     """An append-only, crash-safe sample CSV log.
 
-    Each :meth:`append` writes one complete row with a single ``write`` and then
-    ``fsync``s it, so a crash, power cut after return, or SIGKILL loses no appended row.
+    Each :meth:`append` writes one complete row to an unbuffered, append-only file
+    descriptor and then ``fsync``s it, so a crash, power cut after return, or SIGKILL
+    loses no appended row. A write that fails (a full disk, a file-size limit, an I/O
+    error) is undone: the file is truncated back to its last whole row and the
+    :class:`OSError` raised, so the log never holds half a row and a later append (once
+    there is room again) continues it.
     Opening an existing log with the same header resumes it (rows are appended); a log
     with another header or length unit raises :class:`SampleError`. :meth:`rotate`
     moves the current file to a numbered name and starts a fresh one; no log is ever
@@ -53,7 +56,7 @@ class SampleLog:
         self.target_names = None if target_names is None else tuple(target_names)
         self._columns = header_columns(self.joint_names, stamp=True,
                                        points=self.target_names is not None)
-        self._file: TextIO | None = None
+        self._fd: int | None = None
         self._open()
 
     # -- public API -------------------------------------------------------------------
@@ -79,10 +82,9 @@ class SampleLog:
         self._write(line)
 
     def flush(self) -> None:
-        """Flush and fsync (every append already does; harmless to call)."""
-        if self._file is not None:
-            self._file.flush()
-            os.fsync(self._file.fileno())
+        """fsync (every append already does; harmless to call)."""
+        if self._fd is not None:
+            os.fsync(self._fd)
 
     def load(self) -> Samples:
         """The samples in the current file (possibly none)."""
@@ -113,10 +115,12 @@ class SampleLog:
 
     def close(self) -> None:
         """Close the file; appending again needs a new :class:`SampleLog`."""
-        if self._file is not None:
-            self.flush()
-            self._file.close()
-            self._file = None
+        if self._fd is not None:
+            fd, self._fd = self._fd, None
+            try:
+                os.fsync(fd)
+            finally:
+                os.close(fd)
 
     def __enter__(self) -> SampleLog:
         return self
@@ -131,7 +135,7 @@ class SampleLog:
         exists = self.path.exists() and self.path.stat().st_size > 0
         if exists:
             self._check_existing()
-        self._file = open(self.path, "a", encoding="utf-8", newline="\n")
+        self._fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o666)
         if not exists:
             self._write(comment_line(self.length_unit) + "\n" + ",".join(self._columns) + "\n")
             _fsync_dir(self.path.parent)
@@ -155,11 +159,24 @@ class SampleLog:
                               source=f"{source}:{text.count(chr(10)) + 1}")
 
     def _write(self, text: str) -> None:
-        if self._file is None:
+        """Append ``text`` whole and fsync it, or leave the file as it was and raise."""
+        fd = self._fd
+        if fd is None:
             raise SampleError("sample log is closed", source=str(self.path))
-        self._file.write(text)
-        self._file.flush()
-        os.fsync(self._file.fileno())
+        data = memoryview(text.encode("utf-8"))
+        size = os.fstat(fd).st_size
+        try:
+            while data:
+                data = data[os.write(fd, data):]
+            os.fsync(fd)
+        except OSError as exc:
+            try:
+                os.ftruncate(fd, size)  # no half row: the next append starts a line
+            except OSError:
+                pass
+            if exc.filename is None:
+                exc.filename = str(self.path)
+            raise
 
     def _checked_row(self, theta: ArrayLike,
                      pose: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:

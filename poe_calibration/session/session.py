@@ -11,8 +11,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from poe_calibration.core.measurement.samples import Samples
-from poe_calibration.errors import ConfigError
-from poe_calibration.session.buffer import SampleBuffer, SampleSink
+from poe_calibration.errors import ConfigError, PoeCalibrationError
+from poe_calibration.session.buffer import PendingRow, SampleBuffer, SampleSink
 from poe_calibration.session.collector import SampleCollector
 from poe_calibration.session.config import SessionConfig
 from poe_calibration.session.messages import message_stamp, point_target_of
@@ -41,6 +41,8 @@ class SessionStatus:
     time_offset: float
     clock_jumps: int = 0
     receive_time_stamps: int = 0  # messages with a zero header stamp: receive time used
+    unsaved_samples: int = 0  # held in memory, not (yet) in the log: it failed
+    log_error: str = ""  # why the last write to the log failed ("" once one succeeds)
 
 
 class CalibrationSession:
@@ -55,7 +57,10 @@ class CalibrationSession:
         joint_names: the model's joint names in model order.
         config: stillness and matching settings.
         log: durable log; its existing samples are loaded (resume) and each new sample is
-            appended to it.
+            appended to it: at once (``write_through``), else by the caller
+            (:meth:`log_pending`, :meth:`log_written`: the node writes outside its lock).
+            A sample whose write fails stays in memory and is written with the next
+            write that succeeds (:attr:`SessionStatus.unsaved_samples`, ``log_error``).
         prismatic_joints: names of prismatic joints (scaled like lengths), in addition to
             ``config.prismatic_joints``.
         on_sample: called with every sample after it is stored (auto or on demand).
@@ -65,6 +70,9 @@ class CalibrationSession:
             log takes ``marker=`` and :meth:`samples` are position-only).
         point_target: a points session's target for points whose frame_id names none of
             ``targets`` (None: such points are rejected as ``unknown_target``).
+        write_through: write each sample to ``log`` as it is stored; its OSError is then
+            raised from the ``receive_*`` or :meth:`capture_now` call (the sample is kept
+            in memory all the same).
 
     Raises:
         SampleError: bad joint or target names.
@@ -77,7 +85,7 @@ class CalibrationSession:
                  on_sample: Callable[[CapturedSample], None] | None = None,
                  on_clock_jump: Callable[[str], None] | None = None,
                  targets: Sequence[str] | None = None,
-                 point_target: str | None = None) -> None:
+                 point_target: str | None = None, write_through: bool = True) -> None:
         if point_target and (targets is None or point_target not in targets):
             raise ConfigError(f"{point_target!r} is not a target of the model "
                               f"({', '.join(targets or ()) or 'no targets'})",
@@ -86,6 +94,8 @@ class CalibrationSession:
         self._targets = frozenset(targets or ())
         self._receive_time_stamps = 0
         self.log = log
+        self.write_through = write_through
+        self.log_error = ""
         self.on_sample = on_sample
         self.collector = SampleCollector(joint_names, config,
                                          prismatic_joints=prismatic_joints,
@@ -163,11 +173,38 @@ class CalibrationSession:
         """Start a new sample set: archive the log (never deleted), clear the buffer, re-arm.
 
         Returns the archived log's path, if there is a log.
+
+        Raises:
+            OSError: a pending sample could not be written or the log not archived:
+                nothing changed.
         """
+        self.buffer.save()
         archived = self.log.rotate() if self.log is not None else None
-        self.buffer.clear()
-        self.collector.rearm()
+        self.forget(len(self.buffer))
         return archived
+
+    def forget(self, count: int) -> None:
+        """Drop the first ``count`` samples from memory (after their log was archived:
+        :meth:`reset` in steps) and re-arm; later samples stay, pending for the log."""
+        self.buffer.drop_first(count)
+        self.collector.rearm()
+
+    # -- the log, written by the caller (write_through False) ---------------------------
+
+    def log_pending(self) -> tuple[int, int, list[PendingRow]]:
+        """``(generation, start, rows)`` of the samples not in the log yet
+        (:meth:`SampleBuffer.pending`): the caller writes them with :func:`write_rows`
+        and reports with :meth:`log_written`."""
+        return self.buffer.pending()
+
+    def log_written(self, generation: int, start: int, count: int,
+                    error: BaseException | None = None) -> None:
+        """``count`` pending rows were written; ``error``: why the next one was not."""
+        self.buffer.written(generation, start, count)
+        if error is not None:
+            self.log_error = str(error)
+        elif count:
+            self.log_error = ""
 
     def reconfigure(self, config: SessionConfig) -> None:
         """New stillness and matching settings from now on (see
@@ -181,9 +218,17 @@ class CalibrationSession:
                              joint_states=joint_states, poses=poses,
                              armed=self.collector.armed, time_offset=self.time_offset,
                              clock_jumps=self.collector.clock_jumps,
-                             receive_time_stamps=self._receive_time_stamps)
+                             receive_time_stamps=self._receive_time_stamps,
+                             unsaved_samples=self.buffer.unsaved, log_error=self.log_error)
 
     def _store(self, sample: CapturedSample) -> None:
         self.buffer.add(sample)
         if self.on_sample is not None:
             self.on_sample(sample)
+        if self.write_through and self.log is not None:
+            try:
+                self.buffer.save()
+            except (OSError, PoeCalibrationError) as exc:
+                self.log_error = str(exc)
+                raise
+            self.log_error = ""
