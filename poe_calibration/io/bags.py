@@ -32,7 +32,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from poe_calibration.core.model.model import Model
-from poe_calibration.io.cdr import JointStateDecoder, PointStampedDecoder, PoseOnlyDecoder
+from poe_calibration.io.cdr import JointStateDecoder, PointStampedDecoder, PoseFrameDecoder
 from poe_calibration.io.errors import BagError
 from poe_calibration.session import CalibrationSession, RecordingError, SessionConfig
 from poe_calibration.session.replay import (
@@ -221,14 +221,14 @@ class BagStreams:
                    if t.name in (self.joint_topic, self.tracker_topic))
 
     def messages(self) -> Iterator[RecordedMessage]:
-        """``(is_joint_state, log_ns, sec, nanosec, names | None | frame_id, values)`` of
+        """``(is_joint_state, log_ns, sec, nanosec, names | frame_id, values)`` of
         every message on the two topics, in log-time order (see ``RecordedMessage``)."""
         with open_bag(self.info.path) as (reader, info):
             store = reader.typestore
             decode_joint = JointStateDecoder(
                 lambda raw: store.deserialize_cdr(raw, JOINT_STATE))
             tracker_type = POINT_STAMPED if self.points else POSE_STAMPED
-            decode_tracker = (PointStampedDecoder if self.points else PoseOnlyDecoder)(
+            decode_tracker = (PointStampedDecoder if self.points else PoseFrameDecoder)(
                 lambda raw: store.deserialize_cdr(raw, tracker_type))
             joint_topic, malformed = self.joint_topic, message_errors()
             for topic, log_ns, raw in self._raw(reader, info):

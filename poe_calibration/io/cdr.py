@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["JointStateDecoder", "PointStampedDecoder", "PoseOnlyDecoder",
+__all__ = ["JointStateDecoder", "PointStampedDecoder", "PoseFrameDecoder",
            "PoseStampedDecoder"]
 
 _LE = b"\x00\x01"  # CDR little-endian encapsulation
@@ -132,12 +132,20 @@ class PointStampedDecoder:
                                      0.0, 1.0)
 
 
-class PoseOnlyDecoder:
-    """A :class:`PoseStampedDecoder` giving ``(sec, nanosec, None, 7 floats)``."""
+class PoseFrameDecoder:
+    """Decode ``geometry_msgs/msg/PoseStamped`` CDR bytes to ``(sec, nanosec, frame_id,
+    7 floats)``: a :class:`PoseStampedDecoder` that keeps the frame (the replay checks
+    it against the tracker frame, as the node does)."""
 
     def __init__(self, fallback: Callable[[bytes], Any]) -> None:
-        self._decode = PoseStampedDecoder(fallback)
+        self._fallback = fallback
 
-    def __call__(self, raw: bytes) -> tuple[int, int, None, tuple[float, ...]]:
-        sec, nsec, values = self._decode(raw)
-        return sec, nsec, None, values
+    def __call__(self, raw: bytes) -> tuple[int, int, str, tuple[float, ...]]:
+        if raw[:2] != _LE:
+            msg = self._fallback(raw)
+            p, q = msg.pose.position, msg.pose.orientation
+            return (int(msg.header.stamp.sec), int(msg.header.stamp.nanosec),
+                    str(msg.header.frame_id), (p.x, p.y, p.z, q.x, q.y, q.z, q.w))
+        sec, nanosec, flen = _STAMP.unpack_from(raw, 4)
+        frame = raw[16:16 + max(flen - 1, 0)].decode("utf-8")
+        return sec, nanosec, frame, _POSE.unpack_from(raw, _align8(16 + flen))

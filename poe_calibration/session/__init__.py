@@ -5,8 +5,9 @@ offline replay call it identically: each message's own fields go to one
 :class:`CalibrationSession` (``receive_joint_state``, ``receive_pose``,
 ``receive_point``).
 
-* :mod:`.messages`: a message's time (a zero stamp falls back to the receive time) and a
-  target point's target (the frame_id rule);
+* :mod:`.messages`: a message's time (a zero stamp falls back to the receive time; a
+  stamp ahead of the receiver's clock is dropped), a pose's frame, a target point's
+  target, and every reason a message is dropped for;
 * :mod:`.collector`: stream matching, stillness and the capture rule, with
   :mod:`.window` (coverage, stillness and the averaged sample of the common window),
   :mod:`.stillness` (the spreads, the reasons, the tolerances from the noise) and
@@ -32,13 +33,13 @@ if TYPE_CHECKING:
     from poe_calibration.session.buffer import SampleBuffer as SampleBuffer
     from poe_calibration.session.buffer import SampleSink as SampleSink
     from poe_calibration.session.clock import estimate_time_offset as estimate_time_offset
-    from poe_calibration.session.collector import REJECTION_REASONS as REJECTION_REASONS
     from poe_calibration.session.collector import SampleCollector as SampleCollector
     from poe_calibration.session.config import SessionConfig as SessionConfig
     from poe_calibration.session.dwells import DwellMonitor as DwellMonitor
     from poe_calibration.session.dwells import MissedDwell as MissedDwell
     from poe_calibration.session.errors import RecordingError as RecordingError
     from poe_calibration.session.errors import SettingError as SettingError
+    from poe_calibration.session.messages import REJECTION_REASONS as REJECTION_REASONS
     from poe_calibration.session.messages import message_stamp as message_stamp
     from poe_calibration.session.messages import point_target_of as point_target_of
     from poe_calibration.session.replay import ReplayOutcome as ReplayOutcome

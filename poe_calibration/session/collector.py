@@ -55,6 +55,19 @@ from numpy.typing import ArrayLike, NDArray
 
 from poe_calibration.errors import ConfigError, InsufficientDataError, SampleError
 from poe_calibration.session.config import SessionConfig
+from poe_calibration.session.messages import (
+    BAD_SHAPE,
+    DUPLICATE_JOINT,
+    LENGTH_MISMATCH,
+    MISSING_JOINT,
+    NAN,
+    NO_POSITIONS,
+    OUT_OF_ORDER,
+    QUATERNION_TOLERANCE,
+    REJECTION_REASONS,
+    UNKNOWN_TARGET,
+    UNNORMALISED_QUATERNION,
+)
 from poe_calibration.session.stream import StreamBuffer
 from poe_calibration.session.window import (
     CapturedSample,
@@ -70,20 +83,8 @@ from poe_calibration.session.window import (
     uncovered,
 )
 
-NAN = "nan"
-MISSING_JOINT = "missing_joint"
-NO_POSITIONS = "no_positions"
-LENGTH_MISMATCH = "length_mismatch"
-BAD_SHAPE = "bad_shape"
-UNNORMALISED_QUATERNION = "unnormalised_quaternion"
-OUT_OF_ORDER = "out_of_order"
-UNKNOWN_TARGET = "unknown_target"
 JOINT_STREAM = "joint_state"
 POSE_STREAM = "pose"
-REJECTION_REASONS: tuple[str, ...] = (NAN, MISSING_JOINT, NO_POSITIONS, LENGTH_MISMATCH,
-                                      BAD_SHAPE, UNNORMALISED_QUATERNION, OUT_OF_ORDER,
-                                      UNKNOWN_TARGET)
-QUATERNION_TOLERANCE = 1e-3
 _JOINT_RATE_HINT = 1000.0  # Hz, initial buffer sizing only (buffers grow when needed)
 _POSE_RATE_HINT = 500.0
 
@@ -145,7 +146,7 @@ class SampleCollector:
         self._joint_scale = np.array([self.config.length_scale if name in prismatic_joints
                                       else 1.0 for name in self.joint_names])
         self._cached_names: tuple[str, ...] | None = None
-        self._cached_index: NDArray[np.intp] | None = None
+        self._cached_index: NDArray[np.intp] = np.zeros(0, dtype=np.intp)
         horizon = 2 * self.config.window + self.config.max_time_offset + 0.1
         self._joints = StreamBuffer(len(self.joint_names), horizon,
                                     math.ceil(horizon * _JOINT_RATE_HINT))
@@ -210,15 +211,15 @@ class SampleCollector:
                         positions: Sequence[float] | NDArray[np.float64]) -> str | None:
         """Feed one joint-state message; returns None if accepted, else the reason key."""
         if len(positions) == 0:
-            return self._reject(NO_POSITIONS)
+            return self.reject(NO_POSITIONS)
         if len(names) != len(positions):
-            return self._reject(LENGTH_MISMATCH)
+            return self.reject(LENGTH_MISMATCH)
         index = self._index_of(names)
-        if index is None:
-            return self._reject(MISSING_JOINT)
+        if isinstance(index, str):
+            return self.reject(index)
         values = np.asarray(positions, dtype=float)[index]
         if not (math.isfinite(stamp) and np.isfinite(values).all()):
-            return self._reject(NAN)
+            return self.reject(NAN)
         if stamp < self._joints.last_stamp:
             return self._out_of_order(0)
         self._late[0] = 0
@@ -240,13 +241,13 @@ class SampleCollector:
         pos = np.asarray(position, dtype=float)
         quat = np.asarray(quaternion_xyzw, dtype=float)
         if pos.shape != (3,) or quat.shape != (4,):
-            return self._reject(BAD_SHAPE)
+            return self.reject(BAD_SHAPE)
         row = np.concatenate((pos, quat))
         if not (math.isfinite(stamp) and np.isfinite(row).all()):
-            return self._reject(NAN)
+            return self.reject(NAN)
         norm = math.sqrt(float(quat @ quat))
         if abs(norm - 1.0) > QUATERNION_TOLERANCE:
-            return self._reject(UNNORMALISED_QUATERNION)
+            return self.reject(UNNORMALISED_QUATERNION)
         if stamp < self._poses.last_stamp:
             return self._out_of_order(1)
         self._late[1] = 0
@@ -266,12 +267,12 @@ class SampleCollector:
         index = self._target_index.get(marker) if isinstance(marker, str) else marker
         if (index is None or isinstance(index, bool) or not isinstance(index, int | np.integer)
                 or not 0 <= index < len(self.targets)):
-            return self._reject(UNKNOWN_TARGET)
+            return self.reject(UNKNOWN_TARGET)
         pos = np.asarray(position, dtype=float)
         if pos.shape != (3,):
-            return self._reject(BAD_SHAPE)
+            return self.reject(BAD_SHAPE)
         if not (math.isfinite(stamp) and np.isfinite(pos).all()):
-            return self._reject(NAN)
+            return self.reject(NAN)
         if stamp < self._poses.last_stamp:
             return self._out_of_order(1)
         self._late[1] = 0
@@ -359,19 +360,25 @@ class SampleCollector:
 
     # -- matching -----------------------------------------------------------------------
 
-    def _index_of(self, names: Sequence[str]) -> NDArray[np.intp] | None:
-        """Message positions of the model joints, cached for a repeated name list."""
+    def _index_of(self, names: Sequence[str]) -> NDArray[np.intp] | str:
+        """Message positions of the model joints, cached for a repeated name list; the
+        reason when a model joint is missing or a name given twice (which value would
+        be the joint's?)."""
         key = names if isinstance(names, tuple) else tuple(names)
         if key != self._cached_names:
             positions = {name: i for i, name in enumerate(key)}
+            if len(positions) != len(key):
+                return DUPLICATE_JOINT
             if any(name not in positions for name in self.joint_names):
-                return None
+                return MISSING_JOINT
             self._cached_names = key
             self._cached_index = np.array([positions[name] for name in self.joint_names],
                                           dtype=np.intp)
         return self._cached_index
 
-    def _reject(self, reason: str) -> str:
+    def reject(self, reason: str) -> str:
+        """Count a message dropped for ``reason`` (one of ``REJECTION_REASONS``; the
+        session's message rules reject through here too); returns ``reason``."""
         self._counters.rejected[reason] += 1
         return reason
 
@@ -384,7 +391,7 @@ class SampleCollector:
             self._counters.clock_jumps += 1
             if self.on_clock_jump is not None:
                 self.on_clock_jump(POSE_STREAM if stream else JOINT_STREAM)
-        return self._reject(OUT_OF_ORDER)
+        return self.reject(OUT_OF_ORDER)
 
     def _common_end(self) -> float:
         if not len(self._joints):

@@ -59,6 +59,9 @@ class SessionConfig:
         clock_jump_messages: this many consecutive out-of-order stamps on one stream mean
             its clock jumped back (a restarted publisher, a looped recording): the
             buffered streams are then cleared and a clock jump counted (0: never).
+        max_stamp_lead: how far (s) a message's stamp may be ahead of its receive time
+            (the receiver's clock) before it is dropped as ``future_stamp``
+            (:mod:`.messages`); ``inf``: never.
     """
 
     window: float = 0.5
@@ -73,6 +76,7 @@ class SessionConfig:
     motion_check_period: float = 0.05
     prismatic_joints: tuple[str, ...] = ()
     clock_jump_messages: int = 50
+    max_stamp_lead: float = 1.0
 
     def __post_init__(self) -> None:
         positive = ("window", "joint_still_tol", "pose_still_tol_position",
@@ -89,6 +93,9 @@ class SessionConfig:
             raise SettingError("motion_check_period", f"must be at most window / 2 = "
                                f"{0.5 * self.window} (motion would go unseen), got "
                                f"{self.motion_check_period!r}")
+        if not self.max_stamp_lead > 0:
+            raise SettingError("max_stamp_lead", f"must be a positive number of seconds, "
+                               f"got {self.max_stamp_lead!r}")
         jumps = self.clock_jump_messages
         if isinstance(jumps, bool) or not isinstance(jumps, int) or jumps < 0:
             raise SettingError("clock_jump_messages", f"must be an integer >= 0, got {jumps!r}")

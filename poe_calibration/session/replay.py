@@ -53,7 +53,8 @@ ProgressCallback = Callable[[int, int], None]
 
 RecordedMessage = tuple[bool, int, int, int, Any, Any]
 """One recorded message: ``(is_joint_state, log_ns, sec, nanosec, what, values)``, with
-``what`` the names (joint states), None (poses) or the frame_id (target points), and
+``what`` the names (joint states) or the header's frame_id (poses: the tracker frame;
+target points: the target), and
 ``values`` the positions (rad, m), or ``x, y, z, qx, qy, qz, qw`` (m; a point's
 orientation is the identity)."""
 
@@ -215,7 +216,7 @@ def _feed(streams: RecordedStreams, model: Model, sess: CalibrationSession,
           progress: ProgressCallback | None) -> None:
     """The main pass: feed every message, in log-time order, as the node does."""
     receive_joint, receive_pose = sess.receive_joint_state, sess.receive_pose
-    receive_point = sess.receive_point
+    receive_point, points = sess.receive_point, streams.points
     names_seen: tuple[str, ...] | None = None
     index: NDArray[np.intp] | None = None
     collector = sess.collector
@@ -251,8 +252,8 @@ def _feed(streams: RecordedStreams, model: Model, sess: CalibrationSession,
                         f"{', '.join(what) or 'no joints'})", source=str(streams.info.path))
         else:
             n_pose += 1
-            reason = (receive_pose(sec, nsec, log_ns, values[:3], values[3:]) if what is None
-                      else receive_point(sec, nsec, log_ns, values[:3], what))
+            reason = (receive_point(sec, nsec, log_ns, values[:3], what) if points
+                      else receive_pose(sec, nsec, log_ns, values[:3], values[3:], what))
         if reason == OUT_OF_ORDER and collector.clock_jumps != jumps:
             # the session saw its clock jump back and cleared its streams
             stats.time_jumps += collector.clock_jumps - jumps

@@ -15,7 +15,14 @@ from poe_calibration.errors import ConfigError, PoeCalibrationError
 from poe_calibration.session.buffer import PendingRow, SampleBuffer, SampleSink
 from poe_calibration.session.collector import SampleCollector
 from poe_calibration.session.config import SessionConfig
-from poe_calibration.session.messages import message_stamp, point_target_of
+from poe_calibration.session.messages import (
+    FUTURE_STAMP,
+    WRONG_FRAME,
+    frame_accepted,
+    message_stamp,
+    point_target_of,
+    stamp_ahead,
+)
 from poe_calibration.session.window import CapturedSample
 
 
@@ -70,6 +77,8 @@ class CalibrationSession:
             log takes ``marker=`` and :meth:`samples` are position-only).
         point_target: a points session's target for points whose frame_id names none of
             ``targets`` (None: such points are rejected as ``unknown_target``).
+        tracker_frame: the frame tool poses must be in (``wrong_frame`` otherwise); None:
+            the ``frame_id`` of the first pose accepted.
         write_through: write each sample to ``log`` as it is stored; its OSError is then
             raised from the ``receive_*`` or :meth:`capture_now` call (the sample is kept
             in memory all the same).
@@ -85,12 +94,14 @@ class CalibrationSession:
                  on_sample: Callable[[CapturedSample], None] | None = None,
                  on_clock_jump: Callable[[str], None] | None = None,
                  targets: Sequence[str] | None = None,
-                 point_target: str | None = None, write_through: bool = True) -> None:
+                 point_target: str | None = None, tracker_frame: str | None = None,
+                 write_through: bool = True) -> None:
         if point_target and (targets is None or point_target not in targets):
             raise ConfigError(f"{point_target!r} is not a target of the model "
                               f"({', '.join(targets or ()) or 'no targets'})",
                               source="CalibrationSession.point_target")
         self.point_target = point_target or None
+        self.tracker_frame = tracker_frame
         self._targets = frozenset(targets or ())
         self._receive_time_stamps = 0
         self.log = log
@@ -133,16 +144,28 @@ class CalibrationSession:
                             positions: Sequence[float] | NDArray[np.float64]) -> str | None:
         """Feed a received ``sensor_msgs/JointState``: header stamp ``sec``, ``nanosec``,
         receive time ``received_ns`` (ns), names and positions (rad, m). None if accepted,
-        else the rejection reason (:data:`~poe_calibration.session.REJECTION_REASONS`)."""
-        return self.collector.add_joint_state(self._stamp(sec, nanosec, received_ns), names,
-                                              positions)
+        else the rejection reason (:data:`~poe_calibration.session.REJECTION_REASONS`;
+        the rules: :mod:`.messages`)."""
+        stamp = self._stamp(sec, nanosec, received_ns)
+        if stamp_ahead(stamp, received_ns, self.collector.config.max_stamp_lead):
+            return self.collector.reject(FUTURE_STAMP)
+        return self.collector.add_joint_state(stamp, names, positions)
 
     def receive_pose(self, sec: int, nanosec: int, received_ns: int, position: ArrayLike,
-                     quaternion_xyzw: ArrayLike) -> str | None:
+                     quaternion_xyzw: ArrayLike, frame_id: str | None = None) -> str | None:
         """Feed a received ``geometry_msgs/PoseStamped`` (position m, unit quaternion x, y,
-        z, w); as :meth:`receive_joint_state`."""
-        return self.collector.add_pose(self._stamp(sec, nanosec, received_ns), position,
-                                       quaternion_xyzw)
+        z, w) in ``frame_id`` (None: not checked); as :meth:`receive_joint_state`. The
+        first pose accepted sets :attr:`tracker_frame` when none was given."""
+        stamp = self._stamp(sec, nanosec, received_ns)
+        if stamp_ahead(stamp + self.time_offset, received_ns,
+                       self.collector.config.max_stamp_lead):
+            return self.collector.reject(FUTURE_STAMP)
+        if frame_id is not None and not frame_accepted(frame_id, self.tracker_frame):
+            return self.collector.reject(WRONG_FRAME)
+        reason = self.collector.add_pose(stamp, position, quaternion_xyzw)
+        if reason is None and frame_id is not None and self.tracker_frame is None:
+            self.tracker_frame = frame_id
+        return reason
 
     def receive_point(self, sec: int, nanosec: int, received_ns: int, position: ArrayLike,
                       frame_id: str) -> str | None:
@@ -150,8 +173,11 @@ class CalibrationSession:
         names the target (or not: :func:`~.messages.point_target_of`); as
         :meth:`receive_joint_state`."""
         marker = point_target_of(frame_id, self._targets, self.point_target)
-        return self.collector.add_point(self._stamp(sec, nanosec, received_ns), position,
-                                        marker)
+        stamp = self._stamp(sec, nanosec, received_ns)
+        if stamp_ahead(stamp + self.time_offset, received_ns,
+                       self.collector.config.max_stamp_lead):
+            return self.collector.reject(FUTURE_STAMP)
+        return self.collector.add_point(stamp, position, marker)
 
     def _stamp(self, sec: int, nanosec: int, received_ns: int) -> float:
         stamp, received = message_stamp(sec, nanosec, received_ns)
