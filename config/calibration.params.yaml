@@ -109,6 +109,9 @@
     max_gap: 0.1
     # Seconds added to tracker stamps to put them on the joint clock.
     time_offset: 0.0
+    # How far a message's stamp (a tracker's after time_offset) may be ahead of the node's
+    # clock (s); one further ahead is dropped as future_stamp. Range [0.001, 1e+09].
+    max_stamp_lead: 1.0
     # Target assumed for a point whose frame_id is not a model target name (empty: such
     # points are rejected); point mode.
     point_target: ""
@@ -124,8 +127,9 @@
     capture_timeout: 10.0
     # ~/run_plan: a stream silent this long pauses the run (s). Range [0.01, 60].
     stale_timeout: 0.5
-    # Frame of ~/markers and parent of the calibrated base on /tf_static; empty: the
-    # received poses' frame_id (else tracker).
+    # The tracker frame: poses in another frame_id are dropped (wrong_frame); the frame of
+    # ~/markers and parent of the calibrated base on /tf_static. Empty: the frame_id of the
+    # first pose accepted.
     measurement_frame: ""
     # Child frame of the calibrated measurement -> base transform on /tf_static.
     base_frame: base_link

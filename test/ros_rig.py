@@ -256,19 +256,21 @@ ROS_KEYS = ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID", "ROS_LOG_DIR")
 
 @contextmanager
 def node_rig(tmp: Path, domain_id: int, params: Sequence[str],
-             client_name: str, grace: float = 3.0) -> Iterator[RosClient]:
+             client_name: str, grace: float = 3.0, *,
+             command: Sequence[str] | None = None) -> Iterator[RosClient]:
     """A ``calibration_node`` with ``-p`` ``params`` (its sample log in ``tmp/session``)
     and a client in ``domain_id`` with ``statuses`` (every ~/status received) and the
     ``joints``/``poses`` publishers; yields the client once the node has subscribed.
     On exit the node is stopped (SIGINT, then ``grace`` s) and ``client.exit_code``
-    holds its exit status."""
+    holds its exit status. ``command``: what runs the node instead of its console
+    script."""
     env = ros_environment(domain_id, tmp / "ros_log")
     saved = {key: os.environ.get(key) for key in ROS_KEYS}
     os.environ.update({key: env[key] for key in ROS_KEYS})  # this process's client too
     log = tmp / "session" / "samples.csv"
     args = [x for p in (f"sample_log:={log}", *params) for x in ("-p", p)]
-    node = NodeProcess([script("calibration_node"), "--ros-args", *args], env,
-                       tmp / "node.log")
+    node = NodeProcess([*(command or [script("calibration_node")]), "--ros-args", *args],
+                       env, tmp / "node.log")
     from poe_calibration_msgs.msg import CalibrationStatus  # generated type: import late
     client = RosClient(client_name, domain_id)
     client.node.create_subscription(CalibrationStatus, "/poe_calibration/status",

@@ -88,7 +88,7 @@ def test_the_adapter_is_the_one_place_and_checks_the_version() -> None:
     """The exemption names a module that exists, does use the internals, and gates
     them on rclpy's version."""
     text = ADAPTER.read_text()
-    assert {"handle", "take_message", "service_take_request"} <= set(_named_hits(text))
+    assert {"handle", "take_message"} <= set(_named_hits(text))
     assert "TESTED_RCLPY" in text and "if not POLLING" in text
 
 

@@ -4,9 +4,10 @@ The same message stream goes to ``calibration_node`` (its console script, over F
 on loopback) and, through the MCAP bag the node records of what it received, to the
 replay (``replay_bag``). The stream has dwells with header stamps and dwells with zero
 stamps (the receive time is used: the node's recorder log time, the bag's log time),
-malformed and late messages, and, in point mode, target points whose frame_id names no
-model target (the ``point_target`` rule). Node and replay must give identical samples
-(joints, poses, stamps, targets) and identical accepted and rejected counts.
+malformed, late and future-stamped messages, poses in another frame, and, in point
+mode, target points whose frame_id names no model target (the ``point_target`` rule).
+Node and replay must give identical samples (joints, poses, stamps, targets) and
+identical accepted and rejected counts.
 """
 
 from __future__ import annotations
@@ -70,20 +71,26 @@ def dwell_plan(k: int, points: bool) -> tuple[bool, str | None, int]:
 
 def publish_bad(joints, tracker, truth: Model, theta: np.ndarray, stamp: float,
                 points: bool) -> None:
-    """Messages the session rejects: nan, missing joint, length mismatch, late stamp,
-    and a bad tracker reading."""
+    """Messages the session rejects: nan, missing joint, a joint named twice, length
+    mismatch, late and future stamps, bad tracker readings (and a pose in another
+    frame)."""
     names = list(truth.joint_names)
     for msg in (joint_state_msg(stamp, names, [math.nan, *theta[1:]]),
                 joint_state_msg(stamp, names[:-1], theta[:-1]),
+                joint_state_msg(stamp, [*names, names[0]], [*theta, 0.1]),
                 joint_state_msg(stamp, names, theta[:-1]),
-                joint_state_msg(stamp - 100.0, names, theta)):
+                joint_state_msg(stamp - 100.0, names, theta),
+                joint_state_msg(stamp + 3600.0, names, theta)):
         joints.publish(msg)
     if points:
         tracker.publish(point_stamped_msg(stamp, TARGETS[0], np.array([math.nan, 0, 0])))
+        tracker.publish(point_stamped_msg(stamp + 3600.0, TARGETS[0], np.zeros(3)))
     else:
         bad = pose_stamped_msg(stamp, "tracker", np.eye(4))
         bad.pose.orientation.w = 1.5  # unnormalised quaternion
         tracker.publish(bad)
+        tracker.publish(pose_stamped_msg(stamp + 3600.0, "tracker", np.eye(4)))
+        tracker.publish(pose_stamped_msg(stamp, "camera", np.eye(4)))
 
 
 def publish_session(client: RosClient, joints, tracker, truth: Model, thetas: np.ndarray,
@@ -195,8 +202,10 @@ def test_node_and_replay_of_its_bag_capture_the_same_samples(tmp_path: Path,
     assert {k: status.rejected[k] for k in REJECTION_REASONS} == live_rejected
 
     # ... of a stream that exercised each rule
-    for reason in ("nan", "missing_joint", "length_mismatch", "out_of_order"):
+    for reason in ("nan", "missing_joint", "duplicate_joint", "length_mismatch",
+                   "out_of_order", "future_stamp"):
         assert live_rejected[reason] > 0, live_rejected
+    assert (live_rejected["wrong_frame"] > 0) is not points
     assert live_rejected["unnormalised_quaternion" if not points else "nan"] > 0
     assert out.stats.log_time_stamps > 0  # zero header stamps fell back on the receive time
     dwell_of = [int(np.argmin(np.abs(thetas - t).max(axis=1))) for t in live.theta]

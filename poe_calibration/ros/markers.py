@@ -20,7 +20,9 @@ measurement frame → ``base_frame`` transform X and the ``flange_frame`` →
 samples' joints (:func:`poe_calibration.core.measurement.frames.closed_form`, the AX = YB solver).
 
 Both are rebuilt on a timer of the executor (never on the stream thread) when the
-sample count or the calibrated model changed. At most :data:`MAX_SHOWN` samples are
+sample set, its count or the calibrated model changed (the newest successful
+identification, by its serial number in :class:`~.access.SessionAccess`: never by the
+model's ``id()``, which a new model may reuse). At most :data:`MAX_SHOWN` samples are
 drawn, evenly spread over the buffer (:func:`shown`): a resumed log of tens of thousands
 of samples would otherwise hold the executor (the status timer, ``~/capture``) for
 seconds per rebuild, for a picture RViz cannot show any better.
@@ -112,28 +114,25 @@ class SessionView:
                              durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
         self.markers_pub = node.create_publisher(MarkerArray, "~/markers", latched)
         self.tf_pub = node.create_publisher(TFMessage, "/tf_static", latched)
-        self._shown: tuple[int, int] = (-1, -1)
+        self._shown: tuple[int, int, int] = (-1, -1, -1)  # generation, samples, serial
         self.timer = node.create_timer(PERIOD_S, self.update)
 
     def _param(self, name: str) -> Any:
         return self.node.get_parameter(name).value
 
     def _measurement_frame(self) -> str:
-        return str(self._param("measurement_frame") or self.node._frame_id or "tracker")
+        return str(self._param("measurement_frame") or self.node.access.tracker_frame
+                   or "tracker")
 
     def update(self) -> None:
         """Timer: republish when the samples or the calibrated model changed."""
-        outcome = self.node.last_outcome
-        calibrated = (outcome.result.model if outcome is not None and outcome.success
-                      and outcome.result is not None else None)
-        with self.node.buffer_lock:
-            count = len(self.node.session.buffer)
-        key = (count, id(calibrated))
+        access = self.node.access
+        serial, calibrated = access.calibrated()
+        key = (*access.count(), serial)
         if key == self._shown:
             return
         self._shown = key
-        with self.node.buffer_lock:
-            samples = shown(self.node.session.samples())
+        samples = shown(access.samples())
         self.markers_pub.publish(self.markers(samples, calibrated))
         if calibrated is not None and len(samples):
             self.tf_pub.publish(self.frames(samples, calibrated))

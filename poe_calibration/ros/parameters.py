@@ -188,6 +188,11 @@ PARAMETERS: dict[str, Spec] = {
                     range=(1e-3, 60.0), expects="a positive number of seconds"),
     "time_offset": Spec(0.0, "Seconds added to tracker stamps to put them on the joint "
                              "clock.", expects="a finite number of seconds"),
+    "max_stamp_lead": Spec(_S["max_stamp_lead"], "How far a message's stamp (a tracker's "
+                                                 "after time_offset) may be ahead of the "
+                                                 "node's clock (s); one further ahead is "
+                                                 "dropped as future_stamp.",
+                           range=(1e-3, 1e9), expects="a positive number of seconds"),
     "point_target": Spec("", "Target assumed for a point whose frame_id is not a model "
                              "target name (empty: such points are rejected); point mode.",
                          expects="a target name of the model"),
@@ -206,9 +211,10 @@ PARAMETERS: dict[str, Spec] = {
     "stale_timeout": Spec(0.5, "~/run_plan: a stream silent this long pauses the run (s).",
                           range=(0.01, 60.0), expects="a positive number of seconds"),
     # -- RViz: ~/markers and /tf_static ------------------------------------------------------
-    "measurement_frame": Spec("", "Frame of ~/markers and parent of the calibrated base on "
-                                  "/tf_static; empty: the received poses' frame_id (else "
-                                  "tracker)."),
+    "measurement_frame": Spec("", "The tracker frame: poses in another frame_id are "
+                                  "dropped (wrong_frame); the frame of ~/markers and parent "
+                                  "of the calibrated base on /tf_static. Empty: the frame_id "
+                                  "of the first pose accepted."),
     "base_frame": Spec("base_link", "Child frame of the calibrated measurement -> base "
                                     "transform on /tf_static."),
     "flange_frame": Spec("tool0", "Parent frame of the calibrated tool correction on "
@@ -266,6 +272,7 @@ class Settings:
     next_pose_seed: int
     next_pose_period: float
     planned_poses: Path | None  # POSES.csv to follow in ~/status, None: next best pose
+    measurement_frame: str  # "" : the first pose's frame_id
 
 
 # Parameters every rclpy node declares itself (the time source, the type description
@@ -389,7 +396,8 @@ def validate(values: dict[str, Any]) -> Settings:
                "pose_still_tol_position": values["pose_still_tol_position"] or None,
                "pose_still_tol_orientation": values["pose_still_tol_orientation"] or None,
                "max_time_offset": values["max_time_offset"], "max_gap": values["max_gap"],
-               "auto_capture": values["auto_capture"]}
+               "auto_capture": values["auto_capture"],
+               "max_stamp_lead": values["max_stamp_lead"]}
     description = values["robot_description"]
     return Settings(
         model_path=resolve_file(values["model"], "model") if values["model"] else None,
@@ -417,7 +425,8 @@ def validate(values: dict[str, Any]) -> Settings:
         next_pose_candidates=values["next_pose_candidates"],
         next_pose_seed=values["next_pose_seed"], next_pose_period=values["next_pose_period"],
         planned_poses=resolve_file(values["planned_poses"], "planned_poses")
-        if values["planned_poses"] else None)
+        if values["planned_poses"] else None,
+        measurement_frame=values["measurement_frame"])
 
 
 def _check_model_source(values: dict[str, Any]) -> None:

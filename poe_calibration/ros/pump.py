@@ -1,13 +1,13 @@
-"""The one place that reaches into rclpy internals: streams and ``~/identify`` served from
-the node's own threads, not the executor.
+"""The one place that reaches into rclpy internals: the streams taken by the node's own
+thread, not the executor.
 
 Why: rclpy's supported executors were measured at the node's load (1 kHz JointState +
 250 Hz PoseStamped, ``benchmarks/NODE.md``) and none comes within 1.5x of this pump's
 CPU: the single- and multi-threaded executors take about 1.9x and drop most joint
 states, and Jazzy's ``rclpy.experimental.EventsExecutor`` never returned from
-``spin()`` there. So this module, and only this one, takes messages and requests
-through the entities' handles (``handle.take_message``, ``handle.service_take_request``)
-and uses a callback group the executor never runs. ``test_rclpy_public`` names it as the
+``spin()`` there. So this module, and only this one, takes messages through the
+subscriptions' handles (``handle.take_message``) and uses a callback group the executor
+never runs. ``test_rclpy_public`` names it as the
 single allowed place.
 
 The internals are used only on the rclpy versions they were checked on
@@ -19,18 +19,19 @@ run by the executor (supported everywhere, at the executor's cost).
   executor costs a fraction of a millisecond of Python per message; at 1 kHz JointState
   plus 250 Hz PoseStamped that alone would take a large share of a core
   (``benchmarks/NODE.md`` has the numbers), while batch draining stays cheap. A capture
-  drains the queues first, so it always holds the newest data.
-- :class:`ServiceWorker` answers one service (``~/identify``) and runs background jobs on
-  one thread: a long identification never delays the streams, ``~/capture``, the status
-  timer or the parameter services, which stay on a single-threaded executor.
+  drains the queues first, so it always holds the newest data. The subscriptions are
+  drained in turn, :data:`CHUNK` messages at a time and at most :data:`MAX_BATCH` each a
+  pass, so a flood on one topic never starves the other.
 
-Both take entities of :func:`group` (a :class:`PolledGroup` when polling), so every
+``~/identify`` needs no internals: its callback is a coroutine the executor runs,
+awaiting the identify worker (:mod:`.actions`), on every rclpy.
+
+The subscriptions are of :func:`group` (a :class:`PolledGroup` when polling), so every
 entity still belongs to the one node and shows in ``ros2 node info``.
 """
 
 from __future__ import annotations
 
-import queue
 import re
 import threading
 from collections.abc import Callable
@@ -40,13 +41,14 @@ from typing import TYPE_CHECKING, Any
 from rclpy.callback_groups import CallbackGroup, MutuallyExclusiveCallbackGroup
 from rclpy.exceptions import InvalidHandle
 from rclpy.serialization import deserialize_message
-from rclpy.service import Service
 from rclpy.subscription import Subscription
 
 if TYPE_CHECKING:
     from poe_calibration.io.bag_writer import BagRecorder
 
 WARN_THROTTLE_S = 2.0
+CHUNK = 10  # messages taken from one subscription before the other's turn
+MAX_BATCH = 200  # messages a subscription a pass (twice the queue depth): a pass ends
 TESTED_RCLPY = (7,)  # major versions the internals were checked on: 7 = Jazzy
 
 
@@ -78,13 +80,13 @@ def _polling(version: str) -> bool:
 
 
 POLLING = _polling(rclpy_version())
-"""Whether the streams and ``~/identify`` are taken by the pump threads (this rclpy was
-checked) or run by the executor."""
+"""Whether the streams are taken by the pump thread (this rclpy was checked) or run by
+the executor."""
 
 
 def group() -> CallbackGroup:
-    """The callback group for an entity the pump or worker serves: one the executor
-    never runs when :data:`POLLING`, else an ordinary one of its own."""
+    """The callback group of the stream subscriptions: one the executor never runs when
+    :data:`POLLING`, else an ordinary one of its own."""
     return PolledGroup() if POLLING else MutuallyExclusiveCallbackGroup()
 
 
@@ -117,21 +119,34 @@ class StreamPump:
         self._subs.append((sub, handler))
 
     def drain(self) -> int:
-        """Take and handle every queued message now; returns how many (0 when the
-        executor delivers them: not :data:`POLLING`)."""
+        """Take and handle the queued messages now, the subscriptions in turn
+        (:data:`CHUNK` at a time, at most :data:`MAX_BATCH` each); returns how many (0
+        when the executor delivers them: not :data:`POLLING`)."""
         count = 0
         if not POLLING:
             return count
         with self._lock:
-            for sub, handler in self._subs:
-                with sub.handle:
-                    while True:
-                        taken = sub.handle.take_message(sub.msg_type, sub.raw)
-                        if taken is None:
-                            break
-                        handler(taken[0])
-                        count += 1
+            left = {index: MAX_BATCH for index in range(len(self._subs))}
+            while left:
+                for index in list(left):
+                    sub, handler = self._subs[index]
+                    took = self._take(sub, handler, min(CHUNK, left[index]))
+                    count += took
+                    left[index] -= took
+                    if took < CHUNK or not left[index]:
+                        del left[index]  # empty (or its share taken): the others' turn
         return count
+
+    @staticmethod
+    def _take(sub: Subscription, handler: Callable[[Any], None], most: int) -> int:
+        """Up to ``most`` messages of ``sub`` to ``handler``; how many."""
+        with sub.handle:
+            for k in range(most):
+                taken = sub.handle.take_message(sub.msg_type, sub.raw)
+                if taken is None:
+                    return k
+                handler(taken[0])
+        return most
 
     def start(self) -> None:
         if POLLING:
@@ -140,78 +155,22 @@ class StreamPump:
     def stop(self) -> None:
         """Stop and join the pump thread. No timeout: the node closes the sample log and
         the bag recorder next, which the thread must not be writing to (a drain is
-        bounded: non-blocking takes of at most the queue depth)."""
+        bounded: at most MAX_BATCH non-blocking takes a subscription)."""
         self._stop.set()
         if self._thread.is_alive():
             self._thread.join()
 
     def _run(self) -> None:
-        while not self._stop.wait(self.period):
+        wait = self.period
+        while not self._stop.wait(wait):
             try:
-                self.drain()
+                # a full pass (a flood): go on at once, else wait for the next batch
+                wait = 0.0 if self.drain() >= MAX_BATCH else self.period
             except InvalidHandle:  # shutting down
                 return
             except Exception as exc:  # a bug in a handler must not stop the streams
+                wait = self.period
                 self.logger.error(f"stream handler failed: {exc!r}",
-                                  throttle_duration_sec=WARN_THROTTLE_S)
-
-
-class ServiceWorker:
-    """One thread that answers ``service`` (looked for every ``period`` s) and runs the
-    jobs handed to :meth:`submit`, one at a time, in order."""
-
-    def __init__(self, service: Service, handler: Callable[[Any, Any], Any], period: float,
-                 logger: Any) -> None:
-        self.service = service
-        self.handler = handler
-        self.period = period
-        self.logger = logger
-        self._jobs: queue.Queue[Callable[[], None] | None] = queue.Queue()
-        self._thread = threading.Thread(target=self._run, name="identify", daemon=True)
-
-    def start(self) -> None:
-        self._thread.start()
-
-    def submit(self, job: Callable[[], None]) -> None:
-        """Run ``job`` on the worker thread after what is queued already."""
-        self._jobs.put(job)
-
-    def stop(self, timeout: float = 1.0) -> None:
-        """Ask the thread to end after its current job; wait up to ``timeout`` s."""
-        self._jobs.put(None)
-        if self._thread.is_alive():
-            self._thread.join(timeout=timeout)
-
-    def _answer(self) -> None:
-        if not POLLING:  # the executor answers
-            return
-        srv = self.service
-        # a generated service class: rclpy's SrvType protocol declares no Request/Response
-        srv_type: Any = srv.srv_type
-        while True:
-            with srv.handle:
-                request, header = srv.handle.service_take_request(srv_type.Request)
-            if header is None:
-                return
-            srv.send_response(self.handler(request, srv_type.Response()), header)
-
-    def _run(self) -> None:
-        while True:
-            try:
-                job = self._jobs.get(timeout=self.period)
-            except queue.Empty:
-                job = None
-            else:
-                if job is None:
-                    return
-            try:
-                if job is not None:
-                    job()
-                self._answer()
-            except InvalidHandle:  # shutting down
-                return
-            except Exception as exc:  # a bug in a handler must not end the service
-                self.logger.error(f"identify worker failed: {exc!r}",
                                   throttle_duration_sec=WARN_THROTTLE_S)
 
 

@@ -24,6 +24,15 @@ The node's own thread (the "plan" thread) runs one goal at a time:
 Cancel cancels the trajectory goal (the arm stops) and ends the run canceled; every
 sample captured stays in the buffer and the log, and the next goal resumes with the
 poses not yet held. The execute callback only awaits the thread (:mod:`.actions`).
+
+One goal at a time, as ros2/examples' single-goal server keeps it: the goal being run
+is held under a lock from its acceptance, and a goal is rejected while that one is
+active. Nothing else marks the server busy, so a goal that ends any way (a failure
+before its thread started included: rclpy aborts it) frees it.
+
+The run reaches the session only through the node's :class:`~.access.SessionAccess`,
+and waits on its condition (samples, messages, cancel, shutdown, trajectory answers
+all wake it), never in sleep loops.
 """
 
 from __future__ import annotations
@@ -60,7 +69,7 @@ if TYPE_CHECKING:
     from poe_calibration.ros.node import CalibrationNode
 
 Array = NDArray[np.float64]
-POLL_S = 0.02
+SERVER_POLL_S = 0.05  # rclpy tells nothing when an action server appears: looked for
 SERVER_WAIT_S = 10.0  # for the trajectory action server to appear
 RESULT_MARGIN_S = 10.0  # beyond a move's duration before its goal counts as lost
 
@@ -85,59 +94,86 @@ class PlanRunner:
 
     def __init__(self, node: CalibrationNode) -> None:
         self.node = node
-        self._busy = threading.Lock()  # taken when a goal is accepted, until its result
+        self.access = node.access
+        self._goal_lock = threading.Lock()
+        self._goal: ServerGoalHandle | None = None  # the goal run now (or last)
+        self._canceled = threading.Event()  # the goal run now was asked to cancel
         self._stopping = threading.Event()
         self._thread_of: threading.Thread | None = None
         self.trajectory_action = node.get_parameter("trajectory_action").value
         self.client = ActionClient(node, FollowJointTrajectory, self.trajectory_action)
         self.server = ActionServer(node, RunPlan, "~/run_plan", execute_callback=self._execute,
                                    goal_callback=self._on_goal,
-                                   cancel_callback=lambda _h: CancelResponse.ACCEPT)
+                                   handle_accepted_callback=self._on_accepted,
+                                   cancel_callback=self._on_cancel)
 
     def _param(self, name: str) -> Any:
         return self.node.get_parameter(name).value
 
     # -- the executor ----------------------------------------------------------------------
 
+    def _busy(self) -> bool:
+        return self._goal is not None and self._goal.is_active
+
     def _on_goal(self, goal: Any) -> GoalResponse:
-        """One run at a time: a goal while another runs is rejected."""
-        if not self._busy.acquire(blocking=False):
-            self.node.get_logger().warning("run_plan goal rejected: a run is in progress")
-            return GoalResponse.REJECT
+        """One run at a time: a goal while another is active is rejected."""
+        with self._goal_lock:
+            if self._busy():
+                self.node.get_logger().warning("run_plan goal rejected: a run is in "
+                                               "progress")
+                return GoalResponse.REJECT
         return GoalResponse.ACCEPT
 
+    def _on_accepted(self, handle: ServerGoalHandle) -> None:
+        """The accepted goal becomes the one run (under the lock) and is executed."""
+        with self._goal_lock:
+            if not self._busy():
+                self._goal = handle
+                self._canceled.clear()
+        handle.execute()
+
+    def _on_cancel(self, handle: ServerGoalHandle) -> CancelResponse:
+        if handle is self._goal:
+            self._canceled.set()
+            self.access.wake()
+        return CancelResponse.ACCEPT
+
     async def _execute(self, handle: ServerGoalHandle) -> Any:
-        done = thread_future(self.node)
-        self._thread_of = threading.Thread(target=self._thread, args=(handle, done),
-                                           name="plan", daemon=True)
-        self._thread_of.start()
-        outcome, result = await done
-        {"succeed": handle.succeed, "abort": handle.abort,
-         "canceled": handle.canceled}[outcome]()
+        result = _empty_result()
+        outcome = "abort"
+        try:
+            if handle is not self._goal:  # accepted beside another (never on one thread)
+                result.message = "rejected: a run is in progress"
+                return result
+            done = thread_future(self.node)
+            self._thread_of = threading.Thread(target=self._thread, args=(handle, done),
+                                               name="plan", daemon=True)
+            self._thread_of.start()
+            outcome, result = await done
+        except Exception as exc:  # a bug before or around the thread: end the goal
+            self.node.get_logger().error(f"run_plan failed: {exc!r}")
+            result.message = f"run_plan failed: {exc!r}"
+        finally:
+            if handle.is_active:
+                {"succeed": handle.succeed, "abort": handle.abort,
+                 "canceled": handle.canceled}[outcome]()
         return result
 
     # -- the plan thread -------------------------------------------------------------------
 
     def _thread(self, handle: ServerGoalHandle, done: Any) -> None:
-        result = RunPlan.Result()
-        for name in ("calibration", "verification"):
-            for what in ("position", "orientation"):
-                for when in ("before", "after"):
-                    setattr(result, f"{name}_rms_{what}_{when}", math.nan)
+        result = _empty_result()
         run = _Run(handle)
         try:
-            try:
-                outcome = self._drive(run, handle.request, result)
-            except Canceled:
-                self._stop_arm(run)
-                outcome, result.message = "canceled", "canceled: every sample is kept"
-            except PoeCalibrationError as exc:
-                outcome, result.message = "abort", str(exc)
-            except Exception as exc:  # a bug: end the goal rather than leave it hanging
-                self.node.get_logger().error(f"run_plan failed: {exc!r}")
-                outcome, result.message = "abort", f"run_plan failed: {exc!r}"
-        finally:
-            self._busy.release()
+            outcome = self._drive(run, handle.request, result)
+        except Canceled:
+            self._stop_arm(run)
+            outcome, result.message = "canceled", "canceled: every sample is kept"
+        except PoeCalibrationError as exc:
+            outcome, result.message = "abort", str(exc)
+        except Exception as exc:  # a bug: end the goal rather than leave it hanging
+            self.node.get_logger().error(f"run_plan failed: {exc!r}")
+            outcome, result.message = "abort", f"run_plan failed: {exc!r}"
         result.samples = self._samples_held()
         result.captured, result.skipped = run.captured, len(run.skipped)
         result.skipped_indices = [i for i, _ in run.skipped]
@@ -170,7 +206,7 @@ class PlanRunner:
         todo_cal = self._not_held(plan, calibrate)
         todo_ver = self._not_held(plan, verify)
         run.count = len(todo_cal) + len(todo_ver)
-        if not self.client.wait_for_server(timeout_sec=SERVER_WAIT_S):
+        if not self._server_ready():
             raise PoeCalibrationError(f"no FollowJointTrajectory server at "
                                       f"{self.trajectory_action}")
         self._visit(run, plan, todo_cal)
@@ -181,10 +217,9 @@ class PlanRunner:
             result.success = True
             return "succeed"
         self._feedback(run, "identifying")
-        success, message, _ = self.node.identify("", exclude=verifying)
-        outcome = self.node.last_outcome
-        if not success or outcome is None or outcome.result is None:
-            result.message += f"; identification failed: {message}"
+        outcome, _ = self.node.identify("", exclude=verifying)  # this run's own outcome
+        if not outcome.success or outcome.result is None:
+            result.message += f"; identification failed: {outcome.message}"
             return "abort"
         nominal, calibrated = self.node.model, outcome.result.model
         self._errors(result, "calibration", nominal, calibrated, fit)
@@ -207,12 +242,10 @@ class PlanRunner:
     # -- poses ------------------------------------------------------------------------------
 
     def _held(self) -> Samples:
-        with self.node.buffer_lock:
-            return self.node.session.samples()
+        return self.access.samples()
 
     def _samples_held(self) -> int:
-        with self.node.buffer_lock:
-            return len(self.node.session.buffer)
+        return self.access.count()[1]
 
     def _not_held(self, plan: Array, rows: list[int]) -> list[int]:
         """The rows of ``plan`` no sample measured yet."""
@@ -252,9 +285,7 @@ class PlanRunner:
 
     def _here(self) -> Array | None:
         """The newest joint positions (SI), None before the first joint state."""
-        with self.node.buffer_lock:
-            joints = self.node.session.collector.buffers[0]
-            return joints.latest().copy() if len(joints) else None
+        return self.access.latest_joints()
 
     def _pose(self, run: _Run, target: Array, phase: str) -> None:
         """One pose: move there, wait for its sample (or skip it, with the reason)."""
@@ -296,42 +327,51 @@ class PlanRunner:
                 raise Canceled from None
             raise
 
+    def _interrupted(self, run: _Run) -> bool:
+        return (self._canceled.is_set() or run.goal_handle.is_cancel_requested
+                or self._stopping.is_set())
+
     def _check_cancel(self, run: _Run) -> None:
-        if run.goal_handle.is_cancel_requested or self._stopping.is_set():
+        if self._interrupted(run):
             raise Canceled
 
     def stop(self, timeout: float = 10.0) -> None:
         """The node is shutting down: end a run as canceled (its samples are kept) and
         wait up to ``timeout`` s for the plan thread."""
         self._stopping.set()
+        self.access.wake()
         thread = self._thread_of
         if thread is not None and thread.is_alive():
             thread.join(timeout=timeout)
 
     # -- the streams: pause while one is silent ----------------------------------------------
 
-    def _silent(self) -> str:
-        """Why the data is not fit to capture now ("" when it is)."""
+    def _silent(self, since: tuple[int, int]) -> str:
+        """Why the data is not fit to capture: the streams that accepted no message
+        since the counts ``since`` ("" when both did)."""
+        now = self.access.accepted()
+        silent = [name for name, a, b in zip(("joint states", "tracker"), since, now,
+                                             strict=True) if b <= a]
         window = self._param("stale_timeout")
-        first = self.node.session.status()
-        deadline = time.monotonic() + window
-        while time.monotonic() < deadline:
-            time.sleep(POLL_S)
-            now = self.node.session.status()
-            if now.joint_states > first.joint_states and now.poses > first.poses:
-                return ""
-        now = self.node.session.status()
-        silent = [name for name, a, b in (("joint states", first.joint_states, now.joint_states),
-                                          ("tracker", first.poses, now.poses)) if b <= a]
         return f"no {' and no '.join(silent)} for {window:g} s" if silent else ""
 
     def _healthy(self, run: _Run) -> None:
-        """Return once both streams are alive; meanwhile feedback ``paused: <reason>``."""
-        reason = self._silent()
-        while reason:
+        """Return once both streams are alive (each accepted a message within
+        ``stale_timeout``); meanwhile feedback ``paused: <reason>``."""
+        while True:
             self._check_cancel(run)
+            since = self.access.accepted()
+
+            def back(since: tuple[int, int] = since) -> bool:
+                now = self.access.accepted()
+                return self._interrupted(run) or (now[0] > since[0] and now[1] > since[1])
+
+            alive = self.access.wait_until(back, self._param("stale_timeout"))
+            self._check_cancel(run)
+            reason = "" if alive else self._silent(since)
+            if not reason:
+                return
             self._feedback(run, f"paused: {reason}")
-            reason = self._silent()
 
     # -- the trajectory goal ------------------------------------------------------------------
 
@@ -345,7 +385,7 @@ class PlanRunner:
         sent = self._call(self.client.send_goal_async, goal)
         # a cancel waits for the goal to be known (to stop it); a shutdown does not: the
         # server may be gone already (a launch stops every node at once)
-        _wait_for(sent.done, SERVER_WAIT_S, self._stopping)
+        self._wait_future(sent, SERVER_WAIT_S)
         if not sent.done():
             self._check_cancel(run)
         handle = sent.result()
@@ -355,7 +395,8 @@ class PlanRunner:
             return "the trajectory goal was rejected"
         run.trajectory = handle
         got = self._call(handle.get_result_async)
-        self._wait(run, got.done, duration + RESULT_MARGIN_S)
+        self._wait_future(got, duration + RESULT_MARGIN_S, run)
+        self._check_cancel(run)
         run.trajectory = None
         if not got.done() or got.result() is None:
             return f"no trajectory result within {duration + RESULT_MARGIN_S:.3g} s"
@@ -369,36 +410,46 @@ class PlanRunner:
         """``request(*args)`` (an ActionClient call) made on the executor thread; the
         future it returns."""
         task = on_executor(self.node, request, *args)
-        _wait_for(task.done, SERVER_WAIT_S, self._stopping)
+        self._wait_future(task, SERVER_WAIT_S)
         if not task.done():
             if self._stopping.is_set():  # the executor is shutting down
                 raise Canceled
             raise PoeCalibrationError("the node's executor did not run the request")
         return task.result()
 
-    def _wait(self, run: _Run, done: Any, timeout: float) -> None:
-        deadline = time.monotonic() + timeout
-        while not done() and time.monotonic() < deadline:
-            self._check_cancel(run)
-            time.sleep(POLL_S)
+    def _wait_future(self, future: Any, timeout: float, run: _Run | None = None) -> None:
+        """Wait until ``future`` is done, ``timeout`` s passed, the node stops or (with
+        ``run``) the run is canceled; its done callback wakes the wait."""
+        future.add_done_callback(lambda _f: self.access.wake())
+        self.access.wait_until(lambda: future.done() or self._stopping.is_set() or (
+            run is not None and self._interrupted(run)), timeout)
+
+    def _server_ready(self) -> bool:
+        """Whether the trajectory action server is there (waited for up to
+        SERVER_WAIT_S; rclpy signals nothing when it appears, so it is looked for)."""
+        deadline = time.monotonic() + SERVER_WAIT_S
+        while not self.client.server_is_ready():
+            if time.monotonic() > deadline or self._stopping.wait(SERVER_POLL_S):
+                return False
+        return True
 
     def _settle(self, run: _Run, before: int) -> str:
-        """Wait for a new sample; "" when one came, else why not."""
-        timeout = self._param("capture_timeout")
+        """Wait for a new sample; "" when one came, else why not. A stream silent for
+        ``stale_timeout`` pauses the wait (the timeout starts again once it is back)."""
+        timeout, stale = self._param("capture_timeout"), self._param("stale_timeout")
         deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            self._check_cancel(run)
-            if self._samples_held() > before:
+        while (left := deadline - time.monotonic()) > 0:
+            since = self.access.accepted()
+            if self.access.wait_until(lambda: self._interrupted(run)
+                                      or self._samples_held() > before, min(stale, left)):
+                self._check_cancel(run)
                 return ""
-            reason = self._silent()  # also the wait between looks
-            if reason:  # paused: the timeout starts again once the data is back
+            reason = self._silent(since) if stale <= left else ""
+            if reason:
                 self._feedback(run, f"paused: {reason}")
                 self._healthy(run)
                 deadline = time.monotonic() + timeout
-        with self.node.buffer_lock:
-            collector = self.node.session.collector
-            why = collector.why_not_captured(collector.last_joint_stamp)
-        return f"no still capture within {timeout:g} s ({why})"
+        return f"no still capture within {timeout:g} s ({self.access.why_not_captured()})"
 
     def _stop_arm(self, run: _Run) -> None:
         """Cancel the trajectory goal in flight (the arm stops where it is)."""
@@ -426,12 +477,14 @@ class PlanRunner:
             setattr(result, f"{name}_rms_orientation_{when}", e.rms_orientation)
 
 
-def _wait_for(done: Any, timeout: float, stop: threading.Event) -> None:
-    """Wait until ``done()``, ``timeout`` s passed or ``stop`` is set (the node shuts
-    down: nothing the plan thread waits for may hold its exit)."""
-    deadline = time.monotonic() + timeout
-    while not done() and time.monotonic() < deadline and not stop.is_set():
-        time.sleep(POLL_S)
+def _empty_result() -> Any:
+    """A RunPlan result with every error NaN (not measured)."""
+    result = RunPlan.Result()
+    for name in ("calibration", "verification"):
+        for what in ("position", "orientation"):
+            for when in ("before", "after"):
+                setattr(result, f"{name}_rms_{what}_{when}", math.nan)
+    return result
 
 
 def _duration(seconds: float) -> Any:

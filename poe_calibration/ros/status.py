@@ -17,15 +17,44 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 if TYPE_CHECKING:
+    from poe_calibration_msgs.msg import CalibrationStatus
+
     from poe_calibration.core.measurement.samples import Samples
     from poe_calibration.core.model.model import Model
     from poe_calibration.core.planning.poses import NextBestPose
+    from poe_calibration.session import SessionStatus
 
 RANK_PROBE = 2000  # rank of the first samples; the whole set only if they fall short
 PLAN_CHUNK = 1000  # samples linearised per status tick for the next pose (a tick stays short)
 
 # (generation of the sample set, samples held, the samples in [start, stop))
 Snapshot = Callable[[int, int], "tuple[int, int, Samples]"]
+
+
+def status_message(progress: Progress, method: str, least: int, status: SessionStatus,
+                   samples: Samples, generation: int) -> CalibrationStatus:
+    """A CalibrationStatus of the session's counters ``status`` and its ``samples``
+    (generation ``generation``) for ``method`` (``least``: the min_samples parameter);
+    the header, ``identifying`` and ``last_message`` are the node's to fill."""
+    from poe_calibration_msgs.msg import CalibrationStatus
+
+    from poe_calibration.session import REJECTION_REASONS
+
+    full = progress.columns(method)
+    rank = progress.rank(samples, generation, method)
+    needed = max(progress.min_samples(method, least) - len(samples), 0)
+    msg = CalibrationStatus()
+    msg.samples = len(samples)
+    msg.rank = rank
+    msg.expected_rank = full
+    msg.samples_needed = max(needed, 1) if rank < full else needed
+    msg.joint_states = status.joint_states
+    msg.poses = status.poses
+    msg.rejected_reasons = list(REJECTION_REASONS)
+    msg.rejected_counts = [int(status.rejected.get(k, 0)) for k in REJECTION_REASONS]
+    msg.poorly_excited_joints = progress.poorly_excited(samples)
+    msg.next_pose, msg.next_pose_gain, msg.next_pose_samples = progress.next_pose
+    return msg
 
 
 class Progress:
