@@ -54,6 +54,9 @@
     # then its row k once k samples are held, in order, instead of the next best pose;
     # empty when every row is done. Empty: the next best pose.
     planned_poses: ""
+    # A folder whose POSES.csv files ~/run_plan goals may name (as well as package://
+    # files and the session folder); a goal naming any other file is refused. Empty: none.
+    plan_folder: ""
 
     # --- Can change while the node runs (`ros2 param set`; checked, refused with a reason) ---
     # Identification method: auto (free, constrained with the declared or detected

@@ -65,7 +65,9 @@ def rig(tmp_path_factory: pytest.TempPathFactory):
                         "-p", f"sample_log:={work / 'session' / 'samples.csv'}",
                         "-p", "window:=0.25", "-p", "sigma_position:=2e-05",
                         "-p", "sigma_orientation:=0.0002", "-p", "max_joint_speed:=3.0",
-                        "-p", "min_move_time:=0.3", "-p", "status_period:=0.2"],
+                        "-p", "min_move_time:=0.3", "-p", "status_period:=0.2",
+                        # goals may name the plans the tests write here
+                        "-p", f"plan_folder:={work}"],
                        env, work / "node.log")
     client = RosClient("test_run_plan_client", DOMAIN_ID)
     from poe_calibration_msgs.msg import CalibrationStatus

@@ -55,7 +55,7 @@ def test_session_launch_drives_a_plan(tmp_path: Path) -> None:
         # captured its first sample
         log = tmp_path / "poe_calibration" / "launched" / "samples.csv"
         before = len(read_samples_csv(log, TRUTH.joint_names))
-        more = tmp_path / "more.csv"
+        more = log.parent / "more.csv"  # a goal may name a file in the session folder
         with more.open("w") as stream:
             write_poses_csv(stream, TRUTH.joint_names,
                             random_theta(TRUTH, 5, np.random.default_rng(10)))

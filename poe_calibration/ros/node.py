@@ -56,6 +56,7 @@ from poe_calibration.ros.conversions import (
     point_fields,
     pose_fields,
 )
+from poe_calibration.ros.files import GoalFiles
 from poe_calibration.ros.identification import Outcome, identify_samples
 from poe_calibration.ros.pump import StreamPump, group, recording
 from poe_calibration.ros.startup import (
@@ -120,6 +121,7 @@ class CalibrationNode(Node):
         self.access = SessionAccess(session, self.log, on_written=self._announce_samples,
                                     on_log_error=self._on_log_error)
         self.result_path = self.log.path.parent / RESULT_NAME
+        self.goal_files = GoalFiles(self.log.path.parent, self.settings.plan_folder)
         self.recorder = open_recorder(self.settings)
         self.progress = Progress(self.model, self.access.samples(0, 0))
         self.progress.plan(self.settings.next_pose_candidates, self.settings.next_pose_seed,

@@ -127,6 +127,9 @@ PARAMETERS: dict[str, Spec] = {
                               "~/status's next_pose is then its row k once k samples are "
                               "held, in order, instead of the next best pose; empty when "
                               "every row is done. Empty: the next best pose.", _FIXED),
+    "plan_folder": Spec("", "A folder whose POSES.csv files ~/run_plan goals may name (as "
+                            "well as package:// files and the session folder); a goal "
+                            "naming any other file is refused. Empty: none.", _FIXED),
     # -- identification: read at every ~/identify ------------------------------------------
     "method": Spec("auto", "Identification method: auto (free, constrained with the declared "
                            "or detected relations, or the prior, chosen by 5-fold held-out "
@@ -272,6 +275,7 @@ class Settings:
     next_pose_seed: int
     next_pose_period: float
     planned_poses: Path | None  # POSES.csv to follow in ~/status, None: next best pose
+    plan_folder: Path | None  # goals may name POSES.csv files in it
     measurement_frame: str  # "" : the first pose's frame_id
 
 
@@ -426,6 +430,8 @@ def validate(values: dict[str, Any]) -> Settings:
         next_pose_seed=values["next_pose_seed"], next_pose_period=values["next_pose_period"],
         planned_poses=resolve_file(values["planned_poses"], "planned_poses")
         if values["planned_poses"] else None,
+        plan_folder=resolve_file(values["plan_folder"], "plan_folder")
+        if values["plan_folder"] else None,
         measurement_frame=values["measurement_frame"])
 
 

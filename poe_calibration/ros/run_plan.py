@@ -30,9 +30,11 @@ is held under a lock from its acceptance, and a goal is rejected while that one 
 active. Nothing else marks the server busy, so a goal that ends any way (a failure
 before its thread started included: rclpy aborts it) frees it.
 
-The run reaches the session only through the node's :class:`~.access.SessionAccess`,
-and waits on its condition (samples, messages, cancel, shutdown, trajectory answers
-all wake it), never in sleep loops.
+``poses_file`` is a peer's text: only files :class:`~.files.GoalFiles` allows are read,
+and nothing read from one is ever echoed (:mod:`.files`). The run reaches the session
+only through the node's :class:`~.access.SessionAccess`, and waits on its condition
+(samples, messages, cancel, shutdown, trajectory answers all wake it), never in sleep
+loops.
 """
 
 from __future__ import annotations
@@ -61,6 +63,7 @@ from poe_calibration.core.planning.drive import (
 from poe_calibration.errors import PoeCalibrationError
 from poe_calibration.ros.actions import on_executor, thread_future
 from poe_calibration.ros.conversions import seconds_to_stamp
+from poe_calibration.ros.files import read_goal_plan
 from poe_calibration.ros.node import SAME_POSE
 
 if TYPE_CHECKING:
@@ -186,15 +189,16 @@ class PlanRunner:
                 raise
 
     def _plan(self, goal: Any) -> Array:
-        """The goal's poses (m, n; model units)."""
-        from poe_calibration.ros.parameters import resolve_file
-        from poe_calibration.ros.startup import read_plan
-
-        source = goal.poses_file or self._param("planned_poses")
-        if not source:
+        """The goal's poses (m, n; model units): its ``poses_file`` if it names one (a
+        file :class:`~.files.GoalFiles` allows), else the ``planned_poses`` parameter's."""
+        if goal.poses_file:
+            path = self.node.goal_files.resolve(goal.poses_file, "poses_file")
+            return read_goal_plan(path, "poses_file", self.node.model)
+        planned = self.node.settings.planned_poses
+        if planned is None:
             raise PoeCalibrationError("no poses: give poses_file, or set the planned_poses "
                                       "parameter")
-        return read_plan(resolve_file(source, "poses_file"), self.node.model)
+        return read_goal_plan(planned, "parameter 'planned_poses'", self.node.model)
 
     def _drive(self, run: _Run, goal: Any, result: Any) -> str:
         """The whole run; the outcome ("succeed" or "abort") with ``result`` filled."""
