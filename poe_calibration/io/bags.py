@@ -35,6 +35,7 @@ from poe_calibration.core.model.model import Model
 from poe_calibration.io.cdr import JointStateDecoder, PointStampedDecoder, PoseFrameDecoder
 from poe_calibration.io.errors import BagError
 from poe_calibration.session import CalibrationSession, RecordingError, SessionConfig
+from poe_calibration.session.messages import JOINT_STATE_TOPIC, POSE_TOPIC
 from poe_calibration.session.replay import (
     ProgressCallback,
     RecordedMessage,
@@ -52,8 +53,8 @@ if TYPE_CHECKING:
 JOINT_STATE = "sensor_msgs/msg/JointState"
 POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
 POINT_STAMPED = "geometry_msgs/msg/PointStamped"  # a laser tracker's target (points mode)
-DEFAULT_JOINT_TOPIC = "/joint_states"
-DEFAULT_POSE_TOPIC = "/tracker/pose"
+DEFAULT_JOINT_TOPIC = "/" + JOINT_STATE_TOPIC  # the node's streams in the root namespace
+DEFAULT_POSE_TOPIC = "/" + POSE_TOPIC
 
 def _zstd_errors() -> tuple[type[BaseException], ...]:
     """The zstd error class of whichever zstd module rosbags decompresses chunks with

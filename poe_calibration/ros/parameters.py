@@ -31,6 +31,7 @@ from poe_calibration.core.measurement.noise import NOISE_MODES
 from poe_calibration.core.model.compliance import MODES as COMPLIANCE_MODES
 from poe_calibration.errors import ConfigError, PoeCalibrationError
 from poe_calibration.session.config import SessionConfig
+from poe_calibration.session.messages import JOINT_STATE_TOPIC, POSE_TOPIC
 
 if TYPE_CHECKING:
     from rcl_interfaces.msg import ParameterDescriptor
@@ -43,7 +44,8 @@ if TYPE_CHECKING:
 # session's defaults are SessionConfig's field defaults.
 SESSION_DEFAULTS = {f.name: f.default for f in fields(SessionConfig)}
 _S = SESSION_DEFAULTS
-DEFAULT_POSE_TOPIC = "tracker/pose"
+DEFAULT_POSE_TOPIC = POSE_TOPIC
+TRAJECTORY_ACTION = "/joint_trajectory_controller/follow_joint_trajectory"  # ros2_control's
 PACKAGE_URL = "package://"
 SESSIONS_FOLDER = "poe_calibration"  # under $ROS_HOME
 
@@ -101,9 +103,9 @@ PARAMETERS: dict[str, Spec] = {
                                       expects="a positive number of seconds"),
     "base_link": Spec("", "URDF: the chain's base link (model from a URDF).", _FIXED),
     "tip_link": Spec("", "URDF: the chain's tip (tool) link (model from a URDF).", _FIXED),
-    "joint_state_topic": Spec("joint_states", "sensor_msgs/JointState topic; relative, so "
-                                              "in the node's namespace and remapped with -r "
-                                              "joint_states:=<topic>.", _FIXED),
+    "joint_state_topic": Spec(JOINT_STATE_TOPIC, "sensor_msgs/JointState topic; relative, "
+                                                 "so in the node's namespace and remapped "
+                                                 "with -r joint_states:=<topic>.", _FIXED),
     "pose_topic": Spec(DEFAULT_POSE_TOPIC, "geometry_msgs/PoseStamped topic of the tool "
                                            "pose in the tracker frame (m); relative, "
                                            "remapped with -r tracker/pose:=<topic>.", _FIXED),
@@ -200,7 +202,7 @@ PARAMETERS: dict[str, Spec] = {
                              "target name (empty: such points are rejected); point mode.",
                          expects="a target name of the model"),
     # -- driving the plan (~/run_plan): read at each goal -----------------------------------
-    "trajectory_action": Spec("/joint_trajectory_controller/follow_joint_trajectory",
+    "trajectory_action": Spec(TRAJECTORY_ACTION,
                               "control_msgs/action/FollowJointTrajectory server ~/run_plan "
                               "sends the poses to.", _FIXED),
     "max_joint_speed": Spec(0.5, "~/run_plan: the fastest joint's peak speed of each move "

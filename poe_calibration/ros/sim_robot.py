@@ -37,7 +37,6 @@ import numpy as np
 import rclpy
 from geometry_msgs.msg import PointStamped, PoseStamped
 from numpy.typing import NDArray
-from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.exceptions import InvalidParameterTypeException
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
@@ -53,46 +52,51 @@ from poe_calibration.ros.conversions import (
     point_stamped_msg,
     pose_stamped_msg,
 )
-from poe_calibration.ros.parameters import resolve_file
+from poe_calibration.ros.parameters import Spec, resolve_file
 from poe_calibration.ros.runner import help_text, run, wants_help
 from poe_calibration.ros.trajectory_server import DEFAULT_ACTION, Follower, TrajectoryServer
+from poe_calibration.session.messages import JOINT_STATE_TOPIC, POINT_TOPIC, POSE_TOPIC
 
 Array = NDArray[np.float64]
 NODE_NAME = "sim_robot"
-_STR, _DBL, _INT = (ParameterType.PARAMETER_STRING, ParameterType.PARAMETER_DOUBLE,
-                    ParameterType.PARAMETER_INTEGER)
+_FIXED = True  # read_only: read at start
 
-PARAMETERS: dict[str, tuple[Any, int, str]] = {
-    "model": ("", _STR, "The true robot's MODEL.yaml: a path, or package://<pkg>/<path> "
-                        "(required)."),
-    "joint_state_topic": ("joint_states", _STR, "sensor_msgs/JointState topic (relative: "
-                                                "in the node's namespace, remapped with -r)."),
-    "pose_topic": ("tracker/pose", _STR, "geometry_msgs/PoseStamped topic of the tool "
-                                         "(relative)."),
-    "frame_id": ("tracker", _STR, "frame_id of the tracker poses (the measurement frame)."),
-    "joint_rate": (100.0, _DBL, "JointState rate (Hz)."),
-    "pose_rate": (50.0, _DBL, "PoseStamped rate (Hz)."),
-    "noise_position": (2e-5, _DBL, "Tracker position noise, std per coordinate (m)."),
-    "noise_orientation": (2e-4, _DBL, "Tracker orientation noise, std per axis (rad)."),
-    "dwell": (1.0, _DBL, "Time still at each pose (s)."),
-    "move_time": (1.0, _DBL, "Time of each move between poses (s)."),
-    "seed": (0, _INT, "Seed of the poses and the noise."),
-    "time_offset": (0.0, _DBL, "Seconds added to the tracker stamps (a clock offset)."),
-    "poses": ("", _STR, "POSES.csv (poe-calibrate plan) to dwell at in order, then again "
-                        "from the first; empty: random poses within the joint limits."),
-    "mode": ("poses", _STR, "poses: PoseStamped of the tool; targets: PointStamped of the "
-                            "model's targets, one per dwell in turn."),
-    "point_topic": ("tracker/point", _STR, "geometry_msgs/PointStamped topic (mode "
-                                            "targets)."),
-    "motion": ("dwell", _STR, "dwell: dwell at poses by itself (random, or poses); "
-                              "trajectory: hold still and follow FollowJointTrajectory goals."),
-    "trajectory_action": (DEFAULT_ACTION, _STR, "FollowJointTrajectory action served with "
-                                                "motion trajectory."),
-    "tracker_on": (True, ParameterType.PARAMETER_BOOL, "Whether the tracker publishes "
-                                                        "(false: a lost line of sight; "
-                                                        "settable at run time)."),
-    "stop_error": (0.0, _DBL, "motion trajectory: every joint stops this far (rad, or m) "
-                              "beyond each goal's end (a goal tolerance check to fail)."),
+# One table scheme for both nodes (parameters.Spec); what is read only at start is
+# read_only, so `ros2 param set` says so instead of seeming to work.
+PARAMETERS: dict[str, Spec] = {
+    "model": Spec("", "The true robot's MODEL.yaml: a path, or package://<pkg>/<path> "
+                      "(required).", _FIXED),
+    "joint_state_topic": Spec(JOINT_STATE_TOPIC, "sensor_msgs/JointState topic (relative: "
+                                                 "in the node's namespace, remapped with "
+                                                 "-r).", _FIXED),
+    "pose_topic": Spec(POSE_TOPIC, "geometry_msgs/PoseStamped topic of the tool "
+                                   "(relative).", _FIXED),
+    "frame_id": Spec("tracker", "frame_id of the tracker poses (the measurement frame).",
+                     _FIXED),
+    "joint_rate": Spec(100.0, "JointState rate (Hz).", _FIXED),
+    "pose_rate": Spec(50.0, "PoseStamped rate (Hz).", _FIXED),
+    "noise_position": Spec(2e-5, "Tracker position noise, std per coordinate (m).", _FIXED),
+    "noise_orientation": Spec(2e-4, "Tracker orientation noise, std per axis (rad).", _FIXED),
+    "dwell": Spec(1.0, "Time still at each pose (s).", _FIXED),
+    "move_time": Spec(1.0, "Time of each move between poses (s).", _FIXED),
+    "seed": Spec(0, "Seed of the poses and the noise.", _FIXED),
+    "time_offset": Spec(0.0, "Seconds added to the tracker stamps (a clock offset).", _FIXED),
+    "poses": Spec("", "POSES.csv (poe-calibrate plan) to dwell at in order, then again "
+                      "from the first; empty: random poses within the joint limits.", _FIXED),
+    "mode": Spec("poses", "poses: PoseStamped of the tool; targets: PointStamped of the "
+                          "model's targets, one per dwell in turn.", _FIXED),
+    "point_topic": Spec(POINT_TOPIC, "geometry_msgs/PointStamped topic (mode targets).",
+                        _FIXED),
+    "motion": Spec("dwell", "dwell: dwell at poses by itself (random, or poses); "
+                            "trajectory: hold still and follow FollowJointTrajectory goals.",
+                   _FIXED),
+    "trajectory_action": Spec(DEFAULT_ACTION, "FollowJointTrajectory action served with "
+                                              "motion trajectory.", _FIXED),
+    "tracker_on": Spec(True, "Whether the tracker publishes (false: a lost line of sight; "
+                             "settable at run time)."),
+    "stop_error": Spec(0.0, "motion trajectory: every joint stops this far (rad, or m) "
+                            "beyond each goal's end (a goal tolerance check to fail).",
+                       _FIXED),
 }
 MODES = ("poses", "targets")
 MOTIONS = ("dwell", "trajectory")
@@ -158,11 +162,10 @@ class SimRobot(Node):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
         values: dict[str, Any] = {}
-        for name, (default, kind, text) in PARAMETERS.items():
+        for name, spec in PARAMETERS.items():
             try:
-                values[name] = self.declare_parameter(
-                    name, default, ParameterDescriptor(name=name, type=kind,
-                                                       description=text)).value
+                values[name] = self.declare_parameter(name, spec.default,
+                                                      spec.descriptor(name)).value
             except InvalidParameterTypeException as exc:
                 raise ConfigError(f"parameter '{name}' has the wrong type: {exc}") from exc
         if not values["model"]:
@@ -338,7 +341,7 @@ def main(args: list[str] | None = None) -> int:
     if wants_help(args):
         print(help_text("sim_robot", "A simulated robot and tracker (joint states, tool "
                         "poses or target points, with noise) for demos, tests and benchmarks.",
-                        [(n, d, t) for n, (d, _, t) in PARAMETERS.items()]))
+                        [(n, s.default, s.description) for n, s in PARAMETERS.items()]))
         return 0
     return run(SimRobot, NODE_NAME, args)
 

@@ -42,9 +42,10 @@ from poe_calibration.core.model.model import Model
 from poe_calibration.core.planning.drive import JointSpline, outside_limits
 from poe_calibration.errors import PoeCalibrationError
 from poe_calibration.ros.actions import thread_future
+from poe_calibration.ros.parameters import TRAJECTORY_ACTION
 
 Array = NDArray[np.float64]
-DEFAULT_ACTION = "/joint_trajectory_controller/follow_joint_trajectory"
+DEFAULT_ACTION = TRAJECTORY_ACTION
 FEEDBACK_HZ = 20.0
 DEFAULT_GOAL_TIME_S = 0.5
 Result = FollowJointTrajectory.Result

@@ -34,8 +34,8 @@ from __future__ import annotations
 
 from collections.abc import Collection
 
-__all__ = ["REJECTION_REASONS", "frame_accepted", "message_stamp", "point_target_of",
-           "stamp_ahead"]
+__all__ = ["JOINT_STATE_TOPIC", "POINT_TOPIC", "POSE_TOPIC", "REJECTION_REASONS",
+           "frame_accepted", "message_stamp", "point_target_of", "stamp_ahead"]
 
 NAN = "nan"
 MISSING_JOINT = "missing_joint"
@@ -54,6 +54,13 @@ REJECTION_REASONS: tuple[str, ...] = (NAN, MISSING_JOINT, DUPLICATE_JOINT, NO_PO
                                       UNKNOWN_TARGET)
 """Every reason a message is dropped for, in the order ``~/status`` lists them."""
 QUATERNION_TOLERANCE = 1e-3  # |‖q‖ - 1| beyond this: not a unit quaternion
+
+# The streams' default topics, relative as ROS nodes name them (in the root namespace a
+# recording holds them as "/joint_states", "/tracker/pose"): the node's and sim_robot's
+# parameters and the replay's options all take these.
+JOINT_STATE_TOPIC = "joint_states"  # sensor_msgs/JointState
+POSE_TOPIC = "tracker/pose"  # geometry_msgs/PoseStamped of the tool
+POINT_TOPIC = "tracker/point"  # geometry_msgs/PointStamped of a target
 
 
 def message_stamp(sec: int, nanosec: int, received_ns: int) -> tuple[float, bool]:
