@@ -85,7 +85,9 @@ def test_without_the_pump_a_long_identify_never_blocks_the_executor(tmp_path: Pa
             rig.spin_until(captured_or_answered, 1.0)
         assert not future.done(), "the dwell was only captured after identify answered"
         assert rig.statuses[-1].samples == BUFFERED + 1
-        assert len(rig.statuses) > during + 3  # ~/status went on meanwhile
+        # ~/status goes on meanwhile
+        assert rig.spin_until(lambda: len(rig.statuses) > during + 5 or future.done(), GUARD)
+        assert not future.done(), f"{len(rig.statuses) - during} statuses during the fit"
         assert rig.statuses[-1].identifying
         assert rig.spin_until(future.done, 10 * GUARD)
         response = future.result()

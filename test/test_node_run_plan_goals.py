@@ -24,7 +24,8 @@ pytest.importorskip("control_msgs.action", reason="control_msgs is not installed
 
 DOMAIN_ID = domain_id()
 CONFIG = Path(__file__).resolve().parent.parent / "config" / "paper_6dof"
-HEADROOM = 1 << 20  # bytes of address space beyond what the node maps: no thread stack
+HEADROOM = 4 << 20  # bytes of address space beyond what the node maps: room for the
+# goal's own allocations, none for a thread stack (8 MiB)
 
 
 def _mapped(pid: int) -> int:

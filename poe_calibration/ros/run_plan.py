@@ -147,19 +147,19 @@ class PlanRunner:
         try:
             if handle is not self._goal:  # accepted beside another (never on one thread)
                 result.message = "rejected: a run is in progress"
-                return result
-            done = thread_future(self.node)
-            self._thread_of = threading.Thread(target=self._thread, args=(handle, done),
-                                               name="plan", daemon=True)
-            self._thread_of.start()
-            outcome, result = await done
+            else:
+                done = thread_future(self.node)
+                self._thread_of = threading.Thread(target=self._thread, args=(handle, done),
+                                                   name="plan", daemon=True)
+                self._thread_of.start()
+                outcome, result = await done
         except Exception as exc:  # a bug before or around the thread: end the goal
             self.node.get_logger().error(f"run_plan failed: {exc!r}")
             result.message = f"run_plan failed: {exc!r}"
-        finally:
-            if handle.is_active:
-                {"succeed": handle.succeed, "abort": handle.abort,
-                 "canceled": handle.canceled}[outcome]()
+        # (not reached when the executor shuts down under the await: rclpy ends the goal)
+        if handle.is_active:
+            {"succeed": handle.succeed, "abort": handle.abort,
+             "canceled": handle.canceled}[outcome]()
         return result
 
     # -- the plan thread -------------------------------------------------------------------
