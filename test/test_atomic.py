@@ -41,6 +41,14 @@ while True:
 """
 
 
+def _size(path: Path) -> int:
+    """The file's size; 0 once it is gone (renamed over the target meanwhile)."""
+    try:
+        return path.stat().st_size
+    except FileNotFoundError:
+        return 0
+
+
 def _kill_mid_write(target: Path, how: str) -> bytes:
     """Start the writer, SIGKILL it once a version is partly written (the temporary of
     an atomic write, the target itself of a plain one); the target's bytes after."""
@@ -50,7 +58,7 @@ def _kill_mid_write(target: Path, how: str) -> bytes:
         while time.monotonic() < deadline:
             files = ([target] if how == "plain"
                      else list(target.parent.glob(f".{target.name}.*.tmp")))
-            sizes = [f.stat().st_size for f in files if f.exists()]
+            sizes = [_size(f) for f in files]
             if target.exists() and any(0 < s < SIZE for s in sizes):
                 break
         else:
