@@ -45,6 +45,7 @@ TYPE = "poe_calibration_msgs/action/RunPlan"
 STOP_ERROR = 0.003  # rad
 SAME_POSE = 0.01  # rad: the node's match of a sample to a planned pose
 GOAL = f"{{poses_file: '{POSES}', verification_count: 10, identify: true}}"
+POSES_PAUSED = 8  # of the run the lost tracker pauses
 
 
 @pytest.fixture(scope="module")
@@ -250,7 +251,9 @@ def test_a_lost_tracker_pauses_the_run_instead_of_capturing(rig) -> None:
     poses = rig.work / "pause.csv"
     with poses.open("w") as stream:
         write_poses_csv(stream, TRUTH.joint_names,
-                        random_theta(TRUTH, 3, np.random.default_rng(77)))
+                        # enough poses that the run still drives when the tracker goes
+                        # off (`ros2 param set` takes seconds on a busy machine)
+                        random_theta(TRUTH, POSES_PAUSED, np.random.default_rng(77)))
     client = ActionClient(rig.node, RunPlan, ACTION)
     assert client.wait_for_server(timeout_sec=GUARD)
     states: list[str] = []
@@ -280,4 +283,4 @@ def test_a_lost_tracker_pauses_the_run_instead_of_capturing(rig) -> None:
     got = sent.result().get_result_async()
     assert rig.spin_until(got.done, 120), states[-5:]
     result = got.result().result
-    assert result.success and result.captured == 3 and result.skipped == 0, result
+    assert result.success and result.captured == POSES_PAUSED and result.skipped == 0, result
