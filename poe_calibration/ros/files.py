@@ -116,6 +116,14 @@ class GoalFiles:
             self._shares[package] = Folders.of_share(share)
         return share, self._shares[package]
 
+    def _own_share(self) -> tuple[str, ...]:
+        """poe_calibration's share folder with its install links (none when the package
+        is not in the ament index: run from a source tree)."""
+        try:
+            return self._share(OWN_PACKAGE, "", "")[1].real
+        except FileRefused:
+            return ()
+
     def resolve(self, value: str, field: str) -> Path:
         """The real path of the regular file ``value`` names (a path, ``file://`` URL or
         ``package://`` URL), checked against the folders above.
@@ -138,8 +146,7 @@ class GoalFiles:
             if ".." in path.parts:
                 raise self._refuse(field, value, "'..' is not allowed")
             candidate = path if path.is_absolute() else Path.cwd() / path
-            _, own = self._share(OWN_PACKAGE, field, value)
-            allowed = Folders(Folders.of(self._plain).real + own.real)
+            allowed = Folders(Folders.of(self._plain).real + self._own_share())
         real = os.path.realpath(candidate)
         if not allowed.holds(real):
             raise self._refuse(field, value, "outside the folders a goal may name")
