@@ -124,11 +124,12 @@ def test_sigkill_during_a_fit_loses_no_sample(tmp_path: Path) -> None:
                     lambda k, t: publish_dwell(rig.joints, rig.poses, TRUTH, thetas[k], t,
                                                sigma_p=2e-5, sigma_o=2e-4, rng=rng),
                     len(thetas), rig.last_stamp)
-        announced = rig.process.output().count(" captured (")
+        # a sample is announced once it is in the log
+        assert rig.spin_until(lambda: rig.process.output().count(" captured (")
+                              == len(thetas), GUARD), rig.process.output()[-2000:]
         rig.call_async(Identify, "/poe_calibration/identify", Identify.Request())
         assert rig.spin_until(lambda: rig.statuses[-1].identifying, GUARD)
         rig.process.kill()
-    assert announced == len(thetas)
     logged = read_samples_csv(log, TRUTH.joint_names, length_unit="mm")
     assert len(logged) == BUFFERED + len(thetas)
     np.testing.assert_allclose(logged.theta[-2:], thetas, atol=1e-12)

@@ -53,10 +53,14 @@ def test_a_goal_that_fails_before_its_thread_starts_frees_the_server(tmp_path: P
     from poe_calibration_msgs.action import RunPlan
     from rclpy.action import ActionClient
 
-    with node_rig(tmp_path, DOMAIN_ID, [f"model:={CONFIG / 'nominal.yaml'}"],
-                  "test_run_plan_goals_client") as rig:
+    # no next-pose planner (built lazily on a status tick: under the limit it would find
+    # no memory); limited once the node has settled
+    params = [f"model:={CONFIG / 'nominal.yaml'}", "next_pose_candidates:=0",
+              "status_period:=0.2"]
+    with node_rig(tmp_path, DOMAIN_ID, params, "test_run_plan_goals_client") as rig:
         rig.action = ActionClient(rig.node, RunPlan, "/poe_calibration/run_plan")
         assert rig.action.wait_for_server(timeout_sec=GUARD)
+        assert rig.spin_until(lambda: len(rig.statuses) >= 3, GUARD)
         pid = rig.process.pid
         resource.prlimit(pid, resource.RLIMIT_AS,
                          (_mapped(pid) + HEADROOM, resource.RLIM_INFINITY))

@@ -491,7 +491,7 @@ class CalibrationNode(Node):
         try:
             self.progress.update_next_pose(self.access.snapshot,
                                            self.settings.next_pose_period)
-        except PoeCalibrationError as exc:
-            self.get_logger().error(f"next pose not computed: {exc}",
+        except Exception as exc:  # (out of memory, a bug): the status goes out all the same
+            self.get_logger().error(f"next pose not computed: {exc!r}",
                                     throttle_duration_sec=WARN_THROTTLE_S)
         self.status_pub.publish(self.build_status())
