@@ -32,9 +32,10 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from poe_calibration.core.model.model import Model
-from poe_calibration.io.cdr import JointStateDecoder, PointStampedDecoder, PoseOnlyDecoder
+from poe_calibration.io.cdr import JointStateDecoder, PointStampedDecoder, PoseFrameDecoder
 from poe_calibration.io.errors import BagError
 from poe_calibration.session import CalibrationSession, RecordingError, SessionConfig
+from poe_calibration.session.messages import JOINT_STATE_TOPIC, POSE_TOPIC
 from poe_calibration.session.replay import (
     ProgressCallback,
     RecordedMessage,
@@ -52,8 +53,8 @@ if TYPE_CHECKING:
 JOINT_STATE = "sensor_msgs/msg/JointState"
 POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
 POINT_STAMPED = "geometry_msgs/msg/PointStamped"  # a laser tracker's target (points mode)
-DEFAULT_JOINT_TOPIC = "/joint_states"
-DEFAULT_POSE_TOPIC = "/tracker/pose"
+DEFAULT_JOINT_TOPIC = "/" + JOINT_STATE_TOPIC  # the node's streams in the root namespace
+DEFAULT_POSE_TOPIC = "/" + POSE_TOPIC
 
 def _zstd_errors() -> tuple[type[BaseException], ...]:
     """The zstd error class of whichever zstd module rosbags decompresses chunks with
@@ -221,14 +222,14 @@ class BagStreams:
                    if t.name in (self.joint_topic, self.tracker_topic))
 
     def messages(self) -> Iterator[RecordedMessage]:
-        """``(is_joint_state, log_ns, sec, nanosec, names | None | frame_id, values)`` of
+        """``(is_joint_state, log_ns, sec, nanosec, names | frame_id, values)`` of
         every message on the two topics, in log-time order (see ``RecordedMessage``)."""
         with open_bag(self.info.path) as (reader, info):
             store = reader.typestore
             decode_joint = JointStateDecoder(
                 lambda raw: store.deserialize_cdr(raw, JOINT_STATE))
             tracker_type = POINT_STAMPED if self.points else POSE_STAMPED
-            decode_tracker = (PointStampedDecoder if self.points else PoseOnlyDecoder)(
+            decode_tracker = (PointStampedDecoder if self.points else PoseFrameDecoder)(
                 lambda raw: store.deserialize_cdr(raw, tracker_type))
             joint_topic, malformed = self.joint_topic, message_errors()
             for topic, log_ns, raw in self._raw(reader, info):

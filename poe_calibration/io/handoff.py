@@ -23,13 +23,14 @@ import yaml
 from numpy.typing import NDArray
 
 from poe_calibration.core.spatial import se3
+from poe_calibration.io.atomic import write_atomic
 
 Array = NDArray[np.float64]
 
 
 def save_text(path: str | Path, text: str) -> None:
     """Write an export's text file (one place, so that every export is written alike)."""
-    Path(path).write_text(text)
+    write_atomic(path, text)
 
 
 def beside(out: Path, suffix: str) -> Path:

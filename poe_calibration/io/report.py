@@ -49,6 +49,7 @@ from poe_calibration.core.analysis.metrics import sample_errors
 from poe_calibration.core.choice.result import Result, compliance_decision
 from poe_calibration.core.measurement.samples import Samples
 from poe_calibration.core.model.model import Model, counts, identifiable_dimension
+from poe_calibration.io.atomic import write_atomic
 from poe_calibration.io.format import angle, length, number
 from poe_calibration.session.replay import ReplayOutcome
 
@@ -387,6 +388,6 @@ def write_report(directory: str | Path, model: Model, result: Result,
     origin = outcome.info.path.name if outcome is not None else Path(source).name
     page_title = title or f"Calibration of {model.name} from {origin}"
     page = out / "index.html"
-    page.write_text(PAGE.substitute(title=html.escape(page_title), css=_CSS,
-                                    sections="\n".join(sections)), encoding="utf-8")
+    write_atomic(page, PAGE.substitute(title=html.escape(page_title), css=_CSS,
+                                       sections="\n".join(sections)))
     return page

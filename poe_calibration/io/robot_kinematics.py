@@ -21,6 +21,7 @@ import yaml
 
 from poe_calibration.core.model.model import Model
 from poe_calibration.core.spatial import se3
+from poe_calibration.io.atomic import write_atomic
 from poe_calibration.io.urdf import _chain, _parse
 
 FORMAT = "poe_calibration/joint_origins"
@@ -56,4 +57,4 @@ def save_joint_origins(path: Path, model: Model, urdf: str, base_link: str,
     data = joint_origins(urdf, base_link, tip_link)
     header = (f"# Joint origins (m, rad) and axes of {model.name}, base {base_link} -> tip "
               f"{tip_link}: poe-calibrate convert --to joint-origins.\n")
-    path.write_text(header + yaml.safe_dump(data, sort_keys=False))
+    write_atomic(path, header + yaml.safe_dump(data, sort_keys=False))

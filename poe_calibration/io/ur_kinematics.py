@@ -37,6 +37,7 @@ from numpy.typing import NDArray
 from poe_calibration.core.model.model import Model
 from poe_calibration.core.spatial import se3
 from poe_calibration.errors import ModelError
+from poe_calibration.io.atomic import write_atomic
 
 Array = NDArray[np.float64]
 UR_SEGMENTS = ("shoulder", "upper_arm", "forearm", "wrist_1", "wrist_2", "wrist_3")
@@ -203,5 +204,5 @@ def save_ur_kinematics(path: Path, model: Model,
               "(kinematics_params_file): poe-calibrate convert --to ur.\n# Frames in m and "
               "rad, base_link of ur_description; tool0_correction: the model's tool in "
               "tool0.\n")
-    Path(path).write_text(header + yaml.safe_dump(data, sort_keys=False))
+    write_atomic(path, header + yaml.safe_dump(data, sort_keys=False))
     return correction

@@ -8,7 +8,6 @@ atomically beside the sample log: the same calibration and the same RESULT.yaml 
 
 from __future__ import annotations
 
-import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -113,11 +112,9 @@ def summary(result: Result, metres_per_unit: float, seconds: float) -> str:
 
 def write_result(path: Path, result: Result, source: str,
                  nominal: Model | None = None) -> None:
-    """RESULT.yaml, written to a temporary name and renamed (readers never see half);
-    the result's warnings go into its calibration section, the ``nominal`` (base
-    frame) gives its base_alignment."""
+    """RESULT.yaml, whole or not at all (``io.atomic``: readers never see half, a crash
+    leaves the previous one); the result's warnings go into its calibration section, the
+    ``nominal`` (base frame) gives its base_alignment."""
     from poe_calibration.io.result import save_result
 
-    tmp = path.with_name(f".{path.name}.tmp")
-    save_result(tmp, result, source=source, nominal=nominal)
-    os.replace(tmp, path)
+    save_result(path, result, source=source, nominal=nominal)

@@ -32,6 +32,7 @@ from poe_calibration.core.measurement.noise import NOISE_MODES
 from poe_calibration.core.model.compliance import MODES as COMPLIANCE_MODES
 from poe_calibration.errors import ConfigError, PoeCalibrationError
 from poe_calibration.session.config import SessionConfig
+from poe_calibration.session.messages import JOINT_STATE_TOPIC, POSE_TOPIC
 
 if TYPE_CHECKING:
     from rcl_interfaces.msg import ParameterDescriptor
@@ -44,7 +45,8 @@ if TYPE_CHECKING:
 # loads numpy, not scipy); the session's defaults are SessionConfig's field defaults.
 SESSION_DEFAULTS = {f.name: f.default for f in fields(SessionConfig)}
 _S = SESSION_DEFAULTS
-DEFAULT_POSE_TOPIC = "tracker/pose"
+DEFAULT_POSE_TOPIC = POSE_TOPIC
+TRAJECTORY_ACTION = "/joint_trajectory_controller/follow_joint_trajectory"  # ros2_control's
 PACKAGE_URL = "package://"
 SESSIONS_FOLDER = "poe_calibration"  # under $ROS_HOME
 
@@ -102,9 +104,9 @@ PARAMETERS: dict[str, Spec] = {
                                       expects="a positive number of seconds"),
     "base_link": Spec("", "URDF: the chain's base link (model from a URDF).", _FIXED),
     "tip_link": Spec("", "URDF: the chain's tip (tool) link (model from a URDF).", _FIXED),
-    "joint_state_topic": Spec("joint_states", "sensor_msgs/JointState topic; relative, so "
-                                              "in the node's namespace and remapped with -r "
-                                              "joint_states:=<topic>.", _FIXED),
+    "joint_state_topic": Spec(JOINT_STATE_TOPIC, "sensor_msgs/JointState topic; relative, "
+                                                 "so in the node's namespace and remapped "
+                                                 "with -r joint_states:=<topic>.", _FIXED),
     "pose_topic": Spec(DEFAULT_POSE_TOPIC, "geometry_msgs/PoseStamped topic of the tool "
                                            "pose in the tracker frame (m); relative, "
                                            "remapped with -r tracker/pose:=<topic>.", _FIXED),
@@ -128,6 +130,9 @@ PARAMETERS: dict[str, Spec] = {
                               "~/status's next_pose is then its row k once k samples are "
                               "held, in order, instead of the next best pose; empty when "
                               "every row is done. Empty: the next best pose.", _FIXED),
+    "plan_folder": Spec("", "A folder whose POSES.csv files ~/run_plan goals may name (as "
+                            "well as package:// files and the session folder); a goal "
+                            "naming any other file is refused. Empty: none.", _FIXED),
     # -- identification: read at every ~/identify ------------------------------------------
     "method": Spec(DEFAULTS.method, "Identification method: auto (the frames alone, with "
                                     "joint offsets, the prior, constrained with the declared "
@@ -191,11 +196,16 @@ PARAMETERS: dict[str, Spec] = {
                     range=(1e-3, 60.0), expects="a positive number of seconds"),
     "time_offset": Spec(0.0, "Seconds added to tracker stamps to put them on the joint "
                              "clock.", expects="a finite number of seconds"),
+    "max_stamp_lead": Spec(_S["max_stamp_lead"], "How far a message's stamp (a tracker's "
+                                                 "after time_offset) may be ahead of the "
+                                                 "node's clock (s); one further ahead is "
+                                                 "dropped as future_stamp.",
+                           range=(1e-3, 1e9), expects="a positive number of seconds"),
     "point_target": Spec("", "Target assumed for a point whose frame_id is not a model "
                              "target name (empty: such points are rejected); point mode.",
                          expects="a target name of the model"),
     # -- driving the plan (~/run_plan): read at each goal -----------------------------------
-    "trajectory_action": Spec("/joint_trajectory_controller/follow_joint_trajectory",
+    "trajectory_action": Spec(TRAJECTORY_ACTION,
                               "control_msgs/action/FollowJointTrajectory server ~/run_plan "
                               "sends the poses to.", _FIXED),
     "max_joint_speed": Spec(0.5, "~/run_plan: the fastest joint's peak speed of each move "
@@ -209,9 +219,10 @@ PARAMETERS: dict[str, Spec] = {
     "stale_timeout": Spec(0.5, "~/run_plan: a stream silent this long pauses the run (s).",
                           range=(0.01, 60.0), expects="a positive number of seconds"),
     # -- RViz: ~/markers and /tf_static ------------------------------------------------------
-    "measurement_frame": Spec("", "Frame of ~/markers and parent of the calibrated base on "
-                                  "/tf_static; empty: the received poses' frame_id (else "
-                                  "tracker)."),
+    "measurement_frame": Spec("", "The tracker frame: poses in another frame_id are "
+                                  "dropped (wrong_frame); the frame of ~/markers and parent "
+                                  "of the calibrated base on /tf_static. Empty: the frame_id "
+                                  "of the first pose accepted."),
     "base_frame": Spec("base_link", "Child frame of the calibrated measurement -> base "
                                     "transform on /tf_static."),
     "flange_frame": Spec("tool0", "Parent frame of the calibrated tool correction on "
@@ -269,6 +280,8 @@ class Settings:
     next_pose_seed: int
     next_pose_period: float
     planned_poses: Path | None  # POSES.csv to follow in ~/status, None: next best pose
+    plan_folder: Path | None  # goals may name POSES.csv files in it
+    measurement_frame: str  # "" : the first pose's frame_id
 
 
 # Parameters every rclpy node declares itself (the time source, the type description
@@ -392,7 +405,8 @@ def validate(values: dict[str, Any]) -> Settings:
                "pose_still_tol_position": values["pose_still_tol_position"] or None,
                "pose_still_tol_orientation": values["pose_still_tol_orientation"] or None,
                "max_time_offset": values["max_time_offset"], "max_gap": values["max_gap"],
-               "auto_capture": values["auto_capture"]}
+               "auto_capture": values["auto_capture"],
+               "max_stamp_lead": values["max_stamp_lead"]}
     description = values["robot_description"]
     return Settings(
         model_path=resolve_file(values["model"], "model") if values["model"] else None,
@@ -420,7 +434,10 @@ def validate(values: dict[str, Any]) -> Settings:
         next_pose_candidates=values["next_pose_candidates"],
         next_pose_seed=values["next_pose_seed"], next_pose_period=values["next_pose_period"],
         planned_poses=resolve_file(values["planned_poses"], "planned_poses")
-        if values["planned_poses"] else None)
+        if values["planned_poses"] else None,
+        plan_folder=resolve_file(values["plan_folder"], "plan_folder")
+        if values["plan_folder"] else None,
+        measurement_frame=values["measurement_frame"])
 
 
 def _check_model_source(values: dict[str, Any]) -> None:
