@@ -81,9 +81,10 @@
     sigma_position: 0.0
     # Orientation noise for the weighting (rad); 0: the model's. Range [0, pi].
     sigma_orientation: 0.0
-    # Fewest samples ~/identify accepts; 0: twice as many equations as parameters and 2
-    # per joint, max(ceil(2p/6), 2n) (a fit that can check itself); a positive value
-    # overrides that. Range [0, 10000000].
+    # Fewest samples ~/identify accepts; 0: with method auto the fewest the frames alone
+    # can be fitted and checked from (the calibration then fits what the samples
+    # support), with a method named twice as many equations as parameters and 2 per
+    # joint, max(ceil(2p/6), 2n); a positive value overrides that. Range [0, 10000000].
     min_samples: 0
     # Refuse, at ~/identify, samples whose units, frame, joint values (degrees for rad) or
     # quaternion order cannot be the model's (core.sanity); false lets them through.

@@ -11,7 +11,6 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
-import pytest
 import ur5e
 import yaml
 from poe_calibration_msgs.srv import Identify
@@ -116,10 +115,17 @@ def test_good_samples_identify_the_true_robot_without_a_warning(tmp_path: Path) 
                           - Chain.from_model(TRUTH).forward(theta)[:, :3, 3], axis=1).max() > 1
 
 
-@pytest.mark.parametrize("count", [5])
-def test_too_few_samples_say_why(tmp_path: Path, count: int) -> None:
-    response, output = identify(tmp_path, good_samples().subset(slice(0, count)))
+def test_too_few_samples_say_why(tmp_path: Path) -> None:
+    """Method auto (the default) fits what the samples support and refuses only fewer
+    than the frames alone need; a method named needs what it can check itself with."""
+    response, output = identify(tmp_path, good_samples().subset(slice(0, 3)))
+    assert response.success is False
+    assert "need at least 4" in response.message and "the frames alone" in \
+        response.message, response.message
+    assert "~/identify refused: too few samples" in output
+    (tmp_path / "free").mkdir()
+    response, output = identify(tmp_path / "free", good_samples().subset(slice(0, 5)),
+                                "method:=free")
     assert response.success is False
     assert "need at least 12" in response.message and "twice as many equations" in \
         response.message, response.message
-    assert "~/identify refused: too few samples" in output

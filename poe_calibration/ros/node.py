@@ -441,11 +441,13 @@ class CalibrationNode(Node):
             samples = samples.subset(~np.any(near < SAME_POSE, axis=1))
         need = self.progress.min_samples(method, s.min_samples)
         if len(samples) < need:
+            why = (": the frames alone need them to be fitted and checked on held-out "
+                   "folds" if method == "auto" else
+                   ": twice as many equations as parameters and 2 per joint, so the fit can "
+                   "estimate the noise and check itself")
             text = (f"too few samples: have {len(samples)}, need at least {need} "
                     f"({need - len(samples)} more)" + ("" if s.min_samples else (
-                        ": twice as many equations as parameters and 2 per joint, so the "
-                        "fit can estimate the noise and check itself (a positive "
-                        "min_samples overrides)")))
+                        why + " (a positive min_samples overrides)")))
             self.get_logger().warning(f"~/identify refused: {text}")
             return Outcome(False, text), None
         with self._identify_lock:

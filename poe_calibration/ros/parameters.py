@@ -160,9 +160,11 @@ PARAMETERS: dict[str, Spec] = {
     "sigma_orientation": Spec(0.0, "Orientation noise for the weighting (rad); 0: the "
                                    "model's.", range=(0.0, math.pi),
                               expects=">= 0 rad (0: the model's noise)"),
-    "min_samples": Spec(0, "Fewest samples ~/identify accepts; 0: twice as many equations "
-                           "as parameters and 2 per joint, max(ceil(2p/6), 2n) (a fit that "
-                           "can check itself); a positive value overrides that.",
+    "min_samples": Spec(0, "Fewest samples ~/identify accepts; 0: with method auto the "
+                           "fewest the frames alone can be fitted and checked from (the "
+                           "calibration then fits what the samples support), with a method "
+                           "named twice as many equations as parameters and 2 per joint, "
+                           "max(ceil(2p/6), 2n); a positive value overrides that.",
                         range=(0, 10_000_000), expects=">= 0 (0: from the parameter count)"),
     "check_samples": Spec(True, "Refuse, at ~/identify, samples whose units, frame, joint "
                                 "values (degrees for rad) or quaternion order cannot be the "

@@ -87,11 +87,18 @@ class Progress:
         return self._columns[method]
 
     def min_samples(self, method: str, least: int = 0) -> int:
-        """Fewest samples ~/identify accepts: ``least`` if set, else the fewest a fit can
-        check itself with (``core.measurement.sanity.minimum_samples``: twice as many equations as
-        unknowns, 6 a pose and 3 a point, and at least two per joint)."""
+        """Fewest samples ~/identify accepts: ``least`` if set; for method auto the fewest
+        the calibration fits and checks any model from (``core.choice.identify``: the
+        frames alone, on held-out folds), as ``poe-calibrate calibrate`` does; for a
+        method named, the fewest it can check itself with
+        (``core.measurement.sanity.minimum_samples``: twice as many equations as unknowns,
+        6 a pose and 3 a point, and at least two per joint)."""
         if least > 0:
             return least
+        if method == "auto":
+            from poe_calibration.core.choice.identify import fewest_samples
+
+            return fewest_samples(self.model, len(self.model.targets) if self.points else 0)
         from poe_calibration.core.measurement.sanity import minimum_samples
 
         return minimum_samples(self.columns(method), 3 if self.points else 6, self.model.n)

@@ -301,8 +301,20 @@ def _needs(c: heldout.Candidate, samples: Samples) -> int:
     reduced = c.spec.method in REDUCED_METHODS
     p = _reduced_size(c.model, samples, c.spec.method) if reduced else _free_size(c.model,
                                                                                    samples)
-    per_fold = needed_samples(p + 1, robust.rows_of(samples))
+    return _with_folds(needed_samples(p + 1, robust.rows_of(samples)))
+
+
+def _with_folds(per_fold: int) -> int:
     return -(-per_fold * heldout.FOLDS // (heldout.FOLDS - 1))
+
+
+def fewest_samples(model: Model, targets: int = 0) -> int:
+    """The fewest samples method auto can fit and check a model from: the smallest
+    candidate's, the frames alone, on its folds (full poses; ``targets``: position-only
+    samples of that many measured targets). Fewer are refused; from there on the
+    calibration fits what the samples support."""
+    p = 6 + (3 * targets if targets else 6)
+    return _with_folds(needed_samples(p + 1, 3 if targets else 6))
 
 
 def _full_fit(c: heldout.Candidate, samples: Samples, noise: noise_model.Noise,
