@@ -28,7 +28,11 @@ PYTEST_ARGS ?=
 TEST_WORKERS ?= 3
 # pip constraints over requirements.txt (test-oldest: constraints-oldest.txt)
 PIP_CONSTRAINTS ?=
-RUFF_PATHS  := $(wildcard poe_calibration test benchmarks launch)
+RUFF_PATHS  := $(wildcard poe_calibration test benchmarks launch msg_defs)
+# Interface packages the nodes need that the Jazzy wheels lack (control_msgs'
+# FollowJointTrajectory, tf2_msgs' TFMessage): where they cannot be imported after the
+# ros2 tools' step, make setup builds the definitions in msg_defs/fallback/ (build.py).
+FALLBACK_PKGS := control_msgs tf2_msgs
 
 # Stamps live inside .venv, so a new or removed venv re-runs everything.
 STAMP_DEPS  := $(VENV)/.stamp-deps
@@ -45,9 +49,20 @@ LAUNCH_FILES := $(wildcard launch/*.launch.py)
 # library set-up (LD_LIBRARY_PATH): never pass it on.
 unexport _ROS_WHEELS_BOOTSTRAP_COMPLETE
 
-.PHONY: setup ros2-tools test test-colcon test-oldest test-under-load lint demo bench bench-peers clean
+# Sets cmake_bin and gen for the rosidl builds: the venv's cmake, else the system's when
+# it is MIN_CMAKE or newer, else cmake from PyPI into the venv; Ninja where there is one.
+FIND_CMAKE = cmake_bin=$$({ command -v $(VENV)/bin/cmake cmake || true; } | sed -n 1p); \
+  if [ -z "$$cmake_bin" ] || [ "$$(printf '%s\n' $(MIN_CMAKE) \
+      "$$($$cmake_bin --version | sed -n 1p | awk '{print $$3}')" | sort -V | sed -n 1p)" != $(MIN_CMAKE) ]; then \
+    echo "system cmake missing or older than $(MIN_CMAKE): installing cmake from PyPI"; \
+    $(PIP) install -q --progress-bar off 'cmake>=$(MIN_CMAKE),<4'; cmake_bin=$(VENV)/bin/cmake; \
+  fi; \
+  if command -v ninja >/dev/null || [ -x $(VENV)/bin/ninja ]; then \
+    PATH=$(VENV)/bin:$$PATH; gen=Ninja; else gen="Unix Makefiles"; fi
 
-setup: $(STAMP_SETUP) ros2-tools
+.PHONY: setup ros2-tools interface-fallbacks test test-colcon test-oldest test-under-load lint demo bench bench-peers clean
+
+setup: $(STAMP_SETUP) ros2-tools interface-fallbacks
 
 # 1. the venv and every pip dependency (ROS 2 Jazzy wheels included)
 $(STAMP_DEPS): requirements.txt $(PIP_CONSTRAINTS)
@@ -63,14 +78,7 @@ $(STAMP_MSGS): $(STAMP_DEPS) $(MSG_FILES)
 	@echo "== setup: building $(MSG_PKG) into $(VENV)"
 	if ! command -v c++ >/dev/null && ! command -v g++ >/dev/null; then \
 	  echo "error: no C++ compiler; install one, e.g. apt-get install -y g++" >&2; exit 1; fi
-	cmake_bin=$$(command -v cmake || true); \
-	if [ -z "$$cmake_bin" ] || [ "$$(printf '%s\n' $(MIN_CMAKE) \
-	    "$$($$cmake_bin --version | sed -n 1p | awk '{print $$3}')" | sort -V | sed -n 1p)" != $(MIN_CMAKE) ]; then \
-	  echo "system cmake missing or older than $(MIN_CMAKE): installing cmake from PyPI"; \
-	  $(PIP) install -q --progress-bar off 'cmake>=$(MIN_CMAKE),<4'; cmake_bin=$(VENV)/bin/cmake; \
-	fi; \
-	if command -v ninja >/dev/null || [ -x $(VENV)/bin/ninja ]; then \
-	  PATH=$(VENV)/bin:$$PATH; gen=Ninja; else gen="Unix Makefiles"; fi; \
+	$(FIND_CMAKE); \
 	rm -rf $(BUILD_DIR)/poe_calibration_msgs; mkdir -p $(BUILD_DIR); \
 	export AMENT_PREFIX_PATH=$(VENV); \
 	$$cmake_bin -S $(MSG_PKG) -B $(BUILD_DIR)/poe_calibration_msgs -G "$$gen" \
@@ -117,6 +125,14 @@ ros2-tools: $(STAMP_SETUP)
 	  echo "== setup: the ros2 tools from $(ROS2_TOOLS)"; \
 	  "$(ROS2_TOOLS)/install.sh" $(VENV) 2>&1 | { grep -v "^WARNING: Location" || true; }; \
 	  touch $(STAMP_ROS2); fi
+
+# 5. control_msgs and tf2_msgs where step 4 did not bring them (no ros2 tools): the
+#    interfaces the nodes use, from msg_defs/fallback/ (same type hashes), built into
+#    the venv prefix only when their import fails; never where the real ones are.
+interface-fallbacks: ros2-tools
+	@$(FIND_CMAKE); \
+	$(PY) msg_defs/fallback/build.py --venv $(VENV) --build-dir $(BUILD_DIR) \
+	  --cmake "$$cmake_bin" --generator "$$gen" --jobs $(JOBS) $(FALLBACK_PKGS)
 
 # pytest, then ruff; fails if either fails (pytest's exit 5, no tests, included).
 test: setup
