@@ -27,7 +27,6 @@ from poe_calibration.core.model.model import random_theta
 from poe_calibration.core.planning.simulate import measure
 from poe_calibration.io.model_yaml import load_model
 from poe_calibration.io.samples_csv import read_samples_csv, write_samples_csv
-from poe_calibration.ros.markers import MAX_SHOWN
 
 DOMAIN_ID = domain_id()  # this process's own (ros_domain.py)
 CONFIG = Path(__file__).resolve().parent.parent / "config" / "paper_6dof"
@@ -93,7 +92,11 @@ def test_samples_are_captured_while_identify_runs(rig):
 def test_markers_draw_an_even_spread_of_a_large_buffer(rig):
     """~/markers of 40 000 samples draws MAX_SHOWN of them, the first and the newest
     included, at the logged measured positions (m)."""
+    pytest.importorskip("tf2_msgs.msg", reason="tf2_msgs is not installed: the node publishes "
+                        "no ~/markers (make setup builds it where it is missing)")
     from visualization_msgs.msg import MarkerArray
+
+    from poe_calibration.ros.markers import MAX_SHOWN
 
     latched = QoSProfile(depth=1, reliability=QoSReliabilityPolicy.RELIABLE,
                          durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)

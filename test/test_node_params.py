@@ -188,6 +188,54 @@ def test_missing_message_package_says_how_to_build_it(tmp_path: Path) -> None:
     assert "Traceback" not in run_.stderr
 
 
+def without(packages: tuple[str, ...], module: str) -> list[str]:
+    """The command running ``module``'s console script where ``packages`` cannot be
+    imported (None in sys.modules: Python then raises ImportError, as for a missing one)."""
+    code = (f"import sys; sys.modules.update(dict.fromkeys({list(packages)!r}))\n"
+            f"from {module} import main\nsys.exit(main())\n")
+    return [sys.executable, "-c", code]
+
+
+def test_sim_robot_without_control_msgs_dwells_but_cannot_be_driven(tmp_path: Path) -> None:
+    """control_msgs is for motion trajectory alone: the dwelling robot runs without it,
+    and the driven one exits 2 naming the package and how to get it."""
+    env = ros_environment(DOMAIN_ID, tmp_path / "ros_log")
+    cmd = [*without(("control_msgs",), "poe_calibration.ros.sim_robot"), "--ros-args",
+           "-p", f"model:={CONFIG / 'strict.yaml'}"]
+    proc = NodeProcess(cmd, env, tmp_path / "dwell.log")
+    deadline = time.monotonic() + GUARD
+    while proc.alive() and "true robot" not in proc.output() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert proc.stop() == 0 and "true robot" in proc.output(), proc.output()
+    driven = subprocess.run([*cmd, "-p", "motion:=trajectory"], env=env, capture_output=True,
+                            text=True, timeout=GUARD)
+    said = driven.stdout + driven.stderr
+    assert driven.returncode == 2, said
+    assert "parameter 'motion' is trajectory, but the ROS interface package control_msgs " \
+           "cannot be imported" in said and "make setup" in said, said
+    assert "Traceback" not in said
+
+
+def test_node_without_control_msgs_and_tf2_msgs_says_what_it_leaves_out(tmp_path: Path) -> None:
+    """The node runs without them (they are only for ~/run_plan and the RViz view), and
+    says once what it does not serve and which package that needs."""
+    env = ros_environment(DOMAIN_ID, tmp_path / "ros_log")
+    env["ROS_HOME"] = str(tmp_path / "ros_home")
+    cmd = [*without(("control_msgs", "tf2_msgs"), "poe_calibration.ros.calibration_node"),
+           "--ros-args", "-p", f"model:={NOMINAL}"]
+    proc = NodeProcess(cmd, env, tmp_path / "node.log")
+    deadline = time.monotonic() + GUARD
+    while proc.alive() and READY not in proc.output() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    code, out = proc.stop(), proc.output()
+    assert code == 0 and READY in out, out
+    assert "~/run_plan not served: the ROS interface package control_msgs cannot be " \
+           "imported" in out, out
+    assert "~/markers and /tf_static not published: the ROS interface package tf2_msgs " \
+           "cannot be imported" in out, out
+    assert "Traceback" not in out
+
+
 def test_sim_robot_takes_a_package_url(tmp_path: Path) -> None:
     env = ros_environment(DOMAIN_ID, tmp_path / "ros_log")
     proc = NodeProcess([script("sim_robot"), "--ros-args", "-p",

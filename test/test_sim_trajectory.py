@@ -26,7 +26,8 @@ from poe_calibration.io.model_yaml import load_model
 from poe_calibration.ros.conversions import pose_to_matrix, stamp_to_seconds
 
 control_msgs = pytest.importorskip("control_msgs.action",
-                                   reason="control_msgs is built by ../shared/ros2-tools")
+                                   reason="control_msgs is not installed (make setup builds it "
+                                          "where it is missing)")
 from rclpy.action import ActionClient  # noqa: E402
 from trajectory_msgs.msg import JointTrajectoryPoint  # noqa: E402
 

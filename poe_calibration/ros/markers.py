@@ -35,12 +35,17 @@ from geometry_msgs.msg import Point, TransformStamped
 from numpy.typing import NDArray
 from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
 from std_msgs.msg import ColorRGBA
-from tf2_msgs.msg import TFMessage
 from visualization_msgs.msg import Marker, MarkerArray
 
 from poe_calibration.core.model.constraints import axis_points
 from poe_calibration.core.model.kinematics import Chain
 from poe_calibration.core.spatial import se3
+from poe_calibration.ros.missing import missing_interface
+
+try:
+    from tf2_msgs.msg import TFMessage
+except ImportError as exc:
+    raise missing_interface("tf2_msgs", exc) from None
 
 if TYPE_CHECKING:
     from poe_calibration.core.measurement.samples import Samples

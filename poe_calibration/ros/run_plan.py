@@ -36,7 +36,6 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import rclpy
-from control_msgs.action import FollowJointTrajectory
 from numpy.typing import NDArray
 from poe_calibration_msgs.action import RunPlan
 from rclpy.action import ActionClient, ActionServer, CancelResponse, GoalResponse
@@ -52,7 +51,13 @@ from poe_calibration.core.planning.drive import (
 from poe_calibration.errors import PoeCalibrationError
 from poe_calibration.ros.actions import on_executor, thread_future
 from poe_calibration.ros.conversions import seconds_to_stamp
+from poe_calibration.ros.missing import missing_interface
 from poe_calibration.ros.node import SAME_POSE
+
+try:
+    from control_msgs.action import FollowJointTrajectory
+except ImportError as exc:
+    raise missing_interface("control_msgs", exc) from None
 
 if TYPE_CHECKING:
     from poe_calibration.core.analysis.metrics import Evaluation

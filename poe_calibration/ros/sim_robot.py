@@ -31,7 +31,7 @@ import sys
 import threading
 import time
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import rclpy
@@ -53,9 +53,12 @@ from poe_calibration.ros.conversions import (
     point_stamped_msg,
     pose_stamped_msg,
 )
+from poe_calibration.ros.parameters import PARAMETERS as NODE_PARAMETERS
 from poe_calibration.ros.parameters import resolve_file
 from poe_calibration.ros.runner import help_text, run, wants_help
-from poe_calibration.ros.trajectory_server import DEFAULT_ACTION, Follower, TrajectoryServer
+
+if TYPE_CHECKING:  # imported by motion trajectory alone: it needs control_msgs
+    from poe_calibration.ros.trajectory_server import Follower, TrajectoryServer
 
 Array = NDArray[np.float64]
 NODE_NAME = "sim_robot"
@@ -86,8 +89,8 @@ PARAMETERS: dict[str, tuple[Any, int, str]] = {
                                             "targets)."),
     "motion": ("dwell", _STR, "dwell: dwell at poses by itself (random, or poses); "
                               "trajectory: hold still and follow FollowJointTrajectory goals."),
-    "trajectory_action": (DEFAULT_ACTION, _STR, "FollowJointTrajectory action served with "
-                                                "motion trajectory."),
+    "trajectory_action": (NODE_PARAMETERS["trajectory_action"].default, _STR,
+                          "FollowJointTrajectory action served with motion trajectory."),
     "tracker_on": (True, ParameterType.PARAMETER_BOOL, "Whether the tracker publishes "
                                                         "(false: a lost line of sight; "
                                                         "settable at run time)."),
@@ -228,6 +231,12 @@ class SimRobot(Node):
 
     def _drive(self, values: dict[str, Any]) -> None:
         """motion trajectory: hold at zero (clipped into the limits) and serve goals."""
+        from poe_calibration.ros.missing import MissingInterfaceError
+
+        try:
+            from poe_calibration.ros.trajectory_server import Follower, TrajectoryServer
+        except MissingInterfaceError as exc:
+            raise ConfigError(f"parameter 'motion' is trajectory, but {exc}") from None
         lo = np.array([j.limits[0] if j.limits else -np.inf for j in self.model.joints])
         hi = np.array([j.limits[1] if j.limits else np.inf for j in self.model.joints])
         hold = np.clip(np.zeros(self.model.n), lo, hi) * self._si

@@ -30,7 +30,6 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from control_msgs.action import FollowJointTrajectory
 from numpy.typing import NDArray
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.action.server import ServerGoalHandle
@@ -42,9 +41,14 @@ from poe_calibration.core.model.model import Model
 from poe_calibration.core.planning.drive import JointSpline, outside_limits
 from poe_calibration.errors import PoeCalibrationError
 from poe_calibration.ros.actions import thread_future
+from poe_calibration.ros.missing import missing_interface
+
+try:
+    from control_msgs.action import FollowJointTrajectory
+except ImportError as exc:
+    raise missing_interface("control_msgs", exc) from None
 
 Array = NDArray[np.float64]
-DEFAULT_ACTION = "/joint_trajectory_controller/follow_joint_trajectory"
 FEEDBACK_HZ = 20.0
 DEFAULT_GOAL_TIME_S = 0.5
 Result = FollowJointTrajectory.Result
