@@ -31,6 +31,7 @@ from pathlib import Path
 from typing import Any, BinaryIO
 
 import numpy as np
+import pytest
 import rclpy
 import yaml
 from geometry_msgs.msg import PointStamped, PoseStamped
@@ -72,6 +73,11 @@ def script(name: str) -> str:
 
 
 ROS2 = script("ros2")  # the real ros2 command (make setup installs it when it can)
+# tests that drive the nodes with the ros2 command (run, param, service, launch ...)
+NEEDS_ROS2 = pytest.mark.skipif(
+    not os.access(ROS2, os.X_OK),
+    reason="the ros2 command is not installed (make setup installs it where "
+           "../shared/ros2-tools is beside the repository, or `make setup ROS2_TOOLS=DIR`)")
 
 
 def ros_environment(domain_id: int, log_dir: Path | str) -> dict[str, str]:
@@ -420,6 +426,7 @@ def publish_point_dwell(joint_pub: Any, point_pub: Any, truth: Model, theta: Arr
 
 __all__ = [
     "GUARD",
+    "NEEDS_ROS2",
     "ROS2",
     "JointState",
     "NodeProcess",

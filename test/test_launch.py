@@ -14,14 +14,10 @@ import signal
 import subprocess
 from pathlib import Path
 
-import pytest
 from ros_domain import domain_id
-from ros_rig import ROS2, Ros2, ros_environment, shm_clean
+from ros_rig import NEEDS_ROS2, ROS2, Ros2, ros_environment, shm_clean
 
-pytestmark = pytest.mark.skipif(
-    not os.access(ROS2, os.X_OK),
-    reason="the ros2 command is not installed: make setup installs it from "
-           "../shared/ros2-tools/install.sh, which is absent here")
+pytestmark = NEEDS_ROS2
 
 
 def test_demo_launch_identifies_and_ctrl_c_ends_it_cleanly(tmp_path: Path) -> None:

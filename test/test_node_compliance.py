@@ -9,13 +9,11 @@ about ten times better than the geometric fit's.
 
 from __future__ import annotations
 
-import shutil
 from pathlib import Path
 
 import numpy as np
-import pytest
 from ros_domain import domain_id
-from ros_rig import GUARD, Ros2, node_rig, ros_environment
+from ros_rig import GUARD, NEEDS_ROS2, Ros2, node_rig, ros_environment
 
 from poe_calibration.core.measurement.samples import Samples
 from poe_calibration.core.model.kinematics import Chain
@@ -29,9 +27,7 @@ CONFIG = Path(__file__).resolve().parent.parent / "config" / "paper_6dof"
 TRUTH = load_model(CONFIG / "compliant.yaml")
 NOMINAL = load_model(CONFIG / "nominal.yaml")
 
-pytestmark = pytest.mark.skipif(shutil.which("ros2") is None and not (
-    Path(__file__).resolve().parents[1] / ".venv" / "bin" / "ros2").exists(),
-    reason="the ros2 command is not installed (make setup installs it)")
+pytestmark = NEEDS_ROS2
 
 
 def _log(path: Path, count: int) -> Samples:

@@ -9,18 +9,17 @@ what the test itself publishes: the topic it publishes on, the sim time it sets 
 
 from __future__ import annotations
 
-import os
 import sys
 from pathlib import Path
 
 import numpy as np
-import pytest
 from geometry_msgs.msg import PoseStamped
 from poe_calibration_msgs.msg import CalibrationStatus
 from poe_calibration_msgs.srv import Identify
 from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
 from ros_domain import domain_id
 from ros_rig import (
+    NEEDS_ROS2,
     ROS2,
     NodeProcess,
     RosClient,
@@ -86,7 +85,7 @@ def test_use_sim_time_every_time_is_the_clock_topics(tmp_path: Path) -> None:
     assert client.exit_code == 0
 
 
-@pytest.mark.skipif(not os.access(ROS2, os.X_OK), reason="the ros2 command is not installed")
+@NEEDS_ROS2
 def test_ros2_run_remaps_the_relative_stream_topics(tmp_path: Path) -> None:
     """``ros2 run ... -r joint_states:=/other``: the node listens on /other, not on
     /joint_states; the tracker topic keeps its relative default."""

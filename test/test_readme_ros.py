@@ -10,7 +10,6 @@ of the true robot sim_robot simulates.
 
 from __future__ import annotations
 
-import os
 import subprocess
 import sys
 import time
@@ -19,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from ros_domain import domain_id
-from ros_rig import GUARD, ROS2, NodeProcess, ros_environment, shm_clean
+from ros_rig import GUARD, NEEDS_ROS2, NodeProcess, ros_environment, shm_clean
 from test_readme_commands import README, ROOT, SECTION, code_blocks, section
 
 from poe_calibration.core.analysis.metrics import model_error
@@ -27,10 +26,7 @@ from poe_calibration.core.model.model import random_theta
 from poe_calibration.io.model_yaml import load_model
 from poe_calibration.io.samples_csv import read_samples_csv
 
-pytestmark = pytest.mark.skipif(
-    not os.access(ROS2, os.X_OK),
-    reason="the ros2 command is not installed: make setup installs it from "
-           "../shared/ros2-tools/install.sh, which is absent here")
+pytestmark = NEEDS_ROS2
 
 DOMAIN_ID = domain_id()
 

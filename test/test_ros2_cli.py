@@ -22,6 +22,7 @@ import yaml
 from ros_domain import domain_id
 from ros_rig import (
     GUARD,
+    NEEDS_ROS2,
     ROS2,
     NodeProcess,
     Ros2,
@@ -37,10 +38,7 @@ from poe_calibration.core.model.model import random_theta
 from poe_calibration.io.model_yaml import load_model
 from poe_calibration.ros.parameters import PARAMETERS
 
-pytestmark = pytest.mark.skipif(
-    not os.access(ROS2, os.X_OK),
-    reason="the ros2 command is not installed: make setup installs it from "
-           "../shared/ros2-tools/install.sh, which is absent here")
+pytestmark = NEEDS_ROS2
 
 DOMAIN_ID = domain_id()
 CONFIG = Path(__file__).resolve().parent.parent / "config" / "paper_6dof"

@@ -22,17 +22,23 @@ import numpy as np
 import pytest
 import yaml
 from ros_domain import domain_id
-from ros_rig import GUARD, ROS2, NodeProcess, Ros2, RosClient, ros_environment, script, shm_clean
+from ros_rig import (
+    GUARD,
+    NEEDS_ROS2,
+    NodeProcess,
+    Ros2,
+    RosClient,
+    ros_environment,
+    script,
+    shm_clean,
+)
 
 from poe_calibration.core.analysis.metrics import evaluate
 from poe_calibration.io.model_yaml import load_model
 from poe_calibration.io.poses_csv import read_poses_csv
 from poe_calibration.io.samples_csv import read_samples_csv
 
-pytestmark = pytest.mark.skipif(
-    not os.access(ROS2, os.X_OK),
-    reason="the ros2 command is not installed: make setup installs it from "
-           "../shared/ros2-tools/install.sh, which is absent here")
+pytestmark = NEEDS_ROS2
 
 DOMAIN_ID = domain_id()
 CONFIG = Path(__file__).resolve().parent.parent / "config" / "paper_6dof"

@@ -12,19 +12,15 @@ import time
 from pathlib import Path
 
 import numpy as np
-import pytest
 from ros_domain import domain_id
-from ros_rig import ROS2, Ros2, ros_environment, shm_clean
+from ros_rig import NEEDS_ROS2, ROS2, Ros2, ros_environment, shm_clean
 
 from poe_calibration.core.model.model import random_theta
 from poe_calibration.io.model_yaml import load_model
 from poe_calibration.io.poses_csv import write_poses_csv
 from poe_calibration.io.samples_csv import read_samples_csv
 
-pytestmark = pytest.mark.skipif(
-    not os.access(ROS2, os.X_OK),
-    reason="the ros2 command is not installed: make setup installs it from "
-           "../shared/ros2-tools/install.sh, which is absent here")
+pytestmark = NEEDS_ROS2
 
 TRUTH = load_model(Path(__file__).resolve().parent.parent / "config" / "paper_6dof" /
                    "strict.yaml")
