@@ -36,6 +36,7 @@ from poe_calibration.io.model_yaml import load_model
 DEFAULT_DOMAIN_ID = 89
 MAX_JOINT_SPEED = 3.0  # rad/s: the simulated arm's moves (a real arm: far slower)
 RUN_GUARD_S = 600.0  # the whole driven session, a hang guard
+SERVER_WAIT_S = 30.0  # for the node's ~/run_plan, a hang guard
 CONFIG = Path(__file__).resolve().parents[2] / "config" / "paper_6dof"
 
 
@@ -80,8 +81,11 @@ def run(verification: int, domain_id: int, workdir: Path) -> int:
     client = ActionClient(node, RunPlan, "/poe_calibration/run_plan")
     t0 = time.monotonic()
     try:
-        if not _alive(procs) or not client.wait_for_server(timeout_sec=30.0):
-            print("error: ~/run_plan not available", file=sys.stderr)
+        if not _alive(procs):
+            return 1
+        if not client.wait_for_server(timeout_sec=SERVER_WAIT_S):
+            print(f"error: no ~/run_plan action server after {SERVER_WAIT_S:g} s (the "
+                  "calibration node's log below says why)", file=sys.stderr)
             return 1
         print(f"driving the 50 poses of {config / 'poses_50.csv'} ({verification} held out "
               f"for verification) at up to {MAX_JOINT_SPEED:g} rad/s:")
@@ -95,12 +99,15 @@ def run(verification: int, domain_id: int, workdir: Path) -> int:
         got = handle.get_result_async()
         while not got.done() and time.monotonic() - t0 < RUN_GUARD_S and _alive(procs):
             executor.spin_once(timeout_sec=0.1)
-        if not got.done():
-            print("error: the driven session did not end", file=sys.stderr)
+        if not got.done():  # a node that exited has been named by _alive
+            if time.monotonic() - t0 >= RUN_GUARD_S:
+                print(f"error: the driven session did not end within {RUN_GUARD_S:g} s",
+                      file=sys.stderr)
             return 1
         result = got.result().result
         print(f"\nrun_plan: {result.message}")
         if not result.success:
+            print("error: the run_plan goal failed (the message above)", file=sys.stderr)
             return 1
         _errors(result)
     finally:
@@ -109,6 +116,10 @@ def run(verification: int, domain_id: int, workdir: Path) -> int:
         executor.shutdown()
         node.destroy_node()
         rclpy.shutdown(context=context)
+    if not (session / "RESULT.yaml").is_file():
+        print(f"error: run_plan succeeded but the node wrote no {session / 'RESULT.yaml'}",
+              file=sys.stderr)
+        return 1
     report(load_model(config / "nominal.yaml"), load_model(config / "strict.yaml"),
            load_model(session / "RESULT.yaml"))
     print(f"done in {time.monotonic() - t0:.1f} s")
@@ -209,8 +220,16 @@ def main(argv: list[str] | None = None) -> int:
         for log in sorted(work.glob("*.log")):
             lines = log.read_text(errors="replace").splitlines()[-15:]
             print(f"--- last lines of {log.name}:", *lines, sep="\n", file=sys.stderr)
-    print(f"kept {work}: session/samples.csv, session/RESULT.yaml, the nodes' logs")
+    print(kept(work))
     return code
+
+
+def kept(work: Path) -> str:
+    """The line naming the work folder and the files in it (only those written)."""
+    files = [p for p in (work / "session" / "samples.csv", work / "session" / "RESULT.yaml")
+             if p.is_file()] + sorted(work.glob("*.log"))
+    listed = ", ".join(str(p.relative_to(work)) for p in files) or "nothing was written"
+    return f"kept {work}: {listed}"
 
 
 if __name__ == "__main__":
