@@ -10,6 +10,9 @@ Levenberg–Marquardt code with ``identify``.
 
 from __future__ import annotations
 
+import math
+from typing import NamedTuple
+
 import numpy as np
 import pytest
 from conftest import paper
@@ -17,6 +20,7 @@ from conftest import paper
 from poe_calibration.core.fit.bases import Tangent, change_map, constrained_basis, free_basis
 from poe_calibration.core.fit.identify import Options, identify, ratio_pitch_masks
 from poe_calibration.core.fit.jacobian import Layout, calibration_jacobian, spatial_error
+from poe_calibration.core.fit.solver import METHOD_FTOL
 from poe_calibration.core.measurement.samples import Samples
 from poe_calibration.core.model.constraints import (
     Relations,
@@ -33,6 +37,8 @@ from poe_calibration.core.spatial import se3
 # the stated noise in every fit here: the tests are about the optimum at a given noise
 FIXED = Options(noise="fixed")
 CONSTRAINED = Options(method="constrained", noise="fixed")
+FTOL = METHOD_FTOL["constrained"]  # the fit's stopping rule: a gain below ftol of the cost
+EPS = float(np.finfo(float).eps)
 
 
 def _whitening(positions: np.ndarray, sigma_p: float, sigma_o: float) -> np.ndarray:
@@ -49,13 +55,37 @@ def _residual(chain: Chain, samples: Samples, white: np.ndarray) -> np.ndarray:
     return np.einsum("mij,mj->mi", white, err).reshape(-1)
 
 
-def reference_optimum(model, samples: Samples, start: Chain) -> tuple[Chain, float, float]:
-    """(chain, cost, length of the last Gauss–Newton step) of feasible Gauss–Newton from
-    ``start``. It stops when the cost changes by at most 1e-15 of itself or no step
-    lowers it (round-off: whitened residuals of 0.02 mm noise against metre-sized poses
-    lose about five of their digits); the length of the last step, in the scaled
-    coordinates (lengths over the chain's scale, angles), says whether that was the
-    optimum."""
+class Reference(NamedTuple):
+    """The independent solver's optimum and what bounds a comparison with it."""
+
+    chain: Chain
+    cost: float
+    step: float  # length of its last Gauss–Newton step, scaled coordinates
+    floor: float  # the length a step has from round-off alone, there
+    resolution: float  # the round-off of the cost itself
+    sigma_min: float  # smallest identifiable singular value of the Jacobian on the relations
+
+
+def _residual_roundoff(samples: Samples, white: np.ndarray, n: int) -> float:
+    """A bound on how far round-off moves the whitened residual (its norm): forward
+    kinematics multiplies n + 1 rigid motions, each rounding translations at ε of the
+    poses' size and rotations at ε, and the whitening carries both into every row."""
+    size = np.linalg.norm(samples.poses[:, :3, 3], axis=1)
+    terms = np.c_[np.repeat(size[:, None], 3, axis=1), np.ones((size.size, 3))]
+    return (n + 1) * EPS * float(np.linalg.norm(np.einsum("mij,mj->mi", np.abs(white), terms)))
+
+
+def reference_optimum(model, samples: Samples, start: Chain) -> Reference:
+    """Feasible Gauss–Newton from ``start`` until its step is round-off.
+
+    With the residual's round-off bounded by δ (:func:`_residual_roundoff`), a step
+    z = (AT)⁺ y carries round-off up to δ / σ_min (AT: the whitened Jacobian on the
+    relations' tangent, in scaled coordinates: lengths over the chain's scale, angles),
+    and the cost y·y up to 2‖y‖δ + δ². A step is taken when it does not raise the cost by
+    more than that (near the optimum the cost cannot tell a real step from round-off:
+    whitened residuals of 0.02 mm noise against metre-sized poses lose about five of
+    their digits), halved while it does; it stops once the step is below δ / σ_min, or
+    when no step can be taken."""
     rel = Relations.from_model(model)
     meas = model.default_measurement()
     white = _whitening(samples.poses[:, :3, 3], meas.sigma_position, meas.sigma_orientation)
@@ -69,8 +99,8 @@ def reference_optimum(model, samples: Samples, start: Chain) -> tuple[Chain, flo
     # unknowns [t; r] per factor and the tool with δv = L t: lengths and angles alike
     scale = np.r_[np.tile(np.r_[np.full(3, big_l), np.ones(3)], n + 1),
                   np.ones(cols.size - 6 * n - 6)]
+    delta = _residual_roundoff(samples, white, n)
     y = _residual(chain, samples, white)
-    last_step = np.inf
     for _ in range(60):
         a = (white @ calibration_jacobian(chain, samples.theta)[0][:, :, cols]).reshape(
             -1, cols.size) * scale
@@ -84,23 +114,26 @@ def reference_optimum(model, samples: Samples, start: Chain) -> tuple[Chain, flo
         null = vt[int(np.sum(s > 1e-10 * s[0])):].T[:cols.size]
         u, s2, _ = np.linalg.svd(null, full_matrices=False)
         tangent = u[:, s2 > 1e-10]
-        z = np.linalg.lstsq(a @ tangent, y, rcond=None)[0]
-        last_step = float(np.linalg.norm(z))
-        cost, step = float(y @ y), 1.0
-        while step > 1e-6:  # halve a step that fits worse
+        # the kernel of the Adjoint errors sits at round-off, far below the cut-off
+        z, _, rank, sv = np.linalg.lstsq(a @ tangent, y, rcond=None)
+        sigma_min = float(sv[rank - 1])
+        cost, last_step = float(y @ y), float(np.linalg.norm(z))
+        resolution = 2 * math.sqrt(cost) * delta + delta**2
+        if last_step <= delta / sigma_min:
+            break
+        step = 1.0
+        while step > 1e-6:  # halve a step that fits worse by more than round-off
             full = np.zeros(lay.size)
             full[cols] = tangent @ (step * z) * scale
             trial = project(chain.updated(*lay.split(full)), rel)
             y_trial = _residual(trial, samples, white)
-            if y_trial @ y_trial <= cost:
+            if y_trial @ y_trial <= cost + resolution:
                 break
             step /= 2
         else:
             break
         chain, y = trial, y_trial
-        if abs(cost - y @ y) <= 1e-15 * cost:
-            break
-    return chain, float(y @ y), last_step
+    return Reference(chain, cost, last_step, delta / sigma_min, resolution, sigma_min)
 
 
 def _differences(got: Chain, want: Chain) -> dict[str, float]:
@@ -117,23 +150,30 @@ def _differences(got: Chain, want: Chain) -> dict[str, float]:
 @pytest.mark.parametrize(("poses", "seed"), [(100, 0), (100, 3), (1000, 1)])
 def test_constrained_fit_reaches_the_optimum_of_an_independent_solver(
         variant: str, poses: int, seed: int) -> None:
-    """The paper's 6-DoF robot, 0.02 mm / 0.0002 rad: same cost and model to 1e-9."""
+    """The paper's 6-DoF robot, 0.02 mm / 0.0002 rad: the same cost and model as the
+    reference, to what the fit's own stopping rule promises.
+
+    The fit stops when its next step predicts a gain below ftol of the cost, so its cost
+    is within ftol·cost of the optimum (plus the round-off of either cost), and its
+    parameters within √(ftol·cost) / σ_min of it in scaled coordinates; a twist or tool
+    difference (ω, v / L, rotation, position / L) is at most twice that."""
     nominal, truth = paper("6dof", "nominal"), paper("6dof", variant)
     samples = simulated_samples(Setup(nominal, truth, calibration_poses=poses),
                                 np.random.default_rng(seed))
     free = identify(nominal, samples, FIXED)
     cons = identify(nominal, samples, CONSTRAINED)
-    ref, ref_cost, ref_step = reference_optimum(nominal, samples, Chain.from_model(free.model))
-    assert ref_step < 1e-12  # the reference itself converged: its last step is round-off
+    ref = reference_optimum(nominal, samples, Chain.from_model(free.model))
+    assert ref.step <= ref.floor  # the reference itself converged: its last step is round-off
     rel = Relations.from_model(nominal)
-    assert violation(ref, rel) < 1e-10
+    assert violation(ref.chain, rel) < 1e-10
     got = Chain.from_model(cons.model)
     assert cons.converged and violation(got, rel) < 1e-10
     # the relations cost something: the free optimum is elsewhere
-    assert free.cost_history[-1] < (1 - 1e-3) * ref_cost
-    assert cons.cost_history[-1] == pytest.approx(ref_cost, rel=1e-9)
-    for name, value in _differences(got, ref).items():
-        assert value < 1e-9, name
+    assert free.cost_history[-1] < (1 - 1e-3) * ref.cost
+    assert abs(cons.cost_history[-1] - ref.cost) <= FTOL * ref.cost + 2 * ref.resolution
+    bound = 2 * math.sqrt(FTOL * ref.cost) / ref.sigma_min + ref.floor
+    for name, value in _differences(got, ref.chain).items():
+        assert value <= bound, name
 
 
 @pytest.mark.parametrize("robot", ["6dof", "scara"])
@@ -172,4 +212,5 @@ def test_the_warm_start_lands_on_the_constrained_optimum() -> None:
     cons = identify(nominal, samples, CONSTRAINED, start=free.model)
     assert cons.iterations == 1 and cons.converged
     first, last = cons.cost_history[0], cons.cost_history[-1]
-    assert abs(first - last) < 1e-9 * last
+    # the step predicts a gain below ftol of the cost; taken, it may rise by as much
+    assert abs(first - last) <= 2 * FTOL * first
