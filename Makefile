@@ -138,7 +138,7 @@ interface-fallbacks: ros2-tools
 test: setup
 	@log_dir=$$(mktemp -d "$${TMPDIR:-/tmp}/poe_calibration-ros-log.XXXXXX"); rc=0; \
 	ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST ROS_DOMAIN_ID=$(ROS_DOMAIN_ID) \
-	ROS_LOG_DIR=$$log_dir AMENT_PREFIX_PATH=$(VENV) \
+	ROS_LOG_DIR=$$log_dir AMENT_PREFIX_PATH=$(VENV) POE_ROS2_TOOLS=$(ROS2_TOOLS) \
 	  $(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadgroup test $(PYTEST_ARGS) || rc=$$?; \
 	if [ $$rc -eq 5 ]; then echo "error: pytest collected no tests (exit 5)" >&2; fi; \
 	echo "== ruff check $(RUFF_PATHS)"; \
@@ -181,7 +181,7 @@ test-colcon: setup
 	@log_dir=$$(mktemp -d "$${TMPDIR:-/tmp}/poe_calibration-colcon-log.XXXXXX"); \
 	cd $(COLCON_WS) && export PATH=$(VENV)/bin:$$PATH AMENT_PREFIX_PATH=$(VENV) \
 	  CMAKE_PREFIX_PATH=$(VENV) ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST \
-	  ROS_DOMAIN_ID=$(ROS_DOMAIN_ID) ROS_LOG_DIR=$$log_dir; \
+	  ROS_DOMAIN_ID=$(ROS_DOMAIN_ID) ROS_LOG_DIR=$$log_dir POE_ROS2_TOOLS=$(ROS2_TOOLS); \
 	colcon build --base-paths src/poe_calibration src/poe_calibration/msg_defs/poe_calibration_msgs \
 	  --cmake-args -DPython3_EXECUTABLE=$(PY) -DBUILD_TESTING=OFF; \
 	set +u; source install/setup.bash; set -u; \

@@ -3,7 +3,8 @@
 - every exec_depend of package.xml is imported by the package (or its launch files) and
   every third-party import of theirs is declared (threadpoolctl: optional, documented);
 - with rosdep installed, every key of both package.xml files resolves for Jazzy on
-  ubuntu:noble against the rosdep database in ../shared/ros2-tools (offline copy);
+  ubuntu:noble against the rosdep database of the ros2 tools (../shared/ros2-tools, or
+  $POE_ROS2_TOOLS: make test sets it to ROS2_TOOLS; an offline copy);
 - config/calibration.params.yaml lists exactly the node's parameters, with the defaults;
 - setup.py installs the launch files and the params file where ``ros2 launch`` looks.
 """
@@ -25,7 +26,9 @@ from poe_calibration.ros.parameters import PARAMETERS
 
 ROOT = Path(__file__).resolve().parents[1]
 MSG_PKG = ROOT / "msg_defs" / "poe_calibration_msgs"
-ROSDISTRO = ROOT.parent / "shared" / "ros2-tools" / "src" / "rosdistro"
+# the ros2 tools make setup installed from (make test passes ROS2_TOOLS), else ../shared's
+ROSDISTRO = Path(os.environ.get("POE_ROS2_TOOLS", ROOT.parent / "shared" / "ros2-tools")) / \
+    "src" / "rosdistro"
 # rosdep key -> the module it provides
 KEY_MODULES = {
     "python3-numpy": "numpy", "python3-scipy": "scipy", "python3-yaml": "yaml",
