@@ -110,12 +110,16 @@ def test_streams_rates_frame_offset_and_noise(streams):
     j_stamps = np.array([stamp_to_seconds(m.header.stamp) for m in joints])
     j_theta = np.array([m.position for m in joints])
     chain = Chain.from_model(TRUTH)
-    exact, dp, dw = 0, [], []
-    for msg in poses:
-        t = stamp_to_seconds(msg.header.stamp) - 0.02  # back on the joint clock
+    # the tracker's stamps are the joint clock's plus time_offset (0.02 s): back on the
+    # joint clock each lies on its 1 kHz tick grid (whether or not that tick's joint
+    # state was published: a busy simulator skips ticks)
+    back = np.array([stamp_to_seconds(m.header.stamp) for m in poses]) - 0.02
+    ticks = (back - j_stamps[0]) * 1000.0
+    assert np.abs(ticks - np.round(ticks)).max() < 2e-3, \
+        "tracker stamps are not the joint clock + time_offset"
+    dp, dw = [], []
+    for msg, t in zip(poses, back, strict=True):
         i = int(np.argmin(np.abs(j_stamps - t)))
-        if abs(j_stamps[i] - t) < 1e-6:
-            exact += 1
         if 0 < i < len(joints) - 1 and np.array_equal(j_theta[i - 1], j_theta[i + 1]):
             g = chain.forward(j_theta[i][None])[0]  # still: the pose is this joint state's
             g[:3, 3] *= 1e-3
@@ -124,7 +128,6 @@ def test_streams_rates_frame_offset_and_noise(streams):
             rel = meas[:3, :3] @ g[:3, :3].T
             dw.append(0.5 * np.array([rel[2, 1] - rel[1, 2], rel[0, 2] - rel[2, 0],
                                       rel[1, 0] - rel[0, 1]]))
-    assert exact > len(poses) // 4, "tracker stamps are not the joint clock + time_offset"
     assert len(dp) > 150
     dp, dw = np.array(dp), np.array(dw)
     assert np.abs(dp.mean(axis=0)).max() < 3e-5

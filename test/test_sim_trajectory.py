@@ -94,10 +94,17 @@ def _latest(arm) -> np.ndarray:
 
 
 def _after(arm, count: int = 10) -> np.ndarray:
-    """The joints once ``count`` more joint states arrived (published after what was
-    received so far: the topics are not ordered against the action's result)."""
-    want = len(arm.joint_msgs) + count
-    assert arm.spin_until(lambda: len(arm.joint_msgs) >= want, GUARD), arm.sim.output()
+    """The joints once ``count`` joint states stamped after now arrived. The topics are
+    not ordered against the action's result, and a busy client may still have older
+    states queued: only the stamp (the time the simulator's state is of) says which
+    came after."""
+    now = arm.node.get_clock().now().nanoseconds * 1e-9
+
+    def arrived() -> bool:
+        newest = arm.joint_msgs[-count:]
+        return len(newest) == count and stamp_to_seconds(newest[0].header.stamp) > now
+
+    assert arm.spin_until(arrived, GUARD), arm.sim.output()
     return _latest(arm)
 
 
