@@ -11,6 +11,7 @@ Levenberg–Marquardt code with ``identify``.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import NamedTuple
 
 import numpy as np
@@ -64,6 +65,8 @@ class Reference(NamedTuple):
     floor: float  # the length a step has from round-off alone, there
     resolution: float  # the round-off of the cost itself
     sigma_min: float  # smallest identifiable singular value of the Jacobian on the relations
+    pull: float  # the cost's slope across the relations (the data break them)
+    off: Callable[[Chain], float]  # how far a chain is off the relations, scaled coordinates
 
 
 def _residual_roundoff(samples: Samples, white: np.ndarray, n: int) -> float:
@@ -73,6 +76,21 @@ def _residual_roundoff(samples: Samples, white: np.ndarray, n: int) -> float:
     size = np.linalg.norm(samples.poses[:, :3, 3], axis=1)
     terms = np.c_[np.repeat(size[:, None], 3, axis=1), np.ones((size.size, 3))]
     return (n + 1) * EPS * float(np.linalg.norm(np.einsum("mij,mj->mi", np.abs(white), terms)))
+
+
+def _relations(chain: Chain, rel: Relations, scale: np.ndarray, big_l: float,
+               angle_rows: int) -> tuple[np.ndarray, np.ndarray]:
+    """The relations' residual and Jacobian in the scaled coordinates (the twist and
+    tool errors, then the common points), length rows over the chain's scale."""
+    c, cx, cp = residual_and_jacobian(chain, rel, intersection_points(chain, rel))
+    gx = np.zeros((cx.shape[0], scale.size))
+    for k in range(chain.n):  # δξₖ = −ad(ξₖ) δηₖ
+        gx[:, 6 * k:6 * k + 6] = cx[:, 6 * k:6 * k + 6] @ -se3.ad(chain.twists[k])
+    g = np.hstack([gx * scale, cp])
+    c = np.array(c, dtype=float)
+    g[angle_rows:] /= big_l
+    c[angle_rows:] /= big_l
+    return c, g
 
 
 def reference_optimum(model, samples: Samples, start: Chain) -> Reference:
@@ -85,7 +103,12 @@ def reference_optimum(model, samples: Samples, start: Chain) -> Reference:
     more than that (near the optimum the cost cannot tell a real step from round-off:
     whitened residuals of 0.02 mm noise against metre-sized poses lose about five of
     their digits), halved while it does; it stops once the step is below δ / σ_min, or
-    when no step can be taken."""
+    when no step can be taken.
+
+    The relations hold only to round-off (``project``'s tolerance), and across them the
+    cost is steep: it returns that slope, the normal part of the cost's gradient 2Aᵀy,
+    and how far a chain is off the relations along the normal space (the least-squares
+    move that zeroes their residual), so that a comparison can allow for both."""
     rel = Relations.from_model(model)
     meas = model.default_measurement()
     white = _whitening(samples.poses[:, :3, 3], meas.sigma_position, meas.sigma_orientation)
@@ -104,12 +127,7 @@ def reference_optimum(model, samples: Samples, start: Chain) -> Reference:
     for _ in range(60):
         a = (white @ calibration_jacobian(chain, samples.theta)[0][:, :, cols]).reshape(
             -1, cols.size) * scale
-        _, cx, cp = residual_and_jacobian(chain, rel, intersection_points(chain, rel))
-        gx = np.zeros((cx.shape[0], cols.size))
-        for k in range(n):  # δξₖ = −ad(ξₖ) δηₖ
-            gx[:, 6 * k:6 * k + 6] = cx[:, 6 * k:6 * k + 6] @ -se3.ad(chain.twists[k])
-        g = np.hstack([gx * scale, cp])
-        g[angle_rows:] /= big_l
+        _, g = _relations(chain, rel, scale, big_l, angle_rows)
         _, s, vt = np.linalg.svd(g)
         null = vt[int(np.sum(s > 1e-10 * s[0])):].T[:cols.size]
         u, s2, _ = np.linalg.svd(null, full_matrices=False)
@@ -133,7 +151,18 @@ def reference_optimum(model, samples: Samples, start: Chain) -> Reference:
         else:
             break
         chain, y = trial, y_trial
-    return Reference(chain, cost, last_step, delta / sigma_min, resolution, sigma_min)
+
+    def normal(v: np.ndarray) -> np.ndarray:
+        return v - tangent @ (tangent.T @ v)
+
+    def off(other: Chain) -> float:
+        c_other, _ = _relations(other, rel, scale, big_l, angle_rows)
+        return float(np.linalg.norm(normal(np.linalg.lstsq(g, c_other, rcond=None)[0][
+            :cols.size])))
+
+    pull = float(np.linalg.norm(normal(2 * a.T @ y)))
+    return Reference(chain, cost, last_step, delta / sigma_min, resolution, sigma_min, pull,
+                     off)
 
 
 def _differences(got: Chain, want: Chain) -> dict[str, float]:
@@ -154,9 +183,11 @@ def test_constrained_fit_reaches_the_optimum_of_an_independent_solver(
     reference, to what the fit's own stopping rule promises.
 
     The fit stops when its next step predicts a gain below ftol of the cost, so its cost
-    is within ftol·cost of the optimum (plus the round-off of either cost), and its
-    parameters within √(ftol·cost) / σ_min of it in scaled coordinates; a twist or tool
-    difference (ω, v / L, rotation, position / L) is at most twice that."""
+    is within ftol·cost of the optimum, plus the round-off of either cost, plus what
+    either model's distance off the relations (round-off) is worth across them, where
+    the data pull hard; its parameters are within √(ftol·cost) / σ_min of it in scaled
+    coordinates, and a twist or tool difference (ω, v / L, rotation, position / L) is at
+    most twice that."""
     nominal, truth = paper("6dof", "nominal"), paper("6dof", variant)
     samples = simulated_samples(Setup(nominal, truth, calibration_poses=poses),
                                 np.random.default_rng(seed))
@@ -170,7 +201,9 @@ def test_constrained_fit_reaches_the_optimum_of_an_independent_solver(
     assert cons.converged and violation(got, rel) < 1e-10
     # the relations cost something: the free optimum is elsewhere
     assert free.cost_history[-1] < (1 - 1e-3) * ref.cost
-    assert abs(cons.cost_history[-1] - ref.cost) <= FTOL * ref.cost + 2 * ref.resolution
+    across = ref.pull * (ref.off(ref.chain) + ref.off(got))
+    assert abs(cons.cost_history[-1] - ref.cost) <= (FTOL * ref.cost + 2 * ref.resolution
+                                                      + across)
     bound = 2 * math.sqrt(FTOL * ref.cost) / ref.sigma_min + ref.floor
     for name, value in _differences(got, ref.chain).items():
         assert value <= bound, name
