@@ -26,7 +26,8 @@ from poe_calibration.io.model_yaml import load_model
 from poe_calibration.ros.conversions import pose_to_matrix, stamp_to_seconds
 
 control_msgs = pytest.importorskip("control_msgs.action",
-                                   reason="control_msgs is built by ../shared/ros2-tools")
+                                   reason="control_msgs is not installed (make setup builds it "
+                                          "where it is missing)")
 from rclpy.action import ActionClient  # noqa: E402
 from trajectory_msgs.msg import JointTrajectoryPoint  # noqa: E402
 
@@ -93,10 +94,17 @@ def _latest(arm) -> np.ndarray:
 
 
 def _after(arm, count: int = 10) -> np.ndarray:
-    """The joints once ``count`` more joint states arrived (published after what was
-    received so far: the topics are not ordered against the action's result)."""
-    want = len(arm.joint_msgs) + count
-    assert arm.spin_until(lambda: len(arm.joint_msgs) >= want, GUARD), arm.sim.output()
+    """The joints once ``count`` joint states stamped after now arrived. The topics are
+    not ordered against the action's result, and a busy client may still have older
+    states queued: only the stamp (the time the simulator's state is of) says which
+    came after."""
+    now = arm.node.get_clock().now().nanoseconds * 1e-9
+
+    def arrived() -> bool:
+        newest = arm.joint_msgs[-count:]
+        return len(newest) == count and stamp_to_seconds(newest[0].header.stamp) > now
+
+    assert arm.spin_until(arrived, GUARD), arm.sim.output()
     return _latest(arm)
 
 

@@ -31,7 +31,7 @@ import sys
 import threading
 import time
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import rclpy
@@ -42,7 +42,12 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from poe_calibration.core.model.kinematics import Chain
-from poe_calibration.core.model.model import Model, random_theta
+from poe_calibration.core.model.model import (
+    PAPER_SIGMA_ORIENTATION,
+    PAPER_SIGMA_POSITION_M,
+    Model,
+    random_theta,
+)
 from poe_calibration.core.planning.simulate import tracker_noise
 from poe_calibration.errors import ConfigError, PoeCalibrationError
 from poe_calibration.io.model_yaml import load_model
@@ -52,10 +57,12 @@ from poe_calibration.ros.conversions import (
     point_stamped_msg,
     pose_stamped_msg,
 )
-from poe_calibration.ros.parameters import Spec, resolve_file
+from poe_calibration.ros.parameters import TRAJECTORY_ACTION, Spec, resolve_file
 from poe_calibration.ros.runner import help_text, run, wants_help
-from poe_calibration.ros.trajectory_server import DEFAULT_ACTION, Follower, TrajectoryServer
 from poe_calibration.session.messages import JOINT_STATE_TOPIC, POINT_TOPIC, POSE_TOPIC
+
+if TYPE_CHECKING:  # imported by motion trajectory alone: it needs control_msgs
+    from poe_calibration.ros.trajectory_server import Follower, TrajectoryServer
 
 Array = NDArray[np.float64]
 NODE_NAME = "sim_robot"
@@ -75,8 +82,10 @@ PARAMETERS: dict[str, Spec] = {
                      _FIXED),
     "joint_rate": Spec(100.0, "JointState rate (Hz).", _FIXED),
     "pose_rate": Spec(50.0, "PoseStamped rate (Hz).", _FIXED),
-    "noise_position": Spec(2e-5, "Tracker position noise, std per coordinate (m).", _FIXED),
-    "noise_orientation": Spec(2e-4, "Tracker orientation noise, std per axis (rad).", _FIXED),
+    "noise_position": Spec(PAPER_SIGMA_POSITION_M, "Tracker position noise, std per "
+                                                   "coordinate (m).", _FIXED),
+    "noise_orientation": Spec(PAPER_SIGMA_ORIENTATION, "Tracker orientation noise, std per "
+                                                       "axis (rad).", _FIXED),
     "dwell": Spec(1.0, "Time still at each pose (s).", _FIXED),
     "move_time": Spec(1.0, "Time of each move between poses (s).", _FIXED),
     "seed": Spec(0, "Seed of the poses and the noise.", _FIXED),
@@ -90,7 +99,7 @@ PARAMETERS: dict[str, Spec] = {
     "motion": Spec("dwell", "dwell: dwell at poses by itself (random, or poses); "
                             "trajectory: hold still and follow FollowJointTrajectory goals.",
                    _FIXED),
-    "trajectory_action": Spec(DEFAULT_ACTION, "FollowJointTrajectory action served with "
+    "trajectory_action": Spec(TRAJECTORY_ACTION, "FollowJointTrajectory action served with "
                                               "motion trajectory.", _FIXED),
     "tracker_on": Spec(True, "Whether the tracker publishes (false: a lost line of sight; "
                              "settable at run time)."),
@@ -231,6 +240,12 @@ class SimRobot(Node):
 
     def _drive(self, values: dict[str, Any]) -> None:
         """motion trajectory: hold at zero (clipped into the limits) and serve goals."""
+        from poe_calibration.ros.missing import MissingInterfaceError
+
+        try:
+            from poe_calibration.ros.trajectory_server import Follower, TrajectoryServer
+        except MissingInterfaceError as exc:
+            raise ConfigError(f"parameter 'motion' is trajectory, but {exc}") from None
         lo = np.array([j.limits[0] if j.limits else -np.inf for j in self.model.joints])
         hi = np.array([j.limits[1] if j.limits else np.inf for j in self.model.joints])
         hold = np.clip(np.zeros(self.model.n), lo, hi) * self._si

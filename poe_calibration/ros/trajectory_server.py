@@ -30,7 +30,6 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from control_msgs.action import FollowJointTrajectory
 from numpy.typing import NDArray
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.action.server import ServerGoalHandle
@@ -42,7 +41,13 @@ from poe_calibration.core.model.model import Model
 from poe_calibration.core.planning.drive import JointSpline, outside_limits
 from poe_calibration.errors import PoeCalibrationError
 from poe_calibration.ros.actions import thread_future
+from poe_calibration.ros.missing import missing_interface
 from poe_calibration.ros.parameters import TRAJECTORY_ACTION
+
+try:
+    from control_msgs.action import FollowJointTrajectory
+except ImportError as exc:
+    raise missing_interface("control_msgs", exc) from None
 
 Array = NDArray[np.float64]
 DEFAULT_ACTION = TRAJECTORY_ACTION
