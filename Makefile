@@ -60,7 +60,7 @@ FIND_CMAKE = cmake_bin=$$({ command -v $(VENV)/bin/cmake cmake || true; } | sed 
   if command -v ninja >/dev/null || [ -x $(VENV)/bin/ninja ]; then \
     PATH=$(VENV)/bin:$$PATH; gen=Ninja; else gen="Unix Makefiles"; fi
 
-.PHONY: setup ros2-tools interface-fallbacks test test-colcon test-oldest test-under-load lint demo bench bench-peers clean
+.PHONY: setup ros2-tools interface-fallbacks test test-quick test-colcon test-oldest test-under-load lint demo bench bench-peers clean
 
 setup: $(STAMP_SETUP) ros2-tools interface-fallbacks
 
@@ -139,11 +139,17 @@ test: setup
 	@log_dir=$$(mktemp -d "$${TMPDIR:-/tmp}/poe_calibration-ros-log.XXXXXX"); rc=0; \
 	ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST ROS_DOMAIN_ID=$(ROS_DOMAIN_ID) \
 	ROS_LOG_DIR=$$log_dir AMENT_PREFIX_PATH=$(VENV) POE_ROS2_TOOLS=$(ROS2_TOOLS) \
-	  $(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadgroup test $(PYTEST_ARGS) || rc=$$?; \
+	  $(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadgroup --durations=15 test \
+	  $(PYTEST_ARGS) || rc=$$?; \
 	if [ $$rc -eq 5 ]; then echo "error: pytest collected no tests (exit 5)" >&2; fi; \
 	echo "== ruff check $(RUFF_PATHS)"; \
 	$(VENV)/bin/ruff check $(RUFF_PATHS) || { [ $$rc -ne 0 ] || rc=1; }; \
 	exit $$rc
+
+# Everything but the tests that talk to nodes over DDS (marked dds by test/conftest.py):
+# the maths, the files, the CLI and the bags, in a fraction of the time.
+test-quick: setup
+	@$(MAKE) --no-print-directory test PYTEST_ARGS='-m "not dds" $(PYTEST_ARGS)'
 
 # -- the suite on Ubuntu 24.04's library versions (what Jazzy users have) -----------------
 # The same recipes on a second venv with constraints-oldest.txt. matplotlib 3.6.3 has

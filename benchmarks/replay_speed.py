@@ -2,7 +2,7 @@
 
 Targets: replay >= 50k messages/s and >= 0.5 x the rate at which rosbags alone
 (AnyReader + ``deserialize_cdr`` of every message) decodes the same bag, measured in
-the same run. The bag is simulated (bags/make_bags.py, the paper's 6-DoF robot) into a
+the same run. The bag is simulated (test/session_bags.py, the paper's 6-DoF robot) into a
 temporary folder. Besides the full replay, the table splits the cost into reading and
 decoding (the replay with a session that does nothing) and the session alone (the same
 messages, pre-decoded, fed to a CalibrationSession).
@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 import datetime as _dt
-import importlib.util
 import os
 import platform
 import statistics
@@ -44,12 +43,11 @@ MIXES = {  # name: (joint Hz, pose Hz, description)
 
 
 def _make_bags() -> ModuleType:
-    spec = importlib.util.spec_from_file_location("make_bags", ROOT / "bags/make_bags.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules.setdefault("make_bags", module)
-    spec.loader.exec_module(module)
-    return sys.modules["make_bags"]
+    """test/session_bags.py, the simulated-session writer of the bundled bags."""
+    sys.path.insert(0, str(ROOT / "test"))
+    import session_bags
+
+    return session_bags
 
 
 def _median(fn: Callable[[], Any], repeats: int) -> float:

@@ -1,13 +1,14 @@
-"""Shared fixtures: the paper's robots, random chains with every joint type, and the
-``poe-calibrate`` command run in this process."""
+"""Shared fixtures: the paper's robots, random chains with every joint type, the
+``poe-calibrate`` command run in this process; and the ``dds`` mark on every test of a
+module that talks to nodes over DDS (it imports the rig or rclpy), which ``make
+test-quick`` leaves out."""
 
 from __future__ import annotations
 
 import contextlib
-import importlib.util
 import io
+import re
 import subprocess
-import sys
 from pathlib import Path
 from types import ModuleType
 
@@ -22,6 +23,14 @@ from poe_calibration.io.model_yaml import load_model
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "config"
 DATASETS = ROOT.parent / "shared" / "datasets"
+_DDS = re.compile(r"^\s*(from|import) (ros_rig|rclpy)\b", re.M)
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    config.addinivalue_line("markers", "dds: talks to nodes over Fast DDS (make test-quick "
+                                       "leaves it out)")
+
+
 
 
 def run_cli(*args: str | Path, cwd: Path | None = None) -> subprocess.CompletedProcess[str]:
@@ -51,14 +60,10 @@ def paper(robot: str, variant: str) -> Model:
 
 @pytest.fixture(scope="session")
 def mb() -> ModuleType:
-    """bags/make_bags.py, the simulated-session bag writer (a script, not a package
-    module)."""
-    spec = importlib.util.spec_from_file_location("make_bags", ROOT / "bags/make_bags.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules.setdefault("make_bags", module)  # dataclasses look their module up
-    spec.loader.exec_module(module)
-    return sys.modules["make_bags"]
+    """test/session_bags.py, the simulated-session bag writer (the bundled bags' too)."""
+    import session_bags
+
+    return session_bags
 
 
 @pytest.fixture(scope="session")
@@ -106,7 +111,13 @@ def random_chain(types: str, seed: int, *, screw: bool = False,
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     """Under pytest-xdist (``--dist loadgroup``), the tests of a module that share its node
     (the module-scoped ``rig`` fixture) run on one worker: one node per module, not one
-    per worker; every other test goes to whichever worker is free."""
+    per worker; every other test goes to whichever worker is free. The tests of a module
+    that imports the node rig or rclpy are marked ``dds``."""
+    dds: dict[Path, bool] = {}
     for item in items:
         if "rig" in getattr(item, "fixturenames", ()):
             item.add_marker(pytest.mark.xdist_group(item.path.name))
+        if item.path not in dds:
+            dds[item.path] = bool(_DDS.search(item.path.read_text()))
+        if dds[item.path]:
+            item.add_marker(pytest.mark.dds)

@@ -11,7 +11,10 @@ here (``sys.path``). Executables are found where colcon and ``ros2 run`` look
 - :func:`publish_dwell`: exact synthetic still data of a true robot at one pose;
   :func:`feed_dwells`: dwells one by one, each until the node reports its sample;
 - :func:`node_rig`: a calibration node under test plus a client that publishes the
-  streams and records ``~/status``, torn down cleanly.
+  streams and records ``~/status``, torn down cleanly; :func:`module_rig` the body of a
+  test module's ``rig`` fixture around it;
+- :func:`ros2_launch`: ``ros2 launch`` ended by Ctrl-C, and
+  :func:`assert_clean_launch_exit` what a clean end looks like.
 
 Every process gets ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and the caller's
 ``ROS_DOMAIN_ID`` and ``ROS_LOG_DIR`` (:func:`ros_environment`): nothing leaves the host.
@@ -187,14 +190,14 @@ class RosClient:
             self.executor.spin_once(timeout_sec=0.02)
         return done()
 
-    def call(self, srv_type: Any, name: str, request: Any, timeout: float = 10.0) -> Any:
+    def call(self, srv_type: Any, name: str, request: Any, timeout: float = GUARD) -> Any:
         """Call a service and wait for the response (None on timeout)."""
         future = self.call_async(srv_type, name, request, timeout)
         self.spin_until(future.done, timeout)
         return future.result() if future.done() else None
 
     def call_async(self, srv_type: Any, name: str, request: Any,
-                   timeout: float = 10.0) -> Future:
+                   timeout: float = GUARD) -> Future:
         """Start a service call once the service is available."""
         client = self.node.create_client(srv_type, name)
         deadline = time.monotonic() + timeout
@@ -302,6 +305,72 @@ def node_rig(tmp: Path, domain_id: int, params: Sequence[str],
         shm_clean()
 
 
+def module_rig(tmp_path_factory: pytest.TempPathFactory, name: str, params: Sequence[str],
+               truth: Model | None = None, domain_id: int | None = None
+               ) -> Iterator[RosClient]:
+    """The body of a module's ``rig`` fixture (``yield from module_rig(...)``): a node
+    with ``params`` and its client (:func:`node_rig`), yielded once the node has a
+    ~/status and, with ``truth``, once it has received the streams
+    (:func:`wait_until_received`, whose stamp is ``client.last_stamp``)."""
+    from ros_domain import domain_id as this_domain
+
+    with node_rig(tmp_path_factory.mktemp(name), this_domain() if domain_id is None
+                  else domain_id, params, f"test_{name}_client") as client:
+        assert client.spin_until(lambda: client.statuses, GUARD), client.process.output()
+        if truth is not None:
+            client.last_stamp = wait_until_received(client, lambda: client.statuses[-1],
+                                                    client.joints, client.poses, truth,
+                                                    timeout=GUARD)
+        yield client
+
+
+class Launched:
+    """A ``ros2 launch`` in its own process group (:func:`ros2_launch`): ``code`` (None
+    until it ended, or where it had to be killed) and ``output()`` once it ended."""
+
+    def __init__(self, process: subprocess.Popen[bytes], log: Path) -> None:
+        self.process, self.log = process, log
+        self.code: int | None = None
+
+    def output(self) -> str:
+        return self.log.read_text(errors="replace")
+
+
+@contextmanager
+def ros2_launch(ros2: str, args: Sequence[str], env: dict[str, str], cwd: Path,
+                grace: float = 30.0) -> Iterator[Launched]:
+    """``ros2 launch ARGS`` logged to ``cwd/launch.log``; on exit Ctrl-C as a user gives
+    it (SIGINT to the process group), then SIGKILL after ``grace`` s; the shared
+    memory Fast DDS leaves behind is cleaned."""
+    log = cwd / "launch.log"
+    with open(log, "wb") as out:
+        process = subprocess.Popen([ros2, "launch", *args], env=env, cwd=cwd, stdout=out,
+                                   stderr=subprocess.STDOUT, start_new_session=True)
+    launched = Launched(process, log)
+    try:
+        yield launched
+    finally:
+        os.killpg(process.pid, signal.SIGINT)  # Ctrl-C
+        try:
+            launched.code = process.wait(timeout=grace)
+        except subprocess.TimeoutExpired:
+            os.killpg(process.pid, signal.SIGKILL)
+            process.wait()
+        shm_clean()
+
+
+def assert_clean_launch_exit(launched: Launched, processes: int) -> str:
+    """The launch ended with exit 0 after Ctrl-C, every one of its ``processes`` cleanly
+    (none needed SIGTERM or SIGKILL), with no traceback; its output."""
+    out = launched.output()
+    assert launched.code == 0, out[-3000:]
+    assert "Traceback" not in out, out[-3000:]
+    assert out.count("process has finished cleanly") == processes, out[-3000:]
+    # launch escalates to SIGTERM when a process ignores SIGINT for its sigterm_timeout
+    assert "SIGTERM" not in out and "SIGKILL" not in out, out[-3000:]
+    return out
+
+
 def tool_pose_si(chain: Chain, model: Model, theta: Array) -> Array:
     """The true tool pose (4x4, m) at joint coordinates ``theta`` (model units)."""
     g = chain.forward(np.asarray(theta, dtype=float)[None])[0]
@@ -316,7 +385,7 @@ def target_point_si(chain: Chain, model: Model, theta: Array, marker: int) -> Ar
 
 
 def wait_until_received(client: RosClient, status: Callable[[], Any], joint_pub: Any,
-                        pose_pub: Any, truth: Model, timeout: float = 10.0) -> float:
+                        pose_pub: Any, truth: Model, timeout: float = GUARD) -> float:
     """Publish probe messages until the node's ``~/status`` (``status()``: the latest
     CalibrationStatus or None) counts both streams; returns the last probe stamp.
 

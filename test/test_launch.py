@@ -9,43 +9,31 @@ same. The wait for the model is on the latched ``~/calibrated_model`` (a late
 
 from __future__ import annotations
 
-import os
-import signal
-import subprocess
 from pathlib import Path
 
 from ros_domain import domain_id
-from ros_rig import NEEDS_ROS2, ROS2, Ros2, ros_environment, shm_clean
+from ros_rig import (
+    NEEDS_ROS2,
+    ROS2,
+    Ros2,
+    assert_clean_launch_exit,
+    ros2_launch,
+    ros_environment,
+)
 
 pytestmark = NEEDS_ROS2
 
 
 def test_demo_launch_identifies_and_ctrl_c_ends_it_cleanly(tmp_path: Path) -> None:
     env = ros_environment(domain_id(), tmp_path / "ros_log") | {"ROS_HOME": str(tmp_path)}
-    with open(tmp_path / "launch.log", "wb") as log:
-        launch = subprocess.Popen([ROS2, "launch", "poe_calibration", "demo.launch.py",
-                                   "auto_identify:=12"], env=env, cwd=tmp_path, stdout=log,
-                                  stderr=subprocess.STDOUT, start_new_session=True)
-    try:
+    with ros2_launch(ROS2, ("poe_calibration", "demo.launch.py", "auto_identify:=12"), env,
+                     tmp_path) as launched:
         model = Ros2(env, tmp_path).echo_once("/poe_calibration/calibrated_model",
                                               guard=120)
         assert model["samples_used"] >= 12 and model["rank"] == model["expected_rank"] >= 21, model
         assert model["rms_position"] < 1e-4  # m: the paper's noise, averaged
         assert (tmp_path / "poe_calibration" / "demo" / "RESULT.yaml").is_file()
-    finally:
-        os.killpg(launch.pid, signal.SIGINT)  # Ctrl-C
-        try:
-            code = launch.wait(timeout=30)
-        except subprocess.TimeoutExpired:
-            os.killpg(launch.pid, signal.SIGKILL)
-            code = None
-        shm_clean()
-    out = (tmp_path / "launch.log").read_text(errors="replace")
-    assert code == 0, out[-3000:]
-    assert "Traceback" not in out, out[-3000:]
-    assert out.count("process has finished cleanly") == 2, out[-3000:]
-    # launch escalates to SIGTERM when a process ignores SIGINT for its sigterm_timeout
-    assert "SIGTERM" not in out and "SIGKILL" not in out, out[-3000:]
+    assert_clean_launch_exit(launched, 2)
 
 
 TWO_ROBOTS = '''
@@ -78,11 +66,8 @@ def test_two_robots_calibrated_side_by_side_under_two_namespaces(tmp_path: Path)
     env = ros_environment(domain_id(), tmp_path / "ros_log") | {"ROS_HOME": str(tmp_path)}
     launch_file = tmp_path / "two_robots.launch.py"
     launch_file.write_text(TWO_ROBOTS)
-    with open(tmp_path / "launch.log", "wb") as log:
-        launch = subprocess.Popen([ROS2, "launch", str(launch_file)], env=env, cwd=tmp_path,
-                                  stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
     ros2 = Ros2(env, tmp_path)
-    try:
+    with ros2_launch(ROS2, (str(launch_file),), env, tmp_path, grace=60) as launched:
         for name in ("robot_a", "robot_b"):
             model = ros2.echo_once(f"/{name}/poe_calibration/calibrated_model", guard=240)
             assert model["samples_used"] >= 12 and model["rank"] == model["expected_rank"] >= 21, (
@@ -101,15 +86,4 @@ def test_two_robots_calibrated_side_by_side_under_two_namespaces(tmp_path: Path)
                               lambda o: "Publisher count: 1" in o and "Subscription count: 1" in o)
             assert "Publisher count: 1" in info and "Subscription count: 1" in info, info
         assert "/joint_states" not in topics and "/tracker/pose" not in topics, topics
-    finally:
-        os.killpg(launch.pid, signal.SIGINT)  # Ctrl-C
-        try:
-            code = launch.wait(timeout=60)
-        except subprocess.TimeoutExpired:
-            os.killpg(launch.pid, signal.SIGKILL)
-            code = None
-        shm_clean()
-    out = (tmp_path / "launch.log").read_text(errors="replace")
-    assert code == 0, out[-3000:]
-    assert "Traceback" not in out, out[-3000:]
-    assert out.count("process has finished cleanly") == 4, out[-3000:]
+    assert_clean_launch_exit(launched, 4)

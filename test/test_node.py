@@ -20,9 +20,8 @@ from ros_rig import (
     GUARD,
     RosClient,
     feed_dwells,
-    node_rig,
+    module_rig,
     publish_dwell,
-    wait_until_received,
 )
 
 from poe_calibration.core.model.kinematics import Chain
@@ -45,12 +44,8 @@ def rig(tmp_path_factory: pytest.TempPathFactory):
               "pose_still_tol_position:=2e-05", "pose_still_tol_orientation:=0.0002",
               f"sigma_position:={SIGMA_P}", f"sigma_orientation:={SIGMA_O}",
               "status_period:=0.2"]
-    with node_rig(tmp_path_factory.mktemp("node"), DOMAIN_ID, params,
-                  "test_node_client") as client:
-        client.last_stamp = wait_until_received(
-            client, lambda: client.statuses[-1] if client.statuses else None, client.joints,
-            client.poses, load_model(CONFIG / "strict.yaml"))
-        yield client
+    yield from module_rig(tmp_path_factory, "node", params, load_model(CONFIG / "strict.yaml"),
+                          DOMAIN_ID)
 
 
 def latest_samples(rig: RosClient) -> int:
@@ -75,16 +70,21 @@ def feed(rig: RosClient, thetas: np.ndarray, seed: int) -> None:
 
 
 def test_identify_with_too_few_samples_says_how_many_more(rig):
+    """Method auto (the default) needs what the frames alone are fitted and checked
+    from, 4 poses; the free fit asked for by name 12 (twice its 30 parameters)."""
     response = rig.call(Identify, "/poe_calibration/identify", Identify.Request())
     assert response is not None
     assert response.success is False
-    assert "have 0" in response.message and "(12 more)" in response.message, response.message
+    assert "have 0" in response.message and "(4 more)" in response.message, response.message
     feed(rig, random_theta(load_model(CONFIG / "strict.yaml"), 3, np.random.default_rng(1)), 1)
     response = rig.call(Identify, "/poe_calibration/identify", Identify.Request())
     assert response.success is False
+    assert "have 3" in response.message and "(1 more)" in response.message, response.message
+    response = rig.call(Identify, "/poe_calibration/identify", Identify.Request(method="free"))
+    assert response.success is False
     assert "have 3" in response.message and "(9 more)" in response.message, response.message
     status = rig.statuses[-1]
-    assert status.samples == 3 and status.samples_needed == 9
+    assert status.samples == 3 and status.samples_needed == 1
     assert status.expected_rank == 30
 
 

@@ -28,10 +28,9 @@ from ros_domain import domain_id
 from ros_rig import (
     GUARD,
     feed_dwells,
-    node_rig,
+    module_rig,
     tool_pose_si,
     tracker_noise,
-    wait_until_received,
 )
 
 from poe_calibration.core.model.kinematics import Chain
@@ -54,12 +53,7 @@ def rig(tmp_path_factory: pytest.TempPathFactory):
     params = [f"model:={CONFIG / 'nominal.yaml'}", "window:=0.1",
               "pose_still_tol_position:=0.0002", "pose_still_tol_orientation:=0.002",
               "status_period:=0.1"]
-    with node_rig(tmp_path_factory.mktemp("bad_streams"), DOMAIN_ID, params,
-                  "test_bad_streams_client") as client:
-        assert client.spin_until(lambda: client.statuses, GUARD), client.process.output()
-        client.last_stamp = wait_until_received(client, lambda: client.statuses[-1],
-                                                client.joints, client.poses, TRUTH)
-        yield client
+    yield from module_rig(tmp_path_factory, "bad_streams", params, TRUTH, DOMAIN_ID)
 
 
 def bad_messages(stamp: float, theta: np.ndarray, elsewhere: np.ndarray,

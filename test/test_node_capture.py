@@ -18,7 +18,7 @@ from ros_domain import domain_id
 from ros_rig import (
     GUARD,
     RosClient,
-    node_rig,
+    module_rig,
     publish_dwell,
     tool_pose_si,
 )
@@ -41,9 +41,7 @@ def rig(tmp_path_factory: pytest.TempPathFactory):
     params = [f"model:={CONFIG / 'nominal.yaml'}", "auto_capture:=false", "window:=0.2",
               "pose_still_tol_position:=0.0002", "pose_still_tol_orientation:=0.002",
               "status_period:=0.2"]
-    with node_rig(tmp_path_factory.mktemp("capture"), DOMAIN_ID, params,
-                  "test_capture_client") as client:
-        yield client
+    yield from module_rig(tmp_path_factory, "capture", params, domain_id=DOMAIN_ID)
 
 
 def capture(rig: RosClient) -> Trigger.Response:

@@ -18,7 +18,7 @@ from rcl_interfaces.msg import ParameterType
 from rclpy.parameter import Parameter, parameter_value_to_python
 from rclpy.parameter_client import AsyncParameterClient
 from ros_domain import domain_id
-from ros_rig import GUARD, RosClient, feed_dwells, node_rig, publish_dwell, wait_until_received
+from ros_rig import GUARD, RosClient, feed_dwells, module_rig, publish_dwell
 
 from poe_calibration.core.model.model import random_theta
 from poe_calibration.io.model_yaml import load_model
@@ -33,13 +33,9 @@ RATE = 200.0  # Hz of the synthetic dwells
 def rig(tmp_path_factory: pytest.TempPathFactory):
     params = [f"model:={CONFIG / 'nominal.yaml'}", "window:=0.1", "status_period:=0.1",
               "pose_still_tol_position:=0.0002", "pose_still_tol_orientation:=0.002"]
-    with node_rig(tmp_path_factory.mktemp("dynamic"), DOMAIN_ID, params,
-                  "test_dynamic_client") as client:
+    for client in module_rig(tmp_path_factory, "dynamic", params, TRUTH, DOMAIN_ID):
         client.params = AsyncParameterClient(client.node, "/poe_calibration")
         assert client.params.wait_for_services(GUARD)
-        client.last_stamp = wait_until_received(
-            client, lambda: client.statuses[-1] if client.statuses else None, client.joints,
-            client.poses, TRUTH, timeout=GUARD)
         client.thetas = iter(random_theta(TRUTH, 20, np.random.default_rng(8)))
         client.rng = np.random.default_rng(9)
         yield client

@@ -54,6 +54,18 @@ def test_ros_block_parsed() -> None:
         ["ros2", "service", "call"]]
     assert "poses:=poses.csv" in block[1]
 
+FULL = 12  # samples for the free fit's 30 parameters, what a complete calibration takes
+
+
+def _logged(work: Path) -> int:
+    """Samples in the session's log so far (0 before the node wrote one)."""
+    logs = list((work / "ros_home" / "poe_calibration").glob("*/samples.csv"))
+    if not logs:
+        return 0
+    return sum(1 for line in logs[0].read_text().splitlines()
+               if line and not line.startswith("#")) - 1  # less the header
+
+
 
 def test_plan_to_session_as_written(tmp_path: Path) -> None:
     work = tmp_path
@@ -84,6 +96,9 @@ def test_plan_to_session_as_written(tmp_path: Path) -> None:
         while time.monotonic() < deadline:
             for p in procs:
                 assert p.alive(), p.output()
+            if _logged(work) < FULL:  # method auto would fit less: a full model wanted
+                time.sleep(1.0)
+                continue
             try:
                 run = subprocess.run(bash(identify), cwd=work, env=env, capture_output=True,
                                      text=True, timeout=GUARD)
@@ -102,7 +117,7 @@ def test_plan_to_session_as_written(tmp_path: Path) -> None:
     (session,) = (work / "ros_home" / "poe_calibration").iterdir()
     truth = load_model(ROOT / "config/paper_6dof/strict.yaml")
     joints = read_samples_csv(session / "samples.csv", truth.joint_names).theta
-    assert len(joints) >= 12  # the fewest ~/identify takes for 30 parameters
+    assert len(joints) >= FULL
     # each sample is a planned pose, in the file's order (a dwell may be missed), to
     # within the joint stillness tolerance (1e-4 rad: a window may reach into the slow
     # start of the next move)

@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 import ur5e
 import yaml
-from conftest import CONFIG, DATASETS, ROOT, paper, run_cli
+from conftest import CONFIG, ROOT, paper, run_cli
 
 from poe_calibration.core.fit.fit import fit
 from poe_calibration.core.fit.spec import FitSpec
@@ -456,24 +456,18 @@ def test_shipped_examples_pass_every_check_without_an_override(tmp_path: Path) -
 
 
 def test_real_data_pass_every_check_without_an_override() -> None:
-    import importlib.util
+    import datasets
 
-    spec = importlib.util.spec_from_file_location("real_data", ROOT / "benchmarks/real_data.py")
-    assert spec is not None and spec.loader is not None
-    real = importlib.util.module_from_spec(spec)
-    sys.modules.setdefault("real_data", real)
-    spec.loader.exec_module(real)
     from poe_calibration.core.choice.identify import identify
 
-    for name, load in (("two_axis_positioner", real.positioner),
-                       ("franka_fr3_wrist_camera", real.franka)):
-        if not (DATASETS / name).is_dir():
-            pytest.skip(f"{DATASETS / name} not present")
+    for name, load in (("two_axis_positioner", datasets.positioner),
+                       ("franka_fr3_wrist_camera", datasets.franka)):
+        datasets.need(name)
         problem = load()
-        for p in (problem, real.as_points(problem)):
-            train, _ = real.split(p.samples)
+        for p in (problem, datasets.as_points(problem)):
+            train, _ = datasets.split(p.samples)
             sanity.check_samples(p.model, p.samples)  # in their own frames, as loaded
-            start = real.start_model(p, train)
+            start = datasets.start_model(p, train)
             sanity.check_samples(start, train)
             assert identify(start, train).warnings == (), name
 
@@ -482,7 +476,7 @@ def test_real_data_pass_every_check_without_an_override() -> None:
 
 
 def _mistaken_bag(mb, path: Path, model, spec, mistake: str) -> None:
-    """A UR5e session bag (bags/make_bags.py) as a mistaken recorder would write it:
+    """A UR5e session bag (test/session_bags.py) as a mistaken recorder would write it:
     ``degrees``: joint positions in degrees; ``wxyz``: the tracker's quaternion with
     w, x, y, z in its x, y, z, w fields; ``none``: as it should be."""
     from rosbags.rosbag2 import StoragePlugin, Writer

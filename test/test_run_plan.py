@@ -37,6 +37,7 @@ from poe_calibration.core.analysis.metrics import evaluate
 from poe_calibration.io.model_yaml import load_model
 from poe_calibration.io.poses_csv import read_poses_csv
 from poe_calibration.io.samples_csv import read_samples_csv
+from poe_calibration.ros.node import SAME_POSE  # the node's match of a sample to a pose
 
 pytestmark = NEEDS_ROS2
 
@@ -49,7 +50,6 @@ PLAN = read_poses_csv(POSES, TRUTH.joint_names)
 ACTION = "/poe_calibration/run_plan"
 TYPE = "poe_calibration_msgs/action/RunPlan"
 STOP_ERROR = 0.003  # rad
-SAME_POSE = 0.01  # rad: the node's match of a sample to a planned pose
 GOAL = f"{{poses_file: '{POSES}', verification_count: 10, identify: true}}"
 POSES_PAUSED = 8  # of the run the lost tracker pauses
 

@@ -5,15 +5,19 @@ Ctrl-C in the middle of a second run ends the launch and both nodes with exit co
 
 from __future__ import annotations
 
-import os
-import signal
-import subprocess
 import time
 from pathlib import Path
 
 import numpy as np
 from ros_domain import domain_id
-from ros_rig import NEEDS_ROS2, ROS2, Ros2, ros_environment, shm_clean
+from ros_rig import (
+    NEEDS_ROS2,
+    ROS2,
+    Ros2,
+    assert_clean_launch_exit,
+    ros2_launch,
+    ros_environment,
+)
 
 from poe_calibration.core.model.model import random_theta
 from poe_calibration.io.model_yaml import load_model
@@ -32,13 +36,10 @@ def test_session_launch_drives_a_plan(tmp_path: Path) -> None:
     poses = tmp_path / "poses.csv"
     with poses.open("w") as stream:
         write_poses_csv(stream, TRUTH.joint_names, plan)
-    with open(tmp_path / "launch.log", "wb") as log:
-        launch = subprocess.Popen([ROS2, "launch", "poe_calibration", "session.launch.py",
-                                   f"planned_poses:={poses}", "session_name:=launched"],
-                                  env=env, cwd=tmp_path, stdout=log,
-                                  stderr=subprocess.STDOUT, start_new_session=True)
     ros2 = Ros2(env, tmp_path)
-    try:
+    second = None
+    with ros2_launch(ROS2, ("poe_calibration", "session.launch.py", f"planned_poses:={poses}",
+                            "session_name:=launched"), env, tmp_path) as launched:
         listed = ros2.until(("action", "list"), lambda o: "/poe_calibration/run_plan" in o
                             and "follow_joint_trajectory" in o)
         assert "/joint_trajectory_controller/follow_joint_trajectory" in listed, listed
@@ -63,21 +64,11 @@ def test_session_launch_drives_a_plan(tmp_path: Path) -> None:
                and time.monotonic() < deadline):
             time.sleep(0.2)
         assert len(read_samples_csv(log, TRUTH.joint_names)) > before
-    finally:
-        os.killpg(launch.pid, signal.SIGINT)  # Ctrl-C
-        try:
-            code = launch.wait(timeout=30)
-        except subprocess.TimeoutExpired:
-            os.killpg(launch.pid, signal.SIGKILL)
-            code = None
-        shm_clean()
-    if "second" in locals():
+    if second is not None:
         second.kill()
         second.communicate()
-    out = (tmp_path / "launch.log").read_text(errors="replace")
-    assert code == 0, out[-3000:]
-    assert "Traceback" not in out and "ERROR" not in out, out[-3000:]
-    assert out.count("process has finished cleanly") == 2, out[-3000:]
+    out = assert_clean_launch_exit(launched, 2)
+    assert "ERROR" not in out, out[-3000:]
     held = read_samples_csv(tmp_path / "poe_calibration" / "launched" / "samples.csv",
                             TRUTH.joint_names)
     near = np.max(np.abs(held.theta[:, None, :] - plan[None]), axis=2) < 1e-3

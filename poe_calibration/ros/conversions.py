@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import replace
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from builtin_interfaces.msg import Time
@@ -52,6 +52,14 @@ def seconds_to_stamp(seconds: float) -> Time:
     if nanosec >= 1_000_000_000:
         sec, nanosec = sec + 1, nanosec - 1_000_000_000
     return Time(sec=int(sec), nanosec=int(nanosec))
+
+
+def seconds_to_duration(seconds: float) -> Any:
+    """Float seconds (>= 0) as a ``builtin_interfaces/Duration``."""
+    from builtin_interfaces.msg import Duration
+
+    stamp = seconds_to_stamp(seconds)
+    return Duration(sec=stamp.sec, nanosec=stamp.nanosec)
 
 
 # -- incoming streams ------------------------------------------------------------------

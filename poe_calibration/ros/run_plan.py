@@ -61,7 +61,7 @@ from poe_calibration.core.planning.drive import (
 )
 from poe_calibration.errors import PoeCalibrationError
 from poe_calibration.ros.actions import on_executor, thread_future
-from poe_calibration.ros.conversions import seconds_to_stamp
+from poe_calibration.ros.conversions import seconds_to_duration
 from poe_calibration.ros.files import read_goal_plan
 from poe_calibration.ros.missing import missing_interface
 from poe_calibration.ros.node import SAME_POSE
@@ -390,7 +390,7 @@ class PlanRunner:
         goal.trajectory.joint_names = list(self.node.model.joint_names)
         goal.trajectory.points = [JointTrajectoryPoint(
             positions=[float(x) for x in target], velocities=[0.0] * len(target),
-            time_from_start=_duration(duration))]
+            time_from_start=seconds_to_duration(duration))]
         sent = self._call(self.client.send_goal_async, goal)
         # a cancel waits for the goal to be known (to stop it); a shutdown does not: the
         # server may be gone already (a launch stops every node at once)
@@ -494,10 +494,3 @@ def _empty_result() -> Any:
             for when in ("before", "after"):
                 setattr(result, f"{name}_rms_{what}_{when}", math.nan)
     return result
-
-
-def _duration(seconds: float) -> Any:
-    from builtin_interfaces.msg import Duration
-
-    stamp = seconds_to_stamp(seconds)
-    return Duration(sec=stamp.sec, nanosec=stamp.nanosec)
