@@ -1,14 +1,6 @@
-"""Validation on real measured data (read in place from ../shared/datasets/).
-
-Two data sets measured by other projects (credit and licences: benchmarks/REAL_DATA.md
-and the datasets' README):
-
-- two_axis_positioner (ROS-Industrial industrial_calibration, Apache-2.0): a 2-joint
-  positioner carrying a target seen by a fixed camera. Measurement frame: the camera;
-  tool: the target. Nominal: the example's standard-DH rows and initial guesses.
-- franka_fr3_wrist_camera (PhilNad/robot-arm-kinematic-calibration, MIT): a Franka FR3
-  with a wrist camera looking at a fixed board. Measurement frame: the board; tool: the
-  camera. Nominal: the published modified-DH table, flange 0.107 m, camera-mount guess.
+"""Validation on real measured data (read in place from ../shared/datasets/; the two
+sets, their source and licence, and the loader: test/datasets.py and the datasets'
+README).
 
 Procedure, the same for both: a fixed split (every fourth sample, index % 4 == 3, held
 out); base and tool frames estimated on the training samples (core.measurement.frames: closed form,

@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 from poe_calibration.cli.main import main
+from poe_calibration.core.measurement.samples import Samples
 from poe_calibration.core.model.model import Joint, Model
 from poe_calibration.core.spatial import se3
 from poe_calibration.io.model_yaml import load_model
@@ -56,6 +57,26 @@ def run_cli(*args: str | Path, cwd: Path | None = None) -> subprocess.CompletedP
 def paper(robot: str, variant: str) -> Model:
     """config/paper_<robot>/<variant>.yaml."""
     return load_model(CONFIG / f"paper_{robot}" / f"{variant}.yaml")
+
+
+def tracker_samples(seed: int, m: int = 108,
+                    sigma: float = 0.02) -> tuple[Model, Model, Samples]:
+    """A laser tracker following 3 reflectors in turn on the paper's 6-DoF robot, one
+    reflector a pose, 108 samples by default (36 sightings of each): the nominal and
+    the true robot with the reflectors, and the samples."""
+    from dataclasses import replace
+
+    from poe_calibration.core.model.model import Target, random_theta
+    from poe_calibration.core.planning.simulate import measure_points
+
+    targets = tuple(Target(f"T{i}", np.array([40.0 * i, -25.0 + 15 * i, 50.0 + 10 * i]))
+                    for i in range(3))
+    nominal = replace(paper("6dof", "nominal"), targets=targets)
+    truth = replace(paper("6dof", "strict"), targets=targets)
+    rng = np.random.default_rng(seed)
+    theta = random_theta(truth, m, rng)
+    x, markers = measure_points(truth, theta, sigma, rng)
+    return nominal, truth, Samples.of_points(truth.joint_names, theta, x, markers)
 
 
 @pytest.fixture(scope="session")

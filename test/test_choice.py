@@ -12,7 +12,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from conftest import paper
+from conftest import paper, tracker_samples
 
 from poe_calibration.core.choice.identify import identify
 from poe_calibration.core.choice.options import Options
@@ -24,8 +24,8 @@ from poe_calibration.core.model import compliance as cm
 from poe_calibration.core.model.detect import detect_relations
 from poe_calibration.core.model.dh import model_from_dh
 from poe_calibration.core.model.kinematics import Chain
-from poe_calibration.core.model.model import Measurement, Model, Target, random_theta
-from poe_calibration.core.planning.simulate import measure, measure_points
+from poe_calibration.core.model.model import Measurement, Model, random_theta
+from poe_calibration.core.planning.simulate import measure
 
 PI = np.pi
 # KUKA LBR iiwa 14 R820, standard DH (d, θ, a, α) in mm, flange 126 mm beyond joint 7
@@ -156,18 +156,6 @@ def test_a_joint_far_too_soft_is_reported_as_free_play() -> None:
 
 # ----------------------------------------------------------------- outliers, duplicates
 
-def reflector_samples(seed: int, m: int = 108) -> tuple[Model, Model, Samples]:
-    """A laser tracker following 3 reflectors in turn on the paper's robot."""
-    targets = tuple(Target(f"T{i}", np.array([40.0 * i, -25.0 + 15 * i, 50.0 + 10 * i]))
-                    for i in range(3))
-    nominal = replace(paper("6dof", "nominal"), targets=targets)
-    truth = replace(paper("6dof", "strict"), targets=targets)
-    rng = np.random.default_rng(seed)
-    theta = random_theta(truth, m, rng)
-    x, markers = measure_points(truth, theta, 0.02, rng)
-    return nominal, truth, Samples.of_points(truth.joint_names, theta, x, markers)
-
-
 def target_error(model: Model, truth: Model) -> float:
     theta = random_theta(truth, 300, np.random.default_rng(5))
     markers = np.arange(300) % 3
@@ -179,7 +167,7 @@ def target_error(model: Model, truth: Model) -> float:
 def test_one_gross_outlier_changes_the_default_fit_by_under_five_percent() -> None:
     """One reflector point 50 mm off among 108: the default sets it aside, names it, and
     the held-out error is within 5 % of the clean data's; clean data lose nothing."""
-    nominal, truth, samples = reflector_samples(21)
+    nominal, truth, samples = tracker_samples(21)
     clean = identify(nominal, samples)
     assert clean.outliers == ()
     x = samples.positions.copy()

@@ -94,12 +94,13 @@ def test_clean_dwells_amid_bad_messages_all_become_samples(rig) -> None:
     g_elsewhere = tool_pose_si(chain, TRUTH, elsewhere)
     sent: Counter[str] = Counter()
     noise = np.random.default_rng(7)
-    huge = joint_state_msg(time.time(), [f"extra_{i}" for i in range(100_000)],
-                           np.zeros(100_000))
-    rig.joints.publish(huge)  # a missing_joint of 100 000 elements (best effort: or lost)
     before = dict(zip(rig.statuses[-1].rejected_reasons, rig.statuses[-1].rejected_counts,
                       strict=True))
     statuses_at_start = len(rig.statuses)
+    huge = joint_state_msg(time.time(), [f"extra_{i}" for i in range(100_000)],
+                           np.zeros(100_000))
+    rig.joints.publish(huge)  # a missing_joint of 100 000 elements (best effort: or lost)
+    sent["missing_joint"] += 1
 
     def publish(k: int, first: float) -> float:
         # stamps never ahead of the wall clock (the node's clock): at most now

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import paper
+from conftest import paper, tracker_samples
 from scipy.stats import chi2
 
 from poe_calibration.core.analysis.metrics import model_error
@@ -15,7 +15,7 @@ from poe_calibration.core.fit.fit import fit
 from poe_calibration.core.fit.spec import FitSpec
 from poe_calibration.core.measurement.samples import Samples
 from poe_calibration.core.model.kinematics import Chain
-from poe_calibration.core.model.model import Model, random_theta
+from poe_calibration.core.model.model import random_theta
 from poe_calibration.core.planning.simulate import Setup, simulated_samples
 from poe_calibration.errors import InsufficientDataError
 
@@ -65,25 +65,6 @@ def test_robust_losses_resist_outliers_and_leave_clean_data_alone() -> None:
     assert find_outliers(a.model, clean, a.noise.noise) == []
     b = robust_fit(nominal, clean, FitSpec(), "huber").model
     assert model_error(a.model, b, theta_v).max() < 0.01
-
-
-def tracker_samples(seed: int, m: int = 108,
-                    sigma: float = 0.02) -> tuple[Model, Model, Samples]:
-    """A laser tracker following 3 reflectors in turn, one reflector a pose, 108 samples
-    by default (36 sightings of each)."""
-    from dataclasses import replace
-
-    from poe_calibration.core.model.model import Target
-    from poe_calibration.core.planning.simulate import measure_points
-
-    targets = tuple(Target(f"T{i}", np.array([40.0 * i, -25.0 + 15 * i, 50.0 + 10 * i]))
-                    for i in range(3))
-    nominal = replace(paper("6dof", "nominal"), targets=targets)
-    truth = replace(paper("6dof", "strict"), targets=targets)
-    rng = np.random.default_rng(seed)
-    theta = random_theta(truth, m, rng)
-    x, markers = measure_points(truth, theta, sigma, rng)
-    return nominal, truth, Samples.of_points(truth.joint_names, theta, x, markers)
 
 
 def test_position_only_outliers_drop_only_the_planted_ones() -> None:

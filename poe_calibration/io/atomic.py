@@ -58,7 +58,7 @@ def _atomic(path: Path, mode: str, encoding: str) -> Iterator[IO[Any]]:
         if isinstance(exc, OSError):
             raise _naming(exc, path) from exc
         raise
-    _fsync_folder(folder)
+    fsync_folder(folder)
 
 
 def write_atomic(path: str | os.PathLike[str], data: str | bytes, *,
@@ -84,7 +84,7 @@ def _keep_mode(path: Path, tmp: Path) -> None:
     os.chmod(tmp, mode)
 
 
-def _fsync_folder(folder: Path) -> None:
+def fsync_folder(folder: Path) -> None:
     """Make the rename durable (best effort: some file systems cannot fsync a folder)."""
     try:
         fd = os.open(folder, os.O_RDONLY)

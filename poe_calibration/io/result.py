@@ -173,24 +173,6 @@ def base_alignment_section(nominal: Model, model: Model) -> dict[str, Any]:
                     "result as base_link"}
 
 
-def _matrix(raw: Any, field: str, source: str) -> np.ndarray:
-    """A rigid 4x4 transform of RESULT.yaml; a ModelError naming the field otherwise."""
-    try:
-        g = np.array(raw, dtype=float)
-    except (TypeError, ValueError) as err:
-        raise ModelError(f"field {field}: expected a 4x4 matrix of numbers", source=source
-                         ) from err
-    if g.shape != (4, 4) or not np.all(np.isfinite(g)):
-        raise ModelError(f"field {field}: expected a finite 4x4 matrix, got shape {g.shape}",
-                         source=source)
-    r = g[:3, :3]
-    if (np.abs(r.T @ r - np.eye(3)).max() > 1e-6 or np.linalg.det(r) < 0
-            or np.abs(g[3] - [0, 0, 0, 1]).max() > 1e-9):
-        raise ModelError(f"field {field}: expected a rigid transform (rotation orthonormal, "
-                         "det +1, last row 0 0 0 1)", source=source)
-    return g
-
-
 def in_base_frame(model: Model, source: str, *, as_is: bool = False,
                   force_option: str = "--measurement-is-base"
                   ) -> tuple[Model, np.ndarray | None, list[str]]:
@@ -226,10 +208,10 @@ def in_base_frame(model: Model, source: str, *, as_is: bool = False,
     limit_m, unit = BASE_SHIFT_LIMIT_M / model.metres_per_unit, model.length_unit
     limits = f"{limit_m:g} {unit} or {np.degrees(BASE_TURN_LIMIT_RAD):g} deg"
     if frames is not None and frames.get("base") is not None:
-        base = _matrix(frames["base"], "calibration.frames.base", source)
+        base = se3.checked_rigid(frames["base"], "field calibration.frames.base", source)
         notes = []
         if aligned is not None and aligned.get("base") is not None:
-            rest = se3.inverse(base) @ _matrix(aligned["base"],
+            rest = se3.inverse(base) @ se3.checked_rigid(aligned["base"],
                                                "calibration.base_alignment.base", source)
             shift = float(np.linalg.norm(rest[:3, 3]))
             turn = float(se3.rotation_angle(rest[:3, :3]))
@@ -253,7 +235,7 @@ def in_base_frame(model: Model, source: str, *, as_is: bool = False,
             "calibration.base_alignment to check its frame against the nominal's (an older "
             f"RESULT.yaml?); written as it is, base_link would be the measurement frame: "
             f"{fix}", source=source)
-    x = _matrix(aligned["base"], "calibration.base_alignment.base", source)
+    x = se3.checked_rigid(aligned["base"], "field calibration.base_alignment.base", source)
     shift = float(np.linalg.norm(x[:3, 3]))
     turn = float(np.degrees(se3.rotation_angle(x[:3, :3])))
     if shift * model.metres_per_unit > BASE_SHIFT_LIMIT_M or np.radians(

@@ -16,6 +16,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from poe_calibration.core.measurement.samples import Samples
 from poe_calibration.errors import SampleError
+from poe_calibration.io.atomic import fsync_folder
 from poe_calibration.io.samples_csv import (
     PathLike,
     _check_unit,
@@ -109,7 +110,7 @@ class SampleLog:
             except OSError:  # no hard links on this filesystem: rename to the free name
                 os.rename(self.path, target)
                 break
-        _fsync_dir(self.path.parent)
+        fsync_folder(self.path.parent)
         self._open()
         return target
 
@@ -138,7 +139,7 @@ class SampleLog:
         self._fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o666)
         if not exists:
             self._write(comment_line(self.length_unit) + "\n" + ",".join(self._columns) + "\n")
-            _fsync_dir(self.path.parent)
+            fsync_folder(self.path.parent)
 
     def _check_existing(self) -> None:
         """Raise unless the existing file has this log's header, unit and whole lines."""
@@ -203,17 +204,3 @@ class SampleLog:
             if not candidate.exists():
                 return candidate
             number += 1
-
-
-def _fsync_dir(directory: Path) -> None:
-    """Make a created/renamed directory entry durable (best effort on odd filesystems)."""
-    try:
-        fd = os.open(directory, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(fd)
-    except OSError:
-        pass
-    finally:
-        os.close(fd)

@@ -95,7 +95,7 @@ class CalibrationNode(Node):
         self._last_message = "starting"
         self._warn_due = 0.0  # dropped messages: the next warning not before (monotonic)
         self._log_warn_due = 0.0
-        self._auto_due = 0  # auto_identify when the buffer holds this many samples
+        self._auto_due = 0  # auto_identify when the buffer holds this many (0: at N)
         self._captured: deque[str] = deque()  # what to say of each sample once logged
         self.recorder: BagRecorder | None = None
         self.log: SampleLog | None = None
@@ -356,7 +356,9 @@ class CalibrationNode(Node):
         self._captured.append(f"sample {count} captured ({sample.n_joint_states} joint "
                               f"states, {sample.n_poses} poses averaged)")
         s = self.settings
-        if s.auto_identify and count >= max(self._auto_due,
+        # every auto_identify new samples, the first once there are that many (and as
+        # many as ~/identify takes)
+        if s.auto_identify and count >= max(self._auto_due or s.auto_identify,
                                             self.progress.min_samples(s.method, s.min_samples)):
             self._auto_due = count + s.auto_identify
             self.worker.submit(self._auto_identify)

@@ -20,6 +20,7 @@ from poe_calibration.core.fit.spec import (
     Method,
     Sigma,
     Weighting,
+    check_choice,
 )
 from poe_calibration.core.measurement import duplicates
 from poe_calibration.core.measurement.noise import NOISE_MODES, NoiseMode
@@ -97,16 +98,11 @@ class Options:
         for name, allowed in (("method", METHOD_CHOICES), ("weighting", WEIGHTINGS),
                               ("noise", NOISE_MODES), ("outliers", OUTLIER_MODES),
                               ("loss", LOSSES), ("duplicates", duplicates.MODES)):
-            value = getattr(self, name)
-            if value not in allowed:
-                raise ConfigError(f"unknown {name} {value!r}; expected one of "
-                                  f"{', '.join(allowed)}")
-        if self.compliance is not None and self.compliance not in COMPLIANCE_MODES:
-            raise ConfigError(f"unknown compliance {self.compliance!r}; expected one of "
-                              f"{', '.join(COMPLIANCE_MODES)}")
-        if self.noise_frame is not None and self.noise_frame not in NOISE_FRAME_CHOICES:
-            raise ConfigError(f"unknown noise frame {self.noise_frame!r}; expected one of "
-                              f"{', '.join(NOISE_FRAME_CHOICES)}")
+            check_choice(name, getattr(self, name), allowed)
+        if self.compliance is not None:
+            check_choice("compliance", self.compliance, COMPLIANCE_MODES)
+        if self.noise_frame is not None:
+            check_choice("noise frame", self.noise_frame, NOISE_FRAME_CHOICES)
         if not 0 < self.alpha < 1:
             raise ConfigError(f"alpha {self.alpha!r}: expected a probability in (0, 1)")
         if not 0 <= self.max_rejected < 1:

@@ -25,7 +25,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from poe_calibration.core.blas import single_blas_thread
-from poe_calibration.core.errors import ConfigError, ModelError
+from poe_calibration.core.errors import ModelError
 from poe_calibration.core.fit import bases
 from poe_calibration.core.fit.prior import Prior
 from poe_calibration.core.fit.problem import (
@@ -36,14 +36,7 @@ from poe_calibration.core.fit.problem import (
     stated_noise,
 )
 from poe_calibration.core.fit.solver import levenberg_marquardt, numerical_rank, warm_start
-from poe_calibration.core.fit.spec import (
-    METHODS,
-    NOISE_FRAME_CHOICES,
-    RELATION_METHODS,
-    WEIGHTINGS,
-    Fit,
-    FitSpec,
-)
+from poe_calibration.core.fit.spec import RELATION_METHODS, Fit, FitSpec, check_spec
 from poe_calibration.core.measurement import check_targets, sanity
 from poe_calibration.core.measurement import noise as noise_model
 from poe_calibration.core.measurement.residuals import residual_stats
@@ -54,20 +47,6 @@ from poe_calibration.core.model.kinematics import Chain
 from poe_calibration.core.model.model import Model
 
 Array = NDArray[np.float64]
-
-
-def check_spec(spec: FitSpec) -> None:
-    """Every value of ``spec`` is one the fit knows, before any work: a bad one is a
-    :class:`ConfigError` naming it (the CLI and the node exit 2 with it)."""
-    for name, value, allowed in (("method", spec.method, METHODS),
-                                 ("weighting", spec.weighting, WEIGHTINGS),
-                                 ("noise", spec.noise, noise_model.NOISE_MODES)):
-        if value not in allowed:
-            raise ConfigError(f"unknown {name} {value!r}; expected one of "
-                              f"{', '.join(allowed)}")
-    if spec.noise_frame is not None and spec.noise_frame not in NOISE_FRAME_CHOICES:
-        raise ConfigError(f"unknown noise frame {spec.noise_frame!r}; expected one of "
-                          f"{', '.join(NOISE_FRAME_CHOICES)}")
 
 
 def _check_targets(model: Model, samples: Samples) -> None:

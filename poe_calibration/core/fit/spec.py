@@ -96,3 +96,25 @@ class Fit:
     rank_threshold: float = float("nan")  # singular values above it count in ``rank``
     position_only: bool = False  # fitted to target positions (3 rows a sample)
     prior: tuple[float, float] | None = None  # the MAP fit's tolerances, if any
+
+
+def check_choice(name: str, value: object, allowed: tuple[str, ...]) -> None:
+    """A setting's value is one of ``allowed`` (None where the setting is optional is
+    checked by the caller): a :class:`ConfigError` naming the setting otherwise, before
+    any work (the CLI and the node exit 2 with it)."""
+    if value not in allowed:
+        from poe_calibration.core.errors import ConfigError
+
+        raise ConfigError(f"unknown {name} {value!r}; expected one of {', '.join(allowed)}")
+
+
+def check_spec(spec: FitSpec) -> None:
+    """Every value of ``spec`` is one the fit knows."""
+    from poe_calibration.core.measurement.noise import NOISE_MODES
+
+    for name, value, allowed in (("method", spec.method, METHODS),
+                                 ("weighting", spec.weighting, WEIGHTINGS),
+                                 ("noise", spec.noise, NOISE_MODES)):
+        check_choice(name, value, allowed)
+    if spec.noise_frame is not None:
+        check_choice("noise frame", spec.noise_frame, NOISE_FRAME_CHOICES)

@@ -113,22 +113,6 @@ def link_transform(convention: str, d: float, theta: float, a: float, alpha: flo
     return _rot("x", alpha) @ _trans(0, a) @ _rot("z", theta) @ _trans(2, d)
 
 
-def _rigid(g: Any, field: str, source: str) -> Array:
-    try:
-        g = np.array(g, dtype=float)
-    except (TypeError, ValueError) as err:
-        raise ModelError(f"{field}: expected a 4x4 matrix of numbers", source=source) from err
-    if g.shape != (4, 4) or not np.all(np.isfinite(g)):
-        raise ModelError(f"{field}: expected a finite 4x4 matrix, got shape {g.shape}",
-                         source=source)
-    r = g[:3, :3]
-    if (np.abs(r.T @ r - np.eye(3)).max() > 1e-6 or np.linalg.det(r) < 0
-            or np.abs(g[3] - [0, 0, 0, 1]).max() > 1e-12):
-        raise ModelError(f"{field}: expected a rigid transform (rotation part orthonormal, "
-                         f"det +1, last row 0 0 0 1)", source=source)
-    return g
-
-
 def model_from_dh(rows: Sequence[Sequence[float]] | Array, convention: str = "dh", *,
                   joint_types: tuple[str, ...] | list[str] | None = None,
                   base: ArrayLike | None = None, tool: ArrayLike | None = None,
@@ -181,8 +165,8 @@ def model_from_dh(rows: Sequence[Sequence[float]] | Array, convention: str = "dh
     lims = tuple(limits) if limits is not None else (None,) * n
     if len(lims) != n:
         raise ModelError(f"rows: {n} rows but {len(lims)} joint limits", source=source)
-    g = _rigid(np.eye(4) if base is None else base, "base", source)
-    tool_g = _rigid(np.eye(4) if tool is None else tool, "tool", source)
+    g = se3.checked_rigid(np.eye(4) if base is None else base, "base", source)
+    tool_g = se3.checked_rigid(np.eye(4) if tool is None else tool, "tool", source)
     joints = []
     for i, (d, th, a, al) in enumerate(table):
         if convention == "dh":

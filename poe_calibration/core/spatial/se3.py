@@ -392,3 +392,24 @@ def pose_rpy(xyz: ArrayLike, angles: ArrayLike) -> Array:
     out[..., :3, 3] = xyz
     out[..., 3, 3] = 1.0
     return out
+
+
+def checked_rigid(value: object, what: str, source: str | None = None) -> NDArray[np.float64]:
+    """``value`` as a rigid 4x4 transform (rotation orthonormal, det +1, last row
+    0 0 0 1), read from a file or a caller; a ModelError naming ``what`` (and the file,
+    ``source``) and what was expected otherwise."""
+    from poe_calibration.core.errors import ModelError
+
+    try:
+        g = np.array(value, dtype=float)
+    except (TypeError, ValueError) as err:
+        raise ModelError(f"{what}: expected a 4x4 matrix of numbers", source=source) from err
+    if g.shape != (4, 4) or not np.all(np.isfinite(g)):
+        raise ModelError(f"{what}: expected a finite 4x4 matrix, got shape {g.shape}",
+                         source=source)
+    r = g[:3, :3]
+    if (np.abs(r.T @ r - np.eye(3)).max() > 1e-6 or np.linalg.det(r) < 0
+            or np.abs(g[3] - [0, 0, 0, 1]).max() > 1e-9):
+        raise ModelError(f"{what}: expected a rigid transform (rotation orthonormal, det "
+                         "+1, last row 0 0 0 1)", source=source)
+    return g
