@@ -3,8 +3,8 @@
 - False positives: the paper's 6-DoF "strict" robot (purely geometric) measured at 100
   random poses with tracker noise (0.02 mm, 0.0002 rad), one seed a trial; how often
   ``compliance: auto`` keeps a term (it must not, in at least 99 % of seeds), and how
-  often one term survives the significance and sign screen alone (before the nested
-  test and the held-out check).
+  often terms reach the table at all (the nested F-test of every term passed and one
+  survived the significance and sign screen; the held-out check decides the rest).
 - Power and accuracy: the same with config/paper_6dof/compliant.yaml (the strict
   geometry sagging under gravity on joints 2 and 3): how often auto keeps the term, the
   mean tool-position error against the truth on 300 verification poses with auto and
@@ -73,10 +73,11 @@ def false_positives(nominal: Model, truth: Model, seeds: int) -> list[str]:
         assert result.choice is not None
         screened += any(r.label.endswith("+ compliance") for r in result.choice.rows)
     return [f"- geometric truth, {seeds} seeds: auto kept a term in **{kept}** "
-            f"({100 * kept / seeds:.2f} %); a term passed the significance and sign screen "
-            f"in {screened} ({100 * screened / seeds:.2f} %), the nested test at {LEVEL:g} "
-            "and the held-out check deciding the rest. Where none is kept, auto returns the "
-            "very geometric fit, so its held-out error equals --compliance off's."]
+            f"({100 * kept / seeds:.2f} %); terms reached the table (the nested F-test of "
+            f"every term at {LEVEL:g} passed and one was positive and significant) in "
+            f"{screened} ({100 * screened / seeds:.2f} %), the held-out check deciding the "
+            "rest. Where none is kept, auto returns the very geometric fit, so its held-out "
+            "error equals --compliance off's."]
 
 
 def power(nominal: Model, truth: Model, seeds: int) -> list[str]:

@@ -221,8 +221,12 @@ def _with_compliance(table: list[heldout.Candidate], model: Model, samples: Samp
 
     The largest candidate is fitted with every term and its own noise estimate first:
     the geometric reference takes the sag the terms explain for noise, and judged with
-    that noise no term would look significant. That noise then whitens the pruning fits
-    and the table; the fit with the terms kept goes into ``known``."""
+    that noise no term would look significant. The terms go on only where the nested
+    F-test of all of them against the geometric fit, both whitened with that noise,
+    rejects "no compliance" at ``heldout.LEVEL`` (tested after a selection by
+    significance, the survivors would pass it by construction); then the insignificant
+    and unphysical ones are dropped. That noise whitens the table; the fits of the
+    largest candidate with and without the terms go into ``known``."""
     if mode == "off":
         return table, [], noise
     try:
@@ -230,37 +234,48 @@ def _with_compliance(table: list[heldout.Candidate], model: Model, samples: Samp
     except ConfigError as err:
         if mode == "on":
             raise
-        return table, [TermNote("", float("nan"), float("nan"),
-                                f"no candidate term: {err}")], noise
+        return table, [_note(f"no candidate term: {err}")], noise
     if mode == "on":
         return family.with_terms(table, with_term, "on"), [], noise
     largest = table[-1]
     spec = replace(largest.spec, check_scale=False)
-    first: list[Fit] = []
+    try:  # every term, with its own noise: the table's from here on
+        every = fit(replace(largest.model, compliance=with_term.compliance), samples, spec,
+                    start=replace(ref.model, compliance=with_term.compliance), noise=noise)
+    except InsufficientDataError as err:
+        return table, [_note(f"too few samples to fit the terms beside the geometry "
+                             f"({err})")], noise
+    term_noise = robust.fit_noise(every, largest.model, samples, largest.spec)
+    fixed = replace(spec, noise="fixed")
+    geometric = fit(largest.model, samples, fixed, start=ref.model, noise=term_noise)
+    rows = robust.rows_of(samples) * len(samples)
+    stat, p = heldout.f_test(float(np.sum(heldout.chi2(geometric.model, samples, term_noise))),
+                             float(np.sum(heldout.chi2(every.model, samples, term_noise))),
+                             every.rank - geometric.rank, rows - every.rank)
+    if not p < heldout.LEVEL:
+        return table, [_note(f"the nested F-test of every candidate term against the "
+                             f"geometric fit does not favour them (F = {stat:.4g}, p = "
+                             f"{p:.3g} >= {heldout.LEVEL:g})")], noise
 
     def fit_terms(m: Model, start: Model | None) -> Fit:
-        if not first:  # every term, with its own noise: the table's from here on
-            first.append(fit(replace(largest.model, compliance=m.compliance), samples, spec,
-                             start=replace(ref.model, compliance=m.compliance), noise=noise))
-            return first[0]
-        return fit(replace(largest.model, compliance=m.compliance), samples,
-                   replace(spec, noise="fixed"), start=start, noise=table_noise(first[0]))
+        if start is None:
+            return every
+        return fit(replace(largest.model, compliance=m.compliance), samples, fixed,
+                   start=start, noise=term_noise)
 
-    def table_noise(result: Fit) -> noise_model.Noise:
-        return robust.fit_noise(result, largest.model, samples, largest.spec)
-
-    try:
-        term_fit, dropped = terms.significant_terms(fit_terms, with_term)
-    except InsufficientDataError as err:
-        return table, [TermNote("", float("nan"), float("nan"),
-                                f"too few samples to fit the terms beside the geometry "
-                                f"({err})")], noise
+    term_fit, dropped = terms.significant_terms(fit_terms, with_term)
     if term_fit is None:
         return table, dropped, noise
     known.clear()  # the reference was whitened with its own noise, not the table's
+    known[largest.label] = geometric
     known[largest.label + family.COMPLIANCE] = term_fit
     kept_terms = replace(with_term, compliance=term_fit.model.compliance)
-    return family.with_terms(table, kept_terms, "auto"), dropped, table_noise(first[0])
+    return family.with_terms(table, kept_terms, "auto"), dropped, term_noise
+
+
+def _note(why: str) -> TermNote:
+    """Why no compliance term was offered at all."""
+    return TermNote("", float("nan"), float("nan"), why)
 
 
 def _choose(table: list[heldout.Candidate], samples: Samples, noise: noise_model.Noise,
