@@ -152,8 +152,11 @@ def _compliance_reason(choice: Choice, kept: bool) -> str:
             return ("not kept: every term dropped (the last "
                     f"{choice.dropped_terms[-1].term}: {why})")
         return f"not kept: {why}"
-    row = with_terms[0]
+    # the chosen fit's twin with the terms, else the first fit with them
+    row = rows.get(choice.chosen + COMPLIANCE, with_terms[0])
     if not row.supported:
-        return f"not kept: {row.note}"
+        return f"not kept: {row.label}: {row.note}"
+    if row.held_out_chi2 != row.held_out_chi2:  # NaN: not checked, its own error too high
+        return f"not kept: {row.label}: {row.note}"
     return (f"not kept: the held-out error is not lower with the terms (chi-square a row "
             f"{row.held_out_chi2:.4g} for {row.label}; chosen {choice.chosen})")

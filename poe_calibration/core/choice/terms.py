@@ -36,7 +36,8 @@ def _worst(beta: np.ndarray, sigma: np.ndarray) -> tuple[int, str] | None:
     z = beta / np.maximum(sigma, 1e-300)
     if (beta < 0).any():
         k = int(np.argmin(z))
-        return k, "negative: a joint deflects with the gravity torque, never against it"
+        return k, ("negative: a joint deflects with the gravity torque, never against it (or "
+                   "the gravity direction is wrong: --gravity, compliance.gravity)")
     if (np.abs(z) < SIGNIFICANCE).any():
         k = int(np.argmin(np.abs(z)))
         return k, (f"not distinguishable from zero (|coefficient| < {SIGNIFICANCE:g} "
