@@ -356,8 +356,7 @@ class CalibrationNode(Node):
         self._captured.append(f"sample {count} captured ({sample.n_joint_states} joint "
                               f"states, {sample.n_poses} poses averaged)")
         s = self.settings
-        # every auto_identify new samples, the first once there are that many (and as
-        # many as ~/identify takes)
+        # every auto_identify samples, the first at that many (and as ~/identify takes)
         if s.auto_identify and count >= max(self._auto_due or s.auto_identify,
                                             self.progress.min_samples(s.method, s.min_samples)):
             self._auto_due = count + s.auto_identify
