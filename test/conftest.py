@@ -129,14 +129,18 @@ def random_chain(types: str, seed: int, *, screw: bool = False,
                  calibrate_ratios=frozenset(j.name for j in joints) if ratios else frozenset())
 
 
+SHARED = {"rig", "clone", "arm"}  # module fixtures that take seconds to set up
+
+
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
-    """Under pytest-xdist (``--dist loadgroup``), the tests of a module that share its node
-    (the module-scoped ``rig`` fixture) run on one worker: one node per module, not one
-    per worker; every other test goes to whichever worker is free. The tests of a module
-    that imports the node rig or rclpy are marked ``dds``."""
+    """Under pytest-xdist (``--dist loadgroup``), the tests of a module that share its
+    costly module-scoped fixture (:data:`SHARED`: a node, a Quick start run, a simulated
+    arm) run on one worker: one set-up per module, not one per worker; every other test
+    goes to whichever worker is free. The tests of a module that imports the node rig or
+    rclpy are marked ``dds``."""
     dds: dict[Path, bool] = {}
     for item in items:
-        if "rig" in getattr(item, "fixturenames", ()):
+        if SHARED & set(getattr(item, "fixturenames", ())):
             item.add_marker(pytest.mark.xdist_group(item.path.name))
         if item.path not in dds:
             dds[item.path] = bool(_DDS.search(item.path.read_text()))

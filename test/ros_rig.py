@@ -220,6 +220,12 @@ class Ros2:
 
     def __init__(self, env: dict[str, str], cwd: Path) -> None:
         self.env, self.cwd = env, cwd
+        # a daemon left in this domain by an earlier test can list nodes that are gone
+        self.stop_daemon()
+
+    def stop_daemon(self) -> None:
+        """Stop this domain's ``ros2 daemon`` (the verbs that use it start a fresh one)."""
+        self("daemon", "stop")
 
     def __call__(self, *args: str, timeout: float = GUARD) -> subprocess.CompletedProcess[str]:
         return subprocess.run([ROS2, *args], env=self.env, cwd=self.cwd, capture_output=True,
@@ -245,8 +251,10 @@ class Ros2:
             time.sleep(0.2)
 
     def param(self, *args: str) -> str:
-        """``ros2 param <args> --no-daemon`` once the node was found; its output."""
-        return self.until(("param", *args, "--no-daemon", "--spin-time", "1")).strip()
+        """``ros2 param <args>`` once the node was found; its output. Through the
+        daemon, which holds the graph between calls: a ``--no-daemon`` call discovers
+        it afresh each time, several seconds on a busy machine."""
+        return self.until(("param", *args)).strip()
 
     def echo_once(self, topic: str, guard: float = GUARD) -> dict:
         """The first message of ``topic`` (``ros2 topic echo --once``) as a dict; tried

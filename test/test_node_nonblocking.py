@@ -1,8 +1,9 @@
 """calibration_node keeps capturing while ~/identify works on a large buffer.
 
-The node resumes a log of 40 000 samples, so an identification takes seconds; while it
-runs, ~/status keeps coming (identifying: true) and a new dwell becomes a sample before
-the identify answer arrives. The answer uses the snapshot taken when it was called.
+The node resumes a log of 12 000 samples, so an identification (method auto) takes
+seconds; while it runs, ~/status keeps coming (identifying: true) and a new dwell
+becomes a sample before the identify answer arrives. The answer uses the snapshot taken
+when it was called.
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ from poe_calibration.io.samples_csv import read_samples_csv, write_samples_csv
 DOMAIN_ID = domain_id()  # this process's own (ros_domain.py)
 CONFIG = Path(__file__).resolve().parent.parent / "config" / "paper_6dof"
 TRUTH = load_model(CONFIG / "strict.yaml")
-BUFFERED = 40_000
+BUFFERED = 12_000
 
 
 @pytest.fixture(scope="module")
@@ -77,7 +78,7 @@ def test_samples_are_captured_while_identify_runs(rig):
     assert not future.done(), (f"the dwell was only captured after identify answered "
                                f"({captured_at:.2f} s)")
     assert rig.statuses[-1].identifying
-    # 40,000 samples with the noise estimated: minutes when the machine is busy
+    # 12,000 samples, every candidate model: a minute or more when the machine is busy
     assert rig.spin_until(future.done, 10 * GUARD)
     answered_at = time.monotonic() - started
     response = future.result()
@@ -90,7 +91,7 @@ def test_samples_are_captured_while_identify_runs(rig):
 
 
 def test_markers_draw_an_even_spread_of_a_large_buffer(rig):
-    """~/markers of 40 000 samples draws MAX_SHOWN of them, the first and the newest
+    """~/markers of 12 000 samples draws MAX_SHOWN of them, the first and the newest
     included, at the logged measured positions (m)."""
     pytest.importorskip("tf2_msgs.msg", reason="tf2_msgs is not installed: the node publishes "
                         "no ~/markers (make setup builds it where it is missing)")

@@ -82,6 +82,7 @@ def rig(tmp_path_factory: pytest.TempPathFactory):
         yield client
     finally:
         client.close()
+        client.ros2.stop_daemon()
         node.stop()
         for key, value in saved.items():
             os.environ.pop(key, None) if value is None else os.environ.__setitem__(key, value)

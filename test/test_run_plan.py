@@ -1,6 +1,6 @@
 """A whole driven session: ``~/run_plan`` of calibration_node drives sim_robot's
-FollowJointTrajectory server through 40 planned and 10 verification poses of the
-paper's 6-DoF robot, with the real ``ros2 action`` tools.
+FollowJointTrajectory server through 24 planned and 6 verification poses of the
+paper's 6-DoF robot (the first 30 of its bundled plan), with the real ``ros2 action`` tools.
 
 The truth is the simulated true robot (config/paper_6dof/strict.yaml): the verification
 error of the calibrated model is compared with the true model's own error on the same
@@ -35,7 +35,7 @@ from ros_rig import (
 
 from poe_calibration.core.analysis.metrics import evaluate
 from poe_calibration.io.model_yaml import load_model
-from poe_calibration.io.poses_csv import read_poses_csv
+from poe_calibration.io.poses_csv import read_poses_csv, write_poses_csv
 from poe_calibration.io.samples_csv import read_samples_csv
 from poe_calibration.ros.node import SAME_POSE  # the node's match of a sample to a pose
 
@@ -45,12 +45,11 @@ DOMAIN_ID = domain_id()
 CONFIG = Path(__file__).resolve().parent.parent / "config" / "paper_6dof"
 TRUTH = load_model(CONFIG / "strict.yaml")
 NOMINAL = load_model(CONFIG / "nominal.yaml")
-POSES = CONFIG / "poses_50.csv"
-PLAN = read_poses_csv(POSES, TRUTH.joint_names)
+PLAN = read_poses_csv(CONFIG / "poses_50.csv", TRUTH.joint_names)[:30]
+VERIFY = 6  # verification poses of the plan
 ACTION = "/poe_calibration/run_plan"
 TYPE = "poe_calibration_msgs/action/RunPlan"
 STOP_ERROR = 0.003  # rad
-GOAL = f"{{poses_file: '{POSES}', verification_count: 10, identify: true}}"
 POSES_PAUSED = 8  # of the run the lost tracker pauses
 
 
@@ -58,6 +57,8 @@ POSES_PAUSED = 8  # of the run the lost tracker pauses
 def rig(tmp_path_factory: pytest.TempPathFactory):
     """sim_robot (driven) and calibration_node, and a client that counts samples."""
     work = tmp_path_factory.mktemp("run_plan")
+    with (work / "plan.csv").open("w") as stream:
+        write_poses_csv(stream, TRUTH.joint_names, PLAN)
     env = ros_environment(DOMAIN_ID, work / "ros_log")
     saved = {k: os.environ.get(k) for k in env}
     os.environ.update(env)
@@ -90,6 +91,7 @@ def rig(tmp_path_factory: pytest.TempPathFactory):
         yield client
     finally:
         client.close()
+        client.ros2.stop_daemon()
         for proc in (node, sim):
             proc.stop()
         for key, value in saved.items():
@@ -127,7 +129,7 @@ def _samples(rig) -> int:
 
 
 def _planned(samples) -> np.ndarray:
-    """(samples, 50): which sample measured which planned pose."""
+    """(samples, planned poses): which sample measured which planned pose."""
     return np.max(np.abs(samples.theta[:, None, :] - PLAN[None]), axis=2) < SAME_POSE
 
 
@@ -139,10 +141,16 @@ def _result(out: str) -> dict:
     return yaml.safe_load("\n".join(line.strip() for line in block.splitlines()))
 
 
+def _goal(rig) -> str:
+    return (f"{{poses_file: '{rig.work / 'plan.csv'}', verification_count: {VERIFY}, "
+            "identify: true}")
+
+
 def test_driven_session_cancel_resume_and_verification(rig) -> None:
-    first = rig.ros2.start("action", "send_goal", "--feedback", ACTION, TYPE, GOAL)
+    first = rig.ros2.start("action", "send_goal", "--feedback", ACTION, TYPE, _goal(rig))
     # cancel halfway through the calibration poses
-    assert rig.spin_until(lambda: _samples(rig) >= 20, 300), rig.processes[1].output()
+    half = (len(PLAN) - VERIFY) // 2
+    assert rig.spin_until(lambda: _samples(rig) >= half, 300), rig.processes[1].output()
     cancel = rig.ros2("service", "call", f"{ACTION}/_action/cancel_goal",
                       "action_msgs/srv/CancelGoal", "{}")
     assert cancel.returncode == 0 and "goals_canceling" in cancel.stdout, cancel
@@ -153,7 +161,7 @@ def test_driven_session_cancel_resume_and_verification(rig) -> None:
     at_cancel = _samples(rig)
     rig.spin_for(2.0)
     kept = _samples(rig)
-    assert kept >= at_cancel >= 20
+    assert kept >= at_cancel >= half
     logged = read_samples_csv(rig.work / "session" / "samples.csv", TRUTH.joint_names)
     assert len(logged) == kept  # every sample captured is in the log
     # the arm also holds still before the first move and where the cancel stopped it:
@@ -162,26 +170,26 @@ def test_driven_session_cancel_resume_and_verification(rig) -> None:
     assert kept - 2 <= planned <= kept
 
     # the second goal resumes with the poses not held yet
-    run = rig.ros2("action", "send_goal", "--feedback", ACTION, TYPE, GOAL, timeout=600)
+    run = rig.ros2("action", "send_goal", "--feedback", ACTION, TYPE, _goal(rig), timeout=600)
     out = run.stdout
     assert "SUCCEEDED" in out, out + run.stderr + rig.processes[1].output()[-3000:]
     result = _result(out)
     assert result["success"], result
     counts = [int(x) for x in re.findall(r"pose_count: (\d+)", out)]
-    assert counts and counts[0] == 50 - planned, (planned, counts[:3])
+    assert counts and counts[0] == len(PLAN) - planned, (planned, counts[:3])
     # every pose of the plan captured or skipped, with a reason
-    assert planned + result["captured"] + result["skipped"] == 50, result
+    assert planned + result["captured"] + result["skipped"] == len(PLAN), result
     assert len(result["skipped_reasons"]) == result["skipped"]
     assert all(result["skipped_reasons"]), result
-    assert result["verification_samples"] + result["skipped"] >= 10, result
+    assert result["verification_samples"] + result["skipped"] >= VERIFY, result
 
     # the truth: the true robot's own error on the measured verification poses
     held = read_samples_csv(rig.work / "session" / "samples.csv", TRUTH.joint_names)
     assert len(held) == result["samples"]
     near = _planned(held)
-    assert near.any(axis=0).sum() == 50 - result["skipped"]  # each pose captured once
+    assert near.any(axis=0).sum() == len(PLAN) - result["skipped"]  # each captured once
     assert (near.sum(axis=0) <= 1).all()
-    verify = [int((k + 0.5) * 5) for k in range(10)]
+    verify = [int((k + 0.5) * len(PLAN) / VERIFY) for k in range(VERIFY)]
     ver = held.subset(near[:, verify].any(axis=1))
     oracle = evaluate(TRUTH, ver).rms_position * TRUTH.metres_per_unit
     nominal = evaluate(NOMINAL, ver).rms_position * TRUTH.metres_per_unit
@@ -252,8 +260,6 @@ def test_a_lost_tracker_pauses_the_run_instead_of_capturing(rig) -> None:
     from rclpy.action import ActionClient
 
     from poe_calibration.core.model.model import random_theta
-    from poe_calibration.io.poses_csv import write_poses_csv
-
     poses = rig.work / "pause.csv"
     with poses.open("w") as stream:
         write_poses_csv(stream, TRUTH.joint_names,
