@@ -89,6 +89,23 @@ def test_noisy_frames_are_close(paper: tuple) -> None:
     assert est.after.rms_position < 0.2
 
 
+def test_frames_of_a_large_session_are_recovered(paper: tuple) -> None:
+    """20 000 samples (a long logged session): the closed form stays linear in the
+    samples (a full SVD of its 180 000 × 18 system would need a 240 GB factor) and its
+    error shrinks with them, against the true frames."""
+    nominal, _ = paper
+    rng = np.random.default_rng(5)
+    theta = random_theta(nominal, 20_000, rng)
+    g = X_TRUE @ Chain.from_model(nominal).forward(theta) @ Y_TRUE
+    noise = se3.exp(np.c_[rng.normal(0, 0.05, (len(theta), 3)),
+                          rng.normal(0, 5e-4, (len(theta), 3))])
+    x, y = closed_form(Chain.from_model(nominal).forward(theta), g @ noise)
+    # 40 samples of this noise give ~1 mm / 1 mrad (above); 500x the samples, ~1/22
+    assert np.linalg.norm(x[:3, 3] - X_TRUE[:3, 3]) < 0.1
+    assert Rotation.from_matrix(x[:3, :3].T @ X_TRUE[:3, :3]).magnitude() < 1e-4
+    assert Rotation.from_matrix(y[:3, :3].T @ Y_TRUE[:3, :3]).magnitude() < 1e-4
+
+
 def test_bad_inputs(paper: tuple) -> None:
     nominal, _ = paper
     theta = np.zeros((2, 6))

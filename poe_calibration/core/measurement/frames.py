@@ -77,14 +77,19 @@ def _rotation(m: Array) -> Array:
 
 
 def closed_form(nominal: Array, measured: Array) -> tuple[Array, Array]:
-    """X, Y of (∗) from nominal poses Fₖ and measured poses Gₖ, (m, 4, 4) each."""
+    """X, Y of (∗) from nominal poses Fₖ and measured poses Gₖ, (m, 4, 4) each.
+
+    The rotations solve R_F R_Y = R_W R_G in the least-squares sense: the null vector
+    of the (9m × 18) stacked Kronecker system, from its thin SVD (linear in m: a full
+    SVD would build a 9m × 9m factor, gigabytes at a few thousand samples)."""
     m = nominal.shape[0]
     rf, rg = nominal[:, :3, :3], measured[:, :3, :3]
     eye = np.eye(3)
-    # column-major vec: vec(A R B) = (Bᵀ ⊗ A) vec(R)
-    rows = np.concatenate([np.stack([np.kron(eye, rf[k]), -np.kron(rg[k].T, eye)], axis=1)
-                           .reshape(9, 18) for k in range(m)])
-    _, s, vt = np.linalg.svd(rows)
+    # column-major vec: vec(A R B) = (Bᵀ ⊗ A) vec(R); I ⊗ R_F and R_Gᵀ ⊗ I per sample
+    left = np.einsum("ij,kab->kiajb", eye, rf).reshape(m, 9, 9)
+    right = np.einsum("kji,ab->kiajb", rg, eye).reshape(m, 9, 9)
+    rows = np.concatenate([left, -right], axis=2).reshape(9 * m, 18)
+    _, s, vt = np.linalg.svd(rows, full_matrices=False)
     sol = vt[-1]
     if len(s) >= 18 and s[-2] < 1e-9 * s[0]:
         raise InsufficientDataError(
@@ -94,8 +99,8 @@ def closed_form(nominal: Array, measured: Array) -> tuple[Array, Array]:
     r_y = _rotation(sol[:9].reshape(3, 3, order="F"))
     r_w = _rotation(sol[9:].reshape(3, 3, order="F"))
     # translations: R_F t_Y − t_W = R_W t_G − t_F
-    a = np.concatenate([np.concatenate([rf[k], -eye], axis=1) for k in range(m)])
-    b = np.concatenate([r_w @ measured[k, :3, 3] - nominal[k, :3, 3] for k in range(m)])
+    a = np.concatenate([rf, np.broadcast_to(-eye, rf.shape)], axis=2).reshape(3 * m, 6)
+    b = (measured[:, :3, 3] @ r_w.T - nominal[:, :3, 3]).ravel()
     t, *_ = np.linalg.lstsq(a, b, rcond=None)
     y = np.eye(4)
     y[:3, :3], y[:3, 3] = r_y, t[:3]
