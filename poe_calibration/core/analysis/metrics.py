@@ -28,11 +28,15 @@ def tool_points(arm: float) -> Array:
 
 
 def four_point_error(poses_a: Array, poses_b: Array, arm: float) -> Array:
-    """Per pose (m,) the largest distance of the four tool points between a and b."""
-    pts = tool_points(arm)
-    pa = np.einsum("mij,pj->mpi", poses_a[:, :3, :3], pts) + poses_a[:, None, :3, 3]
-    pb = np.einsum("mij,pj->mpi", poses_b[:, :3, :3], pts) + poses_b[:, None, :3, 3]
-    return np.linalg.norm(pa - pb, axis=2).max(axis=1)
+    """Per pose (m,) the largest distance of the four tool points between a and b.
+
+    The point ``arm`` along tool axis j sits at t + arm R[:, j]: its displacement is
+    the origin's plus ``arm`` times the difference of the rotations' column j."""
+    origin = poses_a[:, :3, 3] - poses_b[:, :3, 3]
+    axes = arm * (poses_a[:, :3, :3] - poses_b[:, :3, :3]) + origin[:, :, None]
+    squared = np.maximum(np.einsum("mi,mi->m", origin, origin),
+                         np.einsum("mij,mij->mj", axes, axes).max(axis=1))
+    return np.sqrt(squared)
 
 
 def arm_of(model: Model) -> float:

@@ -27,6 +27,7 @@ from poe_calibration.core.errors import PoeCalibrationError
 from poe_calibration.core.fit.fit import fit
 from poe_calibration.core.fit.spec import PAPER_METHODS, FitSpec, Method, NoiseMode, Weighting
 from poe_calibration.core.measurement.samples import Samples
+from poe_calibration.core.measurement.sanity import check_scale
 from poe_calibration.core.model.kinematics import Chain
 from poe_calibration.core.model.model import Model, random_theta
 from poe_calibration.core.spatial import se3
@@ -146,8 +147,10 @@ def _fitted(setup: Setup, samples: Samples, method: Method, sigma_p: float, sigm
     with compliance the calibration's choice of terms (``core.choice``), every sample
     kept (the simulated noise is Gaussian)."""
     if setup.compliance == "off":
+        # the scale and frame check is made once a study (monte_carlo): every trial
+        # measures the same truth
         spec = FitSpec(method=method, weighting=setup.weighting, sigma_position=sigma_p,
-                       sigma_orientation=sigma_o, noise=setup.noise)
+                       sigma_orientation=sigma_o, noise=setup.noise, check_scale=False)
         return fit(replace(setup.nominal, compliance=None), samples, spec,
                    start=free if method == "constrained" else None).model
     from poe_calibration.core.choice.identify import identify
@@ -192,8 +195,12 @@ def pool_context() -> multiprocessing.context.BaseContext:
 
 def monte_carlo(setup: Setup, trials: int, seed: int = 0, workers: int | None = None,
                 progress: Callable[[int, int], None] | None = None) -> Study:
-    """Run ``trials`` seeded trials over ``workers`` processes (default: all cores)."""
+    """Run ``trials`` seeded trials over ``workers`` processes (default: all cores).
+    Raises SampleError first when the truth's measurements cannot be the nominal's
+    (another length unit or a far frame: ``core.measurement.sanity``)."""
     from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    check_scale(setup.nominal, trial_samples(setup, seed, 0))
 
     workers = workers or os.cpu_count() or 1
     size = max(1, min(25, trials // (4 * workers) or 1))
