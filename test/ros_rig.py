@@ -258,11 +258,13 @@ class Ros2:
 
     def echo_once(self, topic: str, guard: float = GUARD) -> dict:
         """The first message of ``topic`` (``ros2 topic echo --once``) as a dict; tried
-        again until one arrives (a latched topic: once it was published)."""
+        again until one arrives (a latched topic: once it was published). Lost-message
+        reports stay off: the command prints them to stdout, among the message's YAML,
+        whenever the middleware drops one on a busy machine."""
         deadline = time.monotonic() + guard
         while True:
             run = self("topic", "echo", "--once", "--no-daemon", "--spin-time", "3",
-                       "--timeout", "10", topic)
+                       "--timeout", "10", "--no-lost-messages", topic)
             if run.returncode == 0 and run.stdout.strip():
                 return yaml.safe_load(run.stdout.split("\n---")[0])
             assert time.monotonic() < deadline, f"nothing on {topic}: {run.stderr}"
