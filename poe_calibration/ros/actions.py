@@ -39,8 +39,15 @@ def on_executor(node: Node, call: Callable[..., Any], *args: Any) -> Future:
     dropped. Sending it from the executor's own thread leaves no such window."""
     executor = node.executor
     if executor is None:
-        raise RuntimeError(f"node {node.get_name()} is on no executor")
-    return executor.create_task(call, *args)
+        raise ExecutorGone(f"node {node.get_name()} is on no executor")
+    try:
+        return executor.create_task(call, *args)
+    except AttributeError as exc:  # shut down under us (Ctrl-C): its guard is destroyed
+        raise ExecutorGone(f"node {node.get_name()}'s executor is shut down") from exc
+
+
+class ExecutorGone(RuntimeError):
+    """The node's executor is shut down (or was never there): nothing runs on it."""
 
 
 def _wake(_future: Any) -> None:

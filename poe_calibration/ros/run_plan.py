@@ -60,7 +60,7 @@ from poe_calibration.core.planning.drive import (
     verification_split,
 )
 from poe_calibration.errors import PoeCalibrationError
-from poe_calibration.ros.actions import on_executor, thread_future
+from poe_calibration.ros.actions import ExecutorGone, on_executor, thread_future
 from poe_calibration.ros.conversions import seconds_to_duration
 from poe_calibration.ros.files import read_goal_plan
 from poe_calibration.ros.missing import missing_interface
@@ -190,7 +190,7 @@ class PlanRunner:
         try:
             done.set_result((outcome, result))
         except (AttributeError, RuntimeError):  # shutting down: no executor to end the goal
-            if not self._stopping.is_set():
+            if not self._stopping.is_set() and self.node.context.ok():
                 raise
 
     def _plan(self, goal: Any) -> Array:
@@ -418,7 +418,10 @@ class PlanRunner:
     def _call(self, request: Any, *args: Any) -> Any:
         """``request(*args)`` (an ActionClient call) made on the executor thread; the
         future it returns."""
-        task = on_executor(self.node, request, *args)
+        try:
+            task = on_executor(self.node, request, *args)
+        except ExecutorGone:  # Ctrl-C shut the executor down before stop() was called
+            raise Canceled from None
         self._wait_future(task, SERVER_WAIT_S)
         if not task.done():
             if self._stopping.is_set():  # the executor is shutting down
