@@ -75,14 +75,24 @@ def test_a_command_help_imports_that_command_only(command: str) -> None:
 
 
 # the calibration's nested test and outlier bound take scipy's F and chi-square tails
-SPECIAL = ("scipy", "scipy.special", "scipy.linalg", "scipy._lib", "scipy._external",
-           "scipy.__config__", "scipy.version", "scipy._distributor_init", "scipy._cyutility")
+_SPECIAL: set[str] = set()
+
+
+def special_closure() -> set[str]:
+    """The modules ``import scipy.special`` loads by itself in a fresh interpreter: what
+    it pulls in differs between scipy versions (1.11 imports scipy.sparse, newer ones
+    scipy.linalg only)."""
+    if not _SPECIAL:
+        run = subprocess.run([sys.executable, "-c", "import json, sys, scipy.special; "
+                              "print(json.dumps(sorted(sys.modules)))"],
+                             capture_output=True, text=True, check=True, timeout=300)
+        _SPECIAL.update(json.loads(run.stdout))
+    return _SPECIAL
 
 
 def scipy_beyond_special(modules: set[str]) -> list[str]:
     """The scipy modules loaded beyond scipy.special and what it imports."""
-    return [m for m in heavy_in(modules, ("scipy",))
-            if not any(m == n or m.startswith(n + ".") for n in SPECIAL[1:]) and m != "scipy"]
+    return sorted(set(heavy_in(modules, ("scipy",))) - special_closure())
 
 
 def test_calibrate_loads_only_scipy_special(tmp_path: Path) -> None:
