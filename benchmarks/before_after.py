@@ -42,9 +42,9 @@ WORKER = """
 import json, sys, time
 from dataclasses import replace
 try:
-    from poe_calibration.core.planning.simulate import Setup, run_trial
+    from poe_calibration.core.planning.simulate import Setup, run_trial, trial_samples
 except ImportError:
-    from poe_calibration.core.simulate import Setup, run_trial
+    from poe_calibration.core.simulate import Setup, run_trial, trial_samples
 from poe_calibration.io.model_yaml import load_model
 
 base = Setup(load_model("CONFIG/nominal.yaml"), load_model("CONFIG/strict.yaml"),
@@ -60,10 +60,6 @@ try:  # one fully specified fit: fit() now, identify() with its Options before
     from poe_calibration.core.fit.spec import FitSpec as Spec
 except ImportError:
     from poe_calibration.core.identify import Options as Spec, identify as fit
-try:
-    from poe_calibration.core.planning.simulate import trial_samples
-except ImportError:
-    from poe_calibration.core.simulate import trial_samples
 out = {}
 for method in ("free", "constrained"):
     spec = Spec(method=method, noise="fixed")

@@ -220,8 +220,7 @@ class Ros2:
 
     def __init__(self, env: dict[str, str], cwd: Path) -> None:
         self.env, self.cwd = env, cwd
-        # a daemon left in this domain by an earlier test can list nodes that are gone
-        self.stop_daemon()
+        self._daemon_fresh = False  # whether a daemon of an earlier test was stopped
 
     def stop_daemon(self) -> None:
         """Stop this domain's ``ros2 daemon`` (the verbs that use it start a fresh one)."""
@@ -253,7 +252,12 @@ class Ros2:
     def param(self, *args: str) -> str:
         """``ros2 param <args>`` once the node was found; its output. Through the
         daemon, which holds the graph between calls: a ``--no-daemon`` call discovers
-        it afresh each time, several seconds on a busy machine."""
+        it afresh each time, several seconds on a busy machine. A daemon left in this
+        domain by an earlier test can list nodes that are gone: the first call stops it
+        (the verb starts a fresh one)."""
+        if not self._daemon_fresh:
+            self.stop_daemon()
+            self._daemon_fresh = True
         return self.until(("param", *args)).strip()
 
     def echo_once(self, topic: str, guard: float = GUARD) -> dict:

@@ -8,6 +8,7 @@ The benchmark with the times is benchmarks/startup.py.
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import subprocess
@@ -75,19 +76,15 @@ def test_a_command_help_imports_that_command_only(command: str) -> None:
 
 
 # the calibration's nested test and outlier bound take scipy's F and chi-square tails
-_SPECIAL: set[str] = set()
-
-
-def special_closure() -> set[str]:
+@functools.cache
+def special_closure() -> frozenset[str]:
     """The modules ``import scipy.special`` loads by itself in a fresh interpreter: what
     it pulls in differs between scipy versions (1.11 imports scipy.sparse, newer ones
     scipy.linalg only)."""
-    if not _SPECIAL:
-        run = subprocess.run([sys.executable, "-c", "import json, sys, scipy.special; "
-                              "print(json.dumps(sorted(sys.modules)))"],
-                             capture_output=True, text=True, check=True, timeout=300)
-        _SPECIAL.update(json.loads(run.stdout))
-    return _SPECIAL
+    run = subprocess.run([sys.executable, "-c", "import json, sys, scipy.special; "
+                          "print(json.dumps(sorted(sys.modules)))"],
+                         capture_output=True, text=True, check=True, timeout=300)
+    return frozenset(json.loads(run.stdout))
 
 
 def scipy_beyond_special(modules: set[str]) -> list[str]:
