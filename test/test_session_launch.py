@@ -9,6 +9,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pytest
 from ros_domain import domain_id
 from ros_rig import (
     NEEDS_ROS2,
@@ -56,14 +57,23 @@ def test_session_launch_drives_a_plan(tmp_path: Path) -> None:
         with more.open("w") as stream:
             write_poses_csv(stream, TRUTH.joint_names,
                             random_theta(TRUTH, 5, np.random.default_rng(10)))
-        second = ros2.start("action", "send_goal", "/poe_calibration/run_plan",
-                            "poe_calibration_msgs/action/RunPlan",
-                            f"{{poses_file: '{more}', identify: false}}")
-        deadline = time.monotonic() + 120
-        while (len(read_samples_csv(log, TRUTH.joint_names)) <= before
-               and time.monotonic() < deadline):
-            time.sleep(0.2)
-        assert len(read_samples_csv(log, TRUTH.joint_names)) > before
+        second, said = None, []
+        for _attempt in range(3):  # a goal lost between fresh DDS peers under load: again
+            second = ros2.start("action", "send_goal", "/poe_calibration/run_plan",
+                                "poe_calibration_msgs/action/RunPlan",
+                                f"{{poses_file: '{more}', identify: false}}")
+            deadline = time.monotonic() + 60
+            while (len(read_samples_csv(log, TRUTH.joint_names)) <= before
+                   and time.monotonic() < deadline):
+                time.sleep(0.2)
+            if len(read_samples_csv(log, TRUTH.joint_names)) > before:
+                break
+            second.kill()
+            said.append(second.communicate()[0])
+            second = None
+        else:
+            pytest.fail("no sample of the second plan; ros2 action send_goal said:\n"
+                        + "\n--\n".join(said))
     if second is not None:
         second.kill()
         second.communicate()

@@ -38,12 +38,20 @@ def on_executor(node: Node, call: Callable[..., Any], *args: Any) -> Future:
     from another thread can be answered before it is registered, and the answer is then
     dropped. Sending it from the executor's own thread leaves no such window."""
     executor = node.executor
-    if executor is None:
-        raise ExecutorGone(f"node {node.get_name()} is on no executor")
+    if executor is None or executor_gone(node):
+        raise ExecutorGone(f"node {node.get_name()} is on no running executor")
     try:
         return executor.create_task(call, *args)
     except AttributeError as exc:  # shut down under us (Ctrl-C): its guard is destroyed
         raise ExecutorGone(f"node {node.get_name()}'s executor is shut down") from exc
+
+
+def executor_gone(node: Node) -> bool:
+    """Whether ``node``'s executor is shut down (or there is none): nothing it was
+    handed runs any more. ``Executor.shutdown`` forgets its nodes before it destroys
+    its guard, so a thread that just failed on the destroyed guard sees this True."""
+    executor = node.executor
+    return executor is None or node not in executor.get_nodes()
 
 
 class ExecutorGone(RuntimeError):

@@ -28,6 +28,7 @@ from poe_calibration.core.spatial import se3
 
 if TYPE_CHECKING:
     from poe_calibration.core.choice.result import Result
+    from poe_calibration.core.measurement.samples import Samples
     from poe_calibration.core.model.compliance import Compliance
 
 Array = NDArray[np.float64]
@@ -267,3 +268,29 @@ def model_in_metres(model: Model) -> Model:
                  targets=tuple(replace(t, position=np.asarray(t.position) * scale)
                                for t in model.targets),
                  compliance=None if model.compliance is None else model.compliance.in_metres())
+
+
+def empty_plan_result() -> Any:
+    """A ``RunPlan`` result with every error NaN (not measured)."""
+    from poe_calibration_msgs.action import RunPlan
+
+    result = RunPlan.Result()
+    for name in ("calibration", "verification"):
+        for what in ("position", "orientation"):
+            for when in ("before", "after"):
+                setattr(result, f"{name}_rms_{what}_{when}", math.nan)
+    return result
+
+
+def plan_errors(result: Any, name: str, nominal: Model, calibrated: Model,
+                samples: Samples) -> None:
+    """Set ``result``'s ``<name>_rms_{position,orientation}_{before,after}`` (m, rad):
+    the nominal and the calibrated model's RMS errors on ``samples`` (none: left NaN)."""
+    from poe_calibration.core.analysis.metrics import evaluate
+
+    if not len(samples):
+        return
+    for when, model in (("before", nominal), ("after", calibrated)):
+        e = evaluate(model, samples)
+        setattr(result, f"{name}_rms_position_{when}", e.rms_position * nominal.metres_per_unit)
+        setattr(result, f"{name}_rms_orientation_{when}", e.rms_orientation)

@@ -39,7 +39,6 @@ loops.
 
 from __future__ import annotations
 
-import math
 import threading
 import time
 from dataclasses import dataclass, field
@@ -60,8 +59,13 @@ from poe_calibration.core.planning.drive import (
     verification_split,
 )
 from poe_calibration.errors import PoeCalibrationError
-from poe_calibration.ros.actions import ExecutorGone, on_executor, thread_future
-from poe_calibration.ros.conversions import seconds_to_duration
+from poe_calibration.ros.actions import (
+    ExecutorGone,
+    executor_gone,
+    on_executor,
+    thread_future,
+)
+from poe_calibration.ros.conversions import empty_plan_result, plan_errors, seconds_to_duration
 from poe_calibration.ros.files import read_goal_plan
 from poe_calibration.ros.missing import missing_interface
 from poe_calibration.ros.node import SAME_POSE
@@ -72,7 +76,6 @@ except ImportError as exc:
     raise missing_interface("control_msgs", exc) from None
 
 if TYPE_CHECKING:
-    from poe_calibration.core.analysis.metrics import Evaluation
     from poe_calibration.core.measurement.samples import Samples
     from poe_calibration.ros.node import CalibrationNode
 
@@ -147,7 +150,7 @@ class PlanRunner:
         return CancelResponse.ACCEPT
 
     async def _execute(self, handle: ServerGoalHandle) -> Any:
-        result = _empty_result()
+        result = empty_plan_result()
         outcome = "abort"
         try:
             if handle is not self._goal:  # accepted beside another (never on one thread)
@@ -170,7 +173,7 @@ class PlanRunner:
     # -- the plan thread -------------------------------------------------------------------
 
     def _thread(self, handle: ServerGoalHandle, done: Any) -> None:
-        result = _empty_result()
+        result = empty_plan_result()
         run = _Run(handle)
         try:
             outcome = self._drive(run, handle.request, result)
@@ -179,9 +182,13 @@ class PlanRunner:
             outcome, result.message = "canceled", "canceled: every sample is kept"
         except PoeCalibrationError as exc:
             outcome, result.message = "abort", str(exc)
-        except Exception as exc:  # a bug: end the goal rather than leave it hanging
-            self.node.get_logger().error(f"run_plan failed: {exc!r}")
-            outcome, result.message = "abort", f"run_plan failed: {exc!r}"
+        except Exception as exc:
+            if not self._shutting_down():  # a bug: end the goal rather than leave it hanging
+                self.node.get_logger().error(f"run_plan failed: {exc!r}")
+                outcome, result.message = "abort", f"run_plan failed: {exc!r}"
+            else:  # Ctrl-C took the executor away mid-call (it raises, from rclpy)
+                self._stop_arm(run)
+                outcome, result.message = "canceled", "canceled by shutdown: every sample is kept"
         result.samples = self._samples_held()
         result.captured, result.skipped = run.captured, len(run.skipped)
         result.skipped_indices = [i for i, _ in run.skipped]
@@ -190,8 +197,14 @@ class PlanRunner:
         try:
             done.set_result((outcome, result))
         except (AttributeError, RuntimeError):  # shutting down: no executor to end the goal
-            if not self._stopping.is_set() and self.node.context.ok():
+            if not self._shutting_down():
                 raise
+
+    def _shutting_down(self) -> bool:
+        """Whether the node is being shut down: stop() was called, the context is shut
+        down, or the executor is (Ctrl-C ends the spin before stop() is called)."""
+        return (self._stopping.is_set() or not self.node.context.ok()
+                or executor_gone(self.node))
 
     def _plan(self, goal: Any) -> Array:
         """The goal's poses (m, n; model units): its ``poses_file`` if it names one (a
@@ -231,12 +244,12 @@ class PlanRunner:
             result.message += f"; identification failed: {outcome.message}"
             return "abort"
         nominal, calibrated = self.node.model, outcome.result.model
-        self._errors(result, "calibration", nominal, calibrated, fit)
+        plan_errors(result, "calibration", nominal, calibrated, fit)
         if len(verify):
             self._visit(run, plan, todo_ver, phase="verifying: ")
             _, held_out = self._split_samples(run, plan, verify)
             if len(held_out):
-                self._errors(result, "verification", nominal, calibrated, held_out)
+                plan_errors(result, "verification", nominal, calibrated, held_out)
             result.verification_samples = len(held_out)
         mm = 1e3
         result.message += (f"; calibration RMS {result.calibration_rms_position_before * mm:.4g}"
@@ -473,27 +486,3 @@ class PlanRunner:
                     "shutting down with a trajectory goal in flight: the arm finishes "
                     "its last move to a planned pose (within the joint limits)")
             run.trajectory = None
-
-    # -- the errors ---------------------------------------------------------------------------
-
-    def _errors(self, result: Any, name: str, nominal: Any, calibrated: Any,
-                samples: Samples) -> None:
-        from poe_calibration.core.analysis.metrics import evaluate
-
-        if not len(samples):
-            return
-        scale = self.node.model.metres_per_unit
-        for when, model in (("before", nominal), ("after", calibrated)):
-            e: Evaluation = evaluate(model, samples)
-            setattr(result, f"{name}_rms_position_{when}", e.rms_position * scale)
-            setattr(result, f"{name}_rms_orientation_{when}", e.rms_orientation)
-
-
-def _empty_result() -> Any:
-    """A RunPlan result with every error NaN (not measured)."""
-    result = RunPlan.Result()
-    for name in ("calibration", "verification"):
-        for what in ("position", "orientation"):
-            for when in ("before", "after"):
-                setattr(result, f"{name}_rms_{what}_{when}", math.nan)
-    return result
