@@ -230,6 +230,20 @@ class Ros2:
         return subprocess.run([ROS2, *args], env=self.env, cwd=self.cwd, capture_output=True,
                               text=True, timeout=timeout)
 
+    def request(self, *args: str, timeout: float = GUARD,
+                tries: int = 3) -> subprocess.CompletedProcess[str]:
+        """``ros2 *args`` for a request that may be sent again (a cancel, a parameter
+        set, an identification), run again when it hangs past ``timeout``. A fresh
+        ``ros2`` process is a new DDS participant: on a loaded machine Fast DDS can drop
+        the server's response before it has matched the client's response reader (it
+        waits for that only briefly), and the command then waits forever."""
+        for _ in range(tries - 1):
+            try:
+                return self(*args, timeout=timeout)
+            except subprocess.TimeoutExpired:
+                continue
+        return self(*args, timeout=timeout)
+
     def start(self, *args: str) -> subprocess.Popen[str]:
         """``ros2 *args`` started, its output piped (read it after it ended)."""
         return subprocess.Popen([ROS2, *args], env=self.env, cwd=self.cwd, text=True,

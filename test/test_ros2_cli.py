@@ -151,7 +151,7 @@ def test_service_calls_topic_echo_and_the_latched_model(rig) -> None:
     from std_srvs.srv import Trigger
 
     def call(name: str, kind: str, request: str = "{}") -> str:
-        out = rig.ros2("service", "call", f"/poe_calibration/{name}", kind, request)
+        out = rig.ros2.request("service", "call", f"/poe_calibration/{name}", kind, request)
         assert out.returncode == 0, out.stdout + out.stderr
         return out.stdout
 

@@ -151,8 +151,8 @@ def test_driven_session_cancel_resume_and_verification(rig) -> None:
     # cancel halfway through the calibration poses
     half = (len(PLAN) - VERIFY) // 2
     assert rig.spin_until(lambda: _samples(rig) >= half, 300), rig.processes[1].output()
-    cancel = rig.ros2("service", "call", f"{ACTION}/_action/cancel_goal",
-                      "action_msgs/srv/CancelGoal", "{}")
+    cancel = rig.ros2.request("service", "call", f"{ACTION}/_action/cancel_goal",
+                              "action_msgs/srv/CancelGoal", "{}", timeout=GUARD / 2)
     assert cancel.returncode == 0 and "goals_canceling" in cancel.stdout, cancel
     out, _ = first.communicate(timeout=GUARD)
     assert "state: moving" in out and "state: captured" in out, out
@@ -276,7 +276,7 @@ def test_a_lost_tracker_pauses_the_run_instead_of_capturing(rig) -> None:
     second = client.send_goal_async(RunPlan.Goal(poses_file=str(poses)))
     assert rig.spin_until(second.done, GUARD)
     assert not second.result().accepted  # one run at a time
-    off = rig.ros2("param", "set", "/sim_robot", "tracker_on", "false")
+    off = rig.ros2.request("param", "set", "/sim_robot", "tracker_on", "false")
     assert "Set parameter successful" in off.stdout, off
     silent_from = time.time()  # sim_robot publishes no pose after the set returned
     assert rig.spin_until(lambda: any(s.startswith("paused: no tracker") for s in states),
@@ -290,7 +290,7 @@ def test_a_lost_tracker_pauses_the_run_instead_of_capturing(rig) -> None:
     logged = read_samples_csv(rig.work / "session" / "samples.csv", TRUTH.joint_names)
     assert np.all(logged.stamps <= silent_from), logged.stamps[-3:] - silent_from
     assert states[-1].startswith("paused: no tracker"), states[-5:]
-    on = rig.ros2("param", "set", "/sim_robot", "tracker_on", "true")
+    on = rig.ros2.request("param", "set", "/sim_robot", "tracker_on", "true")
     assert "Set parameter successful" in on.stdout, on
     got = sent.result().get_result_async()
     assert rig.spin_until(got.done, 120), states[-5:]
