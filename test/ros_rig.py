@@ -23,6 +23,7 @@ Every process gets ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and the caller's
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -90,6 +91,19 @@ def ros_environment(domain_id: int, log_dir: Path | str) -> dict[str, str]:
                ROS_LOG_DIR=str(log_dir))
     env.pop("ROS_STATIC_PEERS", None)
     return env
+
+
+_MIDDLEWARE_LOG = re.compile(r"^(\x1b\[[0-9;]*m)*\d{4}-\d\d-\d\d \d\d:\d\d:\d\d\.\d+ "
+                             r"(\x1b\[[0-9;]*m)*\[(\x1b\[[0-9;]*m)*[A-Z0-9_]+"
+                             r"(\x1b\[[0-9;]*m)* (Error|Warning|Info)\].*\n?", re.M)
+
+
+def without_middleware_log(out: str) -> tuple[str, str]:
+    """(``out`` without Fast DDS's log lines, those lines). Fast DDS writes its own
+    errors to stdout (a shared-memory port it could not lock on a busy machine, say,
+    after which it carries on over UDP), in among what a command prints there."""
+    logged = "".join(m.group(0) for m in _MIDDLEWARE_LOG.finditer(out))
+    return _MIDDLEWARE_LOG.sub("", out), logged
 
 
 def shm_clean() -> None:
@@ -227,8 +241,13 @@ class Ros2:
         self("daemon", "stop")
 
     def __call__(self, *args: str, timeout: float = GUARD) -> subprocess.CompletedProcess[str]:
-        return subprocess.run([ROS2, *args], env=self.env, cwd=self.cwd, capture_output=True,
-                              text=True, timeout=timeout)
+        """``ros2 *args`` run to its end; Fast DDS's own log lines moved from its stdout
+        to its stderr (:func:`without_middleware_log`)."""
+        run = subprocess.run([ROS2, *args], env=self.env, cwd=self.cwd, capture_output=True,
+                             text=True, timeout=timeout)
+        run.stdout, logged = without_middleware_log(run.stdout)
+        run.stderr = logged + run.stderr
+        return run
 
     def request(self, *args: str, timeout: float = GUARD,
                 tries: int = 3) -> subprocess.CompletedProcess[str]:

@@ -16,7 +16,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 from ros_domain import domain_id
-from ros_rig import GUARD, feed_dwells, node_rig, publish_dwell, wait_until_received
+from ros_rig import (
+    GUARD,
+    feed_dwells,
+    node_rig,
+    publish_dwell,
+    wait_until_received,
+    without_middleware_log,
+)
 
 from poe_calibration.core.model.model import random_theta
 from poe_calibration.io.model_yaml import load_model
@@ -100,7 +107,7 @@ def test_a_joint_state_flood_starves_no_stream(rig) -> None:
     finally:
         stop.touch()
         out, _ = flood.communicate(timeout=GUARD)
-    sent, rate = out.split()
+    sent, rate = without_middleware_log(out)[0].split()
     print(f"flood: {sent} messages at {float(rate):.0f} Hz, {nan_during} counted as nan "
           f"during the dwells; poses accepted per dwell (of {POSES_A_DWELL}): "
           f"{[round(r * POSES_A_DWELL) for r in ratios]}")

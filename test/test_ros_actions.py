@@ -98,3 +98,17 @@ def test_the_plan_thread_reads_a_shut_down_executor_as_shutting_down(
     finally:
         node.stop()
         node.destroy_node()
+
+
+def test_fast_dds_log_lines_are_taken_out_of_a_commands_output() -> None:
+    from ros_rig import without_middleware_log
+
+    # as Fast DDS 2.14 colours it, once a shared-memory port could not be locked
+    line = ("\x1b[37;1m2026-12-25 10:01:19.133 \x1b[31;1m[\x1b[37;1mRTPS_TRANSPORT_SHM"
+            "\x1b[31;1m Error] \x1b[37mFailed init_port fastrtps_port7000: open_and_lock_file "
+            "failed\x1b[34;1m -> Function \x1b[36mopen_port_internal\x1b[m\n")
+    out, logged = without_middleware_log(line + "Set parameter successful\n" + line)
+    assert out == "Set parameter successful\n"
+    assert logged == 2 * line
+    plain = "name: free\nstamp: 2026-12-25 10:01:19.133 [x Error] inside a value\n"
+    assert without_middleware_log(plain) == (plain, "")
