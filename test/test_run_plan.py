@@ -1,26 +1,23 @@
 """A whole driven session: ``~/run_plan`` of calibration_node drives sim_robot's
 FollowJointTrajectory server through 24 planned and 6 verification poses of the
-paper's 6-DoF robot (the first 30 of its bundled plan), with the real ``ros2 action`` tools.
+paper's 6-DoF robot (the first 30 of its bundled plan); the real ``ros2 action`` tools
+list and describe the actions.
 
 The truth is the simulated true robot (config/paper_6dof/strict.yaml): the verification
 error of the calibrated model is compared with the true model's own error on the same
 measured verification poses (the oracle: the tracker noise alone). A cancel halfway
-(``ros2 service call`` of the action's cancel service with an empty goal id: cancel
-every goal; Jazzy's ``ros2 action send_goal`` cannot cancel on Ctrl-C, its context is
-shut down first) must lose no sample, and a second goal resumes with the poses not yet
-held.
+must lose no sample, and a second goal resumes with the poses not yet held.
 """
 
 from __future__ import annotations
 
 import os
-import re
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
-import yaml
 from ros_domain import domain_id
 from ros_rig import (
     GUARD,
@@ -133,31 +130,49 @@ def _planned(samples) -> np.ndarray:
     return np.max(np.abs(samples.theta[:, None, :] - PLAN[None]), axis=2) < SAME_POSE
 
 
-def _result(out: str) -> dict:
-    """The Result block that ``ros2 action send_goal`` prints, as a dict."""
-    assert "Result:" in out, out
-    block = out.split("Result:", 1)[1].split("Goal finished with status:")[0]
-    # its first line comes indented: a flat message, every line at the left margin
-    return yaml.safe_load("\n".join(line.strip() for line in block.splitlines()))
+def _goal(rig) -> Any:
+    from poe_calibration_msgs.action import RunPlan
+
+    return RunPlan.Goal(poses_file=str(rig.work / "plan.csv"), verification_count=VERIFY,
+                        identify=True)
 
 
-def _goal(rig) -> str:
-    return (f"{{poses_file: '{rig.work / 'plan.csv'}', verification_count: {VERIFY}, "
-            "identify: true}")
+def _send(rig, client, goal) -> tuple[Any, list]:
+    """``goal`` sent and accepted: (its goal handle, the feedback it sends, as it comes)."""
+    feedback: list = []
+    sent = client.send_goal_async(goal, feedback_callback=lambda m: feedback.append(m.feedback))
+    assert rig.spin_until(sent.done, GUARD) and sent.result().accepted
+    return sent.result(), feedback
+
+
+def _ended(rig, handle, timeout: float) -> Any:
+    """The goal's end (``status``, ``result``), waited for up to ``timeout`` s."""
+    got = handle.get_result_async()
+    assert rig.spin_until(got.done, timeout), rig.processes[1].output()[-3000:]
+    return got.result()
 
 
 def test_driven_session_cancel_resume_and_verification(rig) -> None:
-    first = rig.ros2.start("action", "send_goal", "--feedback", ACTION, TYPE, _goal(rig))
+    """Through a long-lived action client (the ``ros2`` CLI's part is the launch and
+    README tests'): each request from a fresh CLI process is a new DDS participant,
+    whose first answers Fast DDS can drop on a busy machine."""
+    from action_msgs.msg import GoalStatus
+    from poe_calibration_msgs.action import RunPlan
+    from rclpy.action import ActionClient
+
+    client = ActionClient(rig.node, RunPlan, ACTION)
+    assert client.wait_for_server(timeout_sec=GUARD)
+    first, fed = _send(rig, client, _goal(rig))
     # cancel halfway through the calibration poses
     half = (len(PLAN) - VERIFY) // 2
     assert rig.spin_until(lambda: _samples(rig) >= half, 300), rig.processes[1].output()
-    cancel = rig.ros2.request("service", "call", f"{ACTION}/_action/cancel_goal",
-                              "action_msgs/srv/CancelGoal", "{}", timeout=GUARD / 2)
-    assert cancel.returncode == 0 and "goals_canceling" in cancel.stdout, cancel
-    out, _ = first.communicate(timeout=GUARD)
-    assert "state: moving" in out and "state: captured" in out, out
-    assert "Goal finished with status: CANCELED" in out, out
-    assert "canceled: every sample is kept" in out, out
+    canceling = first.cancel_goal_async()
+    assert rig.spin_until(canceling.done, GUARD) and canceling.result().goals_canceling
+    ended = _ended(rig, first, GUARD)
+    states = [f.state for f in fed]
+    assert "moving" in states and "captured" in states, states
+    assert ended.status == GoalStatus.STATUS_CANCELED, ended
+    assert ended.result.message == "canceled: every sample is kept", ended.result
     at_cancel = _samples(rig)
     rig.spin_for(2.0)
     kept = _samples(rig)
@@ -170,34 +185,34 @@ def test_driven_session_cancel_resume_and_verification(rig) -> None:
     assert kept - 2 <= planned <= kept
 
     # the second goal resumes with the poses not held yet
-    run = rig.ros2("action", "send_goal", "--feedback", ACTION, TYPE, _goal(rig), timeout=600)
-    out = run.stdout
-    assert "SUCCEEDED" in out, out + run.stderr + rig.processes[1].output()[-3000:]
-    result = _result(out)
-    assert result["success"], result
-    counts = [int(x) for x in re.findall(r"pose_count: (\d+)", out)]
+    second, fed = _send(rig, client, _goal(rig))
+    done = _ended(rig, second, 600)
+    result = done.result
+    assert done.status == GoalStatus.STATUS_SUCCEEDED, result.message
+    assert result.success, result
+    counts = [f.pose_count for f in fed]
     assert counts and counts[0] == len(PLAN) - planned, (planned, counts[:3])
     # every pose of the plan captured or skipped, with a reason
-    assert planned + result["captured"] + result["skipped"] == len(PLAN), result
-    assert len(result["skipped_reasons"]) == result["skipped"]
-    assert all(result["skipped_reasons"]), result
-    assert result["verification_samples"] + result["skipped"] >= VERIFY, result
+    assert planned + result.captured + result.skipped == len(PLAN), result
+    assert len(result.skipped_reasons) == result.skipped
+    assert all(result.skipped_reasons), result
+    assert result.verification_samples + result.skipped >= VERIFY, result
 
     # the truth: the true robot's own error on the measured verification poses
     held = read_samples_csv(rig.work / "session" / "samples.csv", TRUTH.joint_names)
-    assert len(held) == result["samples"]
+    assert len(held) == result.samples
     near = _planned(held)
-    assert near.any(axis=0).sum() == len(PLAN) - result["skipped"]  # each captured once
+    assert near.any(axis=0).sum() == len(PLAN) - result.skipped  # each captured once
     assert (near.sum(axis=0) <= 1).all()
     verify = [int((k + 0.5) * len(PLAN) / VERIFY) for k in range(VERIFY)]
     ver = held.subset(near[:, verify].any(axis=1))
     oracle = evaluate(TRUTH, ver).rms_position * TRUTH.metres_per_unit
     nominal = evaluate(NOMINAL, ver).rms_position * TRUTH.metres_per_unit
-    after = result["verification_rms_position_after"]
-    assert result["verification_rms_position_before"] == pytest.approx(nominal, rel=1e-6)
+    after = result.verification_rms_position_after
+    assert result.verification_rms_position_before == pytest.approx(nominal, rel=1e-6)
     assert after < 1.5 * oracle + 5e-6, (after, oracle)
     assert nominal > 20 * after, (nominal, after)
-    assert result["calibration_rms_position_after"] < 1.5 * oracle + 5e-6, result
+    assert result.calibration_rms_position_after < 1.5 * oracle + 5e-6, result
 
 
 def _xyz(p: dict) -> np.ndarray:
