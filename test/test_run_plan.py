@@ -180,9 +180,12 @@ def test_driven_session_cancel_resume_and_verification(rig) -> None:
     logged = read_samples_csv(rig.work / "session" / "samples.csv", TRUTH.joint_names)
     assert len(logged) == kept  # every sample captured is in the log
     # the arm also holds still before the first move and where the cancel stopped it:
-    # those samples are measurements too, but of no planned pose
-    planned = _planned(logged).any(axis=1).sum()
-    assert kept - 2 <= planned <= kept
+    # those samples are measurements too, of no planned pose, or, when the cancel came
+    # as the arm left a pose, within SAME_POSE of the pose just held
+    near = _planned(logged)
+    planned = near.any(axis=0).sum()  # the planned poses held
+    stops = near.any(axis=1).sum() - planned  # samples of a stop near a held pose
+    assert kept - 2 <= planned + stops <= kept and stops <= 1, near.sum(axis=0)
 
     # the second goal resumes with the poses not held yet
     second, fed = _send(rig, client, _goal(rig))
@@ -202,10 +205,12 @@ def test_driven_session_cancel_resume_and_verification(rig) -> None:
     held = read_samples_csv(rig.work / "session" / "samples.csv", TRUTH.joint_names)
     assert len(held) == result.samples
     near = _planned(held)
-    assert near.any(axis=0).sum() == len(PLAN) - result.skipped  # each captured once
-    assert (near.sum(axis=0) <= 1).all()
+    assert near.any(axis=0).sum() == len(PLAN) - result.skipped
+    assert near.sum() == len(PLAN) - result.skipped + stops  # each captured once
+    # a verification pose's sample: the newest near it (the node's rule)
     verify = [int((k + 0.5) * len(PLAN) / VERIFY) for k in range(VERIFY)]
-    ver = held.subset(near[:, verify].any(axis=1))
+    ver = held.subset(np.array([np.flatnonzero(near[:, v]).max() for v in verify
+                                if near[:, v].any()], dtype=int))
     oracle = evaluate(TRUTH, ver).rms_position * TRUTH.metres_per_unit
     nominal = evaluate(NOMINAL, ver).rms_position * TRUTH.metres_per_unit
     after = result.verification_rms_position_after
