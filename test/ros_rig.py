@@ -171,6 +171,18 @@ class NodeProcess:
             pass
 
 
+@contextmanager
+def own_context(domain_id: int) -> Iterator[Any]:
+    """An rclpy context of the test's own (never the default one) in ``domain_id``,
+    shut down when the block ends."""
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=domain_id)
+    try:
+        yield context
+    finally:
+        rclpy.try_shutdown(context=context)
+
+
 class RosClient:
     """A test-side rclpy node in its own context (never the default one)."""
 

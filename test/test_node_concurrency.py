@@ -26,7 +26,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
 from ros_domain import domain_id
-from ros_rig import GUARD
+from ros_rig import GUARD, own_context
 
 from poe_calibration.core.measurement.samples import Samples
 from poe_calibration.core.model.model import random_theta
@@ -60,12 +60,8 @@ def _node(tmp: Path, cls: type, context: Any) -> Any:
 
 @pytest.fixture()
 def context():
-    context = rclpy.Context()
-    rclpy.init(context=context, domain_id=DOMAIN_ID)
-    try:
+    with own_context(DOMAIN_ID) as context:
         yield context
-    finally:
-        rclpy.try_shutdown(context=context)
 
 
 def test_identify_returns_its_own_outcome_when_another_ends_first(tmp_path: Path,

@@ -20,7 +20,7 @@ import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from ros_domain import domain_id
-from ros_rig import GUARD
+from ros_rig import GUARD, own_context
 
 from poe_calibration.ros.actions import ExecutorGone, executor_gone, on_executor
 
@@ -30,12 +30,8 @@ CONFIG = Path(__file__).resolve().parent.parent / "config" / "paper_6dof"
 
 @pytest.fixture()
 def context() -> Iterator[Any]:
-    context = rclpy.Context()
-    rclpy.init(context=context, domain_id=DOMAIN_ID)
-    try:
+    with own_context(DOMAIN_ID) as context:
         yield context
-    finally:
-        rclpy.try_shutdown(context=context)
 
 
 def _spinning(node: Any, context: Any) -> tuple[SingleThreadedExecutor, threading.Thread]:
