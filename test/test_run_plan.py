@@ -137,6 +137,16 @@ def _goal(rig) -> Any:
                         identify=True)
 
 
+def _client(rig) -> Any:
+    """An action client of ``~/run_plan`` on the test's node, its server found."""
+    from poe_calibration_msgs.action import RunPlan
+    from rclpy.action import ActionClient
+
+    client = ActionClient(rig.node, RunPlan, ACTION)
+    assert client.wait_for_server(timeout_sec=GUARD)
+    return client
+
+
 def _send(rig, client, goal) -> tuple[Any, list]:
     """``goal`` sent and accepted: (its goal handle, the feedback it sends, as it comes)."""
     feedback: list = []
@@ -157,11 +167,8 @@ def test_driven_session_cancel_resume_and_verification(rig) -> None:
     README tests'): each request from a fresh CLI process is a new DDS participant,
     whose first answers Fast DDS can drop on a busy machine."""
     from action_msgs.msg import GoalStatus
-    from poe_calibration_msgs.action import RunPlan
-    from rclpy.action import ActionClient
 
-    client = ActionClient(rig.node, RunPlan, ACTION)
-    assert client.wait_for_server(timeout_sec=GUARD)
+    client = _client(rig)
     first, fed = _send(rig, client, _goal(rig))
     # cancel halfway through the calibration poses
     half = (len(PLAN) - VERIFY) // 2
@@ -277,7 +284,6 @@ def test_a_lost_tracker_pauses_the_run_instead_of_capturing(rig) -> None:
     while the run drives: it pauses with the reason, captures nothing meanwhile, and
     goes on once the tracker is back."""
     from poe_calibration_msgs.action import RunPlan
-    from rclpy.action import ActionClient
 
     from poe_calibration.core.model.model import random_theta
     poses = rig.work / "pause.csv"
@@ -286,21 +292,21 @@ def test_a_lost_tracker_pauses_the_run_instead_of_capturing(rig) -> None:
                         # enough poses that the run still drives when the tracker goes
                         # off (`ros2 param set` takes seconds on a busy machine)
                         random_theta(TRUTH, POSES_PAUSED, np.random.default_rng(77)))
-    client = ActionClient(rig.node, RunPlan, ACTION)
-    assert client.wait_for_server(timeout_sec=GUARD)
-    states: list[str] = []
-    sent = client.send_goal_async(RunPlan.Goal(poses_file=str(poses), identify=False),
-                                  feedback_callback=lambda m: states.append(m.feedback.state))
-    assert rig.spin_until(sent.done, GUARD) and sent.result().accepted
-    assert rig.spin_until(lambda: "moving" in states, GUARD), states
+    client = _client(rig)
+    sent, fed = _send(rig, client, RunPlan.Goal(poses_file=str(poses), identify=False))
+
+    def states() -> list[str]:
+        return [f.state for f in fed]
+
+    assert rig.spin_until(lambda: "moving" in states(), GUARD), states()
     second = client.send_goal_async(RunPlan.Goal(poses_file=str(poses)))
     assert rig.spin_until(second.done, GUARD)
     assert not second.result().accepted  # one run at a time
     off = rig.ros2.request("param", "set", "/sim_robot", "tracker_on", "false")
     assert "Set parameter successful" in off.stdout, off
     silent_from = time.time()  # sim_robot publishes no pose after the set returned
-    assert rig.spin_until(lambda: any(s.startswith("paused: no tracker") for s in states),
-                          GUARD), states
+    assert rig.spin_until(lambda: any(s.startswith("paused: no tracker") for s in states()),
+                          GUARD), states()
     # a dwell measured before the tracker went silent may still become a sample (and the
     # status report it) just after the pause: let it land, then nothing more may come
     rig.spin_for(1.0)
@@ -309,10 +315,8 @@ def test_a_lost_tracker_pauses_the_run_instead_of_capturing(rig) -> None:
     assert _samples(rig) == paused_at  # nothing captured while the tracker is silent
     logged = read_samples_csv(rig.work / "session" / "samples.csv", TRUTH.joint_names)
     assert np.all(logged.stamps <= silent_from), logged.stamps[-3:] - silent_from
-    assert states[-1].startswith("paused: no tracker"), states[-5:]
+    assert states()[-1].startswith("paused: no tracker"), states()[-5:]
     on = rig.ros2.request("param", "set", "/sim_robot", "tracker_on", "true")
     assert "Set parameter successful" in on.stdout, on
-    got = sent.result().get_result_async()
-    assert rig.spin_until(got.done, 120), states[-5:]
-    result = got.result().result
+    result = _ended(rig, sent, 120).result
     assert result.success and result.captured == POSES_PAUSED and result.skipped == 0, result
