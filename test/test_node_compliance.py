@@ -58,7 +58,8 @@ def test_identify_keeps_the_term_and_off_drops_it(tmp_path: Path) -> None:
                                  GUARD), "the node did not resume the 80 logged samples"
         ros2 = Ros2(ros_environment(DOMAIN_ID, tmp_path / "ros_log"), tmp_path)
         auto = ros2.request("service", "call", "/poe_calibration/identify",
-                    "poe_calibration_msgs/srv/Identify", "{method: free}", timeout=GUARD * 4)
+                            "poe_calibration_msgs/srv/Identify", "{method: free}",
+                            timeout=GUARD * 4)
         assert auto.returncode == 0 and "success=True" in auto.stdout, auto.stdout + auto.stderr
         result = tmp_path / "session" / "RESULT.yaml"
         kept = load_model(result)
@@ -68,14 +69,14 @@ def test_identify_keeps_the_term_and_off_drops_it(tmp_path: Path) -> None:
         assert np.all(kept.compliance.coefficients > 2 * kept.compliance.sigma)
         with_term = _verification(result)
         off = ros2.request("service", "call", "/poe_calibration/identify",
-                   "poe_calibration_msgs/srv/Identify", "{method: free, compliance: 'off'}",
-                   timeout=GUARD * 4)
+                           "poe_calibration_msgs/srv/Identify",
+                           "{method: free, compliance: 'off'}", timeout=GUARD * 4)
         assert off.returncode == 0 and "success=True" in off.stdout, off.stdout + off.stderr
         assert load_model(result).compliance is None
         without = _verification(result)
         bad = ros2.request("service", "call", "/poe_calibration/identify",
-                   "poe_calibration_msgs/srv/Identify", "{compliance: sometimes}",
-                   timeout=GUARD * 4)
+                           "poe_calibration_msgs/srv/Identify", "{compliance: sometimes}",
+                           timeout=GUARD * 4)
         assert "success=False" in bad.stdout and "compliance" in bad.stdout, bad.stdout
     assert with_term < 0.02 and without > 4 * with_term, (with_term, without)
     assert "compliance (auto): kept" in client.process.output()

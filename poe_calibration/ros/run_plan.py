@@ -248,8 +248,7 @@ class PlanRunner:
         if len(verify):
             self._visit(run, plan, todo_ver, phase="verifying: ")
             _, held_out = self._split_samples(run, plan, verify)
-            if len(held_out):
-                plan_errors(result, "verification", nominal, calibrated, held_out)
+            plan_errors(result, "verification", nominal, calibrated, held_out)
             result.verification_samples = len(held_out)
         mm = 1e3
         result.message += (f"; calibration RMS {result.calibration_rms_position_before * mm:.4g}"
