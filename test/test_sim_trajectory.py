@@ -11,6 +11,7 @@ goal tolerance gives joint_trajectory_controller's result codes.
 from __future__ import annotations
 
 import os
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -185,3 +186,43 @@ def test_goals_refused_and_tolerance_codes(arm) -> None:
     got = handle.get_result_async()
     assert arm.spin_until(got.done, GUARD)
     assert got.result().result.error_code == FJT.Result.SUCCESSFUL
+
+
+def test_a_shutdown_mid_goal_ends_the_publisher_thread_quietly(tmp_path: Path) -> None:
+    """Ctrl-C shuts the context down before the node stops its publisher thread. With a
+    goal in flight the thread's next joint tick publishes feedback on a dead action
+    server: the thread must end there without a traceback, as it does for a topic.
+
+    At 10 Hz joint states (below the 20 Hz feedback rate) every joint tick of a goal
+    sends feedback, so the first tick after the shutdown always meets it.
+    """
+    from rclpy.parameter import Parameter
+
+    from poe_calibration.ros.sim_robot import SimRobot
+
+    names = {"joint_state_topic": "/quiet/joint_states", "pose_topic": "/quiet/pose",
+             "trajectory_action": "/quiet/follow_joint_trajectory"}
+    overrides = [Parameter("model", value=str(CONFIG / "strict.yaml")),
+                 Parameter("motion", value="trajectory"), Parameter("joint_rate", value=10.0),
+                 Parameter("pose_rate", value=10.0)]
+    overrides += [Parameter(k, value=v) for k, v in names.items()]
+    crashed: list = []
+    hook, threading.excepthook = threading.excepthook, crashed.append
+    client = RosClient("test_sim_trajectory_quiet", DOMAIN_ID)
+    try:
+        sim = SimRobot(context=client.context, parameter_overrides=overrides)
+        client.executor.add_node(sim)
+        sim.start()
+        action = ActionClient(client.node, FJT, names["trajectory_action"])
+        assert client.spin_until(action.server_is_ready, GUARD)
+        feedback: list = []
+        sent = action.send_goal_async(_goal([np.full(6, 0.5)], [30.0]),
+                                      feedback_callback=feedback.append)
+        assert client.spin_until(lambda: sent.done() and len(feedback) >= 2, GUARD)
+        client.context.shutdown()  # what rclpy's SIGINT handler does first
+        sim._thread.join(timeout=GUARD)
+        assert not sim._thread.is_alive(), "the publisher thread outlived the context"
+        assert not crashed, [f"{c.exc_type.__name__}: {c.exc_value}" for c in crashed]
+    finally:
+        threading.excepthook = hook
+        client.close()

@@ -315,8 +315,8 @@ class SimRobot(Node):
                 continue
             t = due[stream]
             stamp = (stamp0 + round(t * 1e9)) * 1e-9
-            theta = self._theta_at(t, stream == 0)
-            try:
+            try:  # a joint tick also publishes the trajectory goal's feedback
+                theta = self._theta_at(t, stream == 0)
                 if stream == 0:
                     self.joint_pub.publish(joint_state_msg(stamp, self._names, theta * self._si))
                 elif self.tracker_on:
