@@ -233,6 +233,31 @@ class RosClient:
             raise TimeoutError(f"service {name} not available within {timeout} s")
         return client.call_async(request)
 
+    def action_client(self, action_type: Any, name: str, timeout: float = GUARD) -> Any:
+        """An action client of ``name`` on this node, its server found."""
+        from rclpy.action import ActionClient
+
+        client = ActionClient(self.node, action_type, name)
+        assert client.wait_for_server(timeout_sec=timeout), f"no action server {name}"
+        return client
+
+    def send_goal(self, action: Any, goal: Any,
+                  feedback: Callable[[Any], None] | None = None) -> Any:
+        """``goal`` sent through the action client ``action``: its goal handle once the
+        server answered, accepted or not; ``feedback`` gets each feedback message."""
+        sent = action.send_goal_async(goal, feedback_callback=feedback)
+        assert self.spin_until(sent.done, GUARD), "the action server did not answer the goal"
+        return sent.result()
+
+    def goal_end(self, handle: Any, timeout: float = GUARD,
+                 process: NodeProcess | None = None) -> Any:
+        """The end of the goal of ``handle`` (its ``status`` and ``result``), waited for up
+        to ``timeout`` s; on a timeout the message ends with ``process``'s output."""
+        got = handle.get_result_async()
+        assert self.spin_until(got.done, timeout), \
+            "the goal did not end" + (f":\n{process.output()[-3000:]}" if process else "")
+        return got.result()
+
     def close(self) -> None:
         """Shut the context down."""
         self.executor.shutdown()

@@ -54,10 +54,8 @@ def rig(tmp_path_factory: pytest.TempPathFactory):
     with node_rig(tmp, DOMAIN_ID, params, "test_goal_files_client") as client:
         client.secret, client.plans, client.session = secret, plans, session
         from poe_calibration_msgs.action import RunPlan
-        from rclpy.action import ActionClient
 
-        client.action = ActionClient(client.node, RunPlan, "/poe_calibration/run_plan")
-        assert client.action.wait_for_server(timeout_sec=GUARD)
+        client.action = client.action_client(RunPlan, "/poe_calibration/run_plan")
         client.feedback = []
         yield client
 
@@ -66,13 +64,10 @@ def run_goal(rig, poses_file: str):
     """Send a goal naming ``poses_file``; its result once it ended."""
     from poe_calibration_msgs.action import RunPlan
 
-    sent = rig.action.send_goal_async(RunPlan.Goal(poses_file=poses_file, identify=False),
-                                      feedback_callback=lambda m: rig.feedback.append(
-                                          m.feedback.state))
-    assert rig.spin_until(sent.done, GUARD) and sent.result().accepted
-    got = sent.result().get_result_async()
-    assert rig.spin_until(got.done, GUARD)
-    return got.result().result
+    handle = rig.send_goal(rig.action, RunPlan.Goal(poses_file=poses_file, identify=False),
+                           lambda m: rig.feedback.append(m.feedback.state))
+    assert handle.accepted
+    return rig.goal_end(handle).result
 
 
 def refused_names(rig) -> list[str]:

@@ -40,26 +40,21 @@ def _goal(rig: Any, poses_file: str) -> tuple[bool, Any]:
     """(accepted, the result once ended) of a goal naming ``poses_file``."""
     from poe_calibration_msgs.action import RunPlan
 
-    sent = rig.action.send_goal_async(RunPlan.Goal(poses_file=poses_file, identify=False))
-    assert rig.spin_until(sent.done, GUARD)
-    if not sent.result().accepted:
+    handle = rig.send_goal(rig.action, RunPlan.Goal(poses_file=poses_file, identify=False))
+    if not handle.accepted:
         return False, None
-    got = sent.result().get_result_async()
-    assert rig.spin_until(got.done, GUARD)
-    return True, got.result().result
+    return True, rig.goal_end(handle).result
 
 
 def test_a_goal_that_fails_before_its_thread_starts_frees_the_server(tmp_path: Path) -> None:
     from poe_calibration_msgs.action import RunPlan
-    from rclpy.action import ActionClient
 
     # no next-pose planner (built lazily on a status tick: under the limit it would find
     # no memory); limited once the node has settled
     params = [f"model:={CONFIG / 'nominal.yaml'}", "next_pose_candidates:=0",
               "status_period:=0.2"]
     with node_rig(tmp_path, DOMAIN_ID, params, "test_run_plan_goals_client") as rig:
-        rig.action = ActionClient(rig.node, RunPlan, "/poe_calibration/run_plan")
-        assert rig.action.wait_for_server(timeout_sec=GUARD)
+        rig.action = rig.action_client(RunPlan, "/poe_calibration/run_plan")
         assert rig.spin_until(lambda: len(rig.statuses) >= 3, GUARD)
         pid = rig.process.pid
         resource.prlimit(pid, resource.RLIMIT_AS,

@@ -137,29 +137,12 @@ def _goal(rig) -> Any:
                         identify=True)
 
 
-def _client(rig) -> Any:
-    """An action client of ``~/run_plan`` on the test's node, its server found."""
-    from poe_calibration_msgs.action import RunPlan
-    from rclpy.action import ActionClient
-
-    client = ActionClient(rig.node, RunPlan, ACTION)
-    assert client.wait_for_server(timeout_sec=GUARD)
-    return client
-
-
 def _send(rig, client, goal) -> tuple[Any, list]:
     """``goal`` sent and accepted: (its goal handle, the feedback it sends, as it comes)."""
     feedback: list = []
-    sent = client.send_goal_async(goal, feedback_callback=lambda m: feedback.append(m.feedback))
-    assert rig.spin_until(sent.done, GUARD) and sent.result().accepted
-    return sent.result(), feedback
-
-
-def _ended(rig, handle, timeout: float) -> Any:
-    """The goal's end (``status``, ``result``), waited for up to ``timeout`` s."""
-    got = handle.get_result_async()
-    assert rig.spin_until(got.done, timeout), rig.processes[1].output()[-3000:]
-    return got.result()
+    handle = rig.send_goal(client, goal, lambda m: feedback.append(m.feedback))
+    assert handle.accepted
+    return handle, feedback
 
 
 def test_driven_session_cancel_resume_and_verification(rig) -> None:
@@ -167,15 +150,16 @@ def test_driven_session_cancel_resume_and_verification(rig) -> None:
     README tests'): each request from a fresh CLI process is a new DDS participant,
     whose first answers Fast DDS can drop on a busy machine."""
     from action_msgs.msg import GoalStatus
+    from poe_calibration_msgs.action import RunPlan
 
-    client = _client(rig)
+    client = rig.action_client(RunPlan, ACTION)
     first, fed = _send(rig, client, _goal(rig))
     # cancel halfway through the calibration poses
     half = (len(PLAN) - VERIFY) // 2
     assert rig.spin_until(lambda: _samples(rig) >= half, 300), rig.processes[1].output()
     canceling = first.cancel_goal_async()
     assert rig.spin_until(canceling.done, GUARD) and canceling.result().goals_canceling
-    ended = _ended(rig, first, GUARD)
+    ended = rig.goal_end(first, GUARD, rig.processes[1])
     states = [f.state for f in fed]
     assert "moving" in states and "captured" in states, states
     assert ended.status == GoalStatus.STATUS_CANCELED, ended
@@ -196,7 +180,7 @@ def test_driven_session_cancel_resume_and_verification(rig) -> None:
 
     # the second goal resumes with the poses not held yet
     second, fed = _send(rig, client, _goal(rig))
-    done = _ended(rig, second, 600)
+    done = rig.goal_end(second, 600, rig.processes[1])
     result = done.result
     assert done.status == GoalStatus.STATUS_SUCCEEDED, result.message
     assert result.success, result
@@ -292,16 +276,15 @@ def test_a_lost_tracker_pauses_the_run_instead_of_capturing(rig) -> None:
                         # enough poses that the run still drives when the tracker goes
                         # off (`ros2 param set` takes seconds on a busy machine)
                         random_theta(TRUTH, POSES_PAUSED, np.random.default_rng(77)))
-    client = _client(rig)
+    client = rig.action_client(RunPlan, ACTION)
     sent, fed = _send(rig, client, RunPlan.Goal(poses_file=str(poses), identify=False))
 
     def states() -> list[str]:
         return [f.state for f in fed]
 
     assert rig.spin_until(lambda: "moving" in states(), GUARD), states()
-    second = client.send_goal_async(RunPlan.Goal(poses_file=str(poses)))
-    assert rig.spin_until(second.done, GUARD)
-    assert not second.result().accepted  # one run at a time
+    second = rig.send_goal(client, RunPlan.Goal(poses_file=str(poses)))
+    assert not second.accepted  # one run at a time
     off = rig.ros2.request("param", "set", "/sim_robot", "tracker_on", "false")
     assert "Set parameter successful" in off.stdout, off
     silent_from = time.time()  # sim_robot publishes no pose after the set returned
@@ -318,5 +301,5 @@ def test_a_lost_tracker_pauses_the_run_instead_of_capturing(rig) -> None:
     assert states()[-1].startswith("paused: no tracker"), states()[-5:]
     on = rig.ros2.request("param", "set", "/sim_robot", "tracker_on", "true")
     assert "Set parameter successful" in on.stdout, on
-    result = _ended(rig, sent, 120).result
+    result = rig.goal_end(sent, 120, rig.processes[1]).result
     assert result.success and result.captured == POSES_PAUSED and result.skipped == 0, result

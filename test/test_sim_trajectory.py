@@ -84,12 +84,6 @@ def _goal(targets: list[np.ndarray], times: list[float], names=None, tolerance=0
     return goal
 
 
-def _send(arm, goal, feedback=None):
-    sent = arm.action.send_goal_async(goal, feedback_callback=feedback)
-    assert arm.spin_until(sent.done, GUARD)
-    return sent.result()
-
-
 def _latest(arm) -> np.ndarray:
     return np.array(arm.joint_msgs[-1].position)
 
@@ -114,12 +108,10 @@ def test_follows_the_trajectory_and_the_tracker_sees_the_true_robot(arm) -> None
     mid = start + np.array([0.3, -0.2, 0.25, 0.4, -0.3, 0.5])
     end = start + np.array([0.5, -0.4, 0.1, 0.6, -0.5, 0.2])
     feedback = []
-    handle = _send(arm, _goal([mid, end], [1.0, 2.0]), feedback.append)
+    handle = arm.send_goal(arm.action, _goal([mid, end], [1.0, 2.0]), feedback.append)
     assert handle.accepted
     first = len(arm.joint_msgs)
-    got = handle.get_result_async()
-    assert arm.spin_until(got.done, GUARD), arm.sim.output()
-    assert got.result().result.error_code == FJT.Result.SUCCESSFUL
+    assert arm.goal_end(handle, process=arm.sim).result.error_code == FJT.Result.SUCCESSFUL
     np.testing.assert_allclose(_after(arm), end + STOP_ERROR, atol=1e-12)
     moving = np.array([m.position for m in arm.joint_msgs[first:]])
     assert len(np.unique(moving[:, 0])) > 20  # joint states published while moving
@@ -144,16 +136,14 @@ def test_follows_the_trajectory_and_the_tracker_sees_the_true_robot(arm) -> None
 def test_cancel_stops_where_the_arm_is(arm) -> None:
     start = _after(arm)
     end = start + 0.8
-    handle = _send(arm, _goal([end], [3.0]))
+    handle = arm.send_goal(arm.action, _goal([end], [3.0]))
     assert handle.accepted
     assert arm.spin_until(lambda: np.max(np.abs(_latest(arm) - start)) > 0.1, GUARD)
     cancel = handle.cancel_goal_async()
     assert arm.spin_until(cancel.done, GUARD)
-    got = handle.get_result_async()
-    assert arm.spin_until(got.done, GUARD)
     from action_msgs.msg import GoalStatus
 
-    assert got.result().status == GoalStatus.STATUS_CANCELED
+    assert arm.goal_end(handle).status == GoalStatus.STATUS_CANCELED
     held = _after(arm, 20)
     np.testing.assert_array_equal(_after(arm, 20), held)  # it stays where it stopped
     assert np.max(np.abs(held - end)) > 0.05 and np.max(np.abs(held - start)) > 0.1
@@ -164,31 +154,27 @@ def test_goals_refused_and_tolerance_codes(arm) -> None:
     hi = np.array([j.limits[1] for j in TRUTH.joints])
     beyond = here.copy()
     beyond[1] = hi[1] + 0.1
-    assert not _send(arm, _goal([beyond], [1.0])).accepted  # outside the joint limits
+    # outside the joint limits
+    assert not arm.send_goal(arm.action, _goal([beyond], [1.0])).accepted
     names = [*list(reversed(TRUTH.joint_names))[:-1], "elbow"]
-    assert not _send(arm, _goal([here], [1.0], names=names)).accepted  # other joints
+    assert not arm.send_goal(arm.action, _goal([here], [1.0], names=names)).accepted  # other joints
     # joints in another order are fine: the goal names them
     reordered = _goal([here[::-1]], [0.5], names=list(reversed(TRUTH.joint_names)))
-    handle = _send(arm, reordered)
-    got = handle.get_result_async()
-    assert arm.spin_until(got.done, GUARD)
-    assert got.result().result.error_code == FJT.Result.SUCCESSFUL
+    handle = arm.send_goal(arm.action, reordered)
+    assert arm.goal_end(handle).result.error_code == FJT.Result.SUCCESSFUL
     np.testing.assert_allclose(_after(arm), here + STOP_ERROR, atol=1e-12)
     # a goal tolerance tighter than where the arm stops: GOAL_TOLERANCE_VIOLATED
-    handle = _send(arm, _goal([here], [0.5], tolerance=STOP_ERROR / 2))
-    got = handle.get_result_async()
-    assert arm.spin_until(got.done, GUARD)
+    handle = arm.send_goal(arm.action, _goal([here], [0.5], tolerance=STOP_ERROR / 2))
     from action_msgs.msg import GoalStatus
 
-    assert got.result().status == GoalStatus.STATUS_ABORTED
-    assert got.result().result.error_code == FJT.Result.GOAL_TOLERANCE_VIOLATED
-    handle = _send(arm, _goal([here], [0.5], tolerance=STOP_ERROR * 2))
-    got = handle.get_result_async()
-    assert arm.spin_until(got.done, GUARD)
-    assert got.result().result.error_code == FJT.Result.SUCCESSFUL
+    ended = arm.goal_end(handle)
+    assert ended.status == GoalStatus.STATUS_ABORTED
+    assert ended.result.error_code == FJT.Result.GOAL_TOLERANCE_VIOLATED
+    handle = arm.send_goal(arm.action, _goal([here], [0.5], tolerance=STOP_ERROR * 2))
+    assert arm.goal_end(handle).result.error_code == FJT.Result.SUCCESSFUL
 
 
-def test_a_shutdown_mid_goal_ends_the_publisher_thread_quietly(tmp_path: Path) -> None:
+def test_a_shutdown_mid_goal_ends_the_publisher_thread_quietly() -> None:
     """Ctrl-C shuts the context down before the node stops its publisher thread. With a
     goal in flight the thread's next joint tick publishes feedback on a dead action
     server: the thread must end there without a traceback, as it does for a topic.
@@ -209,20 +195,22 @@ def test_a_shutdown_mid_goal_ends_the_publisher_thread_quietly(tmp_path: Path) -
     crashed: list = []
     hook, threading.excepthook = threading.excepthook, crashed.append
     client = RosClient("test_sim_trajectory_quiet", DOMAIN_ID)
+    sim = None
     try:
         sim = SimRobot(context=client.context, parameter_overrides=overrides)
         client.executor.add_node(sim)
         sim.start()
-        action = ActionClient(client.node, FJT, names["trajectory_action"])
-        assert client.spin_until(action.server_is_ready, GUARD)
         feedback: list = []
-        sent = action.send_goal_async(_goal([np.full(6, 0.5)], [30.0]),
-                                      feedback_callback=feedback.append)
-        assert client.spin_until(lambda: sent.done() and len(feedback) >= 2, GUARD)
+        action = client.action_client(FJT, names["trajectory_action"])
+        handle = client.send_goal(action, _goal([np.full(6, 0.5)], [30.0]), feedback.append)
+        assert handle.accepted
+        assert client.spin_until(lambda: len(feedback) >= 2, GUARD)
         client.context.shutdown()  # what rclpy's SIGINT handler does first
         sim._thread.join(timeout=GUARD)
         assert not sim._thread.is_alive(), "the publisher thread outlived the context"
         assert not crashed, [f"{c.exc_type.__name__}: {c.exc_value}" for c in crashed]
     finally:
         threading.excepthook = hook
+        if sim is not None:
+            sim.destroy_node()
         client.close()
