@@ -1,7 +1,6 @@
-"""A node run by ``poe_calibration.ros.runner.run`` ends on Ctrl-C by the context's
-shutdown, never by a KeyboardInterrupt in the middle of a callback: the callback that
-is running when SIGINT comes (a message taken, a sample written) runs to its end, and
-the process exits 0 without a traceback.
+"""Ctrl-C of a node run by ``poe_calibration.ros.runner.run`` ends it with exit code 0
+and no traceback also when the KeyboardInterrupt comes inside a message's conversion
+in C++: pybind11 raises it again as a ``TypeError`` caused by it, out of the spin.
 """
 
 from __future__ import annotations
@@ -15,11 +14,10 @@ from ros_rig import GUARD, NodeProcess, ros_environment, shm_clean
 
 DOMAIN_ID = domain_id()
 
-# a timer callback that is signalled in its middle: SIGINT to its own process, then
-# more Python work (where a KeyboardInterrupt would come), then a file written
+# a timer callback that signals its own process and, as pybind11 does for an interrupt
+# inside a conversion, raises the KeyboardInterrupt again as the cause of a TypeError
 NODE = textwrap.dedent("""
-    import os, signal, sys
-    from pathlib import Path
+    import os, signal, sys, time
     from rclpy.node import Node
     from poe_calibration.ros.runner import run
 
@@ -30,19 +28,19 @@ NODE = textwrap.dedent("""
 
         def tick(self):
             self.timer.cancel()
-            os.kill(os.getpid(), signal.SIGINT)
-            total = sum(k * k for k in range(2_000_000))
-            Path(sys.argv[1]).write_text(f"{total}\\n")
+            try:
+                os.kill(os.getpid(), signal.SIGINT)
+                time.sleep(30)
+            except KeyboardInterrupt as exc:
+                raise TypeError("Unable to convert function return value") from exc
 
-    sys.exit(run(Signalled, "signalled", sys.argv[2:]))
+    sys.exit(run(Signalled, "signalled", sys.argv[1:]))
 """)
 
 
-def test_ctrl_c_lets_the_running_callback_finish(tmp_path: Path) -> None:
-    done = tmp_path / "callback_done.txt"
+def test_ctrl_c_inside_a_conversion_ends_the_node_cleanly(tmp_path: Path) -> None:
     env = ros_environment(DOMAIN_ID, tmp_path / "ros_log")
-    node = NodeProcess([sys.executable, "-c", NODE, str(done)], env, tmp_path / "node.log",
-                       cwd=tmp_path)
+    node = NodeProcess([sys.executable, "-c", NODE], env, tmp_path / "node.log", cwd=tmp_path)
     try:
         code = node.wait(GUARD)
     finally:
@@ -50,6 +48,4 @@ def test_ctrl_c_lets_the_running_callback_finish(tmp_path: Path) -> None:
         shm_clean()
     out = node.output()
     assert code == 0, out
-    assert "Traceback" not in out, out
-    assert done.exists(), "the signal cut the running callback off:\n" + out
-    assert done.read_text() == f"{sum(k * k for k in range(2_000_000))}\n", out
+    assert "Traceback" not in out and "TypeError" not in out, out

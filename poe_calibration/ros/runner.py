@@ -1,16 +1,13 @@
 """Running one node as a process: start, spin, and end cleanly on Ctrl-C or SIGTERM.
 
 Shared by ``calibration_node`` and ``sim_robot``. rclpy's signal handlers (installed by
-``rclpy.init``) shut the context down on the first SIGINT or SIGTERM, which ends the
-spin. They also call Python's own handler, whose KeyboardInterrupt would come at
-whatever line the main thread is on: inside a message's conversion (where pybind11
-turns it into a ``TypeError``) or a sample log's write. So Python's handler only
-records the signal (:func:`_record_signals`), and an exception that a signal's shutdown
-raises under a call in flight ends the process as the shutdown it is. ``ros2 launch``
-then sends the node a second SIGINT of its own while it is tearing down, so further
-signals are ignored from the first one on: teardown runs to its end, the exit code is 0
-and no traceback is printed. A bad parameter or file ends the process with code 2 and
-one line naming it.
+``rclpy.init``) end the spin on the first SIGINT or SIGTERM. ``ros2 launch`` then sends
+the node a second SIGINT of its own while it is tearing down, so further signals are
+ignored from the first one on: teardown runs to its end, the exit code is 0 and no
+traceback is printed. Python's KeyboardInterrupt can come at any line of the main
+thread, also inside a message's conversion in C++, where pybind11 raises it again as a
+``TypeError`` caused by it (:func:`_interrupted`). A bad parameter or file ends the
+process with code 2 and one line naming it.
 
 The executor is rclpy's, one of :data:`EXECUTORS`; the nodes run on
 :data:`DEFAULT_EXECUTOR`, single-threaded (the calibration node serves its streams and
@@ -75,11 +72,8 @@ def run(make_node: Callable[[], Node], name: str, args: list[str] | None = None,
     """
     node: Node | None = None
     code = EXIT_OK
-    signalled = _record_signals()  # before rclpy.init: its handlers call this one
     try:
         rclpy.init(args=args)
-        if signalled:  # it came before rclpy's handlers were in: nothing shut down
-            return code
         spinner = EXECUTORS[executor]()
         try:
             node = make_node()
@@ -95,14 +89,11 @@ def run(make_node: Callable[[], Node], name: str, args: list[str] | None = None,
     except ConfigError as exc:
         rclpy.logging.get_logger(name).fatal(f"bad configuration: {exc}")
         code = EXIT_BAD_CONFIG
-    except ExternalShutdownException:
+    except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception as exc:
-        if not signalled:
+        if not _interrupted(exc):
             raise
-        # the context went under a call in flight (a take, a publish, the start-up):
-        # the shutdown the signal asked for, not a fault to report
-        rclpy.logging.get_logger(name).debug(f"shut down during a call: {exc!r}")
     finally:
         ignore_further_signals()
         rclpy.try_shutdown()
@@ -132,17 +123,15 @@ def help_text(program: str, summary: str,
     return "\n".join(lines)
 
 
-def _record_signals() -> list[int]:
-    """Python's SIGINT and SIGTERM handlers from now on: append the signal to the list
-    returned, raise nothing (rclpy's handlers, which call these, do the shutdown)."""
-    received: list[int] = []
-
-    def record(signum: int, _frame: Any) -> None:
-        received.append(signum)
-
-    signal.signal(signal.SIGINT, record)
-    signal.signal(signal.SIGTERM, record)
-    return received
+def _interrupted(exc: BaseException) -> bool:
+    """Whether ``exc`` is Ctrl-C's KeyboardInterrupt raised again as another exception
+    (by pybind11 when it came inside a conversion): one in its chain of causes."""
+    seen: BaseException | None = exc
+    while seen is not None:
+        if isinstance(seen, KeyboardInterrupt):
+            return True
+        seen = seen.__cause__ or seen.__context__
+    return False
 
 
 def ignore_further_signals() -> None:
