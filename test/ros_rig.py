@@ -242,12 +242,19 @@ class RosClient:
         return client
 
     def send_goal(self, action: Any, goal: Any,
-                  feedback: Callable[[Any], None] | None = None) -> Any:
+                  feedback: Callable[[Any], None] | None = None, tries: int = 3) -> Any:
         """``goal`` sent through the action client ``action``: its goal handle once the
-        server answered, accepted or not; ``feedback`` gets each feedback message."""
-        sent = action.send_goal_async(goal, feedback_callback=feedback)
-        assert self.spin_until(sent.done, GUARD), "the action server did not answer the goal"
-        return sent.result()
+        server answered, accepted or not; ``feedback`` gets each feedback message.
+
+        A goal the server has not answered within ``GUARD / tries`` s is sent again: on a
+        loaded machine Fast DDS can lose a request to a server that has not matched this
+        client yet, although the graph already shows the server (as for a fresh ``ros2``
+        process, :meth:`Ros2.request`)."""
+        for _ in range(tries):
+            sent = action.send_goal_async(goal, feedback_callback=feedback)
+            if self.spin_until(sent.done, GUARD / tries):
+                return sent.result()
+        raise AssertionError(f"the action server answered none of {tries} sends of the goal")
 
     def goal_end(self, handle: Any, timeout: float = GUARD,
                  process: NodeProcess | None = None) -> Any:
